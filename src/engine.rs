@@ -1,0 +1,1563 @@
+//! The discrete-event engine: one episode of one plant.
+//!
+//! [`Sim`] owns all mutable state of an episode and an event queue
+//! (`priority-queue`) keyed by integer tick. Each *event source* (a segment's
+//! head, a point's server, a junction, a goods stream, the order stream, a
+//! segment's retry) has at most one pending event, so the queue stays as small
+//! as the plant (about a hundred entries) and never allocates after start.
+//! Idle ticks are never visited.
+//!
+//! A tick is processed in two phases, which is what makes results independent
+//! of the order events happen to be scheduled in (and lets a naive
+//! tick-stepper, [`crate::oracle`], reproduce them exactly):
+//!
+//! 1. the tick's events, in canonical order: goods arrivals, order arrivals,
+//!    point completions, junction completions, segment-head arrivals (each by
+//!    index). A pallet reaching a point enters its buffer or *requests* the
+//!    next segment; a finished point *requests* its exit.
+//! 2. admissions: every segment with pending requests that has room and whose
+//!    headway has passed admits one, judged on the state after phase 1: the
+//!    earliest request wins, ties to loop traffic. A junction's pallet takes
+//!    its chosen output, else the other (an override), else waits. All
+//!    admissions of a tick are simultaneous: a place freed by one is usable
+//!    from the next tick.
+//!
+//! See `docs/semantics.md` for every rule.
+
+use crate::kpi::{kind_word, JunctionKpi, Kpis, LoopSeries, PointKpi};
+use crate::plant::{NodeRole, Plant, PointKind, Tick, NONE};
+use crate::rng::{Stream, Streams};
+use priority_queue::PriorityQueue;
+use rand::Rng;
+use rustc_hash::FxBuildHasher;
+use std::cmp::Reverse;
+use std::collections::VecDeque;
+use std::sync::Arc;
+
+const NO_REQ: Tick = Tick::MAX;
+const FAR_PAST: Tick = Tick::MIN / 4;
+const SRC_BITS: u32 = 24;
+
+/// The two classes of decision-making agents.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub enum AgentClass {
+    /// Chooses the storage for a freshly loaded pallet (20 actions on three_loop).
+    Incoming,
+    /// Chooses stay (0) or cross (1) for an empty pallet.
+    Junction,
+}
+
+/// A decision the engine is waiting for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Pending {
+    /// Global agent id (incoming agents first, then junctions).
+    pub agent: u32,
+    /// Agent class.
+    pub class: AgentClass,
+    /// Index within the class.
+    pub local: u32,
+    /// Tick of the decision.
+    pub tick: Tick,
+}
+
+/// One line of the optional event log.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub struct LogRecord {
+    /// Tick.
+    pub tick: Tick,
+    /// What happened.
+    pub kind: LogKind,
+    /// Segment, point, junction or agent index, by kind.
+    pub entity: u32,
+    /// Pallet id (or [`NONE`]).
+    pub pallet: u32,
+    /// Extra: destination point, action, or source.
+    pub info: u32,
+}
+
+/// Kinds of logged events.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub enum LogKind {
+    /// A pallet entered a segment (entity = segment, info = destination point).
+    Admit,
+    /// A pallet entered a point's buffer (entity = point).
+    Enter,
+    /// A point finished processing (entity = point).
+    Done,
+    /// A junction started serving (entity = junction).
+    Serve,
+    /// An agent decided (entity = agent, info = action).
+    Decide,
+    /// An order was assigned (entity = storage action, info = outgoing point).
+    Assign,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+enum End {
+    Point(u32),
+    Junction(u32),
+    MergeLoop(u32),
+    MergeConn(u32),
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+enum Feed {
+    Point(u32),
+    Merge(u32),
+    Junction(u32),
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+enum Job {
+    Idle,
+    Load,
+    PutAway,
+    Retrieve,
+    Unload,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+enum Server {
+    Idle,
+    Busy,
+    /// Finished; holding the buffer's head until the exit admits it.
+    Done,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+enum TimeState {
+    Busy,
+    Blocked,
+    Starved,
+    Idle,
+}
+
+#[derive(Clone, Copy, Debug)]
+struct Pallet {
+    /// Destination point, or NONE when empty.
+    dest: u32,
+    /// Outgoing point of the order this pallet serves (loaded retrievals and
+    /// empties that reserved a retrieval), NONE otherwise.
+    order_out: u32,
+    /// Arrival tick of that order.
+    order_tick: Tick,
+}
+
+struct Seg {
+    cap: u32,
+    travel: Tick,
+    headway: Tick,
+    end: End,
+    feed: Feed,
+    q: VecDeque<(u32, Tick)>,
+    last_entry: Tick,
+    last_dep: Tick,
+    head_at_end: bool,
+    req: [Tick; 2],
+    dirty: bool,
+    /// Integral of occupancy over time, for connector KPIs.
+    occ_area: i64,
+    occ_since: Tick,
+}
+
+struct Pt {
+    kind: PointKind,
+    local: u32,
+    process: Tick,
+    cap: u32,
+    seg_in: u32,
+    seg_out: u32,
+    buf: VecDeque<u32>,
+    server: Server,
+    job: Job,
+    completions: u64,
+    retrievals: u64,
+    state: TimeState,
+    state_since: Tick,
+    time_in: [i64; 4],
+    occ_area: i64,
+    occ_len: u32,
+    occ_since: Tick,
+    occ_max: u32,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+enum JState {
+    Idle,
+    Serving,
+    /// Served; waiting for an output.
+    Waiting,
+}
+
+struct Jn {
+    process: Tick,
+    seg_in: u32,
+    out: [u32; 2],
+    loop_id: u32,
+    other_loop: u32,
+    state: JState,
+    holding: u32,
+    chosen: u8,
+    req_tick: Tick,
+    evaluated: bool,
+    kpi: JunctionKpi,
+}
+
+struct Arrivals {
+    rng: Stream,
+    rate: f64,
+    next: f64,
+}
+
+impl Arrivals {
+    fn new(rng: Stream, rate: f64) -> Arrivals {
+        let mut a = Arrivals {
+            rng,
+            rate,
+            next: 0.0,
+        };
+        a.next = a.draw_gap();
+        a
+    }
+    fn draw_gap(&mut self) -> f64 {
+        if self.rate <= 0.0 {
+            return f64::INFINITY;
+        }
+        let u: f64 = self.rng.gen();
+        -libm::log(1.0 - u) / self.rate
+    }
+    fn tick(&self) -> Tick {
+        if self.next.is_finite() && self.next < (Tick::MAX / 4) as f64 {
+            self.next.floor() as Tick
+        } else {
+            Tick::MAX
+        }
+    }
+    fn advance(&mut self) {
+        self.next += self.draw_gap();
+    }
+}
+
+/// Read-only view of the plant state that policies see at a decision.
+pub struct View<'a> {
+    /// The compiled plant.
+    pub plant: &'a Plant,
+    /// In(s): loaded pallets dispatched to each storage and not yet put away.
+    pub in_s: &'a [u32],
+    /// Out(s): retrievals assigned to each storage whose pallet has not left it.
+    pub out_s: &'a [u32],
+    /// Pallets on each loop (segments, buffers, junctions).
+    pub loop_pallets: &'a [u32],
+    /// Current tick.
+    pub tick: Tick,
+}
+
+impl View<'_> {
+    /// X for loop l: sum of In(s) over its storages.
+    pub fn loop_in(&self, l: usize) -> u32 {
+        self.plant.loops[l]
+            .storages
+            .iter()
+            .map(|&k| self.in_s[k as usize])
+            .sum()
+    }
+}
+
+/// One episode of a plant.
+pub struct Sim {
+    plant: Arc<Plant>,
+    seed: u64,
+    now: Tick,
+    in_tick: bool,
+    in_phase2: bool,
+    suppress_touch: u32,
+    queue: PriorityQueue<u32, Reverse<u64>, FxBuildHasher>,
+    sched: Vec<Tick>,
+    pallet_events: u32,
+    moves_after_horizon: bool,
+    src_goods: u32,
+    src_orders: u32,
+    src_point: u32,
+    src_junction: u32,
+    src_arrive: u32,
+    src_wake: u32,
+    segs: Vec<Seg>,
+    pts: Vec<Pt>,
+    jns: Vec<Jn>,
+    pallets: Vec<Pallet>,
+    dirty: Vec<u32>,
+    admits: Vec<(u32, u8)>,
+    jlist: Vec<u32>,
+    goods: Vec<Arrivals>,
+    orders: Arrivals,
+    dock: Vec<u32>,
+    queued_empties: Vec<u32>,
+    stock: Vec<i64>,
+    committed: Vec<u32>,
+    unreserved: Vec<VecDeque<(u32, Tick)>>,
+    in_s: Vec<u32>,
+    out_s: Vec<u32>,
+    waiting_orders: VecDeque<(u32, Tick)>,
+    loop_pallets: Vec<u32>,
+    pending: Option<Pending>,
+    pending_pallet: u32,
+    decisions: Vec<u64>,
+    throughput: u64,
+    putaways: u64,
+    shipped: u64,
+    goods_arrived: u64,
+    orders_arrived: u64,
+    orders_completed: u64,
+    lead_sum: i64,
+    recirculations: u64,
+    events: u64,
+    gridlock: Option<Tick>,
+    finished: bool,
+    sample_every: Tick,
+    next_sample: Tick,
+    loop_samples: Vec<Vec<u32>>,
+    log: Option<Vec<LogRecord>>,
+    obs_buf: Vec<f32>,
+}
+
+impl Sim {
+    /// A fresh episode at t = 0. Randomness for arrivals and orders comes from
+    /// `seed`; policies draw from their own stream (see [`Streams`]).
+    pub fn new(plant: Arc<Plant>, seed: u64) -> Sim {
+        let streams = Streams::new(seed);
+        let p = &*plant;
+        let n_in = p.incoming.len() as u32;
+        let src_goods = 0;
+        let src_orders = n_in;
+        let src_point = src_orders + 1;
+        let src_junction = src_point + p.points.len() as u32;
+        let src_arrive = src_junction + p.junctions.len() as u32;
+        let src_wake = src_arrive + p.segments.len() as u32;
+        let n_src = (src_wake + p.segments.len() as u32) as usize;
+        assert!(n_src < (1 << SRC_BITS), "plant too large for the event key");
+
+        let segs: Vec<Seg> = p
+            .segments
+            .iter()
+            .map(|s| {
+                let to = &p.nodes[s.to as usize];
+                let end = match to.role {
+                    NodeRole::Point(x) => End::Point(x),
+                    NodeRole::Junction(j) => End::Junction(j),
+                    NodeRole::Merge(m) => {
+                        if s.is_connector() {
+                            End::MergeConn(m)
+                        } else {
+                            End::MergeLoop(m)
+                        }
+                    }
+                };
+                let feed = match p.nodes[s.from as usize].role {
+                    NodeRole::Point(x) => Feed::Point(x),
+                    NodeRole::Junction(j) => Feed::Junction(j),
+                    NodeRole::Merge(m) => Feed::Merge(m),
+                };
+                Seg {
+                    cap: s.cap,
+                    travel: s.travel,
+                    headway: s.headway,
+                    end,
+                    feed,
+                    q: VecDeque::with_capacity(s.cap as usize),
+                    last_entry: FAR_PAST,
+                    last_dep: FAR_PAST,
+                    head_at_end: false,
+                    req: [NO_REQ; 2],
+                    dirty: false,
+                    occ_area: 0,
+                    occ_since: 0,
+                }
+            })
+            .collect();
+        let pts: Vec<Pt> = p
+            .points
+            .iter()
+            .map(|pt| Pt {
+                kind: pt.kind,
+                local: pt.local,
+                process: pt.process,
+                cap: pt.buffer,
+                seg_in: pt.seg_in,
+                seg_out: pt.seg_out,
+                buf: VecDeque::with_capacity(pt.buffer as usize),
+                server: Server::Idle,
+                job: Job::Idle,
+                completions: 0,
+                retrievals: 0,
+                state: TimeState::Idle,
+                state_since: 0,
+                time_in: [0; 4],
+                occ_area: 0,
+                occ_len: 0,
+                occ_since: 0,
+                occ_max: 0,
+            })
+            .collect();
+        let jns: Vec<Jn> = p
+            .junctions
+            .iter()
+            .map(|j| Jn {
+                process: j.process,
+                seg_in: j.seg_in,
+                out: [j.seg_stay, j.seg_cross],
+                loop_id: j.loop_id,
+                other_loop: j.other_loop,
+                state: JState::Idle,
+                holding: NONE,
+                chosen: 0,
+                req_tick: 0,
+                evaluated: false,
+                kpi: JunctionKpi {
+                    name: p.nodes[j.node as usize].name.clone(),
+                    ..Default::default()
+                },
+            })
+            .collect();
+        let goods = p
+            .incoming
+            .iter()
+            .enumerate()
+            .map(|(i, &pi)| {
+                Arrivals::new(
+                    streams.goods(i),
+                    p.points[pi as usize].arrival_rate_per_tick,
+                )
+            })
+            .collect();
+        let orders = Arrivals::new(streams.orders(), p.order_rate_per_tick);
+        let ns = p.storages.len();
+        let sample_every = 600;
+        let mut sim = Sim {
+            seed,
+            now: 0,
+            in_tick: false,
+            in_phase2: false,
+            suppress_touch: NONE,
+            queue: PriorityQueue::with_capacity_and_hasher(n_src, FxBuildHasher),
+            sched: vec![NO_REQ; n_src],
+            pallet_events: 0,
+            moves_after_horizon: false,
+            src_goods,
+            src_orders,
+            src_point,
+            src_junction,
+            src_arrive,
+            src_wake,
+            segs,
+            pts,
+            jns,
+            pallets: Vec::with_capacity(p.pallets as usize),
+            dirty: Vec::with_capacity(p.segments.len()),
+            admits: Vec::with_capacity(p.segments.len()),
+            jlist: Vec::with_capacity(p.junctions.len()),
+            goods,
+            orders,
+            dock: vec![0; p.incoming.len()],
+            queued_empties: vec![0; p.incoming.len()],
+            stock: p
+                .storages
+                .iter()
+                .map(|&s| p.points[s as usize].initial_stock as i64)
+                .collect(),
+            committed: vec![0; ns],
+            unreserved: (0..ns).map(|_| VecDeque::with_capacity(64)).collect(),
+            in_s: vec![0; ns],
+            out_s: vec![0; ns],
+            waiting_orders: VecDeque::with_capacity(1024),
+            loop_pallets: vec![0; p.loops.len()],
+            pending: None,
+            pending_pallet: NONE,
+            decisions: vec![0; p.n_agents()],
+            throughput: 0,
+            putaways: 0,
+            shipped: 0,
+            goods_arrived: 0,
+            orders_arrived: 0,
+            orders_completed: 0,
+            lead_sum: 0,
+            recirculations: 0,
+            events: 0,
+            gridlock: None,
+            finished: false,
+            sample_every,
+            next_sample: 0,
+            loop_samples: vec![Vec::with_capacity((p.horizon / sample_every + 2) as usize); p.loops.len()],
+            log: None,
+            obs_buf: vec![0.0; p.obs_len()],
+            plant: plant.clone(),
+        };
+        sim.place_initial_pallets();
+        for i in 0..sim.goods.len() {
+            let t = sim.goods[i].tick();
+            sim.schedule(sim.src_goods + i as u32, t);
+        }
+        let t = sim.orders.tick();
+        sim.schedule(sim.src_orders, t);
+        sim
+    }
+
+    fn place_initial_pallets(&mut self) {
+        let plant = self.plant.clone();
+        for (s, &n) in plant.initial.iter().enumerate() {
+            let seg = &mut self.segs[s];
+            for k in 0..n as i64 {
+                let id = self.pallets.len() as u32;
+                self.pallets.push(Pallet {
+                    dest: NONE,
+                    order_out: NONE,
+                    order_tick: 0,
+                });
+                // Evenly spaced, the k-th nearest the end at (k + 1/2) / n of the way.
+                let ready = seg.travel * (2 * k + 1) / (2 * n as i64);
+                seg.q.push_back((id, ready));
+            }
+            let l = plant.segments[s].loop_id;
+            if l != NONE {
+                self.loop_pallets[l as usize] += n;
+            }
+            if n > 0 {
+                self.promote(s as u32);
+            }
+        }
+    }
+
+    /// Turns on the event log (see [`Sim::take_log`]).
+    pub fn enable_log(&mut self) {
+        self.log = Some(Vec::with_capacity(1 << 16));
+    }
+
+    /// The event log so far (empty unless enabled).
+    pub fn take_log(&mut self) -> Vec<LogRecord> {
+        self.log.as_mut().map(std::mem::take).unwrap_or_default()
+    }
+
+    /// The plant.
+    pub fn plant(&self) -> &Arc<Plant> {
+        &self.plant
+    }
+
+    /// Current tick.
+    pub fn now(&self) -> Tick {
+        self.now
+    }
+
+    /// Completions counted so far (put-aways + shipments).
+    pub fn throughput(&self) -> u64 {
+        self.throughput
+    }
+
+    /// Whether the episode is over (horizon reached or gridlock).
+    pub fn is_done(&self) -> bool {
+        self.finished
+    }
+
+    /// The decision the engine waits for, if any.
+    pub fn pending(&self) -> Option<Pending> {
+        self.pending
+    }
+
+    /// What policies may look at.
+    pub fn view(&self) -> View<'_> {
+        View {
+            plant: &self.plant,
+            in_s: &self.in_s,
+            out_s: &self.out_s,
+            loop_pallets: &self.loop_pallets,
+            tick: self.now,
+        }
+    }
+
+    /// Writes the observation of `agent` (MODEL.md: id, In, connector load,
+    /// Out - In, all in [0, 1]) into `out`, which must have `obs_len` entries.
+    pub fn observe(&self, agent: usize, out: &mut [f32]) {
+        let p = &*self.plant;
+        let ns = p.storages.len();
+        let na = p.n_agents();
+        out[0] = if na > 1 {
+            agent as f32 / (na - 1) as f32
+        } else {
+            0.0
+        };
+        for k in 0..ns {
+            let i = self.in_s[k] as f32;
+            out[1 + k] = (i / 16.0).min(1.0);
+            let d = self.out_s[k] as f32 - i;
+            out[1 + ns + p.junctions.len() + k] = ((d + 16.0) / 32.0).clamp(0.0, 1.0);
+        }
+        for (j, jn) in self.jns.iter().enumerate() {
+            let c = &self.segs[jn.out[1] as usize];
+            out[1 + ns + j] = c.q.len() as f32 / c.cap as f32;
+        }
+    }
+
+    /// The observation of the pending agent, in an internal buffer.
+    pub fn pending_obs(&mut self) -> &[f32] {
+        let mut buf = std::mem::take(&mut self.obs_buf);
+        if let Some(pd) = self.pending {
+            self.observe(pd.agent as usize, &mut buf);
+        }
+        self.obs_buf = buf;
+        &self.obs_buf
+    }
+
+    fn key(tick: Tick, src: u32) -> Reverse<u64> {
+        Reverse(((tick as u64) << SRC_BITS) | src as u64)
+    }
+
+    fn is_pallet_src(&self, src: u32) -> bool {
+        src >= self.src_point
+    }
+
+    /// Schedules `src` at `tick`, keeping the earlier one if already scheduled.
+    fn schedule(&mut self, src: u32, tick: Tick) {
+        if tick >= self.plant.horizon || tick == Tick::MAX {
+            if tick != Tick::MAX && self.is_pallet_src(src) {
+                // A pallet will move, just not within this episode.
+                self.moves_after_horizon = true;
+            }
+            return;
+        }
+        let cur = self.sched[src as usize];
+        if tick < cur {
+            if cur == NO_REQ && self.is_pallet_src(src) {
+                self.pallet_events += 1;
+            }
+            self.sched[src as usize] = tick;
+            self.queue.push(src, Sim::key(tick, src));
+        }
+    }
+
+    /// Replaces whatever `src` had scheduled.
+    fn reschedule(&mut self, src: u32, tick: Tick) {
+        if self.sched[src as usize] != NO_REQ {
+            self.queue.remove(&src);
+            self.sched[src as usize] = NO_REQ;
+            if self.is_pallet_src(src) {
+                self.pallet_events -= 1;
+            }
+        }
+        self.schedule(src, tick);
+    }
+
+    fn log(&mut self, kind: LogKind, entity: u32, pallet: u32, info: u32) {
+        if let Some(l) = self.log.as_mut() {
+            l.push(LogRecord {
+                tick: self.now,
+                kind,
+                entity,
+                pallet,
+                info,
+            });
+        }
+    }
+
+    /// Runs until the next decision (returned) or the end of the episode (None).
+    /// Call [`Sim::act`] before calling this again.
+    pub fn next_decision(&mut self) -> Option<Pending> {
+        if let Some(p) = self.pending {
+            return Some(p);
+        }
+        while !self.finished {
+            if self.in_tick {
+                if let Some((&src, &Reverse(k))) = self.queue.peek() {
+                    if (k >> SRC_BITS) as Tick == self.now {
+                        self.queue.pop();
+                        self.sched[src as usize] = NO_REQ;
+                        if self.is_pallet_src(src) {
+                            self.pallet_events -= 1;
+                        }
+                        self.events += 1;
+                        self.handle(src);
+                        if self.pending.is_some() {
+                            return self.pending;
+                        }
+                        continue;
+                    }
+                }
+                self.in_phase2 = true;
+                self.phase2();
+                self.in_phase2 = false;
+                self.in_tick = false;
+            }
+            let next = match self.queue.peek() {
+                Some((_, &Reverse(k))) => (k >> SRC_BITS) as Tick,
+                None => self.plant.horizon,
+            };
+            if self.pallet_events == 0 && !self.moves_after_horizon && !self.can_ever_move() {
+                self.gridlock = Some(self.now);
+                self.finish(self.now);
+                break;
+            }
+            if next >= self.plant.horizon {
+                self.finish(self.plant.horizon);
+                break;
+            }
+            self.sample_until(next);
+            self.now = next;
+            self.in_tick = true;
+        }
+        None
+    }
+
+    /// Answers the pending decision with `action` (a storage index for an
+    /// incoming agent; 0 stay / 1 cross for a junction). Out-of-range actions
+    /// are clamped to the last valid one.
+    pub fn act(&mut self, action: u32) {
+        let Some(pd) = self.pending.take() else {
+            return;
+        };
+        self.decisions[pd.agent as usize] += 1;
+        self.log(LogKind::Decide, pd.agent, self.pending_pallet, action);
+        match pd.class {
+            AgentClass::Incoming => {
+                let k = action.min(self.plant.storages.len() as u32 - 1);
+                let p = self.plant.incoming[pd.local as usize];
+                let pallet = self.pending_pallet;
+                self.pallets[pallet as usize].dest = self.plant.storages[k as usize];
+                self.in_s[k as usize] += 1;
+                self.point_finished(p);
+            }
+            AgentClass::Junction => {
+                let c = action.min(1) as u8;
+                self.jns[pd.local as usize].kpi.decisions += 1;
+                self.junction_request(pd.local, c);
+            }
+        }
+        self.pending_pallet = NONE;
+    }
+
+    /// Runs the episode to its end with the given policies.
+    pub fn run(
+        &mut self,
+        incoming: &mut dyn crate::policy::DispatchPolicy,
+        junction: &mut dyn crate::policy::DispatchPolicy,
+        rng: &mut Stream,
+    ) {
+        while let Some(pd) = self.next_decision() {
+            let mut obs = std::mem::take(&mut self.obs_buf);
+            self.observe(pd.agent as usize, &mut obs);
+            let a = {
+                let d = crate::policy::Decision {
+                    pending: pd,
+                    obs: &obs,
+                    view: self.view(),
+                };
+                match pd.class {
+                    AgentClass::Incoming => incoming.decide(&d, rng),
+                    AgentClass::Junction => junction.decide(&d, rng),
+                }
+            };
+            self.obs_buf = obs;
+            self.act(a);
+        }
+    }
+
+    fn sample_until(&mut self, t: Tick) {
+        while self.next_sample <= t && self.next_sample < self.plant.horizon {
+            for (l, v) in self.loop_samples.iter_mut().enumerate() {
+                v.push(self.loop_pallets[l]);
+            }
+            self.next_sample += self.sample_every;
+        }
+    }
+
+    fn handle(&mut self, src: u32) {
+        let t = self.now;
+        if src < self.src_orders {
+            let i = (src - self.src_goods) as usize;
+            while self.goods[i].tick() == t {
+                self.dock[i] += 1;
+                self.goods_arrived += 1;
+                self.goods[i].advance();
+            }
+            let nt = self.goods[i].tick();
+            self.schedule(src, nt);
+            let p = self.plant.incoming[i];
+            self.start_job(p);
+            self.touch(p);
+        } else if src == self.src_orders {
+            while self.orders.tick() == t {
+                let u: f64 = self.orders.rng.gen();
+                self.orders.advance();
+                let o = self.pick_outgoing(u);
+                self.orders_arrived += 1;
+                self.waiting_orders.push_back((o, t));
+                self.assign_waiting();
+            }
+            let nt = self.orders.tick();
+            self.schedule(src, nt);
+        } else if src < self.src_junction {
+            self.point_done(src - self.src_point);
+        } else if src < self.src_arrive {
+            self.junction_done(src - self.src_junction);
+        } else if src < self.src_wake {
+            self.head_arrives(src - self.src_arrive);
+        } else {
+            self.mark_dirty(src - self.src_wake);
+        }
+    }
+
+    fn pick_outgoing(&self, u: f64) -> u32 {
+        let p = &*self.plant;
+        let mut acc = 0.0;
+        for &o in &p.outgoing {
+            acc += p.points[o as usize].demand_weight;
+            if u < acc {
+                return o;
+            }
+        }
+        *p.outgoing.last().expect("validated: at least one outgoing point")
+    }
+
+    /// Assigns waiting orders, oldest first, while some storage has free stock.
+    fn assign_waiting(&mut self) {
+        while let Some(&(o, tick)) = self.waiting_orders.front() {
+            let Some(k) = self.nearest_free_stock(o) else {
+                break;
+            };
+            self.waiting_orders.pop_front();
+            self.unreserved[k as usize].push_back((o, tick));
+            self.committed[k as usize] += 1;
+            self.out_s[k as usize] += 1;
+            self.log(LogKind::Assign, k, NONE, o);
+            let sp = self.plant.storages[k as usize];
+            self.touch(sp);
+        }
+    }
+
+    fn nearest_free_stock(&self, o: u32) -> Option<u32> {
+        let p = &*self.plant;
+        let ol = p.points[o as usize].local as usize;
+        let mut best: Option<(Tick, i64, u32)> = None;
+        for (idx, &k) in p.order_pref[ol].iter().enumerate() {
+            let d = p.order_dist[ol][idx];
+            if let Some((bd, _, _)) = best {
+                if d > bd {
+                    break;
+                }
+            }
+            let free = self.stock[k as usize] - self.committed[k as usize] as i64;
+            if free > 0 {
+                match best {
+                    Some((_, bf, bk)) if free < bf || (free == bf && k > bk) => {}
+                    _ => best = Some((d, free, k)),
+                }
+            }
+        }
+        best.map(|b| b.2)
+    }
+
+    fn wants_empty(&self, p: u32) -> bool {
+        let pt = &self.pts[p as usize];
+        match pt.kind {
+            PointKind::Incoming => {
+                self.dock[pt.local as usize] > self.queued_empties[pt.local as usize]
+            }
+            PointKind::Storage => !self.unreserved[pt.local as usize].is_empty(),
+            PointKind::Outgoing => false,
+        }
+    }
+
+    fn can_enter(&self, p: u32, pallet: u32) -> bool {
+        let pt = &self.pts[p as usize];
+        if pt.buf.len() as u32 >= pt.cap {
+            return false;
+        }
+        let dest = self.pallets[pallet as usize].dest;
+        dest == p || (dest == NONE && self.wants_empty(p))
+    }
+
+    /// Removes the head of segment s (it has just left at `now`).
+    fn depart(&mut self, s: u32) -> u32 {
+        let t = self.now;
+        let seg = &mut self.segs[s as usize];
+        let (pallet, _) = seg.q.pop_front().expect("departing segment has a head");
+        seg.occ_area += (seg.q.len() as i64 + 1) * (t - seg.occ_since);
+        seg.occ_since = t;
+        seg.last_dep = t;
+        seg.head_at_end = false;
+        self.promote(s);
+        // Room appeared: a waiting request may now be admitted.
+        if self.has_request(s) {
+            if !self.in_phase2 {
+                self.mark_dirty(s);
+            } else {
+                let seg = &self.segs[s as usize];
+                let w = (t + 1).max(seg.last_entry + seg.headway);
+                self.schedule(self.src_wake + s, w);
+            }
+        }
+        pallet
+    }
+
+    fn has_request(&self, s: u32) -> bool {
+        let seg = &self.segs[s as usize];
+        match seg.feed {
+            Feed::Junction(j) => self.jns[j as usize].state == JState::Waiting,
+            _ => seg.req[0] != NO_REQ || seg.req[1] != NO_REQ,
+        }
+    }
+
+    fn promote(&mut self, s: u32) {
+        let seg = &self.segs[s as usize];
+        if let Some(&(_, ready)) = seg.q.front() {
+            let at = ready.max(seg.last_dep + seg.headway);
+            self.reschedule(self.src_arrive + s, at);
+        }
+    }
+
+    fn mark_dirty(&mut self, s: u32) {
+        let seg = &mut self.segs[s as usize];
+        if !seg.dirty {
+            seg.dirty = true;
+            self.dirty.push(s);
+        }
+    }
+
+    fn push_into(&mut self, s: u32, pallet: u32) {
+        let t = self.now;
+        let seg = &mut self.segs[s as usize];
+        debug_assert!((seg.q.len() as u32) < seg.cap);
+        seg.occ_area += seg.q.len() as i64 * (t - seg.occ_since);
+        seg.occ_since = t;
+        seg.q.push_back((pallet, t + seg.travel));
+        seg.last_entry = t;
+        let first = seg.q.len() == 1;
+        if first {
+            self.promote(s);
+        }
+        let dest = self.pallets[pallet as usize].dest;
+        self.log(LogKind::Admit, s, pallet, dest);
+    }
+
+    fn head_arrives(&mut self, s: u32) {
+        let t = self.now;
+        let seg = &mut self.segs[s as usize];
+        seg.head_at_end = true;
+        let pallet = seg.q.front().expect("arriving segment has a head").0;
+        match seg.end {
+            End::Point(p) => {
+                if self.can_enter(p, pallet) {
+                    self.enter_point(p);
+                } else {
+                    let d = self.pts[p as usize].seg_out;
+                    self.segs[d as usize].req[0] = t;
+                    self.mark_dirty(d);
+                }
+            }
+            End::Junction(j) => {
+                if self.jns[j as usize].state == JState::Idle {
+                    self.start_service(j);
+                }
+            }
+            End::MergeLoop(m) => {
+                let d = self.plant.merges[m as usize].seg_out;
+                self.segs[d as usize].req[0] = t;
+                self.mark_dirty(d);
+            }
+            End::MergeConn(m) => {
+                let d = self.plant.merges[m as usize].seg_out;
+                self.segs[d as usize].req[1] = t;
+                self.mark_dirty(d);
+            }
+        }
+    }
+
+    /// The head of p's input segment enters p's buffer.
+    fn enter_point(&mut self, p: u32) {
+        let s = self.pts[p as usize].seg_in;
+        let pallet = self.depart(s);
+        let pt = &mut self.pts[p as usize];
+        pt.buf.push_back(pallet);
+        let kind = pt.kind;
+        let local = pt.local as usize;
+        if self.pallets[pallet as usize].dest == NONE {
+            match kind {
+                PointKind::Incoming => self.queued_empties[local] += 1,
+                PointKind::Storage => {
+                    let (o, tick) = self.unreserved[local]
+                        .pop_front()
+                        .expect("an empty enters a storage only for a retrieval");
+                    let pl = &mut self.pallets[pallet as usize];
+                    pl.order_out = o;
+                    pl.order_tick = tick;
+                }
+                PointKind::Outgoing => {}
+            }
+        }
+        self.log(LogKind::Enter, p, pallet, NONE);
+        self.start_job(p);
+        self.touch(p);
+    }
+
+    /// Starts processing the buffer's head if the server is free.
+    fn start_job(&mut self, p: u32) {
+        let pt = &self.pts[p as usize];
+        if pt.server != Server::Idle {
+            return;
+        }
+        let Some(&head) = pt.buf.front() else {
+            return;
+        };
+        let local = pt.local as usize;
+        let job = match pt.kind {
+            PointKind::Incoming => {
+                if self.dock[local] == 0 {
+                    return;
+                }
+                self.dock[local] -= 1;
+                self.queued_empties[local] -= 1;
+                Job::Load
+            }
+            PointKind::Storage => {
+                if self.pallets[head as usize].dest == p {
+                    Job::PutAway
+                } else {
+                    self.stock[local] -= 1;
+                    self.committed[local] -= 1;
+                    Job::Retrieve
+                }
+            }
+            PointKind::Outgoing => Job::Unload,
+        };
+        let pt = &mut self.pts[p as usize];
+        if job == Job::Retrieve {
+            pt.retrievals += 1;
+        }
+        pt.server = Server::Busy;
+        pt.job = job;
+        let done = self.now + pt.process;
+        self.schedule(self.src_point + p, done);
+    }
+
+    fn point_done(&mut self, p: u32) {
+        let t = self.now;
+        let pallet = *self.pts[p as usize]
+            .buf
+            .front()
+            .expect("a busy point has a head");
+        self.log(LogKind::Done, p, pallet, NONE);
+        let local = self.pts[p as usize].local as usize;
+        match self.pts[p as usize].job {
+            Job::Load => {
+                self.pts[p as usize].completions += 1;
+                self.pending = Some(Pending {
+                    agent: local as u32,
+                    class: AgentClass::Incoming,
+                    local: local as u32,
+                    tick: t,
+                });
+                self.pending_pallet = pallet;
+                // `act` finishes this event.
+            }
+            Job::PutAway => {
+                self.pts[p as usize].completions += 1;
+                self.stock[local] += 1;
+                self.in_s[local] -= 1;
+                self.throughput += 1;
+                self.putaways += 1;
+                self.pallets[pallet as usize].dest = NONE;
+                // Rule 5: assignment, then the reuse test, then re-tests.
+                self.suppress_touch = p;
+                self.assign_waiting();
+                self.suppress_touch = NONE;
+                if let Some((o, tick)) = self.unreserved[local].pop_front() {
+                    let pl = &mut self.pallets[pallet as usize];
+                    pl.order_out = o;
+                    pl.order_tick = tick;
+                    let pt = &mut self.pts[p as usize];
+                    pt.server = Server::Idle;
+                    self.start_job(p);
+                } else {
+                    self.point_finished(p);
+                }
+                self.touch(p);
+            }
+            Job::Retrieve => {
+                let pl = &mut self.pallets[pallet as usize];
+                pl.dest = pl.order_out;
+                self.point_finished(p);
+            }
+            Job::Unload => {
+                self.pts[p as usize].completions += 1;
+                self.throughput += 1;
+                self.shipped += 1;
+                self.orders_completed += 1;
+                let pl = &mut self.pallets[pallet as usize];
+                self.lead_sum += t - pl.order_tick;
+                *pl = Pallet {
+                    dest: NONE,
+                    order_out: NONE,
+                    order_tick: 0,
+                };
+                self.point_finished(p);
+            }
+            Job::Idle => unreachable!("a completion is scheduled only for a busy point"),
+        }
+    }
+
+    /// The head of p is finished and asks for the exit.
+    fn point_finished(&mut self, p: u32) {
+        let t = self.now;
+        let pt = &mut self.pts[p as usize];
+        pt.server = Server::Done;
+        let d = pt.seg_out;
+        self.segs[d as usize].req[1] = t;
+        self.mark_dirty(d);
+        self.touch(p);
+    }
+
+    /// Keeps time-in-state and occupancy integrals, and re-tests the pallet
+    /// waiting at p's entrance: a point's state just changed.
+    fn touch(&mut self, p: u32) {
+        if p == self.suppress_touch {
+            return;
+        }
+        let t = self.now;
+        let s = self.pts[p as usize].seg_in;
+        let seg = &self.segs[s as usize];
+        if seg.head_at_end {
+            let head = seg.q.front().expect("a head at the end exists").0;
+            if self.can_enter(p, head) {
+                let d = self.pts[p as usize].seg_out;
+                self.segs[d as usize].req[0] = NO_REQ;
+                self.enter_point(p);
+                return; // enter_point touched p again
+            }
+        }
+        let starved = match self.pts[p as usize].kind {
+            PointKind::Incoming => {
+                let l = self.pts[p as usize].local as usize;
+                self.dock[l] > self.queued_empties[l]
+            }
+            PointKind::Storage => self.wants_empty(p),
+            PointKind::Outgoing => false,
+        };
+        let pt = &mut self.pts[p as usize];
+        let state = match pt.server {
+            Server::Busy => TimeState::Busy,
+            Server::Done => TimeState::Blocked,
+            Server::Idle if starved => TimeState::Starved,
+            Server::Idle => TimeState::Idle,
+        };
+        if state != pt.state {
+            pt.time_in[pt.state as usize] += t - pt.state_since;
+            pt.state = state;
+            pt.state_since = t;
+        }
+        let len = pt.buf.len() as u32;
+        if len != pt.occ_len {
+            pt.occ_area += pt.occ_len as i64 * (t - pt.occ_since);
+            pt.occ_len = len;
+            pt.occ_since = t;
+            pt.occ_max = pt.occ_max.max(len);
+        }
+    }
+
+    fn start_service(&mut self, j: u32) {
+        let s = self.jns[j as usize].seg_in;
+        let pallet = self.depart(s);
+        let jn = &mut self.jns[j as usize];
+        jn.state = JState::Serving;
+        jn.holding = pallet;
+        jn.kpi.served += 1;
+        let done = self.now + jn.process;
+        self.log(LogKind::Serve, j, pallet, NONE);
+        self.schedule(self.src_junction + j, done);
+    }
+
+    fn junction_done(&mut self, j: u32) {
+        let jn = &self.jns[j as usize];
+        let pallet = jn.holding;
+        let dest = self.pallets[pallet as usize].dest;
+        if dest == NONE {
+            let n_in = self.plant.incoming.len() as u32;
+            self.pending = Some(Pending {
+                agent: n_in + j,
+                class: AgentClass::Junction,
+                local: j,
+                tick: self.now,
+            });
+            self.pending_pallet = pallet;
+        } else {
+            let np = self.plant.points.len();
+            let c = self.plant.route[j as usize * np + dest as usize];
+            self.junction_request(j, c);
+        }
+    }
+
+    fn junction_request(&mut self, j: u32, c: u8) {
+        let t = self.now;
+        let jn = &mut self.jns[j as usize];
+        jn.state = JState::Waiting;
+        jn.chosen = c;
+        jn.req_tick = t;
+        let [a, b] = jn.out;
+        self.mark_dirty(a);
+        self.mark_dirty(b);
+    }
+
+    fn can_admit(&self, s: u32) -> bool {
+        let seg = &self.segs[s as usize];
+        (seg.q.len() as u32) < seg.cap && self.now >= seg.last_entry + seg.headway
+    }
+
+    /// Ticks until s could admit, if only its headway stops it.
+    fn headway_wake(&mut self, s: u32) {
+        let seg = &self.segs[s as usize];
+        if (seg.q.len() as u32) < seg.cap && self.now < seg.last_entry + seg.headway {
+            let w = seg.last_entry + seg.headway;
+            self.schedule(self.src_wake + s, w);
+        }
+    }
+
+    fn phase2(&mut self) {
+        // Decide every admission on the state after phase 1 ...
+        self.admits.clear();
+        self.jlist.clear();
+        let mut dirty = std::mem::take(&mut self.dirty);
+        for &s in &dirty {
+            self.segs[s as usize].dirty = false;
+            match self.segs[s as usize].feed {
+                Feed::Junction(j) => {
+                    let jn = &mut self.jns[j as usize];
+                    if jn.state == JState::Waiting && !jn.evaluated {
+                        jn.evaluated = true;
+                        self.jlist.push(j);
+                    }
+                }
+                _ => {
+                    let seg = &self.segs[s as usize];
+                    if seg.req[0] == NO_REQ && seg.req[1] == NO_REQ {
+                        continue;
+                    }
+                    if self.can_admit(s) {
+                        let c = u8::from(seg.req[1] < seg.req[0]);
+                        self.admits.push((s, c));
+                    } else {
+                        self.headway_wake(s);
+                    }
+                }
+            }
+        }
+        dirty.clear();
+        self.dirty = dirty;
+        for idx in 0..self.jlist.len() {
+            let j = self.jlist[idx];
+            let jn = &mut self.jns[j as usize];
+            jn.evaluated = false;
+            let chosen = jn.out[jn.chosen as usize];
+            let other = jn.out[1 - jn.chosen as usize];
+            if self.can_admit(chosen) {
+                self.admits.push((chosen, 0));
+            } else if self.can_admit(other) {
+                self.admits.push((other, 1));
+            } else {
+                self.headway_wake(chosen);
+                self.headway_wake(other);
+            }
+        }
+        // ... then apply them together, in segment order.
+        self.admits.sort_unstable();
+        for idx in 0..self.admits.len() {
+            let (s, c) = self.admits[idx];
+            self.admit(s, c);
+        }
+    }
+
+    fn admit(&mut self, s: u32, c: u8) {
+        let t = self.now;
+        match self.segs[s as usize].feed {
+            Feed::Point(p) if c == 0 => {
+                self.segs[s as usize].req[0] = NO_REQ;
+                let u = self.pts[p as usize].seg_in;
+                let pallet = self.depart(u);
+                if self.pallets[pallet as usize].dest == p {
+                    self.recirculations += 1;
+                }
+                self.push_into(s, pallet);
+            }
+            Feed::Point(p) => {
+                self.segs[s as usize].req[1] = NO_REQ;
+                let pt = &mut self.pts[p as usize];
+                let pallet = pt.buf.pop_front().expect("a finished point has a head");
+                pt.server = Server::Idle;
+                pt.job = Job::Idle;
+                if pt.kind == PointKind::Storage && self.pallets[pallet as usize].dest != NONE {
+                    self.out_s[pt.local as usize] -= 1;
+                }
+                self.push_into(s, pallet);
+                self.start_job(p);
+                self.touch(p);
+            }
+            Feed::Merge(m) => {
+                self.segs[s as usize].req[c as usize] = NO_REQ;
+                let mg = &self.plant.merges[m as usize];
+                let u = if c == 0 { mg.seg_loop } else { mg.seg_conn };
+                let pallet = self.depart(u);
+                if c == 1 {
+                    let l = self.plant.segments[s as usize].loop_id;
+                    self.loop_pallets[l as usize] += 1;
+                }
+                self.push_into(s, pallet);
+            }
+            Feed::Junction(j) => {
+                let jn = &mut self.jns[j as usize];
+                let pallet = jn.holding;
+                let took = u8::from(jn.out[1] == s);
+                if took != jn.chosen {
+                    if self.pallets[pallet as usize].dest == NONE {
+                        jn.kpi.overrides += 1;
+                    } else {
+                        jn.kpi.detours += 1;
+                    }
+                }
+                jn.kpi.blocked_ticks += (t - jn.req_tick) as u64;
+                if took == 1 {
+                    jn.kpi.crossed += 1;
+                    let l = jn.loop_id;
+                    self.loop_pallets[l as usize] -= 1;
+                }
+                jn.state = JState::Idle;
+                jn.holding = NONE;
+                let u = jn.seg_in;
+                self.push_into(s, pallet);
+                if self.segs[u as usize].head_at_end {
+                    self.start_service(j);
+                }
+            }
+        }
+        // A loser may still wait for this segment: retry after the headway.
+        if self.has_request(s) {
+            let seg = &self.segs[s as usize];
+            let w = t + seg.headway;
+            self.schedule(self.src_wake + s, w);
+        }
+    }
+
+    /// With no pallet event pending, only goods or orders can move a pallet:
+    /// an empty waiting at an incoming point with room, or at a storage with
+    /// free stock and room.
+    fn can_ever_move(&self) -> bool {
+        let p = &*self.plant;
+        for (pi, pt) in self.pts.iter().enumerate() {
+            let seg = &self.segs[pt.seg_in as usize];
+            if !seg.head_at_end || pt.buf.len() as u32 >= pt.cap {
+                continue;
+            }
+            let head = seg.q.front().map(|h| h.0).unwrap_or(NONE);
+            if head == NONE || self.pallets[head as usize].dest != NONE {
+                continue;
+            }
+            match pt.kind {
+                PointKind::Incoming if p.points[pi].arrival_rate_per_tick > 0.0 => return true,
+                PointKind::Storage => {
+                    let l = pt.local as usize;
+                    if self.stock[l] - (self.committed[l] as i64) > 0 && p.order_rate_per_tick > 0.0
+                    {
+                        return true;
+                    }
+                }
+                _ => {}
+            }
+        }
+        false
+    }
+
+    fn finish(&mut self, end: Tick) {
+        self.finished = true;
+        self.sample_until(end.min(self.plant.horizon - 1));
+        self.now = end;
+    }
+
+    /// The episode's KPIs (call once the episode is done; before that they
+    /// describe the episode so far).
+    pub fn kpis(&self) -> Kpis {
+        let p = &*self.plant;
+        let end = self.now.max(1);
+        let points = self
+            .pts
+            .iter()
+            .enumerate()
+            .map(|(i, pt)| {
+                let mut time_in = pt.time_in;
+                time_in[pt.state as usize] += end - pt.state_since;
+                let occ = pt.occ_area + pt.occ_len as i64 * (end - pt.occ_since);
+                let f = |x: i64| x as f64 / end as f64;
+                PointKpi {
+                    name: p.point_name(i as u32).to_string(),
+                    kind: kind_word(pt.kind),
+                    completions: pt.completions,
+                    retrievals: pt.retrievals,
+                    mean_buffer: f(occ),
+                    max_buffer: pt.occ_max,
+                    buffer_cap: pt.cap,
+                    busy: f(time_in[TimeState::Busy as usize]),
+                    blocked: f(time_in[TimeState::Blocked as usize]),
+                    starved: f(time_in[TimeState::Starved as usize]),
+                }
+            })
+            .collect();
+        let junctions: Vec<JunctionKpi> = self
+            .jns
+            .iter()
+            .map(|jn| {
+                let c = &self.segs[jn.out[1] as usize];
+                let occ = c.occ_area + c.q.len() as i64 * (end - c.occ_since);
+                let mut k = jn.kpi.clone();
+                if jn.state == JState::Waiting {
+                    k.blocked_ticks += (end - jn.req_tick).max(0) as u64;
+                }
+                k.mean_connector = occ as f64 / end as f64;
+                k
+            })
+            .collect();
+        let unassigned = self.waiting_orders.len() as u64;
+        Kpis {
+            layout: p.name.clone(),
+            seed: self.seed,
+            ticks: self.now,
+            throughput: self.throughput,
+            putaways: self.putaways,
+            shipped: self.shipped,
+            goods_arrived: self.goods_arrived,
+            goods_waiting: self.dock.iter().map(|&d| d as u64).sum(),
+            orders_arrived: self.orders_arrived,
+            orders_completed: self.orders_completed,
+            orders_unassigned: unassigned,
+            order_backlog: self.orders_arrived - self.orders_completed,
+            mean_lead_time_s: if self.orders_completed > 0 {
+                self.lead_sum as f64 / self.orders_completed as f64 / 10.0
+            } else {
+                0.0
+            },
+            recirculations: self.recirculations,
+            overrides: junctions.iter().map(|j| j.overrides).sum(),
+            detours: junctions.iter().map(|j| j.detours).sum(),
+            decisions: self.decisions.clone(),
+            points,
+            junctions,
+            sample_every: self.sample_every,
+            loops: p
+                .loops
+                .iter()
+                .zip(&self.loop_samples)
+                .map(|(l, s)| LoopSeries {
+                    name: l.name.clone(),
+                    samples: s.clone(),
+                })
+                .collect(),
+            gridlock: self.gridlock,
+            events: self.events,
+        }
+    }
+
+    /// Checks the engine's invariants; returns the first violation found.
+    /// Used by tests after every event: pallets conserved, nothing over its
+    /// capacity, counters consistent.
+    pub fn check_invariants(&self) -> Result<(), String> {
+        let p = &*self.plant;
+        let mut seen = 0usize;
+        let mut where_: Vec<u8> = vec![0; self.pallets.len()];
+        let mut mark = |id: u32, what: &str| -> Result<(), String> {
+            let w = &mut where_[id as usize];
+            if *w != 0 {
+                return Err(format!("pallet {id} is in two places ({what})"));
+            }
+            *w = 1;
+            Ok(())
+        };
+        for (s, seg) in self.segs.iter().enumerate() {
+            if seg.q.len() as u32 > seg.cap {
+                return Err(format!("segment {s} holds {} > cap {}", seg.q.len(), seg.cap));
+            }
+            for &(id, _) in &seg.q {
+                mark(id, "segment")?;
+                seen += 1;
+            }
+        }
+        for (i, pt) in self.pts.iter().enumerate() {
+            if pt.buf.len() as u32 > pt.cap {
+                return Err(format!(
+                    "point {} holds {} > buffer {}",
+                    p.point_name(i as u32),
+                    pt.buf.len(),
+                    pt.cap
+                ));
+            }
+            for &id in &pt.buf {
+                mark(id, "buffer")?;
+                seen += 1;
+            }
+        }
+        for jn in &self.jns {
+            if jn.holding != NONE {
+                mark(jn.holding, "junction")?;
+                seen += 1;
+            }
+        }
+        if seen != p.pallets as usize {
+            return Err(format!("{seen} pallets found, {} expected", p.pallets));
+        }
+        let mut per_loop = vec![0u32; p.loops.len()];
+        for (s, seg) in self.segs.iter().enumerate() {
+            let l = p.segments[s].loop_id;
+            if l != NONE {
+                per_loop[l as usize] += seg.q.len() as u32;
+            }
+        }
+        for (i, pt) in self.pts.iter().enumerate() {
+            per_loop[p.points[i].loop_id as usize] += pt.buf.len() as u32;
+        }
+        for jn in &self.jns {
+            if jn.holding != NONE {
+                per_loop[jn.loop_id as usize] += 1;
+            }
+        }
+        if per_loop != self.loop_pallets {
+            return Err(format!(
+                "loop counts {:?} but counted {:?}",
+                self.loop_pallets, per_loop
+            ));
+        }
+        let completions: u64 = self
+            .pts
+            .iter()
+            .filter(|pt| pt.kind != PointKind::Incoming)
+            .map(|pt| pt.completions)
+            .sum();
+        if completions != self.throughput {
+            return Err(format!(
+                "throughput {} but points completed {completions}",
+                self.throughput
+            ));
+        }
+        for k in 0..p.storages.len() {
+            if self.stock[k] < 0 {
+                return Err(format!("storage {k} stock {} < 0", self.stock[k]));
+            }
+            if (self.committed[k] as i64) > self.stock[k] {
+                return Err(format!(
+                    "storage {k} committed {} > stock {}",
+                    self.committed[k], self.stock[k]
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// The junction agent's view: pallets on its own loop and on the loop its
+    /// connector leads to.
+    pub fn junction_loops(&self, j: usize) -> (u32, u32) {
+        let jn = &self.jns[j];
+        (
+            self.loop_pallets[jn.loop_id as usize],
+            self.loop_pallets[jn.other_loop as usize],
+        )
+    }
+}

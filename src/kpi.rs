@@ -1,0 +1,229 @@
+//! Key performance indicators of one episode.
+//!
+//! The engine fills plain counters and time-in-state integrals while it runs;
+//! [`Kpis`] is the finished, serialisable summary of one episode.
+
+use crate::plant::{PointKind, Tick};
+use serde::Serialize;
+
+/// Per-point figures.
+#[derive(Debug, Clone, Default, Serialize, PartialEq)]
+pub struct PointKpi {
+    /// Point name.
+    pub name: String,
+    /// Kind, as a word.
+    pub kind: String,
+    /// Completions counted in throughput: put-aways (storage), shipments
+    /// (outgoing); loadings for incoming points (not part of throughput).
+    pub completions: u64,
+    /// Retrievals started (storage).
+    pub retrievals: u64,
+    /// Mean pallets in the buffer over the episode.
+    pub mean_buffer: f64,
+    /// Most pallets in the buffer at once.
+    pub max_buffer: u32,
+    /// Buffer capacity.
+    pub buffer_cap: u32,
+    /// Fraction of time processing.
+    pub busy: f64,
+    /// Fraction of time holding a finished pallet the exit cannot take.
+    pub blocked: f64,
+    /// Fraction of time idle while work waits for an empty pallet (incoming:
+    /// goods at the dock; storage: retrievals without a pallet).
+    pub starved: f64,
+}
+
+/// Per-junction figures.
+#[derive(Debug, Clone, Default, Serialize, PartialEq)]
+pub struct JunctionKpi {
+    /// Junction name.
+    pub name: String,
+    /// Pallets served.
+    pub served: u64,
+    /// Empty-pallet decisions asked of the junction agent.
+    pub decisions: u64,
+    /// Pallets sent onto the connector.
+    pub crossed: u64,
+    /// Empty-pallet decisions overridden because the chosen output was full.
+    pub overrides: u64,
+    /// Loaded pallets sent off their shortest path because its next hop was full.
+    pub detours: u64,
+    /// Ticks a served pallet waited because neither output could take it, or
+    /// the chosen one was full and the other too.
+    pub blocked_ticks: u64,
+    /// Mean pallets on the connector.
+    pub mean_connector: f64,
+}
+
+/// Pallets on each loop over time.
+#[derive(Debug, Clone, Default, Serialize, PartialEq)]
+pub struct LoopSeries {
+    /// Loop name.
+    pub name: String,
+    /// Pallets on the loop (segments, point buffers, junctions) at each sample.
+    pub samples: Vec<u32>,
+}
+
+/// Everything measured in one episode.
+#[derive(Debug, Clone, Default, Serialize, PartialEq)]
+pub struct Kpis {
+    /// Layout name.
+    pub layout: String,
+    /// Seed of the episode.
+    pub seed: u64,
+    /// Ticks simulated (the horizon, or the gridlock tick).
+    pub ticks: Tick,
+    /// Put-aways + shipments.
+    pub throughput: u64,
+    /// Put-aways completed at storage points.
+    pub putaways: u64,
+    /// Pallets completed at outgoing points.
+    pub shipped: u64,
+    /// Goods that arrived at the docks.
+    pub goods_arrived: u64,
+    /// Goods still at the docks at the end.
+    pub goods_waiting: u64,
+    /// Orders that arrived.
+    pub orders_arrived: u64,
+    /// Orders shipped.
+    pub orders_completed: u64,
+    /// Orders not yet assigned to a storage at the end (no free stock).
+    pub orders_unassigned: u64,
+    /// Orders arrived but not shipped at the end.
+    pub order_backlog: u64,
+    /// Mean arrival-to-shipment time of shipped orders, seconds.
+    pub mean_lead_time_s: f64,
+    /// Loaded pallets that passed their destination because its buffer was full.
+    pub recirculations: u64,
+    /// Sum of junction overrides (empty decisions overridden).
+    pub overrides: u64,
+    /// Sum of junction detours (loaded pallets off their shortest path).
+    pub detours: u64,
+    /// Decisions per agent (incoming agents first, then junctions).
+    pub decisions: Vec<u64>,
+    /// Per point.
+    pub points: Vec<PointKpi>,
+    /// Per junction.
+    pub junctions: Vec<JunctionKpi>,
+    /// Ticks between loop samples.
+    pub sample_every: Tick,
+    /// Pallets per loop over time.
+    pub loops: Vec<LoopSeries>,
+    /// Tick at which the plant gridlocked, if it did.
+    pub gridlock: Option<Tick>,
+    /// Events processed.
+    pub events: u64,
+}
+
+impl Kpis {
+    /// Completions of one point kind.
+    pub fn completions_of(&self, kind: PointKind) -> u64 {
+        let word = kind_word(kind);
+        self.points
+            .iter()
+            .filter(|p| p.kind == word)
+            .map(|p| p.completions)
+            .sum()
+    }
+
+    /// A readable multi-line summary.
+    pub fn summary(&self) -> String {
+        use std::fmt::Write;
+        let mut s = String::new();
+        let hours = self.ticks as f64 / 36000.0;
+        let _ = writeln!(
+            s,
+            "{} seed {}: {:.2} h simulated, {} events",
+            self.layout, self.seed, hours, self.events
+        );
+        if let Some(t) = self.gridlock {
+            let _ = writeln!(s, "  GRIDLOCK at t = {:.1} s", t as f64 / 10.0);
+        }
+        let _ = writeln!(
+            s,
+            "  throughput {} (put-aways {}, shipped {})",
+            self.throughput, self.putaways, self.shipped
+        );
+        let _ = writeln!(
+            s,
+            "  goods arrived {}, still at docks {}; orders arrived {}, shipped {}, backlog {} ({} unassigned)",
+            self.goods_arrived,
+            self.goods_waiting,
+            self.orders_arrived,
+            self.orders_completed,
+            self.order_backlog,
+            self.orders_unassigned
+        );
+        let _ = writeln!(
+            s,
+            "  mean order lead time {:.1} s; recirculations {}; overrides {}; detours {}",
+            self.mean_lead_time_s, self.recirculations, self.overrides, self.detours
+        );
+        let _ = writeln!(
+            s,
+            "  {:<6} {:<9} {:>6} {:>7} {:>6} {:>6} {:>7} {:>7}",
+            "point", "kind", "done", "buf avg", "max", "busy", "blocked", "starved"
+        );
+        for p in &self.points {
+            let _ = writeln!(
+                s,
+                "  {:<6} {:<9} {:>6} {:>7.2} {:>3}/{:<2} {:>5.0}% {:>6.0}% {:>6.0}%",
+                p.name,
+                p.kind,
+                p.completions,
+                p.mean_buffer,
+                p.max_buffer,
+                p.buffer_cap,
+                p.busy * 100.0,
+                p.blocked * 100.0,
+                p.starved * 100.0
+            );
+        }
+        let _ = writeln!(
+            s,
+            "  {:<6} {:>7} {:>9} {:>7} {:>9} {:>7} {:>9} {:>8}",
+            "junct", "served", "decisions", "crossed", "overrides", "detours", "blocked s", "conn avg"
+        );
+        for j in &self.junctions {
+            let _ = writeln!(
+                s,
+                "  {:<6} {:>7} {:>9} {:>7} {:>9} {:>7} {:>9.1} {:>8.2}",
+                j.name,
+                j.served,
+                j.decisions,
+                j.crossed,
+                j.overrides,
+                j.detours,
+                j.blocked_ticks as f64 / 10.0,
+                j.mean_connector
+            );
+        }
+        for l in &self.loops {
+            let (mn, mx) = l
+                .samples
+                .iter()
+                .fold((u32::MAX, 0), |(a, b), &x| (a.min(x), b.max(x)));
+            let last = l.samples.last().copied().unwrap_or(0);
+            let _ = writeln!(
+                s,
+                "  loop {}: pallets min {} max {} at end {}",
+                l.name,
+                if mn == u32::MAX { 0 } else { mn },
+                mx,
+                last
+            );
+        }
+        let _ = writeln!(s, "  decisions per agent {:?}", self.decisions);
+        s
+    }
+}
+
+/// Lower-case word for a point kind.
+pub fn kind_word(kind: PointKind) -> String {
+    match kind {
+        PointKind::Incoming => "incoming",
+        PointKind::Storage => "storage",
+        PointKind::Outgoing => "outgoing",
+    }
+    .to_string()
+}

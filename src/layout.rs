@@ -1,0 +1,722 @@
+//! The plant description format: RON files under `layouts/`.
+//!
+//! These serde structs *are* the format's reference: every field is documented
+//! here, in the user's words (metres, seconds, pallets, per hour). Nothing in
+//! this module knows about simulation; [`Layout::validate`] checks everything
+//! that can be checked on the description alone and collects every problem
+//! with its path (`loops[1].nodes[3].buffer`) and, where it can be found, the
+//! line in the source file. Graph-level checks (reachability) happen when the
+//! layout is compiled into a [`crate::plant::Plant`].
+
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+use std::fmt;
+use std::path::Path;
+
+/// One problem found in a layout: where it is and what is wrong.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Problem {
+    /// Field path inside the layout, e.g. `loops[0].nodes[2].buffer`.
+    pub path: String,
+    /// 1-based line in the source file, when the offending item could be located.
+    pub line: Option<usize>,
+    /// What is wrong, in plain words.
+    pub message: String,
+}
+
+impl fmt::Display for Problem {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self.line {
+            Some(l) => write!(f, "line {l}: {}: {}", self.path, self.message),
+            None => write!(f, "{}: {}", self.path, self.message),
+        }
+    }
+}
+
+/// Why a layout could not be loaded.
+#[derive(Debug, thiserror::Error)]
+pub enum LayoutError {
+    /// The file could not be read.
+    #[error("{file}: cannot read: {source}")]
+    Io {
+        /// The file that was asked for.
+        file: String,
+        /// The underlying error.
+        source: std::io::Error,
+    },
+    /// The text is not valid RON or does not match the schema.
+    #[error("{file}:{line}:{col}: {message}")]
+    Parse {
+        /// The file being parsed.
+        file: String,
+        /// 1-based line RON reported.
+        line: usize,
+        /// 1-based column RON reported.
+        col: usize,
+        /// RON's message.
+        message: String,
+    },
+    /// The layout parsed but describes an impossible plant.
+    #[error("{file}: {} problem(s) in the layout:\n{}", problems.len(), list(problems))]
+    Invalid {
+        /// The file being checked.
+        file: String,
+        /// Every problem found.
+        problems: Vec<Problem>,
+    },
+}
+
+fn list(problems: &[Problem]) -> String {
+    problems
+        .iter()
+        .map(|p| format!("  - {p}"))
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+impl LayoutError {
+    /// The problems of an `Invalid` error (empty for other kinds).
+    pub fn problems(&self) -> &[Problem] {
+        match self {
+            LayoutError::Invalid { problems, .. } => problems,
+            _ => &[],
+        }
+    }
+}
+
+/// A whole plant.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Layout {
+    /// Short name, used in reports and checkpoint metadata.
+    pub name: String,
+    /// Episode length in seconds (the paper: 3600).
+    pub horizon_s: f64,
+    /// Pallets circulating in the plant. At t = 0 all are empty and spread
+    /// over the loop segments in proportion to their capacity.
+    pub pallets: u32,
+    /// Conveyor speed and pallet pitch (shared by every loop unless a loop or
+    /// connector overrides the speed).
+    pub conveyor: Conveyor,
+    /// Defaults for every incoming point.
+    pub incoming: IncomingDefaults,
+    /// Defaults for every storage point.
+    pub storage: StorageDefaults,
+    /// Defaults for every outgoing point.
+    pub outgoing: OutgoingDefaults,
+    /// Defaults for every junction (divert).
+    pub junction: JunctionDefaults,
+    /// Shipping orders.
+    pub orders: Orders,
+    /// The loops, in order; each is a closed one-way cycle.
+    pub loops: Vec<Loop>,
+    /// One-way connectors from a junction on one loop to a merge on another.
+    /// Junction agents are numbered in this order.
+    #[serde(default)]
+    pub connectors: Vec<Connector>,
+}
+
+/// Conveyor geometry shared by all segments.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Conveyor {
+    /// Belt speed in m/s.
+    pub speed: f64,
+    /// Pallet pitch in m: a segment of length L holds floor(L / pitch) pallets,
+    /// and admits one pallet per pitch / speed seconds (the headway).
+    pub pitch: f64,
+}
+
+/// Incoming point defaults.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct IncomingDefaults {
+    /// Loading time in seconds.
+    pub process_s: f64,
+    /// Pallets the point holds, the one being loaded included.
+    pub buffer: u32,
+    /// Poisson rate of goods arriving at the dock, per hour.
+    pub arrivals_per_hour: f64,
+}
+
+/// Storage point defaults.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct StorageDefaults {
+    /// Put-away and retrieval time in seconds.
+    pub process_s: f64,
+    /// Pallets the point holds, the one in process included.
+    pub buffer: u32,
+    /// Stock units at t = 0.
+    pub initial_stock: u32,
+}
+
+/// Outgoing point defaults.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct OutgoingDefaults {
+    /// Unloading time in seconds.
+    pub process_s: f64,
+    /// Pallets the point holds, the one being unloaded included.
+    pub buffer: u32,
+}
+
+/// Junction defaults.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct JunctionDefaults {
+    /// Service time per pallet in seconds (the paper: 0.5).
+    pub process_s: f64,
+}
+
+/// Shipping orders.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Orders {
+    /// Poisson rate of orders for the whole plant, per hour; each order picks
+    /// an outgoing point with probability proportional to its `demand_weight`.
+    pub per_hour: f64,
+    /// How an order picks the storage it is served from.
+    #[serde(default)]
+    pub assignment: Assignment,
+}
+
+/// Order-to-storage assignment rule.
+#[derive(Debug, Clone, Copy, Default, Serialize, Deserialize, PartialEq, Eq)]
+pub enum Assignment {
+    /// The storage with free stock nearest (static travel time) to the order's
+    /// outgoing point; ties to the larger free stock, then the lower index.
+    #[default]
+    NearestFreeStock,
+}
+
+/// A closed one-way loop.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Loop {
+    /// Unique name.
+    pub name: String,
+    /// Circumference in metres.
+    pub length: f64,
+    /// Overrides the conveyor speed on this loop (m/s).
+    #[serde(default)]
+    pub speed: Option<f64>,
+    /// Nodes in travel order, by position from the loop's origin. Consecutive
+    /// nodes are joined by a segment; the last joins back to the first.
+    pub nodes: Vec<Node>,
+}
+
+/// What a node on a loop is.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Hash)]
+pub enum NodeKind {
+    /// Goods are loaded onto empty pallets here; an incoming agent decides.
+    Incoming,
+    /// Holds stock: put-aways in, retrievals out.
+    Storage,
+    /// Orders are shipped here.
+    Outgoing,
+    /// A divert: stay on the loop or cross through this junction's connector.
+    Junction,
+    /// Where a connector joins this loop.
+    Merge,
+}
+
+/// A node on a loop. The optional fields override the kind's defaults.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Node {
+    /// Unique name across the plant.
+    pub name: String,
+    /// Position in metres from the loop's origin.
+    pub at: f64,
+    /// What the node is.
+    pub kind: NodeKind,
+    /// Processing time override in seconds (points and junctions).
+    #[serde(default)]
+    pub process_s: Option<f64>,
+    /// Buffer override (points).
+    #[serde(default)]
+    pub buffer: Option<u32>,
+    /// Initial stock override (storage).
+    #[serde(default)]
+    pub stock: Option<u32>,
+    /// Arrival rate override per hour (incoming).
+    #[serde(default)]
+    pub arrivals_per_hour: Option<f64>,
+    /// Share of orders shipped here (outgoing; required there).
+    #[serde(default)]
+    pub demand_weight: Option<f64>,
+}
+
+/// A one-way connector between two loops.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Connector {
+    /// The junction node it leaves from.
+    pub from: String,
+    /// The merge node it joins.
+    pub to: String,
+    /// Length in metres.
+    pub length: f64,
+    /// Most pallets allowed on it; defaults to floor(length / pitch).
+    #[serde(default)]
+    pub cap: Option<u32>,
+    /// Overrides the conveyor speed on this connector (m/s).
+    #[serde(default)]
+    pub speed: Option<f64>,
+}
+
+/// Seconds to integer ticks of 0.1 s.
+pub fn ticks(seconds: f64) -> i64 {
+    (seconds * 10.0).round() as i64
+}
+
+/// Pallets a conveyor piece of `length` holds at `pitch`.
+pub fn capacity(length: f64, pitch: f64) -> u32 {
+    // The epsilon keeps 20 m / 1.25 m at 16 despite binary fractions.
+    ((length / pitch) + 1e-9).floor().max(0.0) as u32
+}
+
+impl Layout {
+    /// Parses RON text; `file` is only used in messages.
+    pub fn parse(text: &str, file: &str) -> Result<Layout, LayoutError> {
+        ron::from_str::<Layout>(text).map_err(|e| LayoutError::Parse {
+            file: file.to_string(),
+            line: e.position.line,
+            col: e.position.col,
+            message: e.code.to_string(),
+        })
+    }
+
+    /// Parses and validates RON text.
+    pub fn from_str_checked(text: &str, file: &str) -> Result<Layout, LayoutError> {
+        let layout = Layout::parse(text, file)?;
+        let problems = layout.validate(Some(text));
+        if problems.is_empty() {
+            Ok(layout)
+        } else {
+            Err(LayoutError::Invalid {
+                file: file.to_string(),
+                problems,
+            })
+        }
+    }
+
+    /// Reads, parses and validates a layout file.
+    pub fn load(path: &Path) -> Result<Layout, LayoutError> {
+        let file = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| LayoutError::Io {
+            file: file.clone(),
+            source,
+        })?;
+        Layout::from_str_checked(&text, &file)
+    }
+
+    /// The embedded reference plant (`layouts/three_loop.ron`).
+    pub fn three_loop() -> Layout {
+        Layout::parse(THREE_LOOP, "layouts/three_loop.ron").expect("embedded layout parses")
+    }
+
+    /// The embedded hand-checkable plant (`layouts/tiny.ron`).
+    pub fn tiny() -> Layout {
+        Layout::parse(TINY, "layouts/tiny.ron").expect("embedded layout parses")
+    }
+
+    /// Writes the layout back as pretty RON.
+    pub fn to_ron(&self) -> String {
+        let cfg = ron::ser::PrettyConfig::new()
+            .depth_limit(4)
+            .extensions(ron::extensions::Extensions::IMPLICIT_SOME);
+        ron::ser::to_string_pretty(self, cfg).expect("layout serializes")
+    }
+
+    /// Every problem that can be found without building the network. `source`
+    /// (the RON text) lets problems carry a line number.
+    pub fn validate(&self, source: Option<&str>) -> Vec<Problem> {
+        let mut v = Validator {
+            out: Vec::new(),
+            source,
+        };
+        self.check(&mut v);
+        v.out
+    }
+
+    fn check(&self, v: &mut Validator<'_>) {
+        v.positive("horizon_s", self.horizon_s, "horizon_s:");
+        if self.horizon_s > 0.0 && ticks(self.horizon_s) < 1 {
+            v.push("horizon_s", "must be at least one tick (0.1 s)", "horizon_s:");
+        }
+        v.positive("conveyor.speed", self.conveyor.speed, "speed:");
+        v.positive("conveyor.pitch", self.conveyor.pitch, "pitch:");
+        v.time("incoming.process_s", self.incoming.process_s, "incoming:");
+        v.at_least_one("incoming.buffer", self.incoming.buffer, "incoming:");
+        v.non_negative(
+            "incoming.arrivals_per_hour",
+            self.incoming.arrivals_per_hour,
+            "incoming:",
+        );
+        v.time("storage.process_s", self.storage.process_s, "storage:");
+        v.at_least_one("storage.buffer", self.storage.buffer, "storage:");
+        v.time("outgoing.process_s", self.outgoing.process_s, "outgoing:");
+        v.at_least_one("outgoing.buffer", self.outgoing.buffer, "outgoing:");
+        v.time("junction.process_s", self.junction.process_s, "junction:");
+        v.non_negative("orders.per_hour", self.orders.per_hour, "orders:");
+        if self.pallets == 0 {
+            v.push("pallets", "must be at least 1", "pallets:");
+        }
+        if self.loops.is_empty() {
+            v.push("loops", "a plant needs at least one loop", "loops:");
+        }
+
+        let mut names: HashMap<&str, (usize, usize, NodeKind)> = HashMap::new();
+        let mut loop_names: HashMap<&str, usize> = HashMap::new();
+        let pitch = self.conveyor.pitch;
+        let mut loop_capacity: u64 = 0;
+        let mut demand_sum = 0.0;
+        let mut counts: HashMap<NodeKind, usize> = HashMap::new();
+        for (li, lp) in self.loops.iter().enumerate() {
+            let lpath = format!("loops[{li}]");
+            let lneedle = quoted(&lp.name);
+            if let Some(prev) = loop_names.insert(lp.name.as_str(), li) {
+                v.push(
+                    &format!("{lpath}.name"),
+                    &format!("loop name \"{}\" is already used by loops[{prev}]", lp.name),
+                    &lneedle,
+                );
+            }
+            v.positive(&format!("{lpath}.length"), lp.length, &lneedle);
+            if let Some(s) = lp.speed {
+                v.positive(&format!("{lpath}.speed"), s, &lneedle);
+            }
+            if lp.nodes.is_empty() {
+                v.push(
+                    &format!("{lpath}.nodes"),
+                    "a loop needs at least one node",
+                    &lneedle,
+                );
+                continue;
+            }
+            for (ni, n) in lp.nodes.iter().enumerate() {
+                let npath = format!("{lpath}.nodes[{ni}]");
+                let nneedle = quoted(&n.name);
+                *counts.entry(n.kind).or_default() += 1;
+                if let Some((pl, pn, _)) = names.insert(n.name.as_str(), (li, ni, n.kind)) {
+                    v.push(
+                        &format!("{npath}.name"),
+                        &format!(
+                            "node name \"{}\" is already used by loops[{pl}].nodes[{pn}]",
+                            n.name
+                        ),
+                        &nneedle,
+                    );
+                }
+                if !(n.at >= 0.0 && n.at < lp.length) {
+                    v.push(
+                        &format!("{npath}.at"),
+                        &format!(
+                            "position {} m is outside the loop [0, {}) m: the loop is not a closed cycle",
+                            n.at, lp.length
+                        ),
+                        &nneedle,
+                    );
+                }
+                if ni > 0 {
+                    let prev = &lp.nodes[ni - 1];
+                    if n.at <= prev.at {
+                        v.push(
+                            &format!("{npath}.at"),
+                            &format!(
+                                "position {} m is not after {} at {} m: nodes must be listed in travel order, or the loop is not a cycle",
+                                n.at, prev.name, prev.at
+                            ),
+                            &nneedle,
+                        );
+                    }
+                }
+                self.check_node(v, &npath, &nneedle, n, &mut demand_sum);
+            }
+            // Segment capacities, once positions are sane.
+            let k = lp.nodes.len();
+            for ni in 0..k {
+                let a = &lp.nodes[ni];
+                let b = &lp.nodes[(ni + 1) % k];
+                let len = if ni + 1 < k {
+                    b.at - a.at
+                } else {
+                    lp.length - a.at + b.at
+                };
+                if len > 0.0 && pitch > 0.0 {
+                    let cap = capacity(len, pitch);
+                    if cap == 0 {
+                        v.push(
+                            &format!("{lpath}.nodes[{ni}].at"),
+                            &format!(
+                                "segment {} -> {} is {len} m, shorter than one pallet pitch ({pitch} m): its capacity would be 0",
+                                a.name, b.name
+                            ),
+                            &quoted(&a.name),
+                        );
+                    }
+                    loop_capacity += cap as u64;
+                }
+            }
+        }
+        for (kind, what) in [
+            (NodeKind::Incoming, "an incoming point"),
+            (NodeKind::Storage, "a storage point"),
+            (NodeKind::Outgoing, "an outgoing point"),
+        ] {
+            if counts.get(&kind).copied().unwrap_or(0) == 0 {
+                v.push("loops", &format!("the plant needs at least {what}"), "loops:");
+            }
+        }
+        if counts.get(&NodeKind::Outgoing).copied().unwrap_or(0) > 0 && demand_sum <= 0.0 {
+            v.push(
+                "loops",
+                "the outgoing points' demand_weight must add up to more than 0",
+                "demand_weight",
+            );
+        }
+        if pitch > 0.0 && loop_capacity > 0 && self.pallets as u64 > loop_capacity {
+            v.push(
+                "pallets",
+                &format!(
+                    "{} pallets do not fit: the loop segments hold at most {loop_capacity} (pallets start on the loops)",
+                    self.pallets
+                ),
+                "pallets:",
+            );
+        }
+        self.check_connectors(v, &names);
+    }
+
+    fn check_node(
+        &self,
+        v: &mut Validator<'_>,
+        npath: &str,
+        needle: &str,
+        n: &Node,
+        demand_sum: &mut f64,
+    ) {
+        let is_point = matches!(
+            n.kind,
+            NodeKind::Incoming | NodeKind::Storage | NodeKind::Outgoing
+        );
+        if let Some(p) = n.process_s {
+            if n.kind == NodeKind::Merge {
+                v.push(
+                    &format!("{npath}.process_s"),
+                    "a merge has no processing time",
+                    needle,
+                );
+            } else {
+                v.time(&format!("{npath}.process_s"), p, needle);
+            }
+        }
+        if let Some(b) = n.buffer {
+            if !is_point {
+                v.push(
+                    &format!("{npath}.buffer"),
+                    "only incoming, storage and outgoing points have a buffer",
+                    needle,
+                );
+            } else {
+                v.at_least_one(&format!("{npath}.buffer"), b, needle);
+            }
+        }
+        if n.stock.is_some() && n.kind != NodeKind::Storage {
+            v.push(
+                &format!("{npath}.stock"),
+                "only storage points hold stock",
+                needle,
+            );
+        }
+        if let Some(r) = n.arrivals_per_hour {
+            if n.kind != NodeKind::Incoming {
+                v.push(
+                    &format!("{npath}.arrivals_per_hour"),
+                    "only incoming points have goods arrivals",
+                    needle,
+                );
+            } else {
+                v.non_negative(&format!("{npath}.arrivals_per_hour"), r, needle);
+            }
+        }
+        match (n.kind, n.demand_weight) {
+            (NodeKind::Outgoing, Some(w)) => {
+                v.non_negative(&format!("{npath}.demand_weight"), w, needle);
+                if w.is_finite() && w > 0.0 {
+                    *demand_sum += w;
+                }
+            }
+            (NodeKind::Outgoing, None) => v.push(
+                &format!("{npath}.demand_weight"),
+                "an outgoing point needs a demand_weight (its share of orders)",
+                needle,
+            ),
+            (_, Some(_)) => v.push(
+                &format!("{npath}.demand_weight"),
+                "only outgoing points have a demand_weight",
+                needle,
+            ),
+            (_, None) => {}
+        }
+    }
+
+    fn check_connectors(
+        &self,
+        v: &mut Validator<'_>,
+        names: &HashMap<&str, (usize, usize, NodeKind)>,
+    ) {
+        let mut from_used: HashMap<&str, usize> = HashMap::new();
+        let mut to_used: HashMap<&str, usize> = HashMap::new();
+        for (ci, c) in self.connectors.iter().enumerate() {
+            let cpath = format!("connectors[{ci}]");
+            let needle = format!("from: {}", quoted(&c.from));
+            v.positive(&format!("{cpath}.length"), c.length, &needle);
+            if let Some(s) = c.speed {
+                v.positive(&format!("{cpath}.speed"), s, &needle);
+            }
+            match c.cap {
+                Some(0) => v.push(&format!("{cpath}.cap"), "must be at least 1", &needle),
+                None if self.conveyor.pitch > 0.0
+                    && c.length > 0.0
+                    && capacity(c.length, self.conveyor.pitch) == 0 =>
+                {
+                    v.push(
+                        &format!("{cpath}.length"),
+                        "shorter than one pallet pitch: its capacity would be 0",
+                        &needle,
+                    )
+                }
+                _ => {}
+            }
+            let from = names.get(c.from.as_str());
+            let to = names.get(c.to.as_str());
+            match from {
+                None => v.push(
+                    &format!("{cpath}.from"),
+                    &format!("unknown node \"{}\"", c.from),
+                    &needle,
+                ),
+                Some((_, _, k)) if *k != NodeKind::Junction => v.push(
+                    &format!("{cpath}.from"),
+                    &format!("\"{}\" is a {k:?}, but a connector leaves from a Junction", c.from),
+                    &needle,
+                ),
+                _ => {}
+            }
+            match to {
+                None => v.push(
+                    &format!("{cpath}.to"),
+                    &format!("unknown node \"{}\"", c.to),
+                    &needle,
+                ),
+                Some((_, _, k)) if *k != NodeKind::Merge => v.push(
+                    &format!("{cpath}.to"),
+                    &format!("\"{}\" is a {k:?}, but a connector joins a Merge", c.to),
+                    &needle,
+                ),
+                _ => {}
+            }
+            if let (Some((fl, _, _)), Some((tl, _, _))) = (from, to) {
+                if fl == tl {
+                    v.push(
+                        &cpath,
+                        &format!(
+                            "connects {} and {} on the same loop; a connector joins two loops",
+                            c.from, c.to
+                        ),
+                        &needle,
+                    );
+                }
+            }
+            if let Some(prev) = from_used.insert(c.from.as_str(), ci) {
+                v.push(
+                    &format!("{cpath}.from"),
+                    &format!("junction \"{}\" already feeds connectors[{prev}]", c.from),
+                    &needle,
+                );
+            }
+            if let Some(prev) = to_used.insert(c.to.as_str(), ci) {
+                v.push(
+                    &format!("{cpath}.to"),
+                    &format!("merge \"{}\" is already fed by connectors[{prev}]", c.to),
+                    &needle,
+                );
+            }
+        }
+        let mut dangling: Vec<(&str, &(usize, usize, NodeKind))> = names
+            .iter()
+            .filter(|(name, (_, _, k))| match k {
+                NodeKind::Junction => !from_used.contains_key(*name),
+                NodeKind::Merge => !to_used.contains_key(*name),
+                _ => false,
+            })
+            .map(|(n, i)| (*n, i))
+            .collect();
+        dangling.sort_by_key(|(_, (l, n, _))| (*l, *n));
+        for (name, (li, ni, k)) in dangling {
+            v.push(
+                &format!("loops[{li}].nodes[{ni}]"),
+                &format!("{k:?} \"{name}\" has no connector"),
+                &quoted(name),
+            );
+        }
+    }
+}
+
+fn quoted(s: &str) -> String {
+    format!("\"{s}\"")
+}
+
+struct Validator<'a> {
+    out: Vec<Problem>,
+    source: Option<&'a str>,
+}
+
+impl Validator<'_> {
+    fn push(&mut self, path: &str, message: &str, needle: &str) {
+        let line = self.source.and_then(|s| {
+            s.lines()
+                .position(|l| l.contains(needle) && !l.trim_start().starts_with("//"))
+                .map(|i| i + 1)
+        });
+        self.out.push(Problem {
+            path: path.to_string(),
+            line,
+            message: message.to_string(),
+        });
+    }
+    fn positive(&mut self, path: &str, x: f64, needle: &str) {
+        if !(x.is_finite() && x > 0.0) {
+            self.push(path, &format!("must be > 0 (got {x})"), needle);
+        }
+    }
+    fn non_negative(&mut self, path: &str, x: f64, needle: &str) {
+        if !(x.is_finite() && x >= 0.0) {
+            self.push(path, &format!("must be >= 0 (got {x})"), needle);
+        }
+    }
+    fn time(&mut self, path: &str, x: f64, needle: &str) {
+        if !(x.is_finite() && x > 0.0) {
+            self.push(path, &format!("must be > 0 s (got {x})"), needle);
+        } else if ticks(x) < 1 {
+            self.push(
+                path,
+                &format!("{x} s rounds to 0 ticks; the resolution is 0.1 s"),
+                needle,
+            );
+        }
+    }
+    fn at_least_one(&mut self, path: &str, x: u32, needle: &str) {
+        if x == 0 {
+            self.push(path, "must be at least 1", needle);
+        }
+    }
+}
+
+/// The text of `layouts/three_loop.ron`, embedded so the binary runs anywhere.
+pub const THREE_LOOP: &str = include_str!("../layouts/three_loop.ron");
+/// The text of `layouts/tiny.ron`.
+pub const TINY: &str = include_str!("../layouts/tiny.ron");

@@ -1,0 +1,711 @@
+//! A validated [`Layout`] compiled into flat, read-only arrays.
+//!
+//! The conveyor becomes a `petgraph` network once, at compile time: nodes are
+//! points, junctions and merges, edges are segments and connectors weighted by
+//! their travel ticks. Shortest paths are computed here, so that at run time a
+//! routing decision is a table lookup and an order assignment a scan of a
+//! pre-sorted list. Everything is indexed by `u32`; a [`Plant`] is built once
+//! and shared (`Arc<Plant>`) by every episode and thread.
+
+use crate::layout::{capacity, ticks, Layout, LayoutError, NodeKind, Problem};
+use petgraph::algo::dijkstra;
+use petgraph::graph::{DiGraph, NodeIndex};
+use std::path::Path;
+
+/// Simulation time in ticks of 0.1 s.
+pub type Tick = i64;
+
+/// Sentinel for "no index".
+pub const NONE: u32 = u32::MAX;
+
+/// Kind of a point (a node that holds pallets in a buffer).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub enum PointKind {
+    /// Goods are loaded onto empties here.
+    Incoming,
+    /// Stock is kept here.
+    Storage,
+    /// Orders are shipped here.
+    Outgoing,
+}
+
+/// What sits at a node.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum NodeRole {
+    /// Index into [`Plant::points`].
+    Point(u32),
+    /// Index into [`Plant::junctions`].
+    Junction(u32),
+    /// Index into [`Plant::merges`].
+    Merge(u32),
+}
+
+/// A node of the network.
+#[derive(Debug, Clone)]
+pub struct NodeInfo {
+    /// Name from the layout.
+    pub name: String,
+    /// Loop index.
+    pub loop_id: u32,
+    /// What it is.
+    pub role: NodeRole,
+    /// Segment ending at this node on its loop.
+    pub seg_in: u32,
+    /// Segment leaving this node on its loop.
+    pub seg_out: u32,
+}
+
+/// An accumulating conveyor piece: a loop segment or a connector.
+#[derive(Debug, Clone)]
+pub struct Segment {
+    /// Node at the start.
+    pub from: u32,
+    /// Node at the end.
+    pub to: u32,
+    /// Most pallets on it at once.
+    pub cap: u32,
+    /// Ticks from entry to the end when unobstructed.
+    pub travel: Tick,
+    /// Minimum ticks between two entries (and between two departures).
+    pub headway: Tick,
+    /// Length in metres.
+    pub length: f64,
+    /// Loop it belongs to, or [`NONE`] for a connector.
+    pub loop_id: u32,
+    /// Junction index for a connector, [`NONE`] otherwise.
+    pub connector_of: u32,
+}
+
+impl Segment {
+    /// Whether this is a connector between loops.
+    pub fn is_connector(&self) -> bool {
+        self.connector_of != NONE
+    }
+}
+
+/// A point: incoming, storage or outgoing.
+#[derive(Debug, Clone)]
+pub struct Point {
+    /// Node index.
+    pub node: u32,
+    /// Kind.
+    pub kind: PointKind,
+    /// Processing ticks per pallet.
+    pub process: Tick,
+    /// Buffer capacity (the pallet in process included).
+    pub buffer: u32,
+    /// Segment whose end is this point.
+    pub seg_in: u32,
+    /// Segment this point releases onto.
+    pub seg_out: u32,
+    /// Loop index.
+    pub loop_id: u32,
+    /// Index within its kind (incoming agent id, storage action, outgoing id).
+    pub local: u32,
+    /// Goods per tick (incoming).
+    pub arrival_rate_per_tick: f64,
+    /// Initial stock (storage).
+    pub initial_stock: u32,
+    /// Normalised share of orders (outgoing).
+    pub demand_weight: f64,
+}
+
+/// A divert with two outputs.
+#[derive(Debug, Clone)]
+pub struct Junction {
+    /// Node index.
+    pub node: u32,
+    /// Service ticks.
+    pub process: Tick,
+    /// Loop segment feeding it.
+    pub seg_in: u32,
+    /// Output 0: stay on the loop.
+    pub seg_stay: u32,
+    /// Output 1: the connector.
+    pub seg_cross: u32,
+    /// Its loop.
+    pub loop_id: u32,
+    /// The loop its connector leads to.
+    pub other_loop: u32,
+}
+
+/// Where a connector joins a loop.
+#[derive(Debug, Clone)]
+pub struct Merge {
+    /// Node index.
+    pub node: u32,
+    /// Loop segment feeding it (priority traffic).
+    pub seg_loop: u32,
+    /// Connector feeding it.
+    pub seg_conn: u32,
+    /// Segment leaving it.
+    pub seg_out: u32,
+}
+
+/// A loop.
+#[derive(Debug, Clone)]
+pub struct LoopInfo {
+    /// Name from the layout.
+    pub name: String,
+    /// Circumference in metres.
+    pub length: f64,
+    /// Its segments, in travel order.
+    pub segments: Vec<u32>,
+    /// Storage indices (actions) on it.
+    pub storages: Vec<u32>,
+}
+
+/// The compiled plant. Read-only once built.
+#[derive(Debug, Clone)]
+pub struct Plant {
+    /// Layout name.
+    pub name: String,
+    /// FNV-1a hash of the layout's canonical RON, for checkpoint metadata.
+    pub layout_hash: u64,
+    /// The layout it came from.
+    pub layout: Layout,
+    /// Episode length in ticks.
+    pub horizon: Tick,
+    /// Pallet count.
+    pub pallets: u32,
+    /// Orders per tick.
+    pub order_rate_per_tick: f64,
+    /// Nodes.
+    pub nodes: Vec<NodeInfo>,
+    /// Segments: loop segments loop by loop, then connectors.
+    pub segments: Vec<Segment>,
+    /// Points in layout order.
+    pub points: Vec<Point>,
+    /// Junctions in connector order (= junction agent order).
+    pub junctions: Vec<Junction>,
+    /// Merges in connector order.
+    pub merges: Vec<Merge>,
+    /// Loops.
+    pub loops: Vec<LoopInfo>,
+    /// Point index of each incoming agent.
+    pub incoming: Vec<u32>,
+    /// Point index of each storage action.
+    pub storages: Vec<u32>,
+    /// Point index of each outgoing point.
+    pub outgoing: Vec<u32>,
+    /// `dist[a * n + b]`: static travel ticks from node a to node b (segments'
+    /// travel plus each junction's service on the way), `Tick::MAX` if none.
+    pub dist: Vec<Tick>,
+    /// `route[j * points + p]`: 1 if a loaded pallet at junction j for point p
+    /// crosses, 0 if it stays (ties stay).
+    pub route: Vec<u8>,
+    /// For each outgoing point: storage indices sorted by travel time from the
+    /// storage to it (then by index); `order_dist` holds the matching times.
+    pub order_pref: Vec<Vec<u32>>,
+    /// Travel ticks matching `order_pref`.
+    pub order_dist: Vec<Vec<Tick>>,
+    /// `loop_hops[a * loops + b]`: connectors to cross from loop a to loop b.
+    pub loop_hops: Vec<u32>,
+    /// Initial pallets per segment.
+    pub initial: Vec<u32>,
+    /// The network itself (node weights = node indices, edge weights = segment indices).
+    pub graph: DiGraph<u32, u32>,
+}
+
+fn fnv1a(s: &str) -> u64 {
+    let mut h: u64 = 0xcbf29ce484222325;
+    for b in s.bytes() {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x100000001b3);
+    }
+    h
+}
+
+impl Plant {
+    /// Loads, validates and compiles a layout file.
+    pub fn load(path: &Path) -> Result<Plant, LayoutError> {
+        let layout = Layout::load(path)?;
+        Plant::compile(layout, &path.display().to_string())
+    }
+
+    /// The embedded three-loop reference plant.
+    pub fn three_loop() -> Plant {
+        Plant::compile(Layout::three_loop(), "three_loop").expect("embedded layout compiles")
+    }
+
+    /// The embedded tiny plant.
+    pub fn tiny() -> Plant {
+        Plant::compile(Layout::tiny(), "tiny").expect("embedded layout compiles")
+    }
+
+    /// Number of agents: incoming points then junctions.
+    pub fn n_agents(&self) -> usize {
+        self.incoming.len() + self.junctions.len()
+    }
+
+    /// Length of an observation: id, In per storage, connector load per
+    /// junction, Out - In per storage.
+    pub fn obs_len(&self) -> usize {
+        1 + 2 * self.storages.len() + self.junctions.len()
+    }
+
+    /// Static travel ticks from node a to node b.
+    pub fn distance(&self, a: u32, b: u32) -> Tick {
+        self.dist[a as usize * self.nodes.len() + b as usize]
+    }
+
+    /// Name of point p.
+    pub fn point_name(&self, p: u32) -> &str {
+        &self.nodes[self.points[p as usize].node as usize].name
+    }
+
+    /// Name of the agent with global id `a`.
+    pub fn agent_name(&self, a: usize) -> &str {
+        if a < self.incoming.len() {
+            self.point_name(self.incoming[a])
+        } else {
+            let j = &self.junctions[a - self.incoming.len()];
+            &self.nodes[j.node as usize].name
+        }
+    }
+
+    /// Validates (again) and compiles a layout. `file` is used in messages.
+    pub fn compile(layout: Layout, file: &str) -> Result<Plant, LayoutError> {
+        let problems = layout.validate(None);
+        if !problems.is_empty() {
+            return Err(LayoutError::Invalid {
+                file: file.to_string(),
+                problems,
+            });
+        }
+        let pitch = layout.conveyor.pitch;
+        let mut nodes: Vec<NodeInfo> = Vec::new();
+        let mut segments: Vec<Segment> = Vec::new();
+        let mut points: Vec<Point> = Vec::new();
+        let mut loops: Vec<LoopInfo> = Vec::new();
+        let (mut incoming, mut storages, mut outgoing) = (Vec::new(), Vec::new(), Vec::new());
+        let demand_total: f64 = layout
+            .loops
+            .iter()
+            .flat_map(|l| l.nodes.iter())
+            .filter_map(|n| n.demand_weight)
+            .sum();
+        let mut junction_nodes: Vec<(String, u32)> = Vec::new();
+        let mut merge_nodes: Vec<(String, u32)> = Vec::new();
+
+        for (li, lp) in layout.loops.iter().enumerate() {
+            let speed = lp.speed.unwrap_or(layout.conveyor.speed);
+            let first = nodes.len() as u32;
+            let k = lp.nodes.len();
+            let mut info = LoopInfo {
+                name: lp.name.clone(),
+                length: lp.length,
+                segments: Vec::new(),
+                storages: Vec::new(),
+            };
+            for (ni, n) in lp.nodes.iter().enumerate() {
+                let id = first + ni as u32;
+                let next = first + ((ni + 1) % k) as u32;
+                let len = if ni + 1 < k {
+                    lp.nodes[ni + 1].at - n.at
+                } else {
+                    lp.length - n.at + lp.nodes[0].at
+                };
+                let seg = segments.len() as u32;
+                segments.push(Segment {
+                    from: id,
+                    to: next,
+                    cap: capacity(len, pitch),
+                    travel: ticks(len / speed).max(1),
+                    headway: ticks(pitch / speed).max(1),
+                    length: len,
+                    loop_id: li as u32,
+                    connector_of: NONE,
+                });
+                info.segments.push(seg);
+                let role = match n.kind {
+                    NodeKind::Incoming | NodeKind::Storage | NodeKind::Outgoing => {
+                        let p = points.len() as u32;
+                        let (kind, process, buffer, local) = match n.kind {
+                            NodeKind::Incoming => {
+                                incoming.push(p);
+                                (
+                                    PointKind::Incoming,
+                                    n.process_s.unwrap_or(layout.incoming.process_s),
+                                    n.buffer.unwrap_or(layout.incoming.buffer),
+                                    incoming.len() - 1,
+                                )
+                            }
+                            NodeKind::Storage => {
+                                storages.push(p);
+                                info.storages.push(storages.len() as u32 - 1);
+                                (
+                                    PointKind::Storage,
+                                    n.process_s.unwrap_or(layout.storage.process_s),
+                                    n.buffer.unwrap_or(layout.storage.buffer),
+                                    storages.len() - 1,
+                                )
+                            }
+                            _ => {
+                                outgoing.push(p);
+                                (
+                                    PointKind::Outgoing,
+                                    n.process_s.unwrap_or(layout.outgoing.process_s),
+                                    n.buffer.unwrap_or(layout.outgoing.buffer),
+                                    outgoing.len() - 1,
+                                )
+                            }
+                        };
+                        points.push(Point {
+                            node: id,
+                            kind,
+                            process: ticks(process),
+                            buffer,
+                            seg_in: NONE,
+                            seg_out: seg,
+                            loop_id: li as u32,
+                            local: local as u32,
+                            arrival_rate_per_tick: n
+                                .arrivals_per_hour
+                                .unwrap_or(layout.incoming.arrivals_per_hour)
+                                / 36000.0,
+                            initial_stock: n.stock.unwrap_or(layout.storage.initial_stock),
+                            demand_weight: if demand_total > 0.0 {
+                                n.demand_weight.unwrap_or(0.0) / demand_total
+                            } else {
+                                0.0
+                            },
+                        });
+                        NodeRole::Point(p)
+                    }
+                    NodeKind::Junction => {
+                        junction_nodes.push((n.name.clone(), id));
+                        NodeRole::Junction(NONE)
+                    }
+                    NodeKind::Merge => {
+                        merge_nodes.push((n.name.clone(), id));
+                        NodeRole::Merge(NONE)
+                    }
+                };
+                nodes.push(NodeInfo {
+                    name: n.name.clone(),
+                    loop_id: li as u32,
+                    role,
+                    seg_in: NONE,
+                    seg_out: seg,
+                });
+            }
+            loops.push(info);
+        }
+        for s in 0..segments.len() {
+            let to = segments[s].to as usize;
+            nodes[to].seg_in = s as u32;
+        }
+        for p in points.iter_mut() {
+            p.seg_in = nodes[p.node as usize].seg_in;
+        }
+        let node_by_name = |nodes: &[NodeInfo], name: &str| -> u32 {
+            nodes
+                .iter()
+                .position(|n| n.name == name)
+                .map(|i| i as u32)
+                .unwrap_or(NONE)
+        };
+        let mut junctions = Vec::new();
+        let mut merges = Vec::new();
+        for (ci, c) in layout.connectors.iter().enumerate() {
+            let jn = node_by_name(&nodes, &c.from);
+            let mn = node_by_name(&nodes, &c.to);
+            let speed = c.speed.unwrap_or(layout.conveyor.speed);
+            let seg = segments.len() as u32;
+            segments.push(Segment {
+                from: jn,
+                to: mn,
+                cap: c.cap.unwrap_or_else(|| capacity(c.length, pitch)),
+                travel: ticks(c.length / speed).max(1),
+                headway: ticks(pitch / speed).max(1),
+                length: c.length,
+                loop_id: NONE,
+                connector_of: ci as u32,
+            });
+            let jl = nodes[jn as usize].loop_id;
+            let ml = nodes[mn as usize].loop_id;
+            let jdef = layout
+                .loops
+                .iter()
+                .flat_map(|l| l.nodes.iter())
+                .find(|n| n.name == c.from)
+                .and_then(|n| n.process_s)
+                .unwrap_or(layout.junction.process_s);
+            junctions.push(Junction {
+                node: jn,
+                process: ticks(jdef),
+                seg_in: nodes[jn as usize].seg_in,
+                seg_stay: nodes[jn as usize].seg_out,
+                seg_cross: seg,
+                loop_id: jl,
+                other_loop: ml,
+            });
+            merges.push(Merge {
+                node: mn,
+                seg_loop: nodes[mn as usize].seg_in,
+                seg_conn: seg,
+                seg_out: nodes[mn as usize].seg_out,
+            });
+            nodes[jn as usize].role = NodeRole::Junction(ci as u32);
+            nodes[mn as usize].role = NodeRole::Merge(ci as u32);
+        }
+        debug_assert!(junction_nodes.len() == junctions.len() && merge_nodes.len() == merges.len());
+
+        // The network, and all-pairs static travel times.
+        let mut graph: DiGraph<u32, u32> = DiGraph::new();
+        let idx: Vec<NodeIndex> = (0..nodes.len()).map(|i| graph.add_node(i as u32)).collect();
+        for (s, seg) in segments.iter().enumerate() {
+            graph.add_edge(idx[seg.from as usize], idx[seg.to as usize], s as u32);
+        }
+        let n = nodes.len();
+        let edge_cost = |s: u32| -> Tick {
+            let seg = &segments[s as usize];
+            let from = &nodes[seg.from as usize];
+            let service = match from.role {
+                NodeRole::Junction(j) => junctions[j as usize].process,
+                _ => 0,
+            };
+            seg.travel + service
+        };
+        let mut dist = vec![Tick::MAX; n * n];
+        for a in 0..n {
+            let d = dijkstra(&graph, idx[a], None, |e| edge_cost(*e.weight()));
+            for (node, cost) in d {
+                dist[a * n + node.index()] = cost;
+            }
+        }
+
+        // Reachability: every point must reach every other point.
+        let mut problems = Vec::new();
+        for a in &points {
+            let missing: Vec<&str> = points
+                .iter()
+                .filter(|b| dist[a.node as usize * n + b.node as usize] == Tick::MAX)
+                .map(|b| nodes[b.node as usize].name.as_str())
+                .collect();
+            if !missing.is_empty() {
+                problems.push(Problem {
+                    path: format!("loops[{}]", a.loop_id),
+                    line: None,
+                    message: format!(
+                        "{} cannot reach {}: add a connector between their loops",
+                        nodes[a.node as usize].name,
+                        missing.join(", ")
+                    ),
+                });
+            }
+        }
+        if !problems.is_empty() {
+            return Err(LayoutError::Invalid {
+                file: file.to_string(),
+                problems,
+            });
+        }
+
+        let np = points.len();
+        let mut route = vec![0u8; junctions.len() * np];
+        for (j, jn) in junctions.iter().enumerate() {
+            for (p, pt) in points.iter().enumerate() {
+                let stay_to = segments[jn.seg_stay as usize].to as usize;
+                let cross_to = segments[jn.seg_cross as usize].to as usize;
+                let tgt = pt.node as usize;
+                let via = |first: Tick, from: usize| {
+                    let rest = dist[from * n + tgt];
+                    if rest == Tick::MAX {
+                        Tick::MAX
+                    } else {
+                        first + rest
+                    }
+                };
+                let d_stay = via(segments[jn.seg_stay as usize].travel, stay_to);
+                let d_cross = via(segments[jn.seg_cross as usize].travel, cross_to);
+                route[j * np + p] = u8::from(d_cross < d_stay);
+            }
+        }
+        let mut order_pref = Vec::new();
+        let mut order_dist = Vec::new();
+        for &o in &outgoing {
+            let on = points[o as usize].node as usize;
+            let mut v: Vec<(Tick, u32)> = storages
+                .iter()
+                .enumerate()
+                .map(|(k, &s)| (dist[points[s as usize].node as usize * n + on], k as u32))
+                .collect();
+            v.sort();
+            order_dist.push(v.iter().map(|x| x.0).collect());
+            order_pref.push(v.iter().map(|x| x.1).collect());
+        }
+        let nl = loops.len();
+        let mut loop_hops = vec![u32::MAX; nl * nl];
+        for a in 0..nl {
+            loop_hops[a * nl + a] = 0;
+            let mut frontier = vec![a];
+            let mut hops = 0;
+            while !frontier.is_empty() {
+                hops += 1;
+                let mut next = Vec::new();
+                for &l in &frontier {
+                    for j in junctions.iter().filter(|j| j.loop_id as usize == l) {
+                        let b = j.other_loop as usize;
+                        if loop_hops[a * nl + b] == u32::MAX {
+                            loop_hops[a * nl + b] = hops;
+                            next.push(b);
+                        }
+                    }
+                }
+                frontier = next;
+            }
+        }
+        let initial = spread_pallets(layout.pallets, &segments);
+        let canonical = ron::to_string(&layout).unwrap_or_default();
+        Ok(Plant {
+            name: layout.name.clone(),
+            layout_hash: fnv1a(&canonical),
+            horizon: ticks(layout.horizon_s),
+            pallets: layout.pallets,
+            order_rate_per_tick: layout.orders.per_hour / 36000.0,
+            layout,
+            nodes,
+            segments,
+            points,
+            junctions,
+            merges,
+            loops,
+            incoming,
+            storages,
+            outgoing,
+            dist,
+            route,
+            order_pref,
+            order_dist,
+            loop_hops,
+            initial,
+            graph,
+        })
+    }
+
+    /// Total pallets the loop segments hold.
+    pub fn loop_capacity(&self) -> u32 {
+        self.segments
+            .iter()
+            .filter(|s| !s.is_connector())
+            .map(|s| s.cap)
+            .sum()
+    }
+
+    /// A one-screen summary: counts, loop lengths, capacities, travel times.
+    pub fn summary(&self) -> String {
+        use std::fmt::Write;
+        let mut s = String::new();
+        let _ = writeln!(s, "layout {} (hash {:016x})", self.name, self.layout_hash);
+        let _ = writeln!(
+            s,
+            "  {} loops, {} incoming, {} storage, {} outgoing, {} junctions, {} segments + {} connectors",
+            self.loops.len(),
+            self.incoming.len(),
+            self.storages.len(),
+            self.outgoing.len(),
+            self.junctions.len(),
+            self.segments.len() - self.junctions.len(),
+            self.junctions.len()
+        );
+        let _ = writeln!(
+            s,
+            "  {} pallets; loop segments hold {}, connectors {}, point buffers {}",
+            self.pallets,
+            self.loop_capacity(),
+            self.segments
+                .iter()
+                .filter(|x| x.is_connector())
+                .map(|x| x.cap)
+                .sum::<u32>(),
+            self.points.iter().map(|p| p.buffer).sum::<u32>()
+        );
+        for l in &self.loops {
+            let cap: u32 = l.segments.iter().map(|&x| self.segments[x as usize].cap).sum();
+            let lap: Tick = l
+                .segments
+                .iter()
+                .map(|&x| self.segments[x as usize].travel)
+                .sum();
+            let _ = writeln!(
+                s,
+                "  loop {}: {} m, {} segments, holds {cap}, lap {:.1} s, {} storages",
+                l.name,
+                l.length,
+                l.segments.len(),
+                lap as f64 / 10.0,
+                l.storages.len()
+            );
+        }
+        for j in &self.junctions {
+            let c = &self.segments[j.seg_cross as usize];
+            let _ = writeln!(
+                s,
+                "  connector {} -> {}: {} m, cap {}, {:.1} s",
+                self.nodes[c.from as usize].name,
+                self.nodes[c.to as usize].name,
+                c.length,
+                c.cap,
+                c.travel as f64 / 10.0
+            );
+        }
+        let mut min_in_st = Tick::MAX;
+        let mut max_in_st = 0;
+        for &i in &self.incoming {
+            for &st in &self.storages {
+                let d = self.distance(self.points[i as usize].node, self.points[st as usize].node);
+                min_in_st = min_in_st.min(d);
+                max_in_st = max_in_st.max(d);
+            }
+        }
+        let _ = writeln!(
+            s,
+            "  travel incoming -> storage: min {:.1} s, max {:.1} s",
+            min_in_st as f64 / 10.0,
+            max_in_st as f64 / 10.0
+        );
+        for (k, &o) in self.outgoing.iter().enumerate() {
+            let _ = writeln!(
+                s,
+                "  {}: {:.0}% of orders, nearest storage {} at {:.1} s",
+                self.point_name(o),
+                self.points[o as usize].demand_weight * 100.0,
+                self.point_name(self.storages[self.order_pref[k][0] as usize]),
+                self.order_dist[k][0] as f64 / 10.0
+            );
+        }
+        s
+    }
+}
+
+/// Pallets per segment in proportion to capacity, largest remainder first
+/// (ties to the lower segment index). Connectors get none.
+fn spread_pallets(pallets: u32, segments: &[Segment]) -> Vec<u32> {
+    let total: u64 = segments
+        .iter()
+        .filter(|s| !s.is_connector())
+        .map(|s| s.cap as u64)
+        .sum();
+    let mut out = vec![0u32; segments.len()];
+    if total == 0 {
+        return out;
+    }
+    let mut rema: Vec<(u64, usize)> = Vec::new();
+    let mut given: u64 = 0;
+    for (i, s) in segments.iter().enumerate() {
+        if s.is_connector() {
+            continue;
+        }
+        let num = pallets as u64 * s.cap as u64;
+        out[i] = (num / total) as u32;
+        given += out[i] as u64;
+        rema.push((num % total, i));
+    }
+    rema.sort_by(|a, b| b.0.cmp(&a.0).then(a.1.cmp(&b.1)));
+    for &(_, i) in rema.iter().take((pallets as u64 - given) as usize) {
+        out[i] += 1;
+    }
+    out
+}
