@@ -17,10 +17,15 @@
 //! assert!(k.throughput > 0);
 //! ```
 
+pub mod cli;
 pub mod engine;
 pub mod episode;
+pub mod eval;
 pub mod kpi;
 pub mod layout;
 pub mod plant;
 pub mod policy;
+pub mod report;
 pub mod rng;
+pub mod stats;
+pub mod tune;

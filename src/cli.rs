@@ -1,0 +1,330 @@
+//! Command-line interface: clap definitions and glue only.
+
+use crate::engine::{AgentClass, Sim};
+use crate::eval::{progress_bar, run_matrix, seeds, summarize, Contender};
+use crate::layout::Layout;
+use crate::plant::Plant;
+use crate::policy::{to_ron, PolicySpec};
+use crate::report;
+use crate::rng::Streams;
+use crate::tune;
+use anyhow::{bail, Context, Result};
+use clap::{Args, Parser, Subcommand};
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+/// mhs-des: conveyor material-handling simulator with pluggable dispatchers.
+#[derive(Parser, Debug)]
+#[command(name = "mhs-des", version, about, long_about = None)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// Subcommands.
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Simulate one episode and print its KPIs.
+    Run(RunArgs),
+    /// Evaluate policies over many seeds (paired, in parallel).
+    Eval(EvalArgs),
+    /// Grid-search the heuristics' constants on training seeds.
+    Tune(TuneArgs),
+    /// Inspect layouts.
+    #[command(subcommand)]
+    Layout(LayoutCommand),
+}
+
+/// Layout subcommands.
+#[derive(Subcommand, Debug)]
+pub enum LayoutCommand {
+    /// Validate a layout file and print its summary, or every problem found.
+    Check {
+        /// The RON file.
+        file: PathBuf,
+    },
+}
+
+/// Where the plant comes from.
+#[derive(Args, Debug, Clone)]
+pub struct PlantArgs {
+    /// Layout RON file (default: the embedded three_loop plant).
+    #[arg(long)]
+    pub layout: Option<PathBuf>,
+    /// Episode length in hours (default: the layout's horizon).
+    #[arg(long)]
+    pub hours: Option<f64>,
+}
+
+impl PlantArgs {
+    /// Loads, checks and compiles the plant.
+    pub fn plant(&self) -> Result<Arc<Plant>> {
+        let (mut layout, file) = match &self.layout {
+            Some(p) => (Layout::load(p)?, p.display().to_string()),
+            None => (Layout::three_loop(), "three_loop".to_string()),
+        };
+        if let Some(h) = self.hours {
+            if !(h.is_finite() && h > 0.0) {
+                bail!("--hours must be > 0 (got {h})");
+            }
+            layout.horizon_s = h * 3600.0;
+        }
+        Ok(Arc::new(Plant::compile(layout, &file)?))
+    }
+}
+
+/// `run` arguments.
+#[derive(Args, Debug)]
+pub struct RunArgs {
+    #[command(flatten)]
+    /// Plant.
+    pub plant: PlantArgs,
+    /// Incoming policy: random, low, medium, high, or a policy file.
+    #[arg(long, default_value = "high")]
+    pub policy: String,
+    /// Junction policy: rule, random, or a policy file.
+    #[arg(long, default_value = "rule")]
+    pub junction: String,
+    /// Seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Print the KPIs as JSON instead of a summary.
+    #[arg(long)]
+    pub json: bool,
+    /// Write the event log as CSV.
+    #[arg(long)]
+    pub events_out: Option<PathBuf>,
+}
+
+/// `eval` arguments.
+#[derive(Args, Debug)]
+pub struct EvalArgs {
+    #[command(flatten)]
+    /// Plant.
+    pub plant: PlantArgs,
+    /// Comma-separated incoming policies.
+    #[arg(long, default_value = "random,low,medium,high", value_delimiter = ',')]
+    pub policies: Vec<String>,
+    /// Junction policy for all of them.
+    #[arg(long, default_value = "rule")]
+    pub junction: String,
+    /// Number of seeds.
+    #[arg(long, default_value_t = 150)]
+    pub seeds: usize,
+    /// First seed (evaluation seeds start at 0; tuning uses 1000000..).
+    #[arg(long, default_value_t = 0)]
+    pub seed_base: u64,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Policy the others are compared to (default: the first).
+    #[arg(long)]
+    pub baseline: Option<String>,
+    /// Write one row per episode as CSV.
+    #[arg(long)]
+    pub csv: Option<PathBuf>,
+    /// Write the summaries as JSON.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// `tune` arguments.
+#[derive(Args, Debug)]
+pub struct TuneArgs {
+    #[command(flatten)]
+    /// Plant.
+    pub plant: PlantArgs,
+    /// Which heuristic: high, medium, or all.
+    #[arg(long, default_value = "all")]
+    pub heuristic: String,
+    /// Training seeds per grid point.
+    #[arg(long, default_value_t = 30)]
+    pub seeds: usize,
+    /// First training seed (keep it away from evaluation seeds).
+    #[arg(long, default_value_t = tune::TRAIN_SEED_BASE)]
+    pub seed_base: u64,
+    /// Folder the tuned policy files are written to.
+    #[arg(long, default_value = "policies")]
+    pub out_dir: PathBuf,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Print the grid's best without writing files.
+    #[arg(long)]
+    pub dry_run: bool,
+}
+
+/// Runs the parsed command line.
+pub fn main_with(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Run(a) => run(a),
+        Command::Eval(a) => eval(a),
+        Command::Tune(a) => tune_cmd(a),
+        Command::Layout(LayoutCommand::Check { file }) => layout_check(&file),
+    }
+}
+
+fn with_threads<T: Send>(threads: Option<usize>, f: impl FnOnce() -> T + Send) -> Result<T> {
+    match threads {
+        Some(n) => {
+            if n == 0 {
+                bail!("--threads must be at least 1");
+            }
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(n).build()?;
+            Ok(pool.install(f))
+        }
+        None => Ok(f()),
+    }
+}
+
+fn run(a: RunArgs) -> Result<()> {
+    let plant = a.plant.plant()?;
+    let mut inc = PolicySpec::parse(&a.policy)?.build(AgentClass::Incoming)?;
+    let mut jun = PolicySpec::parse(&a.junction)?.build(AgentClass::Junction)?;
+    let mut sim = Sim::new(plant.clone(), a.seed);
+    if a.events_out.is_some() {
+        sim.enable_log();
+    }
+    let mut rng = Streams::new(a.seed).policy();
+    let t0 = std::time::Instant::now();
+    sim.run(inc.as_mut(), jun.as_mut(), &mut rng);
+    let dt = t0.elapsed();
+    let k = sim.kpis();
+    if let Some(p) = &a.events_out {
+        let log = sim.take_log();
+        report::write_log_csv(&log, p).with_context(|| format!("writing {}", p.display()))?;
+        eprintln!("wrote {} events to {}", log.len(), p.display());
+    }
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&k)?);
+    } else {
+        println!(
+            "policy {} / junctions {}, simulated in {:.1} ms",
+            inc.name(),
+            jun.name(),
+            dt.as_secs_f64() * 1e3
+        );
+        print!("{}", k.summary());
+    }
+    Ok(())
+}
+
+fn eval(a: EvalArgs) -> Result<()> {
+    let plant = a.plant.plant()?;
+    if a.seeds == 0 {
+        bail!("--seeds must be at least 1");
+    }
+    let junction = PolicySpec::parse(&a.junction)?;
+    let mut contenders = Vec::new();
+    for p in &a.policies {
+        contenders.push(Contender {
+            label: p.clone(),
+            incoming: PolicySpec::parse(p)?,
+            junction: junction.clone(),
+        });
+    }
+    if contenders.is_empty() {
+        bail!("--policies is empty");
+    }
+    let baseline = match &a.baseline {
+        Some(b) => contenders
+            .iter()
+            .position(|c| &c.label == b)
+            .with_context(|| format!("--baseline {b} is not one of --policies"))?,
+        None => 0,
+    };
+    let seeds = seeds(a.seed_base, a.seeds);
+    let show = !a.quiet && std::io::stderr().is_terminal();
+    let pb = progress_bar((contenders.len() * seeds.len()) as u64, show, "episodes");
+    let t0 = std::time::Instant::now();
+    let eps = with_threads(a.threads, || run_matrix(&plant, &contenders, &seeds, &pb))??;
+    pb.finish_and_clear();
+    let ev = summarize(&plant.name, &contenders, &seeds, eps, baseline);
+    print!("{}", report::eval_table(&ev));
+    eprintln!(
+        "{} episodes in {:.2} s",
+        contenders.len() * seeds.len(),
+        t0.elapsed().as_secs_f64()
+    );
+    if let Some(p) = &a.csv {
+        report::write_episodes_csv(&ev, p).with_context(|| format!("writing {}", p.display()))?;
+    }
+    if let Some(p) = &a.json {
+        report::write_json(&ev, p).with_context(|| format!("writing {}", p.display()))?;
+    }
+    Ok(())
+}
+
+fn tune_cmd(a: TuneArgs) -> Result<()> {
+    let plant = a.plant.plant()?;
+    let which: Vec<&str> = match a.heuristic.as_str() {
+        "all" => vec!["medium", "high"],
+        "high" => vec!["high"],
+        "medium" => vec!["medium"],
+        other => bail!("--heuristic must be high, medium or all (got {other})"),
+    };
+    if a.seeds == 0 {
+        bail!("--seeds must be at least 1");
+    }
+    let seeds = seeds(a.seed_base, a.seeds);
+    for h in which {
+        let grid = if h == "high" {
+            tune::high_grid()
+        } else {
+            tune::medium_grid()
+        };
+        let show = std::io::stderr().is_terminal();
+        let pb = progress_bar((grid.len() * seeds.len()) as u64, show, h);
+        let scored = with_threads(a.threads, || tune::grid_search(&plant, &grid, &seeds, &pb))??;
+        pb.finish_and_clear();
+        println!(
+            "{h}: {} grid points x {} training seeds ({}..); best by median:",
+            grid.len(),
+            seeds.len(),
+            a.seed_base
+        );
+        for s in scored.iter().take(5) {
+            println!(
+                "  {:?}: median {:.1}, mean {:.1}",
+                s.heuristic, s.median, s.mean
+            );
+        }
+        let best = &scored[0];
+        if !a.dry_run {
+            let path = a.out_dir.join(format!("{h}.ron"));
+            let comment = format!(
+                "{h} constants for {}, written by `mhs-des tune` ({} grid points, {} training seeds from {}: median {:.1})",
+                plant.name,
+                grid.len(),
+                seeds.len(),
+                a.seed_base,
+                best.median
+            );
+            write_file(&path, &to_ron(&best.heuristic, &comment))?;
+            println!("wrote {}", path.display());
+        }
+    }
+    Ok(())
+}
+
+fn write_file(path: &Path, text: &str) -> Result<()> {
+    if let Some(dir) = path.parent() {
+        if !dir.as_os_str().is_empty() {
+            std::fs::create_dir_all(dir)
+                .with_context(|| format!("creating {}", dir.display()))?;
+        }
+    }
+    std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
+}
+
+fn layout_check(file: &Path) -> Result<()> {
+    let plant = Plant::load(file)?;
+    print!("{}", plant.summary());
+    println!("ok");
+    Ok(())
+}

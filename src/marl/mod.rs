@@ -1,0 +1,77 @@
+//! Event-based multi-agent PPO (the paper's "Asynchronous event-based
+//! multi-agent PPO", Monte-Carlo version) for the dispatching agents.
+//!
+//! - [`env`]: a PettingZoo-shaped multi-agent environment over the engine
+//!   ([`env::MarlEnv`]): `reset(seed)`, then one agent turn at a time with its
+//!   observation, action mask, reward since its last decision and `done`.
+//! - [`net`]: the candle networks (decentralized actors, centralized
+//!   critics), their deterministic initialisation and the
+//!   [`net::NetSpec`] that describes a set of them.
+//! - [`fast`]: allocation-free single-sample inference of the same MLPs on
+//!   weights copied out of candle (rollouts and serving).
+//! - [`checkpoint`]: safetensors files with metadata, checked against the
+//!   layout before anything is loaded.
+//! - [`rollout`]: episodes with the assisted interleave, stored per agent.
+//! - [`ppo`]: Monte-Carlo returns and the clipped PPO update.
+//! - [`train`]: the `mhs-des train` loop (parallel collection, periodic
+//!   evaluation, best checkpoint, learning curve).
+//! - [`serve`]: a checkpoint as a [`crate::policy::DispatchPolicy`].
+//!
+//! See `docs/results.md` for the experiments and their numbers.
+
+pub mod checkpoint;
+pub mod env;
+pub mod fast;
+pub mod net;
+pub mod ppo;
+pub mod rollout;
+pub mod serve;
+pub mod train;
+
+use std::path::PathBuf;
+
+/// Why a MARL operation failed.
+#[derive(Debug, thiserror::Error)]
+pub enum MarlError {
+    /// A tensor operation failed.
+    #[error("tensor error: {0}")]
+    Candle(#[from] candle_core::Error),
+    /// A file could not be read or written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// A checkpoint file is not a valid mhs-des MARL checkpoint.
+    #[error("{path}: not a valid MARL checkpoint: {why}")]
+    Corrupt {
+        /// The file.
+        path: String,
+        /// What is wrong.
+        why: String,
+    },
+    /// A checkpoint does not fit the plant it is used on.
+    #[error("{path}: checkpoint was trained for {want}, but the plant is {got}")]
+    Mismatch {
+        /// The file.
+        path: String,
+        /// What the checkpoint expects.
+        want: String,
+        /// What the plant has.
+        got: String,
+    },
+    /// A configuration value is out of range.
+    #[error("invalid configuration: {0}")]
+    Config(String),
+    /// A policy (assistant) could not be built.
+    #[error(transparent)]
+    Policy(#[from] crate::policy::PolicyError),
+    /// The environment was driven out of order.
+    #[error(transparent)]
+    Env(#[from] env::EnvError),
+}
+
+/// Result type of this module.
+pub type Result<T> = std::result::Result<T, MarlError>;

@@ -1,0 +1,128 @@
+//! Tables and files for people: the evaluation table in the paper's shape,
+//! per-episode CSV, JSON summaries, and the event log as CSV.
+
+use crate::engine::LogRecord;
+use crate::eval::Evaluation;
+use std::fmt::Write as _;
+use std::io::Write;
+use std::path::Path;
+
+/// The evaluation table: min / Q1 / median / Q3 / max, mean with its 95 %
+/// interval, and the paired improvement over the baseline.
+pub fn eval_table(ev: &Evaluation) -> String {
+    let w = ev
+        .summaries
+        .iter()
+        .map(|s| s.label.len())
+        .max()
+        .unwrap_or(6)
+        .max(6);
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "{} on {} seeds ({}..={}), baseline {}",
+        ev.layout,
+        ev.seeds.len(),
+        ev.seeds.first().copied().unwrap_or(0),
+        ev.seeds.last().copied().unwrap_or(0),
+        ev.baseline
+    );
+    let _ = writeln!(
+        s,
+        "{:<w$} {:>6} {:>7} {:>7} {:>7} {:>6}  {:>17}  {:>8} {:>18} {:>7}",
+        "policy", "min", "Q1", "median", "Q3", "max", "mean (95% CI)", "median%", "paired % (95% CI)", "W/L"
+    );
+    for x in &ev.summaries {
+        let t = &x.throughput;
+        let m = &x.mean;
+        let (med, pair, wl) = match &x.vs_baseline {
+            Some(p) => (
+                format!("{:+.2}", p.median_pct),
+                format!("{:+.2} [{:+.2},{:+.2}]", p.pct.mean, p.pct.lo, p.pct.hi),
+                format!("{}/{}", p.wins, p.losses),
+            ),
+            None => ("base".into(), "".into(), "".into()),
+        };
+        let _ = writeln!(
+            s,
+            "{:<w$} {:>6.0} {:>7.1} {:>7.1} {:>7.1} {:>6.0}  {:>7.1} [{:>6.1},{:>6.1}]  {:>8} {:>18} {:>7}{}",
+            x.label,
+            t.min,
+            t.q1,
+            t.median,
+            t.q3,
+            t.max,
+            m.mean,
+            m.lo,
+            m.hi,
+            med,
+            pair,
+            wl,
+            if x.gridlocks > 0 {
+                format!("  ({} gridlocked)", x.gridlocks)
+            } else {
+                String::new()
+            }
+        );
+    }
+    s
+}
+
+/// One row per (policy, seed) episode.
+pub fn write_episodes_csv(ev: &Evaluation, path: &Path) -> std::io::Result<()> {
+    let mut w = csv::Writer::from_path(path)?;
+    w.write_record([
+        "policy",
+        "seed",
+        "throughput",
+        "putaways",
+        "shipped",
+        "recirculations",
+        "overrides",
+        "detours",
+        "order_backlog",
+        "mean_lead_time_s",
+        "gridlock_tick",
+    ])?;
+    for (s, eps) in ev.summaries.iter().zip(&ev.episodes) {
+        for k in eps {
+            w.write_record([
+                s.label.clone(),
+                k.seed.to_string(),
+                k.throughput.to_string(),
+                k.putaways.to_string(),
+                k.shipped.to_string(),
+                k.recirculations.to_string(),
+                k.overrides.to_string(),
+                k.detours.to_string(),
+                k.order_backlog.to_string(),
+                format!("{:.3}", k.mean_lead_time_s),
+                k.gridlock.map(|t| t.to_string()).unwrap_or_default(),
+            ])?;
+        }
+    }
+    w.flush()
+}
+
+/// The summaries as pretty JSON.
+pub fn write_json<T: serde::Serialize>(value: &T, path: &Path) -> std::io::Result<()> {
+    let mut f = std::fs::File::create(path)?;
+    serde_json::to_writer_pretty(&mut f, value)?;
+    writeln!(f)
+}
+
+/// The engine's event log as CSV (`tick,kind,entity,pallet,info`).
+pub fn write_log_csv(log: &[LogRecord], path: &Path) -> std::io::Result<()> {
+    let mut w = csv::Writer::from_path(path)?;
+    w.write_record(["tick", "kind", "entity", "pallet", "info"])?;
+    for r in log {
+        w.write_record([
+            r.tick.to_string(),
+            format!("{:?}", r.kind),
+            r.entity.to_string(),
+            r.pallet.to_string(),
+            r.info.to_string(),
+        ])?;
+    }
+    w.flush()
+}
