@@ -316,6 +316,7 @@ pub struct Sim {
     sample_every: Tick,
     next_sample: Tick,
     loop_samples: Vec<Vec<u32>>,
+    seg_samples: Option<Vec<Vec<u32>>>,
     log: Option<Vec<LogRecord>>,
     obs_buf: Vec<f32>,
 }
@@ -487,6 +488,7 @@ impl Sim {
             sample_every,
             next_sample: 0,
             loop_samples: vec![Vec::with_capacity((p.horizon / sample_every + 2) as usize); p.loops.len()],
+            seg_samples: None,
             log: None,
             obs_buf: vec![0.0; p.obs_len()],
             plant: plant.clone(),
@@ -529,6 +531,18 @@ impl Sim {
     /// Turns on the event log (see [`Sim::take_log`]).
     pub fn enable_log(&mut self) {
         self.log = Some(Vec::with_capacity(1 << 16));
+    }
+
+    /// Also sample every segment's and connector's occupancy (pallets on it)
+    /// with the loop samples; see [`Sim::segment_samples`].
+    pub fn enable_segment_samples(&mut self) {
+        self.seg_samples = Some(vec![Vec::new(); self.segs.len()]);
+    }
+
+    /// `[segment][sample]` pallets on each segment (plant segment order),
+    /// sampled every `Kpis::sample_every` ticks; None unless enabled.
+    pub fn segment_samples(&self) -> Option<&Vec<Vec<u32>>> {
+        self.seg_samples.as_ref()
     }
 
     /// The event log so far (empty unless enabled).
@@ -761,6 +775,11 @@ impl Sim {
         while self.next_sample <= t && self.next_sample < self.plant.horizon {
             for (l, v) in self.loop_samples.iter_mut().enumerate() {
                 v.push(self.loop_pallets[l]);
+            }
+            if let Some(ss) = self.seg_samples.as_mut() {
+                for (s, v) in ss.iter_mut().enumerate() {
+                    v.push(self.segs[s].q.len() as u32);
+                }
             }
             self.next_sample += self.sample_every;
         }
