@@ -318,6 +318,8 @@ pub struct Sim {
     loop_samples: Vec<Vec<u32>>,
     seg_samples: Option<Vec<Vec<u32>>>,
     log: Option<Vec<LogRecord>>,
+    check: bool,
+    violation: Option<String>,
     obs_buf: Vec<f32>,
 }
 
@@ -490,6 +492,8 @@ impl Sim {
             loop_samples: vec![Vec::with_capacity((p.horizon / sample_every + 2) as usize); p.loops.len()],
             seg_samples: None,
             log: None,
+            check: false,
+            violation: None,
             obs_buf: vec![0.0; p.obs_len()],
             plant: plant.clone(),
         };
@@ -524,6 +528,25 @@ impl Sim {
             }
             if n > 0 {
                 self.promote(s as u32);
+            }
+        }
+    }
+
+    /// Checks [`Sim::check_invariants`] after every event and every admission
+    /// phase (slow; for tests). The first violation is kept in [`Sim::violation`].
+    pub fn enable_checks(&mut self) {
+        self.check = true;
+    }
+
+    /// The first invariant violation seen with checks on.
+    pub fn violation(&self) -> Option<&str> {
+        self.violation.as_deref()
+    }
+
+    fn record_violation(&mut self, after: &str) {
+        if self.violation.is_none() {
+            if let Err(e) = self.check_invariants() {
+                self.violation = Some(format!("t={} after {after}: {e}", self.now));
             }
         }
     }
@@ -687,6 +710,9 @@ impl Sim {
                         }
                         self.events += 1;
                         self.handle(src);
+                        if self.check {
+                            self.record_violation("event");
+                        }
                         if self.pending.is_some() {
                             return self.pending;
                         }
@@ -696,6 +722,9 @@ impl Sim {
                 self.in_phase2 = true;
                 self.phase2();
                 self.in_phase2 = false;
+                if self.check {
+                    self.record_violation("admissions");
+                }
                 self.in_tick = false;
             }
             let next = match self.queue.peek() {

@@ -2,6 +2,11 @@
 
 use clap::Parser;
 
-fn main() -> anyhow::Result<()> {
-    mhs_des::cli::main_with(mhs_des::cli::Cli::parse())
+fn main() {
+    let cli = mhs_des::cli::Cli::parse();
+    if let Err(e) = mhs_des::cli::main_with(cli) {
+        // Plain words for people: the whole cause chain, no backtrace.
+        eprintln!("error: {e:#}");
+        std::process::exit(1);
+    }
 }

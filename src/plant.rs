@@ -207,6 +207,15 @@ pub struct Plant {
     pub graph: DiGraph<u32, u32>,
 }
 
+/// `loops[l].nodes[n]` -> (l, n).
+fn node_of_path(path: &str) -> Option<(usize, usize)> {
+    let rest = path.strip_prefix("loops[")?;
+    let (l, rest) = rest.split_once(']')?;
+    let rest = rest.strip_prefix(".nodes[")?;
+    let (n, _) = rest.split_once(']')?;
+    Some((l.parse().ok()?, n.parse().ok()?))
+}
+
 fn fnv1a(s: &str) -> u64 {
     let mut h: u64 = 0xcbf29ce484222325;
     for b in s.bytes() {
@@ -219,8 +228,30 @@ fn fnv1a(s: &str) -> u64 {
 impl Plant {
     /// Loads, validates and compiles a layout file.
     pub fn load(path: &Path) -> Result<Plant, LayoutError> {
-        let layout = Layout::load(path)?;
-        Plant::compile(layout, &path.display().to_string())
+        let file = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| LayoutError::Io {
+            file: file.clone(),
+            source,
+        })?;
+        let layout = Layout::from_str_checked(&text, &file)?;
+        let names: Vec<Vec<String>> = layout
+            .loops
+            .iter()
+            .map(|l| l.nodes.iter().map(|n| format!("\"{}\"", n.name)).collect())
+            .collect();
+        Plant::compile(layout, &file).map_err(|e| match e {
+            LayoutError::Invalid { file, mut problems } => {
+                // Graph problems name a node: point at the line that defines it.
+                for p in problems.iter_mut().filter(|p| p.line.is_none()) {
+                    let needle = node_of_path(&p.path).and_then(|(l, n)| names.get(l)?.get(n));
+                    if let Some(needle) = needle {
+                        p.line = text.lines().position(|x| x.contains(needle.as_str())).map(|i| i + 1);
+                    }
+                }
+                LayoutError::Invalid { file, problems }
+            }
+            other => other,
+        })
     }
 
     /// The embedded three-loop reference plant.
@@ -485,8 +516,12 @@ impl Plant {
                 .map(|b| nodes[b.node as usize].name.as_str())
                 .collect();
             if !missing.is_empty() {
+                let first = nodes
+                    .iter()
+                    .position(|x| x.loop_id == a.loop_id)
+                    .unwrap_or(0);
                 problems.push(Problem {
-                    path: format!("loops[{}]", a.loop_id),
+                    path: format!("loops[{}].nodes[{}]", a.loop_id, a.node as usize - first),
                     line: None,
                     message: format!(
                         "{} cannot reach {}: add a connector between their loops",

@@ -26,9 +26,9 @@ pub struct Scored {
 /// The default grid for High.
 pub fn high_grid() -> Vec<Heuristic> {
     let mut v = Vec::new();
-    for c1 in [5.0, 10.0, 15.0, 20.0, 25.0, 30.0, 40.0] {
-        for c2 in [10.0, 20.0, 30.0, 40.0, 50.0, 60.0, 80.0] {
-            for c3 in [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 8.0] {
+    for c1 in [10.0, 20.0, 30.0, 40.0, 50.0, 60.0, 80.0, 120.0] {
+        for c2 in [5.0, 10.0, 20.0, 30.0, 40.0, 60.0, 80.0] {
+            for c3 in [1.0, 2.0, 3.0, 4.0, 6.0] {
                 v.push(Heuristic::High { c1, c2, c3 });
             }
         }
