@@ -32,6 +32,8 @@ pub enum Command {
     Eval(EvalArgs),
     /// Grid-search the heuristics' constants on training seeds.
     Tune(TuneArgs),
+    /// Train MARL dispatchers (event-based multi-agent PPO) into a checkpoint.
+    Train(crate::marl::train::TrainArgs),
     /// Inspect layouts.
     #[command(subcommand)]
     Layout(LayoutCommand),
@@ -96,6 +98,43 @@ pub struct RunArgs {
     /// Write the event log as CSV.
     #[arg(long)]
     pub events_out: Option<PathBuf>,
+    #[command(flatten)]
+    /// How MARL checkpoints act.
+    pub marl: MarlArgs,
+}
+
+/// Options for MARL checkpoints (`*.safetensors`, `marl`) among the policies.
+#[derive(Args, Debug, Clone, Copy)]
+pub struct MarlArgs {
+    /// Assisted evaluation: interleave each checkpoint's training assistant
+    /// (even decisions: actor, odd: assistant); default non-assisted (NA).
+    #[arg(long)]
+    pub assist: bool,
+    /// Sample the actors' actions instead of argmax.
+    #[arg(long)]
+    pub sample: bool,
+}
+
+impl MarlArgs {
+    /// Parses a policy word with these options; a hybrid checkpoint also
+    /// takes the junctions when `junction` is the default rule.
+    pub fn specs(
+        &self,
+        word: &str,
+        junction: &str,
+        plant: &Plant,
+    ) -> Result<(PolicySpec, PolicySpec)> {
+        let inc = PolicySpec::parse(word)?.with_options(self.sample, self.assist);
+        inc.check_plant(plant)?;
+        let jun = if inc.has_junction_actors() && junction.eq_ignore_ascii_case("rule") {
+            inc.clone()
+        } else {
+            let j = PolicySpec::parse(junction)?.with_options(self.sample, self.assist);
+            j.check_plant(plant)?;
+            j
+        };
+        Ok((inc, jun))
+    }
 }
 
 /// `eval` arguments.
@@ -131,6 +170,9 @@ pub struct EvalArgs {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+    #[command(flatten)]
+    /// How MARL checkpoints act.
+    pub marl: MarlArgs,
 }
 
 /// `tune` arguments.
@@ -165,6 +207,7 @@ pub fn main_with(cli: Cli) -> Result<()> {
         Command::Run(a) => run(a),
         Command::Eval(a) => eval(a),
         Command::Tune(a) => tune_cmd(a),
+        Command::Train(a) => crate::marl::train::run(&a).map(|_| ()).map_err(Into::into),
         Command::Layout(LayoutCommand::Check { file }) => layout_check(&file),
     }
 }
@@ -184,8 +227,9 @@ fn with_threads<T: Send>(threads: Option<usize>, f: impl FnOnce() -> T + Send) -
 
 fn run(a: RunArgs) -> Result<()> {
     let plant = a.plant.plant()?;
-    let mut inc = PolicySpec::parse(&a.policy)?.build(AgentClass::Incoming)?;
-    let mut jun = PolicySpec::parse(&a.junction)?.build(AgentClass::Junction)?;
+    let (inc, jun) = a.marl.specs(&a.policy, &a.junction, &plant)?;
+    let mut inc = inc.build(AgentClass::Incoming)?;
+    let mut jun = jun.build(AgentClass::Junction)?;
     let mut sim = Sim::new(plant.clone(), a.seed);
     if a.events_out.is_some() {
         sim.enable_log();
@@ -219,13 +263,13 @@ fn eval(a: EvalArgs) -> Result<()> {
     if a.seeds == 0 {
         bail!("--seeds must be at least 1");
     }
-    let junction = PolicySpec::parse(&a.junction)?;
     let mut contenders = Vec::new();
     for p in &a.policies {
+        let (incoming, junction) = a.marl.specs(p, &a.junction, &plant)?;
         contenders.push(Contender {
             label: p.clone(),
-            incoming: PolicySpec::parse(p)?,
-            junction: junction.clone(),
+            incoming,
+            junction,
         });
     }
     if contenders.is_empty() {

@@ -23,6 +23,7 @@ pub mod episode;
 pub mod eval;
 pub mod kpi;
 pub mod layout;
+pub mod marl;
 pub mod plant;
 pub mod policy;
 pub mod report;

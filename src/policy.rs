@@ -219,6 +219,8 @@ fn high(v: &View<'_>, own: u32, c1: f64, c2: f64, c3: f64) -> u32 {
 pub enum PolicySpec {
     /// A heuristic with its constants.
     Heuristic(Heuristic),
+    /// A trained MARL checkpoint (`*.safetensors`, or `marl` for the shipped one).
+    Marl(crate::marl::serve::MarlSpec),
 }
 
 /// Why a policy could not be built.
@@ -257,6 +259,9 @@ pub enum PolicyError {
         /// The class asked for.
         wanted: AgentClass,
     },
+    /// A MARL checkpoint could not be loaded or does not fit the plant.
+    #[error(transparent)]
+    Marl(Box<crate::marl::MarlError>),
 }
 
 /// Embedded default constants (`policies/high.ron`).
@@ -267,6 +272,9 @@ pub const MEDIUM_RON: &str = include_str!("../policies/medium.ron");
 impl PolicySpec {
     /// Resolves a CLI word: a heuristic name, or a file.
     pub fn parse(word: &str) -> Result<PolicySpec, PolicyError> {
+        if let Some(m) = crate::marl::serve::parse_word(word)? {
+            return Ok(PolicySpec::Marl(m));
+        }
         let h = match word.to_ascii_lowercase().as_str() {
             "random" => Heuristic::Random,
             "low" => Heuristic::Low,
@@ -293,6 +301,35 @@ impl PolicySpec {
     pub fn name(&self) -> String {
         match self {
             PolicySpec::Heuristic(h) => h.name(),
+            PolicySpec::Marl(m) => m.name(),
+        }
+    }
+
+    /// With `--sample` / `--assist` applied (they only affect checkpoints).
+    pub fn with_options(self, sample: bool, assist: bool) -> PolicySpec {
+        match self {
+            PolicySpec::Marl(m) => PolicySpec::Marl(crate::marl::serve::MarlSpec {
+                sample,
+                assist,
+                ..m
+            }),
+            h => h,
+        }
+    }
+
+    /// Whether this policy also decides for junctions (a hybrid checkpoint).
+    pub fn has_junction_actors(&self) -> bool {
+        matches!(self, PolicySpec::Marl(m) if m.model.has_junction_actors())
+    }
+
+    /// Checks that the policy fits `plant` (a checkpoint's layout and sizes).
+    pub fn check_plant(&self, plant: &Plant) -> Result<(), PolicyError> {
+        match self {
+            PolicySpec::Heuristic(_) => Ok(()),
+            PolicySpec::Marl(m) => m
+                .model
+                .check_plant(plant)
+                .map_err(|e| PolicyError::Marl(Box::new(e))),
         }
     }
 
@@ -314,6 +351,7 @@ impl PolicySpec {
                 }
                 Ok(Box::new(h))
             }
+            PolicySpec::Marl(m) => m.build(class),
         }
     }
 }

@@ -161,7 +161,12 @@ impl MarlEnv {
             Phase::Idle | Phase::Closed => None,
             Phase::Running => {
                 if let Some(pd) = self.cur {
-                    return Some(self.turn_of(pd.agent as usize, pd.tick, false, self.reward_of(pd.agent as usize)));
+                    return Some(self.turn_of(
+                        pd.agent as usize,
+                        pd.tick,
+                        false,
+                        self.reward_of(pd.agent as usize),
+                    ));
                 }
                 match self.sim.next_decision() {
                     Some(pd) => {

@@ -1,0 +1,2 @@
+//! MARL benchmarks (filled in below).
+fn main() {}

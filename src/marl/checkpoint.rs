@@ -1,0 +1,296 @@
+//! Checkpoints: safetensors files with the networks and a metadata record.
+//!
+//! The file holds every variable of a [`Nets`] (f32, named as in
+//! [`crate::marl::net`]) and one metadata entry, `mhs_des`, whose value is
+//! the JSON of [`Meta`] (one key, so the header serialises the same way every
+//! time and equal networks give equal bytes). Loading reads and checks the
+//! header first (format, the set of names, every shape and dtype against the
+//! spec the metadata describes) and only then the tensors, so a truncated,
+//! foreign or hand-edited file fails with a message instead of loading
+//! partially; [`Checkpoint::check_plant`] then compares it with the plant.
+
+use super::net::{CriticDesign, NetSpec, Nets};
+use super::{MarlError, Result};
+use crate::plant::Plant;
+use candle_core::{Device, Tensor};
+use safetensors::tensor::{Dtype, SafeTensors, TensorView};
+use serde::{Deserialize, Serialize};
+use std::collections::{BTreeMap, HashMap};
+use std::path::Path;
+
+/// The `format` field of every checkpoint this version writes.
+pub const FORMAT: &str = "mhs-des-marl/1";
+
+/// The metadata key holding [`Meta`].
+pub const META_KEY: &str = "mhs_des";
+
+/// What a checkpoint records besides its weights.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Meta {
+    /// Always [`FORMAT`].
+    pub format: String,
+    /// Layout name.
+    pub layout: String,
+    /// `plant.layout_hash`, as 16 hex digits.
+    pub layout_hash: String,
+    /// Observation length.
+    pub obs_len: usize,
+    /// Hidden width.
+    pub hidden: usize,
+    /// Incoming agents.
+    pub n_incoming: usize,
+    /// Junction agents.
+    pub n_junction: usize,
+    /// Actions of an incoming agent.
+    pub incoming_actions: usize,
+    /// Actions of a junction agent.
+    pub junction_actions: usize,
+    /// Class of each agent, by global id (`incoming` / `junction`).
+    pub agent_classes: Vec<String>,
+    /// Junction agents have actors.
+    pub hybrid: bool,
+    /// One actor per class.
+    pub share: bool,
+    /// `joint` or `separate`.
+    pub critic: String,
+    /// The assistant used in training (`none`, `high`, a file...).
+    pub assist: String,
+    /// Training seed.
+    pub seed: u64,
+    /// Training episodes done when this checkpoint was taken.
+    pub episodes: usize,
+    /// Mean evaluation throughput (non-assisted) that selected it.
+    pub eval_score: f64,
+    /// Number of evaluation seeds behind `eval_score`.
+    pub eval_seeds: usize,
+}
+
+impl Meta {
+    /// Metadata for networks of `spec` trained on `plant`.
+    pub fn new(plant: &Plant, spec: &NetSpec) -> Meta {
+        let n = plant.n_agents();
+        Meta {
+            format: FORMAT.into(),
+            layout: plant.name.clone(),
+            layout_hash: format!("{:016x}", plant.layout_hash),
+            obs_len: spec.obs_len,
+            hidden: spec.hidden,
+            n_incoming: spec.n_incoming,
+            n_junction: spec.n_junction,
+            incoming_actions: spec.incoming_actions,
+            junction_actions: spec.junction_actions,
+            agent_classes: (0..n)
+                .map(|a| {
+                    if a < spec.n_incoming {
+                        "incoming"
+                    } else {
+                        "junction"
+                    }
+                    .to_string()
+                })
+                .collect(),
+            hybrid: spec.hybrid,
+            share: spec.share,
+            critic: spec.critic.word().into(),
+            assist: "none".into(),
+            seed: 0,
+            episodes: 0,
+            eval_score: 0.0,
+            eval_seeds: 0,
+        }
+    }
+
+    /// The network spec this metadata describes.
+    pub fn spec(&self) -> std::result::Result<NetSpec, String> {
+        let critic = CriticDesign::from_word(&self.critic)
+            .ok_or_else(|| format!("unknown critic design {:?}", self.critic))?;
+        if self.agent_classes.len() != self.n_incoming + self.n_junction {
+            return Err("agent_classes does not list every agent".into());
+        }
+        Ok(NetSpec {
+            obs_len: self.obs_len,
+            hidden: self.hidden,
+            n_incoming: self.n_incoming,
+            n_junction: self.n_junction,
+            incoming_actions: self.incoming_actions,
+            junction_actions: self.junction_actions,
+            hybrid: self.hybrid,
+            share: self.share,
+            critic,
+        })
+    }
+
+    /// Checks that the checkpoint was made for `plant`: same layout hash,
+    /// observation length, agents and action counts.
+    pub fn check_plant(&self, plant: &Plant, origin: &str) -> Result<()> {
+        let m = self;
+        let mismatch = |want: String, got: String| MarlError::Mismatch {
+            path: origin.to_string(),
+            want,
+            got,
+        };
+        let hash = format!("{:016x}", plant.layout_hash);
+        if m.layout_hash != hash {
+            return Err(mismatch(
+                format!("layout {:?} (hash {})", m.layout, m.layout_hash),
+                format!("layout {:?} (hash {hash})", plant.name),
+            ));
+        }
+        let sizes = |obs: usize, ni: usize, nj: usize, ia: usize| {
+            format!(
+                "{obs} observations, {ni} incoming agents with {ia} actions, {nj} junction agents"
+            )
+        };
+        let want = sizes(m.obs_len, m.n_incoming, m.n_junction, m.incoming_actions);
+        let got = sizes(
+            plant.obs_len(),
+            plant.incoming.len(),
+            plant.junctions.len(),
+            plant.storages.len(),
+        );
+        if want != got || m.junction_actions != super::env::JUNCTION_ACTIONS {
+            return Err(mismatch(want, got));
+        }
+        Ok(())
+    }
+}
+
+/// Networks plus metadata.
+pub struct Checkpoint {
+    /// The record.
+    pub meta: Meta,
+    /// The networks.
+    pub nets: Nets,
+}
+
+impl Checkpoint {
+    /// The file's bytes.
+    pub fn to_bytes(&self) -> Result<Vec<u8>> {
+        let mut bufs: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
+        for (name, var) in self.nets.named() {
+            let t = var.as_tensor();
+            let vals = t.flatten_all()?.to_vec1::<f32>()?;
+            let bytes: Vec<u8> = vals.iter().flat_map(|v| v.to_le_bytes()).collect();
+            bufs.push((name.clone(), t.dims().to_vec(), bytes));
+        }
+        let views = bufs
+            .iter()
+            .map(|(n, s, b)| {
+                TensorView::new(Dtype::F32, s.clone(), b)
+                    .map(|v| (n.clone(), v))
+                    .map_err(|e| MarlError::Config(format!("{n}: {e}")))
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let meta_json =
+            serde_json::to_string(&self.meta).map_err(|e| MarlError::Config(e.to_string()))?;
+        let info = HashMap::from([(META_KEY.to_string(), meta_json)]);
+        safetensors::tensor::serialize(views, Some(info))
+            .map_err(|e| MarlError::Config(e.to_string()))
+    }
+
+    /// Writes the checkpoint to `path` (atomically: a temporary file, then a rename).
+    pub fn save(&self, path: &Path) -> Result<()> {
+        let bytes = self.to_bytes()?;
+        let io = |source| MarlError::Io {
+            path: path.to_path_buf(),
+            source,
+        };
+        if let Some(dir) = path.parent() {
+            if !dir.as_os_str().is_empty() {
+                std::fs::create_dir_all(dir).map_err(io)?;
+            }
+        }
+        let tmp = path.with_extension("safetensors.tmp");
+        std::fs::write(&tmp, &bytes).map_err(io)?;
+        std::fs::rename(&tmp, path).map_err(io)
+    }
+
+    /// Reads a checkpoint file.
+    pub fn load(path: &Path) -> Result<Checkpoint> {
+        let bytes = std::fs::read(path).map_err(|source| MarlError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Checkpoint::from_bytes(&bytes, &path.display().to_string())
+    }
+
+    /// Parses a checkpoint; `origin` names it in messages.
+    pub fn from_bytes(bytes: &[u8], origin: &str) -> Result<Checkpoint> {
+        let corrupt = |why: String| MarlError::Corrupt {
+            path: origin.to_string(),
+            why,
+        };
+        let (_, header) = SafeTensors::read_metadata(bytes)
+            .map_err(|e| corrupt(format!("bad safetensors header: {e}")))?;
+        let meta_json = header
+            .metadata()
+            .as_ref()
+            .and_then(|m| m.get(META_KEY))
+            .ok_or_else(|| {
+                corrupt(format!(
+                    "no \"{META_KEY}\" metadata (not written by mhs-des train)"
+                ))
+            })?;
+        let meta: Meta =
+            serde_json::from_str(meta_json).map_err(|e| corrupt(format!("bad metadata: {e}")))?;
+        if meta.format != FORMAT {
+            return Err(corrupt(format!(
+                "format {:?}, this build reads {FORMAT:?}",
+                meta.format
+            )));
+        }
+        let spec = meta.spec().map_err(corrupt)?;
+        let want = spec.var_shapes();
+        let infos = header.tensors();
+        let mut have: Vec<&String> = infos.keys().collect();
+        have.sort();
+        if have.len() != want.len() || !want.keys().zip(&have).all(|(a, b)| a == *b) {
+            let missing: Vec<_> = want.keys().filter(|k| !infos.contains_key(*k)).collect();
+            let extra: Vec<_> = have.iter().filter(|k| !want.contains_key(**k)).collect();
+            return Err(corrupt(format!("tensor names do not match its metadata (missing {missing:?}, unexpected {extra:?})")));
+        }
+        for (name, shape) in &want {
+            let info = infos[name];
+            if info.dtype != Dtype::F32 || &info.shape != shape {
+                return Err(corrupt(format!(
+                    "{name}: {:?} {:?}, expected F32 {shape:?}",
+                    info.dtype, info.shape
+                )));
+            }
+        }
+        let st = SafeTensors::deserialize(bytes)
+            .map_err(|e| corrupt(format!("bad tensor data: {e}")))?;
+        let mut tensors = BTreeMap::new();
+        for name in want.keys() {
+            let view = st
+                .tensor(name)
+                .map_err(|e| corrupt(format!("{name}: {e}")))?;
+            let vals: Vec<f32> = view
+                .data()
+                .chunks_exact(4)
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                .collect();
+            if vals.iter().any(|v| !v.is_finite()) {
+                return Err(corrupt(format!("{name}: non-finite weights")));
+            }
+            tensors.insert(
+                name.clone(),
+                Tensor::from_vec(vals, view.shape(), &Device::Cpu)?,
+            );
+        }
+        let nets = Nets::from_tensors(spec, tensors).map_err(|e| corrupt(e.to_string()))?;
+        Ok(Checkpoint { meta, nets })
+    }
+
+    /// Checks that the checkpoint was made for `plant` (see [`Meta::check_plant`]).
+    pub fn check_plant(&self, plant: &Plant, origin: &str) -> Result<()> {
+        self.meta.check_plant(plant, origin)
+    }
+
+    /// Reads a checkpoint and checks it against `plant`.
+    pub fn load_for(path: &Path, plant: &Plant) -> Result<Checkpoint> {
+        let c = Checkpoint::load(path)?;
+        c.check_plant(plant, &path.display().to_string())?;
+        Ok(c)
+    }
+}

@@ -1,0 +1,180 @@
+//! Episodes for training and evaluation.
+//!
+//! [`collect`] plays one training episode through [`MarlEnv`]: each learning
+//! agent's actor samples its actions (or, with an assistant, the actor takes
+//! the agent's even decisions and the frozen assistant its odd ones), and a
+//! transition is stored for an agent only on its own decision events, with
+//! the reward it earned until its next decision (the last: until the end).
+//! Agents of a class that does not learn (junctions outside hybrid mode)
+//! follow the junction rule and store nothing. All randomness (sampling, the
+//! assistant's) comes from the episode's policy stream, so goods and orders
+//! are the same whatever the policies do.
+//!
+//! [`evaluate`] plays evaluation episodes in parallel and returns their
+//! throughputs in seed order.
+
+use super::env::MarlEnv;
+use super::serve::{MarlModel, MarlPolicy, MarlSpec};
+use super::Result;
+use crate::engine::AgentClass;
+use crate::episode::run_episode;
+use crate::plant::Plant;
+use crate::policy::{Decision, DispatchPolicy, Heuristic, PolicySpec};
+use crate::rng::Streams;
+use rayon::prelude::*;
+use std::sync::Arc;
+
+/// One agent's decisions in one episode.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct AgentTrace {
+    /// Observations, `obs_len` numbers per decision.
+    pub obs: Vec<f32>,
+    /// Actions taken.
+    pub actions: Vec<u32>,
+    /// Reward from each decision to the agent's next one (or the end).
+    pub rewards: Vec<f32>,
+    /// Whether each action was the actor's (false: the assistant's).
+    pub by_actor: Vec<bool>,
+}
+
+impl AgentTrace {
+    /// Number of stored transitions.
+    pub fn len(&self) -> usize {
+        self.actions.len()
+    }
+
+    /// No transitions.
+    pub fn is_empty(&self) -> bool {
+        self.actions.is_empty()
+    }
+}
+
+/// One training episode.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Episode {
+    /// Its seed.
+    pub seed: u64,
+    /// Transitions per agent (global id; empty for agents that do not learn).
+    pub traces: Vec<AgentTrace>,
+    /// Plant throughput of the episode.
+    pub throughput: u64,
+}
+
+/// The assistant of one class for a training episode, from the `--assist`
+/// spec (None: no interleave).
+pub fn assistant(
+    spec: Option<&PolicySpec>,
+    class: AgentClass,
+) -> Result<Option<Box<dyn DispatchPolicy>>> {
+    let Some(spec) = spec else {
+        return Ok(None);
+    };
+    match spec.build(class) {
+        Ok(p) => Ok(Some(p)),
+        Err(crate::policy::PolicyError::WrongClass { .. }) if class == AgentClass::Junction => {
+            Ok(Some(Box::new(Heuristic::JunctionRule)))
+        }
+        Err(e) => Err(e.into()),
+    }
+}
+
+/// Plays one training episode on `seed` with sampled actions of `model`,
+/// interleaved with `assist` if given.
+pub fn collect(
+    plant: &Arc<Plant>,
+    model: &Arc<MarlModel>,
+    assist: Option<&PolicySpec>,
+    seed: u64,
+) -> Result<Episode> {
+    let spec = &model.actors.spec;
+    let n = plant.n_agents();
+    let obs_len = plant.obs_len();
+    let mut inc = MarlPolicy::new(
+        model.clone(),
+        AgentClass::Incoming,
+        true,
+        assistant(assist, AgentClass::Incoming)?,
+    );
+    let mut jun_marl = if spec.hybrid {
+        Some(MarlPolicy::new(
+            model.clone(),
+            AgentClass::Junction,
+            true,
+            assistant(assist, AgentClass::Junction)?,
+        ))
+    } else {
+        None
+    };
+    let mut rule = Heuristic::JunctionRule;
+    let mut traces = vec![AgentTrace::default(); n];
+    for (a, t) in traces.iter_mut().enumerate() {
+        let cap = if a < spec.n_incoming || spec.hybrid {
+            4096
+        } else {
+            0
+        };
+        t.obs.reserve(cap * obs_len);
+        t.actions.reserve(cap);
+        t.rewards.reserve(cap);
+        t.by_actor.reserve(cap);
+    }
+    let mut env = MarlEnv::new(plant.clone());
+    env.reset(seed);
+    let mut rng = Streams::new(seed).policy();
+    while let Some(turn) = env.next_turn() {
+        let a = turn.agent;
+        let learns = spec.learns(turn.class);
+        if learns && traces[a].rewards.len() < traces[a].actions.len() {
+            traces[a].rewards.push(turn.reward);
+        }
+        if turn.done {
+            continue;
+        }
+        let Some(pending) = env.pending() else {
+            continue;
+        };
+        let (action, by_actor) = {
+            let d = Decision {
+                pending,
+                obs: env.observation(),
+                view: env.view(),
+            };
+            match (turn.class, jun_marl.as_mut()) {
+                (AgentClass::Incoming, _) => {
+                    let x = inc.decide(&d, &mut rng);
+                    (x, inc.last_by_actor())
+                }
+                (AgentClass::Junction, Some(j)) => {
+                    let x = j.decide(&d, &mut rng);
+                    (x, j.last_by_actor())
+                }
+                (AgentClass::Junction, None) => (rule.decide(&d, &mut rng), false),
+            }
+        };
+        if learns {
+            let t = &mut traces[a];
+            t.obs.extend_from_slice(env.observation());
+            t.actions.push(action);
+            t.by_actor.push(by_actor);
+        }
+        env.step(action)?;
+    }
+    Ok(Episode {
+        seed,
+        traces,
+        throughput: env.throughput(),
+    })
+}
+
+/// Throughput of `spec` (junctions: the model's actors or the rule) on each
+/// of `seeds`, in seed order, episodes in parallel.
+pub fn evaluate(plant: &Arc<Plant>, spec: &MarlSpec, seeds: &[u64]) -> Result<Vec<u64>> {
+    seeds
+        .par_iter()
+        .map(|&s| {
+            let mut inc = spec.build(AgentClass::Incoming)?;
+            let mut jun = spec.build(AgentClass::Junction)?;
+            Ok(run_episode(plant, s, inc.as_mut(), jun.as_mut()).throughput)
+        })
+        .collect()
+}

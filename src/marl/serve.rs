@@ -1,0 +1,290 @@
+//! A trained checkpoint as a [`DispatchPolicy`].
+//!
+//! [`MarlModel`] is a checkpoint's actors, ready for single-sample inference;
+//! [`MarlSpec`] is what [`crate::policy::PolicySpec::Marl`] carries: a model,
+//! deterministic (argmax) or sampled actions, and the evaluation mode —
+//! non-assisted (NA: the actors decide everything) or assisted (the paper's
+//! training interleave: on each agent's even decisions the actor, on its odd
+//! ones the assistant the checkpoint was trained with).
+//!
+//! A checkpoint without junction actors (incoming-only training) leaves the
+//! junctions to the junction rule.
+
+use super::checkpoint::{Checkpoint, Meta};
+use super::env::action_mask;
+use super::fast::{act, FastActors, Scratch};
+use super::Result;
+use crate::engine::AgentClass;
+use crate::plant::Plant;
+use crate::policy::{Decision, DispatchPolicy, Heuristic, PolicyError, PolicySpec};
+use crate::rng::Stream;
+use std::sync::Arc;
+
+/// A checkpoint's actors and metadata.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MarlModel {
+    /// Where it came from (file name, or `embedded`).
+    pub origin: String,
+    /// Its metadata.
+    pub meta: Meta,
+    /// Its actors.
+    pub actors: FastActors,
+}
+
+impl MarlModel {
+    /// Reads a checkpoint file.
+    pub fn load(path: &std::path::Path) -> Result<MarlModel> {
+        let c = Checkpoint::load(path)?;
+        MarlModel::from_checkpoint(&c, &path.display().to_string())
+    }
+
+    /// Parses checkpoint bytes; `origin` names them in messages.
+    pub fn from_bytes(bytes: &[u8], origin: &str) -> Result<MarlModel> {
+        let c = Checkpoint::from_bytes(bytes, origin)?;
+        MarlModel::from_checkpoint(&c, origin)
+    }
+
+    /// The actors of a checkpoint.
+    pub fn from_checkpoint(c: &Checkpoint, origin: &str) -> Result<MarlModel> {
+        Ok(MarlModel {
+            origin: origin.to_string(),
+            meta: c.meta.clone(),
+            actors: FastActors::from_nets(&c.nets)?,
+        })
+    }
+
+    /// Whether junction agents have actors (hybrid training).
+    pub fn has_junction_actors(&self) -> bool {
+        self.actors.spec.hybrid
+    }
+
+    /// Checks the model against `plant` (layout hash and sizes).
+    pub fn check_plant(&self, plant: &Plant) -> Result<()> {
+        self.meta.check_plant(plant, &self.origin)
+    }
+
+    /// A short name: the file stem.
+    pub fn short_name(&self) -> String {
+        std::path::Path::new(&self.origin)
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| self.origin.clone())
+    }
+}
+
+/// A checkpoint as a policy choice: the model and how to use it.
+#[derive(Debug, Clone)]
+pub struct MarlSpec {
+    /// The model.
+    pub model: Arc<MarlModel>,
+    /// Sample actions instead of argmax.
+    pub sample: bool,
+    /// Assisted evaluation: interleave the training assistant.
+    pub assist: bool,
+}
+
+impl PartialEq for MarlSpec {
+    fn eq(&self, o: &MarlSpec) -> bool {
+        (Arc::ptr_eq(&self.model, &o.model) || self.model == o.model)
+            && self.sample == o.sample
+            && self.assist == o.assist
+    }
+}
+
+impl MarlSpec {
+    /// Argmax, non-assisted use of `model`.
+    pub fn new(model: Arc<MarlModel>) -> MarlSpec {
+        MarlSpec {
+            model,
+            sample: false,
+            assist: false,
+        }
+    }
+
+    /// A display name, e.g. `marl(marl)` or `marl(x)+assist`.
+    pub fn name(&self) -> String {
+        let mut s = format!("marl({})", self.model.short_name());
+        if self.assist {
+            s.push_str("+assist");
+        }
+        if self.sample {
+            s.push_str("+sample");
+        }
+        s
+    }
+
+    /// The policy for agents of `class`.
+    pub fn build(
+        &self,
+        class: AgentClass,
+    ) -> std::result::Result<Box<dyn DispatchPolicy>, PolicyError> {
+        let learned = match class {
+            AgentClass::Incoming => true,
+            AgentClass::Junction => self.model.has_junction_actors(),
+        };
+        if !learned {
+            return Ok(Box::new(Heuristic::JunctionRule));
+        }
+        let assistant = if self.assist {
+            assistant_for(&self.model.meta.assist, class)?
+        } else {
+            None
+        };
+        Ok(Box::new(MarlPolicy::new(
+            self.model.clone(),
+            class,
+            self.sample,
+            assistant,
+        )))
+    }
+}
+
+/// The assistant named `word` (as recorded in a checkpoint) for `class`:
+/// `None` for `none`; for junctions, a policy that only decides incoming
+/// agents (a heuristic, an incoming-only checkpoint) means the junction rule.
+pub fn assistant_for(
+    word: &str,
+    class: AgentClass,
+) -> std::result::Result<Option<Box<dyn DispatchPolicy>>, PolicyError> {
+    if word.eq_ignore_ascii_case("none") {
+        return Ok(None);
+    }
+    let spec = PolicySpec::parse(word)?;
+    match spec.build(class) {
+        Ok(p) => Ok(Some(p)),
+        Err(PolicyError::WrongClass { .. }) if class == AgentClass::Junction => {
+            Ok(Some(Box::new(Heuristic::JunctionRule)))
+        }
+        Err(e) => Err(e),
+    }
+}
+
+/// The actors of one class of a model, optionally interleaved with an
+/// assistant (even decisions of each agent: actor; odd: assistant).
+pub struct MarlPolicy {
+    model: Arc<MarlModel>,
+    class: AgentClass,
+    sample: bool,
+    assistant: Option<Box<dyn DispatchPolicy>>,
+    counts: Vec<u32>,
+    masks: Vec<Vec<bool>>,
+    checked: bool,
+    scratch: Scratch,
+    by_actor: bool,
+}
+
+impl MarlPolicy {
+    /// The actors of `class` in `model`; `assistant` takes every odd decision
+    /// of each agent if given.
+    pub fn new(
+        model: Arc<MarlModel>,
+        class: AgentClass,
+        sample: bool,
+        assistant: Option<Box<dyn DispatchPolicy>>,
+    ) -> MarlPolicy {
+        let n = model.meta.n_incoming + model.meta.n_junction;
+        MarlPolicy {
+            scratch: model.actors.scratch(),
+            model,
+            class,
+            sample,
+            assistant,
+            counts: vec![0; n],
+            masks: Vec::new(),
+            checked: false,
+            by_actor: true,
+        }
+    }
+
+    /// Whether the last decision was the actor's (false: the assistant's).
+    pub fn last_by_actor(&self) -> bool {
+        self.by_actor
+    }
+
+    fn check(&mut self, plant: &Plant) {
+        if let Err(e) = self.model.check_plant(plant) {
+            // The CLI checks with PolicySpec::check_plant before running.
+            panic!("{e} (check policies with PolicySpec::check_plant first)");
+        }
+        self.masks = (0..plant.n_agents())
+            .map(|a| action_mask(plant, a))
+            .collect();
+        self.checked = true;
+    }
+}
+
+impl DispatchPolicy for MarlPolicy {
+    fn name(&self) -> String {
+        let mut s = format!("marl({})", self.model.short_name());
+        if self.assistant.is_some() {
+            s.push_str("+assist");
+        }
+        s
+    }
+
+    fn decide(&mut self, d: &Decision<'_>, rng: &mut Stream) -> u32 {
+        if !self.checked {
+            self.check(d.view.plant);
+        }
+        let agent = d.pending.agent as usize;
+        let k = self.counts[agent];
+        self.counts[agent] += 1;
+        if let Some(a) = self.assistant.as_mut() {
+            if k % 2 == 1 {
+                self.by_actor = false;
+                return a.decide(d, rng);
+            }
+        }
+        self.by_actor = true;
+        let Some(mlp) = self
+            .model
+            .actors
+            .actor(self.class, d.pending.local as usize)
+        else {
+            return 0;
+        };
+        act(
+            mlp,
+            d.obs,
+            &self.masks[agent],
+            self.sample,
+            &mut self.scratch,
+            rng,
+        )
+    }
+}
+
+/// The shipped checkpoint (`policies/marl.safetensors`), built into the
+/// binary so that `--policy marl` works from any directory.
+pub const EMBEDDED: &[u8] = &[];
+
+/// Where `marl` and `marl.safetensors` point to on disk.
+pub const SHIPPED_PATH: &str = "policies/marl.safetensors";
+
+/// Resolves a policy word to a checkpoint, if it names one: `marl` or
+/// `marl.safetensors` (the shipped checkpoint: `policies/marl.safetensors`
+/// if present, else the embedded copy), or any `*.safetensors` file.
+pub fn parse_word(word: &str) -> std::result::Result<Option<MarlSpec>, PolicyError> {
+    let lower = word.to_ascii_lowercase();
+    let load = |path: &std::path::Path| {
+        MarlModel::load(path)
+            .map(|m| Some(MarlSpec::new(Arc::new(m))))
+            .map_err(|e| PolicyError::Marl(Box::new(e)))
+    };
+    if lower == "marl" || (lower == "marl.safetensors" && !std::path::Path::new(word).exists()) {
+        let p = std::path::Path::new(SHIPPED_PATH);
+        if p.exists() {
+            return load(p);
+        }
+        if EMBEDDED.is_empty() {
+            return Err(PolicyError::Unknown(word.to_string()));
+        }
+        return MarlModel::from_bytes(EMBEDDED, "embedded marl.safetensors")
+            .map(|m| Some(MarlSpec::new(Arc::new(m))))
+            .map_err(|e| PolicyError::Marl(Box::new(e)));
+    }
+    if lower.ends_with(".safetensors") {
+        return load(std::path::Path::new(word));
+    }
+    Ok(None)
+}

@@ -1,0 +1,564 @@
+//! The training loop behind `mhs-des train`.
+//!
+//! Each iteration plays `batch` training episodes in parallel (one episode
+//! per rayon task, actors evaluated single-threaded by [`super::fast`]), then
+//! runs one PPO update on all their transitions ([`super::ppo`]). Every
+//! `eval_every` episodes the actors are evaluated deterministically and
+//! non-assisted on `eval_seeds` evaluation seeds, and the checkpoint with the
+//! best mean evaluation throughput is written to `out` (the paper keeps the
+//! best policy by evaluation reward). A learning curve goes to `<out>.csv`
+//! and `<out>.svg`.
+//!
+//! Seeds: training episode `i` of run seed `s` uses
+//! `TRAIN_SEED_BASE + s * 2^20 + i`; in-training evaluation uses
+//! `TRAIN_EVAL_SEED_BASE + j`. Both ranges are far from the held-out
+//! evaluation seeds (`mhs-des eval` starts at 0) and from the heuristics'
+//! tuning seeds (1000000..). Same configuration and seed give the same
+//! checkpoint bytes whatever the thread count.
+
+use super::checkpoint::{Checkpoint, Meta};
+use super::env::action_mask;
+use super::net::{CriticDesign, NetSpec, Nets};
+use super::ppo::{PpoConfig, Trainer, UpdateStats};
+use super::rollout::{collect, evaluate, Episode};
+use super::serve::{MarlModel, MarlSpec};
+use super::{MarlError, Result};
+use crate::plant::Plant;
+use crate::policy::PolicySpec;
+use crate::rng::Stream;
+use indicatif::{ProgressBar, ProgressStyle};
+use rand::SeedableRng;
+use rayon::prelude::*;
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+/// First training seed (run seed 0).
+pub const TRAIN_SEED_BASE: u64 = 1 << 40;
+/// First seed of the in-training evaluation.
+pub const TRAIN_EVAL_SEED_BASE: u64 = 1 << 39;
+
+/// Seed of training episode `i` of a run with seed `seed`.
+pub fn train_seed(seed: u64, i: usize) -> u64 {
+    TRAIN_SEED_BASE
+        .wrapping_add(seed.wrapping_mul(1 << 20))
+        .wrapping_add(i as u64)
+}
+
+/// `mhs-des train` arguments.
+#[derive(clap::Args, Debug, Clone)]
+pub struct TrainArgs {
+    /// Layout RON file (default: the embedded three_loop plant).
+    #[arg(long)]
+    pub layout: Option<PathBuf>,
+    /// Training episodes.
+    #[arg(long, default_value_t = 300)]
+    pub episodes: usize,
+    /// Assistant interleaved on odd decisions: none, low, medium, high, or a
+    /// policy file (a heuristic .ron or a trained .safetensors: MARL*).
+    #[arg(long, default_value = "high")]
+    pub assist: String,
+    /// Junction agents learn too (hybrid); otherwise they follow the rule.
+    #[arg(long)]
+    pub hybrid: bool,
+    /// Critic design.
+    #[arg(long, value_enum, default_value_t = CriticDesign::Separate)]
+    pub critic: CriticDesign,
+    /// One actor per class (the process id in the observation tells agents apart).
+    #[arg(long)]
+    pub share: bool,
+    /// Run seed (initial weights, training seeds, sampling).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Evaluate every K episodes (0: only at the end).
+    #[arg(long, default_value_t = 10)]
+    pub eval_every: usize,
+    /// Evaluation seeds for selecting the best checkpoint.
+    #[arg(long, default_value_t = 30)]
+    pub eval_seeds: usize,
+    /// Episodes collected in parallel per PPO update.
+    #[arg(long, default_value_t = 2)]
+    pub batch: usize,
+    /// PPO epochs per update.
+    #[arg(long, default_value_t = 4)]
+    pub epochs: usize,
+    /// Minibatches per epoch.
+    #[arg(long, default_value_t = 4)]
+    pub minibatches: usize,
+    /// AdamW learning rate.
+    #[arg(long, default_value_t = 1e-3)]
+    pub lr: f64,
+    /// Discount over each agent's decisions.
+    #[arg(long, default_value_t = 0.99)]
+    pub gamma: f32,
+    /// PPO clipping epsilon.
+    #[arg(long, default_value_t = 0.2)]
+    pub clip: f32,
+    /// Entropy bonus coefficient (0: off, as in the paper).
+    #[arg(long, default_value_t = 0.0)]
+    pub entropy: f32,
+    /// Normalise advantages (off, as in the paper).
+    #[arg(long)]
+    pub adv_norm: bool,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+    /// Where to write the best checkpoint.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// Everything a training run needs besides the plant.
+#[derive(Debug, Clone)]
+pub struct TrainConfig {
+    /// Training episodes.
+    pub episodes: usize,
+    /// The assistant's spec word (`none` for no interleave).
+    pub assist: String,
+    /// Junctions learn too.
+    pub hybrid: bool,
+    /// Critic design.
+    pub critic: CriticDesign,
+    /// Shared actors per class.
+    pub share: bool,
+    /// Run seed.
+    pub seed: u64,
+    /// Evaluate every this many episodes (0: at the end only).
+    pub eval_every: usize,
+    /// Evaluation seeds.
+    pub eval_seeds: usize,
+    /// Episodes per update.
+    pub batch: usize,
+    /// PPO settings.
+    pub ppo: PpoConfig,
+    /// Best checkpoint goes here (None: keep it in memory only).
+    pub out: Option<PathBuf>,
+    /// Show a progress bar.
+    pub progress: bool,
+}
+
+impl TrainConfig {
+    /// The configuration of `args`.
+    pub fn from_args(a: &TrainArgs) -> TrainConfig {
+        TrainConfig {
+            episodes: a.episodes,
+            assist: a.assist.clone(),
+            hybrid: a.hybrid,
+            critic: a.critic,
+            share: a.share,
+            seed: a.seed,
+            eval_every: a.eval_every,
+            eval_seeds: a.eval_seeds,
+            batch: a.batch,
+            ppo: PpoConfig {
+                gamma: a.gamma,
+                clip: a.clip,
+                lr: a.lr,
+                epochs: a.epochs,
+                minibatches: a.minibatches,
+                entropy: a.entropy,
+                adv_norm: a.adv_norm,
+                ..PpoConfig::default()
+            },
+            out: Some(a.out.clone()),
+            progress: !a.quiet && std::io::stderr().is_terminal(),
+        }
+    }
+}
+
+/// One row of the learning curve.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CurveRow {
+    /// Training episodes done.
+    pub episode: usize,
+    /// Mean throughput of the update's training episodes (NaN at episode 0).
+    pub train_throughput: f64,
+    /// Mean evaluation throughput, if evaluated here.
+    pub eval_throughput: Option<f64>,
+    /// Best evaluation so far.
+    pub best_eval: f64,
+    /// The update's statistics.
+    pub stats: UpdateStats,
+    /// Seconds since the start.
+    pub seconds: f64,
+}
+
+/// What a training run produced.
+pub struct TrainReport {
+    /// The best checkpoint.
+    pub best: Checkpoint,
+    /// The learning curve.
+    pub curve: Vec<CurveRow>,
+    /// Wall time, seconds.
+    pub seconds: f64,
+    /// Seconds spent collecting episodes, updating, evaluating.
+    pub split: [f64; 3],
+}
+
+fn model_of(nets: &Nets, meta: &Meta) -> Result<Arc<MarlModel>> {
+    Ok(Arc::new(MarlModel {
+        origin: "training".into(),
+        meta: meta.clone(),
+        actors: super::fast::FastActors::from_nets(nets)?,
+    }))
+}
+
+fn snapshot(nets: &Nets) -> Result<Nets> {
+    let tensors = nets
+        .named()
+        .iter()
+        .map(|(k, v)| Ok((k.clone(), v.as_tensor().copy()?)))
+        .collect::<Result<std::collections::BTreeMap<_, _>>>()?;
+    Nets::from_tensors(nets.spec.clone(), tensors)
+}
+
+/// Trains on `plant` as `cfg` says.
+pub fn train(plant: &Arc<Plant>, cfg: &TrainConfig) -> Result<TrainReport> {
+    if cfg.episodes == 0 || cfg.batch == 0 {
+        return Err(MarlError::Config(
+            "episodes and batch must be at least 1".into(),
+        ));
+    }
+    if plant.incoming.is_empty() {
+        return Err(MarlError::Config("the plant has no incoming agents".into()));
+    }
+    let t0 = Instant::now();
+    let assist = if cfg.assist.eq_ignore_ascii_case("none") {
+        None
+    } else {
+        let s = PolicySpec::parse(&cfg.assist)?;
+        s.check_plant(plant)?;
+        Some(s)
+    };
+    let spec = NetSpec::for_plant(plant, cfg.hybrid, cfg.share, cfg.critic);
+    let mut meta = Meta::new(plant, &spec);
+    meta.assist = cfg.assist.clone();
+    meta.seed = cfg.seed;
+    meta.eval_seeds = cfg.eval_seeds;
+    let nets = Nets::new(spec, cfg.seed)?;
+    let masks = (0..plant.n_agents())
+        .map(|a| action_mask(plant, a))
+        .collect();
+    let mut trainer = Trainer::new(nets, cfg.ppo.clone(), masks)?;
+    let mut rng = Stream::seed_from_u64(cfg.seed ^ 0x7070_6f5f_7368_7566);
+    let eval_seeds: Vec<u64> = (0..cfg.eval_seeds as u64)
+        .map(|j| TRAIN_EVAL_SEED_BASE + j)
+        .collect();
+    let pb = if cfg.progress {
+        let pb = ProgressBar::new(cfg.episodes as u64);
+        pb.set_style(
+            ProgressStyle::with_template(
+                "{spinner} train [{bar:30}] {pos}/{len} ep {elapsed_precise} {msg}",
+            )
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+        );
+        pb
+    } else {
+        ProgressBar::hidden()
+    };
+    let mut split = [0.0f64; 3];
+    let mut curve = Vec::new();
+    let mut best: Option<(f64, Nets, usize)> = None;
+    let eval_now = |nets: &Nets, split: &mut [f64; 3]| -> Result<Option<f64>> {
+        if eval_seeds.is_empty() {
+            return Ok(None);
+        }
+        let t = Instant::now();
+        let model = model_of(nets, &meta)?;
+        let tps = evaluate(plant, &MarlSpec::new(model), &eval_seeds)?;
+        split[2] += t.elapsed().as_secs_f64();
+        Ok(Some(tps.iter().sum::<u64>() as f64 / tps.len() as f64))
+    };
+    // Episode 0: the untrained actors.
+    if cfg.eval_every > 0 {
+        let e = eval_now(&trainer.nets, &mut split)?;
+        if let Some(score) = e {
+            best = Some((score, snapshot(&trainer.nets)?, 0));
+        }
+        curve.push(CurveRow {
+            episode: 0,
+            train_throughput: f64::NAN,
+            eval_throughput: e,
+            best_eval: e.unwrap_or(f64::NAN),
+            stats: UpdateStats::default(),
+            seconds: t0.elapsed().as_secs_f64(),
+        });
+    }
+    let mut done = 0;
+    while done < cfg.episodes {
+        let b = cfg.batch.min(cfg.episodes - done);
+        let t = Instant::now();
+        let model = model_of(&trainer.nets, &meta)?;
+        let eps: Vec<Episode> = (done..done + b)
+            .into_par_iter()
+            .map(|i| collect(plant, &model, assist.as_ref(), train_seed(cfg.seed, i)))
+            .collect::<Result<_>>()?;
+        split[0] += t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        let stats = trainer.update(&eps, &mut rng)?;
+        split[1] += t.elapsed().as_secs_f64();
+        let before = done;
+        done += b;
+        let train_tp = eps.iter().map(|e| e.throughput as f64).sum::<f64>() / b as f64;
+        let due = match (
+            done.checked_div(cfg.eval_every),
+            before.checked_div(cfg.eval_every),
+        ) {
+            (Some(now), Some(then)) => now > then || done == cfg.episodes,
+            _ => done == cfg.episodes,
+        };
+        let mut e = None;
+        if due {
+            e = eval_now(&trainer.nets, &mut split)?;
+            let score = e.unwrap_or(train_tp);
+            if best.as_ref().map_or(true, |(s, _, _)| score > *s) {
+                best = Some((score, snapshot(&trainer.nets)?, done));
+                if let Some(out) = &cfg.out {
+                    save_best(best.as_ref(), &meta, out)?;
+                }
+            }
+        }
+        let best_eval = best.as_ref().map(|b| b.0).unwrap_or(f64::NAN);
+        curve.push(CurveRow {
+            episode: done,
+            train_throughput: train_tp,
+            eval_throughput: e,
+            best_eval,
+            stats,
+            seconds: t0.elapsed().as_secs_f64(),
+        });
+        pb.set_position(done as u64);
+        let cur = match e {
+            Some(x) => format!("{x:.1}"),
+            None => curve
+                .iter()
+                .rev()
+                .find_map(|r| r.eval_throughput)
+                .map(|x| format!("{x:.1}"))
+                .unwrap_or_else(|| "-".into()),
+        };
+        pb.set_message(format!(
+            "train {train_tp:.0} | eval {cur} | best {best_eval:.1}"
+        ));
+    }
+    pb.finish_and_clear();
+    let (score, nets, at) = match best {
+        Some(b) => b,
+        None => return Err(MarlError::Config("no checkpoint was taken".into())),
+    };
+    meta.episodes = at;
+    meta.eval_score = score;
+    let best = Checkpoint { meta, nets };
+    if let Some(out) = &cfg.out {
+        best.save(out)?;
+        write_curve_csv(&curve, &out.with_extension("csv"))?;
+        write_curve_svg(&curve, &out.with_extension("svg"), &plant.name)?;
+    }
+    Ok(TrainReport {
+        best,
+        curve,
+        seconds: t0.elapsed().as_secs_f64(),
+        split,
+    })
+}
+
+fn save_best(best: Option<&(f64, Nets, usize)>, meta: &Meta, out: &Path) -> Result<()> {
+    let Some((score, nets, at)) = best else {
+        return Ok(());
+    };
+    let mut meta = meta.clone();
+    meta.episodes = *at;
+    meta.eval_score = *score;
+    Checkpoint {
+        meta,
+        nets: snapshot(nets)?,
+    }
+    .save(out)
+}
+
+/// `mhs-des train`: trains, writes the checkpoint and curve, prints a summary.
+pub fn run(a: &TrainArgs) -> Result<TrainReport> {
+    let plant = Arc::new(match &a.layout {
+        Some(p) => Plant::load(p).map_err(|e| MarlError::Config(e.to_string()))?,
+        None => Plant::three_loop(),
+    });
+    let cfg = TrainConfig::from_args(a);
+    let go = || train(&plant, &cfg);
+    let r = match a.threads {
+        Some(n) => rayon::ThreadPoolBuilder::new()
+            .num_threads(n.max(1))
+            .build()
+            .map_err(|e| MarlError::Config(e.to_string()))?
+            .install(go)?,
+        None => go()?,
+    };
+    eprintln!(
+        "trained {} episodes on {} in {:.1} s (collect {:.1} s, update {:.1} s, eval {:.1} s); best eval {:.1} at episode {} -> {}",
+        cfg.episodes,
+        plant.name,
+        r.seconds,
+        r.split[0],
+        r.split[1],
+        r.split[2],
+        r.best.meta.eval_score,
+        r.best.meta.episodes,
+        a.out.display()
+    );
+    Ok(r)
+}
+
+/// Writes the learning curve as CSV.
+pub fn write_curve_csv(curve: &[CurveRow], path: &Path) -> Result<()> {
+    let mut s = String::from("episode,train_throughput,eval_throughput,best_eval,policy_loss,value_loss,entropy,actor_share,seconds\n");
+    for r in curve {
+        let f = |x: f64| {
+            if x.is_finite() {
+                format!("{x:.2}")
+            } else {
+                String::new()
+            }
+        };
+        s.push_str(&format!(
+            "{},{},{},{},{:.5},{:.5},{:.4},{:.3},{:.2}\n",
+            r.episode,
+            f(r.train_throughput),
+            r.eval_throughput.map(f).unwrap_or_default(),
+            f(r.best_eval),
+            r.stats.policy_loss,
+            r.stats.value_loss,
+            r.stats.entropy,
+            r.stats.actor_share,
+            r.seconds
+        ));
+    }
+    std::fs::write(path, s).map_err(|source| MarlError::Io {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+/// Writes the learning curve as a small SVG plot: training throughput per
+/// update (grey), evaluation throughput (blue dots), best so far (orange).
+pub fn write_curve_svg(curve: &[CurveRow], path: &Path, title: &str) -> Result<()> {
+    let (w, h, ml, mr, mt, mb) = (720.0, 400.0, 60.0, 20.0, 30.0, 40.0);
+    let xmax = curve.iter().map(|r| r.episode).max().unwrap_or(1).max(1) as f64;
+    let ys: Vec<f64> = curve
+        .iter()
+        .flat_map(|r| {
+            [
+                r.train_throughput,
+                r.eval_throughput.unwrap_or(f64::NAN),
+                r.best_eval,
+            ]
+        })
+        .filter(|y| y.is_finite())
+        .collect();
+    let (mut ymin, mut ymax) = ys
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &y| {
+            (a.min(y), b.max(y))
+        });
+    if !ymin.is_finite() {
+        (ymin, ymax) = (0.0, 1.0);
+    }
+    if ymax - ymin < 1.0 {
+        ymax = ymin + 1.0;
+    }
+    let pad = (ymax - ymin) * 0.05;
+    let (ymin, ymax) = (ymin - pad, ymax + pad);
+    let px = |x: f64| ml + (w - ml - mr) * x / xmax;
+    let py = |y: f64| mt + (h - mt - mb) * (1.0 - (y - ymin) / (ymax - ymin));
+    let mut s = format!(
+        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" font-family=\"sans-serif\" font-size=\"12\">\n<rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n<text x=\"{}\" y=\"18\" text-anchor=\"middle\">{} learning curve (throughput per hour)</text>\n",
+        w / 2.0,
+        xml_escape(title)
+    );
+    s.push_str(&format!(
+        "<line x1=\"{ml}\" y1=\"{}\" x2=\"{}\" y2=\"{}\" stroke=\"black\"/>\n<line x1=\"{ml}\" y1=\"{mt}\" x2=\"{ml}\" y2=\"{}\" stroke=\"black\"/>\n",
+        h - mb,
+        w - mr,
+        h - mb,
+        h - mb
+    ));
+    for k in 0..=4 {
+        let y = ymin + (ymax - ymin) * k as f64 / 4.0;
+        s.push_str(&format!(
+            "<text x=\"{}\" y=\"{:.1}\" text-anchor=\"end\">{y:.0}</text>\n",
+            ml - 5.0,
+            py(y) + 4.0
+        ));
+        let x = xmax * k as f64 / 4.0;
+        s.push_str(&format!(
+            "<text x=\"{:.1}\" y=\"{}\" text-anchor=\"middle\">{x:.0}</text>\n",
+            px(x),
+            h - mb + 16.0
+        ));
+    }
+    s.push_str(&format!(
+        "<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">episode</text>\n",
+        w / 2.0,
+        h - 6.0
+    ));
+    let line = |pts: Vec<(f64, f64)>, color: &str| -> String {
+        if pts.is_empty() {
+            return String::new();
+        }
+        let d: Vec<String> = pts
+            .iter()
+            .map(|&(x, y)| format!("{:.1},{:.1}", px(x), py(y)))
+            .collect();
+        format!(
+            "<polyline fill=\"none\" stroke=\"{color}\" stroke-width=\"1.5\" points=\"{}\"/>\n",
+            d.join(" ")
+        )
+    };
+    s.push_str(&line(
+        curve
+            .iter()
+            .filter(|r| r.train_throughput.is_finite())
+            .map(|r| (r.episode as f64, r.train_throughput))
+            .collect(),
+        "#aaaaaa",
+    ));
+    s.push_str(&line(
+        curve
+            .iter()
+            .filter(|r| r.best_eval.is_finite())
+            .map(|r| (r.episode as f64, r.best_eval))
+            .collect(),
+        "#e08000",
+    ));
+    for r in curve {
+        if let Some(y) = r.eval_throughput {
+            s.push_str(&format!(
+                "<circle cx=\"{:.1}\" cy=\"{:.1}\" r=\"3\" fill=\"#1f5fbf\"/>\n",
+                px(r.episode as f64),
+                py(y)
+            ));
+        }
+    }
+    s.push_str(&format!(
+        "<text x=\"{}\" y=\"{}\" fill=\"#aaaaaa\">training episodes</text>\n<text x=\"{}\" y=\"{}\" fill=\"#1f5fbf\">evaluation (NA, argmax)</text>\n<text x=\"{}\" y=\"{}\" fill=\"#e08000\">best evaluation</text>\n</svg>\n",
+        ml + 10.0,
+        mt + 14.0,
+        ml + 150.0,
+        mt + 14.0,
+        ml + 320.0,
+        mt + 14.0
+    ));
+    std::fs::write(path, s).map_err(|source| MarlError::Io {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+fn xml_escape(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+}
