@@ -27,16 +27,13 @@
 use crate::kpi::{kind_word, JunctionKpi, Kpis, LoopSeries, PointKpi};
 use crate::plant::{NodeRole, Plant, PointKind, Tick, NONE};
 use crate::rng::{Stream, Streams};
-use priority_queue::PriorityQueue;
+use crate::queue::{EventQueue, QueueKind};
 use rand::Rng;
-use rustc_hash::FxBuildHasher;
-use std::cmp::Reverse;
 use std::collections::VecDeque;
 use std::sync::Arc;
 
 const NO_REQ: Tick = Tick::MAX;
 const FAR_PAST: Tick = Tick::MIN / 4;
-const SRC_BITS: u32 = 24;
 
 /// The two classes of decision-making agents.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
@@ -266,13 +263,13 @@ impl View<'_> {
 /// One episode of a plant.
 pub struct Sim {
     plant: Arc<Plant>,
+    horizon: Tick,
     seed: u64,
     now: Tick,
     in_tick: bool,
     in_phase2: bool,
     suppress_touch: u32,
-    queue: PriorityQueue<u32, Reverse<u64>, FxBuildHasher>,
-    sched: Vec<Tick>,
+    queue: EventQueue,
     pallet_events: u32,
     moves_after_horizon: bool,
     src_goods: u32,
@@ -327,6 +324,12 @@ impl Sim {
     /// A fresh episode at t = 0. Randomness for arrivals and orders comes from
     /// `seed`; policies draw from their own stream (see [`Streams`]).
     pub fn new(plant: Arc<Plant>, seed: u64) -> Sim {
+        Sim::with_queue(plant, seed, QueueKind::default())
+    }
+
+    /// [`Sim::new`] with a chosen event-queue implementation (results are
+    /// identical; only speed differs).
+    pub fn with_queue(plant: Arc<Plant>, seed: u64, kind: QueueKind) -> Sim {
         let streams = Streams::new(seed);
         let p = &*plant;
         let n_in = p.incoming.len() as u32;
@@ -337,7 +340,6 @@ impl Sim {
         let src_arrive = src_junction + p.junctions.len() as u32;
         let src_wake = src_arrive + p.segments.len() as u32;
         let n_src = (src_wake + p.segments.len() as u32) as usize;
-        assert!(n_src < (1 << SRC_BITS), "plant too large for the event key");
 
         let segs: Vec<Seg> = p
             .segments
@@ -436,13 +438,13 @@ impl Sim {
         let ns = p.storages.len();
         let sample_every = 600;
         let mut sim = Sim {
+            horizon: p.horizon,
             seed,
             now: 0,
             in_tick: false,
             in_phase2: false,
             suppress_touch: NONE,
-            queue: PriorityQueue::with_capacity_and_hasher(n_src, FxBuildHasher),
-            sched: vec![NO_REQ; n_src],
+            queue: EventQueue::new(n_src, kind),
             pallet_events: 0,
             moves_after_horizon: false,
             src_goods,
@@ -642,41 +644,28 @@ impl Sim {
         &self.obs_buf
     }
 
-    fn key(tick: Tick, src: u32) -> Reverse<u64> {
-        Reverse(((tick as u64) << SRC_BITS) | src as u64)
-    }
-
     fn is_pallet_src(&self, src: u32) -> bool {
         src >= self.src_point
     }
 
     /// Schedules `src` at `tick`, keeping the earlier one if already scheduled.
     fn schedule(&mut self, src: u32, tick: Tick) {
-        if tick >= self.plant.horizon || tick == Tick::MAX {
+        if tick >= self.horizon {
             if tick != Tick::MAX && self.is_pallet_src(src) {
                 // A pallet will move, just not within this episode.
                 self.moves_after_horizon = true;
             }
             return;
         }
-        let cur = self.sched[src as usize];
-        if tick < cur {
-            if cur == NO_REQ && self.is_pallet_src(src) {
-                self.pallet_events += 1;
-            }
-            self.sched[src as usize] = tick;
-            self.queue.push(src, Sim::key(tick, src));
+        if self.queue.schedule_min(src, tick) && self.is_pallet_src(src) {
+            self.pallet_events += 1;
         }
     }
 
     /// Replaces whatever `src` had scheduled.
     fn reschedule(&mut self, src: u32, tick: Tick) {
-        if self.sched[src as usize] != NO_REQ {
-            self.queue.remove(&src);
-            self.sched[src as usize] = NO_REQ;
-            if self.is_pallet_src(src) {
-                self.pallet_events -= 1;
-            }
+        if self.queue.cancel(src) && self.is_pallet_src(src) {
+            self.pallet_events -= 1;
         }
         self.schedule(src, tick);
     }
@@ -701,23 +690,19 @@ impl Sim {
         }
         while !self.finished {
             if self.in_tick {
-                if let Some((&src, &Reverse(k))) = self.queue.peek() {
-                    if (k >> SRC_BITS) as Tick == self.now {
-                        self.queue.pop();
-                        self.sched[src as usize] = NO_REQ;
-                        if self.is_pallet_src(src) {
-                            self.pallet_events -= 1;
-                        }
-                        self.events += 1;
-                        self.handle(src);
-                        if self.check {
-                            self.record_violation("event");
-                        }
-                        if self.pending.is_some() {
-                            return self.pending;
-                        }
-                        continue;
+                if let Some(src) = self.queue.pop_now() {
+                    if self.is_pallet_src(src) {
+                        self.pallet_events -= 1;
                     }
+                    self.events += 1;
+                    self.handle(src);
+                    if self.check {
+                        self.record_violation("event");
+                    }
+                    if self.pending.is_some() {
+                        return self.pending;
+                    }
+                    continue;
                 }
                 self.in_phase2 = true;
                 self.phase2();
@@ -727,10 +712,7 @@ impl Sim {
                 }
                 self.in_tick = false;
             }
-            let next = match self.queue.peek() {
-                Some((_, &Reverse(k))) => (k >> SRC_BITS) as Tick,
-                None => self.plant.horizon,
-            };
+            let next = self.queue.next_tick().unwrap_or(self.plant.horizon);
             if self.pallet_events == 0 && !self.moves_after_horizon && !self.can_ever_move() {
                 self.gridlock = Some(self.now);
                 self.finish(self.now);
@@ -741,6 +723,7 @@ impl Sim {
                 break;
             }
             self.sample_until(next);
+            self.queue.advance_to(next);
             self.now = next;
             self.in_tick = true;
         }
@@ -781,9 +764,12 @@ impl Sim {
         junction: &mut dyn crate::policy::DispatchPolicy,
         rng: &mut Stream,
     ) {
+        let needs = [incoming.needs_observation(), junction.needs_observation()];
         while let Some(pd) = self.next_decision() {
             let mut obs = std::mem::take(&mut self.obs_buf);
-            self.observe(pd.agent as usize, &mut obs);
+            if needs[(pd.class == AgentClass::Junction) as usize] {
+                self.observe(pd.agent as usize, &mut obs);
+            }
             let a = {
                 let d = crate::policy::Decision {
                     pending: pd,
@@ -1311,7 +1297,9 @@ impl Sim {
             }
         }
         // ... then apply them together, in segment order.
-        self.admits.sort_unstable();
+        if self.admits.len() > 1 {
+            self.admits.sort_unstable();
+        }
         for idx in 0..self.admits.len() {
             let (s, c) = self.admits[idx];
             self.admit(s, c);

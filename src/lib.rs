@@ -26,6 +26,7 @@ pub mod layout;
 pub mod marl;
 pub mod plant;
 pub mod policy;
+pub mod queue;
 pub mod report;
 pub mod rng;
 pub mod stats;

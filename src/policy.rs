@@ -30,6 +30,11 @@ pub trait DispatchPolicy: Send {
     /// The action: a storage index for an incoming agent, 0 stay / 1 cross for
     /// a junction agent. `rng` is the episode's policy stream.
     fn decide(&mut self, d: &Decision<'_>, rng: &mut Stream) -> u32;
+    /// Whether `decide` reads `Decision::obs`; when false the engine may skip
+    /// building it (the slice is then stale).
+    fn needs_observation(&self) -> bool {
+        true
+    }
 }
 
 /// Constants and choice of a heuristic, as stored in `policies/*.ron`.
@@ -75,6 +80,10 @@ impl Heuristic {
 }
 
 impl DispatchPolicy for Heuristic {
+    fn needs_observation(&self) -> bool {
+        false
+    }
+
     fn name(&self) -> String {
         match self {
             Heuristic::Random => "random".into(),

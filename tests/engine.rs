@@ -256,3 +256,23 @@ fn observation_is_in_range_and_shaped() {
     assert!(n > 1000);
     assert!(sim.is_done());
 }
+
+#[test]
+fn heap_and_wheel_queues_agree() {
+    use mhs_des::queue::QueueKind;
+    let plant = Arc::new(Plant::three_loop());
+    let go = |kind: QueueKind| {
+        let mut sim = Sim::with_queue(plant.clone(), 11, kind);
+        sim.enable_log();
+        sim.run(
+            spec("random", AgentClass::Incoming).as_mut(),
+            spec("rule", AgentClass::Junction).as_mut(),
+            &mut Streams::new(11).policy(),
+        );
+        (sim.kpis(), sim.take_log())
+    };
+    let (kw, lw) = go(QueueKind::Wheel);
+    let (kh, lh) = go(QueueKind::Heap);
+    assert_eq!(kw, kh);
+    assert_eq!(lw, lh);
+}

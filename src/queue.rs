@@ -1,0 +1,249 @@
+//! The event queue: at most one pending event per *source*, popped in
+//! (tick, source index) order.
+//!
+//! Source indices are laid out in the canonical order of the engine's phase 1
+//! (goods, orders, points, junctions, segment heads, retries), so popping by
+//! (tick, source) *is* the canonical order and no sequence number is needed.
+//!
+//! Two interchangeable implementations:
+//! - [`QueueKind::Heap`]: `priority-queue`'s indexed binary heap (with the Fx
+//!   hasher for the integer keys), items = sources, priority = Reverse(tick,
+//!   source). Simple and general.
+//! - [`QueueKind::Wheel`] (default): a calendar wheel of 4096 one-tick slots,
+//!   each slot a bitset of sources, with a summary bitset of non-empty slots;
+//!   events further than 4096 ticks ahead go to a `priority-queue` heap and are
+//!   moved in when their tick comes. Scheduling, cancelling and popping are a
+//!   few bit operations, and bit order gives the canonical order for free.
+//!   On three_loop it makes an hour about twice as fast as the heap alone
+//!   (see `benches/engine.rs`); both give identical results (tested).
+
+use crate::plant::Tick;
+use priority_queue::PriorityQueue;
+use rustc_hash::FxBuildHasher;
+use std::cmp::Reverse;
+
+const NOT_SCHEDULED: Tick = Tick::MAX;
+const SRC_BITS: u32 = 24;
+const SLOTS: usize = 4096;
+
+/// Which implementation an engine uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum QueueKind {
+    /// Calendar wheel with a heap for the far future.
+    #[default]
+    Wheel,
+    /// `priority-queue` heap only.
+    Heap,
+}
+
+type Heap = PriorityQueue<u32, Reverse<u64>, FxBuildHasher>;
+
+fn key(tick: Tick, src: u32) -> Reverse<u64> {
+    Reverse(((tick as u64) << SRC_BITS) | src as u64)
+}
+
+fn key_tick(k: u64) -> Tick {
+    (k >> SRC_BITS) as Tick
+}
+
+/// One pending event per source, popped in (tick, source) order.
+pub struct EventQueue {
+    kind: QueueKind,
+    sched: Vec<Tick>,
+    heap: Heap,
+    // Wheel state.
+    words: usize,
+    bits: Vec<u64>,
+    summary: Vec<u64>,
+    in_heap: Vec<bool>,
+    cur: Tick,
+}
+
+impl EventQueue {
+    /// A queue for `sources` sources, starting at tick 0.
+    pub fn new(sources: usize, kind: QueueKind) -> EventQueue {
+        assert!(sources < (1 << SRC_BITS), "too many event sources");
+        let words = sources.div_ceil(64).max(1);
+        EventQueue {
+            kind,
+            sched: vec![NOT_SCHEDULED; sources],
+            heap: Heap::with_capacity_and_hasher(sources, FxBuildHasher),
+            words,
+            bits: if kind == QueueKind::Wheel {
+                vec![0; SLOTS * words]
+            } else {
+                Vec::new()
+            },
+            summary: vec![0; SLOTS / 64],
+            in_heap: vec![false; sources],
+            cur: 0,
+        }
+    }
+
+    /// The tick `src` is scheduled at, if any.
+    pub fn scheduled(&self, src: u32) -> Option<Tick> {
+        let t = self.sched[src as usize];
+        (t != NOT_SCHEDULED).then_some(t)
+    }
+
+    /// Schedules `src` at `tick`, or keeps its earlier event. Returns true if
+    /// `src` had nothing scheduled before.
+    pub fn schedule_min(&mut self, src: u32, tick: Tick) -> bool {
+        let old = self.sched[src as usize];
+        if tick >= old {
+            return false;
+        }
+        if old != NOT_SCHEDULED {
+            self.unlink(src, old);
+        }
+        self.link(src, tick);
+        old == NOT_SCHEDULED
+    }
+
+    /// Cancels whatever `src` had scheduled; returns true if it had something.
+    pub fn cancel(&mut self, src: u32) -> bool {
+        let old = self.sched[src as usize];
+        if old == NOT_SCHEDULED {
+            return false;
+        }
+        self.unlink(src, old);
+        self.sched[src as usize] = NOT_SCHEDULED;
+        true
+    }
+
+    fn link(&mut self, src: u32, tick: Tick) {
+        debug_assert!(tick >= self.cur);
+        self.sched[src as usize] = tick;
+        match self.kind {
+            QueueKind::Heap => {
+                self.heap.push(src, key(tick, src));
+            }
+            QueueKind::Wheel => {
+                if tick - self.cur < SLOTS as Tick {
+                    let slot = tick as usize & (SLOTS - 1);
+                    self.bits[slot * self.words + src as usize / 64] |= 1 << (src % 64);
+                    self.summary[slot / 64] |= 1 << (slot % 64);
+                } else {
+                    self.in_heap[src as usize] = true;
+                    self.heap.push(src, key(tick, src));
+                }
+            }
+        }
+    }
+
+    fn unlink(&mut self, src: u32, tick: Tick) {
+        match self.kind {
+            QueueKind::Heap => {
+                self.heap.remove(&src);
+            }
+            QueueKind::Wheel => {
+                if self.in_heap[src as usize] {
+                    self.in_heap[src as usize] = false;
+                    self.heap.remove(&src);
+                } else {
+                    let slot = tick as usize & (SLOTS - 1);
+                    self.bits[slot * self.words + src as usize / 64] &= !(1 << (src % 64));
+                    self.clear_summary_if_empty(slot);
+                }
+            }
+        }
+    }
+
+    fn clear_summary_if_empty(&mut self, slot: usize) {
+        let row = &self.bits[slot * self.words..(slot + 1) * self.words];
+        if row.iter().all(|&w| w == 0) {
+            self.summary[slot / 64] &= !(1 << (slot % 64));
+        }
+    }
+
+    /// The earliest scheduled tick, if any.
+    pub fn next_tick(&self) -> Option<Tick> {
+        let heap_min = self.heap.peek().map(|(_, Reverse(k))| key_tick(*k));
+        match self.kind {
+            QueueKind::Heap => heap_min,
+            QueueKind::Wheel => {
+                let wheel = self.next_wheel_tick();
+                match (wheel, heap_min) {
+                    (Some(a), Some(b)) => Some(a.min(b)),
+                    (a, b) => a.or(b),
+                }
+            }
+        }
+    }
+
+    fn next_wheel_tick(&self) -> Option<Tick> {
+        let start = self.cur as usize & (SLOTS - 1);
+        let nwords = SLOTS / 64;
+        let first = start / 64;
+        // The first word, from `start` on; then the others, wrapping around;
+        // then the first word's bits before `start` (the far end of the window).
+        let w = self.summary[first] & (!0u64 << (start % 64));
+        if w != 0 {
+            return Some(self.cur + (first * 64 + w.trailing_zeros() as usize - start) as Tick);
+        }
+        for i in 1..=nwords {
+            let wi = (first + i) % nwords;
+            let mut w = self.summary[wi];
+            if i == nwords {
+                w &= !(!0u64 << (start % 64));
+            }
+            if w != 0 {
+                let slot = wi * 64 + w.trailing_zeros() as usize;
+                let dist = (slot + SLOTS - start) % SLOTS;
+                return Some(self.cur + dist as Tick);
+            }
+        }
+        None
+    }
+
+    /// Moves the clock to `tick` (no event may be pending before it).
+    pub fn advance_to(&mut self, tick: Tick) {
+        debug_assert!(tick >= self.cur);
+        self.cur = tick;
+        if self.kind == QueueKind::Wheel {
+            // Far-future events whose tick has come join the wheel's slot so
+            // that they pop in canonical order with the others.
+            while let Some((&src, &Reverse(k))) = self.heap.peek() {
+                if key_tick(k) != tick {
+                    break;
+                }
+                self.heap.pop();
+                self.in_heap[src as usize] = false;
+                self.link(src, tick);
+            }
+        }
+    }
+
+    /// Pops the lowest source scheduled at the current tick.
+    pub fn pop_now(&mut self) -> Option<u32> {
+        let now = self.cur;
+        let src = match self.kind {
+            QueueKind::Heap => {
+                let (&src, &Reverse(k)) = self.heap.peek()?;
+                if key_tick(k) != now {
+                    return None;
+                }
+                self.heap.pop();
+                src
+            }
+            QueueKind::Wheel => {
+                let slot = now as usize & (SLOTS - 1);
+                let sbit = 1u64 << (slot % 64);
+                if self.summary[slot / 64] & sbit == 0 {
+                    return None;
+                }
+                let row = &mut self.bits[slot * self.words..(slot + 1) * self.words];
+                let wi = row.iter().position(|&w| w != 0)?;
+                let w = row[wi];
+                row[wi] = w & (w - 1);
+                if row[wi] == 0 && row[wi + 1..].iter().all(|&x| x == 0) {
+                    // Lower words were already empty: the slot is done.
+                    self.summary[slot / 64] &= !sbit;
+                }
+                (wi * 64) as u32 + w.trailing_zeros()
+            }
+        };
+        self.sched[src as usize] = NOT_SCHEDULED;
+        Some(src)
+    }
+}
