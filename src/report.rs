@@ -29,8 +29,8 @@ pub fn eval_table(ev: &Evaluation) -> String {
     );
     let _ = writeln!(
         s,
-        "{:<w$} {:>6} {:>7} {:>7} {:>7} {:>6}  {:>17}  {:>8} {:>18} {:>7}",
-        "policy", "min", "Q1", "median", "Q3", "max", "mean (95% CI)", "median%", "paired % (95% CI)", "W/L"
+        "{:<w$} {:>6} {:>7} {:>7} {:>7} {:>6}  {:>17}  {:>8} {:>18} {:>7} {:>6}",
+        "policy", "min", "Q1", "median", "Q3", "max", "mean (95% CI)", "median%", "paired % (95% CI)", "W/L", "ovr/ep"
     );
     for x in &ev.summaries {
         let t = &x.throughput;
@@ -45,7 +45,7 @@ pub fn eval_table(ev: &Evaluation) -> String {
         };
         let _ = writeln!(
             s,
-            "{:<w$} {:>6.0} {:>7.1} {:>7.1} {:>7.1} {:>6.0}  {:>7.1} [{:>6.1},{:>6.1}]  {:>8} {:>18} {:>7}{}",
+            "{:<w$} {:>6.0} {:>7.1} {:>7.1} {:>7.1} {:>6.0}  {:>7.1} [{:>6.1},{:>6.1}]  {:>8} {:>18} {:>7} {:>6.1}{}",
             x.label,
             t.min,
             t.q1,
@@ -58,6 +58,7 @@ pub fn eval_table(ev: &Evaluation) -> String {
             med,
             pair,
             wl,
+            x.mean_overrides,
             if x.gridlocks > 0 {
                 format!("  ({} gridlocked)", x.gridlocks)
             } else {
