@@ -31,6 +31,9 @@ use rand::seq::SliceRandom;
 pub struct PpoConfig {
     /// Discount over each agent's decision sequence (paper: 0.99).
     pub gamma: f32,
+    /// Discount by elapsed time instead, with this time constant in ticks
+    /// (see [`time_discounted_returns`]); `None`: per decision, as the paper.
+    pub time_horizon: Option<f64>,
     /// Clipping range epsilon (paper: 0.2).
     pub clip: f32,
     /// AdamW learning rate (paper: 1e-3).
@@ -53,6 +56,7 @@ impl Default for PpoConfig {
     fn default() -> PpoConfig {
         PpoConfig {
             gamma: 0.99,
+            time_horizon: None,
             clip: 0.2,
             lr: 1e-3,
             weight_decay: 0.01,
@@ -73,6 +77,27 @@ pub fn discounted_returns(rewards: &[f32], gamma: f32, out: &mut Vec<f32>) {
     for (o, &r) in out.iter_mut().zip(rewards).rev() {
         acc = r + gamma * acc;
         *o = acc;
+    }
+}
+
+/// Discounted returns with the discount applied per elapsed time instead of
+/// per decision: `R_k = r_k + exp(-(t_{k+1} - t_k) / horizon) R_{k+1}`
+/// (`ticks[k]` the tick of decision k, `horizon` in ticks). A return then
+/// weighs the plant's completions by how soon they come, whatever the
+/// spacing of the agent's decisions.
+pub fn time_discounted_returns(rewards: &[f32], ticks: &[i64], horizon: f64, out: &mut Vec<f32>) {
+    out.clear();
+    out.resize(rewards.len(), 0.0);
+    let mut acc = 0.0f64;
+    let n = rewards.len();
+    for k in (0..n).rev() {
+        let w = if k + 1 < n {
+            (-((ticks[k + 1] - ticks[k]) as f64) / horizon).exp()
+        } else {
+            0.0
+        };
+        acc = rewards[k] as f64 + w * acc;
+        out[k] = acc as f32;
     }
 }
 
@@ -184,7 +209,10 @@ impl Trainer {
                                 t.actions.len()
                             )));
                         }
-                        discounted_returns(&t.rewards, self.cfg.gamma, &mut ret);
+                        match self.cfg.time_horizon {
+                            Some(h) => time_discounted_returns(&t.rewards, &t.ticks, h, &mut ret),
+                            None => discounted_returns(&t.rewards, self.cfg.gamma, &mut ret),
+                        }
                         obs.extend_from_slice(&t.obs);
                         actions.extend_from_slice(&t.actions);
                         returns.extend_from_slice(&ret);

@@ -35,6 +35,8 @@ pub struct AgentTrace {
     pub rewards: Vec<f32>,
     /// Whether each action was the actor's (false: the assistant's).
     pub by_actor: Vec<bool>,
+    /// Tick of each decision.
+    pub ticks: Vec<i64>,
 }
 
 impl AgentTrace {
@@ -117,6 +119,7 @@ pub fn collect(
         t.actions.reserve(cap);
         t.rewards.reserve(cap);
         t.by_actor.reserve(cap);
+        t.ticks.reserve(cap);
     }
     let mut env = MarlEnv::new(plant.clone());
     env.reset(seed);
@@ -156,6 +159,7 @@ pub fn collect(
             t.obs.extend_from_slice(env.observation());
             t.actions.push(action);
             t.by_actor.push(by_actor);
+            t.ticks.push(turn.tick);
         }
         env.step(action)?;
     }

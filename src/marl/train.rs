@@ -92,6 +92,10 @@ pub struct TrainArgs {
     /// Discount over each agent's decisions.
     #[arg(long, default_value_t = 0.99)]
     pub gamma: f32,
+    /// Discount by elapsed time with this time constant in seconds instead of
+    /// per decision (not the paper's; see docs/results.md).
+    #[arg(long)]
+    pub time_horizon_s: Option<f64>,
     /// PPO clipping epsilon.
     #[arg(long, default_value_t = 0.2)]
     pub clip: f32,
@@ -156,6 +160,7 @@ impl TrainConfig {
             batch: a.batch,
             ppo: PpoConfig {
                 gamma: a.gamma,
+                time_horizon: a.time_horizon_s.map(|s| s * 10.0),
                 clip: a.clip,
                 lr: a.lr,
                 epochs: a.epochs,
@@ -414,7 +419,7 @@ pub fn run(a: &TrainArgs) -> Result<TrainReport> {
 
 /// Writes the learning curve as CSV.
 pub fn write_curve_csv(curve: &[CurveRow], path: &Path) -> Result<()> {
-    let mut s = String::from("episode,train_throughput,eval_throughput,best_eval,policy_loss,value_loss,entropy,actor_share,seconds\n");
+    let mut s = String::from("episode,train_throughput,eval_throughput,best_eval,policy_loss,value_loss,entropy,actor_share,transitions,seconds\n");
     for r in curve {
         let f = |x: f64| {
             if x.is_finite() {
@@ -424,7 +429,7 @@ pub fn write_curve_csv(curve: &[CurveRow], path: &Path) -> Result<()> {
             }
         };
         s.push_str(&format!(
-            "{},{},{},{},{:.5},{:.5},{:.4},{:.3},{:.2}\n",
+            "{},{},{},{},{:.5},{:.5},{:.4},{:.3},{},{:.2}\n",
             r.episode,
             f(r.train_throughput),
             r.eval_throughput.map(f).unwrap_or_default(),
@@ -433,6 +438,7 @@ pub fn write_curve_csv(curve: &[CurveRow], path: &Path) -> Result<()> {
             r.stats.value_loss,
             r.stats.entropy,
             r.stats.actor_share,
+            r.stats.transitions,
             r.seconds
         ));
     }

@@ -1,0 +1,564 @@
+//! MARL: environment, networks, checkpoints, the assisted interleave, PPO
+//! returns, determinism, and a real (small) learning test.
+
+use mhs_des::engine::{AgentClass, Sim};
+use mhs_des::layout::Layout;
+use mhs_des::marl::checkpoint::{Checkpoint, Meta};
+use mhs_des::marl::env::{EnvError, MarlEnv};
+use mhs_des::marl::fast::{act, masked_softmax, FastActors, FastMlp};
+use mhs_des::marl::net::{CriticDesign, NetSpec, Nets};
+use mhs_des::marl::ppo::{discounted_returns, time_discounted_returns, PpoConfig};
+use mhs_des::marl::rollout::collect;
+use mhs_des::marl::serve::{MarlModel, MarlPolicy, MarlSpec};
+use mhs_des::marl::train::{train, TrainConfig};
+use mhs_des::marl::MarlError;
+use mhs_des::plant::Plant;
+use mhs_des::policy::{Decision, DispatchPolicy, Heuristic, PolicySpec};
+use mhs_des::rng::{Stream, Streams};
+use rand::SeedableRng;
+use std::sync::{Arc, Mutex};
+
+/// One incoming point and two storages: S1 on the incoming point's short
+/// loop, S2 on a long second loop behind a connector. Every pallet sent to S2
+/// makes a long detour, so "always S1" (what Low does here) is optimal:
+/// about 68 completions per 20 minutes against about 55 for a coin flip.
+const LEARN2: &str = r#"
+#![enable(implicit_some)]
+Layout(
+    name: "learn2",
+    horizon_s: 1200.0,
+    pallets: 6,
+    conveyor: (speed: 1.25, pitch: 1.25),
+    incoming: (process_s: 5.0, buffer: 2, arrivals_per_hour: 3600.0),
+    storage: (process_s: 10.0, buffer: 4, initial_stock: 5),
+    outgoing: (process_s: 6.0, buffer: 3),
+    junction: (process_s: 0.5),
+    orders: (per_hour: 30.0),
+    loops: [
+        (name: "L1", length: 50.0, nodes: [
+            (name: "I1", at: 0.0, kind: Incoming),
+            (name: "S1", at: 12.0, kind: Storage),
+            (name: "O1", at: 25.0, kind: Outgoing, demand_weight: 1.0),
+            (name: "J12", at: 38.0, kind: Junction),
+            (name: "M21", at: 44.0, kind: Merge),
+        ]),
+        (name: "L2", length: 150.0, nodes: [
+            (name: "M12", at: 0.0, kind: Merge),
+            (name: "S2", at: 70.0, kind: Storage),
+            (name: "J21", at: 140.0, kind: Junction),
+        ]),
+    ],
+    connectors: [
+        (from: "J12", to: "M12", length: 5.0, cap: 2),
+        (from: "J21", to: "M21", length: 5.0, cap: 2),
+    ],
+)
+"#;
+
+fn learn2() -> Arc<Plant> {
+    let layout = Layout::from_str_checked(LEARN2, "learn2").expect("test layout parses");
+    Arc::new(Plant::compile(layout, "learn2").expect("test layout compiles"))
+}
+
+/// three_loop cut to `minutes` of simulated time.
+fn three_loop(minutes: f64) -> Arc<Plant> {
+    let mut l = Layout::three_loop();
+    l.horizon_s = minutes * 60.0;
+    Arc::new(Plant::compile(l, "three_loop").expect("compiles"))
+}
+
+fn spec_for(plant: &Plant, hybrid: bool, share: bool, critic: CriticDesign) -> NetSpec {
+    NetSpec::for_plant(plant, hybrid, share, critic)
+}
+
+fn model(plant: &Plant, nets: &Nets, assist: &str) -> Arc<MarlModel> {
+    let mut meta = Meta::new(plant, &nets.spec);
+    meta.assist = assist.into();
+    let c = Checkpoint {
+        meta,
+        nets: Nets::from_tensors(
+            nets.spec.clone(),
+            nets.named()
+                .iter()
+                .map(|(k, v)| (k.clone(), v.as_tensor().copy().unwrap()))
+                .collect(),
+        )
+        .unwrap(),
+    };
+    Arc::new(MarlModel::from_checkpoint(&c, "test").unwrap())
+}
+
+#[test]
+fn env_turns_rewards_and_done() {
+    let plant = three_loop(10.0);
+    let mut env = MarlEnv::new(plant.clone());
+    assert!(env.next_turn().is_none(), "no turn before reset");
+    env.reset(11);
+    let n = plant.n_agents();
+    let mut last_tp = vec![None; n];
+    let mut finals = vec![0; n];
+    let mut turns = 0;
+    while let Some(t) = env.next_turn() {
+        assert_eq!(env.observation().len(), 45);
+        assert!(env.observation().iter().all(|x| (0.0..=1.0).contains(x)));
+        assert_eq!(env.action_mask().len(), if t.agent < 4 { 20 } else { 2 });
+        // The reward is the plant throughput since this agent's last decision.
+        let want = match last_tp[t.agent] {
+            Some(tp) => (env.throughput() - tp) as f32 * 0.01,
+            None => 0.0,
+        };
+        assert!((t.reward - want).abs() < 1e-5);
+        if t.done {
+            finals[t.agent] += 1;
+            assert_eq!(env.step(0), Err(EnvError::NoTurn));
+            continue;
+        }
+        // Asking again without acting gives the same turn.
+        assert_eq!(env.next_turn(), Some(t));
+        last_tp[t.agent] = Some(env.throughput());
+        env.step((turns % 2) as u32).unwrap();
+        turns += 1;
+    }
+    assert!(turns > 1000, "{turns} decisions in 10 minutes");
+    assert_eq!(finals, vec![1; n], "one final turn per agent");
+    assert!(env.next_turn().is_none());
+}
+
+#[test]
+fn env_rejects_actions_outside_the_mask() {
+    let plant = three_loop(5.0);
+    let mut env = MarlEnv::new(plant);
+    env.reset(1);
+    let t = env.next_turn().unwrap();
+    let n = env.action_mask().len() as u32;
+    assert!(matches!(env.step(n), Err(EnvError::BadAction { .. })));
+    // Still the same turn; a valid action goes through.
+    assert_eq!(env.next_turn().unwrap().agent, t.agent);
+    env.step(n - 1).unwrap();
+}
+
+#[test]
+fn masks_are_respected_by_actors() {
+    let plant = three_loop(5.0);
+    let nets = Nets::new(spec_for(&plant, true, false, CriticDesign::Separate), 3).unwrap();
+    let fast = FastActors::from_nets(&nets).unwrap();
+    let mlp = fast.actor(AgentClass::Incoming, 0).unwrap();
+    let mut scratch = fast.scratch();
+    let mut rng = Stream::seed_from_u64(9);
+    let obs: Vec<f32> = (0..45).map(|i| (i as f32 * 0.37).fract()).collect();
+    // Only storages 3, 7 and 19 allowed.
+    let mask: Vec<bool> = (0..20).map(|k| k == 3 || k == 7 || k == 19).collect();
+    for sample in [false, true] {
+        for _ in 0..2000 {
+            let a = act(mlp, &obs, &mask, sample, &mut scratch, &mut rng);
+            assert!(mask[a as usize], "masked action {a} chosen");
+        }
+    }
+    let mut logits = vec![0.0; 20];
+    mlp.forward(&obs, &mut scratch, &mut logits);
+    assert!(masked_softmax(&mut logits, &mask));
+    for (k, p) in logits.iter().enumerate() {
+        if !mask[k] {
+            assert_eq!(*p, 0.0);
+        }
+    }
+    assert!((logits.iter().sum::<f32>() - 1.0).abs() < 1e-5);
+}
+
+#[test]
+fn fast_inference_matches_candle() {
+    let plant = three_loop(5.0);
+    let nets = Nets::new(spec_for(&plant, true, false, CriticDesign::Joint), 5).unwrap();
+    for (name, out) in nets.spec.networks() {
+        let fast = FastMlp::from_nets(&nets, &name, out).unwrap();
+        let mlp = nets.mlp(&name).unwrap();
+        let mut scratch = mhs_des::marl::fast::Scratch::new(64, 20);
+        for s in 0..5 {
+            let obs: Vec<f32> = (0..45)
+                .map(|i| ((i * 7 + s * 13) as f32 * 0.131).fract())
+                .collect();
+            let x = candle_core::Tensor::from_vec(obs.clone(), (1, 45), &candle_core::Device::Cpu)
+                .unwrap();
+            let want = mlp
+                .forward(&x)
+                .unwrap()
+                .flatten_all()
+                .unwrap()
+                .to_vec1::<f32>()
+                .unwrap();
+            let mut got = vec![0.0; out];
+            fast.forward(&obs, &mut scratch, &mut got);
+            for (a, b) in want.iter().zip(&got) {
+                assert!((a - b).abs() < 1e-4, "{name}: {a} vs {b}");
+            }
+        }
+    }
+}
+
+#[test]
+fn returns_on_a_hand_made_trajectory() {
+    // One agent, four decisions: rewards 0.03, 0.0, 0.05, 0.02 (the last
+    // one until the end of the episode).
+    let r = [0.03f32, 0.0, 0.05, 0.02];
+    let mut out = Vec::new();
+    discounted_returns(&r, 0.99, &mut out);
+    let g = 0.99f32;
+    let want = [
+        0.03 + g * (0.0 + g * (0.05 + g * 0.02)),
+        0.0 + g * (0.05 + g * 0.02),
+        0.05 + g * 0.02,
+        0.02,
+    ];
+    for (a, b) in out.iter().zip(want) {
+        assert!((a - b).abs() < 1e-7, "{a} vs {b}");
+    }
+    // Time discounting: decisions at ticks 0, 10, 30, 30, horizon 20 ticks.
+    time_discounted_returns(&r, &[0, 10, 30, 30], 20.0, &mut out);
+    let e = |dt: f64| (-dt / 20.0).exp();
+    let r3 = 0.02;
+    let r2 = 0.05 + e(0.0) * r3;
+    let r1 = 0.0 + e(20.0) * r2;
+    let r0 = 0.03 + e(10.0) * r1;
+    for (a, b) in out.iter().zip([r0, r1, r2, r3]) {
+        assert!((*a as f64 - b).abs() < 1e-6, "{a} vs {b}");
+    }
+    // Over a real episode, returns start from the reward stored at each
+    // agent's decision: with gamma = 0 they are the rewards themselves.
+    let plant = three_loop(5.0);
+    let nets = Nets::new(spec_for(&plant, false, false, CriticDesign::Separate), 1).unwrap();
+    let ep = collect(&plant, &model(&plant, &nets, "none"), None, 4).unwrap();
+    let t = &ep.traces[0];
+    assert_eq!(t.rewards.len(), t.actions.len());
+    discounted_returns(&t.rewards, 0.0, &mut out);
+    assert_eq!(out, t.rewards);
+    // Rewards of agent 0 add up to the throughput after its first decision.
+    assert!(t.rewards.iter().sum::<f32>() > 0.0);
+    assert!(
+        ep.traces[4].is_empty(),
+        "junctions store nothing outside hybrid mode"
+    );
+}
+
+/// Records which agents it was asked for.
+struct Recorder(Arc<Mutex<Vec<u32>>>);
+impl DispatchPolicy for Recorder {
+    fn name(&self) -> String {
+        "recorder".into()
+    }
+    fn decide(&mut self, d: &Decision<'_>, _: &mut Stream) -> u32 {
+        self.0.lock().unwrap().push(d.pending.agent);
+        0
+    }
+}
+
+/// Checks, decision by decision, who decided for each agent.
+struct Checked {
+    inner: MarlPolicy,
+    counts: Vec<u32>,
+    wrong: usize,
+}
+impl DispatchPolicy for Checked {
+    fn name(&self) -> String {
+        "checked".into()
+    }
+    fn decide(&mut self, d: &Decision<'_>, rng: &mut Stream) -> u32 {
+        let a = d.pending.agent as usize;
+        let k = self.counts[a];
+        self.counts[a] += 1;
+        let x = self.inner.decide(d, rng);
+        if self.inner.last_by_actor() != (k % 2 == 0) {
+            self.wrong += 1;
+        }
+        x
+    }
+}
+
+#[test]
+fn assisted_interleave_alternates_per_agent() {
+    let plant = three_loop(10.0);
+    // Training: every learning agent's trace alternates actor / assistant.
+    let nets = Nets::new(spec_for(&plant, true, false, CriticDesign::Separate), 2).unwrap();
+    let m = model(&plant, &nets, "high");
+    let high = PolicySpec::parse("high").unwrap();
+    let ep = collect(&plant, &m, Some(&high), 8).unwrap();
+    for (a, t) in ep.traces.iter().enumerate() {
+        assert!(t.len() > 20, "agent {a}: {} decisions", t.len());
+        for (k, &b) in t.by_actor.iter().enumerate() {
+            assert_eq!(b, k % 2 == 0, "agent {a}, decision {k}");
+        }
+    }
+    // Serving (assisted evaluation): the assistant is asked exactly on each
+    // agent's odd decisions, whatever order the agents come in.
+    let calls = Arc::new(Mutex::new(Vec::new()));
+    let mut inc = Checked {
+        inner: MarlPolicy::new(
+            m.clone(),
+            AgentClass::Incoming,
+            false,
+            Some(Box::new(Recorder(calls.clone()))),
+        ),
+        counts: vec![0; 8],
+        wrong: 0,
+    };
+    let mut jun = Checked {
+        inner: MarlPolicy::new(
+            m.clone(),
+            AgentClass::Junction,
+            false,
+            Some(Box::new(Heuristic::JunctionRule)),
+        ),
+        counts: vec![0; 8],
+        wrong: 0,
+    };
+    let mut sim = Sim::new(plant.clone(), 3);
+    sim.run(&mut inc, &mut jun, &mut Streams::new(3).policy());
+    assert_eq!(inc.wrong + jun.wrong, 0);
+    let calls = calls.lock().unwrap();
+    for a in 0..4 {
+        let n = inc.counts[a];
+        assert!(n > 20);
+        assert_eq!(
+            calls.iter().filter(|&&x| x == a as u32).count() as u32,
+            n / 2,
+            "agent {a}"
+        );
+    }
+    // Through PolicySpec with --assist: the recorded assistant (High) plays
+    // the odd decisions, so the episode differs from the non-assisted one.
+    let dir = std::env::temp_dir().join(format!("mhs_marl_il_{}", std::process::id()));
+    let p = dir.join("m.safetensors");
+    let mut meta = Meta::new(&plant, &nets.spec);
+    meta.assist = "high".into();
+    Checkpoint { meta, nets }.save(&p).unwrap();
+    let na = PolicySpec::parse(p.to_str().unwrap()).unwrap();
+    let assisted = na.clone().with_options(false, true);
+    let run = |s: &PolicySpec| {
+        mhs_des::episode::run_episode(
+            &plant,
+            3,
+            s.build(AgentClass::Incoming).unwrap().as_mut(),
+            s.build(AgentClass::Junction).unwrap().as_mut(),
+        )
+        .throughput
+    };
+    assert_ne!(run(&na), run(&assisted));
+    assert!(assisted.name().contains("assist"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn checkpoint_round_trip_is_bit_exact() {
+    let plant = three_loop(5.0);
+    for (hybrid, share, critic) in [
+        (false, false, CriticDesign::Separate),
+        (true, false, CriticDesign::Joint),
+        (true, true, CriticDesign::Separate),
+    ] {
+        let nets = Nets::new(spec_for(&plant, hybrid, share, critic), 17).unwrap();
+        let mut meta = Meta::new(&plant, &nets.spec);
+        meta.eval_score = 4567.25;
+        meta.episodes = 42;
+        meta.assist = "high".into();
+        let c = Checkpoint { meta, nets };
+        let bytes = c.to_bytes().unwrap();
+        let dir = std::env::temp_dir().join(format!(
+            "mhs_marl_rt_{}_{hybrid}_{share}",
+            std::process::id()
+        ));
+        let path = dir.join("c.safetensors");
+        c.save(&path).unwrap();
+        assert_eq!(std::fs::read(&path).unwrap(), bytes);
+        let back = Checkpoint::load_for(&path, &plant).unwrap();
+        assert_eq!(back.meta, c.meta);
+        assert_eq!(back.to_bytes().unwrap(), bytes, "save(load(x)) == x");
+        for (name, v) in c.nets.named() {
+            let a = v
+                .as_tensor()
+                .flatten_all()
+                .unwrap()
+                .to_vec1::<f32>()
+                .unwrap();
+            let b = back.nets.values(name).unwrap();
+            assert!(
+                a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()),
+                "{name}"
+            );
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
+
+#[test]
+fn checkpoint_rejects_corrupt_and_mismatched_files() {
+    let plant = three_loop(5.0);
+    let nets = Nets::new(spec_for(&plant, false, false, CriticDesign::Separate), 1).unwrap();
+    let c = Checkpoint {
+        meta: Meta::new(&plant, &nets.spec),
+        nets,
+    };
+    let bytes = c.to_bytes().unwrap();
+    // Truncated.
+    let e = Checkpoint::from_bytes(&bytes[..bytes.len() / 2], "t")
+        .err()
+        .unwrap();
+    assert!(matches!(e, MarlError::Corrupt { .. }), "{e}");
+    // Garbage.
+    let e = Checkpoint::from_bytes(b"not a checkpoint at all", "g")
+        .err()
+        .unwrap();
+    assert!(matches!(e, MarlError::Corrupt { .. }), "{e}");
+    // Metadata that promises other networks (hybrid) than the file holds.
+    let mut meta = c.meta.clone();
+    meta.hybrid = true;
+    let lying = Checkpoint {
+        meta,
+        nets: Nets::from_tensors(
+            c.nets.spec.clone(),
+            c.nets
+                .named()
+                .iter()
+                .map(|(k, v)| (k.clone(), v.as_tensor().clone()))
+                .collect(),
+        )
+        .unwrap(),
+    };
+    let e = Checkpoint::from_bytes(&lying.to_bytes().unwrap(), "l")
+        .err()
+        .unwrap();
+    assert!(e.to_string().contains("missing"), "{e}");
+    // Another layout.
+    let tiny = Plant::tiny();
+    let e = c.check_plant(&tiny, "x").err().unwrap();
+    assert!(matches!(e, MarlError::Mismatch { .. }), "{e}");
+    assert!(e.to_string().contains("three_loop"), "{e}");
+    // Through PolicySpec: a clear error, no panic.
+    let dir = std::env::temp_dir().join(format!("mhs_marl_bad_{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let p = dir.join("bad.safetensors");
+    std::fs::write(&p, &bytes[..100]).unwrap();
+    let e = PolicySpec::parse(p.to_str().unwrap()).err().unwrap();
+    assert!(e.to_string().contains("not a valid MARL checkpoint"), "{e}");
+    let good = dir.join("good.safetensors");
+    c.save(&good).unwrap();
+    let spec = PolicySpec::parse(good.to_str().unwrap()).unwrap();
+    assert!(spec.check_plant(&tiny).is_err());
+    assert!(spec.check_plant(&plant).is_ok());
+    // Incoming-only checkpoint: junctions fall back to the rule.
+    assert_eq!(spec.build(AgentClass::Junction).unwrap().name(), "rule");
+    assert!(spec
+        .build(AgentClass::Incoming)
+        .unwrap()
+        .name()
+        .starts_with("marl("));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+fn quick_config(episodes: usize, seed: u64) -> TrainConfig {
+    TrainConfig {
+        episodes,
+        assist: "none".into(),
+        hybrid: false,
+        critic: CriticDesign::Separate,
+        share: false,
+        seed,
+        eval_every: 10,
+        eval_seeds: 4,
+        batch: 2,
+        ppo: PpoConfig::default(),
+        out: None,
+        progress: false,
+    }
+}
+
+#[test]
+fn training_is_deterministic() {
+    let plant = three_loop(4.0);
+    let mut cfg = quick_config(4, 5);
+    cfg.assist = "high".into();
+    cfg.hybrid = true;
+    let a = train(&plant, &cfg).unwrap().best.to_bytes().unwrap();
+    let one = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap();
+    let b = one
+        .install(|| train(&plant, &cfg))
+        .unwrap()
+        .best
+        .to_bytes()
+        .unwrap();
+    assert_eq!(
+        a, b,
+        "same seed and config, different thread counts: same bytes"
+    );
+    cfg.seed = 6;
+    let c = train(&plant, &cfg).unwrap().best.to_bytes().unwrap();
+    assert_ne!(a, c);
+}
+
+/// Probability that the trained actor sends to S1, averaged over the
+/// decisions of one episode.
+fn p_s1(plant: &Arc<Plant>, model: &MarlModel, seed: u64) -> f32 {
+    let mlp = model.actors.actor(AgentClass::Incoming, 0).unwrap();
+    let mut scratch = model.actors.scratch();
+    let mut env = MarlEnv::new(plant.clone());
+    env.reset(seed);
+    let (mut sum, mut n) = (0.0, 0);
+    while let Some(t) = env.next_turn() {
+        if t.done {
+            continue;
+        }
+        let mut l = vec![0.0; 2];
+        if t.class == AgentClass::Incoming {
+            mlp.forward(env.observation(), &mut scratch, &mut l);
+            masked_softmax(&mut l, &[true, true]);
+            sum += l[0];
+            n += 1;
+        }
+        env.step(0).unwrap();
+    }
+    sum / n as f32
+}
+
+#[test]
+fn learns_the_near_storage() {
+    let plant = learn2();
+    let mut cfg = quick_config(40, 0);
+    // Evaluate only at the end, so the checkpoint is the final policy.
+    cfg.eval_every = 0;
+    cfg.ppo.time_horizon = Some(1200.0);
+    let nets = Nets::new(spec_for(&plant, false, false, CriticDesign::Separate), 0).unwrap();
+    let before = p_s1(&plant, &model(&plant, &nets, "none"), 99);
+    assert!(
+        (before - 0.5).abs() < 0.05,
+        "untrained actor is near uniform: {before}"
+    );
+    let t0 = std::time::Instant::now();
+    let r = train(&plant, &cfg).unwrap();
+    let secs = t0.elapsed().as_secs_f64();
+    let m = MarlModel::from_checkpoint(&r.best, "learned").unwrap();
+    let after = p_s1(&plant, &m, 99);
+    assert!(
+        after > 0.8,
+        "P(S1) after training: {after} (before {before})"
+    );
+    // Non-assisted, deterministic evaluation equals the optimal "always S1".
+    let spec = MarlSpec::new(Arc::new(m));
+    let seeds: Vec<u64> = (0..10).collect();
+    let got = mhs_des::marl::rollout::evaluate(&plant, &spec, &seeds).unwrap();
+    let low = PolicySpec::parse("low").unwrap();
+    for (i, &s) in seeds.iter().enumerate() {
+        let k = mhs_des::episode::run_episode(
+            &plant,
+            s,
+            low.build(AgentClass::Incoming).unwrap().as_mut(),
+            PolicySpec::parse("rule")
+                .unwrap()
+                .build(AgentClass::Junction)
+                .unwrap()
+                .as_mut(),
+        );
+        assert_eq!(got[i], k.throughput, "seed {s}");
+    }
+    assert!(secs < 20.0, "learning test took {secs:.1} s");
+}
