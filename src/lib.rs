@@ -24,6 +24,7 @@ pub mod eval;
 pub mod kpi;
 pub mod layout;
 pub mod marl;
+pub mod oracle;
 pub mod plant;
 pub mod policy;
 pub mod queue;
