@@ -1368,8 +1368,9 @@ impl Sim {
                 }
             }
         }
-        // A loser may still wait for this segment: retry after the headway.
-        if self.has_request(s) {
+        // A loser may still wait for this segment: retry after the headway,
+        // unless the segment is now full (its next departure wakes it).
+        if self.has_request(s) && self.segs[s as usize].q.len() < self.segs[s as usize].cap as usize {
             let seg = &self.segs[s as usize];
             let w = t + seg.headway;
             self.schedule(self.src_wake + s, w);

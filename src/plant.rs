@@ -423,9 +423,8 @@ impl Plant {
             }
             loops.push(info);
         }
-        for s in 0..segments.len() {
-            let to = segments[s].to as usize;
-            nodes[to].seg_in = s as u32;
+        for (s, seg) in segments.iter().enumerate() {
+            nodes[seg.to as usize].seg_in = s as u32;
         }
         for p in points.iter_mut() {
             p.seg_in = nodes[p.node as usize].seg_in;

@@ -275,14 +275,12 @@ impl Tally {
 }
 
 /// Compares the engine and the oracle on one episode: identical decisions,
-/// identical KPIs. With `loose_gridlock`, the gridlock tick (and `ticks`)
-/// may differ; the caller checks them (see `gridlock_matches_engine`).
+/// identical KPIs, the gridlock tick included.
 fn compare(
     plant: &Arc<Plant>,
     seed: u64,
     pi: &str,
     pj: &str,
-    loose_gridlock: bool,
     tally: &mut Tally,
 ) -> (Kpis, OracleResult) {
     let eng = run_engine(plant, seed, pi, pj);
@@ -313,33 +311,10 @@ fn compare(
         eng.recs.len(),
         ora.recs.len()
     );
-    let (mut hard, soft) = kpi_diffs(&eng.kpis, &res);
-    if loose_gridlock {
-        hard.retain(|h| !h.starts_with("ticks:") && !h.starts_with("gridlock:"));
-        // A later engine gridlock may take more samples of the frozen state.
-        if let (Some(_), Some(_)) = (eng.kpis.gridlock, res.kpis.gridlock) {
-            let ok = eng
-                .kpis
-                .loops
-                .iter()
-                .zip(&res.kpis.loops)
-                .enumerate()
-                .all(|(l, (a, b))| {
-                    a.samples.len() >= b.samples.len()
-                        && a.samples[..b.samples.len()] == b.samples[..]
-                        && a.samples[b.samples.len()..]
-                            .iter()
-                            .all(|&x| x == res.final_loop_pallets[l])
-                });
-            if ok {
-                hard.retain(|h| !h.starts_with("loop samples:"));
-            }
-        }
-    } else {
-        tally
-            .soft
-            .extend(soft.into_iter().map(|s| format!("{label}: {s}")));
-    }
+    let (hard, soft) = kpi_diffs(&eng.kpis, &res);
+    tally
+        .soft
+        .extend(soft.into_iter().map(|s| format!("{label}: {s}")));
     assert!(
         hard.is_empty(),
         "{label}: KPIs differ:\n  {}",
@@ -372,7 +347,7 @@ fn compare_all(plant: &Arc<Plant>, seeds: std::ops::RangeInclusive<u64>, what: &
     let mut tally = Tally::default();
     for seed in seeds {
         for (pi, pj) in POLICIES {
-            compare(plant, seed, pi, pj, false, &mut tally);
+            compare(plant, seed, pi, pj, &mut tally);
         }
     }
     tally.report(what);
@@ -436,7 +411,7 @@ fn congested_three_loop_matches_engine() {
         let plant = compile(l);
         for seed in 1..=2 {
             for (pi, pj) in POLICIES {
-                compare(&plant, seed, pi, pj, false, &mut tally);
+                compare(&plant, seed, pi, pj, &mut tally);
             }
         }
     }
@@ -447,13 +422,8 @@ fn congested_three_loop_matches_engine() {
 /// Dense tiny variants (up to the loop's 80 places, small buffers, little or
 /// no stock, many orders), some of which end in gridlock.
 ///
-/// The gridlock TICK is not compared exactly: semantics.md does not say when
-/// a request waiting on a full segment counts as a pending "retry". The
-/// oracle reports the tick after which the state is frozen (nothing can ever
-/// move again); the engine stops at its last scheduled retry, which may be a
-/// retry on a full segment that can admit nothing, up to one headway later.
-/// Everything else (decisions, counters, samples) must be equal, and the
-/// engine's tick must lie in [oracle tick, oracle tick + headway].
+/// The gridlock tick is compared exactly too: both report the tick after
+/// which the state is frozen (a retry is never scheduled on a full segment).
 #[test]
 fn dense_tiny_and_gridlock_match_engine() {
     let mut tally = Tally::default();
@@ -467,20 +437,16 @@ fn dense_tiny_and_gridlock_match_engine() {
         l.storage.initial_stock = stock;
         l.orders.per_hour = 400.0;
         let plant = compile(l);
-        let headway = plant.segments.iter().map(|s| s.headway).max().unwrap();
         for seed in 1..=4 {
             for (pi, pj) in POLICIES {
-                let (e, o) = compare(&plant, seed, pi, pj, true, &mut tally);
+                let (e, o) = compare(&plant, seed, pi, pj, &mut tally);
                 let label = format!(
                     "tiny {pallets} pallets buffers {buf} stock {stock} seed {seed} {pi}+{pj}"
                 );
                 match (e.gridlock, o.kpis.gridlock) {
                     (None, None) => {}
                     (Some(ge), Some(go)) => {
-                        assert!(
-                            go <= ge && ge <= go + headway,
-                            "{label}: gridlock engine {ge} oracle {go}"
-                        );
+                        assert_eq!(ge, go, "{label}: gridlock engine {ge} oracle {go}");
                         gridlocks.push(format!("{label}: engine {ge}, oracle {go}"));
                     }
                     (ge, go) => panic!("{label}: gridlock engine {ge:?} oracle {go:?}"),
