@@ -37,6 +37,12 @@ pub enum Command {
     /// Inspect layouts.
     #[command(subcommand)]
     Layout(LayoutCommand),
+    /// Sweep layout parameters over a grid (what-if study).
+    Sweep(crate::whatif::SweepArgs),
+    /// Bottleneck report: utilisation, occupancy, capacity bound.
+    Analyze(crate::whatif::AnalyzeArgs),
+    /// Plot decision traces from `run --trace` over time.
+    Timeline(crate::whatif::TimelineArgs),
 }
 
 /// Layout subcommands.
@@ -47,6 +53,8 @@ pub enum LayoutCommand {
         /// The RON file.
         file: PathBuf,
     },
+    /// Draw a layout as SVG (optionally coloured by a run's utilisation).
+    Draw(crate::whatif::DrawArgs),
 }
 
 /// Where the plant comes from.
@@ -98,6 +106,13 @@ pub struct RunArgs {
     /// Write the event log as CSV.
     #[arg(long)]
     pub events_out: Option<PathBuf>,
+    /// Write one row per decision as CSV (tick, agent, observation summary,
+    /// action, override).
+    #[arg(long)]
+    pub trace: Option<PathBuf>,
+    /// Draw the incoming agents' decisions over time as SVG.
+    #[arg(long)]
+    pub trace_svg: Option<PathBuf>,
     #[command(flatten)]
     /// How MARL checkpoints act.
     pub marl: MarlArgs,
@@ -167,6 +182,9 @@ pub struct EvalArgs {
     /// Write the summaries as JSON.
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// Draw box plots of throughput per policy as SVG.
+    #[arg(long)]
+    pub svg: Option<PathBuf>,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -209,6 +227,10 @@ pub fn main_with(cli: Cli) -> Result<()> {
         Command::Tune(a) => tune_cmd(a),
         Command::Train(a) => crate::marl::train::run(&a).map(|_| ()).map_err(Into::into),
         Command::Layout(LayoutCommand::Check { file }) => layout_check(&file),
+        Command::Layout(LayoutCommand::Draw(a)) => crate::whatif::draw_cmd(a),
+        Command::Sweep(a) => crate::whatif::sweep_cmd(a),
+        Command::Analyze(a) => crate::whatif::analyze_cmd(a),
+        Command::Timeline(a) => crate::whatif::timeline_cmd(a),
     }
 }
 
@@ -231,18 +253,34 @@ fn run(a: RunArgs) -> Result<()> {
     let mut inc = inc.build(AgentClass::Incoming)?;
     let mut jun = jun.build(AgentClass::Junction)?;
     let mut sim = Sim::new(plant.clone(), a.seed);
-    if a.events_out.is_some() {
+    let tracing = a.trace.is_some() || a.trace_svg.is_some();
+    if a.events_out.is_some() || tracing {
         sim.enable_log();
     }
     let mut rng = Streams::new(a.seed).policy();
+    let tracer = crate::trace::Tracer::default();
     let t0 = std::time::Instant::now();
-    sim.run(inc.as_mut(), jun.as_mut(), &mut rng);
+    if tracing {
+        let (mut ti, mut tj) = (tracer.wrap(inc.as_mut()), tracer.wrap(jun.as_mut()));
+        sim.run(&mut ti, &mut tj, &mut rng);
+    } else {
+        sim.run(inc.as_mut(), jun.as_mut(), &mut rng);
+    }
     let dt = t0.elapsed();
     let k = sim.kpis();
+    let log = sim.take_log();
     if let Some(p) = &a.events_out {
-        let log = sim.take_log();
         report::write_log_csv(&log, p).with_context(|| format!("writing {}", p.display()))?;
         eprintln!("wrote {} events to {}", log.len(), p.display());
+    }
+    if tracing {
+        let rows = tracer.finish(&plant, &log);
+        crate::whatif::write_trace_outputs(
+            &rows,
+            a.trace.as_deref(),
+            a.trace_svg.as_deref(),
+            &format!("{} seed {}", a.policy, a.seed),
+        )?;
     }
     if a.json {
         println!("{}", serde_json::to_string_pretty(&k)?);
@@ -300,6 +338,9 @@ fn eval(a: EvalArgs) -> Result<()> {
     }
     if let Some(p) = &a.json {
         report::write_json(&ev, p).with_context(|| format!("writing {}", p.display()))?;
+    }
+    if let Some(p) = &a.svg {
+        crate::whatif::write_eval_svg(&ev, p)?;
     }
     Ok(())
 }

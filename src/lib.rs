@@ -17,7 +17,9 @@
 //! assert!(k.throughput > 0);
 //! ```
 
+pub mod analyze;
 pub mod cli;
+pub mod draw;
 pub mod engine;
 pub mod episode;
 pub mod eval;
@@ -26,9 +28,14 @@ pub mod layout;
 pub mod marl;
 pub mod oracle;
 pub mod plant;
+pub mod plots;
 pub mod policy;
 pub mod queue;
 pub mod report;
 pub mod rng;
 pub mod stats;
+pub mod svg;
+pub mod sweep;
+pub mod trace;
 pub mod tune;
+pub mod whatif;

@@ -1,0 +1,428 @@
+//! Per-decision traces and their timeline plots.
+//!
+//! [`Tracer`] wraps the two policies of an episode and records, at every
+//! decision, who decided, a summary of what it saw and what it chose; once
+//! the episode is over, the engine's event log tells whether each junction
+//! decision was carried out or overridden (the chosen output was full).
+//! [`write_trace_csv`] / [`read_trace_csv`] store traces, and
+//! [`timeline_svg`] draws the incoming agents' choices over time, one panel
+//! per agent and trace, so that two policies can be compared side by side.
+
+use crate::engine::{AgentClass, LogKind, LogRecord};
+use crate::plant::{Plant, Tick};
+use crate::policy::{Decision, DispatchPolicy};
+use crate::rng::Stream;
+use crate::svg::{num, series_colour, Anchor, Frame, Svg};
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+use std::path::Path;
+use std::sync::Mutex;
+
+/// One decision.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TraceRow {
+    /// Tick of the decision.
+    pub tick: Tick,
+    /// The same in seconds.
+    pub time_s: f64,
+    /// Global agent id (incoming agents first, then junctions).
+    pub agent: u32,
+    /// Agent name (I1, J12, ...).
+    pub agent_name: String,
+    /// `incoming` or `junction`.
+    pub class: String,
+    /// The agent's loop.
+    pub own_loop: String,
+    /// Pallet decided about (from the event log; empty if unknown).
+    pub pallet: Option<u32>,
+    /// Action: storage index, or 0 stay / 1 cross.
+    pub action: u32,
+    /// Storage name, or `stay` / `cross`.
+    pub action_name: String,
+    /// Loop the action sends the pallet to.
+    pub action_loop: String,
+    /// Junctions: 1 if the chosen output was full and the pallet took the
+    /// other one, 0 if carried out; empty for incoming agents (and for a
+    /// junction decision still waiting at the end of the episode).
+    #[serde(rename = "override")]
+    pub overridden: Option<u8>,
+    /// Observation summary: sum of In(s) over all storages.
+    pub in_total: u32,
+    /// Sum of In(s) over the agent's own loop (X_same).
+    pub in_own_loop: u32,
+    /// In(s) of the chosen storage before the decision (incoming only).
+    pub in_chosen: Option<u32>,
+    /// Out(s) - In(s) of the chosen storage before the decision (incoming only).
+    pub out_minus_in_chosen: Option<i64>,
+    /// Mean connector fill (pallets / cap) over all connectors.
+    pub connector_fill: f64,
+    /// Pallets on the agent's own loop.
+    pub own_loop_pallets: u32,
+    /// Pallets on the loop the junction leads to (junctions only).
+    pub other_loop_pallets: Option<u32>,
+}
+
+/// Records decisions of the policies it wraps (see [`Tracer::wrap`]).
+#[derive(Debug, Default)]
+pub struct Tracer {
+    rows: Mutex<Vec<TraceRow>>,
+}
+
+/// A policy that forwards to another and records every decision.
+pub struct Recorder<'a> {
+    inner: &'a mut dyn DispatchPolicy,
+    tracer: &'a Tracer,
+}
+
+impl DispatchPolicy for Recorder<'_> {
+    fn name(&self) -> String {
+        self.inner.name()
+    }
+
+    fn decide(&mut self, d: &Decision<'_>, rng: &mut Stream) -> u32 {
+        let a = self.inner.decide(d, rng);
+        let row = describe(d, a);
+        // A poisoned lock only means another recorder panicked; the rows
+        // recorded so far are still whole.
+        let mut g = self.tracer.rows.lock().unwrap_or_else(|e| e.into_inner());
+        g.push(row);
+        a
+    }
+}
+
+fn describe(d: &Decision<'_>, action: u32) -> TraceRow {
+    let v = &d.view;
+    let p = v.plant;
+    let ns = p.storages.len();
+    let nj = p.junctions.len();
+    let conn = if nj > 0 {
+        d.obs.get(1 + ns..1 + ns + nj).map_or(0.0, |x| {
+            x.iter().map(|&f| f as f64).sum::<f64>() / nj as f64
+        })
+    } else {
+        0.0
+    };
+    let in_total: u32 = v.in_s.iter().sum();
+    let pd = d.pending;
+    match pd.class {
+        AgentClass::Incoming => {
+            let point = &p.points[p.incoming[pd.local as usize] as usize];
+            let l = point.loop_id as usize;
+            // The engine clamps out-of-range actions the same way.
+            let k = (action as usize).min(ns.saturating_sub(1));
+            let st = &p.points[p.storages[k] as usize];
+            TraceRow {
+                tick: pd.tick,
+                time_s: pd.tick as f64 / 10.0,
+                agent: pd.agent,
+                agent_name: p.agent_name(pd.agent as usize).to_string(),
+                class: "incoming".into(),
+                own_loop: p.loops[l].name.clone(),
+                pallet: None,
+                action: k as u32,
+                action_name: p.point_name(p.storages[k]).to_string(),
+                action_loop: p.loops[st.loop_id as usize].name.clone(),
+                overridden: None,
+                in_total,
+                in_own_loop: v.loop_in(l),
+                in_chosen: Some(v.in_s[k]),
+                out_minus_in_chosen: Some(v.out_s[k] as i64 - v.in_s[k] as i64),
+                connector_fill: conn,
+                own_loop_pallets: v.loop_pallets[l],
+                other_loop_pallets: None,
+            }
+        }
+        AgentClass::Junction => {
+            let jn = &p.junctions[pd.local as usize];
+            let c = action.min(1);
+            let (l, o) = (jn.loop_id as usize, jn.other_loop as usize);
+            TraceRow {
+                tick: pd.tick,
+                time_s: pd.tick as f64 / 10.0,
+                agent: pd.agent,
+                agent_name: p.agent_name(pd.agent as usize).to_string(),
+                class: "junction".into(),
+                own_loop: p.loops[l].name.clone(),
+                pallet: None,
+                action: c,
+                action_name: if c == 1 { "cross" } else { "stay" }.into(),
+                action_loop: p.loops[if c == 1 { o } else { l }].name.clone(),
+                overridden: None,
+                in_total,
+                in_own_loop: v.loop_in(l),
+                in_chosen: None,
+                out_minus_in_chosen: None,
+                connector_fill: conn,
+                own_loop_pallets: v.loop_pallets[l],
+                other_loop_pallets: Some(v.loop_pallets[o]),
+            }
+        }
+    }
+}
+
+impl Tracer {
+    /// A recorder around `policy`; use one for each agent class, both from
+    /// the same tracer, so that rows stay in decision order.
+    pub fn wrap<'a>(&'a self, policy: &'a mut dyn DispatchPolicy) -> Recorder<'a> {
+        Recorder {
+            inner: policy,
+            tracer: self,
+        }
+    }
+
+    /// The recorded rows, completed from the episode's event log (pallet
+    /// ids and junction overrides). Pass an empty log if it was not enabled.
+    pub fn finish(self, plant: &Plant, log: &[LogRecord]) -> Vec<TraceRow> {
+        let mut rows = self.rows.into_inner().unwrap_or_else(|e| e.into_inner());
+        // The engine logs one Decide per decision, in decision order.
+        let n_decide = log.iter().filter(|r| r.kind == LogKind::Decide).count();
+        if n_decide != rows.len() {
+            return rows;
+        }
+        let n_in = plant.incoming.len() as u32;
+        let mut waiting: HashMap<u32, usize> = HashMap::new();
+        let mut i = 0;
+        for r in log {
+            match r.kind {
+                LogKind::Decide => {
+                    rows[i].pallet = Some(r.pallet);
+                    if r.entity >= n_in {
+                        waiting.insert(r.pallet, i);
+                    }
+                    i += 1;
+                }
+                LogKind::Admit => {
+                    if let Some(k) = waiting.remove(&r.pallet) {
+                        let jn = &plant.junctions[(rows[k].agent - n_in) as usize];
+                        let chosen = if rows[k].action == 1 {
+                            jn.seg_cross
+                        } else {
+                            jn.seg_stay
+                        };
+                        rows[k].overridden = Some(u8::from(r.entity != chosen));
+                    }
+                }
+                _ => {}
+            }
+        }
+        rows
+    }
+}
+
+/// Writes a trace as CSV (one row per decision; header = [`TraceRow`]'s fields).
+pub fn write_trace_csv(rows: &[TraceRow], path: &Path) -> Result<(), csv::Error> {
+    let mut w = csv::Writer::from_path(path)?;
+    for r in rows {
+        w.serialize(r)?;
+    }
+    w.flush()?;
+    Ok(())
+}
+
+/// Reads a trace written by [`write_trace_csv`].
+pub fn read_trace_csv(path: &Path) -> Result<Vec<TraceRow>, csv::Error> {
+    let mut r = csv::Reader::from_path(path)?;
+    r.deserialize().collect()
+}
+
+/// Share of junction decisions overridden, and of incoming decisions sent
+/// off the agent's own loop: a one-line summary of a trace.
+pub fn trace_summary(rows: &[TraceRow]) -> String {
+    let inc: Vec<&TraceRow> = rows.iter().filter(|r| r.class == "incoming").collect();
+    let jun: Vec<&TraceRow> = rows.iter().filter(|r| r.class == "junction").collect();
+    let off = inc.iter().filter(|r| r.action_loop != r.own_loop).count();
+    let cross = jun.iter().filter(|r| r.action == 1).count();
+    let ovr = jun.iter().filter(|r| r.overridden == Some(1)).count();
+    let pc = |a: usize, b: usize| {
+        if b > 0 {
+            100.0 * a as f64 / b as f64
+        } else {
+            0.0
+        }
+    };
+    format!(
+        "{} decisions: {} incoming ({:.1} % to another loop), {} junction ({:.1} % cross, {} overridden = {:.1} %)",
+        rows.len(),
+        inc.len(),
+        pc(off, inc.len()),
+        jun.len(),
+        pc(cross, jun.len()),
+        ovr,
+        pc(ovr, jun.len())
+    )
+}
+
+/// The incoming agents' choices over time: one panel per (agent, trace),
+/// agents in rows and traces in columns; x is time, y the chosen storage,
+/// dots blue when the storage is on the agent's own loop and orange when it
+/// is on another loop. `window` limits the time shown (seconds).
+pub fn timeline_svg(traces: &[(String, Vec<TraceRow>)], window: Option<(f64, f64)>) -> String {
+    // Storages by index, named from the traces themselves.
+    let mut storages: Vec<(u32, String, String)> = Vec::new();
+    let mut agents: Vec<(u32, String, String)> = Vec::new();
+    let (mut t0, mut t1) = (f64::INFINITY, f64::NEG_INFINITY);
+    for (_, rows) in traces {
+        for r in rows.iter().filter(|r| r.class == "incoming") {
+            if !storages.iter().any(|s| s.0 == r.action) {
+                storages.push((r.action, r.action_name.clone(), r.action_loop.clone()));
+            }
+            if !agents.iter().any(|a| a.0 == r.agent) {
+                agents.push((r.agent, r.agent_name.clone(), r.own_loop.clone()));
+            }
+            t0 = t0.min(r.time_s);
+            t1 = t1.max(r.time_s);
+        }
+    }
+    storages.sort();
+    agents.sort();
+    let n_st = storages.last().map_or(1, |s| s.0 as usize + 1);
+    let (t0, t1) = match window {
+        Some(w) => w,
+        None if t0.is_finite() => (0.0, t1.max(t0 + 1.0)),
+        None => (0.0, 1.0),
+    };
+    let cols = traces.len().max(1);
+    let rows = agents.len().max(1);
+    let pw = if cols == 1 { 900.0 } else { 560.0 };
+    let ph = 210.0;
+    let header = 70.0;
+    let mut s = Svg::new(cols as f64 * pw + 30.0, header + rows as f64 * ph + 30.0);
+    s.text_attrs(
+        14.0,
+        22.0,
+        16.0,
+        Anchor::Start,
+        "Incoming agents' decisions over time: chosen storage per loaded pallet",
+        "font-weight=\"bold\"",
+    );
+    let own = series_colour(0);
+    let other = series_colour(1);
+    s.circle(20.0, 42.0, 4.0, &format!("fill=\"{own}\""));
+    s.text(
+        30.0,
+        46.0,
+        12.0,
+        Anchor::Start,
+        "storage on the agent's own loop",
+    );
+    s.circle(240.0, 42.0, 4.0, &format!("fill=\"{other}\""));
+    s.text(250.0, 46.0, 12.0, Anchor::Start, "storage on another loop");
+    s.text(
+        460.0,
+        46.0,
+        12.0,
+        Anchor::Start,
+        &format!(
+            "time window {}–{} s; shaded bands: loops",
+            num(t0, 0),
+            num(t1, 0)
+        ),
+    );
+    // Storage index ranges per loop, for the background bands.
+    let mut bands: Vec<(String, u32, u32)> = Vec::new();
+    for (k, _, l) in &storages {
+        match bands.last_mut() {
+            Some(b) if &b.0 == l && b.2 + 1 == *k => b.2 = *k,
+            _ => bands.push((l.clone(), *k, *k)),
+        }
+    }
+    let xticks: Vec<(f64, String)> = crate::svg::nice_ticks(t0, t1, 6)
+        .into_iter()
+        .map(|t| (t, num(t, 0)))
+        .collect();
+    for (c, (label, trs)) in traces.iter().enumerate() {
+        for (r, (agent, aname, aloop)) in agents.iter().enumerate() {
+            let ox = 10.0 + c as f64 * pw;
+            let oy = header + r as f64 * ph;
+            let f = Frame::new(
+                ox + 60.0,
+                oy + 24.0,
+                pw - 80.0,
+                ph - 60.0,
+                (t0, t1),
+                (-0.5, n_st as f64 - 0.5),
+            );
+            f.draw_axes(&mut s, &xticks, 0);
+            for (bi, (lname, a, b)) in bands.iter().enumerate() {
+                let ya = f.y.at(*a as f64 - 0.5);
+                let yb = f.y.at(*b as f64 + 0.5);
+                if bi % 2 == 0 {
+                    s.rect(f.left, yb, f.width, ya - yb, "fill=\"#eef2f7\"");
+                }
+                s.text(
+                    f.right() + 4.0,
+                    (ya + yb) / 2.0 + 4.0,
+                    10.0,
+                    Anchor::Start,
+                    lname,
+                );
+            }
+            // Storage names instead of index numbers on the y axis.
+            s.rect(
+                f.left - 40.0,
+                f.top - 6.0,
+                39.0,
+                f.height + 12.0,
+                "fill=\"#ffffff\"",
+            );
+            let every = (n_st / 10).max(1);
+            for (k, name, _) in storages.iter().filter(|(k, _, _)| *k as usize % every == 0) {
+                s.text(
+                    f.left - 5.0,
+                    f.y.at(*k as f64) + 3.5,
+                    9.0,
+                    Anchor::End,
+                    name,
+                );
+            }
+            let mine: Vec<&TraceRow> = trs
+                .iter()
+                .filter(|x| x.agent == *agent && x.time_s >= t0 && x.time_s <= t1)
+                .collect();
+            let off = mine.iter().filter(|x| x.action_loop != x.own_loop).count();
+            s.text_attrs(
+                f.left,
+                oy + 16.0,
+                12.0,
+                Anchor::Start,
+                &format!(
+                    "{label} — {aname} (on {aloop}): {} decisions, {:.0} % to another loop",
+                    mine.len(),
+                    if mine.is_empty() {
+                        0.0
+                    } else {
+                        100.0 * off as f64 / mine.len() as f64
+                    }
+                ),
+                "font-weight=\"bold\"",
+            );
+            let mut own_d = String::new();
+            let mut other_d = String::new();
+            for x in &mine {
+                let px = f.x.at(x.time_s);
+                let py = f.y.at(x.action as f64);
+                let d = if x.action_loop == x.own_loop {
+                    &mut own_d
+                } else {
+                    &mut other_d
+                };
+                // Tiny squares as one path each: thousands of dots stay light.
+                d.push_str(&format!("M{:.1} {:.1}h2.6v2.6h-2.6z", px - 1.3, py - 1.3));
+            }
+            if !own_d.is_empty() {
+                s.path(&own_d, &format!("fill=\"{own}\""));
+            }
+            if !other_d.is_empty() {
+                s.path(&other_d, &format!("fill=\"{other}\""));
+            }
+            s.text(
+                f.left + f.width / 2.0,
+                f.bottom() + 30.0,
+                11.0,
+                Anchor::Middle,
+                "time (s)",
+            );
+        }
+    }
+    s.finish()
+}

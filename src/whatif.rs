@@ -1,0 +1,408 @@
+//! Command-line glue for the what-if tools: `sweep`, `analyze`, `timeline`
+//! and `layout draw`, plus the helpers `run --trace` and `eval --svg` call.
+//! The clap structs live here so that `cli.rs` only names them.
+
+use crate::analyze::{analysis_svg, analysis_text, analyze, write_analysis_csv};
+use crate::cli::{MarlArgs, PlantArgs};
+use crate::draw::{layout_svg, RunUse};
+use crate::eval::{progress_bar, seeds, Contender, Evaluation};
+use crate::plant::Plant;
+use crate::plots::{eval_box_svg, sweep_svg};
+use crate::report::write_json;
+use crate::sweep::{compile_grid, paths_help, run_compiled, sweep_table, write_sweep_csv, Grid};
+use crate::trace::{read_trace_csv, timeline_svg, trace_summary, write_trace_csv, TraceRow};
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+/// `sweep` arguments.
+#[derive(Args, Debug)]
+pub struct SweepArgs {
+    #[command(flatten)]
+    /// Base plant.
+    pub plant: PlantArgs,
+    /// A swept parameter, `PATH=VALUES`: values are a comma list of numbers
+    /// and inclusive ranges `a..b` (step 1) or `a..b:step`, e.g.
+    /// `pallets=300..700:50`, `demand_scale=0.8,1.0,1.2`. Repeat for a grid.
+    /// `--list` shows every path.
+    #[arg(long = "set", value_name = "PATH=VALUES")]
+    pub set: Vec<String>,
+    /// Comma-separated incoming policies.
+    #[arg(long, default_value = "medium,high", value_delimiter = ',')]
+    pub policies: Vec<String>,
+    /// Junction policy for all of them.
+    #[arg(long, default_value = "rule")]
+    pub junction: String,
+    /// Seeds per grid point (the same seeds at every point).
+    #[arg(long, default_value_t = 30)]
+    pub seeds: usize,
+    /// First seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed_base: u64,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Policy the others are compared to at each point (default: the first).
+    #[arg(long)]
+    pub baseline: Option<String>,
+    /// Swept parameter on the plot's x axis (default: the first --set).
+    #[arg(long)]
+    pub x: Option<String>,
+    /// Write one row per grid point and policy as CSV.
+    #[arg(long)]
+    pub csv: Option<PathBuf>,
+    /// Write everything (including per-seed throughput) as JSON.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Draw throughput against the swept parameter as SVG.
+    #[arg(long)]
+    pub svg: Option<PathBuf>,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+    /// List the parameter paths and exit.
+    #[arg(long)]
+    pub list: bool,
+    #[command(flatten)]
+    /// How MARL checkpoints act.
+    pub marl: MarlArgs,
+}
+
+/// `analyze` arguments.
+#[derive(Args, Debug)]
+pub struct AnalyzeArgs {
+    #[command(flatten)]
+    /// Plant.
+    pub plant: PlantArgs,
+    /// Change the plant first, `PATH=VALUE` (one value; see `sweep --list`).
+    #[arg(long = "set", value_name = "PATH=VALUE")]
+    pub set: Vec<String>,
+    /// Incoming policy.
+    #[arg(long, default_value = "high")]
+    pub policy: String,
+    /// Junction policy.
+    #[arg(long, default_value = "rule")]
+    pub junction: String,
+    /// Seeds to average over.
+    #[arg(long, default_value_t = 30)]
+    pub seeds: usize,
+    /// First seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed_base: u64,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Write the whole analysis as JSON.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Write one row per resource as CSV.
+    #[arg(long)]
+    pub csv: Option<PathBuf>,
+    /// Draw utilisation bars and the segment-fill heat map as SVG.
+    #[arg(long)]
+    pub svg: Option<PathBuf>,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+    #[command(flatten)]
+    /// How MARL checkpoints act.
+    pub marl: MarlArgs,
+}
+
+/// `layout draw` arguments.
+#[derive(Args, Debug)]
+pub struct DrawArgs {
+    /// The layout RON file.
+    pub file: PathBuf,
+    /// Where to write the drawing.
+    #[arg(long)]
+    pub svg: PathBuf,
+    /// Colour points by busy share from `mhs-des run --json` output.
+    #[arg(long)]
+    pub from_run: Option<PathBuf>,
+}
+
+/// `timeline` arguments.
+#[derive(Args, Debug)]
+pub struct TimelineArgs {
+    /// Trace CSV files written by `mhs-des run --trace` (one column each).
+    #[arg(required = true)]
+    pub traces: Vec<PathBuf>,
+    /// Column titles, comma-separated (default: the file names).
+    #[arg(long, value_delimiter = ',')]
+    pub labels: Vec<String>,
+    /// Where to write the plot.
+    #[arg(long)]
+    pub svg: PathBuf,
+    /// Start of the time window, seconds.
+    #[arg(long)]
+    pub from_s: Option<f64>,
+    /// End of the time window, seconds.
+    #[arg(long)]
+    pub to_s: Option<f64>,
+}
+
+fn with_threads<T: Send>(threads: Option<usize>, f: impl FnOnce() -> T + Send) -> Result<T> {
+    match threads {
+        Some(0) => bail!("--threads must be at least 1"),
+        Some(n) => {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(n).build()?;
+            Ok(pool.install(f))
+        }
+        None => Ok(f()),
+    }
+}
+
+fn write_text(path: &Path, text: &str) -> Result<()> {
+    if let Some(dir) = path.parent() {
+        if !dir.as_os_str().is_empty() {
+            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        }
+    }
+    std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
+}
+
+fn layout_file(p: &PlantArgs) -> String {
+    p.layout
+        .as_ref()
+        .map(|f| f.display().to_string())
+        .unwrap_or_else(|| "three_loop".into())
+}
+
+fn contenders_for(
+    words: &[String],
+    junction: &str,
+    marl: &MarlArgs,
+    plant: &Plant,
+) -> Result<Vec<Contender>> {
+    let mut v = Vec::new();
+    for p in words {
+        let (incoming, junction) = marl.specs(p, junction, plant)?;
+        v.push(Contender {
+            label: p.clone(),
+            incoming,
+            junction,
+        });
+    }
+    if v.is_empty() {
+        bail!("--policies is empty");
+    }
+    Ok(v)
+}
+
+/// `mhs-des sweep`.
+pub fn sweep_cmd(a: SweepArgs) -> Result<()> {
+    if a.list {
+        print!("parameter paths for --set PATH=VALUES:\n{}", paths_help());
+        return Ok(());
+    }
+    if a.seeds == 0 {
+        bail!("--seeds must be at least 1");
+    }
+    let base_plant = a.plant.plant()?;
+    let base = base_plant.layout.clone();
+    let file = layout_file(&a.plant);
+    let grid = Grid::parse(&a.set, &base)?;
+    let x = match &a.x {
+        Some(p) => grid.axis_index(p)?,
+        None => 0,
+    };
+    let contenders = contenders_for(&a.policies, &a.junction, &a.marl, &base_plant)?;
+    let baseline = match &a.baseline {
+        Some(b) => contenders
+            .iter()
+            .position(|c| &c.label == b)
+            .with_context(|| format!("--baseline {b} is not one of --policies"))?,
+        None => 0,
+    };
+    let seeds = seeds(a.seed_base, a.seeds);
+    let (ok, skipped) = compile_grid(&base, &file, &grid);
+    for sk in &skipped {
+        eprintln!(
+            "skipping grid point {} ({}): {}",
+            sk.index,
+            grid.label(&sk.values),
+            sk.reason
+        );
+    }
+    let total = ok.len() * contenders.len() * seeds.len();
+    let show = !a.quiet && std::io::stderr().is_terminal();
+    let pb = progress_bar(total as u64, show, "episodes");
+    let t0 = std::time::Instant::now();
+    let sw = with_threads(a.threads, || {
+        run_compiled(
+            &base,
+            &grid,
+            ok,
+            skipped,
+            &contenders,
+            &seeds,
+            baseline,
+            &pb,
+        )
+    })??;
+    pb.finish_and_clear();
+    let dt = t0.elapsed().as_secs_f64();
+    print!("{}", sweep_table(&sw));
+    eprintln!(
+        "{} grid points x {} policies x {} seeds = {total} episodes in {dt:.1} s on {} threads",
+        sw.points.len(),
+        contenders.len(),
+        seeds.len(),
+        a.threads.unwrap_or_else(rayon::current_num_threads)
+    );
+    if let Some(p) = &a.csv {
+        write_sweep_csv(&sw, p).with_context(|| format!("writing {}", p.display()))?;
+        eprintln!("wrote {}", p.display());
+    }
+    if let Some(p) = &a.json {
+        write_json(&sw, p).with_context(|| format!("writing {}", p.display()))?;
+        eprintln!("wrote {}", p.display());
+    }
+    if let Some(p) = &a.svg {
+        write_text(p, &sweep_svg(&sw, &grid, x))?;
+        eprintln!("wrote {}", p.display());
+    }
+    Ok(())
+}
+
+/// `mhs-des analyze`.
+pub fn analyze_cmd(a: AnalyzeArgs) -> Result<()> {
+    if a.seeds == 0 {
+        bail!("--seeds must be at least 1");
+    }
+    let mut plant = a.plant.plant()?;
+    if !a.set.is_empty() {
+        let grid = Grid::parse(&a.set, &plant.layout)?;
+        if let Some(ax) = grid.axes.iter().find(|ax| ax.values.len() != 1) {
+            bail!(
+                "--set {}: analyze takes one value per parameter (got {}); use `mhs-des sweep` for several",
+                ax.path,
+                ax.values.len()
+            );
+        }
+        let values: Vec<f64> = grid.axes.iter().map(|ax| ax.values[0]).collect();
+        let layout = grid.layout_at(&plant.layout, &values);
+        plant = Arc::new(
+            Plant::compile(layout, &layout_file(&a.plant))
+                .with_context(|| format!("the layout with {}", grid.label(&values)))?,
+        );
+    }
+    let c = contenders_for(
+        std::slice::from_ref(&a.policy),
+        &a.junction,
+        &a.marl,
+        &plant,
+    )?;
+    let seeds = seeds(a.seed_base, a.seeds);
+    let show = !a.quiet && std::io::stderr().is_terminal();
+    let pb = progress_bar(seeds.len() as u64, show, "episodes");
+    let an = with_threads(a.threads, || analyze(&plant, &c[0], &seeds, &pb))??;
+    pb.finish_and_clear();
+    print!("{}", analysis_text(&an));
+    if let Some(p) = &a.json {
+        write_json(&an, p).with_context(|| format!("writing {}", p.display()))?;
+        eprintln!("wrote {}", p.display());
+    }
+    if let Some(p) = &a.csv {
+        write_analysis_csv(&an, p).with_context(|| format!("writing {}", p.display()))?;
+        eprintln!("wrote {}", p.display());
+    }
+    if let Some(p) = &a.svg {
+        write_text(p, &analysis_svg(&an))?;
+        eprintln!("wrote {}", p.display());
+    }
+    Ok(())
+}
+
+/// `mhs-des layout draw`.
+pub fn draw_cmd(a: DrawArgs) -> Result<()> {
+    let plant = Plant::load(&a.file)?;
+    let run = match &a.from_run {
+        Some(p) => Some(RunUse::load(p, &plant)?),
+        None => None,
+    };
+    write_text(&a.svg, &layout_svg(&plant, run.as_ref()))?;
+    eprintln!("wrote {}", a.svg.display());
+    Ok(())
+}
+
+/// `mhs-des timeline`.
+pub fn timeline_cmd(a: TimelineArgs) -> Result<()> {
+    if !a.labels.is_empty() && a.labels.len() != a.traces.len() {
+        bail!(
+            "--labels has {} names for {} trace files",
+            a.labels.len(),
+            a.traces.len()
+        );
+    }
+    let mut traces = Vec::new();
+    for (i, p) in a.traces.iter().enumerate() {
+        let rows = read_trace_csv(p).with_context(|| format!("reading trace {}", p.display()))?;
+        let label = a.labels.get(i).cloned().unwrap_or_else(|| {
+            p.file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_else(|| p.display().to_string())
+        });
+        eprintln!("{label}: {}", trace_summary(&rows));
+        traces.push((label, rows));
+    }
+    let window = window(a.from_s, a.to_s, &traces)?;
+    write_text(&a.svg, &timeline_svg(&traces, window))?;
+    eprintln!("wrote {}", a.svg.display());
+    Ok(())
+}
+
+fn window(
+    from: Option<f64>,
+    to: Option<f64>,
+    traces: &[(String, Vec<TraceRow>)],
+) -> Result<Option<(f64, f64)>> {
+    if from.is_none() && to.is_none() {
+        return Ok(None);
+    }
+    let end = traces
+        .iter()
+        .flat_map(|(_, r)| r.iter().map(|x| x.time_s))
+        .fold(0.0, f64::max);
+    let (a, b) = (from.unwrap_or(0.0), to.unwrap_or(end));
+    if !(a.is_finite() && b.is_finite() && a < b) {
+        bail!("the time window must have --from-s < --to-s (got {a} .. {b})");
+    }
+    Ok(Some((a, b)))
+}
+
+/// After `run --trace`: writes the trace CSV and, if asked, its timeline.
+pub fn write_trace_outputs(
+    rows: &[TraceRow],
+    csv: Option<&Path>,
+    svg: Option<&Path>,
+    label: &str,
+) -> Result<()> {
+    if let Some(p) = csv {
+        write_trace_csv(rows, p).with_context(|| format!("writing {}", p.display()))?;
+        eprintln!(
+            "wrote {} decisions to {} ({})",
+            rows.len(),
+            p.display(),
+            trace_summary(rows)
+        );
+    }
+    if let Some(p) = svg {
+        write_text(
+            p,
+            &timeline_svg(&[(label.to_string(), rows.to_vec())], None),
+        )?;
+        eprintln!("wrote {}", p.display());
+    }
+    Ok(())
+}
+
+/// After `eval --svg`: the box plots.
+pub fn write_eval_svg(ev: &Evaluation, path: &Path) -> Result<()> {
+    write_text(path, &eval_box_svg(ev))?;
+    eprintln!("wrote {}", path.display());
+    Ok(())
+}

@@ -1,0 +1,136 @@
+//! Sweeps are deterministic, use common random numbers, agree with plain
+//! episodes, and skip invalid grid points.
+
+use indicatif::ProgressBar;
+use mhs_des::engine::AgentClass;
+use mhs_des::episode::run_episode;
+use mhs_des::eval::seeds;
+use mhs_des::layout::Layout;
+use mhs_des::plant::Plant;
+use mhs_des::sweep::{contenders, run_sweep, Grid, Sweep, SweepError};
+use std::sync::Arc;
+
+fn sweep_on(threads: usize, base: &Layout, specs: &[&str], n_seeds: usize) -> Sweep {
+    let grid = Grid::parse(specs, base).unwrap();
+    let c = contenders(&["high".to_string(), "low".to_string()], "rule").unwrap();
+    let s = seeds(100, n_seeds);
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap();
+    pool.install(|| run_sweep(base, "test", &grid, &c, &s, 0, &ProgressBar::hidden()))
+        .unwrap()
+}
+
+#[test]
+fn a_sweep_is_deterministic_across_runs_and_thread_counts() {
+    let base = Layout::tiny();
+    let specs = ["pallets=4..8:2", "storage.buffer=2,3"];
+    let a = sweep_on(1, &base, &specs, 10);
+    let b = sweep_on(3, &base, &specs, 10);
+    let c = sweep_on(2, &base, &specs, 10);
+    let ja = serde_json::to_string(&a).unwrap();
+    assert_eq!(ja, serde_json::to_string(&b).unwrap());
+    assert_eq!(ja, serde_json::to_string(&c).unwrap());
+    assert_eq!(a.points.len(), 6);
+}
+
+#[test]
+fn three_loop_sweep_is_deterministic() {
+    let base = Layout::three_loop();
+    let specs = ["pallets=300,500", "connector.cap=4"];
+    let a = sweep_on(1, &base, &specs, 2);
+    let b = sweep_on(2, &base, &specs, 2);
+    assert_eq!(
+        serde_json::to_string(&a).unwrap(),
+        serde_json::to_string(&b).unwrap()
+    );
+}
+
+#[test]
+fn every_point_is_the_plain_episode_of_its_layout_on_the_same_seeds() {
+    let base = Layout::tiny();
+    let specs = ["pallets=4,6", "demand_scale=0.5,1.5"];
+    let sw = sweep_on(2, &base, &specs, 5);
+    let grid = Grid::parse(&specs, &base).unwrap();
+    assert!(sw.seeds.iter().copied().eq(100..105));
+    for pt in &sw.points {
+        let layout = grid.layout_at(&base, &pt.values);
+        let plant = Arc::new(Plant::compile(layout, "check").unwrap());
+        for (word, r) in ["high", "low"].iter().zip(&pt.results) {
+            let spec = mhs_des::policy::PolicySpec::parse(word).unwrap();
+            let j = mhs_des::policy::PolicySpec::parse("rule").unwrap();
+            let got: Vec<u64> = sw
+                .seeds
+                .iter()
+                .map(|&s| {
+                    let mut inc = spec.build(AgentClass::Incoming).unwrap();
+                    let mut jun = j.build(AgentClass::Junction).unwrap();
+                    run_episode(&plant, s, inc.as_mut(), jun.as_mut()).throughput
+                })
+                .collect();
+            assert_eq!(got, r.throughputs, "{word} at {:?}", pt.values);
+        }
+    }
+}
+
+#[test]
+fn common_random_numbers_same_layout_same_numbers() {
+    // Two grid points that describe the same plant must give identical
+    // episodes: only the parameter may differ between points.
+    let base = Layout::tiny();
+    let sw = sweep_on(2, &base, &["storage.process_s=10,10.0001"], 6);
+    // 10.0001 s rounds to the same 100 ticks.
+    assert_eq!(
+        sw.points[0].results[0].throughputs,
+        sw.points[1].results[0].throughputs
+    );
+    let p = sw.points[1].results[0].vs_first_point.unwrap();
+    assert_eq!((p.wins, p.losses, p.pct.mean), (0, 0, 0.0));
+}
+
+#[test]
+fn invalid_points_are_skipped_with_the_layout_problem() {
+    let base = Layout::tiny();
+    // tiny's loop holds 80 pallets.
+    let sw = sweep_on(2, &base, &["pallets=8,81,200"], 3);
+    assert_eq!(sw.points.len(), 1);
+    assert_eq!(sw.skipped.len(), 2);
+    assert_eq!(sw.skipped[0].values, vec![81.0]);
+    assert!(
+        sw.skipped[0].reason.contains("81 pallets do not fit"),
+        "{}",
+        sw.skipped[0].reason
+    );
+}
+
+#[test]
+fn a_sweep_with_no_valid_point_fails_with_the_layout_error() {
+    let base = Layout::tiny();
+    let grid = Grid::parse(&["storage.buffer=0"], &base).unwrap();
+    let c = contenders(&["high".to_string()], "rule").unwrap();
+    let e = run_sweep(&base, "t", &grid, &c, &[1], 0, &ProgressBar::hidden()).unwrap_err();
+    assert!(matches!(e, SweepError::AllInvalid { .. }));
+    let msg = e.to_string();
+    assert!(msg.contains("storage.buffer=0"), "{msg}");
+    assert!(msg.contains("must be at least 1"), "{msg}");
+}
+
+#[test]
+fn csv_has_one_row_per_point_and_policy() {
+    let base = Layout::tiny();
+    let sw = sweep_on(2, &base, &["pallets=4,81"], 3);
+    let dir = std::env::temp_dir().join(format!("whatif_sweep_csv_{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let p = dir.join("s.csv");
+    mhs_des::sweep::write_sweep_csv(&sw, &p).unwrap();
+    let mut r = csv::Reader::from_path(&p).unwrap();
+    let head = r.headers().unwrap().clone();
+    assert_eq!(&head[1], "pallets");
+    let rows: Vec<csv::StringRecord> = r.records().map(|x| x.unwrap()).collect();
+    // Two policies at the valid point, one row for the invalid one.
+    assert_eq!(rows.len(), 3);
+    assert!(rows.iter().all(|x| x.len() == head.len()));
+    assert_eq!(&rows[2][3], "invalid");
+    std::fs::remove_dir_all(&dir).ok();
+}
