@@ -53,7 +53,7 @@ pub fn quantile_sorted(sorted: &[f64], p: f64) -> f64 {
 
 fn sorted(xs: &[f64]) -> Vec<f64> {
     let mut v: Vec<f64> = xs.to_vec();
-    v.sort_by(f64::total_cmp);
+    v.sort_by_key(|&x| ordered_float::OrderedFloat(x));
     v
 }
 
