@@ -17,7 +17,7 @@
 //! is invalid.
 
 use crate::eval::{run_matrix, summarize, Contender, Summary};
-use crate::layout::{Layout, LayoutError, NodeKind};
+use crate::layout::{capacity, Layout, LayoutError, NodeKind};
 use crate::plant::Plant;
 use crate::policy::{PolicyError, PolicySpec};
 use crate::stats::{paired, Paired};
@@ -129,6 +129,14 @@ pub enum SweepError {
         x: String,
         /// The swept paths.
         axes: String,
+    },
+    /// `--reference` names no (valid) grid point.
+    #[error("--reference \"{text}\": {reason}")]
+    BadReference {
+        /// The option.
+        text: String,
+        /// What is wrong.
+        reason: String,
     },
     /// Every grid point's layout is invalid.
     #[error("every grid point is an invalid layout; the first ({point}): {reason}")]
@@ -317,6 +325,61 @@ impl Param {
     /// Whether the parameter multiplies a layout value instead of setting it.
     pub fn is_scale(&self) -> bool {
         matches!(self, Param::DemandScale | Param::ArrivalScale)
+    }
+
+    /// The value `layout` has for this parameter (1 for scales): the
+    /// plant-wide default for plant-wide paths, the first connector's for
+    /// `connector.*`. None if the layout has no such item.
+    pub fn get(&self, layout: &Layout) -> Option<f64> {
+        let conn = |i: usize, f: ConnField| {
+            layout.connectors.get(i).map(|c| match f {
+                ConnField::Cap => c
+                    .cap
+                    .map(f64::from)
+                    .unwrap_or_else(|| f64::from(capacity(c.length, layout.conveyor.pitch))),
+                ConnField::Speed => c.speed.unwrap_or(layout.conveyor.speed),
+                ConnField::Length => c.length,
+            })
+        };
+        Some(match *self {
+            Param::Pallets => f64::from(layout.pallets),
+            Param::HorizonS => layout.horizon_s,
+            Param::DemandScale | Param::ArrivalScale => 1.0,
+            Param::OrdersPerHour => layout.orders.per_hour,
+            Param::ConveyorSpeed => layout.conveyor.speed,
+            Param::ConveyorPitch => layout.conveyor.pitch,
+            Param::IncomingBuffer => f64::from(layout.incoming.buffer),
+            Param::IncomingProcessS => layout.incoming.process_s,
+            Param::IncomingArrivals => layout.incoming.arrivals_per_hour,
+            Param::StorageBuffer => f64::from(layout.storage.buffer),
+            Param::StorageProcessS => layout.storage.process_s,
+            Param::StorageInitialStock => f64::from(layout.storage.initial_stock),
+            Param::OutgoingBuffer => f64::from(layout.outgoing.buffer),
+            Param::OutgoingProcessS => layout.outgoing.process_s,
+            Param::JunctionProcessS => layout.junction.process_s,
+            Param::Connector(which, f) => conn(which.unwrap_or(0), f)?,
+            Param::Node(li, ni, f) => {
+                let n = layout.loops.get(li)?.nodes.get(ni)?;
+                match f {
+                    NodeField::Buffer => f64::from(n.buffer.unwrap_or(match n.kind {
+                        NodeKind::Incoming => layout.incoming.buffer,
+                        NodeKind::Storage => layout.storage.buffer,
+                        _ => layout.outgoing.buffer,
+                    })),
+                    NodeField::ProcessS => n.process_s.unwrap_or(match n.kind {
+                        NodeKind::Incoming => layout.incoming.process_s,
+                        NodeKind::Storage => layout.storage.process_s,
+                        NodeKind::Outgoing => layout.outgoing.process_s,
+                        _ => layout.junction.process_s,
+                    }),
+                    NodeField::Stock => f64::from(n.stock.unwrap_or(layout.storage.initial_stock)),
+                    NodeField::ArrivalsPerHour => n
+                        .arrivals_per_hour
+                        .unwrap_or(layout.incoming.arrivals_per_hour),
+                    NodeField::DemandWeight => n.demand_weight.unwrap_or(0.0),
+                }
+            }
+        })
     }
 
     /// Writes value `v` into `layout`.
@@ -660,6 +723,50 @@ impl Grid {
             .join(" ")
     }
 
+    /// Index of the grid point with exactly these values.
+    pub fn find(&self, values: &[f64]) -> Option<usize> {
+        (0..self.len()).find(|&i| self.point(i) == values)
+    }
+
+    /// Index of the grid point that is the base layout itself (every axis at
+    /// the base's value, scales at 1), if the grid has it.
+    pub fn base_point(&self, base: &Layout) -> Option<usize> {
+        let v: Option<Vec<f64>> = self.axes.iter().map(|a| a.param.get(base)).collect();
+        self.find(&v?)
+    }
+
+    /// Parses a reference point given as `path=value,path=value` (every
+    /// swept path once).
+    pub fn parse_point(&self, text: &str) -> Result<usize, SweepError> {
+        let bad = |reason: String| SweepError::BadReference {
+            text: text.to_string(),
+            reason,
+        };
+        let mut values: Vec<Option<f64>> = vec![None; self.axes.len()];
+        for item in text.split(',') {
+            let (p, v) = item
+                .split_once('=')
+                .ok_or_else(|| bad(format!("\"{item}\" is not PATH=VALUE")))?;
+            let k = self
+                .axes
+                .iter()
+                .position(|a| a.path == p.trim())
+                .ok_or_else(|| bad(format!("\"{}\" is not a swept parameter", p.trim())))?;
+            let x = v
+                .trim()
+                .parse::<f64>()
+                .map_err(|_| bad(format!("\"{}\" is not a number", v.trim())))?;
+            values[k] = Some(x);
+        }
+        let values: Vec<f64> = values
+            .iter()
+            .zip(&self.axes)
+            .map(|(v, a)| v.ok_or_else(|| bad(format!("no value for {}", a.path))))
+            .collect::<Result<_, _>>()?;
+        self.find(&values)
+            .ok_or_else(|| bad("no grid point has these values".into()))
+    }
+
     /// Index of the axis named `path`.
     pub fn axis_index(&self, path: &str) -> Result<usize, SweepError> {
         self.axes
@@ -685,9 +792,10 @@ pub struct PolicyResult {
     /// recirculations.
     #[serde(flatten)]
     pub summary: Summary,
-    /// Paired comparison with the same policy at the first evaluated point
-    /// (None there).
-    pub vs_first_point: Option<Paired>,
+    /// Paired comparison with the same policy at the reference point (None
+    /// there): per-seed % change from the reference, so the effect of the
+    /// parameter alone.
+    pub vs_reference: Option<Paired>,
     /// Throughput per seed, in seed order.
     pub throughputs: Vec<u64>,
 }
@@ -725,6 +833,10 @@ pub struct Sweep {
     pub policies: Vec<String>,
     /// The baseline policy for paired comparisons at each point.
     pub baseline: String,
+    /// Grid index of the reference point for comparisons between points.
+    pub reference: usize,
+    /// The reference point as `path=value` pairs.
+    pub reference_label: String,
     /// Seeds used at every point.
     pub seeds: Vec<u64>,
     /// Grid points that ran, in grid order.
@@ -784,37 +896,51 @@ pub fn compile_grid(
     (ok, skipped)
 }
 
+/// What to run at every grid point.
+#[derive(Debug, Clone, Copy)]
+pub struct Plan<'a> {
+    /// The policies.
+    pub contenders: &'a [Contender],
+    /// The seeds (the same at every point).
+    pub seeds: &'a [u64],
+    /// Index of the contender others are compared with at each point.
+    pub baseline: usize,
+    /// Grid index of the point others are compared with; None: the base
+    /// layout's own point if the grid has it, else the first valid point.
+    pub reference: Option<usize>,
+}
+
 /// Runs the sweep: every valid grid point x every contender x every seed,
-/// in parallel on rayon's pool. `baseline` indexes the contender others are
-/// compared with at each point. `pb` should count
+/// in parallel on rayon's pool. `pb` should count
 /// `valid points x contenders x seeds` episodes (see [`compile_grid`]).
 /// Results do not depend on the thread count.
 pub fn run_sweep(
     base: &Layout,
     file: &str,
     grid: &Grid,
-    contenders: &[Contender],
-    seeds: &[u64],
-    baseline: usize,
+    plan: Plan<'_>,
     pb: &ProgressBar,
 ) -> Result<Sweep, SweepError> {
     let (ok, skipped) = compile_grid(base, file, grid);
-    run_compiled(base, grid, ok, skipped, contenders, seeds, baseline, pb)
+    run_compiled(base, grid, ok, skipped, plan, pb)
 }
 
 /// [`run_sweep`] on an already compiled grid (so that callers can size a
 /// progress bar or report skipped points first).
-#[allow(clippy::too_many_arguments)]
 pub fn run_compiled(
     base: &Layout,
     grid: &Grid,
     ok: Vec<CompiledPoint>,
     skipped: Vec<SkippedPoint>,
-    contenders: &[Contender],
-    seeds: &[u64],
-    baseline: usize,
+    plan: Plan<'_>,
     pb: &ProgressBar,
 ) -> Result<Sweep, SweepError> {
+    let Plan {
+        contenders,
+        seeds,
+        baseline,
+        reference,
+    } = plan;
     if ok.is_empty() {
         let first = skipped.first();
         return Err(SweepError::AllInvalid {
@@ -822,6 +948,21 @@ pub fn run_compiled(
             reason: first.map(|s| s.reason.clone()).unwrap_or_default(),
         });
     }
+    let reference = match reference {
+        Some(r) => {
+            if !ok.iter().any(|p| p.index == r) {
+                return Err(SweepError::BadReference {
+                    text: grid.label(&grid.point(r.min(grid.len().saturating_sub(1)))),
+                    reason: "that grid point is an invalid layout".into(),
+                });
+            }
+            r
+        }
+        None => grid
+            .base_point(base)
+            .filter(|b| ok.iter().any(|p| p.index == *b))
+            .unwrap_or(ok[0].index),
+    };
     for c in contenders {
         c.incoming.build(crate::engine::AgentClass::Incoming)?;
         c.junction.build(crate::engine::AgentClass::Junction)?;
@@ -832,27 +973,29 @@ pub fn run_compiled(
         .par_iter()
         .map(|p| run_matrix(&p.plant, contenders, seeds, pb))
         .collect::<Result<_, _>>()?;
+    let tp_of = |eps: &Vec<Vec<crate::kpi::Kpis>>| -> Vec<Vec<f64>> {
+        eps.iter()
+            .map(|e| e.iter().map(|k| k.throughput as f64).collect())
+            .collect()
+    };
+    let ref_tp = ok
+        .iter()
+        .zip(&runs)
+        .find(|(p, _)| p.index == reference)
+        .map(|(_, e)| tp_of(e))
+        .unwrap_or_default();
     let mut points: Vec<SweepPoint> = Vec::with_capacity(ok.len());
-    let mut first_tp: Vec<Vec<f64>> = Vec::new();
     for (CompiledPoint { index, values, .. }, eps) in ok.into_iter().zip(runs) {
-        let tps: Vec<Vec<u64>> = eps
-            .iter()
-            .map(|e| e.iter().map(|k| k.throughput).collect())
-            .collect();
+        let tps = tp_of(&eps);
         let ev = summarize(&base.name, contenders, seeds, eps, baseline);
-        let asf = |c: usize| -> Vec<f64> { tps[c].iter().map(|&x| x as f64).collect() };
-        let is_first = first_tp.is_empty();
-        if is_first {
-            first_tp = (0..contenders.len()).map(asf).collect();
-        }
         let results = ev
             .summaries
             .into_iter()
             .enumerate()
             .map(|(c, summary)| PolicyResult {
                 summary,
-                vs_first_point: (!is_first).then(|| paired(&asf(c), &first_tp[c])),
-                throughputs: tps[c].clone(),
+                vs_reference: (index != reference).then(|| paired(&tps[c], &ref_tp[c])),
+                throughputs: tps[c].iter().map(|&x| x as u64).collect(),
             })
             .collect();
         points.push(SweepPoint {
@@ -866,6 +1009,8 @@ pub fn run_compiled(
         params: grid.axes.iter().map(|a| a.path.clone()).collect(),
         policies: contenders.iter().map(|c| c.label.clone()).collect(),
         baseline: contenders[baseline].label.clone(),
+        reference,
+        reference_label: grid.label(&grid.point(reference)),
         seeds: seeds.to_vec(),
         points,
         skipped,
@@ -901,6 +1046,11 @@ pub fn sweep_table(sw: &Sweep) -> String {
         sw.seeds.last().copied().unwrap_or(0),
         sw.policies.len()
     );
+    let _ = writeln!(
+        s,
+        "\"vs reference\": paired per-seed % change from the same policy at {} (mean, 95 % CI)",
+        sw.reference_label
+    );
     let pw: Vec<usize> = sw.params.iter().map(|p| p.len().max(6)).collect();
     let lw = sw
         .policies
@@ -916,7 +1066,7 @@ pub fn sweep_table(sw: &Sweep) -> String {
     let _ = writeln!(
         s,
         "{head}{:<lw$} {:>7} {:>7} {:>7}  {:>22}  {:>17}",
-        "policy", "Q1", "median", "Q3", "mean [95% CI]", "vs first point %"
+        "policy", "Q1", "median", "Q3", "mean [95% CI]", "vs reference %"
     );
     for pt in &sw.points {
         for r in &pt.results {
@@ -926,7 +1076,7 @@ pub fn sweep_table(sw: &Sweep) -> String {
             }
             let t = &r.summary.throughput;
             let m = &r.summary.mean;
-            let vf = match &r.vs_first_point {
+            let vf = match &r.vs_reference {
                 Some(p) => format!("{:+.2} [{:+.2},{:+.2}]", p.pct.mean, p.pct.lo, p.pct.hi),
                 None => "ref".into(),
             };
@@ -982,9 +1132,9 @@ pub fn write_sweep_csv(sw: &Sweep, path: &Path) -> std::io::Result<()> {
         "vs_baseline_pct",
         "vs_baseline_ci95_lo",
         "vs_baseline_ci95_hi",
-        "vs_first_point_pct",
-        "vs_first_point_ci95_lo",
-        "vs_first_point_ci95_hi",
+        "vs_reference_pct",
+        "vs_reference_ci95_lo",
+        "vs_reference_ci95_hi",
         "mean_recirculations",
         "mean_overrides",
         "note",
@@ -1018,7 +1168,7 @@ pub fn write_sweep_csv(sw: &Sweep, path: &Path) -> std::io::Result<()> {
                 f(s.mean.hi),
             ]);
             row.extend(pair(&s.vs_baseline));
-            row.extend(pair(&r.vs_first_point));
+            row.extend(pair(&r.vs_reference));
             row.extend([f(s.mean_recirculations), f(s.mean_overrides), String::new()]);
             w.write_record(&row)?;
         }

@@ -9,7 +9,9 @@ use crate::eval::{progress_bar, seeds, Contender, Evaluation};
 use crate::plant::Plant;
 use crate::plots::{eval_box_svg, sweep_svg};
 use crate::report::write_json;
-use crate::sweep::{compile_grid, paths_help, run_compiled, sweep_table, write_sweep_csv, Grid};
+use crate::sweep::{
+    compile_grid, paths_help, run_compiled, sweep_table, write_sweep_csv, Grid, Plan,
+};
 use crate::trace::{read_trace_csv, timeline_svg, trace_summary, write_trace_csv, TraceRow};
 use anyhow::{bail, Context, Result};
 use clap::Args;
@@ -50,6 +52,11 @@ pub struct SweepArgs {
     /// Swept parameter on the plot's x axis (default: the first --set).
     #[arg(long)]
     pub x: Option<String>,
+    /// Grid point the others are compared with, seed by seed:
+    /// `path=value,...` for every swept path, or `first`. Default: the base
+    /// layout's own values if they are in the grid, else the first point.
+    #[arg(long)]
+    pub reference: Option<String>,
     /// Write one row per grid point and policy as CSV.
     #[arg(long)]
     pub csv: Option<PathBuf>,
@@ -217,8 +224,17 @@ pub fn sweep_cmd(a: SweepArgs) -> Result<()> {
             .with_context(|| format!("--baseline {b} is not one of --policies"))?,
         None => 0,
     };
+    let reference = match a.reference.as_deref() {
+        None | Some("first") => None,
+        Some(t) => Some(grid.parse_point(t)?),
+    };
     let seeds = seeds(a.seed_base, a.seeds);
     let (ok, skipped) = compile_grid(&base, &file, &grid);
+    // `first` means the first point that runs.
+    let reference = match (a.reference.as_deref(), ok.first()) {
+        (Some("first"), Some(p)) => Some(p.index),
+        _ => reference,
+    };
     for sk in &skipped {
         eprintln!(
             "skipping grid point {} ({}): {}",
@@ -232,16 +248,13 @@ pub fn sweep_cmd(a: SweepArgs) -> Result<()> {
     let pb = progress_bar(total as u64, show, "episodes");
     let t0 = std::time::Instant::now();
     let sw = with_threads(a.threads, || {
-        run_compiled(
-            &base,
-            &grid,
-            ok,
-            skipped,
-            &contenders,
-            &seeds,
+        let plan = Plan {
+            contenders: &contenders,
+            seeds: &seeds,
             baseline,
-            &pb,
-        )
+            reference,
+        };
+        run_compiled(&base, &grid, ok, skipped, plan, &pb)
     })??;
     pb.finish_and_clear();
     let dt = t0.elapsed().as_secs_f64();

@@ -5,7 +5,7 @@ use indicatif::ProgressBar;
 use mhs_des::eval::seeds;
 use mhs_des::layout::Layout;
 use mhs_des::stats::{five_number, mean_ci, paired, quantile, t975};
-use mhs_des::sweep::{contenders, run_sweep, Grid};
+use mhs_des::sweep::{contenders, run_sweep, Grid, Plan};
 
 fn close(a: f64, b: f64, tol: f64) -> bool {
     (a - b).abs() <= tol
@@ -89,9 +89,18 @@ fn a_sweeps_summaries_are_the_statistics_of_its_throughputs() {
     let grid = Grid::parse(&["pallets=4,8", "demand_scale=1,2"], &base).unwrap();
     let c = contenders(&["high".to_string(), "random".to_string()], "rule").unwrap();
     let s = seeds(0, 12);
-    let sw = run_sweep(&base, "tiny", &grid, &c, &s, 0, &ProgressBar::hidden()).unwrap();
+    let plan = Plan {
+        contenders: &c,
+        seeds: &s,
+        baseline: 0,
+        reference: None,
+    };
+    let sw = run_sweep(&base, "tiny", &grid, plan, &ProgressBar::hidden()).unwrap();
     assert_eq!(sw.points.len(), 4);
-    let first = &sw.points[0];
+    // tiny has 8 pallets and demand scale 1: that point is the reference.
+    assert_eq!(sw.reference, 2);
+    assert_eq!(sw.reference_label, "pallets=8 demand_scale=1");
+    let first = sw.points.iter().find(|p| p.index == sw.reference).unwrap();
     for pt in &sw.points {
         for (ci, r) in pt.results.iter().enumerate() {
             let x: Vec<f64> = r.throughputs.iter().map(|&t| t as f64).collect();
@@ -112,7 +121,7 @@ fn a_sweeps_summaries_are_the_statistics_of_its_throughputs() {
                 .iter()
                 .map(|&t| t as f64)
                 .collect();
-            match &r.vs_first_point {
+            match &r.vs_reference {
                 None => assert_eq!(pt.index, first.index),
                 Some(p) => assert_eq!(*p, paired(&x, &first_tp)),
             }

@@ -7,7 +7,7 @@ use mhs_des::episode::run_episode;
 use mhs_des::eval::seeds;
 use mhs_des::layout::Layout;
 use mhs_des::plant::Plant;
-use mhs_des::sweep::{contenders, run_sweep, Grid, Sweep, SweepError};
+use mhs_des::sweep::{contenders, run_sweep, Grid, Plan, Sweep, SweepError};
 use std::sync::Arc;
 
 fn sweep_on(threads: usize, base: &Layout, specs: &[&str], n_seeds: usize) -> Sweep {
@@ -18,7 +18,13 @@ fn sweep_on(threads: usize, base: &Layout, specs: &[&str], n_seeds: usize) -> Sw
         .num_threads(threads)
         .build()
         .unwrap();
-    pool.install(|| run_sweep(base, "test", &grid, &c, &s, 0, &ProgressBar::hidden()))
+    let plan = Plan {
+        contenders: &c,
+        seeds: &s,
+        baseline: 0,
+        reference: None,
+    };
+    pool.install(|| run_sweep(base, "test", &grid, plan, &ProgressBar::hidden()))
         .unwrap()
 }
 
@@ -85,7 +91,7 @@ fn common_random_numbers_same_layout_same_numbers() {
         sw.points[0].results[0].throughputs,
         sw.points[1].results[0].throughputs
     );
-    let p = sw.points[1].results[0].vs_first_point.unwrap();
+    let p = sw.points[1].results[0].vs_reference.unwrap();
     assert_eq!((p.wins, p.losses, p.pct.mean), (0, 0, 0.0));
 }
 
@@ -109,7 +115,13 @@ fn a_sweep_with_no_valid_point_fails_with_the_layout_error() {
     let base = Layout::tiny();
     let grid = Grid::parse(&["storage.buffer=0"], &base).unwrap();
     let c = contenders(&["high".to_string()], "rule").unwrap();
-    let e = run_sweep(&base, "t", &grid, &c, &[1], 0, &ProgressBar::hidden()).unwrap_err();
+    let plan = Plan {
+        contenders: &c,
+        seeds: &[1],
+        baseline: 0,
+        reference: None,
+    };
+    let e = run_sweep(&base, "t", &grid, plan, &ProgressBar::hidden()).unwrap_err();
     assert!(matches!(e, SweepError::AllInvalid { .. }));
     let msg = e.to_string();
     assert!(msg.contains("storage.buffer=0"), "{msg}");
@@ -133,4 +145,24 @@ fn csv_has_one_row_per_point_and_policy() {
     assert!(rows.iter().all(|x| x.len() == head.len()));
     assert_eq!(&rows[2][3], "invalid");
     std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn the_reference_point_is_the_base_layout_or_the_one_asked_for() {
+    let base = Layout::three_loop();
+    let g = Grid::parse(&["pallets=300..500:100", "connector.cap=4,6"], &base).unwrap();
+    // three_loop: 500 pallets, caps 6.
+    assert_eq!(g.base_point(&base), Some(5));
+    assert_eq!(g.parse_point("connector.cap=4, pallets=400").unwrap(), 2);
+    for bad in [
+        "pallets=400",
+        "pallets=450,connector.cap=4",
+        "x=1,pallets=400",
+        "pallets",
+    ] {
+        let e = g.parse_point(bad).unwrap_err();
+        assert!(matches!(e, SweepError::BadReference { .. }), "{bad}");
+    }
+    let scaled = Grid::parse(&["demand_scale=0.8,1.2"], &base).unwrap();
+    assert_eq!(scaled.base_point(&base), None);
 }
