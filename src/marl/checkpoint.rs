@@ -51,6 +51,9 @@ pub struct Meta {
     pub hybrid: bool,
     /// One actor per class.
     pub share: bool,
+    /// Incoming agents follow the assistant (no incoming actors).
+    #[serde(default)]
+    pub fixed_incoming: bool,
     /// `joint` or `separate`.
     pub critic: String,
     /// The assistant used in training (`none`, `high`, a file...).
@@ -91,6 +94,7 @@ impl Meta {
                 .collect(),
             hybrid: spec.hybrid,
             share: spec.share,
+            fixed_incoming: spec.fixed_incoming,
             critic: spec.critic.word().into(),
             assist: "none".into(),
             seed: 0,
@@ -116,6 +120,7 @@ impl Meta {
             junction_actions: self.junction_actions,
             hybrid: self.hybrid,
             share: self.share,
+            fixed_incoming: self.fixed_incoming,
             critic,
         })
     }

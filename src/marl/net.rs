@@ -79,6 +79,9 @@ pub struct NetSpec {
     pub junction_actions: usize,
     /// Junction agents learn too (hybrid); otherwise they follow the rule.
     pub hybrid: bool,
+    /// Incoming agents do not learn: they follow the assistant (only with
+    /// `hybrid`; not one of the paper's configurations).
+    pub fixed_incoming: bool,
     /// One actor per class instead of one per agent.
     pub share: bool,
     /// Critic design.
@@ -96,6 +99,7 @@ impl NetSpec {
             incoming_actions: plant.storages.len(),
             junction_actions: JUNCTION_ACTIONS,
             hybrid: hybrid && !plant.junctions.is_empty(),
+            fixed_incoming: false,
             share,
             critic,
         }
@@ -104,7 +108,7 @@ impl NetSpec {
     /// Whether agents of `class` are learned (have actors).
     pub fn learns(&self, class: AgentClass) -> bool {
         match class {
-            AgentClass::Incoming => self.n_incoming > 0,
+            AgentClass::Incoming => self.n_incoming > 0 && !self.fixed_incoming,
             AgentClass::Junction => self.hybrid,
         }
     }
@@ -151,7 +155,10 @@ impl NetSpec {
         match self.critic {
             CriticDesign::Joint => vec!["critic.joint".into()],
             CriticDesign::Separate => {
-                let mut v = vec!["critic.incoming".to_string()];
+                let mut v = Vec::new();
+                if self.learns(AgentClass::Incoming) {
+                    v.push("critic.incoming".to_string());
+                }
                 if self.hybrid {
                     v.push("critic.junction".into());
                 }
@@ -163,7 +170,9 @@ impl NetSpec {
     /// Index (into [`NetSpec::critic_names`]) of the critic of `class`.
     pub fn critic_index(&self, class: AgentClass) -> usize {
         match (self.critic, class) {
-            (CriticDesign::Separate, AgentClass::Junction) => 1,
+            (CriticDesign::Separate, AgentClass::Junction) => {
+                usize::from(self.learns(AgentClass::Incoming))
+            }
             _ => 0,
         }
     }

@@ -50,6 +50,9 @@ pub struct PpoConfig {
     pub adv_norm: bool,
     /// Weight of the critics' loss in the summed loss.
     pub value_coef: f32,
+    /// Weight of a behaviour-cloning term, `-imitation * log pi(a|s)` on the
+    /// assistant's transitions (0: off, the paper has none).
+    pub imitation: f32,
 }
 
 impl Default for PpoConfig {
@@ -65,6 +68,7 @@ impl Default for PpoConfig {
             entropy: 0.0,
             adv_norm: false,
             value_coef: 1.0,
+            imitation: 0.0,
         }
     }
 }
@@ -117,6 +121,8 @@ pub struct UpdateStats {
 }
 
 struct Group {
+    /// 1 where the assistant chose the action (for the imitation term).
+    assisted: Tensor,
     mlp: Mlp,
     critic: usize,
     obs: Tensor,
@@ -198,6 +204,7 @@ impl Trainer {
                 let mut actions = Vec::new();
                 let mut returns = Vec::new();
                 let mut mask_rows = Vec::new();
+                let mut assisted = Vec::new();
                 let mut masked = false;
                 for ep in episodes {
                     for &a in &agents {
@@ -216,6 +223,7 @@ impl Trainer {
                         obs.extend_from_slice(&t.obs);
                         actions.extend_from_slice(&t.actions);
                         returns.extend_from_slice(&ret);
+                        assisted.extend(t.by_actor.iter().map(|&b| if b { 0.0f32 } else { 1.0 }));
                         let m = &self.masks[a];
                         masked |= m.iter().any(|&x| !x);
                         for _ in 0..t.len() {
@@ -250,6 +258,7 @@ impl Trainer {
                     adv = c.broadcast_div(&(std + 1e-8)?)?;
                 }
                 groups.push(Group {
+                    assisted: Tensor::from_vec(assisted, n, &dev)?,
                     mlp,
                     critic,
                     obs,
@@ -339,10 +348,15 @@ impl Trainer {
                     };
                     let lp_all = log_probs(&g.mlp, &obs, mask.as_ref())?;
                     let lp = lp_all.gather(&act.unsqueeze(1)?, 1)?.squeeze(1)?;
-                    let ratio = (lp - old)?.exp()?;
+                    let ratio = (&lp - old)?.exp()?;
                     let s1 = (&ratio * &adv)?;
                     let s2 = (ratio.clamp(1.0 - eps, 1.0 + eps)? * &adv)?;
                     let mut pl = s1.minimum(&s2)?.mean_all()?.neg()?;
+                    if self.cfg.imitation > 0.0 {
+                        let w = g.assisted.index_select(&idx, 0)?;
+                        let bc = (&lp * &w)?.mean_all()?.neg()?;
+                        pl = (pl + (bc * self.cfg.imitation as f64)?)?;
+                    }
                     if self.cfg.entropy > 0.0 {
                         let ent = (lp_all.exp()? * &lp_all)?.sum(1)?.neg()?.mean_all()?;
                         pl = (pl - (ent * self.cfg.entropy as f64)?)?;

@@ -15,7 +15,7 @@
 
 use super::env::MarlEnv;
 use super::serve::{MarlModel, MarlPolicy, MarlSpec};
-use super::Result;
+use super::{MarlError, Result};
 use crate::engine::AgentClass;
 use crate::episode::run_episode;
 use crate::plant::Plant;
@@ -91,12 +91,20 @@ pub fn collect(
     let spec = &model.actors.spec;
     let n = plant.n_agents();
     let obs_len = plant.obs_len();
-    let mut inc = MarlPolicy::new(
-        model.clone(),
-        AgentClass::Incoming,
-        true,
-        assistant(assist, AgentClass::Incoming)?,
-    );
+    let mut inc_marl = None;
+    let mut inc_fixed = None;
+    if spec.learns(AgentClass::Incoming) {
+        inc_marl = Some(MarlPolicy::new(
+            model.clone(),
+            AgentClass::Incoming,
+            true,
+            assistant(assist, AgentClass::Incoming)?,
+        ));
+    } else {
+        inc_fixed = Some(assistant(assist, AgentClass::Incoming)?.ok_or_else(|| {
+            MarlError::Config("incoming agents that do not learn need an assistant".into())
+        })?);
+    }
     let mut jun_marl = if spec.hybrid {
         Some(MarlPolicy::new(
             model.clone(),
@@ -110,7 +118,7 @@ pub fn collect(
     let mut rule = Heuristic::JunctionRule;
     let mut traces = vec![AgentTrace::default(); n];
     for (a, t) in traces.iter_mut().enumerate() {
-        let cap = if a < spec.n_incoming || spec.hybrid {
+        let cap = if (a < spec.n_incoming && spec.learns(AgentClass::Incoming)) || spec.hybrid {
             4096
         } else {
             0
@@ -143,10 +151,14 @@ pub fn collect(
                 view: env.view(),
             };
             match (turn.class, jun_marl.as_mut()) {
-                (AgentClass::Incoming, _) => {
-                    let x = inc.decide(&d, &mut rng);
-                    (x, inc.last_by_actor())
-                }
+                (AgentClass::Incoming, _) => match (inc_marl.as_mut(), inc_fixed.as_mut()) {
+                    (Some(p), _) => {
+                        let x = p.decide(&d, &mut rng);
+                        (x, p.last_by_actor())
+                    }
+                    (None, Some(p)) => (p.decide(&d, &mut rng), false),
+                    (None, None) => (0, false),
+                },
                 (AgentClass::Junction, Some(j)) => {
                     let x = j.decide(&d, &mut rng);
                     (x, j.last_by_actor())

@@ -118,11 +118,13 @@ impl MarlSpec {
         &self,
         class: AgentClass,
     ) -> std::result::Result<Box<dyn DispatchPolicy>, PolicyError> {
-        let learned = match class {
-            AgentClass::Incoming => true,
-            AgentClass::Junction => self.model.has_junction_actors(),
-        };
+        let learned = self.model.actors.spec.learns(class);
         if !learned {
+            if class == AgentClass::Incoming {
+                // Junction-only training: incoming agents follow the assistant.
+                return assistant_for(&self.model.meta.assist, class)?
+                    .ok_or_else(|| PolicyError::Unknown(self.model.meta.assist.clone()));
+            }
             return Ok(Box::new(Heuristic::JunctionRule));
         }
         let assistant = if self.assist {

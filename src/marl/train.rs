@@ -62,6 +62,10 @@ pub struct TrainArgs {
     /// Junction agents learn too (hybrid); otherwise they follow the rule.
     #[arg(long)]
     pub hybrid: bool,
+    /// Only junction agents learn (implies --hybrid); incoming agents always
+    /// follow the assistant. Not one of the paper's configurations.
+    #[arg(long)]
+    pub junctions_only: bool,
     /// Critic design.
     #[arg(long, value_enum, default_value_t = CriticDesign::Separate)]
     pub critic: CriticDesign,
@@ -77,6 +81,10 @@ pub struct TrainArgs {
     /// Evaluation seeds for selecting the best checkpoint.
     #[arg(long, default_value_t = 30)]
     pub eval_seeds: usize,
+    /// Evaluate (and select the best checkpoint) with sampled actions
+    /// instead of argmax.
+    #[arg(long)]
+    pub eval_sample: bool,
     /// Episodes collected in parallel per PPO update.
     #[arg(long, default_value_t = 2)]
     pub batch: usize,
@@ -102,6 +110,10 @@ pub struct TrainArgs {
     /// Entropy bonus coefficient (0: off, as in the paper).
     #[arg(long, default_value_t = 0.0)]
     pub entropy: f32,
+    /// Behaviour-cloning weight on the assistant's transitions (0: off, as
+    /// in the paper).
+    #[arg(long, default_value_t = 0.0)]
+    pub imitation: f32,
     /// Normalise advantages (off, as in the paper).
     #[arg(long)]
     pub adv_norm: bool,
@@ -125,6 +137,8 @@ pub struct TrainConfig {
     pub assist: String,
     /// Junctions learn too.
     pub hybrid: bool,
+    /// Only junctions learn; incoming agents follow the assistant.
+    pub junctions_only: bool,
     /// Critic design.
     pub critic: CriticDesign,
     /// Shared actors per class.
@@ -135,6 +149,8 @@ pub struct TrainConfig {
     pub eval_every: usize,
     /// Evaluation seeds.
     pub eval_seeds: usize,
+    /// Evaluate with sampled actions instead of argmax.
+    pub eval_sample: bool,
     /// Episodes per update.
     pub batch: usize,
     /// PPO settings.
@@ -151,12 +167,14 @@ impl TrainConfig {
         TrainConfig {
             episodes: a.episodes,
             assist: a.assist.clone(),
-            hybrid: a.hybrid,
+            hybrid: a.hybrid || a.junctions_only,
+            junctions_only: a.junctions_only,
             critic: a.critic,
             share: a.share,
             seed: a.seed,
             eval_every: a.eval_every,
             eval_seeds: a.eval_seeds,
+            eval_sample: a.eval_sample,
             batch: a.batch,
             ppo: PpoConfig {
                 gamma: a.gamma,
@@ -167,6 +185,7 @@ impl TrainConfig {
                 minibatches: a.minibatches,
                 entropy: a.entropy,
                 adv_norm: a.adv_norm,
+                imitation: a.imitation,
                 ..PpoConfig::default()
             },
             out: Some(a.out.clone()),
@@ -239,7 +258,16 @@ pub fn train(plant: &Arc<Plant>, cfg: &TrainConfig) -> Result<TrainReport> {
         s.check_plant(plant)?;
         Some(s)
     };
-    let spec = NetSpec::for_plant(plant, cfg.hybrid, cfg.share, cfg.critic);
+    let mut spec = NetSpec::for_plant(plant, cfg.hybrid, cfg.share, cfg.critic);
+    if cfg.junctions_only {
+        if !spec.hybrid || assist.is_none() {
+            return Err(MarlError::Config(
+                "junction-only training needs junctions and an assistant for the incoming agents"
+                    .into(),
+            ));
+        }
+        spec.fixed_incoming = true;
+    }
     let mut meta = Meta::new(plant, &spec);
     meta.assist = cfg.assist.clone();
     meta.seed = cfg.seed;
@@ -275,7 +303,11 @@ pub fn train(plant: &Arc<Plant>, cfg: &TrainConfig) -> Result<TrainReport> {
         }
         let t = Instant::now();
         let model = model_of(nets, &meta)?;
-        let tps = evaluate(plant, &MarlSpec::new(model), &eval_seeds)?;
+        let spec = MarlSpec {
+            sample: cfg.eval_sample,
+            ..MarlSpec::new(model)
+        };
+        let tps = evaluate(plant, &spec, &eval_seeds)?;
         split[2] += t.elapsed().as_secs_f64();
         Ok(Some(tps.iter().sum::<u64>() as f64 / tps.len() as f64))
     };
@@ -321,7 +353,11 @@ pub fn train(plant: &Arc<Plant>, cfg: &TrainConfig) -> Result<TrainReport> {
         if due {
             e = eval_now(&trainer.nets, &mut split)?;
             let score = e.unwrap_or(train_tp);
-            if best.as_ref().map_or(true, |(s, _, _)| score > *s) {
+            let better = match &best {
+                None => true,
+                Some((s, _, _)) => score > *s,
+            };
+            if better {
                 best = Some((score, snapshot(&trainer.nets)?, done));
                 if let Some(out) = &cfg.out {
                     save_best(best.as_ref(), &meta, out)?;

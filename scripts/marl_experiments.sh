@@ -1,0 +1,68 @@
+#!/usr/bin/env bash
+# Reproduces the paper's MARL experiments on three_loop (docs/results.md):
+# trains every configuration (300 episodes each, seed 0), then evaluates each
+# checkpoint on the 150 held-out seeds 0..149, non-assisted (NA) and
+# assisted, paired against the heuristic it was trained with.
+#
+#   scripts/marl_experiments.sh [OUTDIR]      (default: out/marl)
+#
+# Extra training flags for every run can be given in $TRAIN_FLAGS.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+out="${1:-out/marl}"
+mkdir -p "$out"
+if [ -z "${MHS_BIN:-}" ]; then cargo build --release --quiet; fi
+bin="${MHS_BIN:-./target/release/mhs-des}"
+flags="${TRAIN_FLAGS:-}"
+
+train() { # name, flags...
+    local name=$1
+    shift
+    echo "== train $name: $*" >&2
+    # shellcheck disable=SC2086
+    "$bin" train --episodes 300 --quiet --out "$out/$name.safetensors" "$@" $flags 2>&1 | tee "$out/$name.train.log" >&2
+}
+
+evaluate() { # name, baseline heuristic
+    local name=$1 base=$2
+    for mode in na na-sampled assisted; do
+        local extra=()
+        [ "$mode" = assisted ] && extra=(--assist)
+        [ "$mode" = na-sampled ] && extra=(--sample)
+        "$bin" eval --seeds 150 --quiet --policies "$base,$out/$name.safetensors" --baseline "$base" \
+            --json "$out/$name.$mode.json" "${extra[@]}" >"$out/$name.$mode.txt"
+        echo "-- $name ($mode) vs $base" >&2
+        cat "$out/$name.$mode.txt" >&2
+    done
+}
+
+"$bin" eval --seeds 150 --quiet --policies random,low,medium,high --baseline high \
+    --json "$out/heuristics.json" | tee "$out/heuristics.txt" >&2
+
+train marl_scratch --assist none
+train marl_low --assist low
+train marl_medium --assist medium
+train marl_high --assist high
+train hybrid_high_joint --assist high --hybrid --critic joint
+train hybrid_high_separate --assist high --hybrid --critic separate
+train hybrid_star_separate --assist "$out/hybrid_high_separate.safetensors" --hybrid --critic separate
+
+evaluate marl_scratch random
+evaluate marl_low low
+evaluate marl_medium medium
+evaluate marl_high high
+evaluate hybrid_high_joint high
+evaluate hybrid_high_separate high
+evaluate hybrid_star_separate high
+
+# Beyond the paper (see docs/results.md): returns discounted by elapsed time
+# instead of per decision, and junction-only learning with High at the
+# incoming points.
+if [ "${EXTRAS:-1}" = 1 ]; then
+    train marl_high_time --assist high --time-horizon-s 120 --adv-norm
+    train marl_scratch_time --assist none --time-horizon-s 60 --adv-norm --entropy 0.01
+    train junctions_high --assist high --junctions-only
+    evaluate marl_high_time high
+    evaluate marl_scratch_time random
+    evaluate junctions_high high
+fi
