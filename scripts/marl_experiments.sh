@@ -6,7 +6,8 @@
 #
 #   scripts/marl_experiments.sh [OUTDIR]      (default: out/marl)
 #
-# Extra training flags for every run can be given in $TRAIN_FLAGS.
+# Extra training flags for every run can be given in $TRAIN_FLAGS; with
+# SKIP_DONE=1, configurations whose training log is complete are not retrained.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out="${1:-out/marl}"
@@ -18,6 +19,10 @@ flags="${TRAIN_FLAGS:-}"
 train() { # name, flags...
     local name=$1
     shift
+    if [ -n "${SKIP_DONE:-}" ] && [ -f "$out/$name.train.log" ] && grep -q '^trained' "$out/$name.train.log"; then
+        echo "== $name: already trained" >&2
+        return
+    fi
     echo "== train $name: $*" >&2
     # shellcheck disable=SC2086
     "$bin" train --episodes 300 --quiet --out "$out/$name.safetensors" "$@" $flags 2>&1 | tee "$out/$name.train.log" >&2
@@ -65,4 +70,12 @@ if [ "${EXTRAS:-1}" = 1 ]; then
     evaluate marl_high_time high
     evaluate marl_scratch_time random
     evaluate junctions_high high
+fi
+
+# Shared actor weights per class (process id in the observation).
+if [ "${EXTRAS:-1}" = 1 ]; then
+    train marl_high_share --assist high --share
+    train hybrid_high_separate_share --assist high --hybrid --critic separate --share
+    evaluate marl_high_share high
+    evaluate hybrid_high_separate_share high
 fi

@@ -424,6 +424,15 @@ fn save_best(best: Option<&(f64, Nets, usize)>, meta: &Meta, out: &Path) -> Resu
 
 /// `mhs-des train`: trains, writes the checkpoint and curve, prints a summary.
 pub fn run(a: &TrainArgs) -> Result<TrainReport> {
+    // Candle's CPU backend spreads even tiny element-wise ops over a
+    // spinning barrier pool; on a small machine shared with other work that
+    // costs 4x (measured: 1.1 s against 4.3 s per hybrid update). The
+    // networks are small, so one thread is faster. Set before candle's
+    // first op, while this process has no other threads; an explicit
+    // CANDLE_NUM_THREADS wins. Results are the same bits either way.
+    if std::env::var_os("CANDLE_NUM_THREADS").is_none() {
+        std::env::set_var("CANDLE_NUM_THREADS", "1");
+    }
     let plant = Arc::new(match &a.layout {
         Some(p) => Plant::load(p).map_err(|e| MarlError::Config(e.to_string()))?,
         None => Plant::three_loop(),
