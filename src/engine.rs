@@ -662,14 +662,6 @@ impl Sim {
         }
     }
 
-    /// Replaces whatever `src` had scheduled.
-    fn reschedule(&mut self, src: u32, tick: Tick) {
-        if self.queue.cancel(src) && self.is_pallet_src(src) {
-            self.pallet_events -= 1;
-        }
-        self.schedule(src, tick);
-    }
-
     fn log(&mut self, kind: LogKind, entity: u32, pallet: u32, info: u32) {
         if let Some(l) = self.log.as_mut() {
             l.push(LogRecord {
@@ -802,7 +794,14 @@ impl Sim {
 
     fn handle(&mut self, src: u32) {
         let t = self.now;
-        if src < self.src_orders {
+        // Segment heads are most events: test them first.
+        if src >= self.src_arrive {
+            if src < self.src_wake {
+                self.head_arrives(src - self.src_arrive);
+            } else {
+                self.mark_dirty(src - self.src_wake);
+            }
+        } else if src < self.src_orders {
             let i = (src - self.src_goods) as usize;
             while self.goods[i].tick() == t {
                 self.dock[i] += 1;
@@ -827,12 +826,8 @@ impl Sim {
             self.schedule(src, nt);
         } else if src < self.src_junction {
             self.point_done(src - self.src_point);
-        } else if src < self.src_arrive {
-            self.junction_done(src - self.src_junction);
-        } else if src < self.src_wake {
-            self.head_arrives(src - self.src_arrive);
         } else {
-            self.mark_dirty(src - self.src_wake);
+            self.junction_done(src - self.src_junction);
         }
     }
 
@@ -941,7 +936,10 @@ impl Sim {
         let seg = &self.segs[s as usize];
         if let Some(&(_, ready)) = seg.q.front() {
             let at = ready.max(seg.last_dep + seg.headway);
-            self.reschedule(self.src_arrive + s, at);
+            // The previous head's arrival has fired (it departed from the
+            // end), so nothing is scheduled for this source.
+            debug_assert!(self.queue.scheduled(self.src_arrive + s).is_none());
+            self.schedule(self.src_arrive + s, at);
         }
     }
 
@@ -1251,6 +1249,9 @@ impl Sim {
     }
 
     fn phase2(&mut self) {
+        if self.dirty.is_empty() {
+            return;
+        }
         // Decide every admission on the state after phase 1 ...
         self.admits.clear();
         self.jlist.clear();
