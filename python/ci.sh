@@ -1,0 +1,26 @@
+#!/usr/bin/env bash
+# Python part of CI: a virtualenv, the wheel built with maturin, pytest.
+# Run from anywhere; expects the Rust CLI built in release mode (the
+# cross-check compares against target/release/mhs-des; built here if absent).
+#   PYTHON=python3.11 bash python/ci.sh
+set -euo pipefail
+cd "$(dirname "$0")"
+PY="${PYTHON:-python3}"
+VENV="$PWD/.venv"
+t0=$SECONDS
+if [ ! -x "$VENV/bin/python" ]; then
+    "$PY" -m venv "$VENV"
+fi
+"$VENV/bin/python" -m pip install --quiet --disable-pip-version-check -r requirements-ci.txt
+echo "python/ci.sh: venv + requirements in $((SECONDS - t0)) s"
+t1=$SECONDS
+# The CLI the cross-check compares against (a no-op after `cargo test --release`).
+cargo build --release --bin mhs-des --manifest-path ../Cargo.toml
+rm -rf wheels
+"$VENV/bin/maturin" build --release --manifest-path Cargo.toml --interpreter "$VENV/bin/python" --out wheels
+"$VENV/bin/python" -m pip install --quiet --disable-pip-version-check --force-reinstall --no-deps wheels/mhs_des-*.whl
+echo "python/ci.sh: wheel built and installed in $((SECONDS - t1)) s"
+echo "python/ci.sh: $((SECONDS - t0)) s so far; pytest:"
+# The installed wheel is what gets tested (the sources live in python/python/,
+# which is not on sys.path).
+exec "$VENV/bin/pytest" -q -p no:cacheprovider tests

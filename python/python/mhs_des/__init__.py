@@ -1,0 +1,117 @@
+"""mhs_des: PettingZoo environments over the mhs-des conveyor
+material-handling simulator, which runs in Rust.
+
+- `env` (AEC) and `parallel_env` (the paper's all-agents-every-step shape),
+- `VecEnv`: many plants stepped per call inside Rust,
+- `policies`: the paper's heuristics, deciding exactly as ``mhs-des run``,
+- `evaluate` / `run_episode`: whole episodes in Rust (for sweeps).
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Any, Iterable
+
+from . import _core, policies
+from ._core import REWARD_SCALE, PlantHandle
+from ._env import MhsAecEnv, MhsParallelEnv, load_plant, packaged_layouts
+from .vector import VecEnv
+
+__version__ = _core.__version__
+
+
+def env(
+    layout="three_loop",
+    seed: int | None = None,
+    hours: float | None = None,
+    overrides: dict[str, Any] | None = None,
+    render_mode: str | None = None,
+) -> MhsAecEnv:
+    """The AEC environment (`pettingzoo.AECEnv`).
+
+    Agents ``incoming_0..`` (one per incoming point; ``Discrete(n_storages)``:
+    the storage for the pallet just loaded) and ``junction_0..`` (one per
+    junction; ``Discrete(2)``: 0 stay, 1 cross for the empty pallet just
+    served). ``agent_selection`` is the decision point whose event has just
+    fired; one agent may get several turns in a row. Observations are
+    ``{"observation": float32[obs_len] (45 on three_loop), "action_mask":
+    int8[n]}``; the selected agent's mask is all ones. Rewards: MODEL.md
+    (module `mhs_des._env`). The horizon truncates every agent (a gridlock
+    terminates them). ``render()`` gives a text summary (``render_mode``
+    ``"human"`` prints it, ``"ansi"`` returns it).
+
+    ``layout``, ``hours`` and ``overrides`` are as for `load_plant`. ``seed``
+    starts the seed sequence: ``reset()`` without a seed plays the next one.
+    """
+    return MhsAecEnv(layout=layout, seed=seed, hours=hours, overrides=overrides, render_mode=render_mode)
+
+
+def raw_env(**kwargs) -> MhsAecEnv:
+    """Same as `env` (PettingZoo naming)."""
+    return env(**kwargs)
+
+
+def parallel_env(
+    layout="three_loop",
+    seed: int | None = None,
+    hours: float | None = None,
+    overrides: dict[str, Any] | None = None,
+    render_mode: str | None = None,
+) -> MhsParallelEnv:
+    """The parallel environment (`pettingzoo.ParallelEnv`), the paper's shape:
+    every step lists all agents, and exactly one of them has an event (the
+    next decision). Convention: the agent with the event has an all-ones
+    ``action_mask`` and ``infos[agent]["event"] == True``; every other agent
+    has an all-zeros ("all-skip") mask and ``"event": False``, and its action
+    is ignored (it may be anything, or absent). ``rewards[agent]`` is
+    ``0.01 *`` the throughput completed during the step for every agent that
+    has decided before, so summing an agent's rewards between two of its
+    events gives MODEL.md's reward. Arguments as for `env`."""
+    return MhsParallelEnv(layout=layout, seed=seed, hours=hours, overrides=overrides, render_mode=render_mode)
+
+
+def run_episode(
+    layout="three_loop",
+    seed: int = 0,
+    incoming: str = "high",
+    junction: str = "rule",
+    hours: float | None = None,
+    overrides: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """One whole episode in Rust under heuristics (words as for
+    ``mhs-des run --policy/--junction``); returns its KPIs."""
+    plant = load_plant(layout, hours, overrides)
+    return json.loads(_core.run_episode(plant, int(seed), incoming, junction))
+
+
+def evaluate(
+    layout="three_loop",
+    seeds: Iterable[int] | int = 10,
+    incoming: str = "high",
+    junction: str = "rule",
+    hours: float | None = None,
+    overrides: dict[str, Any] | None = None,
+    threads: int | None = None,
+) -> list[dict[str, Any]]:
+    """Episodes on many seeds (an int ``k`` means seeds ``0..k-1``) in
+    parallel on Rust threads, GIL released; KPIs per seed, in seed order."""
+    plant = load_plant(layout, hours, overrides)
+    seeds = list(range(seeds)) if isinstance(seeds, int) else [int(s) for s in seeds]
+    return [json.loads(k) for k in _core.evaluate(plant, seeds, incoming, junction, threads)]
+
+
+__all__ = [
+    "env",
+    "raw_env",
+    "parallel_env",
+    "VecEnv",
+    "MhsAecEnv",
+    "MhsParallelEnv",
+    "PlantHandle",
+    "load_plant",
+    "packaged_layouts",
+    "policies",
+    "run_episode",
+    "evaluate",
+    "REWARD_SCALE",
+]

@@ -1,0 +1,325 @@
+"""PettingZoo environments over the Rust engine.
+
+`MhsAecEnv` (``mhs_des.env()``) is the agent-environment-cycle form: the
+selected agent is the decision point whose event has just fired; the same
+agent may get several turns in a row. `MhsParallelEnv`
+(``mhs_des.parallel_env()``) is the paper's form: every step lists all
+agents, exactly one of which has an event.
+
+Rewards follow MODEL.md: an agent's reward for a decision is the plant
+throughput completed between that decision and its next one (the last one:
+until the episode ends), times 0.01. In PettingZoo terms every agent that has
+decided at least once gets ``0.01 * (throughput completed during the step)``
+at every step, so the cumulative reward an agent sees at its next turn is
+exactly that sum. An agent's first turn carries reward 0.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import secrets
+from typing import Any
+
+import gymnasium
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import AECEnv, ParallelEnv
+
+from . import _core
+
+_LAYOUT_DIR = os.path.join(os.path.dirname(__file__), "layouts")
+_BUILTIN = ("three_loop", "tiny")
+
+
+def packaged_layouts() -> list[str]:
+    """Names of the layouts shipped with the package (besides the built-in
+    ``three_loop`` and ``tiny``)."""
+    if not os.path.isdir(_LAYOUT_DIR):
+        return []
+    return sorted(f[:-4] for f in os.listdir(_LAYOUT_DIR) if f.endswith(".ron"))
+
+
+def _resolve_layout(layout: str | os.PathLike) -> str:
+    name = os.fspath(layout)
+    if name in _BUILTIN or os.path.exists(name):
+        return name
+    packaged = os.path.join(_LAYOUT_DIR, name + ".ron")
+    if os.path.exists(packaged):
+        return packaged
+    return name  # Rust reports the unknown name
+
+
+def load_plant(
+    layout: str | os.PathLike | _core.PlantHandle = "three_loop",
+    hours: float | None = None,
+    overrides: dict[str, Any] | None = None,
+) -> _core.PlantHandle:
+    """Compiles a plant.
+
+    ``layout`` is ``"three_loop"`` (the paper's plant), ``"tiny"``, a
+    packaged layout name (see `packaged_layouts`), a ``.ron`` file, or an
+    already compiled `PlantHandle`. ``hours`` replaces the episode length.
+    ``overrides`` maps layout field paths to values, e.g.
+    ``{"pallets": 400, "connectors[*].cap": 4, "connectors[J12].cap": 2,
+    "loops[0].nodes[S1].buffer": 10, "orders.per_hour": 2000.0}``.
+    """
+    if isinstance(layout, _core.PlantHandle):
+        if hours is not None or overrides:
+            raise ValueError("hours/overrides cannot be applied to a compiled PlantHandle")
+        return layout
+    return _core.load_plant(_resolve_layout(layout), hours, overrides)
+
+
+class _Seeds:
+    """``reset(seed=s)`` plays ``s``; a later ``reset()`` without a seed plays
+    ``s + 1``, ``s + 2``, ... The constructor's seed (or, without one, a
+    random one) starts the sequence."""
+
+    def __init__(self, seed: int | None):
+        self._next = seed
+
+    def take(self, seed: int | None) -> int:
+        if seed is None:
+            seed = self._next if self._next is not None else secrets.randbits(63)
+        seed = int(seed)
+        if not 0 <= seed < 2**64:
+            raise ValueError(f"seed must be in 0..2**64-1, got {seed}")
+        self._next = (seed + 1) % 2**64
+        return seed
+
+
+class _Common:
+    """What both environments share: plant, spaces, seeds, rendering."""
+
+    metadata: dict[str, Any]
+
+    def _setup(self, layout, seed, hours, overrides, render_mode):
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}"
+            )
+        self.render_mode = render_mode
+        self.plant = load_plant(layout, hours, overrides)
+        self._seeds = _Seeds(seed)
+        self._core = _core.AecCore(self.plant, 0)
+        self.possible_agents = list(self._core.agent_names)
+        self._index = {a: i for i, a in enumerate(self.possible_agents)}
+        n_obs = self.plant.obs_len
+        self.observation_spaces = {
+            a: spaces.Dict(
+                {
+                    "observation": spaces.Box(0.0, 1.0, (n_obs,), np.float32),
+                    "action_mask": spaces.Box(0, 1, (n,), np.int8),
+                }
+            )
+            for a, n in zip(self.possible_agents, self.plant.n_actions)
+        }
+        self.action_spaces = {
+            a: spaces.Discrete(n) for a, n in zip(self.possible_agents, self.plant.n_actions)
+        }
+        #: Global state for a centralised critic: the observation without the id.
+        self.state_space = spaces.Box(0.0, 1.0, (n_obs - 1,), np.float32)
+        self.agents = []
+
+    def observation_space(self, agent):
+        """The agent's observation space (the same object on every call)."""
+        return self.observation_spaces[agent]
+
+    def action_space(self, agent):
+        """The agent's action space (the same object on every call):
+        ``Discrete(n_storages)`` for incoming agents, ``Discrete(2)`` (0 stay,
+        1 cross) for junction agents."""
+        return self.action_spaces[agent]
+
+    def agent_class(self, agent: str) -> str:
+        """``"incoming"`` or ``"junction"``."""
+        return agent.split("_", 1)[0]
+
+    def agent_node(self, agent: str) -> str:
+        """The plant node of an agent (``I1``, ``J12``, ...)."""
+        return self.plant.agent_nodes[self._index[agent]]
+
+    def state(self) -> np.ndarray:
+        """The global state (float32, ``obs_len - 1`` numbers in [0, 1])."""
+        return self._core.state()
+
+    @property
+    def throughput(self) -> int:
+        """Completions so far in this episode."""
+        return self._core.throughput
+
+    @property
+    def tick(self) -> int:
+        """Current time in ticks of 0.1 s."""
+        return self._core.tick
+
+    def kpis(self) -> dict[str, Any]:
+        """The episode's KPIs (as ``mhs-des run --json`` prints them)."""
+        return json.loads(self._core.kpis_json())
+
+    def render(self):
+        """A text summary: time, throughput, whose turn, pallets per loop,
+        connector loads, In/Out per storage. Printed in ``"human"`` mode,
+        returned in ``"ansi"`` mode."""
+        if self.render_mode is None:
+            gymnasium.logger.warn("render() called without a render_mode (use 'human' or 'ansi')")
+            return None
+        text = self._core.render_text()
+        if self.render_mode == "ansi":
+            return text
+        print(text, end="")
+        return None
+
+    def close(self):
+        """Nothing to release."""
+
+
+class MhsAecEnv(_Common, AECEnv):
+    """The AEC environment; see `mhs_des.env`."""
+
+    metadata = {
+        "name": "mhs_des_v0",
+        "render_modes": ["human", "ansi"],
+        "is_parallelizable": False,
+    }
+
+    def __init__(
+        self,
+        layout="three_loop",
+        seed: int | None = None,
+        hours: float | None = None,
+        overrides: dict[str, Any] | None = None,
+        render_mode: str | None = None,
+    ):
+        AECEnv.__init__(self)
+        self._setup(layout, seed, hours, overrides, render_mode)
+        self._live = False
+        self.rewards = {}
+        self._cumulative_rewards = {}
+        self.terminations = {}
+        self.truncations = {}
+        self.infos = {}
+        self.agent_selection = None
+
+    def reset(self, seed: int | None = None, options: dict | None = None) -> None:
+        s = self._seeds.take(seed)
+        self.agents = self.possible_agents[:]
+        self.rewards = dict.fromkeys(self.agents, 0.0)
+        self._cumulative_rewards = dict.fromkeys(self.agents, 0.0)
+        self.terminations = dict.fromkeys(self.agents, False)
+        self.truncations = dict.fromkeys(self.agents, False)
+        self.infos = {a: {} for a in self.agents}
+        self._skip_agent_selection = None
+        first = self._core.reset(s, self.rewards, self._cumulative_rewards)
+        if first is None:
+            self.agent_selection = self.agents[0]
+            self._finish()
+        else:
+            self.agent_selection = self.possible_agents[first]
+            self._live = True
+
+    def observe(self, agent):
+        return self._core.observe(self._index[agent])
+
+    def last(self, observe: bool = True):
+        a = self.agent_selection
+        return (
+            self._core.observe(self._index[a]) if observe else None,
+            self._cumulative_rewards[a],
+            self.terminations[a],
+            self.truncations[a],
+            self.infos[a],
+        )
+
+    def step(self, action) -> None:
+        if self._live:
+            nxt = self._core.step(action)
+            if nxt is not None:
+                self.agent_selection = nxt
+            else:
+                self._finish()
+            if self.render_mode == "human":
+                self.render()
+            return
+        if not self.agents:
+            raise RuntimeError("the episode is over: call reset()")
+        self._was_dead_step(action)
+
+    def _finish(self) -> None:
+        """The episode ended (horizon: truncation; gridlock: termination):
+        every agent gets one last turn, in id order, with its reward since its
+        last decision; the only action then is None."""
+        self._live = False
+        flags = self.terminations if self._core.status == "terminated" else self.truncations
+        tp = self._core.throughput
+        for a in self.agents:
+            flags[a] = True
+            self.infos[a]["throughput"] = tp
+        self.agent_selection = self.agents[0]
+
+
+class MhsParallelEnv(_Common, ParallelEnv):
+    """The parallel environment; see `mhs_des.parallel_env`."""
+
+    metadata = {
+        "name": "mhs_des_parallel_v0",
+        "render_modes": ["human", "ansi"],
+    }
+
+    def __init__(
+        self,
+        layout="three_loop",
+        seed: int | None = None,
+        hours: float | None = None,
+        overrides: dict[str, Any] | None = None,
+        render_mode: str | None = None,
+    ):
+        self._setup(layout, seed, hours, overrides, render_mode)
+
+    def _obs(self):
+        arr, masks = self._core.observe_all()
+        return {
+            a: {"observation": arr[i], "action_mask": masks[i]}
+            for i, a in enumerate(self.possible_agents)
+        }
+
+    def _infos(self):
+        sel = self._core.selected
+        return {a: {"event": i == sel} for i, a in enumerate(self.possible_agents)}
+
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        s = self._seeds.take(seed)
+        first = self._core.reset(s)
+        self.agents = self.possible_agents[:] if first is not None else []
+        return self._obs(), self._infos()
+
+    def step(self, actions):
+        if not self.agents:
+            raise RuntimeError("the episode is over: call reset()")
+        sel = self.possible_agents[self._core.selected]
+        try:
+            action = actions[sel]
+        except KeyError:
+            raise ValueError(
+                f"no action for {sel}, the agent whose event is pending "
+                f"(its mask is non-zero and infos[{sel!r}]['event'] is True)"
+            ) from None
+        r = self._core.advance(action)
+        names = self.possible_agents
+        rewards = dict(zip(names, r))
+        status = self._core.status
+        term = status == "terminated"
+        trunc = status == "truncated"
+        terminations = dict.fromkeys(names, term)
+        truncations = dict.fromkeys(names, trunc)
+        obs = self._obs()
+        infos = self._infos()
+        if term or trunc:
+            self.agents = []
+            tp = self._core.throughput
+            for i in infos.values():
+                i["throughput"] = tp
+        if self.render_mode == "human":
+            self.render()
+        return obs, rewards, terminations, truncations, infos

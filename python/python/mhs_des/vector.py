@@ -1,0 +1,96 @@
+"""`VecEnv`: n plants stepped together inside Rust."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+
+from . import _core
+from ._env import load_plant
+
+
+class VecEnv:
+    """``n`` independent plants stepped together: each `step` answers the
+    pending decision of every plant and runs each to its next decision, on
+    Rust threads with the GIL released. Results come back as numpy arrays
+    with one row per plant (no per-agent objects).
+
+    Turn-based like the AEC env: ``obs["agent"][i]`` is the agent whose
+    decision is pending in plant ``i``, ``obs["observation"][i]`` its
+    observation, ``obs["action_mask"][i]`` ones for its legal actions (the
+    first ``n_actions[agent]`` columns). ``reward[i]`` is that agent's
+    MODEL.md reward for its previous decision (0 at its first). A plant whose
+    episode ends (``terminated``: gridlock, ``truncated``: horizon) starts its
+    next episode at once; ``info["final_reward"][i]`` then holds each agent's
+    reward since its last decision until the end, and
+    ``info["episode_throughput"][i]`` the ended episode's throughput (-1
+    elsewhere). Plant ``i`` plays seeds ``seed + i``, ``seed + n + i``, ...
+    """
+
+    def __init__(
+        self,
+        n: int,
+        layout="three_loop",
+        seed: int = 0,
+        hours: float | None = None,
+        overrides: dict[str, Any] | None = None,
+        threads: int | None = None,
+    ):
+        self.plant = load_plant(layout, hours, overrides)
+        self._core = _core.VecEnv(self.plant, int(n), int(seed), threads)
+        self.num_envs = int(n)
+        self.possible_agents = list(self.plant.agent_names)
+        self.n_agents = len(self.possible_agents)
+        self.n_actions = np.asarray(self.plant.n_actions, dtype=np.int64)
+        self.max_actions = self._core.max_actions
+        self.obs_len = self.plant.obs_len
+        self.single_observation_space = spaces.Dict(
+            {
+                "observation": spaces.Box(0.0, 1.0, (self.obs_len,), np.float32),
+                "action_mask": spaces.Box(0, 1, (self.max_actions,), np.int8),
+            }
+        )
+        self.single_action_space = spaces.Discrete(self.max_actions)
+        self._obs = None
+
+    @property
+    def threads(self) -> int:
+        """Rust threads stepping the plants."""
+        return self._core.threads
+
+    @staticmethod
+    def _split(d):
+        info = {k: d[k] for k in ("final_reward", "episode_throughput", "seed")}
+        return d["obs"], d["reward"], d["terminated"], d["truncated"], info
+
+    def reset(self, seed: int | None = None):
+        """Restarts every plant (with ``seed``: plant ``i`` plays ``seed + i``;
+        without: each moves on to its next seed). Returns ``(obs, info)``."""
+        obs, _, _, _, info = self._split(self._core.reset(seed))
+        self._obs = obs
+        return obs, info
+
+    def step(self, actions):
+        """Answers every plant's pending decision; returns ``(obs, reward,
+        terminated, truncated, info)`` as numpy arrays (see the class)."""
+        a = np.ascontiguousarray(actions, dtype=np.int64).reshape(-1)
+        out = self._split(self._core.step(a))
+        self._obs = out[0]
+        return out
+
+    def sample_actions(self, obs=None, rng: np.random.Generator | None = None) -> np.ndarray:
+        """Uniformly random legal actions for the pending agents."""
+        obs = self._obs if obs is None else obs
+        if obs is None:
+            raise RuntimeError("call reset() first")
+        rng = np.random.default_rng() if rng is None else rng
+        n = self.n_actions[obs["agent"]]
+        return (rng.random(self.num_envs) * n).astype(np.int64)
+
+    def close(self):
+        """Nothing to release."""
+
+    def __repr__(self) -> str:
+        return f"mhs_des.VecEnv(n={self.num_envs}, layout={self.plant.name!r}, threads={self.threads})"

@@ -1,0 +1,351 @@
+//! The Rust side of the PettingZoo environments (`mhs_des._env`): one
+//! episode, stepped one decision at a time, with the reward dictionaries of
+//! the AEC API updated in place.
+
+use crate::episode::{Episode, Status, REWARD_SCALE};
+use crate::plantspec::PlantHandle;
+use numpy::{PyArray1, PyArray2, PyArrayMethods};
+use pyo3::exceptions::{PyRuntimeError, PyTypeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyFloat, PyString};
+use std::fmt::Write as _;
+use std::sync::Arc;
+
+/// Reads an action: a Python or numpy integer.
+pub fn extract_action(action: &Bound<'_, PyAny>) -> PyResult<i64> {
+    if action.is_none() {
+        return Err(PyValueError::new_err(
+            "action is None, but the agent is not done (None is only for done agents)",
+        ));
+    }
+    action.extract::<i64>().map_err(|_| {
+        PyTypeError::new_err(format!(
+            "action must be an integer, got {}",
+            action
+                .get_type()
+                .name()
+                .map(|n| n.to_string())
+                .unwrap_or_else(|_| "?".into())
+        ))
+    })
+}
+
+/// A read-only int8 array of `n` copies of `v`.
+fn const_mask(py: Python<'_>, n: usize, v: i8) -> PyResult<Py<PyArray1<i8>>> {
+    let a = PyArray1::<i8>::from_vec(py, vec![v; n]);
+    a.getattr("flags")?.setattr("writeable", false)?;
+    Ok(a.unbind())
+}
+
+/// One episode behind an AEC or parallel environment.
+#[pyclass(module = "mhs_des._core")]
+pub struct AecCore {
+    ep: Episode,
+    names: Vec<Py<PyString>>,
+    ones: Vec<Py<PyArray1<i8>>>,
+    zeros: Vec<Py<PyArray1<i8>>>,
+    rewards: Option<Py<PyDict>>,
+    cum: Option<Py<PyDict>>,
+    cum_v: Vec<f64>,
+    dirty: bool,
+}
+
+impl AecCore {
+    /// The episode (for policies).
+    pub fn episode_mut(&mut self) -> &mut Episode {
+        &mut self.ep
+    }
+
+    fn check_agent(&self, agent: usize) -> PyResult<()> {
+        if agent >= self.names.len() {
+            return Err(PyValueError::new_err(format!(
+                "agent index {agent} out of range (0..{})",
+                self.names.len()
+            )));
+        }
+        Ok(())
+    }
+
+    fn obs_array<'py>(&self, py: Python<'py>, agent: usize) -> Bound<'py, PyArray1<f32>> {
+        let n = self.ep.plant.obs_len();
+        let arr = PyArray1::<f32>::zeros(py, n, false);
+        // SAFETY: the array was just created here and nobody else holds it.
+        let out = unsafe { arr.as_slice_mut() }.expect("fresh arrays are contiguous");
+        self.ep.observe(agent, out);
+        arr
+    }
+
+    fn mask_of(&self, py: Python<'_>, agent: usize) -> Py<PyArray1<i8>> {
+        let live = self.ep.pending.map(|p| p.agent as usize) == Some(agent);
+        if live {
+            self.ones[agent].clone_ref(py)
+        } else {
+            self.zeros[agent].clone_ref(py)
+        }
+    }
+}
+
+#[pymethods]
+impl AecCore {
+    /// An episode of `plant` on `seed`, run to its first decision.
+    #[new]
+    fn new(py: Python<'_>, plant: &PlantHandle, seed: u64) -> PyResult<AecCore> {
+        let n = plant.plant.n_agents();
+        let names = plant
+            .names
+            .iter()
+            .map(|s| PyString::intern(py, s).unbind())
+            .collect();
+        let ones = (0..n)
+            .map(|a| const_mask(py, plant.actions_of(a), 1))
+            .collect::<PyResult<_>>()?;
+        let zeros = (0..n)
+            .map(|a| const_mask(py, plant.actions_of(a), 0))
+            .collect::<PyResult<_>>()?;
+        Ok(AecCore {
+            ep: Episode::new(Arc::clone(&plant.plant), seed),
+            names,
+            ones,
+            zeros,
+            rewards: None,
+            cum: None,
+            cum_v: vec![0.0; n],
+            dirty: false,
+        })
+    }
+
+    /// Agent names (the same string objects `step` returns).
+    #[getter]
+    fn agent_names(&self, py: Python<'_>) -> Vec<Py<PyString>> {
+        self.names.iter().map(|s| s.clone_ref(py)).collect()
+    }
+
+    /// Restarts on `seed`. `rewards` and `cumulative` are the AEC env's
+    /// `rewards` and `_cumulative_rewards` dicts, which `step` keeps up to
+    /// date (pass None for the parallel env). Returns the first agent to act
+    /// (None if the episode has no decision at all).
+    #[pyo3(signature = (seed, rewards = None, cumulative = None))]
+    fn reset(
+        &mut self,
+        seed: u64,
+        rewards: Option<Py<PyDict>>,
+        cumulative: Option<Py<PyDict>>,
+    ) -> Option<usize> {
+        self.ep.reset(seed);
+        self.rewards = rewards;
+        self.cum = cumulative;
+        self.cum_v.iter_mut().for_each(|x| *x = 0.0);
+        self.dirty = false;
+        self.ep.pending.map(|p| p.agent as usize)
+    }
+
+    /// AEC step: answers the pending decision with `action` and runs to the
+    /// next one. Updates the bound reward dicts (every agent that has decided
+    /// earns the throughput completed meanwhile, times 0.01; the acting
+    /// agent's cumulative reward restarts from 0). Returns the next agent's
+    /// name, or None when the episode is over.
+    fn step(
+        &mut self,
+        py: Python<'_>,
+        action: &Bound<'_, PyAny>,
+    ) -> PyResult<Option<Py<PyString>>> {
+        let a = extract_action(action)?;
+        let a = self.ep.check(a).map_err(PyValueError::new_err)?;
+        let sel = self.ep.pending.map(|p| p.agent as usize).unwrap_or(0);
+        let (Some(rew), Some(cum)) = (self.rewards.as_ref(), self.cum.as_ref()) else {
+            return Err(PyRuntimeError::new_err(
+                "reset() was not given the reward dicts",
+            ));
+        };
+        let (rew, cum) = (rew.bind(py), cum.bind(py));
+        self.cum_v[sel] = 0.0;
+        let d = self.ep.act(a);
+        let r = REWARD_SCALE * d as f64;
+        if d > 0 || self.dirty {
+            let rf = PyFloat::new(py, r);
+            for i in 0..self.names.len() {
+                if self.ep.has_decided(i) {
+                    rew.set_item(&self.names[i], &rf)?;
+                }
+            }
+        }
+        self.dirty = d > 0;
+        for i in 0..self.names.len() {
+            if self.ep.has_decided(i) && (d > 0 || i == sel) {
+                self.cum_v[i] += r;
+                cum.set_item(&self.names[i], self.cum_v[i])?;
+            }
+        }
+        Ok(self
+            .ep
+            .pending
+            .map(|p| self.names[p.agent as usize].clone_ref(py)))
+    }
+
+    /// Parallel step: answers the pending decision and runs to the next one.
+    /// Returns every agent's reward for this step (the throughput completed
+    /// meanwhile, times 0.01, for agents that have decided; 0 otherwise).
+    fn advance(&mut self, action: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
+        let a = extract_action(action)?;
+        let a = self.ep.check(a).map_err(PyValueError::new_err)?;
+        let d = self.ep.act(a);
+        let r = REWARD_SCALE * d as f64;
+        Ok((0..self.names.len())
+            .map(|i| if self.ep.has_decided(i) { r } else { 0.0 })
+            .collect())
+    }
+
+    /// `{"observation": float32[obs_len], "action_mask": int8[n]}` of
+    /// `agent`. The mask is all ones for the agent whose decision is
+    /// pending, all zeros for every other agent (and for all once the
+    /// episode is over); mask arrays are shared and read-only.
+    fn observe<'py>(&self, py: Python<'py>, agent: usize) -> PyResult<Bound<'py, PyDict>> {
+        self.check_agent(agent)?;
+        let d = PyDict::new(py);
+        d.set_item(pyo3::intern!(py, "observation"), self.obs_array(py, agent))?;
+        d.set_item(pyo3::intern!(py, "action_mask"), self.mask_of(py, agent))?;
+        Ok(d)
+    }
+
+    /// Observations of all agents as one `(n_agents, obs_len)` array, and
+    /// their masks (see `observe`).
+    fn observe_all<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> (Bound<'py, PyArray2<f32>>, Vec<Py<PyArray1<i8>>>) {
+        let n = self.names.len();
+        let l = self.ep.plant.obs_len();
+        let arr = PyArray2::<f32>::zeros(py, [n, l], false);
+        // SAFETY: the array was just created here and nobody else holds it.
+        let out = unsafe { arr.as_slice_mut() }.expect("fresh arrays are contiguous");
+        for (a, row) in out.chunks_mut(l).enumerate() {
+            self.ep.observe(a, row);
+        }
+        let masks = (0..n).map(|a| self.mask_of(py, a)).collect();
+        (arr, masks)
+    }
+
+    /// The global state: the observation without the agent id
+    /// (`obs_len - 1` numbers in [0, 1]).
+    fn state<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f32>> {
+        let l = self.ep.plant.obs_len();
+        let mut buf = vec![0.0; l];
+        self.ep.observe(0, &mut buf);
+        PyArray1::from_slice(py, &buf[1..])
+    }
+
+    /// Index of the agent whose decision is pending (None once over).
+    #[getter]
+    fn selected(&self) -> Option<usize> {
+        self.ep.pending.map(|p| p.agent as usize)
+    }
+
+    /// `running`, `truncated` (horizon) or `terminated` (gridlock).
+    #[getter]
+    fn status(&self) -> &'static str {
+        match self.ep.status() {
+            Status::Running => "running",
+            Status::Truncated => "truncated",
+            Status::Terminated => "terminated",
+        }
+    }
+
+    /// Throughput so far.
+    #[getter]
+    fn throughput(&self) -> u64 {
+        self.ep.sim.throughput()
+    }
+
+    /// Current tick (0.1 s).
+    #[getter]
+    fn tick(&self) -> i64 {
+        self.ep.sim.now()
+    }
+
+    /// Seed of the episode.
+    #[getter]
+    fn seed(&self) -> u64 {
+        self.ep.seed
+    }
+
+    /// MODEL.md reward of `agent` for its last decision so far.
+    fn reward_since_decision(&self, agent: usize) -> PyResult<f64> {
+        self.check_agent(agent)?;
+        Ok(self.ep.reward_since_decision(agent))
+    }
+
+    /// The episode's KPIs as JSON (what `mhs-des run --json` prints).
+    fn kpis_json(&self) -> PyResult<String> {
+        serde_json::to_string(&self.ep.sim.kpis())
+            .map_err(|e| PyRuntimeError::new_err(e.to_string()))
+    }
+
+    /// A text summary of the plant state.
+    fn render_text(&self) -> String {
+        let ep = &self.ep;
+        let p = &*ep.plant;
+        let v = ep.sim.view();
+        let mut s = String::new();
+        let status = match ep.status() {
+            Status::Running => "running",
+            Status::Truncated => "truncated (horizon)",
+            Status::Terminated => "terminated (gridlock)",
+        };
+        let _ = writeln!(
+            s,
+            "{} seed {}  t = {:.1} s / {:.1} s  throughput {}  [{status}]",
+            p.name,
+            ep.seed,
+            ep.sim.now() as f64 / 10.0,
+            p.horizon as f64 / 10.0,
+            ep.sim.throughput()
+        );
+        match ep.pending {
+            Some(pd) => {
+                let _ = writeln!(
+                    s,
+                    "  turn: {} ({})",
+                    self.names[pd.agent as usize],
+                    p.agent_name(pd.agent as usize)
+                );
+            }
+            None => {
+                let _ = writeln!(s, "  turn: none");
+            }
+        }
+        let loops: Vec<String> = p
+            .loops
+            .iter()
+            .zip(v.loop_pallets)
+            .map(|(l, n)| format!("{} {n}", l.name))
+            .collect();
+        let _ = writeln!(s, "  pallets per loop: {}", loops.join(", "));
+        let mut obs = vec![0.0; p.obs_len()];
+        ep.observe(0, &mut obs);
+        let ns = p.storages.len();
+        let conns: Vec<String> = (0..p.junctions.len())
+            .map(|j| {
+                format!(
+                    "{} {:.0}%",
+                    p.agent_name(p.incoming.len() + j),
+                    100.0 * obs[1 + ns + j]
+                )
+            })
+            .collect();
+        if !conns.is_empty() {
+            let _ = writeln!(s, "  connector load: {}", conns.join(", "));
+        }
+        let st: Vec<String> = (0..ns)
+            .map(|k| {
+                format!(
+                    "{} {}/{}",
+                    p.point_name(p.storages[k]),
+                    v.in_s[k],
+                    v.out_s[k]
+                )
+            })
+            .collect();
+        let _ = writeln!(s, "  storages In/Out: {}", st.join(" "));
+        s
+    }
+}

@@ -1,0 +1,76 @@
+//! Whole episodes under heuristics, run in Rust (the evaluator behind
+//! `mhs_des.evaluate`, used by the Ray Tune example).
+
+use crate::plantspec::PlantHandle;
+use mhs_des::engine::AgentClass;
+use mhs_des::policy::{DispatchPolicy, PolicySpec};
+use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::prelude::*;
+use rayon::prelude::*;
+
+fn build(word: &str, class: AgentClass) -> PyResult<Box<dyn DispatchPolicy>> {
+    PolicySpec::parse(word)
+        .and_then(|s| s.build(class))
+        .map_err(|e| PyValueError::new_err(e.to_string()))
+}
+
+fn episode_json(
+    plant: &PlantHandle,
+    seed: u64,
+    incoming: &str,
+    junction: &str,
+) -> Result<String, String> {
+    let mut inc = build(incoming, AgentClass::Incoming).map_err(|e| e.to_string())?;
+    let mut jun = build(junction, AgentClass::Junction).map_err(|e| e.to_string())?;
+    let k = mhs_des::episode::run_episode(&plant.plant, seed, inc.as_mut(), jun.as_mut());
+    serde_json::to_string(&k).map_err(|e| e.to_string())
+}
+
+/// One episode on `seed` under `incoming` / `junction` (words as for
+/// `mhs-des run --policy/--junction`); returns the KPIs as JSON.
+#[pyfunction]
+#[pyo3(signature = (plant, seed = 0, incoming = "high", junction = "rule"))]
+pub fn run_episode(
+    py: Python<'_>,
+    plant: &PlantHandle,
+    seed: u64,
+    incoming: &str,
+    junction: &str,
+) -> PyResult<String> {
+    build(incoming, AgentClass::Incoming)?;
+    build(junction, AgentClass::Junction)?;
+    py.detach(|| episode_json(plant, seed, incoming, junction))
+        .map_err(PyRuntimeError::new_err)
+}
+
+/// Episodes on every seed of `seeds`, in parallel on `threads` Rust threads
+/// (default: all cores) with the GIL released; KPIs as JSON, in seed order.
+#[pyfunction]
+#[pyo3(signature = (plant, seeds, incoming = "high", junction = "rule", threads = None))]
+pub fn evaluate(
+    py: Python<'_>,
+    plant: &PlantHandle,
+    seeds: Vec<u64>,
+    incoming: &str,
+    junction: &str,
+    threads: Option<usize>,
+) -> PyResult<Vec<String>> {
+    build(incoming, AgentClass::Incoming)?;
+    build(junction, AgentClass::Junction)?;
+    let threads = threads
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |x| x.get()))
+        .max(1);
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+    let out: Result<Vec<String>, String> = py.detach(|| {
+        pool.install(|| {
+            seeds
+                .par_iter()
+                .map(|&s| episode_json(plant, s, incoming, junction))
+                .collect()
+        })
+    });
+    out.map_err(PyRuntimeError::new_err)
+}

@@ -1,0 +1,37 @@
+//! Python bindings of mhs-des (the `mhs_des._core` extension module).
+//!
+//! The simulation state lives in Rust: [`aec::AecCore`] drives one episode
+//! for the PettingZoo AEC and parallel environments written in Python
+//! (`python/mhs_des/_env.py`), [`vecenv::VecEnv`] steps many plants at once on Rust
+//! threads with the GIL released, [`policy::Policy`] exposes the heuristics,
+//! and [`eval::evaluate`] runs whole episodes for sweeps. Observations and
+//! action masks are written straight into numpy arrays.
+//!
+//! Everything here is a thin layer over the root crate; the pure-Rust parts
+//! (plant loading, episode bookkeeping) are in [`plantspec`] and
+//! [`episode`].
+
+pub mod aec;
+pub mod episode;
+pub mod eval;
+pub mod plantspec;
+pub mod policy;
+pub mod vecenv;
+
+use pyo3::prelude::*;
+
+/// The extension module `mhs_des._core`.
+#[pymodule]
+#[pyo3(name = "_core")]
+fn core_module(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add("REWARD_SCALE", episode::REWARD_SCALE)?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add_class::<plantspec::PlantHandle>()?;
+    m.add_class::<aec::AecCore>()?;
+    m.add_class::<vecenv::VecEnv>()?;
+    m.add_class::<policy::Policy>()?;
+    m.add_function(wrap_pyfunction!(plantspec::load_plant, m)?)?;
+    m.add_function(wrap_pyfunction!(eval::evaluate, m)?)?;
+    m.add_function(wrap_pyfunction!(eval::run_episode, m)?)?;
+    Ok(())
+}

@@ -1,0 +1,187 @@
+//! The heuristics (and anything else `mhs-des run --policy` accepts) as
+//! Python objects that decide for an environment's pending agent.
+
+use crate::aec::AecCore;
+use crate::vecenv::VecEnv;
+use mhs_des::engine::AgentClass;
+use mhs_des::policy::{DispatchPolicy, Heuristic, PolicySpec};
+use numpy::PyArray1;
+use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::prelude::*;
+use std::sync::Mutex;
+
+type Slot = Mutex<Option<Box<dyn DispatchPolicy>>>;
+
+/// A dispatching policy for incoming agents, junction agents, or both.
+#[pyclass(module = "mhs_des._core", frozen)]
+pub struct Policy {
+    name: String,
+    specs: [Option<PolicySpec>; 2],
+    incoming: Slot,
+    junction: Slot,
+}
+
+fn build(spec: &PolicySpec, class: AgentClass) -> Option<PolicySpec> {
+    spec.build(class).ok().map(|_| spec.clone())
+}
+
+impl Policy {
+    fn from_specs(name: String, inc: Option<PolicySpec>, jun: Option<PolicySpec>) -> Policy {
+        let mk = |s: &Option<PolicySpec>, c| s.as_ref().and_then(|s| s.build(c).ok());
+        Policy {
+            name,
+            incoming: Mutex::new(mk(&inc, AgentClass::Incoming)),
+            junction: Mutex::new(mk(&jun, AgentClass::Junction)),
+            specs: [inc, jun],
+        }
+    }
+}
+
+fn lock(slot: &Slot) -> PyResult<std::sync::MutexGuard<'_, Option<Box<dyn DispatchPolicy>>>> {
+    slot.lock()
+        .map_err(|_| PyRuntimeError::new_err("policy poisoned by an earlier panic"))
+}
+
+impl Policy {
+    fn slot(&self, class: AgentClass) -> &Slot {
+        match class {
+            AgentClass::Incoming => &self.incoming,
+            AgentClass::Junction => &self.junction,
+        }
+    }
+
+    fn missing(&self, class: AgentClass) -> PyErr {
+        PyValueError::new_err(format!(
+            "policy \"{}\" does not decide for {} agents (combine two with mhs_des.policies.pair)",
+            self.name,
+            match class {
+                AgentClass::Incoming => "incoming",
+                AgentClass::Junction => "junction",
+            }
+        ))
+    }
+}
+
+#[pymethods]
+impl Policy {
+    /// Builds a policy from a word `mhs-des run --policy/--junction`
+    /// accepts: `random`, `low`, `medium`, `high`, `rule`,
+    /// `junction-random`, a `policies/*.ron` file or a MARL checkpoint.
+    #[staticmethod]
+    fn parse(word: &str) -> PyResult<Policy> {
+        let spec = PolicySpec::parse(word).map_err(|e| PyValueError::new_err(e.to_string()))?;
+        let inc = build(&spec, AgentClass::Incoming);
+        let jun = build(&spec, AgentClass::Junction);
+        if inc.is_none() && jun.is_none() {
+            return Err(PyValueError::new_err(format!(
+                "policy \"{word}\" decides for no agent class"
+            )));
+        }
+        Ok(Policy::from_specs(spec.name(), inc, jun))
+    }
+
+    /// High with the given constants.
+    #[staticmethod]
+    fn high(c1: f64, c2: f64, c3: f64) -> Policy {
+        let h = PolicySpec::Heuristic(Heuristic::High { c1, c2, c3 });
+        Policy::from_specs("high".into(), Some(h), None)
+    }
+
+    /// Medium with the given constants.
+    #[staticmethod]
+    fn medium(c1: f64, c_l: f64) -> Policy {
+        let h = PolicySpec::Heuristic(Heuristic::Medium { c1, c_l });
+        Policy::from_specs("medium".into(), Some(h), None)
+    }
+
+    /// Incoming decisions as `incoming` makes them, junction decisions as
+    /// `junction` does (fresh copies of both).
+    #[staticmethod]
+    fn pair(incoming: &Policy, junction: &Policy) -> PyResult<Policy> {
+        let (Some(inc), Some(jun)) = (&incoming.specs[0], &junction.specs[1]) else {
+            return Err(PyValueError::new_err(
+                "pair(incoming, junction): the first must decide for incoming agents and the second for junctions",
+            ));
+        };
+        Ok(Policy::from_specs(
+            format!("{}+{}", incoming.name, junction.name),
+            Some(inc.clone()),
+            Some(jun.clone()),
+        ))
+    }
+
+    /// The incoming heuristic's constants as JSON (e.g.
+    /// `{"High":{"c1":50.0,"c2":40.0,"c3":3.0}}`); None for other policies.
+    fn constants(&self) -> Option<String> {
+        match &self.specs[0] {
+            Some(PolicySpec::Heuristic(h)) => serde_json::to_string(h).ok(),
+            _ => None,
+        }
+    }
+
+    /// Short name.
+    #[getter]
+    fn name(&self) -> String {
+        self.name.clone()
+    }
+
+    /// Whether it decides for incoming agents.
+    #[getter]
+    fn decides_incoming(&self) -> PyResult<bool> {
+        Ok(lock(&self.incoming)?.is_some())
+    }
+
+    /// Whether it decides for junction agents.
+    #[getter]
+    fn decides_junction(&self) -> PyResult<bool> {
+        Ok(lock(&self.junction)?.is_some())
+    }
+
+    /// The action for the pending decision of an environment core (uses the
+    /// episode's policy stream, as `mhs-des run` does). None once over.
+    fn decide(&self, core: &Bound<'_, AecCore>) -> PyResult<Option<u32>> {
+        let mut core = core.borrow_mut();
+        let ep = core.episode_mut();
+        let Some(class) = ep.pending_class() else {
+            return Ok(None);
+        };
+        let mut g = lock(self.slot(class))?;
+        let Some(p) = g.as_mut() else {
+            return Err(self.missing(class));
+        };
+        Ok(ep.decide(p.as_mut()))
+    }
+
+    /// Actions for the pending decision of every plant of a `VecEnv`.
+    fn decide_batch<'py>(
+        &self,
+        py: Python<'py>,
+        venv: &Bound<'py, VecEnv>,
+    ) -> PyResult<Bound<'py, PyArray1<i64>>> {
+        let mut venv = venv.borrow_mut();
+        let mut inc = lock(&self.incoming)?;
+        let mut jun = lock(&self.junction)?;
+        let mut out = Vec::new();
+        for ep in venv.episodes_mut() {
+            let a = match ep.pending_class() {
+                None => 0,
+                Some(class) => {
+                    let slot = match class {
+                        AgentClass::Incoming => inc.as_mut(),
+                        AgentClass::Junction => jun.as_mut(),
+                    };
+                    let Some(p) = slot else {
+                        return Err(self.missing(class));
+                    };
+                    ep.decide(p.as_mut()).unwrap_or(0)
+                }
+            };
+            out.push(a as i64);
+        }
+        Ok(PyArray1::from_vec(py, out))
+    }
+
+    fn __repr__(&self) -> String {
+        format!("Policy({:?})", self.name)
+    }
+}
