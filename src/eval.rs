@@ -69,7 +69,7 @@ pub struct Evaluation {
     pub baseline: String,
     /// One summary per contender, in input order.
     pub summaries: Vec<Summary>,
-    /// `episodes[c][i]`: KPIs of contender c on seeds[i].
+    /// `episodes[c][i]`: KPIs of contender c on `seeds[i]`.
     #[serde(skip)]
     pub episodes: Vec<Vec<Kpis>>,
 }

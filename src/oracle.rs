@@ -559,7 +559,7 @@ impl<'a> Oracle<'a> {
                 }
                 let d = plant.distance(plant.points[sp as usize].node, onode);
                 let key = (d, -free, k);
-                if best.map_or(true, |b| key < b) {
+                if best.is_none_or(|b| key < b) {
                     best = Some(key);
                 }
             }
