@@ -564,3 +564,24 @@ fn learns_the_near_storage() {
     }
     assert!(secs < 20.0, "learning test took {secs:.1} s");
 }
+
+#[test]
+fn shipped_checkpoint_resolves_and_fits_three_loop() {
+    let plant = Plant::three_loop();
+    for word in ["marl", "marl.safetensors", "MARL"] {
+        let spec = PolicySpec::parse(word).unwrap();
+        spec.check_plant(&plant).unwrap();
+        let mut inc = spec.build(AgentClass::Incoming).unwrap();
+        let mut jun = spec.build(AgentClass::Junction).unwrap();
+        let k = mhs_des::episode::run_episode(
+            &Arc::new(Plant::three_loop()),
+            0,
+            inc.as_mut(),
+            jun.as_mut(),
+        );
+        assert!(k.throughput > 4000, "{word}: {}", k.throughput);
+    }
+    // The copy built into the binary is the file in policies/.
+    let disk = std::fs::read("policies/marl.safetensors").unwrap();
+    assert_eq!(disk, mhs_des::marl::serve::EMBEDDED);
+}

@@ -258,7 +258,7 @@ impl DispatchPolicy for MarlPolicy {
 
 /// The shipped checkpoint (`policies/marl.safetensors`), built into the
 /// binary so that `--policy marl` works from any directory.
-pub const EMBEDDED: &[u8] = &[];
+pub const EMBEDDED: &[u8] = include_bytes!("../../policies/marl.safetensors");
 
 /// Where `marl` and `marl.safetensors` point to on disk.
 pub const SHIPPED_PATH: &str = "policies/marl.safetensors";
@@ -281,7 +281,7 @@ pub fn parse_word(word: &str) -> std::result::Result<Option<MarlSpec>, PolicyErr
         if EMBEDDED.is_empty() {
             return Err(PolicyError::Unknown(word.to_string()));
         }
-        return MarlModel::from_bytes(EMBEDDED, "embedded marl.safetensors")
+        return MarlModel::from_bytes(EMBEDDED, "marl.safetensors (embedded)")
             .map(|m| Some(MarlSpec::new(Arc::new(m))))
             .map_err(|e| PolicyError::Marl(Box::new(e)));
     }
