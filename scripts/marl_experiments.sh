@@ -7,7 +7,8 @@
 #   scripts/marl_experiments.sh [OUTDIR]      (default: out/marl)
 #
 # Extra training flags for every run can be given in $TRAIN_FLAGS; with
-# SKIP_DONE=1, configurations whose training log is complete are not retrained.
+# SKIP_DONE=1, configurations whose training log is complete are not retrained
+# and evaluations already written are not repeated.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out="${1:-out/marl}"
@@ -31,6 +32,9 @@ train() { # name, flags...
 evaluate() { # name, baseline heuristic
     local name=$1 base=$2
     for mode in na na-sampled assisted; do
+        if [ -n "${SKIP_DONE:-}" ] && [ -f "$out/$name.$mode.json" ]; then
+            continue
+        fi
         local extra=()
         [ "$mode" = assisted ] && extra=(--assist)
         [ "$mode" = na-sampled ] && extra=(--sample)
@@ -41,8 +45,10 @@ evaluate() { # name, baseline heuristic
     done
 }
 
-"$bin" eval --seeds 150 --quiet --policies random,low,medium,high --baseline high \
-    --json "$out/heuristics.json" | tee "$out/heuristics.txt" >&2
+if [ -z "${SKIP_DONE:-}" ] || [ ! -f "$out/heuristics.json" ]; then
+    "$bin" eval --seeds 150 --quiet --policies random,low,medium,high --baseline high \
+        --json "$out/heuristics.json" | tee "$out/heuristics.txt" >&2
+fi
 
 train marl_scratch --assist none
 train marl_low --assist low
@@ -78,4 +84,13 @@ if [ "${EXTRAS:-1}" = 1 ]; then
     train hybrid_high_separate_share --assist high --hybrid --critic separate --share
     evaluate marl_high_share high
     evaluate hybrid_high_separate_share high
+fi
+
+# Junction-only, second iteration (MARL*: the first junction actors assist)
+# and with one shared junction actor.
+if [ "${EXTRAS:-1}" = 1 ]; then
+    train junctions_star --assist "$out/junctions_high.safetensors" --junctions-only
+    train junctions_high_share --assist high --junctions-only --share
+    evaluate junctions_star high
+    evaluate junctions_high_share high
 fi

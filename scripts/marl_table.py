@@ -21,6 +21,8 @@ ROWS = [
     ("MARL + High, time-discounted returns (ours)", "marl_high_time", "high"),
     ("MARL, time-discounted returns (ours)", "marl_scratch_time", "random"),
     ("High + MARL junctions only (ours)", "junctions_high", "high"),
+    ("High + MARL junctions, MARL* (ours)", "junctions_star", "high"),
+    ("High + MARL junctions, shared actor (ours)", "junctions_high_share", "high"),
     ("MARL + High, shared actors", "marl_high_share", "high"),
     ("Hybrid MARL + High, separate critic, shared actors", "hybrid_high_separate_share", "high"),
 ]
