@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Python part of CI: a virtualenv, the wheel built with maturin, pytest.
-# Run from anywhere; expects the Rust CLI built in release mode (the
-# cross-check compares against target/release/mhs-des; built here if absent).
+# Run from anywhere, after `cargo test --release` (the cross-check compares
+# against target/release/mhs-des, or $MHS_DES_BIN; built here if absent).
 #   PYTHON=python3.11 bash python/ci.sh
 set -euo pipefail
 cd "$(dirname "$0")"
@@ -14,8 +14,13 @@ fi
 "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check -r requirements-ci.txt
 echo "python/ci.sh: venv + requirements in $((SECONDS - t0)) s"
 t1=$SECONDS
-# The CLI the cross-check compares against (a no-op after `cargo test --release`).
-cargo build --release --bin mhs-des --manifest-path ../Cargo.toml
+# The CLI the cross-check compares against: `cargo test --release` has built
+# it already (building it again with `cargo build` would recompile the
+# dependency graph without dev-dependency features: minutes).
+if [ -z "${MHS_DES_BIN:-}" ] && [ ! -x ../target/release/mhs-des ]; then
+    cargo build --release --bin mhs-des --manifest-path ../Cargo.toml
+fi
+echo "python/ci.sh: cross-checking against ${MHS_DES_BIN:-target/release/mhs-des}"
 rm -rf wheels
 "$VENV/bin/maturin" build --release --manifest-path Cargo.toml --interpreter "$VENV/bin/python" --out wheels
 "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check --force-reinstall --no-deps wheels/mhs_des-*.whl
