@@ -55,7 +55,9 @@ fn bench_oracle(c: &mut Criterion) {
     let mut g = c.benchmark_group("engine_vs_oracle_5min");
     g.sample_size(10);
     g.measurement_time(Duration::from_secs(10));
-    g.bench_function("engine", |b| b.iter(|| episode(&plant, 2, QueueKind::Wheel)));
+    g.bench_function("engine", |b| {
+        b.iter(|| episode(&plant, 2, QueueKind::Wheel))
+    });
     g.bench_function("oracle", |b| {
         b.iter(|| {
             let (mut inc, mut jun) = policies();

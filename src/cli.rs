@@ -400,8 +400,7 @@ fn tune_cmd(a: TuneArgs) -> Result<()> {
 fn write_file(path: &Path, text: &str) -> Result<()> {
     if let Some(dir) = path.parent() {
         if !dir.as_os_str().is_empty() {
-            std::fs::create_dir_all(dir)
-                .with_context(|| format!("creating {}", dir.display()))?;
+            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
         }
     }
     std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))

@@ -26,8 +26,8 @@
 
 use crate::kpi::{kind_word, JunctionKpi, Kpis, LoopSeries, PointKpi};
 use crate::plant::{NodeRole, Plant, PointKind, Tick, NONE};
-use crate::rng::{Stream, Streams};
 use crate::queue::{EventQueue, QueueKind};
+use crate::rng::{Stream, Streams};
 use rand::Rng;
 use std::collections::VecDeque;
 use std::sync::Arc;
@@ -491,7 +491,10 @@ impl Sim {
             finished: false,
             sample_every,
             next_sample: 0,
-            loop_samples: vec![Vec::with_capacity((p.horizon / sample_every + 2) as usize); p.loops.len()],
+            loop_samples: vec![
+                Vec::with_capacity((p.horizon / sample_every + 2) as usize);
+                p.loops.len()
+            ],
             seg_samples: None,
             log: None,
             check: false,
@@ -840,7 +843,9 @@ impl Sim {
                 return o;
             }
         }
-        *p.outgoing.last().expect("validated: at least one outgoing point")
+        *p.outgoing
+            .last()
+            .expect("validated: at least one outgoing point")
     }
 
     /// Assigns waiting orders, oldest first, while some storage has free stock.
@@ -1371,7 +1376,8 @@ impl Sim {
         }
         // A loser may still wait for this segment: retry after the headway,
         // unless the segment is now full (its next departure wakes it).
-        if self.has_request(s) && self.segs[s as usize].q.len() < self.segs[s as usize].cap as usize {
+        if self.has_request(s) && self.segs[s as usize].q.len() < self.segs[s as usize].cap as usize
+        {
             let seg = &self.segs[s as usize];
             let w = t + seg.headway;
             self.schedule(self.src_wake + s, w);
@@ -1512,7 +1518,11 @@ impl Sim {
         };
         for (s, seg) in self.segs.iter().enumerate() {
             if seg.q.len() as u32 > seg.cap {
-                return Err(format!("segment {s} holds {} > cap {}", seg.q.len(), seg.cap));
+                return Err(format!(
+                    "segment {s} holds {} > cap {}",
+                    seg.q.len(),
+                    seg.cap
+                ));
             }
             for &(id, _) in &seg.q {
                 mark(id, "segment")?;

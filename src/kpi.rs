@@ -182,7 +182,14 @@ impl Kpis {
         let _ = writeln!(
             s,
             "  {:<6} {:>7} {:>9} {:>7} {:>9} {:>7} {:>9} {:>8}",
-            "junct", "served", "decisions", "crossed", "overrides", "detours", "blocked s", "conn avg"
+            "junct",
+            "served",
+            "decisions",
+            "crossed",
+            "overrides",
+            "detours",
+            "blocked s",
+            "conn avg"
         );
         for j in &self.junctions {
             let _ = writeln!(

@@ -344,7 +344,11 @@ impl Layout {
     fn check(&self, v: &mut Validator<'_>) {
         v.positive("horizon_s", self.horizon_s, "horizon_s:");
         if self.horizon_s > 0.0 && ticks(self.horizon_s) < 1 {
-            v.push("horizon_s", "must be at least one tick (0.1 s)", "horizon_s:");
+            v.push(
+                "horizon_s",
+                "must be at least one tick (0.1 s)",
+                "horizon_s:",
+            );
         }
         v.positive("conveyor.speed", self.conveyor.speed, "speed:");
         v.positive("conveyor.pitch", self.conveyor.pitch, "pitch:");
@@ -467,7 +471,11 @@ impl Layout {
             (NodeKind::Outgoing, "an outgoing point"),
         ] {
             if counts.get(&kind).copied().unwrap_or(0) == 0 {
-                v.push("loops", &format!("the plant needs at least {what}"), "loops:");
+                v.push(
+                    "loops",
+                    &format!("the plant needs at least {what}"),
+                    "loops:",
+                );
             }
         }
         if counts.get(&NodeKind::Outgoing).copied().unwrap_or(0) > 0 && demand_sum <= 0.0 {
@@ -601,7 +609,10 @@ impl Layout {
                 ),
                 Some((_, _, k)) if *k != NodeKind::Junction => v.push(
                     &format!("{cpath}.from"),
-                    &format!("\"{}\" is a {k:?}, but a connector leaves from a Junction", c.from),
+                    &format!(
+                        "\"{}\" is a {k:?}, but a connector leaves from a Junction",
+                        c.from
+                    ),
                     &needle,
                 ),
                 _ => {}

@@ -245,7 +245,10 @@ impl Plant {
                 for p in problems.iter_mut().filter(|p| p.line.is_none()) {
                     let needle = node_of_path(&p.path).and_then(|(l, n)| names.get(l)?.get(n));
                     if let Some(needle) = needle {
-                        p.line = text.lines().position(|x| x.contains(needle.as_str())).map(|i| i + 1);
+                        p.line = text
+                            .lines()
+                            .position(|x| x.contains(needle.as_str()))
+                            .map(|i| i + 1);
                     }
                 }
                 LayoutError::Invalid { file, problems }
@@ -657,7 +660,11 @@ impl Plant {
             self.points.iter().map(|p| p.buffer).sum::<u32>()
         );
         for l in &self.loops {
-            let cap: u32 = l.segments.iter().map(|&x| self.segments[x as usize].cap).sum();
+            let cap: u32 = l
+                .segments
+                .iter()
+                .map(|&x| self.segments[x as usize].cap)
+                .sum();
             let lap: Tick = l
                 .segments
                 .iter()

@@ -212,8 +212,10 @@ fn high(v: &View<'_>, own: u32, c1: f64, c2: f64, c3: f64) -> u32 {
     let light = |k: u32| in_branch(k) && v.in_s[k as usize] as f64 <= c3;
     let any_light = (0..ns).any(light);
     if !any_light {
-        return argmin((0..ns).filter(|&k| in_branch(k)), |k| v.in_s[k as usize] as i64)
-            .unwrap_or(0);
+        return argmin((0..ns).filter(|&k| in_branch(k)), |k| {
+            v.in_s[k as usize] as i64
+        })
+        .unwrap_or(0);
     }
     let any_light_same = (0..ns).any(|k| light(k) && same(k));
     let keep = |k: u32| light(k) && (!any_light_same || same(k));
@@ -236,7 +238,9 @@ pub enum PolicySpec {
 #[derive(Debug, thiserror::Error)]
 pub enum PolicyError {
     /// Not a known name nor a readable file.
-    #[error("unknown policy \"{0}\": use random, low, medium, high, rule, or a policies/*.ron file")]
+    #[error(
+        "unknown policy \"{0}\": use random, low, medium, high, rule, or a policies/*.ron file"
+    )]
     Unknown(String),
     /// The file could not be read.
     #[error("{file}: cannot read: {source}")]

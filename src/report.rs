@@ -30,7 +30,17 @@ pub fn eval_table(ev: &Evaluation) -> String {
     let _ = writeln!(
         s,
         "{:<w$} {:>6} {:>7} {:>7} {:>7} {:>6}  {:>17}  {:>8} {:>18} {:>7} {:>6}",
-        "policy", "min", "Q1", "median", "Q3", "max", "mean (95% CI)", "median%", "paired % (95% CI)", "W/L", "ovr/ep"
+        "policy",
+        "min",
+        "Q1",
+        "median",
+        "Q3",
+        "max",
+        "mean (95% CI)",
+        "median%",
+        "paired % (95% CI)",
+        "W/L",
+        "ovr/ep"
     );
     for x in &ev.summaries {
         let t = &x.throughput;

@@ -169,7 +169,10 @@ fn same_seed_same_bits() {
         );
         (sim.kpis(), ())
     };
-    assert_ne!(k1.throughput, k3.throughput, "different seeds should differ");
+    assert_ne!(
+        k1.throughput, k3.throughput,
+        "different seeds should differ"
+    );
 }
 
 #[test]
@@ -215,7 +218,9 @@ fn full_loop_without_arrivals_gridlocks_and_stops() {
     let plant = Arc::new(Plant::compile(l, "jam").unwrap());
     let sim = run_checked(&plant, 0, "high", "rule");
     let k = sim.kpis();
-    let t = k.gridlock.expect("a full loop with nothing to do is gridlocked");
+    let t = k
+        .gridlock
+        .expect("a full loop with nothing to do is gridlocked");
     assert!(t < 1000, "detected at {t}");
     assert_eq!(k.throughput, 0);
     // With goods arriving, the incoming point drains the loop: no gridlock.

@@ -20,7 +20,10 @@ fn load_err(name: &str) -> LayoutError {
 fn expect_problem(name: &str, path: &str, needle: &str) {
     let e = load_err(name);
     let text = e.to_string();
-    assert!(text.contains(name), "{name}: message lacks the file: {text}");
+    assert!(
+        text.contains(name),
+        "{name}: message lacks the file: {text}"
+    );
     let p = e
         .problems()
         .iter()
@@ -57,14 +60,26 @@ fn too_many_pallets() {
 
 #[test]
 fn duplicate_name() {
-    expect_problem("duplicate_name.ron", "loops[0].nodes[2].name", "already used");
+    expect_problem(
+        "duplicate_name.ron",
+        "loops[0].nodes[2].name",
+        "already used",
+    );
 }
 
 #[test]
 fn dangling_connector_reports_every_problem() {
-    expect_problem("dangling_connector.ron", "connectors[0].from", "unknown node \"J9\"");
+    expect_problem(
+        "dangling_connector.ron",
+        "connectors[0].from",
+        "unknown node \"J9\"",
+    );
     // ... and the junction left without a connector, in the same report.
-    expect_problem("dangling_connector.ron", "loops[0].nodes[2]", "has no connector");
+    expect_problem(
+        "dangling_connector.ron",
+        "loops[0].nodes[2]",
+        "has no connector",
+    );
     assert_eq!(load_err("dangling_connector.ron").problems().len(), 2);
 }
 
@@ -105,7 +120,13 @@ fn shipped_layouts_load() {
     }
     let p = Plant::three_loop();
     assert_eq!(
-        (p.loops.len(), p.incoming.len(), p.storages.len(), p.outgoing.len(), p.junctions.len()),
+        (
+            p.loops.len(),
+            p.incoming.len(),
+            p.storages.len(),
+            p.outgoing.len(),
+            p.junctions.len()
+        ),
         (3, 4, 20, 6, 4)
     );
     assert_eq!(p.obs_len(), 45);

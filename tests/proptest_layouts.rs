@@ -23,10 +23,7 @@ struct Shape {
 
 fn shape() -> impl Strategy<Value = Shape> {
     (
-        prop::collection::vec(
-            prop::collection::vec((0u8..3, 2.0f64..30.0), 1..6),
-            1..4,
-        ),
+        prop::collection::vec(prop::collection::vec((0u8..3, 2.0f64..30.0), 1..6), 1..4),
         0.05f64..0.95,
         (1u32..6, 1u32..9, 1u32..9),
         (0.5f64..8.0, 1.0f64..15.0, 1.0f64..10.0, 0.1f64..2.0),
@@ -91,8 +88,18 @@ fn build(s: &Shape) -> Layout {
         // "M{a}_{b}" on loop b; neighbours are joined both ways, so the plant
         // stays strongly connected.
         if li + 1 < n {
-            push(NodeKind::Junction, format!("J{li}_{}", li + 1), 4.0, &mut nodes);
-            push(NodeKind::Merge, format!("M{}_{li}", li + 1), 4.0, &mut nodes);
+            push(
+                NodeKind::Junction,
+                format!("J{li}_{}", li + 1),
+                4.0,
+                &mut nodes,
+            );
+            push(
+                NodeKind::Merge,
+                format!("M{}_{li}", li + 1),
+                4.0,
+                &mut nodes,
+            );
             connectors.push(Connector {
                 from: format!("J{li}_{}", li + 1),
                 to: format!("M{li}_{}", li + 1),
@@ -102,8 +109,18 @@ fn build(s: &Shape) -> Layout {
             });
         }
         if li > 0 {
-            push(NodeKind::Merge, format!("M{}_{li}", li - 1), 4.0, &mut nodes);
-            push(NodeKind::Junction, format!("J{li}_{}", li - 1), 4.0, &mut nodes);
+            push(
+                NodeKind::Merge,
+                format!("M{}_{li}", li - 1),
+                4.0,
+                &mut nodes,
+            );
+            push(
+                NodeKind::Junction,
+                format!("J{li}_{}", li - 1),
+                4.0,
+                &mut nodes,
+            );
             connectors.push(Connector {
                 from: format!("J{li}_{}", li - 1),
                 to: format!("M{li}_{}", li - 1),
