@@ -443,6 +443,15 @@ fn checkpoint_rejects_corrupt_and_mismatched_files() {
     let spec = PolicySpec::parse(good.to_str().unwrap()).unwrap();
     assert!(spec.check_plant(&tiny).is_err());
     assert!(spec.check_plant(&plant).is_ok());
+    // The same plant simulated for another length (`--hours`) fits too.
+    assert!(spec.check_plant(&Plant::three_loop()).is_ok());
+    let mut other = Layout::three_loop();
+    other.pallets = 400;
+    let other = Plant::compile(other, "three_loop").unwrap();
+    assert!(
+        spec.check_plant(&other).is_err(),
+        "another pallet count is another plant"
+    );
     // Incoming-only checkpoint: junctions fall back to the rule.
     assert_eq!(spec.build(AgentClass::Junction).unwrap().name(), "rule");
     assert!(spec

@@ -33,6 +33,11 @@ pub struct Meta {
     pub layout: String,
     /// `plant.layout_hash`, as 16 hex digits.
     pub layout_hash: String,
+    /// Hash of the layout without its horizon ([`structure_hash`]): a
+    /// checkpoint also serves the same plant run for another length
+    /// (`--hours`). Absent in older files.
+    #[serde(default)]
+    pub structure_hash: Option<String>,
     /// Observation length.
     pub obs_len: usize,
     /// Hidden width.
@@ -76,6 +81,7 @@ impl Meta {
             format: FORMAT.into(),
             layout: plant.name.clone(),
             layout_hash: format!("{:016x}", plant.layout_hash),
+            structure_hash: Some(format!("{:016x}", structure_hash(plant))),
             obs_len: spec.obs_len,
             hidden: spec.hidden,
             n_incoming: spec.n_incoming,
@@ -135,7 +141,9 @@ impl Meta {
             got,
         };
         let hash = format!("{:016x}", plant.layout_hash);
-        if m.layout_hash != hash {
+        let same_structure =
+            m.structure_hash.as_deref() == Some(&format!("{:016x}", structure_hash(plant)));
+        if m.layout_hash != hash && !same_structure {
             return Err(mismatch(
                 format!("layout {:?} (hash {})", m.layout, m.layout_hash),
                 format!("layout {:?} (hash {hash})", plant.name),
@@ -158,6 +166,20 @@ impl Meta {
         }
         Ok(())
     }
+}
+
+/// FNV-1a hash of the plant's layout (as RON) with the horizon set to 0:
+/// equal for the same plant simulated for different lengths.
+pub fn structure_hash(plant: &Plant) -> u64 {
+    let mut l = plant.layout.clone();
+    l.horizon_s = 0.0;
+    let text = ron::to_string(&l).unwrap_or_default();
+    let mut h: u64 = 0xcbf29ce484222325;
+    for b in text.bytes() {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x100000001b3);
+    }
+    h
 }
 
 /// Networks plus metadata.
