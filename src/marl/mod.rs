@@ -1,7 +1,7 @@
 //! Event-based multi-agent PPO (the paper's "Asynchronous event-based
 //! multi-agent PPO", Monte-Carlo version) for the dispatching agents.
 //!
-//! - [`env`]: a PettingZoo-shaped multi-agent environment over the engine
+//! - [`mod@env`]: a PettingZoo-shaped multi-agent environment over the engine
 //!   ([`env::MarlEnv`]): `reset(seed)`, then one agent turn at a time with its
 //!   observation, action mask, reward since its last decision and `done`.
 //! - [`net`]: the candle networks (decentralized actors, centralized
