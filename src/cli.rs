@@ -304,8 +304,16 @@ fn eval(a: EvalArgs) -> Result<()> {
     let mut contenders = Vec::new();
     for p in &a.policies {
         let (incoming, junction) = a.marl.specs(p, &a.junction, &plant)?;
+        // Say how a checkpoint acted; heuristics keep their word (--baseline).
+        let label = match (&incoming, a.marl.assist, a.marl.sample) {
+            (PolicySpec::Marl(_), true, true) => format!("{p} (assisted, sampled)"),
+            (PolicySpec::Marl(_), true, false) => format!("{p} (assisted)"),
+            (PolicySpec::Marl(_), false, true) => format!("{p} (NA, sampled)"),
+            (PolicySpec::Marl(_), false, false) => format!("{p} (NA)"),
+            _ => p.clone(),
+        };
         contenders.push(Contender {
-            label: p.clone(),
+            label,
             incoming,
             junction,
         });
@@ -314,9 +322,10 @@ fn eval(a: EvalArgs) -> Result<()> {
         bail!("--policies is empty");
     }
     let baseline = match &a.baseline {
-        Some(b) => contenders
+        Some(b) => a
+            .policies
             .iter()
-            .position(|c| &c.label == b)
+            .position(|w| w == b)
             .with_context(|| format!("--baseline {b} is not one of --policies"))?,
         None => 0,
     };
