@@ -146,14 +146,10 @@ impl Svg {
         if pts.is_empty() {
             return;
         }
-        let p: Vec<String> = pts
-            .iter()
-            .map(|(x, y)| format!("{},{}", c(*x), c(*y)))
-            .collect();
         let _ = writeln!(
             self.body,
             "<polyline points=\"{}\" fill=\"none\" {attrs}/>",
-            p.join(" ")
+            points(pts)
         );
     }
 
@@ -162,11 +158,7 @@ impl Svg {
         if pts.is_empty() {
             return;
         }
-        let p: Vec<String> = pts
-            .iter()
-            .map(|(x, y)| format!("{},{}", c(*x), c(*y)))
-            .collect();
-        let _ = writeln!(self.body, "<polygon points=\"{}\" {attrs}/>", p.join(" "));
+        let _ = writeln!(self.body, "<polygon points=\"{}\" {attrs}/>", points(pts));
     }
 
     /// A path with SVG path data `d`.
@@ -472,6 +464,14 @@ impl Frame {
             "fill=\"none\" stroke=\"#555\" stroke-width=\"1\"",
         );
     }
+}
+
+/// An SVG `points` attribute value: `x,y x,y ...`.
+fn points(pts: &[(f64, f64)]) -> String {
+    pts.iter()
+        .map(|(x, y)| format!("{},{}", c(*x), c(*y)))
+        .collect::<Vec<_>>()
+        .join(" ")
 }
 
 #[cfg(test)]
