@@ -18,20 +18,20 @@ use std::path::Path;
 #[derive(Debug, thiserror::Error)]
 pub enum DrawError {
     /// The file could not be read.
-    #[error("{file}: cannot read: {source}")]
+    #[error("{file}: cannot read: {reason}")]
     Io {
         /// The file.
         file: String,
-        /// Why.
-        source: std::io::Error,
+        /// Why (in the message, so not a `source`).
+        reason: std::io::Error,
     },
     /// Not the JSON `mhs-des run --json` prints.
-    #[error("{file}: not the JSON that `mhs-des run --json` prints: {source}")]
+    #[error("{file}: not the JSON that `mhs-des run --json` prints: {reason}")]
     Json {
         /// The file.
         file: String,
-        /// Why.
-        source: serde_json::Error,
+        /// Why (in the message, so not a `source`).
+        reason: serde_json::Error,
     },
     /// The run is of another plant.
     #[error("{file}: none of its {n} points is in layout {layout} (was the run made on another layout?)")]
@@ -96,13 +96,13 @@ impl RunUse {
     /// Reads a run's JSON and checks that it describes `plant`.
     pub fn load(path: &Path, plant: &Plant) -> Result<RunUse, DrawError> {
         let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| DrawError::Io {
+        let text = std::fs::read_to_string(path).map_err(|reason| DrawError::Io {
             file: file.clone(),
-            source,
+            reason,
         })?;
-        let r: RunUse = serde_json::from_str(&text).map_err(|source| DrawError::Json {
+        let r: RunUse = serde_json::from_str(&text).map_err(|reason| DrawError::Json {
             file: file.clone(),
-            source,
+            reason,
         })?;
         let known = (0..plant.points.len() as u32)
             .filter(|&p| r.points.iter().any(|x| x.name == plant.point_name(p)))

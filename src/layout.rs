@@ -36,26 +36,9 @@ impl fmt::Display for Problem {
 /// Why a layout could not be loaded.
 #[derive(Debug, thiserror::Error)]
 pub enum LayoutError {
-    /// The file could not be read.
-    #[error("{file}: cannot read: {source}")]
-    Io {
-        /// The file that was asked for.
-        file: String,
-        /// The underlying error.
-        source: std::io::Error,
-    },
-    /// The text is not valid RON or does not match the schema.
-    #[error("{file}:{line}:{col}: {message}")]
-    Parse {
-        /// The file being parsed.
-        file: String,
-        /// 1-based line RON reported.
-        line: usize,
-        /// 1-based column RON reported.
-        col: usize,
-        /// RON's message.
-        message: String,
-    },
+    /// The file could not be read, or is not valid RON for a layout.
+    #[error(transparent)]
+    File(#[from] crate::ronfile::RonFileError),
     /// The layout parsed but describes an impossible plant.
     #[error("{file}: {} problem(s) in the layout:\n{}", problems.len(), list(problems))]
     Invalid {
@@ -280,12 +263,7 @@ pub fn capacity(length: f64, pitch: f64) -> u32 {
 impl Layout {
     /// Parses RON text; `file` is only used in messages.
     pub fn parse(text: &str, file: &str) -> Result<Layout, LayoutError> {
-        ron::from_str::<Layout>(text).map_err(|e| LayoutError::Parse {
-            file: file.to_string(),
-            line: e.position.line,
-            col: e.position.col,
-            message: e.code.to_string(),
-        })
+        Ok(crate::ronfile::parse(text, file)?)
     }
 
     /// Parses and validates RON text.
@@ -304,12 +282,8 @@ impl Layout {
 
     /// Reads, parses and validates a layout file.
     pub fn load(path: &Path) -> Result<Layout, LayoutError> {
-        let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| LayoutError::Io {
-            file: file.clone(),
-            source,
-        })?;
-        Layout::from_str_checked(&text, &file)
+        let text = crate::ronfile::read(path)?;
+        Layout::from_str_checked(&text, &path.display().to_string())
     }
 
     /// The embedded reference plant (`layouts/three_loop.ron`).

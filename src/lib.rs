@@ -33,6 +33,7 @@ pub mod policy;
 pub mod queue;
 pub mod report;
 pub mod rng;
+pub mod ronfile;
 pub mod stats;
 pub mod svg;
 pub mod sweep;

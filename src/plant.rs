@@ -229,10 +229,7 @@ impl Plant {
     /// Loads, validates and compiles a layout file.
     pub fn load(path: &Path) -> Result<Plant, LayoutError> {
         let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| LayoutError::Io {
-            file: file.clone(),
-            source,
-        })?;
+        let text = crate::ronfile::read(path)?;
         let layout = Layout::from_str_checked(&text, &file)?;
         let names: Vec<Vec<String>> = layout
             .loops

@@ -242,26 +242,9 @@ pub enum PolicyError {
         "unknown policy \"{0}\": use random, low, medium, high, rule, or a policies/*.ron file"
     )]
     Unknown(String),
-    /// The file could not be read.
-    #[error("{file}: cannot read: {source}")]
-    Io {
-        /// The file.
-        file: String,
-        /// Why.
-        source: std::io::Error,
-    },
-    /// The file is not a valid policy description.
-    #[error("{file}:{line}:{col}: {message}")]
-    Parse {
-        /// The file.
-        file: String,
-        /// Line.
-        line: usize,
-        /// Column.
-        col: usize,
-        /// RON's message.
-        message: String,
-    },
+    /// The file could not be read, or is not a valid policy description.
+    #[error(transparent)]
+    File(#[from] crate::ronfile::RonFileError),
     /// A policy for one class was given where the other was expected.
     #[error("policy \"{name}\" decides for {has:?} agents, but {wanted:?} agents were asked for")]
     WrongClass {
@@ -300,10 +283,7 @@ impl PolicySpec {
                 if !path.exists() {
                     return Err(PolicyError::Unknown(word.to_string()));
                 }
-                let text = std::fs::read_to_string(path).map_err(|source| PolicyError::Io {
-                    file: word.to_string(),
-                    source,
-                })?;
+                let text = crate::ronfile::read(path)?;
                 parse_ron(&text, word)?
             }
         };
@@ -371,12 +351,7 @@ impl PolicySpec {
 
 /// Parses a heuristic description in RON.
 pub fn parse_ron(text: &str, file: &str) -> Result<Heuristic, PolicyError> {
-    ron::from_str(text).map_err(|e| PolicyError::Parse {
-        file: file.to_string(),
-        line: e.position.line,
-        col: e.position.col,
-        message: e.code.to_string(),
-    })
+    Ok(crate::ronfile::parse(text, file)?)
 }
 
 /// Writes a heuristic as a policy file.

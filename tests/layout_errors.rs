@@ -3,6 +3,7 @@
 
 use mhs_des::layout::LayoutError;
 use mhs_des::plant::Plant;
+use mhs_des::ronfile::RonFileError;
 use std::path::Path;
 
 fn load_err(name: &str) -> LayoutError {
@@ -91,7 +92,9 @@ fn unreachable_destination() {
 #[test]
 fn syntax_error_has_line_and_column() {
     match load_err("syntax_error.ron") {
-        LayoutError::Parse { line, col, .. } => assert_eq!((line, col), (16, 13)),
+        LayoutError::File(RonFileError::Parse { line, col, .. }) => {
+            assert_eq!((line, col), (16, 13))
+        }
         e => panic!("expected a parse error, got {e}"),
     }
 }
@@ -107,7 +110,7 @@ fn unknown_field_is_named() {
 fn missing_file_is_an_io_error() {
     assert!(matches!(
         Plant::load(Path::new("no/such/layout.ron")),
-        Err(LayoutError::Io { .. })
+        Err(LayoutError::File(RonFileError::Io { .. }))
     ));
 }
 

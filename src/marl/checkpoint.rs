@@ -218,9 +218,9 @@ impl Checkpoint {
     /// Writes the checkpoint to `path` (atomically: a temporary file, then a rename).
     pub fn save(&self, path: &Path) -> Result<()> {
         let bytes = self.to_bytes()?;
-        let io = |source| MarlError::Io {
+        let io = |reason| MarlError::Io {
             path: path.to_path_buf(),
-            source,
+            reason,
         };
         if let Some(dir) = path.parent() {
             if !dir.as_os_str().is_empty() {
@@ -234,9 +234,9 @@ impl Checkpoint {
 
     /// Reads a checkpoint file.
     pub fn load(path: &Path) -> Result<Checkpoint> {
-        let bytes = std::fs::read(path).map_err(|source| MarlError::Io {
+        let bytes = std::fs::read(path).map_err(|reason| MarlError::Io {
             path: path.to_path_buf(),
-            source,
+            reason,
         })?;
         Checkpoint::from_bytes(&bytes, &path.display().to_string())
     }

@@ -37,12 +37,12 @@ pub enum MarlError {
     #[error("tensor error: {0}")]
     Candle(#[from] candle_core::Error),
     /// A file could not be read or written.
-    #[error("{path}: {source}")]
+    #[error("{path}: {reason}")]
     Io {
         /// The file.
         path: PathBuf,
-        /// Why.
-        source: std::io::Error,
+        /// Why (in the message, so not a `source`).
+        reason: std::io::Error,
     },
     /// A checkpoint file is not a valid mhs-des MARL checkpoint.
     #[error("{path}: not a valid MARL checkpoint: {why}")]

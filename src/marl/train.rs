@@ -487,9 +487,9 @@ pub fn write_curve_csv(curve: &[CurveRow], path: &Path) -> Result<()> {
             r.seconds
         ));
     }
-    std::fs::write(path, s).map_err(|source| MarlError::Io {
+    std::fs::write(path, s).map_err(|reason| MarlError::Io {
         path: path.to_path_buf(),
-        source,
+        reason,
     })
 }
 
@@ -602,9 +602,9 @@ pub fn write_curve_svg(curve: &[CurveRow], path: &Path, title: &str) -> Result<(
         ml + 320.0,
         mt + 14.0
     ));
-    std::fs::write(path, s).map_err(|source| MarlError::Io {
+    std::fs::write(path, s).map_err(|reason| MarlError::Io {
         path: path.to_path_buf(),
-        source,
+        reason,
     })
 }
 
