@@ -140,6 +140,7 @@ struct Pallet {
     order_tick: Tick,
 }
 
+#[derive(Clone)]
 struct Seg {
     cap: u32,
     travel: Tick,
@@ -157,6 +158,7 @@ struct Seg {
     occ_since: Tick,
 }
 
+#[derive(Clone)]
 struct Pt {
     kind: PointKind,
     local: u32,
@@ -186,6 +188,7 @@ enum JState {
     Waiting,
 }
 
+#[derive(Clone)]
 struct Jn {
     process: Tick,
     seg_in: u32,
@@ -200,6 +203,7 @@ struct Jn {
     kpi: JunctionKpi,
 }
 
+#[derive(Clone)]
 struct Arrivals {
     rng: Stream,
     rate: f64,
@@ -261,6 +265,12 @@ impl View<'_> {
 }
 
 /// One episode of a plant.
+///
+/// Cloning forks the episode: the copy carries the same random streams, so
+/// it meets the same future goods and orders as the original. That is what
+/// counterfactual and lookahead studies need (try an action on a copy, keep
+/// the original); see `examples/headroom.rs`.
+#[derive(Clone)]
 pub struct Sim {
     plant: Arc<Plant>,
     horizon: Tick,

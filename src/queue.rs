@@ -47,6 +47,7 @@ fn key_tick(k: u64) -> Tick {
 }
 
 /// One pending event per source, popped in (tick, source) order.
+#[derive(Clone)]
 pub struct EventQueue {
     kind: QueueKind,
     sched: Vec<Tick>,

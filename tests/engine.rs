@@ -175,6 +175,62 @@ fn same_seed_same_bits() {
     );
 }
 
+/// Plays `sim` with High and the junction rule until the first incoming
+/// decision at or after `until` (left pending), or the end; `first` answers
+/// the first decision instead of the policies.
+fn play_until(sim: &mut Sim, until: i64, first: Option<u32>) {
+    let mut inc = spec("high", AgentClass::Incoming);
+    let mut jun = spec("rule", AgentClass::Junction);
+    let mut rng = Streams::new(0).policy();
+    let mut first = first;
+    while let Some(pd) = sim.next_decision() {
+        if pd.tick >= until && pd.class == AgentClass::Incoming && first.is_none() {
+            break;
+        }
+        let a = match first.take() {
+            Some(a) => a,
+            None => {
+                let d = Decision {
+                    pending: pd,
+                    obs: &[],
+                    view: sim.view(),
+                };
+                match pd.class {
+                    AgentClass::Incoming => inc.decide(&d, &mut rng),
+                    AgentClass::Junction => jun.decide(&d, &mut rng),
+                }
+            }
+        };
+        sim.act(a);
+    }
+}
+
+#[test]
+fn a_cloned_sim_is_a_fork_of_the_same_episode() {
+    let plant = Arc::new(Plant::three_loop());
+    let mut whole = Sim::new(plant.clone(), 9);
+    whole.enable_log();
+    play_until(&mut whole, i64::MAX, None);
+    let mut sim = Sim::new(plant.clone(), 9);
+    sim.enable_log();
+    play_until(&mut sim, 18_000, None);
+    let mut fork = sim.clone();
+    play_until(&mut sim, i64::MAX, None);
+    play_until(&mut fork, i64::MAX, None);
+    assert_eq!(sim.kpis(), whole.kpis());
+    assert_eq!(fork.kpis(), whole.kpis());
+    assert_eq!(fork.take_log(), whole.take_log());
+    // A fork that answers the pending decision otherwise lives on its own
+    // and leaves the original alone.
+    let mut sim = Sim::new(plant.clone(), 9);
+    play_until(&mut sim, 18_000, None);
+    let mut other = sim.clone();
+    play_until(&mut other, i64::MAX, Some(19));
+    play_until(&mut sim, i64::MAX, None);
+    assert_eq!(sim.kpis(), whole.kpis());
+    assert_ne!(other.kpis(), whole.kpis());
+}
+
 #[test]
 fn thread_count_does_not_change_results() {
     let plant = Arc::new(Plant::three_loop());
