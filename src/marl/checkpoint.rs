@@ -9,7 +9,7 @@
 //! foreign or hand-edited file fails with a message instead of loading
 //! partially; [`Checkpoint::check_plant`] then compares it with the plant.
 
-use super::net::{CriticDesign, NetSpec, Nets};
+use super::net::{CriticDesign, NetSpec, Nets, PerStorage};
 use super::{MarlError, Result};
 use crate::plant::Plant;
 use candle_core::{Device, Tensor};
@@ -61,6 +61,10 @@ pub struct Meta {
     pub fixed_incoming: bool,
     /// `joint` or `separate`.
     pub critic: String,
+    /// Per-storage incoming actors: `[features per row, hidden width]`
+    /// (ours; absent: the paper's actor).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub per_storage: Option<[usize; 2]>,
     /// The assistant used in training (`none`, `high`, a file...).
     pub assist: String,
     /// Training seed.
@@ -102,6 +106,7 @@ impl Meta {
             share: spec.share,
             fixed_incoming: spec.fixed_incoming,
             critic: spec.critic.word().into(),
+            per_storage: spec.per_storage.map(|p| [p.features, p.hidden]),
             assist: "none".into(),
             seed: 0,
             episodes: 0,
@@ -128,6 +133,9 @@ impl Meta {
             share: self.share,
             fixed_incoming: self.fixed_incoming,
             critic,
+            per_storage: self
+                .per_storage
+                .map(|[features, hidden]| PerStorage { features, hidden }),
         })
     }
 
@@ -163,6 +171,15 @@ impl Meta {
         );
         if want != got || m.junction_actions != super::env::JUNCTION_ACTIONS {
             return Err(mismatch(want, got));
+        }
+        if let Some([f, _]) = m.per_storage {
+            let have = super::features::StorageFeatures::new(plant).len();
+            if f != have {
+                return Err(mismatch(
+                    format!("per-storage actors with {f} features per storage"),
+                    format!("{have} features per storage"),
+                ));
+            }
         }
         Ok(())
     }

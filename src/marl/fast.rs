@@ -25,8 +25,8 @@ pub struct FastMlp {
 
 impl FastMlp {
     /// Copies the MLP `prefix` out of `nets`.
-    pub fn from_nets(nets: &Nets, prefix: &str, out: usize) -> Result<FastMlp> {
-        let dims = nets.spec.layer_dims(out);
+    pub fn from_nets(nets: &Nets, prefix: &str) -> Result<FastMlp> {
+        let dims = nets.spec.layer_dims(prefix)?;
         let mut wt: [Vec<f32>; LAYERS] = Default::default();
         let mut b: [Vec<f32>; LAYERS] = Default::default();
         for (l, &(i, o)) in dims.iter().enumerate() {
@@ -86,6 +86,8 @@ pub struct Scratch {
     h1: Vec<f32>,
     /// Logits, then probabilities, of the last call.
     pub logits: Vec<f32>,
+    /// Per-storage feature rows (per-storage actors only).
+    pub rows: Vec<f32>,
 }
 
 impl Scratch {
@@ -95,6 +97,7 @@ impl Scratch {
             h0: vec![0.0; hidden],
             h1: vec![0.0; hidden],
             logits: vec![0.0; actions.max(1)],
+            rows: Vec::new(),
         }
     }
 }
@@ -114,9 +117,7 @@ impl FastActors {
         let spec = nets.spec.clone();
         let get = |class: AgentClass| -> Result<Vec<FastMlp>> {
             (0..spec.n_actors(class))
-                .map(|i| {
-                    FastMlp::from_nets(nets, &NetSpec::actor_name(class, i), spec.n_actions(class))
-                })
+                .map(|i| FastMlp::from_nets(nets, &NetSpec::actor_name(class, i)))
                 .collect()
         };
         Ok(FastActors {
@@ -208,17 +209,45 @@ pub fn act(
     let n = mlp.out_len();
     let mut logits = std::mem::take(&mut scratch.logits);
     mlp.forward(obs, scratch, &mut logits[..n]);
-    let a = if sample_it {
-        if masked_softmax(&mut logits[..n], &mask[..n]) {
-            sample(&logits[..n], &mask[..n], rng)
-        } else {
-            0
-        }
-    } else {
-        masked_argmax(&logits[..n], &mask[..n])
-    };
+    let a = choose(&mut logits[..n], &mask[..n], sample_it, rng);
     scratch.logits = logits;
     a
+}
+
+/// Picks an action of the per-storage actor `mlp` from the feature rows in
+/// `scratch.rows` (`actions` rows of `f` numbers): one score per row.
+pub fn act_per_storage(
+    mlp: &FastMlp,
+    f: usize,
+    actions: usize,
+    mask: &[bool],
+    sample_it: bool,
+    scratch: &mut Scratch,
+    rng: &mut Stream,
+) -> u32 {
+    let mut logits = std::mem::take(&mut scratch.logits);
+    let rows = std::mem::take(&mut scratch.rows);
+    for (k, l) in logits[..actions].iter_mut().enumerate() {
+        let mut y = [0.0f32];
+        mlp.forward(&rows[k * f..(k + 1) * f], scratch, &mut y);
+        *l = y[0];
+    }
+    let a = choose(&mut logits[..actions], &mask[..actions], sample_it, rng);
+    scratch.rows = rows;
+    scratch.logits = logits;
+    a
+}
+
+/// Argmax of `logits`, or a sample of their masked softmax (in place).
+fn choose(logits: &mut [f32], mask: &[bool], sample_it: bool, rng: &mut Stream) -> u32 {
+    if !sample_it {
+        return masked_argmax(logits, mask);
+    }
+    if masked_softmax(logits, mask) {
+        sample(logits, mask, rng)
+    } else {
+        0
+    }
 }
 
 #[cfg(test)]

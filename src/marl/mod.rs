@@ -22,6 +22,7 @@
 pub mod checkpoint;
 pub mod env;
 pub mod fast;
+pub mod features;
 pub mod net;
 pub mod ppo;
 pub mod rollout;

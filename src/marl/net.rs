@@ -13,6 +13,10 @@
 //! is reproducible bit for bit. Names: `actor.incoming.{i}.l{0,1,2}.{weight,bias}`,
 //! `actor.junction.{i}...`, `critic.{joint|incoming|junction}.l{0,1,2}...`;
 //! weights are `[out, in]` as in `candle_nn::Linear`.
+//!
+//! Option (ours): per-storage incoming actors ([`PerStorage`], see
+//! [`super::features`]), the same three layers applied to every storage's
+//! row of features, one logit per storage.
 
 use super::env::JUNCTION_ACTIONS;
 use super::{MarlError, Result};
@@ -62,6 +66,22 @@ impl CriticDesign {
     }
 }
 
+/// Hidden width of the per-storage incoming actor ([`PerStorage`]): it runs
+/// once per storage, so it is narrower than the paper's 64 to cost about as
+/// much per decision as the paper's actor.
+pub const PER_STORAGE_HIDDEN: usize = 16;
+
+/// Shape of the per-storage incoming actor (ours, see
+/// [`super::features`]): one MLP scores every storage from that storage's
+/// row of features.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PerStorage {
+    /// Numbers per storage row.
+    pub features: usize,
+    /// Hidden width.
+    pub hidden: usize,
+}
+
 /// The shape of a set of actors and critics for one plant.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct NetSpec {
@@ -86,6 +106,10 @@ pub struct NetSpec {
     pub share: bool,
     /// Critic design.
     pub critic: CriticDesign,
+    /// Incoming actors score each storage from its row of features instead
+    /// of mapping the observation to all logits at once (ours; `None`: the
+    /// paper's actor).
+    pub per_storage: Option<PerStorage>,
 }
 
 impl NetSpec {
@@ -102,7 +126,17 @@ impl NetSpec {
             fixed_incoming: false,
             share,
             critic,
+            per_storage: None,
         }
+    }
+
+    /// The same spec with per-storage incoming actors for `plant`.
+    pub fn with_per_storage(mut self, plant: &Plant) -> NetSpec {
+        self.per_storage = Some(PerStorage {
+            features: super::features::StorageFeatures::new(plant).len(),
+            hidden: PER_STORAGE_HIDDEN,
+        });
+        self
     }
 
     /// Whether agents of `class` are learned (have actors).
@@ -177,16 +211,26 @@ impl NetSpec {
         }
     }
 
-    /// Every network: (name prefix, output size), actors first, by class.
-    pub fn networks(&self) -> Vec<(String, usize)> {
+    /// Whether the actors of `class` are per-storage.
+    pub fn is_per_storage(&self, class: AgentClass) -> bool {
+        class == AgentClass::Incoming && self.per_storage.is_some()
+    }
+
+    /// Every network: (name prefix, (in, out) of each layer), actors first,
+    /// by class.
+    pub fn networks(&self) -> Vec<(String, [(usize, usize); LAYERS])> {
         let mut v = Vec::new();
         for class in [AgentClass::Incoming, AgentClass::Junction] {
+            let dims = match (self.is_per_storage(class), self.per_storage) {
+                (true, Some(ps)) => dims(ps.features, ps.hidden, 1),
+                _ => dims(self.obs_len, self.hidden, self.n_actions(class)),
+            };
             for i in 0..self.n_actors(class) {
-                v.push((NetSpec::actor_name(class, i), self.n_actions(class)));
+                v.push((NetSpec::actor_name(class, i), dims));
             }
         }
         for c in self.critic_names() {
-            v.push((c, 1));
+            v.push((c, dims(self.obs_len, self.hidden, 1)));
         }
         v
     }
@@ -194,8 +238,8 @@ impl NetSpec {
     /// Every variable's name and shape, sorted by name.
     pub fn var_shapes(&self) -> BTreeMap<String, Vec<usize>> {
         let mut m = BTreeMap::new();
-        for (prefix, out) in self.networks() {
-            for (l, (i, o)) in self.layer_dims(out).into_iter().enumerate() {
+        for (prefix, d) in self.networks() {
+            for (l, (i, o)) in d.into_iter().enumerate() {
                 m.insert(format!("{prefix}.l{l}.weight"), vec![o, i]);
                 m.insert(format!("{prefix}.l{l}.bias"), vec![o]);
             }
@@ -203,14 +247,18 @@ impl NetSpec {
         m
     }
 
-    /// (in, out) of each layer of a network with `out` outputs.
-    pub fn layer_dims(&self, out: usize) -> [(usize, usize); LAYERS] {
-        [
-            (self.obs_len, self.hidden),
-            (self.hidden, self.hidden),
-            (self.hidden, out),
-        ]
+    /// (in, out) of each layer of network `prefix`.
+    pub fn layer_dims(&self, prefix: &str) -> Result<[(usize, usize); LAYERS]> {
+        self.networks()
+            .into_iter()
+            .find(|(n, _)| n == prefix)
+            .map(|(_, d)| d)
+            .ok_or_else(|| MarlError::Config(format!("no network {prefix}")))
     }
+}
+
+fn dims(input: usize, hidden: usize, out: usize) -> [(usize, usize); LAYERS] {
+    [(input, hidden), (hidden, hidden), (hidden, out)]
 }
 
 /// `incoming` or `junction`.
@@ -228,11 +276,18 @@ pub struct Mlp {
 }
 
 impl Mlp {
-    /// Forward pass on a `[batch, in]` tensor.
+    /// Forward pass on a `[batch, in]` tensor (or `[batch, rows, in]`).
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let h = self.layers[0].forward(x)?.relu()?;
         let h = self.layers[1].forward(&h)?.relu()?;
         Ok(self.layers[2].forward(&h)?)
+    }
+
+    /// Logits `[batch, actions]` of an actor: `x` is `[batch, obs]` for the
+    /// paper's actor, `[batch, storages, features]` for a per-storage one.
+    pub fn logits(&self, x: &Tensor) -> Result<Tensor> {
+        let y = self.forward(x)?;
+        Ok(if x.rank() == 3 { y.squeeze(2)? } else { y })
     }
 }
 

@@ -17,6 +17,7 @@
 //! (`entropy > 0` adds `entropy * H(pi)` to each actor's objective) and
 //! advantage normalisation (zero mean, unit variance per actor and update).
 
+use super::features::StorageFeatures;
 use super::net::{Mlp, NetSpec, Nets};
 use super::rollout::Episode;
 use super::{MarlError, Result};
@@ -126,6 +127,8 @@ struct Group {
     mlp: Mlp,
     critic: usize,
     obs: Tensor,
+    /// The actor's input: `obs`, or per-storage rows `[n, storages, features]`.
+    actor_in: Tensor,
     actions: Tensor,
     returns: Tensor,
     mask: Option<Tensor>,
@@ -141,10 +144,11 @@ pub struct Trainer {
     opt: AdamW,
     cfg: PpoConfig,
     masks: Vec<Vec<bool>>,
+    features: Option<StorageFeatures>,
 }
 
-fn log_probs(mlp: &Mlp, obs: &Tensor, mask: Option<&Tensor>) -> Result<Tensor> {
-    let mut logits = mlp.forward(obs)?;
+fn log_probs(mlp: &Mlp, x: &Tensor, mask: Option<&Tensor>) -> Result<Tensor> {
+    let mut logits = mlp.logits(x)?;
     if let Some(m) = mask {
         logits = (logits + m)?;
     }
@@ -172,7 +176,14 @@ impl Trainer {
             opt,
             cfg,
             masks,
+            features: None,
         })
+    }
+
+    /// Gives the per-storage feature rows of the plant (needed when the
+    /// incoming actors are per-storage).
+    pub fn set_features(&mut self, features: StorageFeatures) {
+        self.features = Some(features);
     }
 
     /// The configuration.
@@ -205,6 +216,7 @@ impl Trainer {
                 let mut returns = Vec::new();
                 let mut mask_rows = Vec::new();
                 let mut assisted = Vec::new();
+                let mut locals = Vec::new();
                 let mut masked = false;
                 for ep in episodes {
                     for &a in &agents {
@@ -224,6 +236,7 @@ impl Trainer {
                         actions.extend_from_slice(&t.actions);
                         returns.extend_from_slice(&ret);
                         assisted.extend(t.by_actor.iter().map(|&b| if b { 0.0f32 } else { 1.0 }));
+                        locals.extend(std::iter::repeat_n(a - first, t.len()));
                         let m = &self.masks[a];
                         masked |= m.iter().any(|&x| !x);
                         for _ in 0..t.len() {
@@ -235,7 +248,25 @@ impl Trainer {
                 if n == 0 {
                     continue;
                 }
+                let actor_in = if spec.is_per_storage(class) {
+                    let f = self.features.as_ref().ok_or_else(|| {
+                        MarlError::Config("per-storage actors need the plant's features".into())
+                    })?;
+                    let (rows, width) = (f.storages(), f.len());
+                    let mut x = vec![0.0f32; n * rows * width];
+                    for (i, &local) in locals.iter().enumerate() {
+                        f.write(
+                            local,
+                            &obs[i * spec.obs_len..(i + 1) * spec.obs_len],
+                            &mut x[i * rows * width..(i + 1) * rows * width],
+                        );
+                    }
+                    Some(Tensor::from_vec(x, (n, rows, width), &dev)?)
+                } else {
+                    None
+                };
                 let obs = Tensor::from_vec(obs, (n, spec.obs_len), &dev)?;
+                let actor_in = actor_in.unwrap_or_else(|| obs.clone());
                 let actions = Tensor::from_vec(actions, n, &dev)?;
                 let returns = Tensor::from_vec(returns, n, &dev)?;
                 let mask = if masked {
@@ -245,7 +276,7 @@ impl Trainer {
                 };
                 let mlp = self.nets.mlp(&NetSpec::actor_name(class, g))?;
                 let critic = spec.critic_index(class);
-                let logp_old = log_probs(&mlp, &obs, mask.as_ref())?
+                let logp_old = log_probs(&mlp, &actor_in, mask.as_ref())?
                     .gather(&actions.unsqueeze(1)?, 1)?
                     .squeeze(1)?
                     .detach();
@@ -262,6 +293,7 @@ impl Trainer {
                     mlp,
                     critic,
                     obs,
+                    actor_in,
                     actions,
                     returns,
                     mask,
@@ -297,7 +329,7 @@ impl Trainer {
         // Entropy before the update (diagnostic).
         let mut ent_sum = 0.0f32;
         for g in &groups {
-            let lp = log_probs(&g.mlp, &g.obs, g.mask.as_ref())?;
+            let lp = log_probs(&g.mlp, &g.actor_in, g.mask.as_ref())?;
             let e = (lp.exp()? * &lp)?
                 .sum(1)?
                 .neg()?
@@ -338,6 +370,7 @@ impl Trainer {
                     }
                     let idx = Tensor::from_slice(&p[lo..hi], hi - lo, &Device::Cpu)?;
                     let obs = g.obs.index_select(&idx, 0)?;
+                    let x = g.actor_in.index_select(&idx, 0)?;
                     let act = g.actions.index_select(&idx, 0)?;
                     let old = g.logp_old.index_select(&idx, 0)?;
                     let adv = g.adv.index_select(&idx, 0)?;
@@ -346,7 +379,7 @@ impl Trainer {
                         Some(m) => Some(m.index_select(&idx, 0)?),
                         None => None,
                     };
-                    let lp_all = log_probs(&g.mlp, &obs, mask.as_ref())?;
+                    let lp_all = log_probs(&g.mlp, &x, mask.as_ref())?;
                     let lp = lp_all.gather(&act.unsqueeze(1)?, 1)?.squeeze(1)?;
                     let ratio = (&lp - old)?.exp()?;
                     let s1 = (&ratio * &adv)?;

@@ -12,7 +12,8 @@
 
 use super::checkpoint::{Checkpoint, Meta};
 use super::env::action_mask;
-use super::fast::{act, FastActors, Scratch};
+use super::fast::{act, act_per_storage, FastActors, Scratch};
+use super::features::StorageFeatures;
 use super::Result;
 use crate::engine::AgentClass;
 use crate::plant::Plant;
@@ -173,6 +174,7 @@ pub struct MarlPolicy {
     checked: bool,
     scratch: Scratch,
     by_actor: bool,
+    features: Option<StorageFeatures>,
 }
 
 impl MarlPolicy {
@@ -195,6 +197,7 @@ impl MarlPolicy {
             masks: Vec::new(),
             checked: false,
             by_actor: true,
+            features: None,
         }
     }
 
@@ -211,6 +214,11 @@ impl MarlPolicy {
         self.masks = (0..plant.n_agents())
             .map(|a| action_mask(plant, a))
             .collect();
+        if self.model.actors.spec.is_per_storage(self.class) {
+            let f = StorageFeatures::new(plant);
+            self.scratch.rows = vec![0.0; f.storages() * f.len()];
+            self.features = Some(f);
+        }
         self.checked = true;
     }
 }
@@ -245,6 +253,18 @@ impl DispatchPolicy for MarlPolicy {
         else {
             return 0;
         };
+        if let Some(f) = &self.features {
+            f.write(d.pending.local as usize, d.obs, &mut self.scratch.rows);
+            return act_per_storage(
+                mlp,
+                f.len(),
+                f.storages(),
+                &self.masks[agent],
+                self.sample,
+                &mut self.scratch,
+                rng,
+            );
+        }
         act(
             mlp,
             d.obs,

@@ -18,6 +18,7 @@
 
 use super::checkpoint::{Checkpoint, Meta};
 use super::env::action_mask;
+use super::features::StorageFeatures;
 use super::net::{CriticDesign, NetSpec, Nets};
 use super::ppo::{PpoConfig, Trainer, UpdateStats};
 use super::rollout::{collect, evaluate, Episode};
@@ -72,6 +73,12 @@ pub struct TrainArgs {
     /// One actor per class (the process id in the observation tells agents apart).
     #[arg(long)]
     pub share: bool,
+    /// Incoming actors score every storage with one small MLP from that
+    /// storage's row of features (In, Out - In, its loop's In, where it lies
+    /// from the agent) instead of the paper's observation-to-20-logits MLP.
+    /// Not the paper's; see docs/results.md
+    #[arg(long)]
+    pub per_storage: bool,
     /// Run seed (initial weights, training seeds, sampling).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -143,6 +150,8 @@ pub struct TrainConfig {
     pub critic: CriticDesign,
     /// Shared actors per class.
     pub share: bool,
+    /// Per-storage incoming actors.
+    pub per_storage: bool,
     /// Run seed.
     pub seed: u64,
     /// Evaluate every this many episodes (0: at the end only).
@@ -171,6 +180,7 @@ impl TrainConfig {
             junctions_only: a.junctions_only,
             critic: a.critic,
             share: a.share,
+            per_storage: a.per_storage,
             seed: a.seed,
             eval_every: a.eval_every,
             eval_seeds: a.eval_seeds,
@@ -259,6 +269,9 @@ pub fn train(plant: &Arc<Plant>, cfg: &TrainConfig) -> Result<TrainReport> {
         Some(s)
     };
     let mut spec = NetSpec::for_plant(plant, cfg.hybrid, cfg.share, cfg.critic);
+    if cfg.per_storage && !cfg.junctions_only {
+        spec = spec.with_per_storage(plant);
+    }
     if cfg.junctions_only {
         if !spec.hybrid || assist.is_none() {
             return Err(MarlError::Config(
@@ -277,6 +290,7 @@ pub fn train(plant: &Arc<Plant>, cfg: &TrainConfig) -> Result<TrainReport> {
         .map(|a| action_mask(plant, a))
         .collect();
     let mut trainer = Trainer::new(nets, cfg.ppo.clone(), masks)?;
+    trainer.set_features(StorageFeatures::new(plant));
     let mut rng = Stream::seed_from_u64(cfg.seed ^ 0x7070_6f5f_7368_7566);
     let eval_seeds: Vec<u64> = (0..cfg.eval_seeds as u64)
         .map(|j| TRAIN_EVAL_SEED_BASE + j)
