@@ -1,6 +1,7 @@
 //! MARL speed: actor inference (decisions per second) with the allocation-free
-//! path used in rollouts against candle on one sample and on a batch; one
-//! training episode's collection; one PPO update on it.
+//! path used in rollouts (the paper's actor and the per-storage one) against
+//! candle on one sample and on a batch; one training episode's collection;
+//! one PPO update on it.
 //!
 //! `cargo bench --bench marl` (add `-- --quick` for a fast look). The full
 //! 300-episode training wall time is measured by `scripts/train_time.sh`.
@@ -10,7 +11,8 @@ use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use mhs_des::engine::AgentClass;
 use mhs_des::marl::checkpoint::{Checkpoint, Meta};
 use mhs_des::marl::env::action_mask;
-use mhs_des::marl::fast::{act, FastActors};
+use mhs_des::marl::fast::{act, act_per_storage, FastActors};
+use mhs_des::marl::features::StorageFeatures;
 use mhs_des::marl::net::{CriticDesign, NetSpec, Nets};
 use mhs_des::marl::ppo::{PpoConfig, Trainer};
 use mhs_des::marl::rollout::collect;
@@ -47,6 +49,31 @@ fn bench_inference(c: &mut Criterion) {
     });
     g.bench_function("fast_sample", |b| {
         b.iter(|| act(mlp, &obs, &mask, true, &mut scratch, &mut rng))
+    });
+    // The per-storage actor: build the 20 feature rows, score each.
+    let ps_nets = Nets::new(
+        NetSpec::for_plant(&plant, false, false, CriticDesign::Separate).with_per_storage(&plant),
+        1,
+    )
+    .expect("nets");
+    let ps = FastActors::from_nets(&ps_nets).expect("fast");
+    let ps_mlp = ps.actor(AgentClass::Incoming, 0).expect("actor");
+    let feats = StorageFeatures::new(&plant);
+    let mut ps_scratch = ps.scratch();
+    ps_scratch.rows = vec![0.0; feats.storages() * feats.len()];
+    g.bench_function("fast_per_storage_argmax", |b| {
+        b.iter(|| {
+            feats.write(0, &obs, &mut ps_scratch.rows);
+            act_per_storage(
+                ps_mlp,
+                feats.len(),
+                feats.storages(),
+                &mask,
+                false,
+                &mut ps_scratch,
+                &mut rng,
+            )
+        })
     });
     let cm = n.mlp("actor.incoming.0").expect("mlp");
     let x1 = Tensor::from_vec(obs.clone(), (1, 45), &Device::Cpu).expect("x");
