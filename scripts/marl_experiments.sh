@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Reproduces the paper's MARL experiments on three_loop (docs/results.md):
-# trains every configuration (300 episodes each, seed 0), then evaluates each
+# trains every configuration (300 episodes each unless a row says otherwise,
+# seed 0), then evaluates each
 # checkpoint on the 150 held-out seeds 0..149, non-assisted (NA) and
 # assisted, paired against the heuristic it was trained with.
 #
@@ -25,8 +26,10 @@ train() { # name, flags...
         return
     fi
     echo "== train $name: $*" >&2
+    local eps=(--episodes 300)
+    for a in "$@"; do [ "$a" = --episodes ] && eps=(); done
     # shellcheck disable=SC2086
-    "$bin" train --episodes 300 --quiet --out "$out/$name.safetensors" "$@" $flags 2>&1 | tee "$out/$name.train.log" >&2
+    "$bin" train "${eps[@]}" --quiet --out "$out/$name.safetensors" "$@" $flags 2>&1 | tee "$out/$name.train.log" >&2
 }
 
 evaluate() { # name, baseline heuristic
@@ -93,4 +96,26 @@ if [ "${EXTRAS:-1}" = 1 ]; then
     train junctions_high_share --assist high --junctions-only --share
     evaluate junctions_star high
     evaluate junctions_high_share high
+fi
+
+# From scratch with large batches (ours): 16 episodes per update, returns
+# discounted by elapsed time (120 s), advantage normalisation, lr 3e-4, and
+# the same with the paper's per-decision returns, for contrast. Selection by
+# sampled evaluation, since an argmax of a broad policy collapses the plant.
+if [ "${EXTRAS:-1}" = 1 ]; then
+    big=(--assist none --adv-norm --batch 16 --lr 3e-4 --eval-sample --eval-every 32 --episodes 1200)
+    train scratch_big_time "${big[@]}" --time-horizon-s 120
+    train scratch_big_decision "${big[@]}"
+    evaluate scratch_big_time random
+    evaluate scratch_big_decision random
+fi
+
+# Per-storage incoming actors (ours, --per-storage): the same large-batch
+# recipe from scratch, and with High assisting.
+if [ "${EXTRAS:-1}" = 1 ]; then
+    ps=(--per-storage --time-horizon-s 120 --adv-norm --batch 16 --lr 3e-4 --eval-sample --eval-every 32 --episodes 1200)
+    train scratch_per_storage "${ps[@]}" --assist none
+    train high_per_storage "${ps[@]}" --assist high
+    evaluate scratch_per_storage random
+    evaluate high_per_storage high
 fi

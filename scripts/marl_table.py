@@ -25,6 +25,10 @@ ROWS = [
     ("High + MARL junctions, shared actor (ours)", "junctions_high_share", "high"),
     ("MARL + High, shared actors", "marl_high_share", "high"),
     ("Hybrid MARL + High, separate critic, shared actors", "hybrid_high_separate_share", "high"),
+    ("MARL, large batches, time-discounted returns, 1200 episodes (ours)", "scratch_big_time", "random"),
+    ("MARL, large batches, paper's returns, 1200 episodes (ours)", "scratch_big_decision", "random"),
+    ("MARL, per-storage actors, large batches, 1200 episodes (ours)", "scratch_per_storage", "random"),
+    ("MARL + High, per-storage actors, large batches, 1200 episodes (ours)", "high_per_storage", "high"),
 ]
 MODES = [("assisted", "Assisted"), ("na", "NA"), ("na-sampled", "NA, sampled")]
 
