@@ -21,7 +21,7 @@
 use mhs_des::engine::{AgentClass, Sim, View};
 use mhs_des::episode::run_episode;
 use mhs_des::plant::{Plant, Tick};
-use mhs_des::policy::{Decision, DispatchPolicy, Heuristic};
+use mhs_des::policy::{parse_ron, Decision, DispatchPolicy, Heuristic, HIGH_RON};
 use mhs_des::rng::{Stream, Streams};
 use rand::Rng;
 use rayon::prelude::*;
@@ -284,11 +284,8 @@ fn report(label: &str, x: &[u64], hi: &[u64]) {
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
-    let high = Heuristic::High {
-        c1: 50.0,
-        c2: 40.0,
-        c3: 3.0,
-    };
+    // The tuned constants shipped in policies/high.ron.
+    let high = parse_ron(HIGH_RON, "policies/high.ron").expect("embedded High parses");
     if args.get(1).is_some_and(|s| s == "lookahead") {
         lookahead(&args, high);
         return;
