@@ -18,7 +18,7 @@
 //! are searched; `...soft`: sampled choices, softmax over the scores and a
 //! logistic crossing probability).
 
-use mhs_des::engine::{AgentClass, Sim, View};
+use mhs_des::engine::{AgentClass, Pending, Sim, View};
 use mhs_des::episode::run_episode;
 use mhs_des::plant::{Plant, Tick};
 use mhs_des::policy::{parse_ron, Decision, DispatchPolicy, Heuristic, HIGH_RON};
@@ -176,6 +176,21 @@ fn median(mut x: Vec<u64>) -> f64 {
     }
 }
 
+/// What the base policy (High, junction rule) decides for `pd`; neither
+/// reads the observation.
+fn base_choice(sim: &Sim, pd: Pending, high: Heuristic, rng: &mut Stream) -> u32 {
+    let mut h = match pd.class {
+        AgentClass::Incoming => high,
+        AgentClass::Junction => Heuristic::JunctionRule,
+    };
+    let d = Decision {
+        pending: pd,
+        obs: &[],
+        view: sim.view(),
+    };
+    h.decide(&d, rng)
+}
+
 /// Throughput of the rest of an episode forked from `sim` with `action`
 /// answering its pending decision, High and the junction rule deciding after
 /// it, until the first decision at or after `until`.
@@ -187,18 +202,7 @@ fn rollout(sim: &Sim, action: u32, until: Tick, high: Heuristic) -> u64 {
         if pd.tick >= until {
             break;
         }
-        let mut h = match pd.class {
-            AgentClass::Incoming => high,
-            AgentClass::Junction => Heuristic::JunctionRule,
-        };
-        let a = h.decide(
-            &Decision {
-                pending: pd,
-                obs: &[],
-                view: c.view(),
-            },
-            &mut rng,
-        );
+        let a = base_choice(&c, pd, high, &mut rng);
         c.act(a);
     }
     c.throughput()
@@ -216,18 +220,7 @@ fn lookahead_episode(plant: &Arc<Plant>, seed: u64, look: Tick, k: usize, high: 
     let ns = plant.storages.len();
     let mut order: Vec<u32> = (0..ns as u32).collect();
     while let Some(pd) = sim.next_decision() {
-        let mut h = match pd.class {
-            AgentClass::Incoming => high,
-            AgentClass::Junction => Heuristic::JunctionRule,
-        };
-        let base = h.decide(
-            &Decision {
-                pending: pd,
-                obs: &[],
-                view: sim.view(),
-            },
-            &mut rng,
-        );
+        let base = base_choice(&sim, pd, high, &mut rng);
         let mut a = base;
         if pd.class == AgentClass::Incoming {
             let until = pd.tick + look;
