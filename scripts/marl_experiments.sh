@@ -111,11 +111,14 @@ if [ "${EXTRAS:-1}" = 1 ]; then
 fi
 
 # Per-storage incoming actors (ours, --per-storage): the same large-batch
-# recipe from scratch, and with High assisting.
+# recipe from scratch (2400 episodes), with High assisting (1200), and with
+# High assisting plus a behaviour-cloning term on its decisions (600).
 if [ "${EXTRAS:-1}" = 1 ]; then
-    ps=(--per-storage --time-horizon-s 120 --adv-norm --batch 16 --lr 3e-4 --eval-sample --eval-every 32 --episodes 1200)
-    train scratch_per_storage "${ps[@]}" --assist none
-    train high_per_storage "${ps[@]}" --assist high
+    ps=(--per-storage --time-horizon-s 120 --adv-norm --batch 16 --lr 3e-4 --eval-sample --eval-every 32)
+    train scratch_per_storage "${ps[@]}" --assist none --episodes 2400
+    train high_per_storage "${ps[@]}" --assist high --episodes 1200
+    train high_per_storage_imitation "${ps[@]}" --assist high --imitation 1.0 --episodes 600
     evaluate scratch_per_storage random
     evaluate high_per_storage high
+    evaluate high_per_storage_imitation high
 fi

@@ -27,8 +27,9 @@ ROWS = [
     ("Hybrid MARL + High, separate critic, shared actors", "hybrid_high_separate_share", "high"),
     ("MARL, large batches, time-discounted returns, 1200 episodes (ours)", "scratch_big_time", "random"),
     ("MARL, large batches, paper's returns, 1200 episodes (ours)", "scratch_big_decision", "random"),
-    ("MARL, per-storage actors, large batches, 1200 episodes (ours)", "scratch_per_storage", "random"),
+    ("MARL, per-storage actors, large batches, 2400 episodes (ours)", "scratch_per_storage", "random"),
     ("MARL + High, per-storage actors, large batches, 1200 episodes (ours)", "high_per_storage", "high"),
+    ("MARL + High, per-storage actors, imitation 1.0, 600 episodes (ours)", "high_per_storage_imitation", "high"),
 ]
 MODES = [("assisted", "Assisted"), ("na", "NA"), ("na-sampled", "NA, sampled")]
 
