@@ -30,7 +30,6 @@ const N_DYNAMIC: usize = 3;
 pub struct StorageFeatures {
     ns: usize,
     nj: usize,
-    loop_of: Vec<usize>,
     loop_members: Vec<Vec<usize>>,
     /// `[agent][storage][N_STATIC]`, flattened.
     stat: Vec<f32>,
@@ -50,6 +49,8 @@ impl StorageFeatures {
         for (k, &l) in loop_of.iter().enumerate() {
             loop_members[l].push(k);
         }
+        // Loops without storages have no rows to write.
+        loop_members.retain(|m| !m.is_empty());
         let max_hops = plant.loop_hops.iter().copied().max().unwrap_or(0).max(1) as f32;
         let mut stat = Vec::with_capacity(plant.incoming.len() * ns * N_STATIC);
         for &ip in &plant.incoming {
@@ -77,7 +78,6 @@ impl StorageFeatures {
         StorageFeatures {
             ns,
             nj: plant.junctions.len(),
-            loop_of,
             loop_members,
             stat,
         }
@@ -102,19 +102,20 @@ impl StorageFeatures {
     /// observation `obs` into `out`.
     pub fn write(&self, local: usize, obs: &[f32], out: &mut [f32]) {
         let (ns, nj, f) = (self.ns, self.nj, self.len());
-        let in_at = |k: usize| obs[1 + k];
         let conn = &obs[1 + ns..1 + ns + nj];
         let stat = &self.stat[local * ns * N_STATIC..(local + 1) * ns * N_STATIC];
-        for k in 0..ns {
-            let row = &mut out[k * f..(k + 1) * f];
-            let members = &self.loop_members[self.loop_of[k]];
-            let loop_in = members.iter().map(|&m| in_at(m)).sum::<f32>() / members.len() as f32;
-            row[0] = in_at(k);
-            row[1] = obs[1 + ns + nj + k];
-            row[2] = loop_in;
-            row[N_DYNAMIC..N_DYNAMIC + N_STATIC]
-                .copy_from_slice(&stat[k * N_STATIC..(k + 1) * N_STATIC]);
-            row[N_DYNAMIC + N_STATIC..].copy_from_slice(conn);
+        // Loop by loop, so each loop's mean In is summed once.
+        for members in &self.loop_members {
+            let loop_in = members.iter().map(|&m| obs[1 + m]).sum::<f32>() / members.len() as f32;
+            for &k in members {
+                let row = &mut out[k * f..(k + 1) * f];
+                row[0] = obs[1 + k];
+                row[1] = obs[1 + ns + nj + k];
+                row[2] = loop_in;
+                row[N_DYNAMIC..N_DYNAMIC + N_STATIC]
+                    .copy_from_slice(&stat[k * N_STATIC..(k + 1) * N_STATIC]);
+                row[N_DYNAMIC + N_STATIC..].copy_from_slice(conn);
+            }
         }
     }
 }
