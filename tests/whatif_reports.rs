@@ -10,11 +10,20 @@ use mhs_des::engine::{AgentClass, Sim};
 use mhs_des::episode::run_episode;
 use mhs_des::eval::{seeds, Contender};
 use mhs_des::plant::Plant;
-use mhs_des::policy::PolicySpec;
+use mhs_des::policy::{DispatchPolicy, PolicySpec};
 use mhs_des::rng::Streams;
 use mhs_des::trace::{read_trace_csv, timeline_svg, write_trace_csv, Tracer};
 use std::path::PathBuf;
 use std::sync::Arc;
+
+/// High at the incoming points and the junction rule, as `run` uses them.
+fn high_and_rule() -> (Box<dyn DispatchPolicy>, Box<dyn DispatchPolicy>) {
+    let build = |w: &str, c| PolicySpec::parse(w).unwrap().build(c).unwrap();
+    (
+        build("high", AgentClass::Incoming),
+        build("rule", AgentClass::Junction),
+    )
+}
 
 /// Checks that `svg` is well-formed enough for a browser: one root element,
 /// balanced tags, no stray `&` or `<`.
@@ -88,14 +97,7 @@ fn analysis_agrees_with_plain_episodes_and_stays_under_its_bound() {
     let plain: Vec<f64> = s
         .iter()
         .map(|&seed| {
-            let mut i = PolicySpec::parse("high")
-                .unwrap()
-                .build(AgentClass::Incoming)
-                .unwrap();
-            let mut j = PolicySpec::parse("rule")
-                .unwrap()
-                .build(AgentClass::Junction)
-                .unwrap();
+            let (mut i, mut j) = high_and_rule();
             run_episode(&plant, seed, i.as_mut(), j.as_mut()).throughput as f64
         })
         .collect();
@@ -116,14 +118,7 @@ fn analysis_agrees_with_plain_episodes_and_stays_under_its_bound() {
     assert!(a.binding.windows(2).all(|w| w[0].score >= w[1].score));
     // Recirculations per point add up to the engine's count.
     let total: f64 = a.points.iter().map(|p| p.recirculations_per_hour).sum();
-    let mut i = PolicySpec::parse("high")
-        .unwrap()
-        .build(AgentClass::Incoming)
-        .unwrap();
-    let mut j = PolicySpec::parse("rule")
-        .unwrap()
-        .build(AgentClass::Junction)
-        .unwrap();
+    let (mut i, mut j) = high_and_rule();
     let mean_recirc: f64 = s
         .iter()
         .map(|&seed| run_episode(&plant, seed, i.as_mut(), j.as_mut()).recirculations as f64)
@@ -153,14 +148,7 @@ fn station_bound_of_three_loop_by_hand() {
 fn trace_has_every_decision_and_the_engines_overrides() {
     let plant = Arc::new(Plant::three_loop());
     let seed = 5;
-    let mut inc = PolicySpec::parse("high")
-        .unwrap()
-        .build(AgentClass::Incoming)
-        .unwrap();
-    let mut jun = PolicySpec::parse("rule")
-        .unwrap()
-        .build(AgentClass::Junction)
-        .unwrap();
+    let (mut inc, mut jun) = high_and_rule();
     let mut sim = Sim::new(plant.clone(), seed);
     sim.enable_log();
     let tracer = Tracer::default();
@@ -172,14 +160,7 @@ fn trace_has_every_decision_and_the_engines_overrides() {
     let k = sim.kpis();
     let rows = tracer.finish(&plant, &sim.take_log());
     // Tracing changes nothing.
-    let mut inc2 = PolicySpec::parse("high")
-        .unwrap()
-        .build(AgentClass::Incoming)
-        .unwrap();
-    let mut jun2 = PolicySpec::parse("rule")
-        .unwrap()
-        .build(AgentClass::Junction)
-        .unwrap();
+    let (mut inc2, mut jun2) = high_and_rule();
     assert_eq!(run_episode(&plant, seed, inc2.as_mut(), jun2.as_mut()), k);
     assert_eq!(rows.len() as u64, k.decisions.iter().sum::<u64>());
     for (a, n) in k.decisions.iter().enumerate() {
@@ -217,14 +198,7 @@ fn drawings_are_well_formed_and_use_the_run() {
         assert!(plain.contains(&format!(">{name}")), "{name} not labelled");
     }
     let p = Arc::new(plant);
-    let mut i = PolicySpec::parse("high")
-        .unwrap()
-        .build(AgentClass::Incoming)
-        .unwrap();
-    let mut j = PolicySpec::parse("rule")
-        .unwrap()
-        .build(AgentClass::Junction)
-        .unwrap();
+    let (mut i, mut j) = high_and_rule();
     let k = run_episode(&p, 1, i.as_mut(), j.as_mut());
     let f = tmp("run.json");
     std::fs::write(&f, serde_json::to_string_pretty(&k).unwrap()).unwrap();
