@@ -136,15 +136,13 @@ impl DispatchPolicy for Linear {
 }
 
 fn mean_tp(plant: &Arc<Plant>, pol: &Linear, seeds: &[u64]) -> f64 {
-    let tot: u64 = seeds
-        .par_iter()
-        .map(|&s| {
-            let mut a = pol.clone();
-            let mut b = pol.clone();
-            run_episode(plant, s, &mut a, &mut b).throughput
-        })
-        .sum();
-    tot as f64 / seeds.len() as f64
+    let t = tp_of(
+        plant,
+        &|| Box::new(pol.clone()),
+        &|| Box::new(pol.clone()),
+        seeds,
+    );
+    t.iter().sum::<u64>() as f64 / seeds.len() as f64
 }
 
 fn tp_of(
