@@ -5,22 +5,24 @@
 //! `cargo bench --bench engine` (add `-- --quick` for a fast look).
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
-use mhs_des::engine::{AgentClass, Sim};
-use mhs_des::layout::Layout;
-use mhs_des::oracle::run_oracle;
-use mhs_des::plant::Plant;
-use mhs_des::policy::{DispatchPolicy, PolicySpec};
-use mhs_des::queue::QueueKind;
+use mhs_des::decision::AgentClass;
+use mhs_des::decision::DispatchPolicy;
+use mhs_des::model::layout::Layout;
+use mhs_des::model::plant::Plant;
+use mhs_des::policy::Heuristic;
 use mhs_des::rng::Streams;
+use mhs_des::sim::engine::Sim;
+use mhs_des::sim::oracle::run_oracle;
+use mhs_des::sim::queue::QueueKind;
 use std::sync::Arc;
 use std::time::Duration;
 
 fn policies() -> (Box<dyn DispatchPolicy>, Box<dyn DispatchPolicy>) {
     (
-        PolicySpec::parse("high")
+        Heuristic::parse("high")
             .and_then(|p| p.build(AgentClass::Incoming))
             .expect("embedded high"),
-        PolicySpec::parse("rule")
+        Heuristic::parse("rule")
             .and_then(|p| p.build(AgentClass::Junction))
             .expect("embedded rule"),
     )

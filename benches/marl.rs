@@ -8,7 +8,7 @@
 
 use candle_core::{Device, Tensor};
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
-use mhs_des::engine::AgentClass;
+use mhs_des::decision::AgentClass;
 use mhs_des::marl::checkpoint::{Checkpoint, Meta};
 use mhs_des::marl::env::action_mask;
 use mhs_des::marl::fast::{act, act_per_storage, FastActors};
@@ -17,8 +17,7 @@ use mhs_des::marl::net::{CriticDesign, NetSpec, Nets};
 use mhs_des::marl::ppo::{PpoConfig, Trainer};
 use mhs_des::marl::rollout::collect;
 use mhs_des::marl::serve::MarlModel;
-use mhs_des::plant::Plant;
-use mhs_des::policy::PolicySpec;
+use mhs_des::model::plant::Plant;
 use mhs_des::rng::Stream;
 use rand::SeedableRng;
 use std::sync::Arc;
@@ -107,12 +106,11 @@ fn bench_training(c: &mut Criterion) {
         let meta = Meta::new(&plant, &n.spec);
         let ckpt = Checkpoint { meta, nets: n };
         let model = Arc::new(MarlModel::from_checkpoint(&ckpt, "bench").expect("model"));
-        let high = PolicySpec::parse("high").expect("high");
         let tag = if hybrid { "hybrid" } else { "incoming" };
         g.bench_function(format!("collect_episode_{tag}"), |b| {
-            b.iter(|| collect(&plant, &model, Some(&high), 7).expect("collect"))
+            b.iter(|| collect(&plant, &model, Some("high"), 7).expect("collect"))
         });
-        let ep = collect(&plant, &model, Some(&high), 7).expect("collect");
+        let ep = collect(&plant, &model, Some("high"), 7).expect("collect");
         let masks = (0..plant.n_agents())
             .map(|a| action_mask(&plant, a))
             .collect::<Vec<_>>();

@@ -18,11 +18,13 @@
 //! are searched; `...soft`: sampled choices, softmax over the scores and a
 //! logistic crossing probability).
 
-use mhs_des::engine::{AgentClass, Pending, Sim, View};
-use mhs_des::episode::run_episode;
-use mhs_des::plant::{Plant, Tick};
-use mhs_des::policy::{parse_ron, Decision, DispatchPolicy, Heuristic, HIGH_RON};
+use mhs_des::decision::{AgentClass, Pending, View};
+use mhs_des::decision::{Decision, DispatchPolicy};
+use mhs_des::model::plant::{Plant, Tick};
+use mhs_des::policy::{parse_ron, Heuristic, HIGH_RON};
 use mhs_des::rng::{Stream, Streams};
+use mhs_des::sim::engine::Sim;
+use mhs_des::sim::episode::run_episode;
 use rand::Rng;
 use rayon::prelude::*;
 use std::sync::Arc;

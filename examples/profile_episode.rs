@@ -1,7 +1,9 @@
 //! Runs many three_loop episodes under High, for profilers:
 //! `cargo run --release --example profile_episode -- 50`.
 
-use mhs_des::{engine::AgentClass, episode::run_episode, plant::Plant, policy::PolicySpec};
+use mhs_des::{
+    decision::AgentClass, model::plant::Plant, registry::PolicySpec, sim::episode::run_episode,
+};
 use std::sync::Arc;
 
 fn main() {
@@ -16,8 +18,8 @@ fn main() {
     let mut events = 0;
     let mut tp = 0;
     for seed in 0..n {
-        let mut inc = spec.build(AgentClass::Incoming).expect("incoming");
-        let mut jun = rule.build(AgentClass::Junction).expect("junction");
+        let mut inc = spec.build(&plant, AgentClass::Incoming).expect("incoming");
+        let mut jun = rule.build(&plant, AgentClass::Junction).expect("junction");
         let k = run_episode(&plant, seed, inc.as_mut(), jun.as_mut());
         events += k.events;
         tp += k.throughput;

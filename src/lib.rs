@@ -3,40 +3,38 @@
 //! A discrete-event simulator of conveyor material-handling systems with
 //! pluggable dispatch policies.
 //!
-//! Data flows one way:
-//! `layout` (RON, validated) -> `plant` (compiled network) -> `engine`
-//! (events) -> `policy` (decisions) -> `kpi` -> `eval` / `report`.
+//! Data flows one way, and each module imports only those above it here:
+//!
+//! - [`model`]: `layout` (RON, validated) -> `plant` (compiled network);
+//! - [`rng`]: the seeded random streams;
+//! - [`decision`]: what a policy sees and the [`decision::DispatchPolicy`] trait;
+//! - [`sim`]: the event engine (events -> KPIs) and its oracle;
+//! - [`policy`]: the paper's heuristics;
+//! - `marl` (cargo feature `marl`, on by default; the only user of candle):
+//!   the environment, MAPPO training, checkpoints and their serving;
+//! - [`registry`]: policy words and files -> policies;
+//! - [`study`]: evaluation, sweeps, tuning, analysis, traces;
+//! - [`out`]: tables, CSV/JSON, SVG charts and drawings;
+//! - [`cli`]: the command line.
 //!
 //! ```
-//! use mhs_des::{plant::Plant, policy::PolicySpec, episode::run_episode, engine::AgentClass};
+//! use mhs_des::{model::plant::Plant, registry::PolicySpec, sim::episode::run_episode, decision::AgentClass};
 //! use std::sync::Arc;
 //! let plant = Arc::new(Plant::tiny());
-//! let mut inc = PolicySpec::parse("high").unwrap().build(AgentClass::Incoming).unwrap();
-//! let mut jun = PolicySpec::parse("rule").unwrap().build(AgentClass::Junction).unwrap();
+//! let mut inc = PolicySpec::parse("high").unwrap().build(&plant, AgentClass::Incoming).unwrap();
+//! let mut jun = PolicySpec::parse("rule").unwrap().build(&plant, AgentClass::Junction).unwrap();
 //! let k = run_episode(&plant, 7, inc.as_mut(), jun.as_mut());
 //! assert!(k.throughput > 0);
 //! ```
 
-pub mod analyze;
 pub mod cli;
-pub mod draw;
-pub mod engine;
-pub mod episode;
-pub mod eval;
-pub mod kpi;
-pub mod layout;
+pub mod decision;
+#[cfg(feature = "marl")]
 pub mod marl;
-pub mod oracle;
-pub mod plant;
-pub mod plots;
+pub mod model;
+pub mod out;
 pub mod policy;
-pub mod queue;
-pub mod report;
+pub mod registry;
 pub mod rng;
-pub mod ronfile;
-pub mod stats;
-pub mod svg;
-pub mod sweep;
-pub mod trace;
-pub mod tune;
-pub mod whatif;
+pub mod sim;
+pub mod study;

@@ -1,12 +1,14 @@
 //! Engine behaviour: exact hand-computed timelines, invariants at every event,
 //! determinism, common random numbers, gridlock.
 
-use mhs_des::engine::{AgentClass, LogKind, Sim};
-use mhs_des::eval::{run_matrix, Contender};
-use mhs_des::layout::Layout;
-use mhs_des::plant::Plant;
-use mhs_des::policy::{Decision, DispatchPolicy, PolicySpec};
+use mhs_des::decision::AgentClass;
+use mhs_des::decision::{Decision, DispatchPolicy};
+use mhs_des::model::layout::Layout;
+use mhs_des::model::plant::Plant;
+use mhs_des::policy::Heuristic;
 use mhs_des::rng::{Stream, Streams};
+use mhs_des::sim::engine::{LogKind, Sim};
+use mhs_des::study::eval::{run_matrix, Contender};
 use std::sync::Arc;
 
 /// Always the same storage.
@@ -21,7 +23,7 @@ impl DispatchPolicy for Fixed {
 }
 
 fn spec(word: &str, class: AgentClass) -> Box<dyn DispatchPolicy> {
-    PolicySpec::parse(word).unwrap().build(class).unwrap()
+    Heuristic::parse(word).unwrap().build(class).unwrap()
 }
 
 fn run_checked(plant: &Arc<Plant>, seed: u64, inc: &str, jun: &str) -> Sim {
@@ -320,7 +322,7 @@ fn observation_is_in_range_and_shaped() {
 
 #[test]
 fn heap_and_wheel_queues_agree() {
-    use mhs_des::queue::QueueKind;
+    use mhs_des::sim::queue::QueueKind;
     let plant = Arc::new(Plant::three_loop());
     let go = |kind: QueueKind| {
         let mut sim = Sim::with_queue(plant.clone(), 11, kind);

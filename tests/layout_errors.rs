@@ -1,9 +1,9 @@
 //! Every validation error has a malformed layout that produces it, with the
 //! field path and, where it can be found, the line.
 
-use mhs_des::layout::LayoutError;
-use mhs_des::plant::Plant;
-use mhs_des::ronfile::RonFileError;
+use mhs_des::model::layout::LayoutError;
+use mhs_des::model::plant::Plant;
+use mhs_des::model::ronfile::RonFileError;
 use std::path::Path;
 
 fn load_err(name: &str) -> LayoutError {

@@ -1,8 +1,8 @@
 //! MARL: environment, networks, checkpoints, the assisted interleave, PPO
 //! returns, determinism, and a real (small) learning test.
 
-use mhs_des::engine::{AgentClass, Sim};
-use mhs_des::layout::Layout;
+use mhs_des::decision::AgentClass;
+use mhs_des::decision::{Decision, DispatchPolicy};
 use mhs_des::marl::checkpoint::{Checkpoint, Meta};
 use mhs_des::marl::env::{EnvError, MarlEnv};
 use mhs_des::marl::fast::{act, act_per_storage, masked_softmax, FastActors, FastMlp};
@@ -13,9 +13,12 @@ use mhs_des::marl::rollout::collect;
 use mhs_des::marl::serve::{MarlModel, MarlPolicy, MarlSpec};
 use mhs_des::marl::train::{train, TrainConfig};
 use mhs_des::marl::MarlError;
-use mhs_des::plant::Plant;
-use mhs_des::policy::{Decision, DispatchPolicy, Heuristic, PolicySpec};
+use mhs_des::model::layout::Layout;
+use mhs_des::model::plant::Plant;
+use mhs_des::policy::Heuristic;
+use mhs_des::registry::PolicySpec;
 use mhs_des::rng::{Stream, Streams};
+use mhs_des::sim::engine::Sim;
 use rand::SeedableRng;
 use std::sync::{Arc, Mutex};
 
@@ -281,8 +284,7 @@ fn assisted_interleave_alternates_per_agent() {
     // Training: every learning agent's trace alternates actor / assistant.
     let nets = Nets::new(spec_for(&plant, true, false, CriticDesign::Separate), 2).unwrap();
     let m = model(&plant, &nets, "high");
-    let high = PolicySpec::parse("high").unwrap();
-    let ep = collect(&plant, &m, Some(&high), 8).unwrap();
+    let ep = collect(&plant, &m, Some("high"), 8).unwrap();
     for (a, t) in ep.traces.iter().enumerate() {
         assert!(t.len() > 20, "agent {a}: {} decisions", t.len());
         for (k, &b) in t.by_actor.iter().enumerate() {
@@ -295,20 +297,24 @@ fn assisted_interleave_alternates_per_agent() {
     let mut inc = Checked {
         inner: MarlPolicy::new(
             m.clone(),
+            &plant,
             AgentClass::Incoming,
             false,
             Some(Box::new(Recorder(calls.clone()))),
-        ),
+        )
+        .unwrap(),
         counts: vec![0; 8],
         wrong: 0,
     };
     let mut jun = Checked {
         inner: MarlPolicy::new(
             m.clone(),
+            &plant,
             AgentClass::Junction,
             false,
             Some(Box::new(Heuristic::JunctionRule)),
-        ),
+        )
+        .unwrap(),
         counts: vec![0; 8],
         wrong: 0,
     };
@@ -335,11 +341,11 @@ fn assisted_interleave_alternates_per_agent() {
     let na = PolicySpec::parse(p.to_str().unwrap()).unwrap();
     let assisted = na.clone().with_options(false, true);
     let run = |s: &PolicySpec| {
-        mhs_des::episode::run_episode(
+        mhs_des::sim::episode::run_episode(
             &plant,
             3,
-            s.build(AgentClass::Incoming).unwrap().as_mut(),
-            s.build(AgentClass::Junction).unwrap().as_mut(),
+            s.build(&plant, AgentClass::Incoming).unwrap().as_mut(),
+            s.build(&plant, AgentClass::Junction).unwrap().as_mut(),
         )
         .throughput
     };
@@ -460,9 +466,12 @@ fn checkpoint_rejects_corrupt_and_mismatched_files() {
         "another pallet count is another plant"
     );
     // Incoming-only checkpoint: junctions fall back to the rule.
-    assert_eq!(spec.build(AgentClass::Junction).unwrap().name(), "rule");
+    assert_eq!(
+        spec.build(&plant, AgentClass::Junction).unwrap().name(),
+        "rule"
+    );
     assert!(spec
-        .build(AgentClass::Incoming)
+        .build(&plant, AgentClass::Incoming)
         .unwrap()
         .name()
         .starts_with("marl("));
@@ -567,13 +576,13 @@ fn learns_the_near_storage() {
     let got = mhs_des::marl::rollout::evaluate(&plant, &spec, &seeds).unwrap();
     let low = PolicySpec::parse("low").unwrap();
     for (i, &s) in seeds.iter().enumerate() {
-        let k = mhs_des::episode::run_episode(
+        let k = mhs_des::sim::episode::run_episode(
             &plant,
             s,
-            low.build(AgentClass::Incoming).unwrap().as_mut(),
+            low.build(&plant, AgentClass::Incoming).unwrap().as_mut(),
             PolicySpec::parse("rule")
                 .unwrap()
-                .build(AgentClass::Junction)
+                .build(&plant, AgentClass::Junction)
                 .unwrap()
                 .as_mut(),
         );
@@ -655,11 +664,11 @@ fn per_storage_actor_learns_the_near_storage() {
     let low = PolicySpec::parse("low").unwrap();
     let rule = PolicySpec::parse("rule").unwrap();
     for (i, &s) in seeds.iter().enumerate() {
-        let k = mhs_des::episode::run_episode(
+        let k = mhs_des::sim::episode::run_episode(
             &plant,
             s,
-            low.build(AgentClass::Incoming).unwrap().as_mut(),
-            rule.build(AgentClass::Junction).unwrap().as_mut(),
+            low.build(&plant, AgentClass::Incoming).unwrap().as_mut(),
+            rule.build(&plant, AgentClass::Junction).unwrap().as_mut(),
         );
         assert_eq!(got[i], k.throughput, "seed {s}: argmax is always S1");
     }
@@ -671,9 +680,9 @@ fn shipped_checkpoint_resolves_and_fits_three_loop() {
     for word in ["marl", "marl.safetensors", "MARL"] {
         let spec = PolicySpec::parse(word).unwrap();
         spec.check_plant(&plant).unwrap();
-        let mut inc = spec.build(AgentClass::Incoming).unwrap();
-        let mut jun = spec.build(AgentClass::Junction).unwrap();
-        let k = mhs_des::episode::run_episode(
+        let mut inc = spec.build(&plant, AgentClass::Incoming).unwrap();
+        let mut jun = spec.build(&plant, AgentClass::Junction).unwrap();
+        let k = mhs_des::sim::episode::run_episode(
             &Arc::new(Plant::three_loop()),
             0,
             inc.as_mut(),

@@ -1,14 +1,16 @@
-//! The event engine against the naive tick-stepped oracle (`mhs_des::oracle`):
+//! The event engine against the naive tick-stepped oracle (`mhs_des::sim::oracle`):
 //! same decisions (tick, agent, action, observation, view) in the same order,
 //! and the same KPIs, on several seeds and policies.
 
-use mhs_des::engine::{AgentClass, Sim};
-use mhs_des::kpi::Kpis;
-use mhs_des::layout::Layout;
-use mhs_des::oracle::{initial_spread, run_oracle, OracleResult};
-use mhs_des::plant::{Plant, Tick};
-use mhs_des::policy::{Decision, DispatchPolicy, PolicySpec};
+use mhs_des::decision::AgentClass;
+use mhs_des::decision::{Decision, DispatchPolicy};
+use mhs_des::model::layout::Layout;
+use mhs_des::model::plant::{Plant, Tick};
+use mhs_des::policy::Heuristic;
 use mhs_des::rng::{Stream, Streams};
+use mhs_des::sim::engine::Sim;
+use mhs_des::sim::kpi::Kpis;
+use mhs_des::sim::oracle::{initial_spread, run_oracle, OracleResult};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -40,7 +42,7 @@ struct Recorder {
 impl Recorder {
     fn new(word: &str, class: AgentClass, log: &Log) -> Recorder {
         Recorder {
-            inner: PolicySpec::parse(word).unwrap().build(class).unwrap(),
+            inner: Heuristic::parse(word).unwrap().build(class).unwrap(),
             log: log.clone(),
         }
     }

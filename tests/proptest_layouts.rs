@@ -1,11 +1,12 @@
 //! Property tests on randomly generated valid plants: compiling never fails,
 //! the engine never panics, and its invariants hold at every event.
 
-use mhs_des::engine::{AgentClass, Sim};
-use mhs_des::layout::*;
-use mhs_des::plant::Plant;
-use mhs_des::policy::PolicySpec;
+use mhs_des::decision::AgentClass;
+use mhs_des::model::layout::*;
+use mhs_des::model::plant::Plant;
+use mhs_des::registry::PolicySpec;
 use mhs_des::rng::Streams;
+use mhs_des::sim::engine::Sim;
 use proptest::prelude::*;
 use std::sync::Arc;
 
@@ -202,8 +203,8 @@ proptest! {
             let mut sim = Sim::new(plant.clone(), seed);
             sim.enable_checks();
             sim.run(
-                PolicySpec::parse(inc).unwrap().build(AgentClass::Incoming).unwrap().as_mut(),
-                PolicySpec::parse(jun).unwrap().build(AgentClass::Junction).unwrap().as_mut(),
+                PolicySpec::parse(inc).unwrap().build(&plant, AgentClass::Incoming).unwrap().as_mut(),
+                PolicySpec::parse(jun).unwrap().build(&plant, AgentClass::Junction).unwrap().as_mut(),
                 &mut Streams::new(seed).policy(),
             );
             prop_assert_eq!(sim.violation(), None);

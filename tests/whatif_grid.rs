@@ -1,7 +1,7 @@
 //! The `--set PATH=VALUES` grammar and what each path does to a layout.
 
-use mhs_des::layout::{Layout, NodeKind};
-use mhs_des::sweep::{parse_values, Axis, Grid, Param, SweepError};
+use mhs_des::model::layout::{Layout, NodeKind};
+use mhs_des::study::sweep::{parse_values, Axis, Grid, Param, SweepError};
 
 fn base() -> Layout {
     Layout::three_loop()

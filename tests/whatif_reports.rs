@@ -3,22 +3,24 @@
 //! what they claim was checked by eye (docs/what-if.md).
 
 use indicatif::ProgressBar;
-use mhs_des::analyze::{analysis_svg, analyze, capacity_bound};
 use mhs_des::cli::{main_with, Cli};
-use mhs_des::draw::{layout_svg, RunUse};
-use mhs_des::engine::{AgentClass, Sim};
-use mhs_des::episode::run_episode;
-use mhs_des::eval::{seeds, Contender};
-use mhs_des::plant::Plant;
-use mhs_des::policy::{DispatchPolicy, PolicySpec};
+use mhs_des::decision::AgentClass;
+use mhs_des::decision::DispatchPolicy;
+use mhs_des::model::plant::Plant;
+use mhs_des::out::draw::{layout_svg, RunUse};
+use mhs_des::policy::Heuristic;
 use mhs_des::rng::Streams;
-use mhs_des::trace::{read_trace_csv, timeline_svg, write_trace_csv, Tracer};
+use mhs_des::sim::engine::Sim;
+use mhs_des::sim::episode::run_episode;
+use mhs_des::study::analyze::{analysis_svg, analyze, capacity_bound};
+use mhs_des::study::eval::{seeds, Contender};
+use mhs_des::study::trace::{read_trace_csv, timeline_svg, write_trace_csv, Tracer};
 use std::path::PathBuf;
 use std::sync::Arc;
 
 /// High at the incoming points and the junction rule, as `run` uses them.
 fn high_and_rule() -> (Box<dyn DispatchPolicy>, Box<dyn DispatchPolicy>) {
-    let build = |w: &str, c| PolicySpec::parse(w).unwrap().build(c).unwrap();
+    let build = |w: &str, c| Heuristic::parse(w).unwrap().build(c).unwrap();
     (
         build("high", AgentClass::Incoming),
         build("rule", AgentClass::Junction),
@@ -101,7 +103,7 @@ fn analysis_agrees_with_plain_episodes_and_stays_under_its_bound() {
             run_episode(&plant, seed, i.as_mut(), j.as_mut()).throughput as f64
         })
         .collect();
-    assert_eq!(a.throughput, mhs_des::stats::five_number(&plain));
+    assert_eq!(a.throughput, mhs_des::study::stats::five_number(&plain));
     assert!(
         a.fraction_of_bound > 0.5 && a.fraction_of_bound <= 1.0,
         "{}",

@@ -2,10 +2,10 @@
 //! sweep's summaries against its own per-seed throughputs.
 
 use indicatif::ProgressBar;
-use mhs_des::eval::seeds;
-use mhs_des::layout::Layout;
-use mhs_des::stats::{five_number, mean_ci, paired, quantile, t975};
-use mhs_des::sweep::{contenders, run_sweep, Grid, Plan};
+use mhs_des::model::layout::Layout;
+use mhs_des::study::eval::seeds;
+use mhs_des::study::stats::{five_number, mean_ci, paired, quantile, t975};
+use mhs_des::study::sweep::{contenders, run_sweep, Grid, Plan};
 
 fn close(a: f64, b: f64, tol: f64) -> bool {
     (a - b).abs() <= tol

@@ -2,12 +2,12 @@
 //! episodes, and skip invalid grid points.
 
 use indicatif::ProgressBar;
-use mhs_des::engine::AgentClass;
-use mhs_des::episode::run_episode;
-use mhs_des::eval::seeds;
-use mhs_des::layout::Layout;
-use mhs_des::plant::Plant;
-use mhs_des::sweep::{contenders, run_sweep, Grid, Plan, Sweep, SweepError};
+use mhs_des::decision::AgentClass;
+use mhs_des::model::layout::Layout;
+use mhs_des::model::plant::Plant;
+use mhs_des::sim::episode::run_episode;
+use mhs_des::study::eval::seeds;
+use mhs_des::study::sweep::{contenders, run_sweep, Grid, Plan, Sweep, SweepError};
 use std::sync::Arc;
 
 fn sweep_on(threads: usize, base: &Layout, specs: &[&str], n_seeds: usize) -> Sweep {
@@ -64,14 +64,14 @@ fn every_point_is_the_plain_episode_of_its_layout_on_the_same_seeds() {
         let layout = grid.layout_at(&base, &pt.values);
         let plant = Arc::new(Plant::compile(layout, "check").unwrap());
         for (word, r) in ["high", "low"].iter().zip(&pt.results) {
-            let spec = mhs_des::policy::PolicySpec::parse(word).unwrap();
-            let j = mhs_des::policy::PolicySpec::parse("rule").unwrap();
+            let spec = mhs_des::registry::PolicySpec::parse(word).unwrap();
+            let j = mhs_des::registry::PolicySpec::parse("rule").unwrap();
             let got: Vec<u64> = sw
                 .seeds
                 .iter()
                 .map(|&s| {
-                    let mut inc = spec.build(AgentClass::Incoming).unwrap();
-                    let mut jun = j.build(AgentClass::Junction).unwrap();
+                    let mut inc = spec.build(&plant, AgentClass::Incoming).unwrap();
+                    let mut jun = j.build(&plant, AgentClass::Junction).unwrap();
                     run_episode(&plant, s, inc.as_mut(), jun.as_mut()).throughput
                 })
                 .collect();
@@ -135,7 +135,7 @@ fn csv_has_one_row_per_point_and_policy() {
     let dir = std::env::temp_dir().join(format!("whatif_sweep_csv_{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let p = dir.join("s.csv");
-    mhs_des::sweep::write_sweep_csv(&sw, &p).unwrap();
+    mhs_des::study::sweep::write_sweep_csv(&sw, &p).unwrap();
     let mut r = csv::Reader::from_path(&p).unwrap();
     let head = r.headers().unwrap().clone();
     assert_eq!(&head[1], "pallets");

@@ -4,10 +4,11 @@
 //! that decision and its next one, the last one until the episode ends, times
 //! [`REWARD_SCALE`]).
 
-use mhs_des::engine::{AgentClass, Pending, Sim};
-use mhs_des::plant::Plant;
-use mhs_des::policy::{Decision, DispatchPolicy};
+use mhs_des::decision::{AgentClass, Pending};
+use mhs_des::decision::{Decision, DispatchPolicy};
+use mhs_des::model::plant::Plant;
 use mhs_des::rng::{Stream, Streams};
+use mhs_des::sim::engine::Sim;
 use std::sync::Arc;
 
 /// Rewards are throughput times this factor (the paper's 0.01).

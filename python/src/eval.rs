@@ -2,15 +2,16 @@
 //! `mhs_des.evaluate`, used by the Ray Tune example).
 
 use crate::plantspec::PlantHandle;
-use mhs_des::engine::AgentClass;
-use mhs_des::policy::{DispatchPolicy, PolicySpec};
+use mhs_des::decision::AgentClass;
+use mhs_des::decision::DispatchPolicy;
+use mhs_des::registry::PolicySpec;
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use rayon::prelude::*;
 
-fn build(word: &str, class: AgentClass) -> PyResult<Box<dyn DispatchPolicy>> {
+fn build(plant: &PlantHandle, word: &str, class: AgentClass) -> PyResult<Box<dyn DispatchPolicy>> {
     PolicySpec::parse(word)
-        .and_then(|s| s.build(class))
+        .and_then(|s| s.build(&plant.plant, class))
         .map_err(|e| PyValueError::new_err(e.to_string()))
 }
 
@@ -20,9 +21,9 @@ fn episode_json(
     incoming: &str,
     junction: &str,
 ) -> Result<String, String> {
-    let mut inc = build(incoming, AgentClass::Incoming).map_err(|e| e.to_string())?;
-    let mut jun = build(junction, AgentClass::Junction).map_err(|e| e.to_string())?;
-    let k = mhs_des::episode::run_episode(&plant.plant, seed, inc.as_mut(), jun.as_mut());
+    let mut inc = build(plant, incoming, AgentClass::Incoming).map_err(|e| e.to_string())?;
+    let mut jun = build(plant, junction, AgentClass::Junction).map_err(|e| e.to_string())?;
+    let k = mhs_des::sim::episode::run_episode(&plant.plant, seed, inc.as_mut(), jun.as_mut());
     serde_json::to_string(&k).map_err(|e| e.to_string())
 }
 
@@ -37,8 +38,8 @@ pub fn run_episode(
     incoming: &str,
     junction: &str,
 ) -> PyResult<String> {
-    build(incoming, AgentClass::Incoming)?;
-    build(junction, AgentClass::Junction)?;
+    build(plant, incoming, AgentClass::Incoming)?;
+    build(plant, junction, AgentClass::Junction)?;
     py.detach(|| episode_json(plant, seed, incoming, junction))
         .map_err(PyRuntimeError::new_err)
 }
@@ -55,8 +56,8 @@ pub fn evaluate(
     junction: &str,
     threads: Option<usize>,
 ) -> PyResult<Vec<String>> {
-    build(incoming, AgentClass::Incoming)?;
-    build(junction, AgentClass::Junction)?;
+    build(plant, incoming, AgentClass::Incoming)?;
+    build(plant, junction, AgentClass::Junction)?;
     let threads = threads
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |x| x.get()))
         .max(1);

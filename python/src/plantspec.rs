@@ -1,9 +1,9 @@
 //! Loading a plant from Python: a layout name or file, an optional episode
 //! length, and layout overrides addressed by field paths.
 
-use mhs_des::engine::AgentClass;
-use mhs_des::layout::Layout;
-use mhs_des::plant::Plant;
+use mhs_des::decision::AgentClass;
+use mhs_des::model::layout::Layout;
+use mhs_des::model::plant::Plant;
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyString};

@@ -3,14 +3,19 @@
 
 use crate::aec::AecCore;
 use crate::vecenv::VecEnv;
-use mhs_des::engine::AgentClass;
-use mhs_des::policy::{DispatchPolicy, Heuristic, PolicySpec};
+use mhs_des::decision::AgentClass;
+use mhs_des::decision::DispatchPolicy;
+use mhs_des::model::plant::Plant;
+use mhs_des::policy::Heuristic;
+use mhs_des::registry::PolicySpec;
 use numpy::PyArray1;
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
 
-type Slot = Mutex<Option<Box<dyn DispatchPolicy>>>;
+/// A built policy and the plant it was built for: a checkpoint is checked
+/// against each plant it meets, so it is rebuilt when the plant changes.
+type Slot = Mutex<Option<(Arc<Plant>, Box<dyn DispatchPolicy>)>>;
 
 /// A dispatching policy for incoming agents, junction agents, or both.
 #[pyclass(module = "mhs_des._core", frozen)]
@@ -22,22 +27,51 @@ pub struct Policy {
 }
 
 fn build(spec: &PolicySpec, class: AgentClass) -> Option<PolicySpec> {
-    spec.build(class).ok().map(|_| spec.clone())
+    spec.decides(class).then(|| spec.clone())
 }
 
 impl Policy {
     fn from_specs(name: String, inc: Option<PolicySpec>, jun: Option<PolicySpec>) -> Policy {
-        let mk = |s: &Option<PolicySpec>, c| s.as_ref().and_then(|s| s.build(c).ok());
         Policy {
             name,
-            incoming: Mutex::new(mk(&inc, AgentClass::Incoming)),
-            junction: Mutex::new(mk(&jun, AgentClass::Junction)),
+            incoming: Mutex::new(None),
+            junction: Mutex::new(None),
             specs: [inc, jun],
+        }
+    }
+
+    fn spec(&self, class: AgentClass) -> Option<&PolicySpec> {
+        match class {
+            AgentClass::Incoming => self.specs[0].as_ref(),
+            AgentClass::Junction => self.specs[1].as_ref(),
+        }
+    }
+
+    /// The policy of `class` for `plant`, built on first use on that plant.
+    fn ready<'a>(
+        &self,
+        slot: &'a mut Option<(Arc<Plant>, Box<dyn DispatchPolicy>)>,
+        plant: &Arc<Plant>,
+        class: AgentClass,
+    ) -> PyResult<&'a mut dyn DispatchPolicy> {
+        let stale = !matches!(slot, Some((p, _)) if Arc::ptr_eq(p, plant));
+        if stale {
+            let spec = self.spec(class).ok_or_else(|| self.missing(class))?;
+            let p = spec
+                .build(plant, class)
+                .map_err(|e| PyValueError::new_err(e.to_string()))?;
+            *slot = Some((plant.clone(), p));
+        }
+        match slot {
+            Some((_, p)) => Ok(p.as_mut()),
+            None => Err(self.missing(class)),
         }
     }
 }
 
-fn lock(slot: &Slot) -> PyResult<std::sync::MutexGuard<'_, Option<Box<dyn DispatchPolicy>>>> {
+type Guard<'a> = std::sync::MutexGuard<'a, Option<(Arc<Plant>, Box<dyn DispatchPolicy>)>>;
+
+fn lock(slot: &Slot) -> PyResult<Guard<'_>> {
     slot.lock()
         .map_err(|_| PyRuntimeError::new_err("policy poisoned by an earlier panic"))
 }
@@ -127,14 +161,14 @@ impl Policy {
 
     /// Whether it decides for incoming agents.
     #[getter]
-    fn decides_incoming(&self) -> PyResult<bool> {
-        Ok(lock(&self.incoming)?.is_some())
+    fn decides_incoming(&self) -> bool {
+        self.specs[0].is_some()
     }
 
     /// Whether it decides for junction agents.
     #[getter]
-    fn decides_junction(&self) -> PyResult<bool> {
-        Ok(lock(&self.junction)?.is_some())
+    fn decides_junction(&self) -> bool {
+        self.specs[1].is_some()
     }
 
     /// The action for the pending decision of an environment core (uses the
@@ -146,10 +180,9 @@ impl Policy {
             return Ok(None);
         };
         let mut g = lock(self.slot(class))?;
-        let Some(p) = g.as_mut() else {
-            return Err(self.missing(class));
-        };
-        Ok(ep.decide(p.as_mut()))
+        let plant = ep.plant.clone();
+        let p = self.ready(&mut g, &plant, class)?;
+        Ok(ep.decide(p))
     }
 
     /// Actions for the pending decision of every plant of a `VecEnv`.
@@ -167,13 +200,12 @@ impl Policy {
                 None => 0,
                 Some(class) => {
                     let slot = match class {
-                        AgentClass::Incoming => inc.as_mut(),
-                        AgentClass::Junction => jun.as_mut(),
+                        AgentClass::Incoming => &mut *inc,
+                        AgentClass::Junction => &mut *jun,
                     };
-                    let Some(p) = slot else {
-                        return Err(self.missing(class));
-                    };
-                    ep.decide(p.as_mut()).unwrap_or(0)
+                    let plant = ep.plant.clone();
+                    let p = self.ready(slot, &plant, class)?;
+                    ep.decide(p).unwrap_or(0)
                 }
             };
             out.push(a as i64);

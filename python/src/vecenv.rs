@@ -4,7 +4,7 @@
 
 use crate::episode::{Episode, Status};
 use crate::plantspec::PlantHandle;
-use mhs_des::plant::Plant;
+use mhs_des::model::plant::Plant;
 use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;

@@ -11,7 +11,7 @@
 
 use super::net::{CriticDesign, NetSpec, Nets, PerStorage};
 use super::{MarlError, Result};
-use crate::plant::Plant;
+use crate::model::plant::Plant;
 use candle_core::{Device, Tensor};
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
 use serde::{Deserialize, Serialize};

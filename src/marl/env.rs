@@ -3,7 +3,7 @@
 //!
 //! ```
 //! use mhs_des::marl::env::MarlEnv;
-//! use mhs_des::plant::Plant;
+//! use mhs_des::model::plant::Plant;
 //! use std::sync::Arc;
 //! let mut env = MarlEnv::new(Arc::new(Plant::tiny()));
 //! env.reset(3);
@@ -36,8 +36,9 @@
 //! Stepping allocates nothing; [`MarlEnv`] is `Send`, so one environment per
 //! worker thread runs episodes in parallel.
 
-use crate::engine::{AgentClass, Pending, Sim, View};
-use crate::plant::{Plant, Tick};
+use crate::decision::{AgentClass, Pending, View};
+use crate::model::plant::{Plant, Tick};
+use crate::sim::engine::Sim;
 use std::sync::Arc;
 
 /// Rewards are throughput times this factor (the paper's 0.01).

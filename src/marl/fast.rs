@@ -11,7 +11,7 @@
 
 use super::net::{NetSpec, Nets, LAYERS};
 use super::Result;
-use crate::engine::AgentClass;
+use crate::decision::AgentClass;
 use crate::rng::Stream;
 use rand::Rng;
 

@@ -18,7 +18,7 @@
 //! k's, over the most hops; travel time from i's point to k, over the
 //! longest such; then the connector loads of the observation.
 
-use crate::plant::Plant;
+use crate::model::plant::Plant;
 
 /// Static features per (agent, storage) row.
 const N_STATIC: usize = 3;
@@ -61,7 +61,7 @@ impl StorageFeatures {
                 .iter()
                 .map(|&p| {
                     let t = plant.distance(ipt.node, plant.points[p as usize].node);
-                    if t == crate::plant::Tick::MAX {
+                    if t == crate::model::plant::Tick::MAX {
                         0.0
                     } else {
                         t as f32

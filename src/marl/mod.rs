@@ -15,7 +15,7 @@
 //! - [`ppo`]: Monte-Carlo returns and the clipped PPO update.
 //! - [`train`]: the `mhs-des train` loop (parallel collection, periodic
 //!   evaluation, best checkpoint, learning curve).
-//! - [`serve`]: a checkpoint as a [`crate::policy::DispatchPolicy`].
+//! - [`serve`]: a checkpoint as a [`crate::decision::DispatchPolicy`].
 //!
 //! See `docs/results.md` for the experiments and their numbers.
 
@@ -33,6 +33,7 @@ use std::path::PathBuf;
 
 /// Why a MARL operation failed.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum MarlError {
     /// A tensor operation failed.
     #[error("tensor error: {0}")]
@@ -69,6 +70,15 @@ pub enum MarlError {
     /// A policy (assistant) could not be built.
     #[error(transparent)]
     Policy(#[from] crate::policy::PolicyError),
+    /// The assistant a checkpoint names is neither a heuristic nor a checkpoint.
+    #[error("the checkpoint's assistant \"{word}\" is neither a heuristic nor a readable checkpoint or policy file")]
+    Assistant {
+        /// The word recorded in the checkpoint.
+        word: String,
+    },
+    /// `marl` was asked for but this build ships no checkpoint.
+    #[error("this build has no shipped checkpoint (policies/marl.safetensors)")]
+    NoShipped,
     /// The environment was driven out of order.
     #[error(transparent)]
     Env(#[from] env::EnvError),

@@ -20,8 +20,8 @@
 
 use super::env::JUNCTION_ACTIONS;
 use super::{MarlError, Result};
-use crate::engine::AgentClass;
-use crate::plant::Plant;
+use crate::decision::AgentClass;
+use crate::model::plant::Plant;
 use crate::rng::Stream;
 use candle_core::{DType, Device, Module, Tensor, Var};
 use candle_nn::Linear;

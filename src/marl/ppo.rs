@@ -21,7 +21,7 @@ use super::features::StorageFeatures;
 use super::net::{Mlp, NetSpec, Nets};
 use super::rollout::Episode;
 use super::{MarlError, Result};
-use crate::engine::AgentClass;
+use crate::decision::AgentClass;
 use crate::rng::Stream;
 use candle_core::{Device, Tensor, D};
 use candle_nn::{AdamW, Optimizer, ParamsAdamW};

@@ -14,13 +14,14 @@
 //! throughputs in seed order.
 
 use super::env::MarlEnv;
-use super::serve::{MarlModel, MarlPolicy, MarlSpec};
+use super::serve::{assistant_for, MarlModel, MarlPolicy, MarlSpec};
 use super::{MarlError, Result};
-use crate::engine::AgentClass;
-use crate::episode::run_episode;
-use crate::plant::Plant;
-use crate::policy::{Decision, DispatchPolicy, Heuristic, PolicySpec};
+use crate::decision::AgentClass;
+use crate::decision::{Decision, DispatchPolicy};
+use crate::model::plant::Plant;
+use crate::policy::Heuristic;
 use crate::rng::Streams;
+use crate::sim::episode::run_episode;
 use rayon::prelude::*;
 use std::sync::Arc;
 
@@ -62,30 +63,12 @@ pub struct Episode {
     pub throughput: u64,
 }
 
-/// The assistant of one class for a training episode, from the `--assist`
-/// spec (None: no interleave).
-pub fn assistant(
-    spec: Option<&PolicySpec>,
-    class: AgentClass,
-) -> Result<Option<Box<dyn DispatchPolicy>>> {
-    let Some(spec) = spec else {
-        return Ok(None);
-    };
-    match spec.build(class) {
-        Ok(p) => Ok(Some(p)),
-        Err(crate::policy::PolicyError::WrongClass { .. }) if class == AgentClass::Junction => {
-            Ok(Some(Box::new(Heuristic::JunctionRule)))
-        }
-        Err(e) => Err(e.into()),
-    }
-}
-
 /// Plays one training episode on `seed` with sampled actions of `model`,
 /// interleaved with `assist` if given.
 pub fn collect(
     plant: &Arc<Plant>,
     model: &Arc<MarlModel>,
-    assist: Option<&PolicySpec>,
+    assist: Option<&str>,
     seed: u64,
 ) -> Result<Episode> {
     let spec = &model.actors.spec;
@@ -96,22 +79,26 @@ pub fn collect(
     if spec.learns(AgentClass::Incoming) {
         inc_marl = Some(MarlPolicy::new(
             model.clone(),
+            plant,
             AgentClass::Incoming,
             true,
-            assistant(assist, AgentClass::Incoming)?,
-        ));
+            assistant(assist, plant, AgentClass::Incoming)?,
+        )?);
     } else {
-        inc_fixed = Some(assistant(assist, AgentClass::Incoming)?.ok_or_else(|| {
-            MarlError::Config("incoming agents that do not learn need an assistant".into())
-        })?);
+        inc_fixed = Some(
+            assistant(assist, plant, AgentClass::Incoming)?.ok_or_else(|| {
+                MarlError::Config("incoming agents that do not learn need an assistant".into())
+            })?,
+        );
     }
     let mut jun_marl = if spec.hybrid {
         Some(MarlPolicy::new(
             model.clone(),
+            plant,
             AgentClass::Junction,
             true,
-            assistant(assist, AgentClass::Junction)?,
-        ))
+            assistant(assist, plant, AgentClass::Junction)?,
+        )?)
     } else {
         None
     };
@@ -188,9 +175,22 @@ pub fn evaluate(plant: &Arc<Plant>, spec: &MarlSpec, seeds: &[u64]) -> Result<Ve
     seeds
         .par_iter()
         .map(|&s| {
-            let mut inc = spec.build(AgentClass::Incoming)?;
-            let mut jun = spec.build(AgentClass::Junction)?;
+            let mut inc = spec.build(plant, AgentClass::Incoming)?;
+            let mut jun = spec.build(plant, AgentClass::Junction)?;
             Ok(run_episode(plant, s, inc.as_mut(), jun.as_mut()).throughput)
         })
         .collect()
+}
+
+/// The assistant of one class for a training episode, from the `--assist`
+/// word (None: no interleave).
+fn assistant(
+    word: Option<&str>,
+    plant: &Plant,
+    class: AgentClass,
+) -> Result<Option<Box<dyn DispatchPolicy>>> {
+    match word {
+        Some(w) => assistant_for(w, plant, class),
+        None => Ok(None),
+    }
 }

@@ -1,7 +1,7 @@
 //! A trained checkpoint as a [`DispatchPolicy`].
 //!
 //! [`MarlModel`] is a checkpoint's actors, ready for single-sample inference;
-//! [`MarlSpec`] is what [`crate::policy::PolicySpec::Marl`] carries: a model,
+//! [`MarlSpec`] is what [`crate::registry::PolicySpec::Marl`] carries: a model,
 //! deterministic (argmax) or sampled actions, and the evaluation mode —
 //! non-assisted (NA: the actors decide everything) or assisted (the paper's
 //! training interleave: on each agent's even decisions the actor, on its odd
@@ -14,10 +14,11 @@ use super::checkpoint::{Checkpoint, Meta};
 use super::env::action_mask;
 use super::fast::{act, act_per_storage, FastActors, Scratch};
 use super::features::StorageFeatures;
-use super::Result;
-use crate::engine::AgentClass;
-use crate::plant::Plant;
-use crate::policy::{Decision, DispatchPolicy, Heuristic, PolicyError, PolicySpec};
+use super::{MarlError, Result};
+use crate::decision::AgentClass;
+use crate::decision::{Decision, DispatchPolicy};
+use crate::model::plant::Plant;
+use crate::policy::{Heuristic, PolicyError};
 use crate::rng::Stream;
 use std::sync::Arc;
 
@@ -114,31 +115,37 @@ impl MarlSpec {
         s
     }
 
-    /// The policy for agents of `class`.
-    pub fn build(
-        &self,
-        class: AgentClass,
-    ) -> std::result::Result<Box<dyn DispatchPolicy>, PolicyError> {
+    /// The policy for agents of `class` on `plant`, which the checkpoint
+    /// must fit (checked here, so a policy never meets a plant it was not
+    /// made for).
+    pub fn build(&self, plant: &Plant, class: AgentClass) -> Result<Box<dyn DispatchPolicy>> {
+        self.model.check_plant(plant)?;
         let learned = self.model.actors.spec.learns(class);
         if !learned {
             if class == AgentClass::Incoming {
                 // Junction-only training: incoming agents follow the assistant.
-                return assistant_for(&self.model.meta.assist, class)?
-                    .ok_or_else(|| PolicyError::Unknown(self.model.meta.assist.clone()));
+                return assistant_for(&self.model.meta.assist, plant, class)?.ok_or_else(|| {
+                    MarlError::Mismatch {
+                        path: self.model.origin.clone(),
+                        want: "an assistant for its untrained incoming agents".into(),
+                        got: "none".into(),
+                    }
+                });
             }
             return Ok(Box::new(Heuristic::JunctionRule));
         }
         let assistant = if self.assist {
-            assistant_for(&self.model.meta.assist, class)?
+            assistant_for(&self.model.meta.assist, plant, class)?
         } else {
             None
         };
         Ok(Box::new(MarlPolicy::new(
             self.model.clone(),
+            plant,
             class,
             self.sample,
             assistant,
-        )))
+        )?))
     }
 }
 
@@ -147,17 +154,24 @@ impl MarlSpec {
 /// agents (a heuristic, an incoming-only checkpoint) means the junction rule.
 pub fn assistant_for(
     word: &str,
+    plant: &Plant,
     class: AgentClass,
-) -> std::result::Result<Option<Box<dyn DispatchPolicy>>, PolicyError> {
+) -> Result<Option<Box<dyn DispatchPolicy>>> {
     if word.eq_ignore_ascii_case("none") {
         return Ok(None);
     }
-    let spec = PolicySpec::parse(word)?;
-    match spec.build(class) {
+    let built = match parse_word(word)? {
+        Some(m) => m.build(plant, class),
+        None => Heuristic::parse(word)
+            .and_then(|h| h.build(class))
+            .map_err(MarlError::from),
+    };
+    match built {
         Ok(p) => Ok(Some(p)),
-        Err(PolicyError::WrongClass { .. }) if class == AgentClass::Junction => {
+        Err(MarlError::Policy(PolicyError::WrongClass { .. })) if class == AgentClass::Junction => {
             Ok(Some(Box::new(Heuristic::JunctionRule)))
         }
+        Err(MarlError::Policy(PolicyError::Unknown(w))) => Err(MarlError::Assistant { word: w }),
         Err(e) => Err(e),
     }
 }
@@ -171,55 +185,50 @@ pub struct MarlPolicy {
     assistant: Option<Box<dyn DispatchPolicy>>,
     counts: Vec<u32>,
     masks: Vec<Vec<bool>>,
-    checked: bool,
     scratch: Scratch,
     by_actor: bool,
     features: Option<StorageFeatures>,
 }
 
 impl MarlPolicy {
-    /// The actors of `class` in `model`; `assistant` takes every odd decision
-    /// of each agent if given.
+    /// The actors of `class` in `model` on `plant` (checked against the
+    /// checkpoint); `assistant` takes every odd decision of each agent if
+    /// given.
     pub fn new(
         model: Arc<MarlModel>,
+        plant: &Plant,
         class: AgentClass,
         sample: bool,
         assistant: Option<Box<dyn DispatchPolicy>>,
-    ) -> MarlPolicy {
+    ) -> Result<MarlPolicy> {
+        model.check_plant(plant)?;
         let n = model.meta.n_incoming + model.meta.n_junction;
-        MarlPolicy {
-            scratch: model.actors.scratch(),
+        let mut scratch = model.actors.scratch();
+        let features = if model.actors.spec.is_per_storage(class) {
+            let f = StorageFeatures::new(plant);
+            scratch.rows = vec![0.0; f.storages() * f.len()];
+            Some(f)
+        } else {
+            None
+        };
+        Ok(MarlPolicy {
+            scratch,
+            masks: (0..plant.n_agents())
+                .map(|a| action_mask(plant, a))
+                .collect(),
             model,
             class,
             sample,
             assistant,
             counts: vec![0; n],
-            masks: Vec::new(),
-            checked: false,
             by_actor: true,
-            features: None,
-        }
+            features,
+        })
     }
 
     /// Whether the last decision was the actor's (false: the assistant's).
     pub fn last_by_actor(&self) -> bool {
         self.by_actor
-    }
-
-    fn check(&mut self, plant: &Plant) {
-        if let Err(e) = self.model.check_plant(plant) {
-            // The CLI checks with PolicySpec::check_plant before running.
-            panic!("{e} (check policies with PolicySpec::check_plant first)");
-        }
-        self.masks = (0..plant.n_agents())
-            .map(|a| action_mask(plant, a))
-            .collect();
-        if self.model.actors.spec.is_per_storage(self.class) {
-            let f = StorageFeatures::new(plant);
-            self.scratch.rows = vec![0.0; f.storages() * f.len()];
-            self.features = Some(f);
-        }
-        self.checked = true;
     }
 }
 
@@ -233,9 +242,6 @@ impl DispatchPolicy for MarlPolicy {
     }
 
     fn decide(&mut self, d: &Decision<'_>, rng: &mut Stream) -> u32 {
-        if !self.checked {
-            self.check(d.view.plant);
-        }
         let agent = d.pending.agent as usize;
         let k = self.counts[agent];
         self.counts[agent] += 1;
@@ -286,24 +292,20 @@ pub const SHIPPED_PATH: &str = "policies/marl.safetensors";
 /// Resolves a policy word to a checkpoint, if it names one: `marl` or
 /// `marl.safetensors` (the shipped checkpoint: `policies/marl.safetensors`
 /// if present, else the embedded copy), or any `*.safetensors` file.
-pub fn parse_word(word: &str) -> std::result::Result<Option<MarlSpec>, PolicyError> {
+pub fn parse_word(word: &str) -> Result<Option<MarlSpec>> {
     let lower = word.to_ascii_lowercase();
-    let load = |path: &std::path::Path| {
-        MarlModel::load(path)
-            .map(|m| Some(MarlSpec::new(Arc::new(m))))
-            .map_err(|e| PolicyError::Marl(Box::new(e)))
-    };
+    let load =
+        |path: &std::path::Path| MarlModel::load(path).map(|m| Some(MarlSpec::new(Arc::new(m))));
     if lower == "marl" || (lower == "marl.safetensors" && !std::path::Path::new(word).exists()) {
         let p = std::path::Path::new(SHIPPED_PATH);
         if p.exists() {
             return load(p);
         }
         if EMBEDDED.is_empty() {
-            return Err(PolicyError::Unknown(word.to_string()));
+            return Err(MarlError::NoShipped);
         }
         return MarlModel::from_bytes(EMBEDDED, "marl.safetensors (embedded)")
-            .map(|m| Some(MarlSpec::new(Arc::new(m))))
-            .map_err(|e| PolicyError::Marl(Box::new(e)));
+            .map(|m| Some(MarlSpec::new(Arc::new(m))));
     }
     if lower.ends_with(".safetensors") {
         return load(std::path::Path::new(word));

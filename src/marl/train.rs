@@ -24,8 +24,8 @@ use super::ppo::{PpoConfig, Trainer, UpdateStats};
 use super::rollout::{collect, evaluate, Episode};
 use super::serve::{MarlModel, MarlSpec};
 use super::{MarlError, Result};
-use crate::plant::Plant;
-use crate::policy::PolicySpec;
+use crate::decision::AgentClass;
+use crate::model::plant::Plant;
 use crate::rng::Stream;
 use indicatif::{ProgressBar, ProgressStyle};
 use rand::SeedableRng;
@@ -264,9 +264,9 @@ pub fn train(plant: &Arc<Plant>, cfg: &TrainConfig) -> Result<TrainReport> {
     let assist = if cfg.assist.eq_ignore_ascii_case("none") {
         None
     } else {
-        let s = PolicySpec::parse(&cfg.assist)?;
-        s.check_plant(plant)?;
-        Some(s)
+        // Resolve it once up front, so a bad word fails before any episode.
+        super::serve::assistant_for(&cfg.assist, plant, AgentClass::Incoming)?;
+        Some(cfg.assist.as_str())
     };
     let mut spec = NetSpec::for_plant(plant, cfg.hybrid, cfg.share, cfg.critic);
     if cfg.per_storage && !cfg.junctions_only {
@@ -347,7 +347,7 @@ pub fn train(plant: &Arc<Plant>, cfg: &TrainConfig) -> Result<TrainReport> {
         let model = model_of(&trainer.nets, &meta)?;
         let eps: Vec<Episode> = (done..done + b)
             .into_par_iter()
-            .map(|i| collect(plant, &model, assist.as_ref(), train_seed(cfg.seed, i)))
+            .map(|i| collect(plant, &model, assist, train_seed(cfg.seed, i)))
             .collect::<Result<_>>()?;
         split[0] += t.elapsed().as_secs_f64();
         let t = Instant::now();

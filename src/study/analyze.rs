@@ -9,14 +9,15 @@
 //! capacity bound ([`CapacityBound`]) with the achieved throughput as a
 //! fraction of it. It then names the most loaded resources in plain words.
 
-use crate::engine::{AgentClass, LogKind, Sim};
-use crate::eval::Contender;
-use crate::kpi::Kpis;
-use crate::plant::{NodeRole, Plant, PointKind, NONE};
-use crate::policy::PolicyError;
+use crate::decision::AgentClass;
+use crate::model::plant::{NodeRole, Plant, PointKind, NONE};
+use crate::out::svg::{num, ramp, ramp_legend, Anchor, Svg};
+use crate::registry::RegistryError;
 use crate::rng::Streams;
-use crate::stats::{five_number, mean_ci, FiveNumber, MeanCi};
-use crate::svg::{num, ramp, ramp_legend, Anchor, Svg};
+use crate::sim::engine::{LogKind, Sim};
+use crate::sim::kpi::Kpis;
+use crate::study::eval::Contender;
+use crate::study::stats::{five_number, mean_ci, FiveNumber, MeanCi};
 use indicatif::ProgressBar;
 use rayon::prelude::*;
 use serde::Serialize;
@@ -37,15 +38,15 @@ pub struct Episode {
     pub recirculations: Vec<u64>,
 }
 
-/// Runs one episode exactly as [`crate::episode::run_episode`] does, with
+/// Runs one episode exactly as [`crate::sim::episode::run_episode`] does, with
 /// occupancy samples and the event log on (neither changes the episode).
 pub fn run_instrumented(
     plant: &Arc<Plant>,
     contender: &Contender,
     seed: u64,
-) -> Result<Episode, PolicyError> {
-    let mut inc = contender.incoming.build(AgentClass::Incoming)?;
-    let mut jun = contender.junction.build(AgentClass::Junction)?;
+) -> Result<Episode, RegistryError> {
+    let mut inc = contender.incoming.build(plant, AgentClass::Incoming)?;
+    let mut jun = contender.junction.build(plant, AgentClass::Junction)?;
     let mut sim = Sim::new(plant.clone(), seed);
     sim.enable_segment_samples();
     sim.enable_log();
@@ -286,9 +287,9 @@ pub fn analyze(
     contender: &Contender,
     seeds: &[u64],
     pb: &ProgressBar,
-) -> Result<Analysis, PolicyError> {
-    contender.incoming.build(AgentClass::Incoming)?;
-    contender.junction.build(AgentClass::Junction)?;
+) -> Result<Analysis, RegistryError> {
+    contender.incoming.build(plant, AgentClass::Incoming)?;
+    contender.junction.build(plant, AgentClass::Junction)?;
     let eps: Vec<Episode> = seeds
         .par_iter()
         .map(|&s| {
@@ -334,7 +335,7 @@ pub fn summarize_episodes(plant: &Plant, policy: &str, seeds: &[u64], eps: &[Epi
             };
             PointUse {
                 name: plant.point_name(i as u32).to_string(),
-                kind: crate::kpi::kind_word(p.kind),
+                kind: crate::sim::kpi::kind_word(p.kind),
                 loop_name: plant.loops[p.loop_id as usize].name.clone(),
                 busy: mean(eps.iter().map(|e| k(e).busy)),
                 blocked: mean(eps.iter().map(|e| k(e).blocked)),
@@ -498,7 +499,7 @@ pub fn capacity_bound(
     horizon_h: f64,
 ) -> CapacityBound {
     let mut terms = Vec::new();
-    let rate = |p: &crate::plant::Point| 36000.0 / p.process.max(1) as f64;
+    let rate = |p: &crate::model::plant::Point| 36000.0 / p.process.max(1) as f64;
     let (mut goods, mut load_cap, mut a) = (0.0, 0.0, 0.0);
     let (mut orders, mut unload_cap, mut b) = (0.0, 0.0, 0.0);
     let (mut c, mut stock) = (0.0, 0.0);

@@ -9,7 +9,7 @@
 //!
 //! A tick is processed in two phases, which is what makes results independent
 //! of the order events happen to be scheduled in (and lets a naive
-//! tick-stepper, [`crate::oracle`], reproduce them exactly):
+//! tick-stepper, [`crate::sim::oracle`], reproduce them exactly):
 //!
 //! 1. the tick's events, in canonical order: goods arrivals, order arrivals,
 //!    point completions, junction completions, segment-head arrivals (each by
@@ -24,38 +24,17 @@
 //!
 //! See `docs/semantics.md` for every rule.
 
-use crate::kpi::{kind_word, JunctionKpi, Kpis, LoopSeries, PointKpi};
-use crate::plant::{NodeRole, Plant, PointKind, Tick, NONE};
-use crate::queue::{EventQueue, QueueKind};
+use crate::decision::{AgentClass, Decision, DispatchPolicy, Pending, View};
+use crate::model::plant::{NodeRole, Plant, PointKind, Tick, NONE};
 use crate::rng::{Stream, Streams};
+use crate::sim::kpi::{kind_word, JunctionKpi, Kpis, LoopSeries, PointKpi};
+use crate::sim::queue::{EventQueue, QueueKind};
 use rand::Rng;
 use std::collections::VecDeque;
 use std::sync::Arc;
 
 const NO_REQ: Tick = Tick::MAX;
 const FAR_PAST: Tick = Tick::MIN / 4;
-
-/// The two classes of decision-making agents.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
-pub enum AgentClass {
-    /// Chooses the storage for a freshly loaded pallet (20 actions on three_loop).
-    Incoming,
-    /// Chooses stay (0) or cross (1) for an empty pallet.
-    Junction,
-}
-
-/// A decision the engine is waiting for.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Pending {
-    /// Global agent id (incoming agents first, then junctions).
-    pub agent: u32,
-    /// Agent class.
-    pub class: AgentClass,
-    /// Index within the class.
-    pub local: u32,
-    /// Tick of the decision.
-    pub tick: Tick,
-}
 
 /// One line of the optional event log.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
@@ -236,31 +215,6 @@ impl Arrivals {
     }
     fn advance(&mut self) {
         self.next += self.draw_gap();
-    }
-}
-
-/// Read-only view of the plant state that policies see at a decision.
-pub struct View<'a> {
-    /// The compiled plant.
-    pub plant: &'a Plant,
-    /// In(s): loaded pallets dispatched to each storage and not yet put away.
-    pub in_s: &'a [u32],
-    /// Out(s): retrievals assigned to each storage whose pallet has not left it.
-    pub out_s: &'a [u32],
-    /// Pallets on each loop (segments, buffers, junctions).
-    pub loop_pallets: &'a [u32],
-    /// Current tick.
-    pub tick: Tick,
-}
-
-impl View<'_> {
-    /// X for loop l: sum of In(s) over its storages.
-    pub fn loop_in(&self, l: usize) -> u32 {
-        self.plant.loops[l]
-            .storages
-            .iter()
-            .map(|&k| self.in_s[k as usize])
-            .sum()
     }
 }
 
@@ -765,8 +719,8 @@ impl Sim {
     /// Runs the episode to its end with the given policies.
     pub fn run(
         &mut self,
-        incoming: &mut dyn crate::policy::DispatchPolicy,
-        junction: &mut dyn crate::policy::DispatchPolicy,
+        incoming: &mut dyn DispatchPolicy,
+        junction: &mut dyn DispatchPolicy,
         rng: &mut Stream,
     ) {
         let needs = [incoming.needs_observation(), junction.needs_observation()];
@@ -776,7 +730,7 @@ impl Sim {
                 self.observe(pd.agent as usize, &mut obs);
             }
             let a = {
-                let d = crate::policy::Decision {
+                let d = Decision {
                     pending: pd,
                     obs: &obs,
                     view: self.view(),

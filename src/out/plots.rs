@@ -1,9 +1,9 @@
 //! Charts for people: the sweep's throughput lines and the evaluation's box
-//! plots, as self-contained SVG (see [`crate::svg`]).
+//! plots, as self-contained SVG (see [`crate::out::svg`]).
 
-use crate::eval::Evaluation;
-use crate::svg::{num, padded_range, series_colour, Anchor, Frame, Svg};
-use crate::sweep::{Grid, Sweep};
+use crate::out::svg::{num, padded_range, series_colour, Anchor, Frame, Svg};
+use crate::study::eval::Evaluation;
+use crate::study::sweep::{Grid, Sweep};
 
 /// Throughput against one swept parameter: one line per policy through the
 /// medians, with the interquartile range shaded. Every other swept parameter
@@ -66,7 +66,7 @@ pub fn sweep_svg(sw: &Sweep, grid: &Grid, x: usize) -> String {
     let xticks: Vec<(f64, String)> = if sorted.len() <= 12 {
         sorted.iter().map(|&v| (v, num(v, 4))).collect()
     } else {
-        crate::svg::nice_ticks(xmin, xmax, 8)
+        crate::out::svg::nice_ticks(xmin, xmax, 8)
             .into_iter()
             .map(|v| (v, num(v, 4)))
             .collect()

@@ -8,11 +8,12 @@
 //! [`timeline_svg`] draws the incoming agents' choices over time, one panel
 //! per agent and trace, so that two policies can be compared side by side.
 
-use crate::engine::{AgentClass, LogKind, LogRecord};
-use crate::plant::{Plant, Tick};
-use crate::policy::{Decision, DispatchPolicy};
+use crate::decision::AgentClass;
+use crate::decision::{Decision, DispatchPolicy};
+use crate::model::plant::{Plant, Tick};
+use crate::out::svg::{num, series_colour, Anchor, Frame, Svg};
 use crate::rng::Stream;
-use crate::svg::{num, series_colour, Anchor, Frame, Svg};
+use crate::sim::engine::{LogKind, LogRecord};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use std::path::Path;
@@ -326,7 +327,7 @@ pub fn timeline_svg(traces: &[(String, Vec<TraceRow>)], window: Option<(f64, f64
             _ => bands.push((l.clone(), *k, *k)),
         }
     }
-    let xticks: Vec<(f64, String)> = crate::svg::nice_ticks(t0, t1, 6)
+    let xticks: Vec<(f64, String)> = crate::out::svg::nice_ticks(t0, t1, 6)
         .into_iter()
         .map(|t| (t, num(t, 0)))
         .collect();

@@ -1,18 +1,22 @@
 //! Command-line interface: clap definitions and glue only.
 
-use crate::engine::{AgentClass, Sim};
-use crate::eval::{progress_bar, run_matrix, seeds, summarize, Contender};
-use crate::layout::Layout;
-use crate::plant::Plant;
-use crate::policy::{to_ron, PolicySpec};
-use crate::report;
+use crate::decision::AgentClass;
+use crate::model::plant::Plant;
+use crate::out::report;
+use crate::policy::to_ron;
 use crate::rng::Streams;
-use crate::tune;
+use crate::sim::engine::Sim;
+use crate::study::eval::{progress_bar, run_matrix, seeds, summarize, Contender};
+use crate::study::tune;
+pub mod common;
+pub mod whatif;
+
+use common::{with_threads, write_file, MarlArgs, PlantArgs};
+
 use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand};
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 
 /// mhs-des: conveyor material-handling simulator with pluggable dispatchers.
 #[derive(Parser, Debug)]
@@ -33,16 +37,17 @@ pub enum Command {
     /// Grid-search the heuristics' constants on training seeds.
     Tune(TuneArgs),
     /// Train MARL dispatchers (event-based multi-agent PPO) into a checkpoint.
+    #[cfg(feature = "marl")]
     Train(crate::marl::train::TrainArgs),
     /// Inspect layouts.
     #[command(subcommand)]
     Layout(LayoutCommand),
     /// Sweep layout parameters over a grid (what-if study).
-    Sweep(crate::whatif::SweepArgs),
+    Sweep(whatif::SweepArgs),
     /// Bottleneck report: utilisation, occupancy, capacity bound.
-    Analyze(crate::whatif::AnalyzeArgs),
+    Analyze(whatif::AnalyzeArgs),
     /// Plot decision traces from `run --trace` over time.
-    Timeline(crate::whatif::TimelineArgs),
+    Timeline(whatif::TimelineArgs),
 }
 
 /// Layout subcommands.
@@ -54,35 +59,7 @@ pub enum LayoutCommand {
         file: PathBuf,
     },
     /// Draw a layout as SVG (optionally coloured by a run's utilisation).
-    Draw(crate::whatif::DrawArgs),
-}
-
-/// Where the plant comes from.
-#[derive(Args, Debug, Clone)]
-pub struct PlantArgs {
-    /// Layout RON file (default: the embedded three_loop plant).
-    #[arg(long)]
-    pub layout: Option<PathBuf>,
-    /// Episode length in hours (default: the layout's horizon).
-    #[arg(long)]
-    pub hours: Option<f64>,
-}
-
-impl PlantArgs {
-    /// Loads, checks and compiles the plant.
-    pub fn plant(&self) -> Result<Arc<Plant>> {
-        let (mut layout, file) = match &self.layout {
-            Some(p) => (Layout::load(p)?, p.display().to_string()),
-            None => (Layout::three_loop(), "three_loop".to_string()),
-        };
-        if let Some(h) = self.hours {
-            if !(h.is_finite() && h > 0.0) {
-                bail!("--hours must be > 0 (got {h})");
-            }
-            layout.horizon_s = h * 3600.0;
-        }
-        Ok(Arc::new(Plant::compile(layout, &file)?))
-    }
+    Draw(whatif::DrawArgs),
 }
 
 /// `run` arguments.
@@ -116,40 +93,6 @@ pub struct RunArgs {
     #[command(flatten)]
     /// How MARL checkpoints act.
     pub marl: MarlArgs,
-}
-
-/// Options for MARL checkpoints (`*.safetensors`, `marl`) among the policies.
-#[derive(Args, Debug, Clone, Copy)]
-pub struct MarlArgs {
-    /// Assisted evaluation: interleave each checkpoint's training assistant
-    /// (even decisions: actor, odd: assistant); default non-assisted (NA).
-    #[arg(long)]
-    pub assist: bool,
-    /// Sample the actors' actions instead of argmax.
-    #[arg(long)]
-    pub sample: bool,
-}
-
-impl MarlArgs {
-    /// Parses a policy word with these options; a hybrid checkpoint also
-    /// takes the junctions when `junction` is the default rule.
-    pub fn specs(
-        &self,
-        word: &str,
-        junction: &str,
-        plant: &Plant,
-    ) -> Result<(PolicySpec, PolicySpec)> {
-        let inc = PolicySpec::parse(word)?.with_options(self.sample, self.assist);
-        inc.check_plant(plant)?;
-        let jun = if inc.has_junction_actors() && junction.eq_ignore_ascii_case("rule") {
-            inc.clone()
-        } else {
-            let j = PolicySpec::parse(junction)?.with_options(self.sample, self.assist);
-            j.check_plant(plant)?;
-            j
-        };
-        Ok((inc, jun))
-    }
 }
 
 /// `eval` arguments.
@@ -225,40 +168,28 @@ pub fn main_with(cli: Cli) -> Result<()> {
         Command::Run(a) => run(a),
         Command::Eval(a) => eval(a),
         Command::Tune(a) => tune_cmd(a),
+        #[cfg(feature = "marl")]
         Command::Train(a) => crate::marl::train::run(&a).map(|_| ()).map_err(Into::into),
         Command::Layout(LayoutCommand::Check { file }) => layout_check(&file),
-        Command::Layout(LayoutCommand::Draw(a)) => crate::whatif::draw_cmd(a),
-        Command::Sweep(a) => crate::whatif::sweep_cmd(a),
-        Command::Analyze(a) => crate::whatif::analyze_cmd(a),
-        Command::Timeline(a) => crate::whatif::timeline_cmd(a),
-    }
-}
-
-fn with_threads<T: Send>(threads: Option<usize>, f: impl FnOnce() -> T + Send) -> Result<T> {
-    match threads {
-        Some(n) => {
-            if n == 0 {
-                bail!("--threads must be at least 1");
-            }
-            let pool = rayon::ThreadPoolBuilder::new().num_threads(n).build()?;
-            Ok(pool.install(f))
-        }
-        None => Ok(f()),
+        Command::Layout(LayoutCommand::Draw(a)) => whatif::draw_cmd(a),
+        Command::Sweep(a) => whatif::sweep_cmd(a),
+        Command::Analyze(a) => whatif::analyze_cmd(a),
+        Command::Timeline(a) => whatif::timeline_cmd(a),
     }
 }
 
 fn run(a: RunArgs) -> Result<()> {
     let plant = a.plant.plant()?;
     let (inc, jun) = a.marl.specs(&a.policy, &a.junction, &plant)?;
-    let mut inc = inc.build(AgentClass::Incoming)?;
-    let mut jun = jun.build(AgentClass::Junction)?;
+    let mut inc = inc.build(&plant, AgentClass::Incoming)?;
+    let mut jun = jun.build(&plant, AgentClass::Junction)?;
     let mut sim = Sim::new(plant.clone(), a.seed);
     let tracing = a.trace.is_some() || a.trace_svg.is_some();
     if a.events_out.is_some() || tracing {
         sim.enable_log();
     }
     let mut rng = Streams::new(a.seed).policy();
-    let tracer = crate::trace::Tracer::default();
+    let tracer = crate::study::trace::Tracer::default();
     let t0 = std::time::Instant::now();
     if tracing {
         let (mut ti, mut tj) = (tracer.wrap(inc.as_mut()), tracer.wrap(jun.as_mut()));
@@ -275,7 +206,7 @@ fn run(a: RunArgs) -> Result<()> {
     }
     if tracing {
         let rows = tracer.finish(&plant, &log);
-        crate::whatif::write_trace_outputs(
+        whatif::write_trace_outputs(
             &rows,
             a.trace.as_deref(),
             a.trace_svg.as_deref(),
@@ -305,12 +236,12 @@ fn eval(a: EvalArgs) -> Result<()> {
     for p in &a.policies {
         let (incoming, junction) = a.marl.specs(p, &a.junction, &plant)?;
         // Say how a checkpoint acted; heuristics keep their word (--baseline).
-        let label = match (&incoming, a.marl.assist, a.marl.sample) {
-            (PolicySpec::Marl(_), true, true) => format!("{p} (assisted, sampled)"),
-            (PolicySpec::Marl(_), true, false) => format!("{p} (assisted)"),
-            (PolicySpec::Marl(_), false, true) => format!("{p} (NA, sampled)"),
-            (PolicySpec::Marl(_), false, false) => format!("{p} (NA)"),
-            _ => p.clone(),
+        let label = match (incoming.is_checkpoint(), a.marl.assist, a.marl.sample) {
+            (true, true, true) => format!("{p} (assisted, sampled)"),
+            (true, true, false) => format!("{p} (assisted)"),
+            (true, false, true) => format!("{p} (NA, sampled)"),
+            (true, false, false) => format!("{p} (NA)"),
+            (false, ..) => p.clone(),
         };
         contenders.push(Contender {
             label,
@@ -349,7 +280,7 @@ fn eval(a: EvalArgs) -> Result<()> {
         report::write_json(&ev, p).with_context(|| format!("writing {}", p.display()))?;
     }
     if let Some(p) = &a.svg {
-        crate::whatif::write_eval_svg(&ev, p)?;
+        whatif::write_eval_svg(&ev, p)?;
     }
     Ok(())
 }
@@ -404,15 +335,6 @@ fn tune_cmd(a: TuneArgs) -> Result<()> {
         }
     }
     Ok(())
-}
-
-fn write_file(path: &Path, text: &str) -> Result<()> {
-    if let Some(dir) = path.parent() {
-        if !dir.as_os_str().is_empty() {
-            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-        }
-    }
-    std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
 }
 
 fn layout_check(file: &Path) -> Result<()> {

@@ -7,9 +7,9 @@
 //! is rotated so that its connectors are as short as possible. The travel
 //! direction is clockwise on every loop.
 
-use crate::layout::Layout;
-use crate::plant::{NodeRole, Plant, PointKind};
-use crate::svg::{num, ramp, ramp_legend, Anchor, Svg};
+use crate::model::layout::Layout;
+use crate::model::plant::{NodeRole, Plant, PointKind};
+use crate::out::svg::{num, ramp, ramp_legend, Anchor, Svg};
 use serde::Deserialize;
 use std::collections::HashMap;
 use std::path::Path;

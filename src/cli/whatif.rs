@@ -2,17 +2,17 @@
 //! and `layout draw`, plus the helpers `run --trace` and `eval --svg` call.
 //! The clap structs live here so that `cli.rs` only names them.
 
-use crate::analyze::{analysis_svg, analysis_text, analyze, write_analysis_csv};
-use crate::cli::{MarlArgs, PlantArgs};
-use crate::draw::{layout_svg, RunUse};
-use crate::eval::{progress_bar, seeds, Contender, Evaluation};
-use crate::plant::Plant;
-use crate::plots::{eval_box_svg, sweep_svg};
-use crate::report::write_json;
-use crate::sweep::{
+use super::common::{with_threads, write_file, MarlArgs, PlantArgs};
+use crate::model::plant::Plant;
+use crate::out::draw::{layout_svg, RunUse};
+use crate::out::plots::{eval_box_svg, sweep_svg};
+use crate::out::report::write_json;
+use crate::study::analyze::{analysis_svg, analysis_text, analyze, write_analysis_csv};
+use crate::study::eval::{progress_bar, seeds, Contender, Evaluation};
+use crate::study::sweep::{
     compile_grid, paths_help, run_compiled, sweep_table, write_sweep_csv, Grid, Plan,
 };
-use crate::trace::{read_trace_csv, timeline_svg, trace_summary, write_trace_csv, TraceRow};
+use crate::study::trace::{read_trace_csv, timeline_svg, trace_summary, write_trace_csv, TraceRow};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use std::io::IsTerminal;
@@ -151,26 +151,6 @@ pub struct TimelineArgs {
     pub to_s: Option<f64>,
 }
 
-fn with_threads<T: Send>(threads: Option<usize>, f: impl FnOnce() -> T + Send) -> Result<T> {
-    match threads {
-        Some(0) => bail!("--threads must be at least 1"),
-        Some(n) => {
-            let pool = rayon::ThreadPoolBuilder::new().num_threads(n).build()?;
-            Ok(pool.install(f))
-        }
-        None => Ok(f()),
-    }
-}
-
-fn write_text(path: &Path, text: &str) -> Result<()> {
-    if let Some(dir) = path.parent() {
-        if !dir.as_os_str().is_empty() {
-            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-        }
-    }
-    std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
-}
-
 fn layout_file(p: &PlantArgs) -> String {
     p.layout
         .as_ref()
@@ -275,7 +255,7 @@ pub fn sweep_cmd(a: SweepArgs) -> Result<()> {
         eprintln!("wrote {}", p.display());
     }
     if let Some(p) = &a.svg {
-        write_text(p, &sweep_svg(&sw, &grid, x))?;
+        write_file(p, &sweep_svg(&sw, &grid, x))?;
         eprintln!("wrote {}", p.display());
     }
     Ok(())
@@ -324,7 +304,7 @@ pub fn analyze_cmd(a: AnalyzeArgs) -> Result<()> {
         eprintln!("wrote {}", p.display());
     }
     if let Some(p) = &a.svg {
-        write_text(p, &analysis_svg(&an))?;
+        write_file(p, &analysis_svg(&an))?;
         eprintln!("wrote {}", p.display());
     }
     Ok(())
@@ -337,7 +317,7 @@ pub fn draw_cmd(a: DrawArgs) -> Result<()> {
         Some(p) => Some(RunUse::load(p, &plant)?),
         None => None,
     };
-    write_text(&a.svg, &layout_svg(&plant, run.as_ref()))?;
+    write_file(&a.svg, &layout_svg(&plant, run.as_ref()))?;
     eprintln!("wrote {}", a.svg.display());
     Ok(())
 }
@@ -363,7 +343,7 @@ pub fn timeline_cmd(a: TimelineArgs) -> Result<()> {
         traces.push((label, rows));
     }
     let window = window(a.from_s, a.to_s, &traces)?;
-    write_text(&a.svg, &timeline_svg(&traces, window))?;
+    write_file(&a.svg, &timeline_svg(&traces, window))?;
     eprintln!("wrote {}", a.svg.display());
     Ok(())
 }
@@ -404,7 +384,7 @@ pub fn write_trace_outputs(
         );
     }
     if let Some(p) = svg {
-        write_text(
+        write_file(
             p,
             &timeline_svg(&[(label.to_string(), rows.to_vec())], None),
         )?;
@@ -415,7 +395,7 @@ pub fn write_trace_outputs(
 
 /// After `eval --svg`: the box plots.
 pub fn write_eval_svg(ev: &Evaluation, path: &Path) -> Result<()> {
-    write_text(path, &eval_box_svg(ev))?;
+    write_file(path, &eval_box_svg(ev))?;
     eprintln!("wrote {}", path.display());
     Ok(())
 }

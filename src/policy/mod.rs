@@ -1,41 +1,18 @@
-//! Dispatch policies: the [`DispatchPolicy`] trait, the paper's heuristics,
-//! and [`PolicySpec`], the user-facing way to name or load one.
+//! The paper's heuristics as [`DispatchPolicy`]s (the trait is in [`crate::decision`]),
+//! and how to name or load one ([`Heuristic::parse`]). Checkpoints and the
+//! words that name them live in [`crate::registry`], above MARL.
 //!
 //! A policy is asked only on decision events: an incoming point that has just
 //! loaded a pallet (choose a storage) or a junction that has just served an
 //! empty pallet (0 stay, 1 cross). It sees the observation of MODEL.md and a
 //! typed [`View`] of the plant; it never mutates the plant.
 
-use crate::engine::{AgentClass, Pending, View};
-use crate::plant::Plant;
+use crate::decision::{AgentClass, Decision, DispatchPolicy, View};
+use crate::model::plant::Plant;
 use crate::rng::Stream;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
-
-/// Everything a policy may look at when asked for a decision.
-pub struct Decision<'a> {
-    /// Who decides, and when.
-    pub pending: Pending,
-    /// The agent's observation (MODEL.md, `plant.obs_len()` numbers in [0, 1]).
-    pub obs: &'a [f32],
-    /// Typed plant state for heuristics.
-    pub view: View<'a>,
-}
-
-/// A dispatching rule for one or both agent classes.
-pub trait DispatchPolicy: Send {
-    /// Short name for reports.
-    fn name(&self) -> String;
-    /// The action: a storage index for an incoming agent, 0 stay / 1 cross for
-    /// a junction agent. `rng` is the episode's policy stream.
-    fn decide(&mut self, d: &Decision<'_>, rng: &mut Stream) -> u32;
-    /// Whether `decide` reads `Decision::obs`; when false the engine may skip
-    /// building it (the slice is then stale).
-    fn needs_observation(&self) -> bool {
-        true
-    }
-}
 
 /// Constants and choice of a heuristic, as stored in `policies/*.ron`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -225,15 +202,6 @@ fn high(v: &View<'_>, own: u32, c1: f64, c2: f64, c3: f64) -> u32 {
     .unwrap_or(0)
 }
 
-/// A named or stored policy, as the CLI accepts it.
-#[derive(Debug, Clone, PartialEq)]
-pub enum PolicySpec {
-    /// A heuristic with its constants.
-    Heuristic(Heuristic),
-    /// A trained MARL checkpoint (`*.safetensors`, or `marl` for the shipped one).
-    Marl(crate::marl::serve::MarlSpec),
-}
-
 /// Why a policy could not be built.
 #[derive(Debug, thiserror::Error)]
 pub enum PolicyError {
@@ -244,7 +212,7 @@ pub enum PolicyError {
     Unknown(String),
     /// The file could not be read, or is not a valid policy description.
     #[error(transparent)]
-    File(#[from] crate::ronfile::RonFileError),
+    File(#[from] crate::model::ronfile::RonFileError),
     /// A policy for one class was given where the other was expected.
     #[error("policy \"{name}\" decides for {has:?} agents, but {wanted:?} agents were asked for")]
     WrongClass {
@@ -255,23 +223,18 @@ pub enum PolicyError {
         /// The class asked for.
         wanted: AgentClass,
     },
-    /// A MARL checkpoint could not be loaded or does not fit the plant.
-    #[error(transparent)]
-    Marl(Box<crate::marl::MarlError>),
 }
 
 /// Embedded default constants (`policies/high.ron`).
-pub const HIGH_RON: &str = include_str!("../policies/high.ron");
+pub const HIGH_RON: &str = include_str!("../../policies/high.ron");
 /// Embedded default constants (`policies/medium.ron`).
-pub const MEDIUM_RON: &str = include_str!("../policies/medium.ron");
+pub const MEDIUM_RON: &str = include_str!("../../policies/medium.ron");
 
-impl PolicySpec {
-    /// Resolves a CLI word: a heuristic name, or a file.
-    pub fn parse(word: &str) -> Result<PolicySpec, PolicyError> {
-        if let Some(m) = crate::marl::serve::parse_word(word)? {
-            return Ok(PolicySpec::Marl(m));
-        }
-        let h = match word.to_ascii_lowercase().as_str() {
+impl Heuristic {
+    /// Resolves a heuristic word (`random`, `low`, `medium`, `high`, `rule`,
+    /// `junction-random`) or a `policies/*.ron` file.
+    pub fn parse(word: &str) -> Result<Heuristic, PolicyError> {
+        Ok(match word.to_ascii_lowercase().as_str() {
             "random" => Heuristic::Random,
             "low" => Heuristic::Low,
             "medium" => parse_ron(MEDIUM_RON, "policies/medium.ron")?,
@@ -283,75 +246,33 @@ impl PolicySpec {
                 if !path.exists() {
                     return Err(PolicyError::Unknown(word.to_string()));
                 }
-                let text = crate::ronfile::read(path)?;
+                let text = crate::model::ronfile::read(path)?;
                 parse_ron(&text, word)?
             }
-        };
-        Ok(PolicySpec::Heuristic(h))
+        })
     }
 
-    /// A display name.
-    pub fn name(&self) -> String {
-        match self {
-            PolicySpec::Heuristic(h) => h.name(),
-            PolicySpec::Marl(m) => m.name(),
-        }
-    }
-
-    /// With `--sample` / `--assist` applied (they only affect checkpoints).
-    pub fn with_options(self, sample: bool, assist: bool) -> PolicySpec {
-        match self {
-            PolicySpec::Marl(m) => PolicySpec::Marl(crate::marl::serve::MarlSpec {
-                sample,
-                assist,
-                ..m
-            }),
-            h => h,
-        }
-    }
-
-    /// Whether this policy also decides for junctions (a hybrid checkpoint).
-    pub fn has_junction_actors(&self) -> bool {
-        matches!(self, PolicySpec::Marl(m) if m.model.has_junction_actors())
-    }
-
-    /// Checks that the policy fits `plant` (a checkpoint's layout and sizes).
-    pub fn check_plant(&self, plant: &Plant) -> Result<(), PolicyError> {
-        match self {
-            PolicySpec::Heuristic(_) => Ok(()),
-            PolicySpec::Marl(m) => m
-                .model
-                .check_plant(plant)
-                .map_err(|e| PolicyError::Marl(Box::new(e))),
-        }
-    }
-
-    /// Builds the policy for agents of `class`.
+    /// This heuristic as the policy of agents of `class`. Random doubles as
+    /// the junction coin flip when asked for junctions.
     pub fn build(&self, class: AgentClass) -> Result<Box<dyn DispatchPolicy>, PolicyError> {
-        match self {
-            PolicySpec::Heuristic(h) => {
-                // Random doubles as a junction coin flip when asked for junctions.
-                let h = match (h, class) {
-                    (Heuristic::Random, AgentClass::Junction) => Heuristic::JunctionRandom,
-                    _ => *h,
-                };
-                if h.class() != class {
-                    return Err(PolicyError::WrongClass {
-                        name: h.name(),
-                        has: h.class(),
-                        wanted: class,
-                    });
-                }
-                Ok(Box::new(h))
-            }
-            PolicySpec::Marl(m) => m.build(class),
+        let h = match (self, class) {
+            (Heuristic::Random, AgentClass::Junction) => Heuristic::JunctionRandom,
+            _ => *self,
+        };
+        if h.class() != class {
+            return Err(PolicyError::WrongClass {
+                name: h.name(),
+                has: h.class(),
+                wanted: class,
+            });
         }
+        Ok(Box::new(h))
     }
 }
 
 /// Parses a heuristic description in RON.
 pub fn parse_ron(text: &str, file: &str) -> Result<Heuristic, PolicyError> {
-    Ok(crate::ronfile::parse(text, file)?)
+    Ok(crate::model::ronfile::parse(text, file)?)
 }
 
 /// Writes a heuristic as a policy file.

@@ -17,7 +17,7 @@
 //!   On three_loop it makes an hour about twice as fast as the heap alone
 //!   (see `benches/engine.rs`); both give identical results (tested).
 
-use crate::plant::Tick;
+use crate::model::plant::Tick;
 use priority_queue::PriorityQueue;
 use rustc_hash::FxBuildHasher;
 use std::cmp::Reverse;

@@ -6,7 +6,7 @@
 //! every segment for admissions (phase 2). Nothing is scheduled; every pallet,
 //! segment, point and junction is a plain record that is looked at each tick,
 //! as the paper's Python simulator did. It is slow (speed does not matter) and
-//! exists only so that tests and benches can check [`crate::engine::Sim`]:
+//! exists only so that tests and benches can check [`crate::sim::engine::Sim`]:
 //! on the same plant, seed and policies both must ask the same decisions with
 //! the same observations and end with the same KPIs.
 //!
@@ -14,11 +14,11 @@
 //! order of draws, `libm::log`), so the oracle sees the same goods and orders
 //! as the engine, and the policies get the policy stream of the same seed.
 
-use crate::engine::{AgentClass, Pending, View};
-use crate::kpi::{kind_word, JunctionKpi, Kpis, LoopSeries, PointKpi};
-use crate::plant::{NodeRole, Plant, PointKind, Tick};
-use crate::policy::{Decision, DispatchPolicy};
+use crate::decision::{AgentClass, Pending, View};
+use crate::decision::{Decision, DispatchPolicy};
+use crate::model::plant::{NodeRole, Plant, PointKind, Tick};
 use crate::rng::{Stream, Streams};
+use crate::sim::kpi::{kind_word, JunctionKpi, Kpis, LoopSeries, PointKpi};
 use rand::Rng;
 use std::collections::VecDeque;
 use std::sync::Arc;

@@ -7,7 +7,7 @@
 //! pre-sorted list. Everything is indexed by `u32`; a [`Plant`] is built once
 //! and shared (`Arc<Plant>`) by every episode and thread.
 
-use crate::layout::{capacity, ticks, Layout, LayoutError, NodeKind, Problem};
+use crate::model::layout::{capacity, ticks, Layout, LayoutError, NodeKind, Problem};
 use petgraph::algo::dijkstra;
 use petgraph::graph::{DiGraph, NodeIndex};
 use std::path::Path;
@@ -229,7 +229,7 @@ impl Plant {
     /// Loads, validates and compiles a layout file.
     pub fn load(path: &Path) -> Result<Plant, LayoutError> {
         let file = path.display().to_string();
-        let text = crate::ronfile::read(path)?;
+        let text = crate::model::ronfile::read(path)?;
         let layout = Layout::from_str_checked(&text, &file)?;
         let names: Vec<Vec<String>> = layout
             .loops

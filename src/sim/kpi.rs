@@ -3,7 +3,7 @@
 //! The engine fills plain counters and time-in-state integrals while it runs;
 //! [`Kpis`] is the finished, serialisable summary of one episode.
 
-use crate::plant::{PointKind, Tick};
+use crate::model::plant::{PointKind, Tick};
 use serde::Serialize;
 
 /// Per-point figures.

@@ -6,12 +6,13 @@
 //! (policy, seed) order whatever the thread count, so summaries are
 //! bit-identical across machines and `--threads` settings.
 
-use crate::engine::AgentClass;
-use crate::episode::run_episode;
-use crate::kpi::Kpis;
-use crate::plant::Plant;
-use crate::policy::{PolicyError, PolicySpec};
-use crate::stats::{five_number, mean_ci, paired, FiveNumber, MeanCi, Paired};
+use crate::decision::AgentClass;
+use crate::model::plant::Plant;
+use crate::registry::PolicySpec;
+use crate::registry::RegistryError;
+use crate::sim::episode::run_episode;
+use crate::sim::kpi::Kpis;
+use crate::study::stats::{five_number, mean_ci, paired, FiveNumber, MeanCi, Paired};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use serde::Serialize;
@@ -30,7 +31,7 @@ pub struct Contender {
 
 impl Contender {
     /// An incoming policy with the junction rule, labelled by its name.
-    pub fn with_rule(word: &str) -> Result<Contender, PolicyError> {
+    pub fn with_rule(word: &str) -> Result<Contender, RegistryError> {
         Ok(Contender {
             label: word.to_string(),
             incoming: PolicySpec::parse(word)?,
@@ -97,11 +98,12 @@ pub fn run_matrix(
     contenders: &[Contender],
     seeds: &[u64],
     pb: &ProgressBar,
-) -> Result<Vec<Vec<Kpis>>, PolicyError> {
-    // Fail on unbuildable policies before spending any time.
+) -> Result<Vec<Vec<Kpis>>, RegistryError> {
+    // Fail on unbuildable policies (a checkpoint that does not fit this
+    // plant) before spending any time.
     for c in contenders {
-        c.incoming.build(AgentClass::Incoming)?;
-        c.junction.build(AgentClass::Junction)?;
+        c.incoming.build(plant, AgentClass::Incoming)?;
+        c.junction.build(plant, AgentClass::Junction)?;
     }
     let n = seeds.len();
     let flat: Vec<Kpis> = (0..contenders.len() * n)
@@ -109,19 +111,13 @@ pub fn run_matrix(
         .map(|i| {
             let c = &contenders[i / n];
             let seed = seeds[i % n];
-            let mut inc = c
-                .incoming
-                .build(AgentClass::Incoming)
-                .expect("checked above");
-            let mut jun = c
-                .junction
-                .build(AgentClass::Junction)
-                .expect("checked above");
+            let mut inc = c.incoming.build(plant, AgentClass::Incoming)?;
+            let mut jun = c.junction.build(plant, AgentClass::Junction)?;
             let k = run_episode(plant, seed, inc.as_mut(), jun.as_mut());
             pb.inc(1);
-            k
+            Ok(k)
         })
-        .collect();
+        .collect::<Result<_, RegistryError>>()?;
     let mut it = flat.into_iter();
     Ok((0..contenders.len())
         .map(|_| it.by_ref().take(n).collect())

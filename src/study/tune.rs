@@ -3,9 +3,11 @@
 //! Training seeds default to 1 000 000.. and evaluation seeds to 0..: tuning
 //! never sees the episodes it is judged on.
 
-use crate::eval::{run_matrix, Contender};
-use crate::plant::Plant;
-use crate::policy::{Heuristic, PolicyError, PolicySpec};
+use crate::model::plant::Plant;
+use crate::policy::Heuristic;
+use crate::registry::PolicySpec;
+use crate::registry::RegistryError;
+use crate::study::eval::{run_matrix, Contender};
 use indicatif::ProgressBar;
 use std::sync::Arc;
 
@@ -54,7 +56,7 @@ pub fn grid_search(
     grid: &[Heuristic],
     seeds: &[u64],
     pb: &ProgressBar,
-) -> Result<Vec<Scored>, PolicyError> {
+) -> Result<Vec<Scored>, RegistryError> {
     let rule = PolicySpec::parse("rule")?;
     let contenders: Vec<Contender> = grid
         .iter()
@@ -75,7 +77,7 @@ pub fn grid_search(
                 i,
                 Scored {
                     heuristic: *h,
-                    median: crate::stats::quantile(&x, 0.5),
+                    median: crate::study::stats::quantile(&x, 0.5),
                     mean: x.iter().sum::<f64>() / x.len().max(1) as f64,
                 },
             )

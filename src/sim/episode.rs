@@ -1,10 +1,10 @@
 //! Running one whole episode.
 
-use crate::engine::Sim;
-use crate::kpi::Kpis;
-use crate::plant::Plant;
-use crate::policy::DispatchPolicy;
+use crate::decision::DispatchPolicy;
+use crate::model::plant::Plant;
 use crate::rng::Streams;
+use crate::sim::engine::Sim;
+use crate::sim::kpi::Kpis;
 use std::sync::Arc;
 
 /// Runs one episode of `plant` on `seed` with the given policies.

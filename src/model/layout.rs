@@ -6,7 +6,7 @@
 //! that can be checked on the description alone and collects every problem
 //! with its path (`loops[1].nodes[3].buffer`) and, where it can be found, the
 //! line in the source file. Graph-level checks (reachability) happen when the
-//! layout is compiled into a [`crate::plant::Plant`].
+//! layout is compiled into a [`crate::model::plant::Plant`].
 
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
@@ -38,7 +38,7 @@ impl fmt::Display for Problem {
 pub enum LayoutError {
     /// The file could not be read, or is not valid RON for a layout.
     #[error(transparent)]
-    File(#[from] crate::ronfile::RonFileError),
+    File(#[from] crate::model::ronfile::RonFileError),
     /// The layout parsed but describes an impossible plant.
     #[error("{file}: {} problem(s) in the layout:\n{}", problems.len(), list(problems))]
     Invalid {
@@ -263,7 +263,7 @@ pub fn capacity(length: f64, pitch: f64) -> u32 {
 impl Layout {
     /// Parses RON text; `file` is only used in messages.
     pub fn parse(text: &str, file: &str) -> Result<Layout, LayoutError> {
-        Ok(crate::ronfile::parse(text, file)?)
+        Ok(crate::model::ronfile::parse(text, file)?)
     }
 
     /// Parses and validates RON text.
@@ -282,7 +282,7 @@ impl Layout {
 
     /// Reads, parses and validates a layout file.
     pub fn load(path: &Path) -> Result<Layout, LayoutError> {
-        let text = crate::ronfile::read(path)?;
+        let text = crate::model::ronfile::read(path)?;
         Layout::from_str_checked(&text, &path.display().to_string())
     }
 
@@ -702,6 +702,6 @@ impl Validator<'_> {
 }
 
 /// The text of `layouts/three_loop.ron`, embedded so the binary runs anywhere.
-pub const THREE_LOOP: &str = include_str!("../layouts/three_loop.ron");
+pub const THREE_LOOP: &str = include_str!("../../layouts/three_loop.ron");
 /// The text of `layouts/tiny.ron`.
-pub const TINY: &str = include_str!("../layouts/tiny.ron");
+pub const TINY: &str = include_str!("../../layouts/tiny.ron");

@@ -1,8 +1,8 @@
 //! Tables and files for people: the evaluation table in the paper's shape,
 //! per-episode CSV, JSON summaries, and the event log as CSV.
 
-use crate::engine::LogRecord;
-use crate::eval::Evaluation;
+use crate::sim::engine::LogRecord;
+use crate::study::eval::Evaluation;
 use std::fmt::Write as _;
 use std::io::Write;
 use std::path::Path;

@@ -16,12 +16,13 @@
 //! loops hold) is reported and skipped; the sweep fails only if every point
 //! is invalid.
 
-use crate::eval::{run_matrix, summarize, Contender, Summary};
-use crate::layout::{capacity, Layout, LayoutError, NodeKind};
-use crate::plant::Plant;
-use crate::policy::{PolicyError, PolicySpec};
-use crate::stats::{paired, Paired};
-use crate::svg::num;
+use crate::model::layout::{capacity, Layout, LayoutError, NodeKind};
+use crate::model::plant::Plant;
+use crate::out::svg::num;
+use crate::registry::PolicySpec;
+use crate::registry::RegistryError;
+use crate::study::eval::{run_matrix, summarize, Contender, Summary};
+use crate::study::stats::{paired, Paired};
 use indicatif::ProgressBar;
 use rayon::prelude::*;
 use serde::Serialize;
@@ -148,7 +149,7 @@ pub enum SweepError {
     },
     /// A policy could not be built.
     #[error(transparent)]
-    Policy(#[from] PolicyError),
+    Policy(#[from] RegistryError),
 }
 
 /// Fields of a node that can be swept.
@@ -386,21 +387,22 @@ impl Param {
     pub fn apply(&self, layout: &mut Layout, v: f64) {
         // Integral values were checked to be whole and within u32 at parse time.
         let u = v as u32;
-        let every = |layout: &mut Layout, kind: NodeKind, f: &dyn Fn(&mut crate::layout::Node)| {
-            for lp in &mut layout.loops {
-                for n in lp.nodes.iter_mut().filter(|n| n.kind == kind) {
-                    f(n);
+        let every =
+            |layout: &mut Layout, kind: NodeKind, f: &dyn Fn(&mut crate::model::layout::Node)| {
+                for lp in &mut layout.loops {
+                    for n in lp.nodes.iter_mut().filter(|n| n.kind == kind) {
+                        f(n);
+                    }
                 }
-            }
-        };
+            };
         // A per-node override would silently shadow the plant-wide value, so
         // plant-wide paths rewrite existing overrides too.
-        let set_buffer = |n: &mut crate::layout::Node| {
+        let set_buffer = |n: &mut crate::model::layout::Node| {
             if n.buffer.is_some() {
                 n.buffer = Some(u);
             }
         };
-        let set_process = |n: &mut crate::layout::Node| {
+        let set_process = |n: &mut crate::model::layout::Node| {
             if n.process_s.is_some() {
                 n.process_s = Some(v);
             }
@@ -963,17 +965,22 @@ pub fn run_compiled(
             .filter(|b| ok.iter().any(|p| p.index == *b))
             .unwrap_or(ok[0].index),
     };
-    for c in contenders {
-        c.incoming.build(crate::engine::AgentClass::Incoming)?;
-        c.junction.build(crate::engine::AgentClass::Junction)?;
+    // Every checkpoint must fit every grid point it will run on.
+    for p in &ok {
+        for c in contenders {
+            c.incoming
+                .build(&p.plant, crate::decision::AgentClass::Incoming)?;
+            c.junction
+                .build(&p.plant, crate::decision::AgentClass::Junction)?;
+        }
     }
     // Points run side by side and each point's episodes in parallel again;
     // rayon's work stealing keeps every core busy to the end either way.
-    let runs: Vec<Vec<Vec<crate::kpi::Kpis>>> = ok
+    let runs: Vec<Vec<Vec<crate::sim::kpi::Kpis>>> = ok
         .par_iter()
         .map(|p| run_matrix(&p.plant, contenders, seeds, pb))
         .collect::<Result<_, _>>()?;
-    let tp_of = |eps: &Vec<Vec<crate::kpi::Kpis>>| -> Vec<Vec<f64>> {
+    let tp_of = |eps: &Vec<Vec<crate::sim::kpi::Kpis>>| -> Vec<Vec<f64>> {
         eps.iter()
             .map(|e| e.iter().map(|k| k.throughput as f64).collect())
             .collect()
@@ -1018,7 +1025,7 @@ pub fn run_compiled(
 }
 
 /// Contenders from policy words, all with the same junction policy.
-pub fn contenders(policies: &[String], junction: &str) -> Result<Vec<Contender>, PolicyError> {
+pub fn contenders(policies: &[String], junction: &str) -> Result<Vec<Contender>, RegistryError> {
     let j = PolicySpec::parse(junction)?;
     policies
         .iter()

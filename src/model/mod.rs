@@ -1,0 +1,6 @@
+//! What a plant is: the user's RON description ([`layout`]), checked, and
+//! its compiled, read-only form ([`plant`]) that everything else runs on.
+
+pub mod layout;
+pub mod plant;
+pub mod ronfile;

@@ -1,0 +1,150 @@
+//! The policy registry: the words and files a user names policies with
+//! (`high`, `policies/x.ron`, `marl`, `x.safetensors`), resolved to
+//! something that builds a fresh policy per episode. It sits above both the
+//! heuristics and MARL, so neither needs to know the other.
+
+use crate::decision::{AgentClass, DispatchPolicy};
+use crate::model::plant::Plant;
+use crate::policy::{Heuristic, PolicyError};
+
+/// A named or stored policy, as the CLI accepts it.
+#[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
+pub enum PolicySpec {
+    /// A heuristic with its constants.
+    Heuristic(Heuristic),
+    /// A trained MARL checkpoint (`*.safetensors`, or `marl` for the shipped one).
+    #[cfg(feature = "marl")]
+    Marl(crate::marl::serve::MarlSpec),
+}
+
+/// Why a policy could not be named or built.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum RegistryError {
+    /// Not a known name nor a readable file.
+    #[error("unknown policy \"{0}\": use random, low, medium, high, rule, junction-random, a policies/*.ron file{}", MARL_WORDS)]
+    Unknown(String),
+    /// A heuristic could not be read or does not fit.
+    #[error(transparent)]
+    Policy(PolicyError),
+    /// A MARL checkpoint could not be loaded or does not fit the plant.
+    #[cfg(feature = "marl")]
+    #[error(transparent)]
+    Marl(Box<crate::marl::MarlError>),
+}
+
+#[cfg(feature = "marl")]
+const MARL_WORDS: &str = ", marl (the shipped checkpoint) or a *.safetensors checkpoint";
+#[cfg(not(feature = "marl"))]
+const MARL_WORDS: &str = " (checkpoints need the `marl` feature)";
+
+impl From<PolicyError> for RegistryError {
+    fn from(e: PolicyError) -> RegistryError {
+        match e {
+            PolicyError::Unknown(w) => RegistryError::Unknown(w),
+            e => RegistryError::Policy(e),
+        }
+    }
+}
+
+#[cfg(feature = "marl")]
+impl From<crate::marl::MarlError> for RegistryError {
+    fn from(e: crate::marl::MarlError) -> RegistryError {
+        RegistryError::Marl(Box::new(e))
+    }
+}
+
+impl PolicySpec {
+    /// Resolves a CLI word: a heuristic name, a checkpoint, or a file.
+    pub fn parse(word: &str) -> Result<PolicySpec, RegistryError> {
+        #[cfg(feature = "marl")]
+        if let Some(m) = crate::marl::serve::parse_word(word)? {
+            return Ok(PolicySpec::Marl(m));
+        }
+        #[cfg(not(feature = "marl"))]
+        if word.to_ascii_lowercase().ends_with(".safetensors") || word.eq_ignore_ascii_case("marl")
+        {
+            return Err(RegistryError::Unknown(word.to_string()));
+        }
+        Ok(PolicySpec::Heuristic(Heuristic::parse(word)?))
+    }
+
+    /// A display name.
+    pub fn name(&self) -> String {
+        match self {
+            PolicySpec::Heuristic(h) => h.name(),
+            #[cfg(feature = "marl")]
+            PolicySpec::Marl(m) => m.name(),
+        }
+    }
+
+    /// Whether this is a trained checkpoint (not a heuristic).
+    pub fn is_checkpoint(&self) -> bool {
+        !matches!(self, PolicySpec::Heuristic(_))
+    }
+
+    /// With `--sample` / `--assist` applied (they only affect checkpoints).
+    pub fn with_options(self, sample: bool, assist: bool) -> PolicySpec {
+        match self {
+            #[cfg(feature = "marl")]
+            PolicySpec::Marl(m) => PolicySpec::Marl(crate::marl::serve::MarlSpec {
+                sample,
+                assist,
+                ..m
+            }),
+            h => {
+                let _ = (sample, assist);
+                h
+            }
+        }
+    }
+
+    /// Whether this policy also decides for junctions (a hybrid checkpoint).
+    pub fn has_junction_actors(&self) -> bool {
+        match self {
+            #[cfg(feature = "marl")]
+            PolicySpec::Marl(m) => m.model.has_junction_actors(),
+            _ => false,
+        }
+    }
+
+    /// Whether it decides for agents of `class` (a checkpoint decides for
+    /// both: junctions it has no actors for follow the junction rule).
+    pub fn decides(&self, class: AgentClass) -> bool {
+        match self {
+            PolicySpec::Heuristic(h) => h.build(class).is_ok(),
+            #[cfg(feature = "marl")]
+            PolicySpec::Marl(_) => true,
+        }
+    }
+
+    /// Checks that the policy fits `plant` (a checkpoint's layout and sizes).
+    pub fn check_plant(&self, plant: &Plant) -> Result<(), RegistryError> {
+        match self {
+            PolicySpec::Heuristic(_) => {
+                let _ = plant;
+                Ok(())
+            }
+            #[cfg(feature = "marl")]
+            PolicySpec::Marl(m) => Ok(m.model.check_plant(plant)?),
+        }
+    }
+
+    /// Builds the policy for agents of `class` on `plant` (a checkpoint is
+    /// checked against it first).
+    pub fn build(
+        &self,
+        plant: &Plant,
+        class: AgentClass,
+    ) -> Result<Box<dyn DispatchPolicy>, RegistryError> {
+        match self {
+            PolicySpec::Heuristic(h) => {
+                let _ = plant;
+                Ok(h.build(class)?)
+            }
+            #[cfg(feature = "marl")]
+            PolicySpec::Marl(m) => Ok(m.build(plant, class)?),
+        }
+    }
+}
