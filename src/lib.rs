@@ -14,7 +14,7 @@
 //!   the environment, MAPPO training, checkpoints and their serving;
 //! - [`registry`]: policy words and files -> policies;
 //! - [`study`]: evaluation, sweeps, tuning, analysis, traces;
-//! - [`out`]: tables, CSV/JSON, SVG charts and drawings;
+//! - [`render`]: tables, CSV/JSON, SVG charts and drawings;
 //! - [`cli`]: the command line.
 //!
 //! ```
@@ -32,9 +32,9 @@ pub mod decision;
 #[cfg(feature = "marl")]
 pub mod marl;
 pub mod model;
-pub mod out;
 pub mod policy;
 pub mod registry;
+pub mod render;
 pub mod rng;
 pub mod sim;
 pub mod study;

@@ -2,8 +2,8 @@
 
 use crate::decision::AgentClass;
 use crate::model::plant::Plant;
-use crate::out::report;
 use crate::policy::to_ron;
+use crate::render::report;
 use crate::rng::Streams;
 use crate::sim::engine::Sim;
 use crate::study::eval::{progress_bar, run_matrix, seeds, summarize, Contender};

@@ -4,9 +4,9 @@
 
 use super::common::{with_threads, write_file, MarlArgs, PlantArgs};
 use crate::model::plant::Plant;
-use crate::out::draw::{layout_svg, RunUse};
-use crate::out::plots::{eval_box_svg, sweep_svg};
-use crate::out::report::write_json;
+use crate::render::draw::{layout_svg, RunUse};
+use crate::render::plots::{eval_box_svg, sweep_svg};
+use crate::render::report::write_json;
 use crate::study::analyze::{analysis_svg, analysis_text, analyze, write_analysis_csv};
 use crate::study::eval::{progress_bar, seeds, Contender, Evaluation};
 use crate::study::sweep::{

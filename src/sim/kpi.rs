@@ -116,16 +116,6 @@ pub struct Kpis {
 }
 
 impl Kpis {
-    /// Completions of one point kind.
-    pub fn completions_of(&self, kind: PointKind) -> u64 {
-        let word = kind_word(kind);
-        self.points
-            .iter()
-            .filter(|p| p.kind == word)
-            .map(|p| p.completions)
-            .sum()
-    }
-
     /// A readable multi-line summary.
     pub fn summary(&self) -> String {
         use std::fmt::Write;

@@ -12,7 +12,7 @@
 //! - [`QueueKind::Wheel`] (default): a calendar wheel of 4096 one-tick slots,
 //!   each slot a bitset of sources, with a summary bitset of non-empty slots;
 //!   events further than 4096 ticks ahead go to a `priority-queue` heap and are
-//!   moved in when their tick comes. Scheduling, cancelling and popping are a
+//!   moved in when their tick comes. Scheduling and popping are a
 //!   few bit operations, and bit order gives the canonical order for free.
 //!   On three_loop it makes an hour about twice as fast as the heap alone
 //!   (see `benches/engine.rs`); both give identical results (tested).
@@ -99,17 +99,6 @@ impl EventQueue {
         }
         self.link(src, tick);
         old == NOT_SCHEDULED
-    }
-
-    /// Cancels whatever `src` had scheduled; returns true if it had something.
-    pub fn cancel(&mut self, src: u32) -> bool {
-        let old = self.sched[src as usize];
-        if old == NOT_SCHEDULED {
-            return false;
-        }
-        self.unlink(src, old);
-        self.sched[src as usize] = NOT_SCHEDULED;
-        true
     }
 
     fn link(&mut self, src: u32, tick: Tick) {

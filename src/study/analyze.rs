@@ -10,9 +10,9 @@
 //! fraction of it. It then names the most loaded resources in plain words.
 
 use crate::decision::AgentClass;
-use crate::model::plant::{NodeRole, Plant, PointKind, NONE};
-use crate::out::svg::{num, ramp, ramp_legend, Anchor, Svg};
+use crate::model::plant::{Plant, PointKind, NONE};
 use crate::registry::RegistryError;
+use crate::render::svg::{num, ramp, ramp_legend, Anchor, Svg};
 use crate::rng::Streams;
 use crate::sim::engine::{LogKind, Sim};
 use crate::sim::kpi::Kpis;
@@ -1254,18 +1254,5 @@ pub fn kind_colour(kind: &str) -> &'static str {
         "storage" => "#2166ac",
         "outgoing" => "#b2182b",
         _ => "#333333",
-    }
-}
-
-/// Which role a node plays, as a word.
-pub fn role_word(plant: &Plant, node: usize) -> &'static str {
-    match plant.nodes[node].role {
-        NodeRole::Point(p) => match plant.points[p as usize].kind {
-            PointKind::Incoming => "incoming",
-            PointKind::Storage => "storage",
-            PointKind::Outgoing => "outgoing",
-        },
-        NodeRole::Junction(_) => "junction",
-        NodeRole::Merge(_) => "merge",
     }
 }

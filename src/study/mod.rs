@@ -1,7 +1,7 @@
 //! Studies over many seeds: evaluation tables, parameter sweeps, tuning of
 //! the heuristics, bottleneck analysis and decision traces. Each is a
 //! function from a plant and policies to data; printing and files are in
-//! [`crate::out`] and [`crate::cli`].
+//! [`crate::render`] and [`crate::cli`].
 
 pub mod analyze;
 pub mod eval;

@@ -18,9 +18,9 @@
 
 use crate::model::layout::{capacity, Layout, LayoutError, NodeKind};
 use crate::model::plant::Plant;
-use crate::out::svg::num;
 use crate::registry::PolicySpec;
 use crate::registry::RegistryError;
+use crate::render::svg::num;
 use crate::study::eval::{run_matrix, summarize, Contender, Summary};
 use crate::study::stats::{paired, Paired};
 use indicatif::ProgressBar;

@@ -11,7 +11,7 @@
 use crate::decision::AgentClass;
 use crate::decision::{Decision, DispatchPolicy};
 use crate::model::plant::{Plant, Tick};
-use crate::out::svg::{num, series_colour, Anchor, Frame, Svg};
+use crate::render::svg::{num, series_colour, Anchor, Frame, Svg};
 use crate::rng::Stream;
 use crate::sim::engine::{LogKind, LogRecord};
 use serde::{Deserialize, Serialize};
@@ -327,7 +327,7 @@ pub fn timeline_svg(traces: &[(String, Vec<TraceRow>)], window: Option<(f64, f64
             _ => bands.push((l.clone(), *k, *k)),
         }
     }
-    let xticks: Vec<(f64, String)> = crate::out::svg::nice_ticks(t0, t1, 6)
+    let xticks: Vec<(f64, String)> = crate::render::svg::nice_ticks(t0, t1, 6)
         .into_iter()
         .map(|t| (t, num(t, 0)))
         .collect();

@@ -9,7 +9,7 @@
 
 use crate::model::layout::Layout;
 use crate::model::plant::{NodeRole, Plant, PointKind};
-use crate::out::svg::{num, ramp, ramp_legend, Anchor, Svg};
+use crate::render::svg::{num, ramp, ramp_legend, Anchor, Svg};
 use serde::Deserialize;
 use std::collections::HashMap;
 use std::path::Path;

@@ -33,40 +33,16 @@ use rand::Rng;
 use std::collections::VecDeque;
 use std::sync::Arc;
 
+mod checks;
+mod log;
+mod obs;
+mod report;
+
+pub use log::{LogKind, LogRecord};
+pub use obs::{IN_SCALE, OUT_IN_SCALE};
+
 const NO_REQ: Tick = Tick::MAX;
 const FAR_PAST: Tick = Tick::MIN / 4;
-
-/// One line of the optional event log.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
-pub struct LogRecord {
-    /// Tick.
-    pub tick: Tick,
-    /// What happened.
-    pub kind: LogKind,
-    /// Segment, point, junction or agent index, by kind.
-    pub entity: u32,
-    /// Pallet id (or [`NONE`]).
-    pub pallet: u32,
-    /// Extra: destination point, action, or source.
-    pub info: u32,
-}
-
-/// Kinds of logged events.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
-pub enum LogKind {
-    /// A pallet entered a segment (entity = segment, info = destination point).
-    Admit,
-    /// A pallet entered a point's buffer (entity = point).
-    Enter,
-    /// A point finished processing (entity = point).
-    Done,
-    /// A junction started serving (entity = junction).
-    Serve,
-    /// An agent decided (entity = agent, info = action).
-    Decide,
-    /// An order was assigned (entity = storage action, info = outgoing point).
-    Assign,
-}
 
 #[derive(Clone, Copy, PartialEq, Eq, Debug)]
 enum End {
@@ -173,7 +149,6 @@ struct Jn {
     seg_in: u32,
     out: [u32; 2],
     loop_id: u32,
-    other_loop: u32,
     state: JState,
     holding: u32,
     chosen: u8,
@@ -375,7 +350,6 @@ impl Sim {
                 seg_in: j.seg_in,
                 out: [j.seg_stay, j.seg_cross],
                 loop_id: j.loop_id,
-                other_loop: j.other_loop,
                 state: JState::Idle,
                 holding: NONE,
                 chosen: 0,
@@ -501,47 +475,6 @@ impl Sim {
         }
     }
 
-    /// Checks [`Sim::check_invariants`] after every event and every admission
-    /// phase (slow; for tests). The first violation is kept in [`Sim::violation`].
-    pub fn enable_checks(&mut self) {
-        self.check = true;
-    }
-
-    /// The first invariant violation seen with checks on.
-    pub fn violation(&self) -> Option<&str> {
-        self.violation.as_deref()
-    }
-
-    fn record_violation(&mut self, after: &str) {
-        if self.violation.is_none() {
-            if let Err(e) = self.check_invariants() {
-                self.violation = Some(format!("t={} after {after}: {e}", self.now));
-            }
-        }
-    }
-
-    /// Turns on the event log (see [`Sim::take_log`]).
-    pub fn enable_log(&mut self) {
-        self.log = Some(Vec::with_capacity(1 << 16));
-    }
-
-    /// Also sample every segment's and connector's occupancy (pallets on it)
-    /// with the loop samples; see [`Sim::segment_samples`].
-    pub fn enable_segment_samples(&mut self) {
-        self.seg_samples = Some(vec![Vec::new(); self.segs.len()]);
-    }
-
-    /// `[segment][sample]` pallets on each segment (plant segment order),
-    /// sampled every `Kpis::sample_every` ticks; None unless enabled.
-    pub fn segment_samples(&self) -> Option<&Vec<Vec<u32>>> {
-        self.seg_samples.as_ref()
-    }
-
-    /// The event log so far (empty unless enabled).
-    pub fn take_log(&mut self) -> Vec<LogRecord> {
-        self.log.as_mut().map(std::mem::take).unwrap_or_default()
-    }
-
     /// The plant.
     pub fn plant(&self) -> &Arc<Plant> {
         &self.plant
@@ -578,39 +511,6 @@ impl Sim {
         }
     }
 
-    /// Writes the observation of `agent` (MODEL.md: id, In, connector load,
-    /// Out - In, all in [0, 1]) into `out`, which must have `obs_len` entries.
-    pub fn observe(&self, agent: usize, out: &mut [f32]) {
-        let p = &*self.plant;
-        let ns = p.storages.len();
-        let na = p.n_agents();
-        out[0] = if na > 1 {
-            agent as f32 / (na - 1) as f32
-        } else {
-            0.0
-        };
-        for k in 0..ns {
-            let i = self.in_s[k] as f32;
-            out[1 + k] = (i / 16.0).min(1.0);
-            let d = self.out_s[k] as f32 - i;
-            out[1 + ns + p.junctions.len() + k] = ((d + 16.0) / 32.0).clamp(0.0, 1.0);
-        }
-        for (j, jn) in self.jns.iter().enumerate() {
-            let c = &self.segs[jn.out[1] as usize];
-            out[1 + ns + j] = c.q.len() as f32 / c.cap as f32;
-        }
-    }
-
-    /// The observation of the pending agent, in an internal buffer.
-    pub fn pending_obs(&mut self) -> &[f32] {
-        let mut buf = std::mem::take(&mut self.obs_buf);
-        if let Some(pd) = self.pending {
-            self.observe(pd.agent as usize, &mut buf);
-        }
-        self.obs_buf = buf;
-        &self.obs_buf
-    }
-
     fn is_pallet_src(&self, src: u32) -> bool {
         src >= self.src_point
     }
@@ -626,18 +526,6 @@ impl Sim {
         }
         if self.queue.schedule_min(src, tick) && self.is_pallet_src(src) {
             self.pallet_events += 1;
-        }
-    }
-
-    fn log(&mut self, kind: LogKind, entity: u32, pallet: u32, info: u32) {
-        if let Some(l) = self.log.as_mut() {
-            l.push(LogRecord {
-                tick: self.now,
-                kind,
-                entity,
-                pallet,
-                info,
-            });
         }
     }
 
@@ -742,20 +630,6 @@ impl Sim {
             };
             self.obs_buf = obs;
             self.act(a);
-        }
-    }
-
-    fn sample_until(&mut self, t: Tick) {
-        while self.next_sample <= t && self.next_sample < self.plant.horizon {
-            for (l, v) in self.loop_samples.iter_mut().enumerate() {
-                v.push(self.loop_pallets[l]);
-            }
-            if let Some(ss) = self.seg_samples.as_mut() {
-                for (s, v) in ss.iter_mut().enumerate() {
-                    v.push(self.segs[s].q.len() as u32);
-                }
-            }
-            self.next_sample += self.sample_every;
         }
     }
 
@@ -1381,195 +1255,5 @@ impl Sim {
         self.finished = true;
         self.sample_until(end.min(self.plant.horizon - 1));
         self.now = end;
-    }
-
-    /// The episode's KPIs (call once the episode is done; before that they
-    /// describe the episode so far).
-    pub fn kpis(&self) -> Kpis {
-        let p = &*self.plant;
-        let end = self.now.max(1);
-        let points = self
-            .pts
-            .iter()
-            .enumerate()
-            .map(|(i, pt)| {
-                let mut time_in = pt.time_in;
-                time_in[pt.state as usize] += end - pt.state_since;
-                let occ = pt.occ_area + pt.occ_len as i64 * (end - pt.occ_since);
-                let f = |x: i64| x as f64 / end as f64;
-                PointKpi {
-                    name: p.point_name(i as u32).to_string(),
-                    kind: kind_word(pt.kind),
-                    completions: pt.completions,
-                    retrievals: pt.retrievals,
-                    mean_buffer: f(occ),
-                    max_buffer: pt.occ_max,
-                    buffer_cap: pt.cap,
-                    busy: f(time_in[TimeState::Busy as usize]),
-                    blocked: f(time_in[TimeState::Blocked as usize]),
-                    starved: f(time_in[TimeState::Starved as usize]),
-                }
-            })
-            .collect();
-        let junctions: Vec<JunctionKpi> = self
-            .jns
-            .iter()
-            .map(|jn| {
-                let c = &self.segs[jn.out[1] as usize];
-                let occ = c.occ_area + c.q.len() as i64 * (end - c.occ_since);
-                let mut k = jn.kpi.clone();
-                if jn.state == JState::Waiting {
-                    k.blocked_ticks += (end - jn.req_tick).max(0) as u64;
-                }
-                k.mean_connector = occ as f64 / end as f64;
-                k
-            })
-            .collect();
-        let unassigned = self.waiting_orders.len() as u64;
-        Kpis {
-            layout: p.name.clone(),
-            seed: self.seed,
-            ticks: self.now,
-            throughput: self.throughput,
-            putaways: self.putaways,
-            shipped: self.shipped,
-            goods_arrived: self.goods_arrived,
-            goods_waiting: self.dock.iter().map(|&d| d as u64).sum(),
-            orders_arrived: self.orders_arrived,
-            orders_completed: self.orders_completed,
-            orders_unassigned: unassigned,
-            order_backlog: self.orders_arrived - self.orders_completed,
-            mean_lead_time_s: if self.orders_completed > 0 {
-                self.lead_sum as f64 / self.orders_completed as f64 / 10.0
-            } else {
-                0.0
-            },
-            recirculations: self.recirculations,
-            overrides: junctions.iter().map(|j| j.overrides).sum(),
-            detours: junctions.iter().map(|j| j.detours).sum(),
-            decisions: self.decisions.clone(),
-            points,
-            junctions,
-            sample_every: self.sample_every,
-            loops: p
-                .loops
-                .iter()
-                .zip(&self.loop_samples)
-                .map(|(l, s)| LoopSeries {
-                    name: l.name.clone(),
-                    samples: s.clone(),
-                })
-                .collect(),
-            gridlock: self.gridlock,
-            events: self.events,
-        }
-    }
-
-    /// Checks the engine's invariants; returns the first violation found.
-    /// Used by tests after every event: pallets conserved, nothing over its
-    /// capacity, counters consistent.
-    pub fn check_invariants(&self) -> Result<(), String> {
-        let p = &*self.plant;
-        let mut seen = 0usize;
-        let mut where_: Vec<u8> = vec![0; self.pallets.len()];
-        let mut mark = |id: u32, what: &str| -> Result<(), String> {
-            let w = &mut where_[id as usize];
-            if *w != 0 {
-                return Err(format!("pallet {id} is in two places ({what})"));
-            }
-            *w = 1;
-            Ok(())
-        };
-        for (s, seg) in self.segs.iter().enumerate() {
-            if seg.q.len() as u32 > seg.cap {
-                return Err(format!(
-                    "segment {s} holds {} > cap {}",
-                    seg.q.len(),
-                    seg.cap
-                ));
-            }
-            for &(id, _) in &seg.q {
-                mark(id, "segment")?;
-                seen += 1;
-            }
-        }
-        for (i, pt) in self.pts.iter().enumerate() {
-            if pt.buf.len() as u32 > pt.cap {
-                return Err(format!(
-                    "point {} holds {} > buffer {}",
-                    p.point_name(i as u32),
-                    pt.buf.len(),
-                    pt.cap
-                ));
-            }
-            for &id in &pt.buf {
-                mark(id, "buffer")?;
-                seen += 1;
-            }
-        }
-        for jn in &self.jns {
-            if jn.holding != NONE {
-                mark(jn.holding, "junction")?;
-                seen += 1;
-            }
-        }
-        if seen != p.pallets as usize {
-            return Err(format!("{seen} pallets found, {} expected", p.pallets));
-        }
-        let mut per_loop = vec![0u32; p.loops.len()];
-        for (s, seg) in self.segs.iter().enumerate() {
-            let l = p.segments[s].loop_id;
-            if l != NONE {
-                per_loop[l as usize] += seg.q.len() as u32;
-            }
-        }
-        for (i, pt) in self.pts.iter().enumerate() {
-            per_loop[p.points[i].loop_id as usize] += pt.buf.len() as u32;
-        }
-        for jn in &self.jns {
-            if jn.holding != NONE {
-                per_loop[jn.loop_id as usize] += 1;
-            }
-        }
-        if per_loop != self.loop_pallets {
-            return Err(format!(
-                "loop counts {:?} but counted {:?}",
-                self.loop_pallets, per_loop
-            ));
-        }
-        let completions: u64 = self
-            .pts
-            .iter()
-            .filter(|pt| pt.kind != PointKind::Incoming)
-            .map(|pt| pt.completions)
-            .sum();
-        if completions != self.throughput {
-            return Err(format!(
-                "throughput {} but points completed {completions}",
-                self.throughput
-            ));
-        }
-        for k in 0..p.storages.len() {
-            if self.stock[k] < 0 {
-                return Err(format!("storage {k} stock {} < 0", self.stock[k]));
-            }
-            if (self.committed[k] as i64) > self.stock[k] {
-                return Err(format!(
-                    "storage {k} committed {} > stock {}",
-                    self.committed[k], self.stock[k]
-                ));
-            }
-        }
-        Ok(())
-    }
-
-    /// The junction agent's view: pallets on its own loop and on the loop its
-    /// connector leads to.
-    pub fn junction_loops(&self, j: usize) -> (u32, u32) {
-        let jn = &self.jns[j];
-        (
-            self.loop_pallets[jn.loop_id as usize],
-            self.loop_pallets[jn.other_loop as usize],
-        )
     }
 }

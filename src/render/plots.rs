@@ -1,7 +1,7 @@
 //! Charts for people: the sweep's throughput lines and the evaluation's box
-//! plots, as self-contained SVG (see [`crate::out::svg`]).
+//! plots, as self-contained SVG (see [`crate::render::svg`]).
 
-use crate::out::svg::{num, padded_range, series_colour, Anchor, Frame, Svg};
+use crate::render::svg::{num, padded_range, series_colour, Anchor, Frame, Svg};
 use crate::study::eval::Evaluation;
 use crate::study::sweep::{Grid, Sweep};
 
@@ -66,7 +66,7 @@ pub fn sweep_svg(sw: &Sweep, grid: &Grid, x: usize) -> String {
     let xticks: Vec<(f64, String)> = if sorted.len() <= 12 {
         sorted.iter().map(|&v| (v, num(v, 4))).collect()
     } else {
-        crate::out::svg::nice_ticks(xmin, xmax, 8)
+        crate::render::svg::nice_ticks(xmin, xmax, 8)
             .into_iter()
             .map(|v| (v, num(v, 4)))
             .collect()

@@ -1,0 +1,88 @@
+//! The episode's [`Kpis`], assembled from the engine's counters and
+//! time-in-state integrals. O(plant); call once at the end.
+
+use super::*;
+
+impl Sim {
+    /// The episode's KPIs (call once the episode is done; before that they
+    /// describe the episode so far).
+    pub fn kpis(&self) -> Kpis {
+        let p = &*self.plant;
+        let end = self.now.max(1);
+        let points = self
+            .pts
+            .iter()
+            .enumerate()
+            .map(|(i, pt)| {
+                let mut time_in = pt.time_in;
+                time_in[pt.state as usize] += end - pt.state_since;
+                let occ = pt.occ_area + pt.occ_len as i64 * (end - pt.occ_since);
+                let f = |x: i64| x as f64 / end as f64;
+                PointKpi {
+                    name: p.point_name(i as u32).to_string(),
+                    kind: kind_word(pt.kind),
+                    completions: pt.completions,
+                    retrievals: pt.retrievals,
+                    mean_buffer: f(occ),
+                    max_buffer: pt.occ_max,
+                    buffer_cap: pt.cap,
+                    busy: f(time_in[TimeState::Busy as usize]),
+                    blocked: f(time_in[TimeState::Blocked as usize]),
+                    starved: f(time_in[TimeState::Starved as usize]),
+                }
+            })
+            .collect();
+        let junctions: Vec<JunctionKpi> = self
+            .jns
+            .iter()
+            .map(|jn| {
+                let c = &self.segs[jn.out[1] as usize];
+                let occ = c.occ_area + c.q.len() as i64 * (end - c.occ_since);
+                let mut k = jn.kpi.clone();
+                if jn.state == JState::Waiting {
+                    k.blocked_ticks += (end - jn.req_tick).max(0) as u64;
+                }
+                k.mean_connector = occ as f64 / end as f64;
+                k
+            })
+            .collect();
+        let unassigned = self.waiting_orders.len() as u64;
+        Kpis {
+            layout: p.name.clone(),
+            seed: self.seed,
+            ticks: self.now,
+            throughput: self.throughput,
+            putaways: self.putaways,
+            shipped: self.shipped,
+            goods_arrived: self.goods_arrived,
+            goods_waiting: self.dock.iter().map(|&d| d as u64).sum(),
+            orders_arrived: self.orders_arrived,
+            orders_completed: self.orders_completed,
+            orders_unassigned: unassigned,
+            order_backlog: self.orders_arrived - self.orders_completed,
+            mean_lead_time_s: if self.orders_completed > 0 {
+                self.lead_sum as f64 / self.orders_completed as f64 / 10.0
+            } else {
+                0.0
+            },
+            recirculations: self.recirculations,
+            overrides: junctions.iter().map(|j| j.overrides).sum(),
+            detours: junctions.iter().map(|j| j.detours).sum(),
+            decisions: self.decisions.clone(),
+            points,
+            junctions,
+            sample_every: self.sample_every,
+            loops: p
+                .loops
+                .iter()
+                .zip(&self.loop_samples)
+                .map(|(l, s)| LoopSeries {
+                    name: l.name.clone(),
+                    samples: s.clone(),
+                })
+                .collect(),
+            gridlock: self.gridlock,
+            events: self.events,
+        }
+    }
+}
