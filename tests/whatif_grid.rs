@@ -1,7 +1,8 @@
 //! The `--set PATH=VALUES` grammar and what each path does to a layout.
 
 use mhs_des::model::layout::{Layout, NodeKind};
-use mhs_des::study::sweep::{parse_values, Axis, Grid, Param, SweepError};
+use mhs_des::model::params::Param;
+use mhs_des::study::sweep::{parse_values, Axis, Grid, SweepError};
 
 fn base() -> Layout {
     Layout::three_loop()
@@ -281,4 +282,49 @@ fn single_connectors_and_nodes_can_be_swept() {
     assert_eq!(s3.buffer, Some(3));
     assert_eq!(s3.kind, NodeKind::Storage);
     assert!(matches!(g.axes[2].param, Param::Node(0, _, _)));
+}
+
+#[test]
+fn a_loop_length_scales_its_node_positions() {
+    let b = Layout::tiny();
+    let p = Param::parse("loop[L1].length", &b).unwrap();
+    assert_eq!(p.get(&b), Some(100.0));
+    let mut l = b.clone();
+    p.apply(&mut l, 150.0);
+    assert_eq!(l.loops[0].length, 150.0);
+    let at: Vec<f64> = l.loops[0].nodes.iter().map(|n| n.at).collect();
+    assert_eq!(at, vec![0.0, 37.5, 75.0, 112.5]);
+    // By index too, and the result is a valid layout.
+    assert_eq!(Param::parse("loop[0].length", &b).unwrap(), p);
+    assert!(l.validate(None).is_empty());
+}
+
+#[test]
+fn one_node_moves_and_a_loop_gets_its_own_speed() {
+    let b = Layout::tiny();
+    let at = Param::parse("node[S2].at", &b).unwrap();
+    let mut l = b.clone();
+    at.apply(&mut l, 60.0);
+    assert_eq!(l.loops[0].nodes[2].at, 60.0);
+    let sp = Param::parse("loop[L1].speed", &b).unwrap();
+    assert_eq!(sp.get(&b), Some(1.25));
+    sp.apply(&mut l, 2.0);
+    assert_eq!(l.loops[0].speed, Some(2.0));
+}
+
+#[test]
+fn unknown_loops_and_fields_say_what_exists() {
+    let b = Layout::tiny();
+    let e = Param::parse("loop[L9].length", &b).unwrap_err();
+    assert!(e.to_string().contains("loops: L1"), "{e}");
+    let e = Param::parse("loop[L1].width", &b).unwrap_err();
+    assert!(e.to_string().contains("length and speed"), "{e}");
+    assert!(Param::parse("pallets", &b)
+        .unwrap()
+        .check_value(2.5)
+        .is_err());
+    assert!(Param::parse("node[S1].at", &b)
+        .unwrap()
+        .check_value(-1.0)
+        .is_err());
 }

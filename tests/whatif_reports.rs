@@ -8,13 +8,15 @@ use mhs_des::decision::AgentClass;
 use mhs_des::decision::DispatchPolicy;
 use mhs_des::model::plant::Plant;
 use mhs_des::policy::Heuristic;
+use mhs_des::render::analysis::analysis_svg;
 use mhs_des::render::draw::{layout_svg, RunUse};
+use mhs_des::render::timeline::{read_trace_csv, timeline_svg, write_trace_csv};
 use mhs_des::rng::Streams;
 use mhs_des::sim::engine::Sim;
 use mhs_des::sim::episode::run_episode;
-use mhs_des::study::analyze::{analysis_svg, analyze, capacity_bound};
+use mhs_des::study::analyze::{analyze, capacity_bound};
 use mhs_des::study::eval::{seeds, Contender};
-use mhs_des::study::trace::{read_trace_csv, timeline_svg, write_trace_csv, Tracer};
+use mhs_des::study::trace::Tracer;
 use std::path::PathBuf;
 use std::sync::Arc;
 

@@ -135,7 +135,7 @@ fn csv_has_one_row_per_point_and_policy() {
     let dir = std::env::temp_dir().join(format!("whatif_sweep_csv_{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let p = dir.join("s.csv");
-    mhs_des::study::sweep::write_sweep_csv(&sw, &p).unwrap();
+    mhs_des::render::sweep::write_sweep_csv(&sw, &p).unwrap();
     let mut r = csv::Reader::from_path(&p).unwrap();
     let head = r.headers().unwrap().clone();
     assert_eq!(&head[1], "pallets");

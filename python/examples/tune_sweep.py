@@ -35,7 +35,7 @@ import mhs_des
 
 def trial(config):
     """One grid point: episodes on the trial's seeds, KPIs reported to Tune."""
-    overrides = {"pallets": int(config["pallets"]), "connectors[*].cap": int(config["cap"])}
+    overrides = {"pallets": int(config["pallets"]), "connector.cap": int(config["cap"])}
     t0 = time.perf_counter()
     ks = mhs_des.evaluate(
         layout=config["layout"],
@@ -85,7 +85,7 @@ def main(argv=None):
     # Fail fast on a bad layout or grid before starting Ray.
     for p in args.pallets:
         for c in args.caps:
-            mhs_des.load_plant(layout, args.hours, {"pallets": p, "connectors[*].cap": c})
+            mhs_des.load_plant(layout, args.hours, {"pallets": p, "connector.cap": c})
 
     runtime_env = {"pip": [args.runtime_env_pip]} if args.runtime_env_pip else None
     if args.address:

@@ -3,160 +3,47 @@
 
 use mhs_des::decision::AgentClass;
 use mhs_des::model::layout::Layout;
+use mhs_des::model::params::{paths_help, Param};
 use mhs_des::model::plant::Plant;
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
-use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyString};
-use serde_json::Value;
+use pyo3::types::{PyBool, PyDict, PyString};
 use std::path::Path;
 use std::sync::Arc;
 
-/// One step of an override path.
-#[derive(Debug, Clone, PartialEq)]
-enum Step {
-    /// A field of a struct.
-    Key(String),
-    /// An element of a list by position.
-    Index(usize),
-    /// An element of a list by its `name` (or, for connectors, `from`).
-    Named(String),
-    /// Every element of a list.
-    All,
+/// Reads one override value from Python: a number (ints and floats; bools
+/// and strings are refused, since every parameter path names a number).
+fn to_number(v: &Bound<'_, PyAny>, path: &str) -> PyResult<f64> {
+    if v.is_instance_of::<PyBool>() || v.is_instance_of::<PyString>() || v.is_none() {
+        return Err(PyValueError::new_err(format!(
+            "override \"{path}\": expected a number"
+        )));
+    }
+    v.extract::<f64>()
+        .map_err(|_| PyValueError::new_err(format!("override \"{path}\": expected a number")))
 }
 
-/// Parses `connectors[*].cap`, `loops[0].nodes[S1].buffer`, `pallets`.
-fn parse_path(path: &str) -> Result<Vec<Step>, String> {
-    let mut steps = Vec::new();
-    if path.is_empty() {
-        return Err("empty override path".into());
-    }
-    for part in path.split('.') {
-        let (key, mut rest) = match part.find('[') {
-            Some(i) => (&part[..i], &part[i..]),
-            None => (part, ""),
-        };
-        if key.is_empty() {
-            return Err(format!("override path \"{path}\": empty field name"));
-        }
-        steps.push(Step::Key(key.to_string()));
-        while !rest.is_empty() {
-            let close = rest
-                .find(']')
-                .filter(|_| rest.starts_with('['))
-                .ok_or_else(|| format!("override path \"{path}\": malformed brackets"))?;
-            let inner = &rest[1..close];
-            steps.push(if inner == "*" {
-                Step::All
-            } else if let Ok(i) = inner.parse::<usize>() {
-                Step::Index(i)
-            } else if !inner.is_empty() {
-                Step::Named(inner.to_string())
-            } else {
-                return Err(format!("override path \"{path}\": empty brackets"));
-            });
-            rest = &rest[close + 1..];
-        }
-    }
-    Ok(steps)
-}
-
-fn element_named<'a>(v: &'a mut [Value], name: &str) -> Option<&'a mut Value> {
-    v.iter_mut().find(|e| {
-        e.get("name").and_then(Value::as_str) == Some(name)
-            || e.get("from").and_then(Value::as_str) == Some(name)
-    })
-}
-
-/// Sets every place `steps` addresses in `doc` to `new`; returns how many.
-fn set_path(doc: &mut Value, steps: &[Step], new: &Value, path: &str) -> Result<usize, String> {
-    let Some((first, rest)) = steps.split_first() else {
-        *doc = new.clone();
-        return Ok(1);
-    };
-    match (first, doc) {
-        (Step::Key(k), Value::Object(map)) => {
-            let known: Vec<String> = map.keys().cloned().collect();
-            match map.get_mut(k) {
-                Some(child) => set_path(child, rest, new, path),
-                None => Err(format!(
-                    "override path \"{path}\": no field \"{k}\" here (fields: {})",
-                    known.join(", ")
-                )),
-            }
-        }
-        (Step::Index(i), Value::Array(items)) => {
-            let n = items.len();
-            match items.get_mut(*i) {
-                Some(child) => set_path(child, rest, new, path),
-                None => Err(format!(
-                    "override path \"{path}\": index {i} out of range (0..{n})"
-                )),
-            }
-        }
-        (Step::Named(name), Value::Array(items)) => match element_named(items, name) {
-            Some(child) => set_path(child, rest, new, path),
-            None => Err(format!(
-                "override path \"{path}\": no element named \"{name}\""
-            )),
-        },
-        (Step::All, Value::Array(items)) => {
-            let mut n = 0;
-            for child in items.iter_mut() {
-                n += set_path(child, rest, new, path)?;
-            }
-            Ok(n)
-        }
-        (Step::Key(k), _) => Err(format!(
-            "override path \"{path}\": \"{k}\" is not a field of a struct"
-        )),
-        (_, _) => Err(format!(
-            "override path \"{path}\": brackets used on something that is not a list"
-        )),
-    }
-}
-
-/// Converts a Python override value to JSON.
-fn to_json(v: &Bound<'_, PyAny>, path: &str) -> PyResult<Value> {
-    if v.is_none() {
-        return Ok(Value::Null);
-    }
-    if v.is_instance_of::<PyBool>() {
-        return Ok(Value::Bool(v.extract::<bool>()?));
-    }
-    if v.is_instance_of::<PyInt>() || (v.hasattr("__index__")? && !v.is_instance_of::<PyFloat>()) {
-        let i: i64 = v.extract().map_err(|_| {
-            PyValueError::new_err(format!("override \"{path}\": integer out of range"))
-        })?;
-        return Ok(Value::from(i));
-    }
-    if let Ok(f) = v.extract::<f64>() {
-        return serde_json::Number::from_f64(f)
-            .map(Value::Number)
-            .ok_or_else(|| {
-                PyValueError::new_err(format!("override \"{path}\": {f} is not finite"))
-            });
-    }
-    if v.is_instance_of::<PyString>() {
-        return Ok(Value::String(v.extract::<String>()?));
-    }
-    Err(PyTypeError::new_err(format!(
-        "override \"{path}\": expected a number, bool, string or None"
-    )))
-}
-
-/// Applies `(path, value)` overrides to a layout.
-pub fn apply_overrides(layout: &Layout, overrides: &[(String, Value)]) -> Result<Layout, String> {
-    if overrides.is_empty() {
-        return Ok(layout.clone());
-    }
-    let mut doc = serde_json::to_value(layout).map_err(|e| e.to_string())?;
+/// Applies `(path, value)` overrides to a layout, with the parameter paths
+/// of `mhs-des sweep --set` (see `mhs_des::model::params`).
+pub fn apply_overrides(layout: &Layout, overrides: &[(String, f64)]) -> Result<Layout, String> {
+    let mut out = layout.clone();
+    let mut scales = Vec::new();
     for (path, v) in overrides {
-        let steps = parse_path(path)?;
-        if set_path(&mut doc, &steps, v, path)? == 0 {
-            return Err(format!("override path \"{path}\" matched nothing"));
+        let p = Param::parse(path, layout)
+            .map_err(|e| format!("override {e}; valid parameters:\n{}", paths_help()))?;
+        p.check_value(*v)
+            .map_err(|why| format!("override \"{path}\" {why}"))?;
+        // Scales multiply whatever the other overrides left, as in a sweep.
+        if p.is_scale() {
+            scales.push((p, *v));
+        } else {
+            p.apply(&mut out, *v);
         }
     }
-    serde_json::from_value(doc).map_err(|e| format!("overrides do not fit the layout: {e}"))
+    for (p, v) in scales {
+        p.apply(&mut out, v);
+    }
+    Ok(out)
 }
 
 /// Resolves a layout word: `three_loop`, `tiny`, or a RON file.
@@ -181,7 +68,7 @@ pub fn resolve_layout(layout: &str) -> Result<(Layout, String), String> {
 pub fn build_plant(
     layout: &str,
     hours: Option<f64>,
-    overrides: &[(String, Value)],
+    overrides: &[(String, f64)],
 ) -> Result<Plant, String> {
     let (mut l, file) = resolve_layout(layout)?;
     if let Some(h) = hours {
@@ -195,15 +82,15 @@ pub fn build_plant(
 }
 
 /// Reads an overrides dict from Python.
-pub fn overrides_from(d: Option<&Bound<'_, PyDict>>) -> PyResult<Vec<(String, Value)>> {
+pub fn overrides_from(d: Option<&Bound<'_, PyDict>>) -> PyResult<Vec<(String, f64)>> {
     let mut out = Vec::new();
     if let Some(d) = d {
         for (k, v) in d.iter() {
             let k: String = k
                 .extract()
                 .map_err(|_| PyTypeError::new_err("override keys must be strings"))?;
-            let j = to_json(&v, &k)?;
-            out.push((k, j));
+            let x = to_number(&v, &k)?;
+            out.push((k, x));
         }
     }
     Ok(out)
@@ -359,9 +246,9 @@ impl PlantHandle {
 }
 
 /// Loads a plant: `layout` is `three_loop`, `tiny` or a RON file; `hours`
-/// replaces the episode length; `overrides` maps field paths
-/// (`pallets`, `connectors[*].cap`, `loops[0].nodes[S1].buffer`,
-/// `connectors[J12].cap`) to new values.
+/// replaces the episode length; `overrides` maps parameter paths, the same
+/// as `mhs-des sweep --set` takes (`pallets`, `connector.cap`,
+/// `connector[J12].cap`, `node[S1].buffer`, `loop[L1].length`), to numbers.
 #[pyfunction]
 #[pyo3(signature = (layout = "three_loop", hours = None, overrides = None))]
 pub fn load_plant(

@@ -71,10 +71,10 @@ def test_rust_evaluator_matches_cli(cli):
 
 
 def test_evaluator_overrides_match_cli(cli, tmp_path):
-    plant = mhs_des.load_plant("three_loop", overrides={"pallets": 400, "connectors[*].cap": 4})
+    plant = mhs_des.load_plant("three_loop", overrides={"pallets": 400, "connector.cap": 4})
     f = tmp_path / "l.ron"
     f.write_text(plant.layout_ron())
-    k = mhs_des.evaluate(seeds=[1], overrides={"pallets": 400, "connectors[*].cap": 4})[0]
+    k = mhs_des.evaluate(seeds=[1], overrides={"pallets": 400, "connector.cap": 4})[0]
     assert k["throughput"] == cli("--seed", 1, "--layout", f)["throughput"]
 
 

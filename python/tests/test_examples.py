@@ -41,7 +41,7 @@ def test_tune_sweep_tiny_grid(tmp_path):
     import mhs_des
 
     for r in rows:
-        ks = mhs_des.evaluate("mini", 3, overrides={"pallets": int(r[0]), "connectors[*].cap": int(r[1])})
+        ks = mhs_des.evaluate("mini", 3, overrides={"pallets": int(r[0]), "connector.cap": int(r[1])})
         assert float(r[2]) == pytest.approx(sum(k["throughput"] for k in ks) / 3, abs=0.05)
 
 

@@ -233,15 +233,15 @@ def test_render():
 
 
 def test_overrides_and_layouts():
-    p = mhs_des.load_plant("three_loop", overrides={"pallets": 400, "connectors[*].cap": 3})
+    p = mhs_des.load_plant("three_loop", overrides={"pallets": 400, "connector.cap": 3})
     assert p.pallets == 400
     assert "cap 3" in p.summary()
-    p = mhs_des.load_plant("three_loop", overrides={"connectors[J12].cap": 2, "loops[0].nodes[S1].buffer": 9})
+    p = mhs_des.load_plant("three_loop", overrides={"connector[J12].cap": 2, "node[S1].buffer": 9})
     assert "J12 -> M12: 12 m, cap 2" in p.summary()
     assert "mini" in mhs_des.packaged_layouts()
     assert mhs_des.load_plant("mini").n_agents == 4
     assert mhs_des.load_plant("tiny", hours=0.5).horizon == 18000
-    for bad in [{"palets": 1}, {"connectors[9].cap": 1}, {"pallets": 10**7}, {"pallets": "many"}, {"conveyor.speed": float("nan")}]:
+    for bad in [{"palets": 1}, {"connector[9].cap": 1}, {"pallets": 10**7}, {"pallets": "many"}, {"conveyor.speed": float("nan")}]:
         with pytest.raises(ValueError):
             mhs_des.load_plant("three_loop", overrides=bad)
     with pytest.raises(ValueError):

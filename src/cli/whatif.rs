@@ -3,16 +3,18 @@
 //! The clap structs live here so that `cli.rs` only names them.
 
 use super::common::{with_threads, write_file, MarlArgs, PlantArgs};
+use crate::model::params::paths_help;
 use crate::model::plant::Plant;
+use crate::render::analysis::{analysis_svg, analysis_text, write_analysis_csv};
 use crate::render::draw::{layout_svg, RunUse};
 use crate::render::plots::{eval_box_svg, sweep_svg};
 use crate::render::report::write_json;
-use crate::study::analyze::{analysis_svg, analysis_text, analyze, write_analysis_csv};
+use crate::render::sweep::{sweep_table, write_sweep_csv};
+use crate::render::timeline::{read_trace_csv, timeline_svg, trace_summary, write_trace_csv};
+use crate::study::analyze::analyze;
 use crate::study::eval::{progress_bar, seeds, Contender, Evaluation};
-use crate::study::sweep::{
-    compile_grid, paths_help, run_compiled, sweep_table, write_sweep_csv, Grid, Plan,
-};
-use crate::study::trace::{read_trace_csv, timeline_svg, trace_summary, write_trace_csv, TraceRow};
+use crate::study::sweep::{compile_grid, run_compiled, Grid, Plan};
+use crate::study::trace::TraceRow;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use std::io::IsTerminal;

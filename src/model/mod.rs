@@ -2,5 +2,6 @@
 //! its compiled, read-only form ([`plant`]) that everything else runs on.
 
 pub mod layout;
+pub mod params;
 pub mod plant;
 pub mod ronfile;

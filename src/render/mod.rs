@@ -1,7 +1,10 @@
 //! Output for people and programs: tables, CSV and JSON files, SVG charts
 //! and layout drawings.
 
+pub mod analysis;
 pub mod draw;
 pub mod plots;
 pub mod report;
 pub mod svg;
+pub mod sweep;
+pub mod timeline;

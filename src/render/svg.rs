@@ -33,26 +33,7 @@ pub fn esc(s: &str) -> String {
     o
 }
 
-/// A number written compactly: at most `digits` decimals, trailing zeros
-/// dropped, `-0` shown as `0`.
-pub fn num(x: f64, digits: usize) -> String {
-    if !x.is_finite() {
-        return "nan".into();
-    }
-    let mut s = format!("{x:.digits$}");
-    if s.contains('.') {
-        while s.ends_with('0') {
-            s.pop();
-        }
-        if s.ends_with('.') {
-            s.pop();
-        }
-    }
-    if s == "-0" {
-        s = "0".into();
-    }
-    s
-}
+pub use crate::model::params::num;
 
 /// Coordinates are written with one decimal: finer than any screen needs and
 /// keeps files small.

@@ -2,7 +2,7 @@
 //! more policies on the same seeds.
 //!
 //! A sweep is given as `--set PATH=VALUES` options. `PATH` names a layout
-//! parameter ([`PATHS`] lists them; `docs/what-if.md` explains each), `VALUES`
+//! parameter (see [`crate::model::params`]; `docs/what-if.md` explains each), `VALUES`
 //! is a comma-separated list whose items are numbers or inclusive ranges
 //! `a..b` (step 1) and `a..b:step`. Several `--set` make the full grid (the
 //! first one varies slowest). Settings are applied to a copy of the base
@@ -16,71 +16,22 @@
 //! loops hold) is reported and skipped; the sweep fails only if every point
 //! is invalid.
 
-use crate::model::layout::{capacity, Layout, LayoutError, NodeKind};
+use crate::model::layout::{Layout, LayoutError};
+use crate::model::params::{num, paths_help, Param};
 use crate::model::plant::Plant;
 use crate::registry::PolicySpec;
 use crate::registry::RegistryError;
-use crate::render::svg::num;
 use crate::study::eval::{run_matrix, summarize, Contender, Summary};
 use crate::study::stats::{paired, Paired};
 use indicatif::ProgressBar;
 use rayon::prelude::*;
 use serde::Serialize;
-use std::fmt::Write as _;
-use std::path::Path;
 use std::sync::Arc;
 
 /// Most values one `--set` may produce.
 pub const MAX_VALUES: usize = 10_000;
 /// Most grid points a sweep may have.
 pub const MAX_POINTS: usize = 100_000;
-
-/// Every parameter path, with what it changes. Paths with `[NAME]` take a
-/// connector's junction name (or its 0-based index) or a node name.
-pub const PATHS: &[(&str, &str)] = &[
-    ("pallets", "pallets in the plant (whole number)"),
-    ("horizon_s", "episode length, seconds"),
-    ("demand_scale", "multiplies orders.per_hour"),
-    (
-        "arrival_scale",
-        "multiplies every incoming point's goods rate (defaults and per-node overrides)",
-    ),
-    ("orders.per_hour", "shipping orders per hour, whole plant"),
-    (
-        "conveyor.speed",
-        "belt speed of every loop, m/s (per-loop overrides included)",
-    ),
-    ("conveyor.pitch", "pallet pitch, m"),
-    ("incoming.buffer", "buffer of every incoming point (whole number)"),
-    ("incoming.process_s", "loading time of every incoming point, s"),
-    (
-        "incoming.arrivals_per_hour",
-        "goods per hour at every incoming point",
-    ),
-    ("storage.buffer", "buffer of every storage point (whole number)"),
-    (
-        "storage.process_s",
-        "put-away/retrieval time of every storage point, s",
-    ),
-    (
-        "storage.initial_stock",
-        "initial stock of every storage point (whole number)",
-    ),
-    ("outgoing.buffer", "buffer of every outgoing point (whole number)"),
-    ("outgoing.process_s", "unloading time of every outgoing point, s"),
-    ("junction.process_s", "service time of every junction, s"),
-    ("connector.cap", "pallet limit of every connector (whole number)"),
-    ("connector.speed", "speed of every connector, m/s"),
-    ("connector.length", "length of every connector, m"),
-    (
-        "connector[J].cap, connector[J].speed, connector[J].length",
-        "one connector, named by its junction (e.g. connector[J12].cap) or index",
-    ),
-    (
-        "node[N].buffer, node[N].process_s, node[N].stock, node[N].arrivals_per_hour, node[N].demand_weight",
-        "one node's override (e.g. node[S3].buffer)",
-    ),
-];
 
 /// Why a sweep could not be set up or run.
 #[derive(Debug, thiserror::Error)]
@@ -150,373 +101,6 @@ pub enum SweepError {
     /// A policy could not be built.
     #[error(transparent)]
     Policy(#[from] RegistryError),
-}
-
-/// Fields of a node that can be swept.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum NodeField {
-    /// Buffer override.
-    Buffer,
-    /// Processing time override.
-    ProcessS,
-    /// Initial stock override.
-    Stock,
-    /// Goods rate override.
-    ArrivalsPerHour,
-    /// Share of orders.
-    DemandWeight,
-}
-
-/// Fields of a connector that can be swept.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum ConnField {
-    /// Pallet limit.
-    Cap,
-    /// Speed.
-    Speed,
-    /// Length.
-    Length,
-}
-
-/// A resolved parameter path.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Param {
-    /// `pallets`.
-    Pallets,
-    /// `horizon_s`.
-    HorizonS,
-    /// `demand_scale`.
-    DemandScale,
-    /// `arrival_scale`.
-    ArrivalScale,
-    /// `orders.per_hour`.
-    OrdersPerHour,
-    /// `conveyor.speed`.
-    ConveyorSpeed,
-    /// `conveyor.pitch`.
-    ConveyorPitch,
-    /// `incoming.buffer`.
-    IncomingBuffer,
-    /// `incoming.process_s`.
-    IncomingProcessS,
-    /// `incoming.arrivals_per_hour`.
-    IncomingArrivals,
-    /// `storage.buffer`.
-    StorageBuffer,
-    /// `storage.process_s`.
-    StorageProcessS,
-    /// `storage.initial_stock`.
-    StorageInitialStock,
-    /// `outgoing.buffer`.
-    OutgoingBuffer,
-    /// `outgoing.process_s`.
-    OutgoingProcessS,
-    /// `junction.process_s`.
-    JunctionProcessS,
-    /// `connector.*` (None: every connector) or `connector[J].*`.
-    Connector(Option<usize>, ConnField),
-    /// `node[N].*`: loop index, node index, field.
-    Node(usize, usize, NodeField),
-}
-
-impl Param {
-    /// Resolves `path` against `layout` (for connector and node names).
-    /// The error's `hint` is empty for an unknown word, or says which
-    /// connector or node name was not found.
-    pub fn parse(path: &str, layout: &Layout) -> Result<Param, String> {
-        let simple = match path {
-            "pallets" => Some(Param::Pallets),
-            "horizon_s" => Some(Param::HorizonS),
-            "demand_scale" => Some(Param::DemandScale),
-            "arrival_scale" => Some(Param::ArrivalScale),
-            "orders.per_hour" => Some(Param::OrdersPerHour),
-            "conveyor.speed" => Some(Param::ConveyorSpeed),
-            "conveyor.pitch" => Some(Param::ConveyorPitch),
-            "incoming.buffer" => Some(Param::IncomingBuffer),
-            "incoming.process_s" => Some(Param::IncomingProcessS),
-            "incoming.arrivals_per_hour" => Some(Param::IncomingArrivals),
-            "storage.buffer" => Some(Param::StorageBuffer),
-            "storage.process_s" => Some(Param::StorageProcessS),
-            "storage.initial_stock" => Some(Param::StorageInitialStock),
-            "outgoing.buffer" => Some(Param::OutgoingBuffer),
-            "outgoing.process_s" => Some(Param::OutgoingProcessS),
-            "junction.process_s" => Some(Param::JunctionProcessS),
-            "connector.cap" => Some(Param::Connector(None, ConnField::Cap)),
-            "connector.speed" => Some(Param::Connector(None, ConnField::Speed)),
-            "connector.length" => Some(Param::Connector(None, ConnField::Length)),
-            _ => None,
-        };
-        if let Some(p) = simple {
-            return Ok(p);
-        }
-        let (head, field) = match path.rsplit_once("].") {
-            Some((h, f)) => (h, f),
-            None => return Err(String::new()),
-        };
-        if let Some(name) = head.strip_prefix("connector[") {
-            let f = match field {
-                "cap" => ConnField::Cap,
-                "speed" => ConnField::Speed,
-                "length" => ConnField::Length,
-                _ => {
-                    return Err(format!(
-                        " (a connector has cap, speed and length, not \"{field}\")"
-                    ))
-                }
-            };
-            let idx = layout
-                .connectors
-                .iter()
-                .position(|c| c.from == name)
-                .or_else(|| {
-                    name.parse::<usize>()
-                        .ok()
-                        .filter(|&i| i < layout.connectors.len())
-                });
-            return match idx {
-                Some(i) => Ok(Param::Connector(Some(i), f)),
-                None => Err(format!(
-                    " (no connector \"{name}\"; connectors leave from: {})",
-                    layout
-                        .connectors
-                        .iter()
-                        .map(|c| c.from.as_str())
-                        .collect::<Vec<_>>()
-                        .join(", ")
-                )),
-            };
-        }
-        if let Some(name) = head.strip_prefix("node[") {
-            let f = match field {
-                "buffer" => NodeField::Buffer,
-                "process_s" => NodeField::ProcessS,
-                "stock" => NodeField::Stock,
-                "arrivals_per_hour" => NodeField::ArrivalsPerHour,
-                "demand_weight" => NodeField::DemandWeight,
-                _ => {
-                    return Err(format!(
-                        " (a node has buffer, process_s, stock, arrivals_per_hour and demand_weight, not \"{field}\")"
-                    ))
-                }
-            };
-            for (li, lp) in layout.loops.iter().enumerate() {
-                if let Some(ni) = lp.nodes.iter().position(|n| n.name == name) {
-                    return Ok(Param::Node(li, ni, f));
-                }
-            }
-            return Err(format!(" (no node \"{name}\" in layout {})", layout.name));
-        }
-        Err(String::new())
-    }
-
-    /// Whether the parameter takes whole numbers only.
-    pub fn integral(&self) -> bool {
-        matches!(
-            self,
-            Param::Pallets
-                | Param::IncomingBuffer
-                | Param::StorageBuffer
-                | Param::StorageInitialStock
-                | Param::OutgoingBuffer
-                | Param::Connector(_, ConnField::Cap)
-                | Param::Node(_, _, NodeField::Buffer | NodeField::Stock)
-        )
-    }
-
-    /// Whether the parameter multiplies a layout value instead of setting it.
-    pub fn is_scale(&self) -> bool {
-        matches!(self, Param::DemandScale | Param::ArrivalScale)
-    }
-
-    /// The value `layout` has for this parameter (1 for scales): the
-    /// plant-wide default for plant-wide paths, the first connector's for
-    /// `connector.*`. None if the layout has no such item.
-    pub fn get(&self, layout: &Layout) -> Option<f64> {
-        let conn = |i: usize, f: ConnField| {
-            layout.connectors.get(i).map(|c| match f {
-                ConnField::Cap => c
-                    .cap
-                    .map(f64::from)
-                    .unwrap_or_else(|| f64::from(capacity(c.length, layout.conveyor.pitch))),
-                ConnField::Speed => c.speed.unwrap_or(layout.conveyor.speed),
-                ConnField::Length => c.length,
-            })
-        };
-        Some(match *self {
-            Param::Pallets => f64::from(layout.pallets),
-            Param::HorizonS => layout.horizon_s,
-            Param::DemandScale | Param::ArrivalScale => 1.0,
-            Param::OrdersPerHour => layout.orders.per_hour,
-            Param::ConveyorSpeed => layout.conveyor.speed,
-            Param::ConveyorPitch => layout.conveyor.pitch,
-            Param::IncomingBuffer => f64::from(layout.incoming.buffer),
-            Param::IncomingProcessS => layout.incoming.process_s,
-            Param::IncomingArrivals => layout.incoming.arrivals_per_hour,
-            Param::StorageBuffer => f64::from(layout.storage.buffer),
-            Param::StorageProcessS => layout.storage.process_s,
-            Param::StorageInitialStock => f64::from(layout.storage.initial_stock),
-            Param::OutgoingBuffer => f64::from(layout.outgoing.buffer),
-            Param::OutgoingProcessS => layout.outgoing.process_s,
-            Param::JunctionProcessS => layout.junction.process_s,
-            Param::Connector(which, f) => conn(which.unwrap_or(0), f)?,
-            Param::Node(li, ni, f) => {
-                let n = layout.loops.get(li)?.nodes.get(ni)?;
-                match f {
-                    NodeField::Buffer => f64::from(n.buffer.unwrap_or(match n.kind {
-                        NodeKind::Incoming => layout.incoming.buffer,
-                        NodeKind::Storage => layout.storage.buffer,
-                        _ => layout.outgoing.buffer,
-                    })),
-                    NodeField::ProcessS => n.process_s.unwrap_or(match n.kind {
-                        NodeKind::Incoming => layout.incoming.process_s,
-                        NodeKind::Storage => layout.storage.process_s,
-                        NodeKind::Outgoing => layout.outgoing.process_s,
-                        _ => layout.junction.process_s,
-                    }),
-                    NodeField::Stock => f64::from(n.stock.unwrap_or(layout.storage.initial_stock)),
-                    NodeField::ArrivalsPerHour => n
-                        .arrivals_per_hour
-                        .unwrap_or(layout.incoming.arrivals_per_hour),
-                    NodeField::DemandWeight => n.demand_weight.unwrap_or(0.0),
-                }
-            }
-        })
-    }
-
-    /// Writes value `v` into `layout`.
-    pub fn apply(&self, layout: &mut Layout, v: f64) {
-        // Integral values were checked to be whole and within u32 at parse time.
-        let u = v as u32;
-        let every =
-            |layout: &mut Layout, kind: NodeKind, f: &dyn Fn(&mut crate::model::layout::Node)| {
-                for lp in &mut layout.loops {
-                    for n in lp.nodes.iter_mut().filter(|n| n.kind == kind) {
-                        f(n);
-                    }
-                }
-            };
-        // A per-node override would silently shadow the plant-wide value, so
-        // plant-wide paths rewrite existing overrides too.
-        let set_buffer = |n: &mut crate::model::layout::Node| {
-            if n.buffer.is_some() {
-                n.buffer = Some(u);
-            }
-        };
-        let set_process = |n: &mut crate::model::layout::Node| {
-            if n.process_s.is_some() {
-                n.process_s = Some(v);
-            }
-        };
-        match *self {
-            Param::Pallets => layout.pallets = u,
-            Param::HorizonS => layout.horizon_s = v,
-            Param::DemandScale => layout.orders.per_hour *= v,
-            Param::ArrivalScale => {
-                layout.incoming.arrivals_per_hour *= v;
-                every(layout, NodeKind::Incoming, &|n| {
-                    if let Some(r) = n.arrivals_per_hour.as_mut() {
-                        *r *= v;
-                    }
-                });
-            }
-            Param::OrdersPerHour => layout.orders.per_hour = v,
-            Param::ConveyorSpeed => {
-                layout.conveyor.speed = v;
-                for lp in &mut layout.loops {
-                    if lp.speed.is_some() {
-                        lp.speed = Some(v);
-                    }
-                }
-            }
-            Param::ConveyorPitch => layout.conveyor.pitch = v,
-            Param::IncomingBuffer => {
-                layout.incoming.buffer = u;
-                every(layout, NodeKind::Incoming, &set_buffer);
-            }
-            Param::IncomingProcessS => {
-                layout.incoming.process_s = v;
-                every(layout, NodeKind::Incoming, &set_process);
-            }
-            Param::IncomingArrivals => {
-                layout.incoming.arrivals_per_hour = v;
-                every(layout, NodeKind::Incoming, &|n| {
-                    if n.arrivals_per_hour.is_some() {
-                        n.arrivals_per_hour = Some(v);
-                    }
-                });
-            }
-            Param::StorageBuffer => {
-                layout.storage.buffer = u;
-                every(layout, NodeKind::Storage, &set_buffer);
-            }
-            Param::StorageProcessS => {
-                layout.storage.process_s = v;
-                every(layout, NodeKind::Storage, &set_process);
-            }
-            Param::StorageInitialStock => {
-                layout.storage.initial_stock = u;
-                every(layout, NodeKind::Storage, &|n| {
-                    if n.stock.is_some() {
-                        n.stock = Some(u);
-                    }
-                });
-            }
-            Param::OutgoingBuffer => {
-                layout.outgoing.buffer = u;
-                every(layout, NodeKind::Outgoing, &set_buffer);
-            }
-            Param::OutgoingProcessS => {
-                layout.outgoing.process_s = v;
-                every(layout, NodeKind::Outgoing, &set_process);
-            }
-            Param::JunctionProcessS => {
-                layout.junction.process_s = v;
-                every(layout, NodeKind::Junction, &set_process);
-            }
-            Param::Connector(which, f) => {
-                for (i, c) in layout.connectors.iter_mut().enumerate() {
-                    if which.is_some_and(|w| w != i) {
-                        continue;
-                    }
-                    match f {
-                        ConnField::Cap => c.cap = Some(u),
-                        ConnField::Speed => c.speed = Some(v),
-                        ConnField::Length => c.length = v,
-                    }
-                }
-            }
-            Param::Node(li, ni, f) => {
-                if let Some(n) = layout.loops.get_mut(li).and_then(|l| l.nodes.get_mut(ni)) {
-                    match f {
-                        NodeField::Buffer => n.buffer = Some(u),
-                        NodeField::ProcessS => n.process_s = Some(v),
-                        NodeField::Stock => n.stock = Some(u),
-                        NodeField::ArrivalsPerHour => n.arrivals_per_hour = Some(v),
-                        NodeField::DemandWeight => n.demand_weight = Some(v),
-                    }
-                }
-            }
-        }
-    }
-}
-
-/// The list of valid paths, one per line, for error messages and `--list`.
-pub fn paths_help() -> String {
-    let w = PATHS
-        .iter()
-        .map(|(p, _)| p.len())
-        .filter(|&l| l < 40)
-        .max()
-        .unwrap_or(20);
-    let mut s = String::new();
-    for (p, what) in PATHS {
-        if p.len() < 40 {
-            let _ = writeln!(s, "  {p:<w$}  {what}");
-        } else {
-            let _ = writeln!(s, "  {p}\n  {:<w$}  {what}", "");
-        }
-    }
-    s
 }
 
 /// Parses a value list: comma-separated numbers and inclusive ranges
@@ -617,10 +201,10 @@ impl Axis {
             spec: spec.to_string(),
         })?;
         let path = path.trim();
-        let param = Param::parse(path, base).map_err(|hint| SweepError::UnknownPath {
+        let param = Param::parse(path, base).map_err(|e| SweepError::UnknownPath {
             spec: spec.to_string(),
-            path: path.to_string(),
-            hint,
+            path: e.path,
+            hint: e.hint,
             valid: paths_help(),
         })?;
         let bad = |reason: String| SweepError::BadValues {
@@ -628,21 +212,10 @@ impl Axis {
             reason,
         };
         let values = parse_values(values).map_err(bad)?;
-        if param.integral() {
-            if let Some(x) = values
-                .iter()
-                .find(|x| x.fract() != 0.0 || **x < 0.0 || **x > u32::MAX as f64)
-            {
-                return Err(bad(format!(
-                    "{path} takes whole numbers >= 0, got {}",
-                    num(*x, 9)
-                )));
-            }
-        } else if let Some(x) = values.iter().find(|x| **x < 0.0) {
-            return Err(bad(format!(
-                "{path} cannot be negative, got {}",
-                num(*x, 9)
-            )));
+        for &x in &values {
+            param
+                .check_value(x)
+                .map_err(|why| bad(format!("{path} {why}")))?;
         }
         Ok(Axis {
             path: path.to_string(),
@@ -1037,159 +610,6 @@ pub fn contenders(policies: &[String], junction: &str) -> Result<Vec<Contender>,
             })
         })
         .collect()
-}
-
-/// A readable table: one row per grid point and policy.
-pub fn sweep_table(sw: &Sweep) -> String {
-    let mut s = String::new();
-    let _ = writeln!(
-        s,
-        "{}: {} grid points ({} skipped) x {} seeds ({}..={}) x {} policies; throughput per episode",
-        sw.layout,
-        sw.points.len() + sw.skipped.len(),
-        sw.skipped.len(),
-        sw.seeds.len(),
-        sw.seeds.first().copied().unwrap_or(0),
-        sw.seeds.last().copied().unwrap_or(0),
-        sw.policies.len()
-    );
-    let _ = writeln!(
-        s,
-        "\"vs reference\": paired per-seed % change from the same policy at {} (mean, 95 % CI)",
-        sw.reference_label
-    );
-    let pw: Vec<usize> = sw.params.iter().map(|p| p.len().max(6)).collect();
-    let lw = sw
-        .policies
-        .iter()
-        .map(|p| p.len())
-        .max()
-        .unwrap_or(6)
-        .max(6);
-    let mut head = String::new();
-    for (p, w) in sw.params.iter().zip(&pw) {
-        let _ = write!(head, "{p:>w$} ");
-    }
-    let _ = writeln!(
-        s,
-        "{head}{:<lw$} {:>7} {:>7} {:>7}  {:>22}  {:>17}",
-        "policy", "Q1", "median", "Q3", "mean [95% CI]", "vs reference %"
-    );
-    for pt in &sw.points {
-        for r in &pt.results {
-            let mut row = String::new();
-            for (v, w) in pt.values.iter().zip(&pw) {
-                let _ = write!(row, "{:>w$} ", num(*v, 6));
-            }
-            let t = &r.summary.throughput;
-            let m = &r.summary.mean;
-            let vf = match &r.vs_reference {
-                Some(p) => format!("{:+.2} [{:+.2},{:+.2}]", p.pct.mean, p.pct.lo, p.pct.hi),
-                None => "ref".into(),
-            };
-            let _ = writeln!(
-                s,
-                "{row}{:<lw$} {:>7.1} {:>7.1} {:>7.1}  {:>7.1} [{:>6.1},{:>6.1}]  {:>17}{}",
-                r.summary.label,
-                t.q1,
-                t.median,
-                t.q3,
-                m.mean,
-                m.lo,
-                m.hi,
-                vf,
-                if r.summary.gridlocks > 0 {
-                    format!("  ({} gridlocked)", r.summary.gridlocks)
-                } else {
-                    String::new()
-                }
-            );
-        }
-    }
-    for sk in &sw.skipped {
-        let mut row = String::new();
-        for (v, w) in sk.values.iter().zip(&pw) {
-            let _ = write!(row, "{:>w$} ", num(*v, 6));
-        }
-        let _ = writeln!(s, "{row}skipped: {}", sk.reason);
-    }
-    s
-}
-
-/// One CSV row per (grid point, policy); skipped points get one row with
-/// `status = invalid` and the reason.
-pub fn write_sweep_csv(sw: &Sweep, path: &Path) -> std::io::Result<()> {
-    let mut w = csv::Writer::from_path(path)?;
-    let mut head: Vec<String> = vec!["point".into()];
-    head.extend(sw.params.iter().cloned());
-    for h in [
-        "policy",
-        "status",
-        "seeds",
-        "gridlocks",
-        "min",
-        "q1",
-        "median",
-        "q3",
-        "max",
-        "mean",
-        "sd",
-        "ci95_lo",
-        "ci95_hi",
-        "vs_baseline_pct",
-        "vs_baseline_ci95_lo",
-        "vs_baseline_ci95_hi",
-        "vs_reference_pct",
-        "vs_reference_ci95_lo",
-        "vs_reference_ci95_hi",
-        "mean_recirculations",
-        "mean_overrides",
-        "note",
-    ] {
-        head.push(h.into());
-    }
-    w.write_record(&head)?;
-    let f = |x: f64| format!("{x:.3}");
-    for pt in &sw.points {
-        for r in &pt.results {
-            let s = &r.summary;
-            let mut row: Vec<String> = vec![pt.index.to_string()];
-            row.extend(pt.values.iter().map(|v| num(*v, 9)));
-            let pair = |p: &Option<Paired>| match p {
-                Some(p) => [f(p.pct.mean), f(p.pct.lo), f(p.pct.hi)],
-                None => [String::new(), String::new(), String::new()],
-            };
-            row.extend([
-                s.label.clone(),
-                "ok".into(),
-                s.mean.n.to_string(),
-                s.gridlocks.to_string(),
-                f(s.throughput.min),
-                f(s.throughput.q1),
-                f(s.throughput.median),
-                f(s.throughput.q3),
-                f(s.throughput.max),
-                f(s.mean.mean),
-                f(s.mean.sd),
-                f(s.mean.lo),
-                f(s.mean.hi),
-            ]);
-            row.extend(pair(&s.vs_baseline));
-            row.extend(pair(&r.vs_reference));
-            row.extend([f(s.mean_recirculations), f(s.mean_overrides), String::new()]);
-            w.write_record(&row)?;
-        }
-    }
-    for sk in &sw.skipped {
-        let mut row: Vec<String> = vec![sk.index.to_string()];
-        row.extend(sk.values.iter().map(|v| num(*v, 9)));
-        row.push(String::new());
-        row.push("invalid".into());
-        row.extend(vec![String::new(); 19]);
-        row.push(sk.reason.clone());
-        w.write_record(&row)?;
-    }
-    w.flush()
 }
 
 #[cfg(test)]

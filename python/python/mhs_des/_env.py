@@ -61,8 +61,8 @@ def load_plant(
     packaged layout name (see `packaged_layouts`), a ``.ron`` file, or an
     already compiled `PlantHandle`. ``hours`` replaces the episode length.
     ``overrides`` maps layout field paths to values, e.g.
-    ``{"pallets": 400, "connectors[*].cap": 4, "connectors[J12].cap": 2,
-    "loops[0].nodes[S1].buffer": 10, "orders.per_hour": 2000.0}``.
+    ``{"pallets": 400, "connector.cap": 4, "connector[J12].cap": 2,
+    "node[S1].buffer": 10, "orders.per_hour": 2000.0}``.
     """
     if isinstance(layout, _core.PlantHandle):
         if hours is not None or overrides:

@@ -1,0 +1,554 @@
+//! Parameter paths: one syntax, shared by `sweep --set`, `calibrate --free`
+//! and the Python package's overrides, for naming one number of a layout
+//! (`pallets`, `connector[J12].cap`, `node[S3].at`, `loop[L1].length`).
+//!
+//! A path is resolved against a layout once ([`Param::parse`]: names become
+//! indices), then read ([`Param::get`]) and written ([`Param::apply`]) on
+//! copies of it. Plant-wide paths also rewrite per-node overrides, so an
+//! override never silently shadows a swept value.
+
+use super::layout::{capacity, Layout, NodeKind};
+use std::fmt::Write as _;
+
+/// A path that names no parameter of a layout.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown parameter \"{path}\"{hint}")]
+pub struct PathError {
+    /// The path as given.
+    pub path: String,
+    /// Extra detail (an unknown connector, loop or node name); may be empty.
+    pub hint: String,
+}
+
+/// A number written compactly: at most `digits` decimals, trailing zeros
+/// dropped, `-0` shown as `0`.
+pub fn num(x: f64, digits: usize) -> String {
+    if !x.is_finite() {
+        return "nan".into();
+    }
+    let mut s = format!("{x:.digits$}");
+    if s.contains('.') {
+        while s.ends_with('0') {
+            s.pop();
+        }
+        if s.ends_with('.') {
+            s.pop();
+        }
+    }
+    if s == "-0" {
+        s = "0".into();
+    }
+    s
+}
+
+/// Every parameter path, with what it changes. Paths with `[NAME]` take a
+/// connector's junction name (or its 0-based index) or a node name.
+pub const PATHS: &[(&str, &str)] = &[
+    ("pallets", "pallets in the plant (whole number)"),
+    ("horizon_s", "episode length, seconds"),
+    ("demand_scale", "multiplies orders.per_hour"),
+    (
+        "arrival_scale",
+        "multiplies every incoming point's goods rate (defaults and per-node overrides)",
+    ),
+    ("orders.per_hour", "shipping orders per hour, whole plant"),
+    (
+        "conveyor.speed",
+        "belt speed of every loop, m/s (per-loop overrides included)",
+    ),
+    ("conveyor.pitch", "pallet pitch, m"),
+    ("incoming.buffer", "buffer of every incoming point (whole number)"),
+    ("incoming.process_s", "loading time of every incoming point, s"),
+    (
+        "incoming.arrivals_per_hour",
+        "goods per hour at every incoming point",
+    ),
+    ("storage.buffer", "buffer of every storage point (whole number)"),
+    (
+        "storage.process_s",
+        "put-away/retrieval time of every storage point, s",
+    ),
+    (
+        "storage.initial_stock",
+        "initial stock of every storage point (whole number)",
+    ),
+    ("outgoing.buffer", "buffer of every outgoing point (whole number)"),
+    ("outgoing.process_s", "unloading time of every outgoing point, s"),
+    ("junction.process_s", "service time of every junction, s"),
+    ("connector.cap", "pallet limit of every connector (whole number)"),
+    ("connector.speed", "speed of every connector, m/s"),
+    ("connector.length", "length of every connector, m"),
+    (
+        "connector[J].cap, connector[J].speed, connector[J].length",
+        "one connector, named by its junction (e.g. connector[J12].cap) or index",
+    ),
+    (
+        "loop[L].length",
+        "one loop's length, m, named (e.g. loop[L1].length) or by index; its nodes' positions scale with it",
+    ),
+    ("loop[L].speed", "one loop's belt speed, m/s"),
+    (
+        "node[N].at, node[N].buffer, node[N].process_s, node[N].stock, node[N].arrivals_per_hour, node[N].demand_weight",
+        "one node's position along its loop (m) or override (e.g. node[S3].buffer)",
+    ),
+];
+
+/// Fields of a node that can be swept.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum NodeField {
+    /// Position along its loop, m.
+    At,
+    /// Buffer override.
+    Buffer,
+    /// Processing time override.
+    ProcessS,
+    /// Initial stock override.
+    Stock,
+    /// Goods rate override.
+    ArrivalsPerHour,
+    /// Share of orders.
+    DemandWeight,
+}
+
+/// Fields of a connector that can be swept.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ConnField {
+    /// Pallet limit.
+    Cap,
+    /// Speed.
+    Speed,
+    /// Length.
+    Length,
+}
+
+/// Fields of a loop that can be set.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LoopField {
+    /// Length; the loop's node positions scale with it.
+    Length,
+    /// Belt speed override.
+    Speed,
+}
+
+/// A resolved parameter path.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Param {
+    /// `pallets`.
+    Pallets,
+    /// `horizon_s`.
+    HorizonS,
+    /// `demand_scale`.
+    DemandScale,
+    /// `arrival_scale`.
+    ArrivalScale,
+    /// `orders.per_hour`.
+    OrdersPerHour,
+    /// `conveyor.speed`.
+    ConveyorSpeed,
+    /// `conveyor.pitch`.
+    ConveyorPitch,
+    /// `incoming.buffer`.
+    IncomingBuffer,
+    /// `incoming.process_s`.
+    IncomingProcessS,
+    /// `incoming.arrivals_per_hour`.
+    IncomingArrivals,
+    /// `storage.buffer`.
+    StorageBuffer,
+    /// `storage.process_s`.
+    StorageProcessS,
+    /// `storage.initial_stock`.
+    StorageInitialStock,
+    /// `outgoing.buffer`.
+    OutgoingBuffer,
+    /// `outgoing.process_s`.
+    OutgoingProcessS,
+    /// `junction.process_s`.
+    JunctionProcessS,
+    /// `connector.*` (None: every connector) or `connector[J].*`.
+    Connector(Option<usize>, ConnField),
+    /// `node[N].*`: loop index, node index, field.
+    Node(usize, usize, NodeField),
+    /// `loop[L].*`: loop index, field.
+    Loop(usize, LoopField),
+}
+
+impl Param {
+    /// Resolves `path` against `layout` (for connector and node names).
+    /// The error's `hint` is empty for an unknown word, or says which
+    /// connector or node name was not found.
+    pub fn parse(path: &str, layout: &Layout) -> Result<Param, PathError> {
+        Param::resolve(path.trim(), layout).map_err(|hint| PathError {
+            path: path.trim().to_string(),
+            hint,
+        })
+    }
+
+    fn resolve(path: &str, layout: &Layout) -> Result<Param, String> {
+        let simple = match path {
+            "pallets" => Some(Param::Pallets),
+            "horizon_s" => Some(Param::HorizonS),
+            "demand_scale" => Some(Param::DemandScale),
+            "arrival_scale" => Some(Param::ArrivalScale),
+            "orders.per_hour" => Some(Param::OrdersPerHour),
+            "conveyor.speed" => Some(Param::ConveyorSpeed),
+            "conveyor.pitch" => Some(Param::ConveyorPitch),
+            "incoming.buffer" => Some(Param::IncomingBuffer),
+            "incoming.process_s" => Some(Param::IncomingProcessS),
+            "incoming.arrivals_per_hour" => Some(Param::IncomingArrivals),
+            "storage.buffer" => Some(Param::StorageBuffer),
+            "storage.process_s" => Some(Param::StorageProcessS),
+            "storage.initial_stock" => Some(Param::StorageInitialStock),
+            "outgoing.buffer" => Some(Param::OutgoingBuffer),
+            "outgoing.process_s" => Some(Param::OutgoingProcessS),
+            "junction.process_s" => Some(Param::JunctionProcessS),
+            "connector.cap" => Some(Param::Connector(None, ConnField::Cap)),
+            "connector.speed" => Some(Param::Connector(None, ConnField::Speed)),
+            "connector.length" => Some(Param::Connector(None, ConnField::Length)),
+            _ => None,
+        };
+        if let Some(p) = simple {
+            return Ok(p);
+        }
+        let (head, field) = match path.rsplit_once("].") {
+            Some((h, f)) => (h, f),
+            None => return Err(String::new()),
+        };
+        if let Some(name) = head.strip_prefix("connector[") {
+            let f = match field {
+                "cap" => ConnField::Cap,
+                "speed" => ConnField::Speed,
+                "length" => ConnField::Length,
+                _ => {
+                    return Err(format!(
+                        " (a connector has cap, speed and length, not \"{field}\")"
+                    ))
+                }
+            };
+            let idx = layout
+                .connectors
+                .iter()
+                .position(|c| c.from == name)
+                .or_else(|| {
+                    name.parse::<usize>()
+                        .ok()
+                        .filter(|&i| i < layout.connectors.len())
+                });
+            return match idx {
+                Some(i) => Ok(Param::Connector(Some(i), f)),
+                None => Err(format!(
+                    " (no connector \"{name}\"; connectors leave from: {})",
+                    layout
+                        .connectors
+                        .iter()
+                        .map(|c| c.from.as_str())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                )),
+            };
+        }
+        if let Some(name) = head.strip_prefix("loop[") {
+            let f = match field {
+                "length" => LoopField::Length,
+                "speed" => LoopField::Speed,
+                _ => return Err(format!(" (a loop has length and speed, not \"{field}\")")),
+            };
+            let idx = layout
+                .loops
+                .iter()
+                .position(|l| l.name == name)
+                .or_else(|| {
+                    name.parse::<usize>()
+                        .ok()
+                        .filter(|&i| i < layout.loops.len())
+                });
+            return match idx {
+                Some(i) => Ok(Param::Loop(i, f)),
+                None => Err(format!(
+                    " (no loop \"{name}\"; loops: {})",
+                    layout
+                        .loops
+                        .iter()
+                        .map(|l| l.name.as_str())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                )),
+            };
+        }
+        if let Some(name) = head.strip_prefix("node[") {
+            let f = match field {
+                "at" => NodeField::At,
+                "buffer" => NodeField::Buffer,
+                "process_s" => NodeField::ProcessS,
+                "stock" => NodeField::Stock,
+                "arrivals_per_hour" => NodeField::ArrivalsPerHour,
+                "demand_weight" => NodeField::DemandWeight,
+                _ => {
+                    return Err(format!(
+                        " (a node has at, buffer, process_s, stock, arrivals_per_hour and demand_weight, not \"{field}\")"
+                    ))
+                }
+            };
+            for (li, lp) in layout.loops.iter().enumerate() {
+                if let Some(ni) = lp.nodes.iter().position(|n| n.name == name) {
+                    return Ok(Param::Node(li, ni, f));
+                }
+            }
+            return Err(format!(" (no node \"{name}\" in layout {})", layout.name));
+        }
+        Err(String::new())
+    }
+
+    /// Whether the parameter takes whole numbers only.
+    pub fn integral(&self) -> bool {
+        matches!(
+            self,
+            Param::Pallets
+                | Param::IncomingBuffer
+                | Param::StorageBuffer
+                | Param::StorageInitialStock
+                | Param::OutgoingBuffer
+                | Param::Connector(_, ConnField::Cap)
+                | Param::Node(_, _, NodeField::Buffer | NodeField::Stock)
+        )
+    }
+
+    /// Whether the parameter multiplies a layout value instead of setting it.
+    pub fn is_scale(&self) -> bool {
+        matches!(self, Param::DemandScale | Param::ArrivalScale)
+    }
+
+    /// The value `layout` has for this parameter (1 for scales): the
+    /// plant-wide default for plant-wide paths, the first connector's for
+    /// `connector.*`. None if the layout has no such item.
+    pub fn get(&self, layout: &Layout) -> Option<f64> {
+        let conn = |i: usize, f: ConnField| {
+            layout.connectors.get(i).map(|c| match f {
+                ConnField::Cap => c
+                    .cap
+                    .map(f64::from)
+                    .unwrap_or_else(|| f64::from(capacity(c.length, layout.conveyor.pitch))),
+                ConnField::Speed => c.speed.unwrap_or(layout.conveyor.speed),
+                ConnField::Length => c.length,
+            })
+        };
+        Some(match *self {
+            Param::Pallets => f64::from(layout.pallets),
+            Param::HorizonS => layout.horizon_s,
+            Param::DemandScale | Param::ArrivalScale => 1.0,
+            Param::OrdersPerHour => layout.orders.per_hour,
+            Param::ConveyorSpeed => layout.conveyor.speed,
+            Param::ConveyorPitch => layout.conveyor.pitch,
+            Param::IncomingBuffer => f64::from(layout.incoming.buffer),
+            Param::IncomingProcessS => layout.incoming.process_s,
+            Param::IncomingArrivals => layout.incoming.arrivals_per_hour,
+            Param::StorageBuffer => f64::from(layout.storage.buffer),
+            Param::StorageProcessS => layout.storage.process_s,
+            Param::StorageInitialStock => f64::from(layout.storage.initial_stock),
+            Param::OutgoingBuffer => f64::from(layout.outgoing.buffer),
+            Param::OutgoingProcessS => layout.outgoing.process_s,
+            Param::JunctionProcessS => layout.junction.process_s,
+            Param::Connector(which, f) => conn(which.unwrap_or(0), f)?,
+            Param::Node(li, ni, f) => {
+                let n = layout.loops.get(li)?.nodes.get(ni)?;
+                match f {
+                    NodeField::At => n.at,
+                    NodeField::Buffer => f64::from(n.buffer.unwrap_or(match n.kind {
+                        NodeKind::Incoming => layout.incoming.buffer,
+                        NodeKind::Storage => layout.storage.buffer,
+                        _ => layout.outgoing.buffer,
+                    })),
+                    NodeField::ProcessS => n.process_s.unwrap_or(match n.kind {
+                        NodeKind::Incoming => layout.incoming.process_s,
+                        NodeKind::Storage => layout.storage.process_s,
+                        NodeKind::Outgoing => layout.outgoing.process_s,
+                        _ => layout.junction.process_s,
+                    }),
+                    NodeField::Stock => f64::from(n.stock.unwrap_or(layout.storage.initial_stock)),
+                    NodeField::ArrivalsPerHour => n
+                        .arrivals_per_hour
+                        .unwrap_or(layout.incoming.arrivals_per_hour),
+                    NodeField::DemandWeight => n.demand_weight.unwrap_or(0.0),
+                }
+            }
+            Param::Loop(li, f) => {
+                let l = layout.loops.get(li)?;
+                match f {
+                    LoopField::Length => l.length,
+                    LoopField::Speed => l.speed.unwrap_or(layout.conveyor.speed),
+                }
+            }
+        })
+    }
+
+    /// Writes value `v` into `layout`.
+    pub fn apply(&self, layout: &mut Layout, v: f64) {
+        // Integral values were checked to be whole and within u32 at parse time.
+        let u = v as u32;
+        let every =
+            |layout: &mut Layout, kind: NodeKind, f: &dyn Fn(&mut crate::model::layout::Node)| {
+                for lp in &mut layout.loops {
+                    for n in lp.nodes.iter_mut().filter(|n| n.kind == kind) {
+                        f(n);
+                    }
+                }
+            };
+        // A per-node override would silently shadow the plant-wide value, so
+        // plant-wide paths rewrite existing overrides too.
+        let set_buffer = |n: &mut crate::model::layout::Node| {
+            if n.buffer.is_some() {
+                n.buffer = Some(u);
+            }
+        };
+        let set_process = |n: &mut crate::model::layout::Node| {
+            if n.process_s.is_some() {
+                n.process_s = Some(v);
+            }
+        };
+        match *self {
+            Param::Pallets => layout.pallets = u,
+            Param::HorizonS => layout.horizon_s = v,
+            Param::DemandScale => layout.orders.per_hour *= v,
+            Param::ArrivalScale => {
+                layout.incoming.arrivals_per_hour *= v;
+                every(layout, NodeKind::Incoming, &|n| {
+                    if let Some(r) = n.arrivals_per_hour.as_mut() {
+                        *r *= v;
+                    }
+                });
+            }
+            Param::OrdersPerHour => layout.orders.per_hour = v,
+            Param::ConveyorSpeed => {
+                layout.conveyor.speed = v;
+                for lp in &mut layout.loops {
+                    if lp.speed.is_some() {
+                        lp.speed = Some(v);
+                    }
+                }
+            }
+            Param::ConveyorPitch => layout.conveyor.pitch = v,
+            Param::IncomingBuffer => {
+                layout.incoming.buffer = u;
+                every(layout, NodeKind::Incoming, &set_buffer);
+            }
+            Param::IncomingProcessS => {
+                layout.incoming.process_s = v;
+                every(layout, NodeKind::Incoming, &set_process);
+            }
+            Param::IncomingArrivals => {
+                layout.incoming.arrivals_per_hour = v;
+                every(layout, NodeKind::Incoming, &|n| {
+                    if n.arrivals_per_hour.is_some() {
+                        n.arrivals_per_hour = Some(v);
+                    }
+                });
+            }
+            Param::StorageBuffer => {
+                layout.storage.buffer = u;
+                every(layout, NodeKind::Storage, &set_buffer);
+            }
+            Param::StorageProcessS => {
+                layout.storage.process_s = v;
+                every(layout, NodeKind::Storage, &set_process);
+            }
+            Param::StorageInitialStock => {
+                layout.storage.initial_stock = u;
+                every(layout, NodeKind::Storage, &|n| {
+                    if n.stock.is_some() {
+                        n.stock = Some(u);
+                    }
+                });
+            }
+            Param::OutgoingBuffer => {
+                layout.outgoing.buffer = u;
+                every(layout, NodeKind::Outgoing, &set_buffer);
+            }
+            Param::OutgoingProcessS => {
+                layout.outgoing.process_s = v;
+                every(layout, NodeKind::Outgoing, &set_process);
+            }
+            Param::JunctionProcessS => {
+                layout.junction.process_s = v;
+                every(layout, NodeKind::Junction, &set_process);
+            }
+            Param::Connector(which, f) => {
+                for (i, c) in layout.connectors.iter_mut().enumerate() {
+                    if which.is_some_and(|w| w != i) {
+                        continue;
+                    }
+                    match f {
+                        ConnField::Cap => c.cap = Some(u),
+                        ConnField::Speed => c.speed = Some(v),
+                        ConnField::Length => c.length = v,
+                    }
+                }
+            }
+            Param::Node(li, ni, f) => {
+                if let Some(n) = layout.loops.get_mut(li).and_then(|l| l.nodes.get_mut(ni)) {
+                    match f {
+                        NodeField::At => n.at = v,
+                        NodeField::Buffer => n.buffer = Some(u),
+                        NodeField::ProcessS => n.process_s = Some(v),
+                        NodeField::Stock => n.stock = Some(u),
+                        NodeField::ArrivalsPerHour => n.arrivals_per_hour = Some(v),
+                        NodeField::DemandWeight => n.demand_weight = Some(v),
+                    }
+                }
+            }
+            Param::Loop(li, f) => {
+                if let Some(l) = layout.loops.get_mut(li) {
+                    match f {
+                        LoopField::Length => {
+                            // Points keep their place relative to the loop, so a
+                            // longer loop means longer segments between them.
+                            if l.length > 0.0 && l.length.is_finite() {
+                                let k = v / l.length;
+                                for n in &mut l.nodes {
+                                    n.at *= k;
+                                }
+                            }
+                            l.length = v;
+                        }
+                        LoopField::Speed => l.speed = Some(v),
+                    }
+                }
+            }
+        }
+    }
+
+    /// Checks that `v` suits this parameter: whole and within `u32` for
+    /// counts, not negative for the rest. Layout validation judges the rest
+    /// (ranges, capacities) once the value is applied.
+    pub fn check_value(&self, v: f64) -> Result<(), String> {
+        if !v.is_finite() {
+            return Err(format!("{v} is not a finite number"));
+        }
+        if self.integral() {
+            if v.fract() != 0.0 || v < 0.0 || v > f64::from(u32::MAX) {
+                return Err(format!("takes whole numbers >= 0, got {}", num(v, 9)));
+            }
+        } else if v < 0.0 {
+            return Err(format!("cannot be negative, got {}", num(v, 9)));
+        }
+        Ok(())
+    }
+}
+
+/// The list of valid paths, one per line, for error messages and `--list`.
+pub fn paths_help() -> String {
+    let w = PATHS
+        .iter()
+        .map(|(p, _)| p.len())
+        .filter(|&l| l < 40)
+        .max()
+        .unwrap_or(20);
+    let mut s = String::new();
+    for (p, what) in PATHS {
+        if p.len() < 40 {
+            let _ = writeln!(s, "  {p:<w$}  {what}");
+        } else {
+            let _ = writeln!(s, "  {p}\n  {:<w$}  {what}", "");
+        }
+    }
+    s
+}
