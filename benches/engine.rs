@@ -19,10 +19,10 @@ use std::time::Duration;
 
 fn policies() -> (Box<dyn DispatchPolicy>, Box<dyn DispatchPolicy>) {
     (
-        Heuristic::parse("high")
+        Heuristic::parse("high", "three_loop")
             .and_then(|p| p.build(AgentClass::Incoming))
             .expect("embedded high"),
-        Heuristic::parse("rule")
+        Heuristic::parse("rule", "three_loop")
             .and_then(|p| p.build(AgentClass::Junction))
             .expect("embedded rule"),
     )

@@ -21,7 +21,7 @@
 use mhs_des::decision::{AgentClass, Pending, View};
 use mhs_des::decision::{Decision, DispatchPolicy};
 use mhs_des::model::plant::{Plant, Tick};
-use mhs_des::policy::{parse_ron, Heuristic, HIGH_RON};
+use mhs_des::policy::Heuristic;
 use mhs_des::rng::{Stream, Streams};
 use mhs_des::sim::engine::Sim;
 use mhs_des::sim::episode::run_episode;
@@ -277,8 +277,8 @@ fn report(label: &str, x: &[u64], hi: &[u64]) {
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
-    // The tuned constants shipped in policies/high.ron.
-    let high = parse_ron(HIGH_RON, "policies/high.ron").expect("embedded High parses");
+    // The tuned constants shipped for three_loop.
+    let high = Heuristic::parse("high", "three_loop").expect("embedded High parses");
     if args.get(1).is_some_and(|s| s == "lookahead") {
         lookahead(&args, high);
         return;

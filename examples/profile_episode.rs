@@ -12,8 +12,8 @@ fn main() {
         .and_then(|s| s.parse().ok())
         .unwrap_or(20);
     let plant = Arc::new(Plant::three_loop());
-    let spec = PolicySpec::parse("high").expect("embedded");
-    let rule = PolicySpec::parse("rule").expect("embedded");
+    let spec = PolicySpec::parse("high", &plant).expect("embedded");
+    let rule = PolicySpec::parse("rule", &plant).expect("embedded");
     let t0 = std::time::Instant::now();
     let mut events = 0;
     let mut tp = 0;

@@ -56,8 +56,9 @@ impl From<crate::marl::MarlError> for RegistryError {
 }
 
 impl PolicySpec {
-    /// Resolves a CLI word: a heuristic name, a checkpoint, or a file.
-    pub fn parse(word: &str) -> Result<PolicySpec, RegistryError> {
+    /// Resolves a CLI word for `plant`: a heuristic name (`medium` and `high`
+    /// with that plant's tuned constants), a checkpoint, or a file.
+    pub fn parse(word: &str, plant: &Plant) -> Result<PolicySpec, RegistryError> {
         #[cfg(feature = "marl")]
         if let Some(m) = crate::marl::serve::parse_word(word)? {
             return Ok(PolicySpec::Marl(m));
@@ -67,7 +68,7 @@ impl PolicySpec {
         {
             return Err(RegistryError::Unknown(word.to_string()));
         }
-        Ok(PolicySpec::Heuristic(Heuristic::parse(word)?))
+        Ok(PolicySpec::Heuristic(Heuristic::parse(word, &plant.name)?))
     }
 
     /// A display name.

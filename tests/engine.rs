@@ -23,7 +23,10 @@ impl DispatchPolicy for Fixed {
 }
 
 fn spec(word: &str, class: AgentClass) -> Box<dyn DispatchPolicy> {
-    Heuristic::parse(word).unwrap().build(class).unwrap()
+    Heuristic::parse(word, "three_loop")
+        .unwrap()
+        .build(class)
+        .unwrap()
 }
 
 fn run_checked(plant: &Arc<Plant>, seed: u64, inc: &str, jun: &str) -> Sim {
@@ -237,8 +240,8 @@ fn a_cloned_sim_is_a_fork_of_the_same_episode() {
 fn thread_count_does_not_change_results() {
     let plant = Arc::new(Plant::three_loop());
     let cs = vec![
-        Contender::with_rule("random").unwrap(),
-        Contender::with_rule("high").unwrap(),
+        Contender::with_rule("random", &plant).unwrap(),
+        Contender::with_rule("high", &plant).unwrap(),
     ];
     let seeds: Vec<u64> = (0..6).collect();
     let pb = indicatif::ProgressBar::hidden();

@@ -338,7 +338,7 @@ fn assisted_interleave_alternates_per_agent() {
     let mut meta = Meta::new(&plant, &nets.spec);
     meta.assist = "high".into();
     Checkpoint { meta, nets }.save(&p).unwrap();
-    let na = PolicySpec::parse(p.to_str().unwrap()).unwrap();
+    let na = PolicySpec::parse(p.to_str().unwrap(), &Plant::three_loop()).unwrap();
     let assisted = na.clone().with_options(false, true);
     let run = |s: &PolicySpec| {
         mhs_des::sim::episode::run_episode(
@@ -449,11 +449,13 @@ fn checkpoint_rejects_corrupt_and_mismatched_files() {
     std::fs::create_dir_all(&dir).unwrap();
     let p = dir.join("bad.safetensors");
     std::fs::write(&p, &bytes[..100]).unwrap();
-    let e = PolicySpec::parse(p.to_str().unwrap()).err().unwrap();
+    let e = PolicySpec::parse(p.to_str().unwrap(), &Plant::three_loop())
+        .err()
+        .unwrap();
     assert!(e.to_string().contains("not a valid MARL checkpoint"), "{e}");
     let good = dir.join("good.safetensors");
     c.save(&good).unwrap();
-    let spec = PolicySpec::parse(good.to_str().unwrap()).unwrap();
+    let spec = PolicySpec::parse(good.to_str().unwrap(), &Plant::three_loop()).unwrap();
     assert!(spec.check_plant(&tiny).is_err());
     assert!(spec.check_plant(&plant).is_ok());
     // The same plant simulated for another length (`--hours`) fits too.
@@ -574,13 +576,13 @@ fn learns_the_near_storage() {
     let spec = MarlSpec::new(Arc::new(m));
     let seeds: Vec<u64> = (0..10).collect();
     let got = mhs_des::marl::rollout::evaluate(&plant, &spec, &seeds).unwrap();
-    let low = PolicySpec::parse("low").unwrap();
+    let low = PolicySpec::parse("low", &Plant::three_loop()).unwrap();
     for (i, &s) in seeds.iter().enumerate() {
         let k = mhs_des::sim::episode::run_episode(
             &plant,
             s,
             low.build(&plant, AgentClass::Incoming).unwrap().as_mut(),
-            PolicySpec::parse("rule")
+            PolicySpec::parse("rule", &Plant::three_loop())
                 .unwrap()
                 .build(&plant, AgentClass::Junction)
                 .unwrap()
@@ -661,8 +663,8 @@ fn per_storage_actor_learns_the_near_storage() {
     let spec = MarlSpec::new(m);
     let seeds: Vec<u64> = (0..10).collect();
     let got = mhs_des::marl::rollout::evaluate(&plant, &spec, &seeds).unwrap();
-    let low = PolicySpec::parse("low").unwrap();
-    let rule = PolicySpec::parse("rule").unwrap();
+    let low = PolicySpec::parse("low", &Plant::three_loop()).unwrap();
+    let rule = PolicySpec::parse("rule", &Plant::three_loop()).unwrap();
     for (i, &s) in seeds.iter().enumerate() {
         let k = mhs_des::sim::episode::run_episode(
             &plant,
@@ -678,7 +680,7 @@ fn per_storage_actor_learns_the_near_storage() {
 fn shipped_checkpoint_resolves_and_fits_three_loop() {
     let plant = Plant::three_loop();
     for word in ["marl", "marl.safetensors", "MARL"] {
-        let spec = PolicySpec::parse(word).unwrap();
+        let spec = PolicySpec::parse(word, &Plant::three_loop()).unwrap();
         spec.check_plant(&plant).unwrap();
         let mut inc = spec.build(&plant, AgentClass::Incoming).unwrap();
         let mut jun = spec.build(&plant, AgentClass::Junction).unwrap();

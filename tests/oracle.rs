@@ -42,7 +42,10 @@ struct Recorder {
 impl Recorder {
     fn new(word: &str, class: AgentClass, log: &Log) -> Recorder {
         Recorder {
-            inner: Heuristic::parse(word).unwrap().build(class).unwrap(),
+            inner: Heuristic::parse(word, "three_loop")
+                .unwrap()
+                .build(class)
+                .unwrap(),
             log: log.clone(),
         }
     }

@@ -203,8 +203,8 @@ proptest! {
             let mut sim = Sim::new(plant.clone(), seed);
             sim.enable_checks();
             sim.run(
-                PolicySpec::parse(inc).unwrap().build(&plant, AgentClass::Incoming).unwrap().as_mut(),
-                PolicySpec::parse(jun).unwrap().build(&plant, AgentClass::Junction).unwrap().as_mut(),
+                PolicySpec::parse(inc, &plant).unwrap().build(&plant, AgentClass::Incoming).unwrap().as_mut(),
+                PolicySpec::parse(jun, &plant).unwrap().build(&plant, AgentClass::Junction).unwrap().as_mut(),
                 &mut Streams::new(seed).policy(),
             );
             prop_assert_eq!(sim.violation(), None);

@@ -22,7 +22,7 @@ use std::sync::Arc;
 
 /// High at the incoming points and the junction rule, as `run` uses them.
 fn high_and_rule() -> (Box<dyn DispatchPolicy>, Box<dyn DispatchPolicy>) {
-    let build = |w: &str, c| Heuristic::parse(w).unwrap().build(c).unwrap();
+    let build = |w: &str, c| Heuristic::parse(w, "three_loop").unwrap().build(c).unwrap();
     (
         build("high", AgentClass::Incoming),
         build("rule", AgentClass::Junction),
@@ -83,7 +83,7 @@ fn assert_well_formed(svg: &str) {
 }
 
 fn high() -> Contender {
-    Contender::with_rule("high").unwrap()
+    Contender::with_rule("high", &Plant::three_loop()).unwrap()
 }
 
 fn tmp(name: &str) -> PathBuf {
@@ -362,4 +362,49 @@ fn bad_input_is_refused_with_a_clear_message() {
     assert!(m.contains("one value per parameter"), "{m}");
     let m = msg(&["timeline", "nope.csv", "--svg", "x.svg"]);
     assert!(m.contains("nope.csv"), "{m}");
+}
+
+#[test]
+fn tuned_constants_belong_to_their_layout() {
+    use mhs_des::policy::{tuned, Tunable, Tuning};
+    let root = tmp("tuned");
+    // Shipped plant: embedded, whatever the working folder.
+    let (h, t) = tuned::constants_in(&root, "three_loop", Tunable::High).unwrap();
+    assert_eq!(t, Tuning::Embedded);
+    assert_eq!(
+        h,
+        Heuristic::High {
+            c1: 50.0,
+            c2: 40.0,
+            c3: 3.0
+        }
+    );
+    // A plant with nothing tuned falls back and says so.
+    let (h2, t2) = tuned::constants_in(&root, "my_plant", Tunable::High).unwrap();
+    assert_eq!((h2, t2), (h, Tuning::Untuned));
+    assert!(tuned::untuned_note("my_plant", Tunable::High).contains("policies/my_plant/high.ron"));
+    // Its own file wins, and does not touch another plant's.
+    let f = root.join(tuned::file("my_plant", Tunable::High));
+    std::fs::create_dir_all(f.parent().unwrap()).unwrap();
+    std::fs::write(&f, "// test\nHigh(c1: 7.0, c2: 8.0, c3: 2.0)\n").unwrap();
+    let (h3, t3) = tuned::constants_in(&root, "my_plant", Tunable::High).unwrap();
+    assert_eq!(
+        h3,
+        Heuristic::High {
+            c1: 7.0,
+            c2: 8.0,
+            c3: 2.0
+        }
+    );
+    assert_eq!(t3, Tuning::File(f.clone()));
+    assert_eq!(
+        tuned::constants_in(&root, "three_loop", Tunable::High)
+            .unwrap()
+            .0,
+        h
+    );
+    // A medium file where high constants belong is refused with the file named.
+    std::fs::write(&f, "Medium(c1: 4.0, c_l: 1.0)\n").unwrap();
+    let e = tuned::constants_in(&root, "my_plant", Tunable::High).unwrap_err();
+    assert!(e.to_string().contains("expected high constants"), "{e}");
 }

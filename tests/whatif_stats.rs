@@ -87,7 +87,12 @@ fn paired_improvement_by_hand() {
 fn a_sweeps_summaries_are_the_statistics_of_its_throughputs() {
     let base = Layout::tiny();
     let grid = Grid::parse(&["pallets=4,8", "demand_scale=1,2"], &base).unwrap();
-    let c = contenders(&["high".to_string(), "random".to_string()], "rule").unwrap();
+    let c = contenders(
+        &["high".to_string(), "random".to_string()],
+        "rule",
+        &Plant::tiny(),
+    )
+    .unwrap();
     let s = seeds(0, 12);
     let plan = Plan {
         contenders: &c,

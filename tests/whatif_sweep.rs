@@ -12,7 +12,12 @@ use std::sync::Arc;
 
 fn sweep_on(threads: usize, base: &Layout, specs: &[&str], n_seeds: usize) -> Sweep {
     let grid = Grid::parse(specs, base).unwrap();
-    let c = contenders(&["high".to_string(), "low".to_string()], "rule").unwrap();
+    let c = contenders(
+        &["high".to_string(), "low".to_string()],
+        "rule",
+        &Plant::tiny(),
+    )
+    .unwrap();
     let s = seeds(100, n_seeds);
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
@@ -64,8 +69,8 @@ fn every_point_is_the_plain_episode_of_its_layout_on_the_same_seeds() {
         let layout = grid.layout_at(&base, &pt.values);
         let plant = Arc::new(Plant::compile(layout, "check").unwrap());
         for (word, r) in ["high", "low"].iter().zip(&pt.results) {
-            let spec = mhs_des::registry::PolicySpec::parse(word).unwrap();
-            let j = mhs_des::registry::PolicySpec::parse("rule").unwrap();
+            let spec = mhs_des::registry::PolicySpec::parse(word, &plant).unwrap();
+            let j = mhs_des::registry::PolicySpec::parse("rule", &plant).unwrap();
             let got: Vec<u64> = sw
                 .seeds
                 .iter()
@@ -114,7 +119,7 @@ fn invalid_points_are_skipped_with_the_layout_problem() {
 fn a_sweep_with_no_valid_point_fails_with_the_layout_error() {
     let base = Layout::tiny();
     let grid = Grid::parse(&["storage.buffer=0"], &base).unwrap();
-    let c = contenders(&["high".to_string()], "rule").unwrap();
+    let c = contenders(&["high".to_string()], "rule", &Plant::tiny()).unwrap();
     let plan = Plan {
         contenders: &c,
         seeds: &[1],

@@ -10,7 +10,7 @@ use pyo3::prelude::*;
 use rayon::prelude::*;
 
 fn build(plant: &PlantHandle, word: &str, class: AgentClass) -> PyResult<Box<dyn DispatchPolicy>> {
-    PolicySpec::parse(word)
+    PolicySpec::parse(word, &plant.plant)
         .and_then(|s| s.build(&plant.plant, class))
         .map_err(|e| PyValueError::new_err(e.to_string()))
 }

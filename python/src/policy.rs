@@ -6,7 +6,7 @@ use crate::vecenv::VecEnv;
 use mhs_des::decision::AgentClass;
 use mhs_des::decision::DispatchPolicy;
 use mhs_des::model::plant::Plant;
-use mhs_des::policy::Heuristic;
+use mhs_des::policy::{Heuristic, Tunable};
 use mhs_des::registry::PolicySpec;
 use numpy::PyArray1;
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
@@ -22,6 +22,9 @@ type Slot = Mutex<Option<(Arc<Plant>, Box<dyn DispatchPolicy>)>>;
 pub struct Policy {
     name: String,
     specs: [Option<PolicySpec>; 2],
+    /// `medium` / `high` by word: their constants are the plant's own, so
+    /// they are looked up for each plant the policy meets.
+    tuned_word: Option<String>,
     incoming: Slot,
     junction: Slot,
 }
@@ -34,6 +37,7 @@ impl Policy {
     fn from_specs(name: String, inc: Option<PolicySpec>, jun: Option<PolicySpec>) -> Policy {
         Policy {
             name,
+            tuned_word: None,
             incoming: Mutex::new(None),
             junction: Mutex::new(None),
             specs: [inc, jun],
@@ -56,10 +60,12 @@ impl Policy {
     ) -> PyResult<&'a mut dyn DispatchPolicy> {
         let stale = !matches!(slot, Some((p, _)) if Arc::ptr_eq(p, plant));
         if stale {
-            let spec = self.spec(class).ok_or_else(|| self.missing(class))?;
-            let p = spec
-                .build(plant, class)
-                .map_err(|e| PyValueError::new_err(e.to_string()))?;
+            let err = |e: mhs_des::registry::RegistryError| PyValueError::new_err(e.to_string());
+            let spec = match (&self.tuned_word, class) {
+                (Some(w), AgentClass::Incoming) => PolicySpec::parse(w, plant).map_err(err)?,
+                _ => self.spec(class).ok_or_else(|| self.missing(class))?.clone(),
+            };
+            let p = spec.build(plant, class).map_err(err)?;
             *slot = Some((plant.clone(), p));
         }
         match slot {
@@ -101,9 +107,13 @@ impl Policy {
     /// Builds a policy from a word `mhs-des run --policy/--junction`
     /// accepts: `random`, `low`, `medium`, `high`, `rule`,
     /// `junction-random`, a `policies/*.ron` file or a MARL checkpoint.
+    /// `medium` and `high` take the constants tuned for each plant they run
+    /// on (`policies/<layout>/`), as the CLI does.
     #[staticmethod]
     fn parse(word: &str) -> PyResult<Policy> {
-        let spec = PolicySpec::parse(word).map_err(|e| PyValueError::new_err(e.to_string()))?;
+        let three_loop = Plant::three_loop();
+        let spec = PolicySpec::parse(word, &three_loop)
+            .map_err(|e| PyValueError::new_err(e.to_string()))?;
         let inc = build(&spec, AgentClass::Incoming);
         let jun = build(&spec, AgentClass::Junction);
         if inc.is_none() && jun.is_none() {
@@ -111,7 +121,11 @@ impl Policy {
                 "policy \"{word}\" decides for no agent class"
             )));
         }
-        Ok(Policy::from_specs(spec.name(), inc, jun))
+        let mut p = Policy::from_specs(spec.name(), inc, jun);
+        if Tunable::from_word(word).is_some() {
+            p.tuned_word = Some(word.to_string());
+        }
+        Ok(p)
     }
 
     /// High with the given constants.
@@ -137,11 +151,13 @@ impl Policy {
                 "pair(incoming, junction): the first must decide for incoming agents and the second for junctions",
             ));
         };
-        Ok(Policy::from_specs(
+        let mut p = Policy::from_specs(
             format!("{}+{}", incoming.name, junction.name),
             Some(inc.clone()),
             Some(jun.clone()),
-        ))
+        );
+        p.tuned_word = incoming.tuned_word.clone();
+        Ok(p)
     }
 
     /// The incoming heuristic's constants as JSON (e.g.

@@ -3,6 +3,7 @@
 
 use crate::model::layout::Layout;
 use crate::model::plant::Plant;
+use crate::policy::{tuned, Tunable, Tuning};
 use crate::registry::PolicySpec;
 use anyhow::{bail, Context, Result};
 use clap::Args;
@@ -58,16 +59,27 @@ impl MarlArgs {
         junction: &str,
         plant: &Plant,
     ) -> Result<(PolicySpec, PolicySpec)> {
-        let inc = PolicySpec::parse(word)?.with_options(self.sample, self.assist);
+        untuned_note(word, plant);
+        let inc = PolicySpec::parse(word, plant)?.with_options(self.sample, self.assist);
         inc.check_plant(plant)?;
         let jun = if inc.has_junction_actors() && junction.eq_ignore_ascii_case("rule") {
             inc.clone()
         } else {
-            let j = PolicySpec::parse(junction)?.with_options(self.sample, self.assist);
+            let j = PolicySpec::parse(junction, plant)?.with_options(self.sample, self.assist);
             j.check_plant(plant)?;
             j
         };
         Ok((inc, jun))
+    }
+}
+
+/// Says on stderr when `word` is a tunable heuristic that `plant` has no
+/// constants of its own for (three_loop's then stand in).
+pub fn untuned_note(word: &str, plant: &Plant) {
+    if let Some(which) = Tunable::from_word(word) {
+        if let Ok((_, Tuning::Untuned)) = tuned::constants(&plant.name, which) {
+            eprintln!("{}", tuned::untuned_note(&plant.name, which));
+        }
     }
 }
 

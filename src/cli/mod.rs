@@ -151,9 +151,11 @@ pub struct TuneArgs {
     /// First training seed (keep it away from evaluation seeds).
     #[arg(long, default_value_t = tune::TRAIN_SEED_BASE)]
     pub seed_base: u64,
-    /// Folder the tuned policy files are written to.
-    #[arg(long, default_value = "policies")]
-    pub out_dir: PathBuf,
+    /// Folder the tuned constants are written to (high.ron, medium.ron);
+    /// default `policies/<layout name>/`, where `--policy high` finds them
+    /// for that plant.
+    #[arg(long)]
+    pub out_dir: Option<PathBuf>,
     /// Worker threads (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
@@ -321,7 +323,11 @@ fn tune_cmd(a: TuneArgs) -> Result<()> {
         }
         let best = &scored[0];
         if !a.dry_run {
-            let path = a.out_dir.join(format!("{h}.ron"));
+            let dir = a
+                .out_dir
+                .clone()
+                .unwrap_or_else(|| crate::policy::tuned::folder(&plant.name));
+            let path = dir.join(format!("{h}.ron"));
             let comment = format!(
                 "{h} constants for {}, written by `mhs-des tune` ({} grid points, {} training seeds from {}: median {:.1})",
                 plant.name,

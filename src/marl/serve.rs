@@ -162,7 +162,7 @@ pub fn assistant_for(
     }
     let built = match parse_word(word)? {
         Some(m) => m.build(plant, class),
-        None => Heuristic::parse(word)
+        None => Heuristic::parse(word, &plant.name)
             .and_then(|h| h.build(class))
             .map_err(MarlError::from),
     };

@@ -13,6 +13,9 @@ use crate::rng::Stream;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
+pub use tuned::{Tunable, Tuning};
+
+pub mod tuned;
 
 /// Constants and choice of a heuristic, as stored in `policies/*.ron`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -204,6 +207,7 @@ fn high(v: &View<'_>, own: u32, c1: f64, c2: f64, c3: f64) -> u32 {
 
 /// Why a policy could not be built.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum PolicyError {
     /// Not a known name nor a readable file.
     #[error(
@@ -223,22 +227,30 @@ pub enum PolicyError {
         /// The class asked for.
         wanted: AgentClass,
     },
+    /// A plant's tuned-constants file holds another heuristic.
+    #[error("{file}: expected {want} constants, found {got}")]
+    NotTuned {
+        /// The file.
+        file: String,
+        /// The heuristic the file is named for.
+        want: &'static str,
+        /// What it holds.
+        got: String,
+    },
 }
-
-/// Embedded default constants (`policies/high.ron`).
-pub const HIGH_RON: &str = include_str!("../../policies/high.ron");
-/// Embedded default constants (`policies/medium.ron`).
-pub const MEDIUM_RON: &str = include_str!("../../policies/medium.ron");
 
 impl Heuristic {
     /// Resolves a heuristic word (`random`, `low`, `medium`, `high`, `rule`,
-    /// `junction-random`) or a `policies/*.ron` file.
-    pub fn parse(word: &str) -> Result<Heuristic, PolicyError> {
+    /// `junction-random`) or a policy file, for the plant whose layout is
+    /// named `layout`: `medium` and `high` take that plant's tuned constants
+    /// (see [`tuned`]).
+    pub fn parse(word: &str, layout: &str) -> Result<Heuristic, PolicyError> {
+        if let Some(which) = Tunable::from_word(word) {
+            return Ok(tuned::constants(layout, which)?.0);
+        }
         Ok(match word.to_ascii_lowercase().as_str() {
             "random" => Heuristic::Random,
             "low" => Heuristic::Low,
-            "medium" => parse_ron(MEDIUM_RON, "policies/medium.ron")?,
-            "high" => parse_ron(HIGH_RON, "policies/high.ron")?,
             "rule" | "junction-rule" => Heuristic::JunctionRule,
             "junction-random" => Heuristic::JunctionRandom,
             _ => {

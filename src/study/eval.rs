@@ -8,6 +8,7 @@
 
 use crate::decision::AgentClass;
 use crate::model::plant::Plant;
+use crate::policy::Heuristic;
 use crate::registry::PolicySpec;
 use crate::registry::RegistryError;
 use crate::sim::episode::run_episode;
@@ -30,12 +31,13 @@ pub struct Contender {
 }
 
 impl Contender {
-    /// An incoming policy with the junction rule, labelled by its name.
-    pub fn with_rule(word: &str) -> Result<Contender, RegistryError> {
+    /// An incoming policy for `plant` with the junction rule, labelled by
+    /// its name.
+    pub fn with_rule(word: &str, plant: &Plant) -> Result<Contender, RegistryError> {
         Ok(Contender {
             label: word.to_string(),
-            incoming: PolicySpec::parse(word)?,
-            junction: PolicySpec::parse("rule")?,
+            incoming: PolicySpec::parse(word, plant)?,
+            junction: PolicySpec::Heuristic(Heuristic::JunctionRule),
         })
     }
 }

@@ -597,15 +597,20 @@ pub fn run_compiled(
     })
 }
 
-/// Contenders from policy words, all with the same junction policy.
-pub fn contenders(policies: &[String], junction: &str) -> Result<Vec<Contender>, RegistryError> {
-    let j = PolicySpec::parse(junction)?;
+/// Contenders from policy words for the base plant (whose tuned constants
+/// every grid point shares), all with the same junction policy.
+pub fn contenders(
+    policies: &[String],
+    junction: &str,
+    base: &Plant,
+) -> Result<Vec<Contender>, RegistryError> {
+    let j = PolicySpec::parse(junction, base)?;
     policies
         .iter()
         .map(|p| {
             Ok(Contender {
                 label: p.clone(),
-                incoming: PolicySpec::parse(p)?,
+                incoming: PolicySpec::parse(p, base)?,
                 junction: j.clone(),
             })
         })

@@ -57,7 +57,7 @@ pub fn grid_search(
     seeds: &[u64],
     pb: &ProgressBar,
 ) -> Result<Vec<Scored>, RegistryError> {
-    let rule = PolicySpec::parse("rule")?;
+    let rule = PolicySpec::Heuristic(Heuristic::JunctionRule);
     let contenders: Vec<Contender> = grid
         .iter()
         .map(|h| Contender {
