@@ -2,6 +2,7 @@
 //! sweep's summaries against its own per-seed throughputs.
 
 use indicatif::ProgressBar;
+use mhs_des::model::plant::Plant;
 use mhs_des::model::layout::Layout;
 use mhs_des::study::eval::seeds;
 use mhs_des::study::stats::{five_number, mean_ci, paired, quantile, t975};
