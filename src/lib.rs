@@ -21,8 +21,8 @@
 //! use mhs_des::{model::plant::Plant, registry::PolicySpec, sim::episode::run_episode, decision::AgentClass};
 //! use std::sync::Arc;
 //! let plant = Arc::new(Plant::tiny());
-//! let mut inc = PolicySpec::parse("high").unwrap().build(&plant, AgentClass::Incoming).unwrap();
-//! let mut jun = PolicySpec::parse("rule").unwrap().build(&plant, AgentClass::Junction).unwrap();
+//! let mut inc = PolicySpec::parse("high", &plant).unwrap().build(&plant, AgentClass::Incoming).unwrap();
+//! let mut jun = PolicySpec::parse("rule", &plant).unwrap().build(&plant, AgentClass::Junction).unwrap();
 //! let k = run_episode(&plant, 7, inc.as_mut(), jun.as_mut());
 //! assert!(k.throughput > 0);
 //! ```
