@@ -2,8 +2,8 @@
 //! sweep's summaries against its own per-seed throughputs.
 
 use indicatif::ProgressBar;
-use mhs_des::model::plant::Plant;
 use mhs_des::model::layout::Layout;
+use mhs_des::model::plant::Plant;
 use mhs_des::study::eval::seeds;
 use mhs_des::study::stats::{five_number, mean_ci, paired, quantile, t975};
 use mhs_des::study::sweep::{contenders, run_sweep, Grid, Plan};
