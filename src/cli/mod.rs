@@ -8,6 +8,7 @@ use crate::rng::Streams;
 use crate::sim::engine::Sim;
 use crate::study::eval::{progress_bar, run_matrix, seeds, summarize, Contender};
 use crate::study::tune;
+pub mod calibrate;
 pub mod common;
 pub mod whatif;
 
@@ -39,6 +40,9 @@ pub enum Command {
     /// Train MARL dispatchers (event-based multi-agent PPO) into a checkpoint.
     #[cfg(feature = "marl")]
     Train(crate::marl::train::TrainArgs),
+    /// Fit a layout's free parameters to observed statistics (a digital
+    /// twin's calibration).
+    Calibrate(calibrate::CalibrateArgs),
     /// Inspect layouts.
     #[command(subcommand)]
     Layout(LayoutCommand),
@@ -172,6 +176,7 @@ pub fn main_with(cli: Cli) -> Result<()> {
         Command::Tune(a) => tune_cmd(a),
         #[cfg(feature = "marl")]
         Command::Train(a) => crate::marl::train::run(&a).map(|_| ()).map_err(Into::into),
+        Command::Calibrate(a) => calibrate::calibrate_cmd(a),
         Command::Layout(LayoutCommand::Check { file }) => layout_check(&file),
         Command::Layout(LayoutCommand::Draw(a)) => whatif::draw_cmd(a),
         Command::Sweep(a) => whatif::sweep_cmd(a),

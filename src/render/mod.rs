@@ -2,6 +2,7 @@
 //! and layout drawings.
 
 pub mod analysis;
+pub mod calibration;
 pub mod draw;
 pub mod plots;
 pub mod report;

@@ -3,6 +3,7 @@
 
 use crate::render::svg::{num, padded_range, series_colour, Anchor, Frame, Svg};
 use crate::study::eval::Evaluation;
+use crate::study::stats::FiveNumber;
 use crate::study::sweep::{Grid, Sweep};
 
 /// Throughput against one swept parameter: one line per policy through the
@@ -307,37 +308,8 @@ pub fn eval_box_svg(ev: &Evaluation) -> String {
         let cx = left + i as f64 * slot + 52.0;
         let bw = 46.0;
         let t = &x.throughput;
-        let (ymin, yq1, ymed, yq3, ymax) = (
-            f.y.at(t.min),
-            f.y.at(t.q1),
-            f.y.at(t.median),
-            f.y.at(t.q3),
-            f.y.at(t.max),
-        );
-        s.open_group(&format!(
-            "{}: min {:.0}, Q1 {:.1}, median {:.1}, Q3 {:.1}, max {:.0}",
-            x.label, t.min, t.q1, t.median, t.q3, t.max
-        ));
-        let stroke = format!("stroke=\"{col}\" stroke-width=\"1.5\"");
-        s.line(cx, ymax, cx, yq3, &stroke);
-        s.line(cx, yq1, cx, ymin, &stroke);
-        s.line(cx - bw / 4.0, ymax, cx + bw / 4.0, ymax, &stroke);
-        s.line(cx - bw / 4.0, ymin, cx + bw / 4.0, ymin, &stroke);
-        s.rect(
-            cx - bw / 2.0,
-            yq3,
-            bw,
-            yq1 - yq3,
-            &format!("fill=\"{col}\" fill-opacity=\"0.22\" {stroke}"),
-        );
-        s.line(
-            cx - bw / 2.0,
-            ymed,
-            cx + bw / 2.0,
-            ymed,
-            &format!("stroke=\"{col}\" stroke-width=\"3\""),
-        );
-        s.close_group();
+        box_glyph(&mut s, &f, cx, bw, t, col, &x.label);
+        let ymed = f.y.at(t.median);
         s.text_attrs(
             cx,
             f.bottom() + 18.0,
@@ -377,4 +349,39 @@ pub fn eval_box_svg(ev: &Evaluation) -> String {
         }
     }
     s.finish()
+}
+
+/// One box-and-whiskers glyph centred at `cx`, `bw` wide.
+pub fn box_glyph(s: &mut Svg, f: &Frame, cx: f64, bw: f64, t: &FiveNumber, col: &str, label: &str) {
+    let (ymin, yq1, ymed, yq3, ymax) = (
+        f.y.at(t.min),
+        f.y.at(t.q1),
+        f.y.at(t.median),
+        f.y.at(t.q3),
+        f.y.at(t.max),
+    );
+    s.open_group(&format!(
+        "{label}: min {:.0}, Q1 {:.1}, median {:.1}, Q3 {:.1}, max {:.0}",
+        t.min, t.q1, t.median, t.q3, t.max
+    ));
+    let stroke = format!("stroke=\"{col}\" stroke-width=\"1.5\"");
+    s.line(cx, ymax, cx, yq3, &stroke);
+    s.line(cx, yq1, cx, ymin, &stroke);
+    s.line(cx - bw / 4.0, ymax, cx + bw / 4.0, ymax, &stroke);
+    s.line(cx - bw / 4.0, ymin, cx + bw / 4.0, ymin, &stroke);
+    s.rect(
+        cx - bw / 2.0,
+        yq3,
+        bw,
+        yq1 - yq3,
+        &format!("fill=\"{col}\" fill-opacity=\"0.22\" {stroke}"),
+    );
+    s.line(
+        cx - bw / 2.0,
+        ymed,
+        cx + bw / 2.0,
+        ymed,
+        &format!("stroke=\"{col}\" stroke-width=\"3\""),
+    );
+    s.close_group();
 }

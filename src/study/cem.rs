@@ -13,6 +13,9 @@ use rand::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
 use serde::{Deserialize, Serialize};
 
+/// How far each refit moves the standard deviation towards the elite's.
+pub const SD_SMOOTHING: f64 = 0.7;
+
 /// How a search draws and refits.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct CemConfig {
@@ -47,6 +50,9 @@ pub struct CemState {
     pub mean: Vec<f64>,
     /// Standard deviation of each parameter.
     pub sd: Vec<f64>,
+    /// The best candidate seen and its loss: it takes part in every refit,
+    /// so one lucky draw is never forgotten (elitism).
+    pub best: Option<(Vec<f64>, f64)>,
 }
 
 /// A search over the box `lo..=hi`.
@@ -82,6 +88,7 @@ impl Cem {
                 iteration: 0,
                 mean,
                 sd,
+                best: None,
             },
         }
     }
@@ -119,10 +126,19 @@ impl Cem {
     }
 
     /// Refits the distribution to the `elite` candidates of lowest `loss`
-    /// (ties: earlier candidate) and moves to the next iteration. Non-finite
-    /// losses (rejected candidates) rank last.
+    /// among these and the best seen so far (ties: earlier candidate) and
+    /// moves to the next iteration. Non-finite losses (rejected candidates)
+    /// rank last. The standard deviation moves only part of the way to the
+    /// elite's ([`SD_SMOOTHING`]), so it does not collapse on a noisy
+    /// landscape before the mean has settled.
     pub fn tell(&mut self, candidates: &[Vec<f64>], loss: &[f64]) {
-        let mut order: Vec<usize> = (0..candidates.len().min(loss.len())).collect();
+        let mut candidates = candidates[..candidates.len().min(loss.len())].to_vec();
+        let mut loss = loss[..candidates.len()].to_vec();
+        if let Some((x, l)) = self.state.best.clone() {
+            candidates.push(x);
+            loss.push(l);
+        }
+        let mut order: Vec<usize> = (0..candidates.len()).collect();
         let key = |i: usize| {
             if loss[i].is_finite() {
                 loss[i]
@@ -144,7 +160,12 @@ impl Cem {
                 let v = elite.iter().map(|c| (c[d] - m).powi(2)).sum::<f64>() / n;
                 let floor = self.cfg.min_sd * (self.hi[d] - self.lo[d]);
                 self.state.mean[d] = m;
-                self.state.sd[d] = v.sqrt().max(floor);
+                let sd = SD_SMOOTHING * v.sqrt() + (1.0 - SD_SMOOTHING) * self.state.sd[d];
+                self.state.sd[d] = sd.max(floor);
+            }
+            let i = order[0];
+            if loss[i].is_finite() {
+                self.state.best = Some((candidates[i].clone(), loss[i]));
             }
         }
         self.state.iteration += 1;

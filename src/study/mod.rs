@@ -4,6 +4,7 @@
 //! [`crate::render`] and [`crate::cli`].
 
 pub mod analyze;
+pub mod calibrate;
 pub mod cem;
 pub mod eval;
 pub mod stats;

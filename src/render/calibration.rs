@@ -1,0 +1,319 @@
+//! A calibration for people: the target against the fit statistic by
+//! statistic (Markdown), the path of the search (CSV and SVG), and box plots
+//! of the observed and the simulated five numbers side by side.
+
+use crate::render::plots::box_glyph;
+use crate::render::svg::{nice_ticks, num, padded_range, series_colour, Anchor, Frame, Svg};
+use crate::study::calibrate::{Fit, Fitted, Free, Stat};
+use crate::study::stats::FiveNumber;
+use std::fmt::Write as _;
+use std::path::Path;
+
+/// One row of the comparison: the statistic on the search seeds and, if
+/// evaluated, on held-out seeds with the final constants.
+pub struct Row<'a> {
+    /// On the search seeds.
+    pub fit: &'a Fitted,
+    /// On held-out seeds.
+    pub held_out: Option<f64>,
+}
+
+/// The comparison table in Markdown.
+pub fn report_markdown(title: &str, free: &[Free], fit: &Fit, rows: &[Row<'_>]) -> String {
+    let mut s = String::new();
+    let _ = writeln!(s, "# {title}\n");
+    let _ = writeln!(
+        s,
+        "Best loss {:.3} (weighted sum of squared % residuals) after {} iterations of {} candidates.",
+        fit.best.loss,
+        fit.iterations.len(),
+        fit.iterations.first().map_or(0, |i| i.candidates.len())
+    );
+    if !fit.rejected.is_empty() {
+        let r: Vec<String> = fit
+            .rejected
+            .iter()
+            .map(|(w, n)| format!("{n} {w}"))
+            .collect();
+        let _ = writeln!(s, "Rejected candidates: {}.", r.join(", "));
+    }
+    let _ = writeln!(s, "\n| parameter | range | fitted |\n|---|---|---|");
+    for (f, x) in free.iter().zip(&fit.best.x) {
+        let _ = writeln!(
+            s,
+            "| `{}` | {} .. {} | {} |",
+            f.path,
+            num(f.lo, 4),
+            num(f.hi, 4),
+            num(*x, 4)
+        );
+    }
+    let held = rows.iter().any(|r| r.held_out.is_some());
+    let _ = write!(s, "\n| policy | statistic | target | fit | residual % |");
+    if held {
+        let _ = write!(s, " held out | residual % |");
+    }
+    let _ = writeln!(s);
+    let _ = write!(s, "|---|---|---|---|---|");
+    if held {
+        let _ = write!(s, "---|---|");
+    }
+    let _ = writeln!(s);
+    for r in rows {
+        let f = r.fit;
+        let _ = write!(
+            s,
+            "| {} | {:?}{} | {} | {} | {:+.2} |",
+            f.policy,
+            f.stat,
+            if format!("{:?}", f.kpi) == "Throughput" {
+                String::new()
+            } else {
+                format!(" of {:?}", f.kpi)
+            },
+            num(f.target, 1),
+            num(f.value, 1),
+            f.residual_pct
+        );
+        if held {
+            match r.held_out {
+                Some(h) => {
+                    let _ = write!(
+                        s,
+                        " {} | {:+.2} |",
+                        num(h, 1),
+                        100.0 * (h - f.target) / f.target.max(1e-12)
+                    );
+                }
+                None => {
+                    let _ = write!(s, " | |");
+                }
+            }
+        }
+        let _ = writeln!(s);
+    }
+    s
+}
+
+/// Every candidate of the search: iteration, candidate, parameters, loss,
+/// why rejected.
+pub fn write_search_csv(free: &[Free], fit: &Fit, path: &Path) -> std::io::Result<()> {
+    let mut w = csv::Writer::from_path(path)?;
+    let mut head = vec!["iteration".to_string(), "candidate".into()];
+    head.extend(free.iter().map(|f| f.path.clone()));
+    head.extend(["loss".into(), "rejected".into()]);
+    w.write_record(&head)?;
+    for (i, it) in fit.iterations.iter().enumerate() {
+        for (c, cand) in it.candidates.iter().enumerate() {
+            let mut row = vec![i.to_string(), c.to_string()];
+            row.extend(cand.x.iter().map(|x| num(*x, 6)));
+            row.push(if cand.loss.is_finite() {
+                num(cand.loss, 4)
+            } else {
+                String::new()
+            });
+            row.push(
+                cand.reject
+                    .as_ref()
+                    .map_or(String::new(), |r| r.word().to_string()),
+            );
+            w.write_record(&row)?;
+        }
+    }
+    w.flush()
+}
+
+/// The search's progress: each iteration's best and elite-mean loss (log
+/// scale), and the best so far.
+pub fn search_svg(title: &str, fit: &Fit, elite: usize) -> String {
+    let per_it: Vec<(f64, f64)> = fit
+        .iterations
+        .iter()
+        .map(|it| {
+            let mut l: Vec<f64> = it
+                .candidates
+                .iter()
+                .map(|c| c.loss)
+                .filter(|x| x.is_finite())
+                .collect();
+            l.sort_by(f64::total_cmp);
+            let best = l.first().copied().unwrap_or(f64::NAN);
+            let k = elite.clamp(1, l.len().max(1));
+            let mean = l.iter().take(k).sum::<f64>() / k as f64;
+            (best, mean)
+        })
+        .collect();
+    let lg = |x: f64| x.max(1e-6).log10();
+    let vals: Vec<f64> = per_it
+        .iter()
+        .flat_map(|(a, b)| [*a, *b])
+        .filter(|x| x.is_finite())
+        .map(lg)
+        .collect();
+    let (lo, hi) = vals
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
+            (a.min(*x), b.max(*x))
+        });
+    let yr = if lo.is_finite() {
+        padded_range(lo, hi)
+    } else {
+        (0.0, 1.0)
+    };
+    let n = per_it.len().max(2) as f64;
+    let (left, top, w, h) = (70.0, 60.0, 640.0, 320.0);
+    let mut s = Svg::new(left + w + 160.0, top + h + 60.0);
+    let f = Frame::new(left, top, w, h, (0.0, n - 1.0), yr);
+    let xt: Vec<(f64, String)> = nice_ticks(0.0, n - 1.0, 8)
+        .into_iter()
+        .map(|t| (t, num(t, 0)))
+        .collect();
+    f.draw_axes(&mut s, &xt, 1);
+    s.text_attrs(
+        14.0,
+        24.0,
+        15.0,
+        Anchor::Start,
+        title,
+        "font-weight=\"bold\"",
+    );
+    s.text(
+        14.0,
+        42.0,
+        11.0,
+        Anchor::Start,
+        "loss per iteration (log10 of the weighted sum of squared % residuals)",
+    );
+    s.text(
+        left + w / 2.0,
+        top + h + 40.0,
+        12.0,
+        Anchor::Middle,
+        "iteration",
+    );
+    let mut so_far = f64::INFINITY;
+    let series: [(&str, Vec<f64>); 3] = [
+        ("best of iteration", per_it.iter().map(|p| p.0).collect()),
+        ("elite mean", per_it.iter().map(|p| p.1).collect()),
+        (
+            "best so far",
+            per_it
+                .iter()
+                .map(|p| {
+                    if p.0.is_finite() {
+                        so_far = so_far.min(p.0);
+                    }
+                    so_far
+                })
+                .collect(),
+        ),
+    ];
+    for (k, (label, ys)) in series.iter().enumerate() {
+        let pts: Vec<(f64, f64)> = ys
+            .iter()
+            .enumerate()
+            .filter(|(_, y)| y.is_finite())
+            .map(|(i, y)| (f.x.at(i as f64), f.y.at(lg(*y))))
+            .collect();
+        let col = series_colour(k);
+        s.polyline(
+            &pts,
+            &format!("fill=\"none\" stroke=\"{col}\" stroke-width=\"2\""),
+        );
+        let ly = top + 14.0 + 18.0 * k as f64;
+        s.line(
+            left + w + 12.0,
+            ly - 4.0,
+            left + w + 32.0,
+            ly - 4.0,
+            &format!("stroke=\"{col}\" stroke-width=\"2\""),
+        );
+        s.text(left + w + 38.0, ly, 11.0, Anchor::Start, label);
+    }
+    s.finish()
+}
+
+/// Observed and simulated five numbers side by side, one pair of boxes per
+/// policy. `rows`: (policy, observed, simulated); either may be missing.
+pub fn compare_box_svg(
+    title: &str,
+    names: (&str, &str),
+    rows: &[(String, Option<FiveNumber>, Option<FiveNumber>)],
+) -> String {
+    let n = rows.len().max(1);
+    let slot = 150.0;
+    let (left, top, ph) = (78.0, 70.0, 360.0);
+    let w = left + n as f64 * slot + 40.0;
+    let mut s = Svg::new(w.max(520.0), top + ph + 60.0);
+    let (lo, hi) = rows
+        .iter()
+        .flat_map(|(_, a, b)| [a, b])
+        .flatten()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
+            (a.min(x.min), b.max(x.max))
+        });
+    let yr = if lo.is_finite() {
+        padded_range(lo, hi)
+    } else {
+        (0.0, 1.0)
+    };
+    let f = Frame::new(left, top, n as f64 * slot, ph, (0.0, n as f64), yr);
+    f.draw_axes(&mut s, &[], 0);
+    s.text_attrs(
+        14.0,
+        24.0,
+        15.0,
+        Anchor::Start,
+        title,
+        "font-weight=\"bold\"",
+    );
+    s.text(
+        14.0,
+        44.0,
+        11.0,
+        Anchor::Start,
+        &format!(
+            "left box: {} · right box: {} · whiskers min–max, box Q1–Q3, thick line median",
+            names.0, names.1
+        ),
+    );
+    s.vtext(18.0, top + ph / 2.0, 12.0, "throughput per episode");
+    for (i, (label, a, b)) in rows.iter().enumerate() {
+        let cx = left + i as f64 * slot + slot / 2.0;
+        for (k, five) in [a, b].iter().enumerate() {
+            if let Some(t) = five {
+                let x = cx + if k == 0 { -26.0 } else { 26.0 };
+                box_glyph(
+                    &mut s,
+                    &f,
+                    x,
+                    38.0,
+                    t,
+                    series_colour(k),
+                    &format!("{label} ({})", if k == 0 { names.0 } else { names.1 }),
+                );
+            }
+        }
+        s.text_attrs(
+            cx,
+            f.bottom() + 18.0,
+            13.0,
+            Anchor::Middle,
+            label,
+            "font-weight=\"bold\"",
+        );
+    }
+    s.finish()
+}
+
+/// The five numbers a target gives for a policy, if it gives all five.
+pub fn five_of(stats: &[(Stat, f64)]) -> Option<FiveNumber> {
+    let get = |w: Stat| stats.iter().find(|(s, _)| *s == w).map(|x| x.1);
+    Some(FiveNumber {
+        min: get(Stat::Min)?,
+        q1: get(Stat::Q1)?,
+        median: get(Stat::Median)?,
+        q3: get(Stat::Q3)?,
+        max: get(Stat::Max)?,
+    })
+}
