@@ -9,8 +9,8 @@
 use candle_core::{Device, Tensor};
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use mhs_des::decision::AgentClass;
+use mhs_des::env::action_mask;
 use mhs_des::marl::checkpoint::{Checkpoint, Meta};
-use mhs_des::marl::env::action_mask;
 use mhs_des::marl::fast::{act, act_per_storage, FastActors};
 use mhs_des::marl::features::StorageFeatures;
 use mhs_des::marl::net::{CriticDesign, NetSpec, Nets};

@@ -9,9 +9,11 @@
 //! - [`rng`]: the seeded random streams;
 //! - [`decision`]: what a policy sees and the [`decision::DispatchPolicy`] trait;
 //! - [`sim`]: the event engine (events -> KPIs) and its oracle;
+//! - [`env`]: the reinforcement-learning environment over the engine (turns,
+//!   rewards, action masks), shared by the trainer and the Python package;
 //! - [`policy`]: the paper's heuristics;
 //! - `marl` (cargo feature `marl`, on by default; the only user of candle):
-//!   the environment, MAPPO training, checkpoints and their serving;
+//!   MAPPO training, checkpoints and their serving;
 //! - [`registry`]: policy words and files -> policies;
 //! - [`study`]: evaluation, sweeps, tuning, analysis, traces;
 //! - [`render`]: tables, CSV/JSON, SVG charts and drawings;
@@ -29,6 +31,7 @@
 
 pub mod cli;
 pub mod decision;
+pub mod env;
 #[cfg(feature = "marl")]
 pub mod marl;
 pub mod model;

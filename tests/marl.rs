@@ -1,10 +1,10 @@
-//! MARL: environment, networks, checkpoints, the assisted interleave, PPO
+//! MARL: networks, checkpoints, the assisted interleave, PPO
 //! returns, determinism, and a real (small) learning test.
 
 use mhs_des::decision::AgentClass;
 use mhs_des::decision::{Decision, DispatchPolicy};
+use mhs_des::env::Env;
 use mhs_des::marl::checkpoint::{Checkpoint, Meta};
-use mhs_des::marl::env::{EnvError, MarlEnv};
 use mhs_des::marl::fast::{act, act_per_storage, masked_softmax, FastActors, FastMlp};
 use mhs_des::marl::features::StorageFeatures;
 use mhs_des::marl::net::{CriticDesign, NetSpec, Nets};
@@ -90,55 +90,6 @@ fn model(plant: &Plant, nets: &Nets, assist: &str) -> Arc<MarlModel> {
         .unwrap(),
     };
     Arc::new(MarlModel::from_checkpoint(&c, "test").unwrap())
-}
-
-#[test]
-fn env_turns_rewards_and_done() {
-    let plant = three_loop(10.0);
-    let mut env = MarlEnv::new(plant.clone());
-    assert!(env.next_turn().is_none(), "no turn before reset");
-    env.reset(11);
-    let n = plant.n_agents();
-    let mut last_tp = vec![None; n];
-    let mut finals = vec![0; n];
-    let mut turns = 0;
-    while let Some(t) = env.next_turn() {
-        assert_eq!(env.observation().len(), 45);
-        assert!(env.observation().iter().all(|x| (0.0..=1.0).contains(x)));
-        assert_eq!(env.action_mask().len(), if t.agent < 4 { 20 } else { 2 });
-        // The reward is the plant throughput since this agent's last decision.
-        let want = match last_tp[t.agent] {
-            Some(tp) => (env.throughput() - tp) as f32 * 0.01,
-            None => 0.0,
-        };
-        assert!((t.reward - want).abs() < 1e-5);
-        if t.done {
-            finals[t.agent] += 1;
-            assert_eq!(env.step(0), Err(EnvError::NoTurn));
-            continue;
-        }
-        // Asking again without acting gives the same turn.
-        assert_eq!(env.next_turn(), Some(t));
-        last_tp[t.agent] = Some(env.throughput());
-        env.step((turns % 2) as u32).unwrap();
-        turns += 1;
-    }
-    assert!(turns > 1000, "{turns} decisions in 10 minutes");
-    assert_eq!(finals, vec![1; n], "one final turn per agent");
-    assert!(env.next_turn().is_none());
-}
-
-#[test]
-fn env_rejects_actions_outside_the_mask() {
-    let plant = three_loop(5.0);
-    let mut env = MarlEnv::new(plant);
-    env.reset(1);
-    let t = env.next_turn().unwrap();
-    let n = env.action_mask().len() as u32;
-    assert!(matches!(env.step(n), Err(EnvError::BadAction { .. })));
-    // Still the same turn; a valid action goes through.
-    assert_eq!(env.next_turn().unwrap().agent, t.agent);
-    env.step(n - 1).unwrap();
 }
 
 #[test]
@@ -529,8 +480,7 @@ fn training_is_deterministic() {
 fn p_s1(plant: &Arc<Plant>, model: &MarlModel, seed: u64) -> f32 {
     let mlp = model.actors.actor(AgentClass::Incoming, 0).unwrap();
     let mut scratch = model.actors.scratch();
-    let mut env = MarlEnv::new(plant.clone());
-    env.reset(seed);
+    let mut env = Env::new(plant.clone(), seed);
     let (mut sum, mut n) = (0.0, 0);
     while let Some(t) = env.next_turn() {
         if t.done {

@@ -2,8 +2,8 @@
 //! episode, stepped one decision at a time, with the reward dictionaries of
 //! the AEC API updated in place.
 
-use crate::episode::{Episode, Status, REWARD_SCALE};
 use crate::plantspec::PlantHandle;
+use mhs_des::env::{reward, Env, Status};
 use numpy::{PyArray1, PyArray2, PyArrayMethods};
 use pyo3::exceptions::{PyRuntimeError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
@@ -30,17 +30,24 @@ pub fn extract_action(action: &Bound<'_, PyAny>) -> PyResult<i64> {
     })
 }
 
-/// A read-only int8 array of `n` copies of `v`.
-fn const_mask(py: Python<'_>, n: usize, v: i8) -> PyResult<Py<PyArray1<i8>>> {
-    let a = PyArray1::<i8>::from_vec(py, vec![v; n]);
+/// A read-only int8 array: 1 where `mask` allows the action, 0 elsewhere,
+/// or all 0 for an agent that is not to move (`live = false`).
+fn const_mask(py: Python<'_>, mask: &[bool], live: bool) -> PyResult<Py<PyArray1<i8>>> {
+    let v = mask.iter().map(|&m| (live && m) as i8).collect();
+    let a = PyArray1::<i8>::from_vec(py, v);
     a.getattr("flags")?.setattr("writeable", false)?;
     Ok(a.unbind())
+}
+
+/// An environment error as the Python exception the envs raise for it.
+pub fn env_err(e: mhs_des::env::EnvError) -> PyErr {
+    PyValueError::new_err(e.to_string())
 }
 
 /// One episode behind an AEC or parallel environment.
 #[pyclass(module = "mhs_des._core")]
 pub struct AecCore {
-    ep: Episode,
+    ep: Env,
     names: Vec<Py<PyString>>,
     ones: Vec<Py<PyArray1<i8>>>,
     zeros: Vec<Py<PyArray1<i8>>>,
@@ -51,8 +58,8 @@ pub struct AecCore {
 }
 
 impl AecCore {
-    /// The episode (for policies).
-    pub fn episode_mut(&mut self) -> &mut Episode {
+    /// The environment (for policies).
+    pub fn env_mut(&mut self) -> &mut Env {
         &mut self.ep
     }
 
@@ -67,7 +74,7 @@ impl AecCore {
     }
 
     fn obs_array<'py>(&self, py: Python<'py>, agent: usize) -> Bound<'py, PyArray1<f32>> {
-        let n = self.ep.plant.obs_len();
+        let n = self.ep.plant().obs_len();
         let arr = PyArray1::<f32>::zeros(py, n, false);
         // SAFETY: the array was just created here and nobody else holds it.
         let out = unsafe { arr.as_slice_mut() }.expect("fresh arrays are contiguous");
@@ -76,7 +83,7 @@ impl AecCore {
     }
 
     fn mask_of(&self, py: Python<'_>, agent: usize) -> Py<PyArray1<i8>> {
-        let live = self.ep.pending.map(|p| p.agent as usize) == Some(agent);
+        let live = self.ep.pending().map(|p| p.agent as usize) == Some(agent);
         if live {
             self.ones[agent].clone_ref(py)
         } else {
@@ -90,20 +97,21 @@ impl AecCore {
     /// An episode of `plant` on `seed`, run to its first decision.
     #[new]
     fn new(py: Python<'_>, plant: &PlantHandle, seed: u64) -> PyResult<AecCore> {
-        let n = plant.plant.n_agents();
+        let ep = Env::new(Arc::clone(&plant.plant), seed);
+        let n = ep.n_agents();
         let names = plant
             .names
             .iter()
             .map(|s| PyString::intern(py, s).unbind())
             .collect();
         let ones = (0..n)
-            .map(|a| const_mask(py, plant.actions_of(a), 1))
+            .map(|a| const_mask(py, ep.mask_of(a), true))
             .collect::<PyResult<_>>()?;
         let zeros = (0..n)
-            .map(|a| const_mask(py, plant.actions_of(a), 0))
+            .map(|a| const_mask(py, ep.mask_of(a), false))
             .collect::<PyResult<_>>()?;
         Ok(AecCore {
-            ep: Episode::new(Arc::clone(&plant.plant), seed),
+            ep,
             names,
             ones,
             zeros,
@@ -136,7 +144,7 @@ impl AecCore {
         self.cum = cumulative;
         self.cum_v.iter_mut().for_each(|x| *x = 0.0);
         self.dirty = false;
-        self.ep.pending.map(|p| p.agent as usize)
+        self.ep.pending().map(|p| p.agent as usize)
     }
 
     /// AEC step: answers the pending decision with `action` and runs to the
@@ -150,17 +158,17 @@ impl AecCore {
         action: &Bound<'_, PyAny>,
     ) -> PyResult<Option<Py<PyString>>> {
         let a = extract_action(action)?;
-        let a = self.ep.check(a).map_err(PyValueError::new_err)?;
-        let sel = self.ep.pending.map(|p| p.agent as usize).unwrap_or(0);
+        let a = self.ep.check(a).map_err(env_err)?;
+        let sel = self.ep.pending().map(|p| p.agent as usize).unwrap_or(0);
         let (Some(rew), Some(cum)) = (self.rewards.as_ref(), self.cum.as_ref()) else {
             return Err(PyRuntimeError::new_err(
                 "reset() was not given the reward dicts",
             ));
         };
         let (rew, cum) = (rew.bind(py), cum.bind(py));
+        let d = self.ep.step(a).map_err(env_err)?;
         self.cum_v[sel] = 0.0;
-        let d = self.ep.act(a);
-        let r = REWARD_SCALE * d as f64;
+        let r = reward(d);
         if d > 0 || self.dirty {
             let rf = PyFloat::new(py, r);
             for i in 0..self.names.len() {
@@ -178,7 +186,7 @@ impl AecCore {
         }
         Ok(self
             .ep
-            .pending
+            .pending()
             .map(|p| self.names[p.agent as usize].clone_ref(py)))
     }
 
@@ -187,9 +195,8 @@ impl AecCore {
     /// meanwhile, times 0.01, for agents that have decided; 0 otherwise).
     fn advance(&mut self, action: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
         let a = extract_action(action)?;
-        let a = self.ep.check(a).map_err(PyValueError::new_err)?;
-        let d = self.ep.act(a);
-        let r = REWARD_SCALE * d as f64;
+        let d = self.ep.step(a).map_err(env_err)?;
+        let r = reward(d);
         Ok((0..self.names.len())
             .map(|i| if self.ep.has_decided(i) { r } else { 0.0 })
             .collect())
@@ -214,7 +221,7 @@ impl AecCore {
         py: Python<'py>,
     ) -> (Bound<'py, PyArray2<f32>>, Vec<Py<PyArray1<i8>>>) {
         let n = self.names.len();
-        let l = self.ep.plant.obs_len();
+        let l = self.ep.plant().obs_len();
         let arr = PyArray2::<f32>::zeros(py, [n, l], false);
         // SAFETY: the array was just created here and nobody else holds it.
         let out = unsafe { arr.as_slice_mut() }.expect("fresh arrays are contiguous");
@@ -228,7 +235,7 @@ impl AecCore {
     /// The global state: the observation without the agent id
     /// (`obs_len - 1` numbers in [0, 1]).
     fn state<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f32>> {
-        let l = self.ep.plant.obs_len();
+        let l = self.ep.plant().obs_len();
         let mut buf = vec![0.0; l];
         self.ep.observe(0, &mut buf);
         PyArray1::from_slice(py, &buf[1..])
@@ -237,7 +244,7 @@ impl AecCore {
     /// Index of the agent whose decision is pending (None once over).
     #[getter]
     fn selected(&self) -> Option<usize> {
-        self.ep.pending.map(|p| p.agent as usize)
+        self.ep.pending().map(|p| p.agent as usize)
     }
 
     /// `running`, `truncated` (horizon) or `terminated` (gridlock).
@@ -253,19 +260,19 @@ impl AecCore {
     /// Throughput so far.
     #[getter]
     fn throughput(&self) -> u64 {
-        self.ep.sim.throughput()
+        self.ep.throughput()
     }
 
     /// Current tick (0.1 s).
     #[getter]
     fn tick(&self) -> i64 {
-        self.ep.sim.now()
+        self.ep.sim().now()
     }
 
     /// Seed of the episode.
     #[getter]
     fn seed(&self) -> u64 {
-        self.ep.seed
+        self.ep.seed()
     }
 
     /// MODEL.md reward of `agent` for its last decision so far.
@@ -276,15 +283,15 @@ impl AecCore {
 
     /// The episode's KPIs as JSON (what `mhs-des run --json` prints).
     fn kpis_json(&self) -> PyResult<String> {
-        serde_json::to_string(&self.ep.sim.kpis())
+        serde_json::to_string(&self.ep.sim().kpis())
             .map_err(|e| PyRuntimeError::new_err(e.to_string()))
     }
 
     /// A text summary of the plant state.
     fn render_text(&self) -> String {
         let ep = &self.ep;
-        let p = &*ep.plant;
-        let v = ep.sim.view();
+        let p = &**ep.plant();
+        let v = ep.view();
         let mut s = String::new();
         let status = match ep.status() {
             Status::Running => "running",
@@ -295,12 +302,12 @@ impl AecCore {
             s,
             "{} seed {}  t = {:.1} s / {:.1} s  throughput {}  [{status}]",
             p.name,
-            ep.seed,
-            ep.sim.now() as f64 / 10.0,
+            ep.seed(),
+            ep.sim().now() as f64 / 10.0,
             p.horizon as f64 / 10.0,
-            ep.sim.throughput()
+            ep.throughput()
         );
-        match ep.pending {
+        match ep.pending() {
             Some(pd) => {
                 let _ = writeln!(
                     s,

@@ -7,12 +7,11 @@
 //! and [`eval::evaluate`] runs whole episodes for sweeps. Observations and
 //! action masks are written straight into numpy arrays.
 //!
-//! Everything here is a thin layer over the root crate; the pure-Rust parts
-//! (plant loading, episode bookkeeping) are in [`plantspec`] and
-//! [`episode`].
+//! Everything here is a thin layer over the root crate: every environment
+//! wraps [`mhs_des::env::Env`], the same one the trainer uses (rewards,
+//! masks, turns), and plant loading is in [`plantspec`].
 
 pub mod aec;
-pub mod episode;
 pub mod eval;
 pub mod plantspec;
 pub mod policy;
@@ -24,7 +23,7 @@ use pyo3::prelude::*;
 #[pymodule]
 #[pyo3(name = "_core")]
 fn core_module(m: &Bound<'_, PyModule>) -> PyResult<()> {
-    m.add("REWARD_SCALE", episode::REWARD_SCALE)?;
+    m.add("REWARD_SCALE", mhs_des::env::REWARD_SCALE)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add_class::<plantspec::PlantHandle>()?;
     m.add_class::<aec::AecCore>()?;

@@ -248,10 +248,7 @@ impl PlantHandle {
 
     /// Number of actions of agent `a`.
     pub fn actions_of(&self, a: usize) -> usize {
-        match self.class_of(a) {
-            AgentClass::Incoming => self.plant.storages.len(),
-            AgentClass::Junction => 2,
-        }
+        mhs_des::env::n_actions(&self.plant, a)
     }
 }
 

@@ -175,12 +175,12 @@ impl Policy {
     /// episode's policy stream, as `mhs-des run` does). None once over.
     fn decide(&self, core: &Bound<'_, AecCore>) -> PyResult<Option<u32>> {
         let mut core = core.borrow_mut();
-        let ep = core.episode_mut();
-        let Some(class) = ep.pending_class() else {
+        let ep = core.env_mut();
+        let Some(class) = ep.pending().map(|p| p.class) else {
             return Ok(None);
         };
         let mut g = lock(self.slot(class))?;
-        let plant = ep.plant.clone();
+        let plant = ep.plant().clone();
         let p = self.ready(&mut g, &plant, class)?;
         Ok(ep.decide(p))
     }
@@ -195,15 +195,15 @@ impl Policy {
         let mut inc = lock(&self.incoming)?;
         let mut jun = lock(&self.junction)?;
         let mut out = Vec::new();
-        for ep in venv.episodes_mut() {
-            let a = match ep.pending_class() {
+        for ep in venv.envs_mut() {
+            let a = match ep.pending().map(|p| p.class) {
                 None => 0,
                 Some(class) => {
                     let slot = match class {
                         AgentClass::Incoming => &mut *inc,
                         AgentClass::Junction => &mut *jun,
                     };
-                    let plant = ep.plant.clone();
+                    let plant = ep.plant().clone();
                     let p = self.ready(slot, &plant, class)?;
                     ep.decide(p).unwrap_or(0)
                 }

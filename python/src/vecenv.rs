@@ -2,8 +2,8 @@
 //! every plant and runs each to its next decision, on Rust threads with the
 //! GIL released, writing straight into numpy arrays.
 
-use crate::episode::{Episode, Status};
 use crate::plantspec::PlantHandle;
+use mhs_des::env::{Env, Status};
 use mhs_des::model::plant::Plant;
 use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
@@ -27,7 +27,7 @@ struct Row<'a> {
 
 /// One plant of the batch and its seed schedule.
 struct Slot {
-    ep: Episode,
+    ep: Env,
     /// Index of the plant in the batch.
     index: u64,
     /// Episodes started so far by this plant.
@@ -47,28 +47,28 @@ pub struct VecEnv {
     slots: Vec<Slot>,
     base: u64,
     pool: Option<rayon::ThreadPool>,
-    n_actions: Vec<usize>,
     max_actions: usize,
     /// No step since construction: a seedless `reset` replays the first seeds.
     fresh: bool,
 }
 
 impl VecEnv {
-    /// The episodes, in batch order.
-    pub fn episodes_mut(&mut self) -> impl Iterator<Item = &mut Episode> {
+    /// The environments, in batch order.
+    pub fn envs_mut(&mut self) -> impl Iterator<Item = &mut Env> {
         self.slots.iter_mut().map(|s| &mut s.ep)
     }
 
     fn fill(&self, slot: &Slot, row: Row<'_>) {
         let ep = &slot.ep;
-        *row.seed = ep.seed;
-        match ep.pending {
+        *row.seed = ep.seed();
+        match ep.pending() {
             Some(pd) => {
                 let a = pd.agent as usize;
                 ep.observe(a, row.obs);
                 *row.agent = a as i64;
-                let n = self.n_actions[a];
-                row.mask[..n].iter_mut().for_each(|m| *m = 1);
+                for (m, &ok) in row.mask.iter_mut().zip(ep.mask_of(a)) {
+                    *m = ok as i8;
+                }
                 *row.reward = ep.reward_since_decision(a) as f32;
             }
             None => {
@@ -232,19 +232,21 @@ impl VecEnv {
         let nu = n as u64;
         let slots = (0..nu)
             .map(|i| Slot {
-                ep: Episode::new(Arc::clone(&p), seed_of(seed, nu, i, 0)),
+                ep: Env::new(Arc::clone(&p), seed_of(seed, nu, i, 0)),
                 index: i,
                 episodes: 1,
             })
             .collect();
-        let n_actions: Vec<usize> = (0..p.n_agents()).map(|a| plant.actions_of(a)).collect();
-        let max_actions = n_actions.iter().copied().max().unwrap_or(1).max(1);
+        let max_actions = (0..p.n_agents())
+            .map(|a| plant.actions_of(a))
+            .max()
+            .unwrap_or(1)
+            .max(1);
         Ok(VecEnv {
             plant: p,
             slots,
             base: seed,
             pool,
-            n_actions,
             max_actions,
             fresh: true,
         })
@@ -333,7 +335,9 @@ impl VecEnv {
         let na = self.plant.n_agents();
         self.run(py, move |slot| {
             let i = slot.index as usize;
-            slot.ep.act(acts[i]);
+            // Every action was checked above (the same test `step` makes),
+            // so this cannot fail; a failure would leave the plant as it was.
+            let _ = slot.ep.step(acts[i]);
             let st = slot.ep.status();
             if st == Status::Running {
                 return (None, Vec::new(), 0);
@@ -341,7 +345,7 @@ impl VecEnv {
             let finals: Vec<f32> = (0..na)
                 .map(|a| slot.ep.reward_since_decision(a) as f32)
                 .collect();
-            let tp = slot.ep.sim.throughput() as i64;
+            let tp = slot.ep.throughput() as i64;
             slot.ep.reset(seed_of(base, nu, slot.index, slot.episodes));
             slot.episodes += 1;
             (Some(st), finals, tp)

@@ -1,9 +1,10 @@
 //! Event-based multi-agent PPO (the paper's "Asynchronous event-based
 //! multi-agent PPO", Monte-Carlo version) for the dispatching agents.
 //!
-//! - [`mod@env`]: a PettingZoo-shaped multi-agent environment over the engine
-//!   ([`env::MarlEnv`]): `reset(seed)`, then one agent turn at a time with its
-//!   observation, action mask, reward since its last decision and `done`.
+//! The environment it trains in is [`crate::env::Env`] (no candle there, so
+//! the Python package shares it): one agent turn at a time with its
+//! observation, action mask, reward since its last decision and `done`.
+//!
 //! - [`net`]: the candle networks (decentralized actors, centralized
 //!   critics), their deterministic initialisation and the
 //!   [`net::NetSpec`] that describes a set of them.
@@ -20,7 +21,6 @@
 //! See `docs/results.md` for the experiments and their numbers.
 
 pub mod checkpoint;
-pub mod env;
 pub mod fast;
 pub mod features;
 pub mod net;
@@ -29,6 +29,9 @@ pub mod rollout;
 pub mod serve;
 pub mod train;
 
+// Private import, visible to the child modules as `super::env` (checkpoint.rs
+// names `super::env::JUNCTION_ACTIONS`).
+use crate::env;
 use std::path::PathBuf;
 
 /// Why a MARL operation failed.

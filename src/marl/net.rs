@@ -18,9 +18,9 @@
 //! [`super::features`]), the same three layers applied to every storage's
 //! row of features, one logit per storage.
 
-use super::env::JUNCTION_ACTIONS;
 use super::{MarlError, Result};
 use crate::decision::AgentClass;
+use crate::env::JUNCTION_ACTIONS;
 use crate::model::plant::Plant;
 use crate::rng::Stream;
 use candle_core::{DType, Device, Module, Tensor, Var};

@@ -19,7 +19,7 @@
 
 use super::features::StorageFeatures;
 use super::net::{Mlp, NetSpec, Nets};
-use super::rollout::Episode;
+use super::rollout::TrainingEpisode;
 use super::{MarlError, Result};
 use crate::decision::AgentClass;
 use crate::rng::Stream;
@@ -191,7 +191,7 @@ impl Trainer {
         &self.cfg
     }
 
-    fn groups(&self, episodes: &[Episode]) -> Result<Vec<Group>> {
+    fn groups(&self, episodes: &[TrainingEpisode]) -> Result<Vec<Group>> {
         let spec: &NetSpec = &self.nets.spec;
         let dev = Device::Cpu;
         let critics = spec
@@ -307,7 +307,11 @@ impl Trainer {
     }
 
     /// One PPO update on the transitions of `episodes`; `rng` shuffles.
-    pub fn update(&mut self, episodes: &[Episode], rng: &mut Stream) -> Result<UpdateStats> {
+    pub fn update(
+        &mut self,
+        episodes: &[TrainingEpisode],
+        rng: &mut Stream,
+    ) -> Result<UpdateStats> {
         let groups = self.groups(episodes)?;
         let mut stats = UpdateStats::default();
         if groups.is_empty() {

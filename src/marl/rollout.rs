@@ -1,6 +1,6 @@
 //! Episodes for training and evaluation.
 //!
-//! [`collect`] plays one training episode through [`MarlEnv`]: each learning
+//! [`collect`] plays one training episode through [`Env`]: each learning
 //! agent's actor samples its actions (or, with an assistant, the actor takes
 //! the agent's even decisions and the frozen assistant its odd ones), and a
 //! transition is stored for an agent only on its own decision events, with
@@ -13,11 +13,11 @@
 //! [`evaluate`] plays evaluation episodes in parallel and returns their
 //! throughputs in seed order.
 
-use super::env::MarlEnv;
 use super::serve::{assistant_for, MarlModel, MarlPolicy, MarlSpec};
 use super::{MarlError, Result};
 use crate::decision::AgentClass;
 use crate::decision::{Decision, DispatchPolicy};
+use crate::env::Env;
 use crate::model::plant::Plant;
 use crate::policy::Heuristic;
 use crate::rng::Streams;
@@ -54,7 +54,7 @@ impl AgentTrace {
 
 /// One training episode.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Episode {
+pub struct TrainingEpisode {
     /// Its seed.
     pub seed: u64,
     /// Transitions per agent (global id; empty for agents that do not learn).
@@ -70,7 +70,7 @@ pub fn collect(
     model: &Arc<MarlModel>,
     assist: Option<&str>,
     seed: u64,
-) -> Result<Episode> {
+) -> Result<TrainingEpisode> {
     let spec = &model.actors.spec;
     let n = plant.n_agents();
     let obs_len = plant.obs_len();
@@ -116,8 +116,7 @@ pub fn collect(
         t.by_actor.reserve(cap);
         t.ticks.reserve(cap);
     }
-    let mut env = MarlEnv::new(plant.clone());
-    env.reset(seed);
+    let mut env = Env::new(plant.clone(), seed);
     let mut rng = Streams::new(seed).policy();
     while let Some(turn) = env.next_turn() {
         let a = turn.agent;
@@ -162,7 +161,7 @@ pub fn collect(
         }
         env.step(action)?;
     }
-    Ok(Episode {
+    Ok(TrainingEpisode {
         seed,
         traces,
         throughput: env.throughput(),

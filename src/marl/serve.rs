@@ -11,12 +11,12 @@
 //! junctions to the junction rule.
 
 use super::checkpoint::{Checkpoint, Meta};
-use super::env::action_mask;
 use super::fast::{act, act_per_storage, FastActors, Scratch};
 use super::features::StorageFeatures;
 use super::{MarlError, Result};
 use crate::decision::AgentClass;
 use crate::decision::{Decision, DispatchPolicy};
+use crate::env::action_mask;
 use crate::model::plant::Plant;
 use crate::policy::{Heuristic, PolicyError};
 use crate::rng::Stream;

@@ -17,14 +17,14 @@
 //! checkpoint bytes whatever the thread count.
 
 use super::checkpoint::{Checkpoint, Meta};
-use super::env::action_mask;
 use super::features::StorageFeatures;
 use super::net::{CriticDesign, NetSpec, Nets};
 use super::ppo::{PpoConfig, Trainer, UpdateStats};
-use super::rollout::{collect, evaluate, Episode};
+use super::rollout::{collect, evaluate, TrainingEpisode};
 use super::serve::{MarlModel, MarlSpec};
 use super::{MarlError, Result};
 use crate::decision::AgentClass;
+use crate::env::action_mask;
 use crate::model::plant::Plant;
 use crate::rng::Stream;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -345,7 +345,7 @@ pub fn train(plant: &Arc<Plant>, cfg: &TrainConfig) -> Result<TrainReport> {
         let b = cfg.batch.min(cfg.episodes - done);
         let t = Instant::now();
         let model = model_of(&trainer.nets, &meta)?;
-        let eps: Vec<Episode> = (done..done + b)
+        let eps: Vec<TrainingEpisode> = (done..done + b)
             .into_par_iter()
             .map(|i| collect(plant, &model, assist, train_seed(cfg.seed, i)))
             .collect::<Result<_>>()?;

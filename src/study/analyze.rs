@@ -27,7 +27,7 @@ use std::sync::Arc;
 
 /// What one analysed episode leaves behind.
 #[derive(Debug, Clone)]
-pub struct Episode {
+pub struct InstrumentedEpisode {
     /// The usual KPIs.
     pub kpis: Kpis,
     /// `[segment][sample]` pallets on each segment.
@@ -44,7 +44,7 @@ pub fn run_instrumented(
     plant: &Arc<Plant>,
     contender: &Contender,
     seed: u64,
-) -> Result<Episode, RegistryError> {
+) -> Result<InstrumentedEpisode, RegistryError> {
     let mut inc = contender.incoming.build(plant, AgentClass::Incoming)?;
     let mut jun = contender.junction.build(plant, AgentClass::Junction)?;
     let mut sim = Sim::new(plant.clone(), seed);
@@ -72,7 +72,7 @@ pub fn run_instrumented(
             recirculations[p as usize] += 1;
         }
     }
-    Ok(Episode {
+    Ok(InstrumentedEpisode {
         kpis,
         segment_samples,
         segment_admits,
@@ -290,7 +290,7 @@ pub fn analyze(
 ) -> Result<Analysis, RegistryError> {
     contender.incoming.build(plant, AgentClass::Incoming)?;
     contender.junction.build(plant, AgentClass::Junction)?;
-    let eps: Vec<Episode> = seeds
+    let eps: Vec<InstrumentedEpisode> = seeds
         .par_iter()
         .map(|&s| {
             let e = run_instrumented(plant, contender, s);
@@ -302,9 +302,15 @@ pub fn analyze(
 }
 
 /// The analysis of already-run episodes (one per seed).
-pub fn summarize_episodes(plant: &Plant, policy: &str, seeds: &[u64], eps: &[Episode]) -> Analysis {
-    let hours_of = |e: &Episode| (e.kpis.ticks.max(1) as f64) / 36000.0;
-    let per_h = |f: &dyn Fn(&Episode) -> f64| mean(eps.iter().map(|e| f(e) / hours_of(e)));
+pub fn summarize_episodes(
+    plant: &Plant,
+    policy: &str,
+    seeds: &[u64],
+    eps: &[InstrumentedEpisode],
+) -> Analysis {
+    let hours_of = |e: &InstrumentedEpisode| (e.kpis.ticks.max(1) as f64) / 36000.0;
+    let per_h =
+        |f: &dyn Fn(&InstrumentedEpisode) -> f64| mean(eps.iter().map(|e| f(e) / hours_of(e)));
     let tp: Vec<f64> = eps.iter().map(|e| e.kpis.throughput as f64).collect();
     let tp_h: Vec<f64> = eps
         .iter()
@@ -318,7 +324,7 @@ pub fn summarize_episodes(plant: &Plant, policy: &str, seeds: &[u64], eps: &[Epi
         .iter()
         .enumerate()
         .map(|(i, p)| {
-            let k = |e: &Episode| e.kpis.points[i].clone();
+            let k = |e: &InstrumentedEpisode| e.kpis.points[i].clone();
             let jobs = per_h(&|e| {
                 let q = &e.kpis.points[i];
                 (q.completions
@@ -414,7 +420,7 @@ pub fn summarize_episodes(plant: &Plant, policy: &str, seeds: &[u64], eps: &[Epi
         .iter()
         .enumerate()
         .map(|(j, jn)| {
-            let k = |e: &Episode| e.kpis.junctions[j].clone();
+            let k = |e: &InstrumentedEpisode| e.kpis.junctions[j].clone();
             let conn = &plant.segments[jn.seg_cross as usize];
             JunctionUse {
                 name: plant.nodes[jn.node as usize].name.clone(),

@@ -1,0 +1,529 @@
+//! The reinforcement-learning environment over the engine (turns, MODEL.md rewards, action masks), shared by the MAPPO trainer and the Python package.
+//!
+//! ```
+//! use mhs_des::env::Env;
+//! use mhs_des::model::plant::Plant;
+//! use std::sync::Arc;
+//! let mut env = Env::new(Arc::new(Plant::tiny()), 3);
+//! let mut total = 0.0;
+//! while let Some(turn) = env.next_turn() {
+//!     total += turn.reward;
+//!     if !turn.done {
+//!         env.step(0u32).unwrap(); // always the first storage / stay
+//!     }
+//! }
+//! assert!(total > 0.0);
+//! ```
+//!
+//! An [`Env`] is one episode stopped at its pending decision. It can be
+//! driven two ways, which may not be mixed within an episode:
+//!
+//! - **Step by step** (the Python AEC, parallel and vector envs):
+//!   [`Env::pending`] says whose decision waits, [`Env::observe`] writes any
+//!   agent's observation, [`Env::step`] answers and runs the engine to the
+//!   next decision, returning the completions meanwhile; [`Env::status`] says
+//!   whether the episode ran to its horizon or gridlocked.
+//! - **Turn by turn** (the trainer, shaped like PettingZoo's
+//!   agent-environment cycle): [`Env::next_turn`] hands back whose turn it
+//!   is, the reward that agent earned since its previous decision and
+//!   `done = false`, with the observation and mask in [`Env::observation`]
+//!   and [`Env::action_mask`]; the agent answers with [`Env::step`]. When the
+//!   episode is over every agent gets one last turn, in id order, with
+//!   `done = true` and its reward since its last decision; no action is
+//!   expected then, and after the last of those `next_turn` returns `None`.
+//!
+//! Rewards follow MODEL.md: the plant's throughput completed between an
+//! agent's decision and its next one (the last one: until the episode ends),
+//! times [`REWARD_SCALE`]. An agent's first decision is preceded by reward 0
+//! (nothing happened on its account yet), so summed over its turns an
+//! agent's rewards are the throughput completed after its first decision.
+//!
+//! The action mask of an agent is static ([`action_mask`]): an incoming agent
+//! may choose every storage it can reach (all of them on a valid layout,
+//! which the plant compiler checks), a junction agent may stay or cross.
+//!
+//! Cost: [`Env::step`] is one engine run to the next decision (about 1.5 µs
+//! on three_loop) and allocates nothing; [`Env::observe`] is
+//! O(storages + junctions); [`Env::reset`] builds a fresh engine
+//! (allocates). [`Env`] is `Send`, so one per worker thread runs episodes in
+//! parallel.
+
+use crate::decision::{AgentClass, Decision, DispatchPolicy, Pending, View};
+use crate::model::plant::{Plant, Tick};
+use crate::rng::{Stream, Streams};
+use crate::sim::engine::Sim;
+use std::sync::Arc;
+
+/// Rewards are completions times this factor (the paper's 0.01).
+pub const REWARD_SCALE: f64 = 0.01;
+
+/// Actions of a junction agent: 0 stay, 1 cross.
+pub const JUNCTION_ACTIONS: usize = 2;
+
+/// MODEL.md's reward for `completions` pallets completed, in f64 (what the
+/// Python environments report).
+pub fn reward(completions: u64) -> f64 {
+    REWARD_SCALE * completions as f64
+}
+
+/// The same reward in f32, as the trainer stores it: rounded the way the
+/// trainer always has (an f32 product), so training runs reproduce bit for
+/// bit. It can differ from `reward(completions) as f32` in the last bit.
+pub fn reward_f32(completions: u64) -> f32 {
+    completions as f32 * REWARD_SCALE as f32
+}
+
+/// Number of actions of `agent` on `plant`: its storages for an incoming
+/// agent, [`JUNCTION_ACTIONS`] for a junction.
+pub fn n_actions(plant: &Plant, agent: usize) -> usize {
+    if agent < plant.incoming.len() {
+        plant.storages.len()
+    } else {
+        JUNCTION_ACTIONS
+    }
+}
+
+/// The static action mask of `agent` on `plant` (`true`: allowed): for an
+/// incoming agent, the storages reachable from its point; for a junction,
+/// both outputs.
+pub fn action_mask(plant: &Plant, agent: usize) -> Vec<bool> {
+    let n_in = plant.incoming.len();
+    if agent < n_in {
+        let from = plant.points[plant.incoming[agent] as usize].node;
+        plant
+            .storages
+            .iter()
+            .map(|&s| plant.distance(from, plant.points[s as usize].node) != Tick::MAX)
+            .collect()
+    } else {
+        vec![true; JUNCTION_ACTIONS]
+    }
+}
+
+/// Misuse of the environment.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[non_exhaustive]
+pub enum EnvError {
+    /// `step` was called when no decision is pending: the episode is over.
+    #[error("no decision is pending: the episode is over (call reset)")]
+    NoTurn,
+    /// The action is outside the agent's action space or masked out.
+    #[error("action {action} is not allowed for agent {agent} ({n} actions: 0..{})", n.saturating_sub(1))]
+    BadAction {
+        /// The agent.
+        agent: usize,
+        /// The action given.
+        action: i64,
+        /// The agent's number of actions.
+        n: usize,
+    },
+}
+
+/// How an episode stands.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Status {
+    /// A decision is pending.
+    Running,
+    /// The horizon was reached (PettingZoo: truncation).
+    Truncated,
+    /// The plant gridlocked: nothing can move again (PettingZoo: termination).
+    Terminated,
+}
+
+/// Whose turn it is (the turn-by-turn interface).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Turn {
+    /// Global agent id (incoming agents first, then junctions).
+    pub agent: usize,
+    /// Class of the agent.
+    pub class: AgentClass,
+    /// Index of the agent within its class.
+    pub local: usize,
+    /// Reward since the agent's previous decision (0 before its first),
+    /// see [`reward_f32`].
+    pub reward: f32,
+    /// The episode is over: this is the agent's final turn, no action wanted.
+    pub done: bool,
+    /// Tick of the turn.
+    pub tick: Tick,
+}
+
+/// Where the turn-by-turn interface stands.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Phase {
+    /// Decisions are pending (or the end has not been noticed yet).
+    Running,
+    /// Final turns: `next` is the agent whose final turn comes next, `shown`
+    /// whether it was handed out already.
+    Final { next: usize, shown: bool },
+    /// Every final turn has been handed out.
+    Closed,
+}
+
+/// One episode of a plant, stopped at its pending decision.
+pub struct Env {
+    plant: Arc<Plant>,
+    sim: Sim,
+    /// The episode's policy stream (what `Sim::run` hands policies).
+    rng: Stream,
+    seed: u64,
+    pending: Option<Pending>,
+    /// Throughput when the last step ended (that is, at the pending decision).
+    mark: u64,
+    /// Throughput at each agent's last decision (`u64::MAX`: none yet).
+    decided_at: Vec<u64>,
+    masks: Vec<Vec<bool>>,
+    /// Observation of the current turn (filled by `next_turn` and `decide`).
+    obs: Vec<f32>,
+    /// The agent whose mask `action_mask` returns.
+    cur: usize,
+    /// `next_turn` has observed the pending decision already.
+    turn_seen: bool,
+    phase: Phase,
+}
+
+impl Env {
+    /// An episode of `plant` on `seed`, run to its first decision.
+    pub fn new(plant: Arc<Plant>, seed: u64) -> Env {
+        let n = plant.n_agents();
+        let masks = (0..n).map(|a| action_mask(&plant, a)).collect();
+        let mut env = Env {
+            sim: Sim::new(plant.clone(), seed),
+            rng: Streams::new(seed).policy(),
+            seed,
+            obs: vec![0.0; plant.obs_len()],
+            plant,
+            pending: None,
+            mark: 0,
+            decided_at: vec![u64::MAX; n],
+            masks,
+            cur: 0,
+            turn_seen: false,
+            phase: Phase::Running,
+        };
+        env.start();
+        env
+    }
+
+    /// Restarts on `seed` (goods and orders from it) and runs to the first
+    /// decision.
+    pub fn reset(&mut self, seed: u64) {
+        self.sim = Sim::new(self.plant.clone(), seed);
+        self.rng = Streams::new(seed).policy();
+        self.seed = seed;
+        self.decided_at.iter_mut().for_each(|x| *x = u64::MAX);
+        self.start();
+    }
+
+    fn start(&mut self) {
+        self.pending = self.sim.next_decision();
+        self.mark = self.sim.throughput();
+        self.turn_seen = false;
+        self.phase = Phase::Running;
+    }
+
+    /// The plant.
+    pub fn plant(&self) -> &Arc<Plant> {
+        &self.plant
+    }
+
+    /// The seed of the episode.
+    pub fn seed(&self) -> u64 {
+        self.seed
+    }
+
+    /// Number of agents.
+    pub fn n_agents(&self) -> usize {
+        self.masks.len()
+    }
+
+    /// Number of actions of `agent` (see [`n_actions`]).
+    pub fn n_actions(&self, agent: usize) -> usize {
+        self.masks[agent].len()
+    }
+
+    /// The static action mask of `agent` (see [`action_mask`]).
+    pub fn mask_of(&self, agent: usize) -> &[bool] {
+        &self.masks[agent]
+    }
+
+    /// The decision waiting for an action (None once the episode is over).
+    pub fn pending(&self) -> Option<Pending> {
+        self.pending
+    }
+
+    /// Where the episode stands.
+    pub fn status(&self) -> Status {
+        if self.pending.is_some() {
+            Status::Running
+        } else if self.sim.now() < self.plant.horizon {
+            Status::Terminated
+        } else {
+            Status::Truncated
+        }
+    }
+
+    /// Checks `action` for the pending decision: in range and allowed by the
+    /// agent's mask.
+    pub fn check(&self, action: impl Into<i64>) -> Result<u32, EnvError> {
+        let action = action.into();
+        let Some(pd) = self.pending else {
+            return Err(EnvError::NoTurn);
+        };
+        let a = pd.agent as usize;
+        let mask = &self.masks[a];
+        match usize::try_from(action) {
+            Ok(k) if k < mask.len() && mask[k] => Ok(k as u32),
+            _ => Err(EnvError::BadAction {
+                agent: a,
+                action,
+                n: mask.len(),
+            }),
+        }
+    }
+
+    /// Answers the pending decision with `action` and runs the engine to the
+    /// next decision or the end. Returns the completions meanwhile (every
+    /// agent that has decided earns [`reward`] of them).
+    pub fn step(&mut self, action: impl Into<i64>) -> Result<u64, EnvError> {
+        let action = self.check(action)?;
+        if let Some(pd) = self.pending {
+            self.decided_at[pd.agent as usize] = self.mark;
+        }
+        self.sim.act(action);
+        self.pending = self.sim.next_decision();
+        self.turn_seen = false;
+        let tp = self.sim.throughput();
+        let d = tp - self.mark;
+        self.mark = tp;
+        Ok(d)
+    }
+
+    /// Completions since agent `a`'s last decision (None before its first).
+    pub fn completions_since_decision(&self, a: usize) -> Option<u64> {
+        match self.decided_at[a] {
+            u64::MAX => None,
+            t => Some(self.mark - t),
+        }
+    }
+
+    /// MODEL.md's reward of agent `a` for its last decision so far (0 before
+    /// its first decision), in f64.
+    pub fn reward_since_decision(&self, a: usize) -> f64 {
+        self.completions_since_decision(a).map_or(0.0, reward)
+    }
+
+    /// Whether agent `a` has decided in this episode.
+    pub fn has_decided(&self, a: usize) -> bool {
+        self.decided_at[a] != u64::MAX
+    }
+
+    /// Writes agent `a`'s observation into `out` (`obs_len` numbers;
+    /// MODEL.md's 45 on three_loop).
+    pub fn observe(&self, a: usize, out: &mut [f32]) {
+        self.sim.observe(a, out);
+    }
+
+    /// Asks `policy` for the pending decision exactly as `Sim::run` does (the
+    /// observation only if the policy reads it, the episode's policy
+    /// stream). None once the episode is over.
+    pub fn decide(&mut self, policy: &mut dyn DispatchPolicy) -> Option<u32> {
+        let pd = self.pending?;
+        if policy.needs_observation() {
+            self.sim.observe(pd.agent as usize, &mut self.obs);
+        }
+        let d = Decision {
+            pending: pd,
+            obs: &self.obs,
+            view: self.sim.view(),
+        };
+        Some(policy.decide(&d, &mut self.rng))
+    }
+
+    /// Typed plant state, for heuristics answering a decision.
+    pub fn view(&self) -> View<'_> {
+        self.sim.view()
+    }
+
+    /// The engine (for KPIs at the end).
+    pub fn sim(&self) -> &Sim {
+        &self.sim
+    }
+
+    /// Plant throughput so far.
+    pub fn throughput(&self) -> u64 {
+        self.sim.throughput()
+    }
+
+    /// Runs to the next turn (the turn-by-turn interface). Calling it again
+    /// without [`Env::step`] returns the same turn; after a `done` turn it
+    /// moves on to the next agent's final turn. `None` once every final turn
+    /// is out.
+    pub fn next_turn(&mut self) -> Option<Turn> {
+        loop {
+            match self.phase {
+                Phase::Closed => return None,
+                Phase::Running => match self.pending {
+                    Some(pd) => {
+                        let a = pd.agent as usize;
+                        if !self.turn_seen {
+                            self.sim.observe(a, &mut self.obs);
+                            self.cur = a;
+                            self.turn_seen = true;
+                        }
+                        return Some(self.turn_of(a, pd.tick, false));
+                    }
+                    None => {
+                        self.phase = Phase::Final {
+                            next: 0,
+                            shown: false,
+                        }
+                    }
+                },
+                Phase::Final { next, shown: true } => {
+                    // The previous final turn was seen: move on.
+                    self.phase = Phase::Final {
+                        next: next + 1,
+                        shown: false,
+                    };
+                }
+                Phase::Final { next, shown: false } => {
+                    if next >= self.n_agents() {
+                        self.phase = Phase::Closed;
+                        return None;
+                    }
+                    self.phase = Phase::Final { next, shown: true };
+                    self.sim.observe(next, &mut self.obs);
+                    self.cur = next;
+                    return Some(self.turn_of(next, self.sim.now(), true));
+                }
+            }
+        }
+    }
+
+    /// Observation of the current turn (after [`Env::next_turn`]).
+    pub fn observation(&self) -> &[f32] {
+        &self.obs
+    }
+
+    /// Action mask of the current turn's agent (after [`Env::next_turn`]).
+    pub fn action_mask(&self) -> &[bool] {
+        &self.masks[self.cur]
+    }
+
+    fn turn_of(&self, agent: usize, tick: Tick, done: bool) -> Turn {
+        let n_in = self.plant.incoming.len();
+        let (class, local) = if agent < n_in {
+            (AgentClass::Incoming, agent)
+        } else {
+            (AgentClass::Junction, agent - n_in)
+        };
+        Turn {
+            agent,
+            class,
+            local,
+            reward: self
+                .completions_since_decision(agent)
+                .map_or(0.0, reward_f32),
+            done,
+            tick,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn assert_send<T: Send>() {}
+
+    #[test]
+    fn env_is_send() {
+        assert_send::<Env>();
+    }
+
+    #[test]
+    fn one_scale() {
+        // The f32 factor the trainer multiplies by is the f32 literal 0.01.
+        assert_eq!((REWARD_SCALE as f32).to_bits(), 0.01f32.to_bits());
+        assert_eq!(reward(3), 0.01 * 3.0);
+        assert_eq!(reward_f32(3), 3.0f32 * 0.01f32);
+    }
+
+    #[test]
+    fn rewards_sum_to_throughput_after_first_decisions() {
+        let plant = Arc::new(Plant::tiny());
+        let mut env = Env::new(plant, 5);
+        let mut sum = 0.0f64;
+        let mut first_tp = None;
+        let mut finals = 0;
+        while let Some(t) = env.next_turn() {
+            sum += t.reward as f64;
+            if t.done {
+                finals += 1;
+            } else {
+                if first_tp.is_none() {
+                    first_tp = Some(env.throughput());
+                }
+                env.step(1u32).unwrap();
+            }
+        }
+        assert_eq!(finals, env.n_agents());
+        let want = (env.throughput() - first_tp.unwrap()) as f64 * 0.01;
+        assert!((sum - want).abs() < 1e-4, "{sum} vs {want}");
+        assert_eq!(env.step(0), Err(EnvError::NoTurn));
+    }
+
+    #[test]
+    fn step_by_step_rewards_match_turns() {
+        // The two interfaces agree: per-step completions credited to every
+        // agent that has decided add up to each agent's turn rewards.
+        let plant = Arc::new(Plant::tiny());
+        let mut a = Env::new(plant.clone(), 9);
+        let mut b = Env::new(plant, 9);
+        let n = a.n_agents();
+        let mut acc = vec![0u64; n];
+        while let Some(t) = a.next_turn() {
+            if t.done {
+                break;
+            }
+            let pd = b.pending().unwrap();
+            assert_eq!(pd.agent as usize, t.agent);
+            if b.has_decided(t.agent) {
+                assert_eq!(reward_f32(acc[t.agent]), t.reward);
+            }
+            acc[t.agent] = 0;
+            let d = b.step(0).unwrap();
+            for (i, x) in acc.iter_mut().enumerate() {
+                if b.has_decided(i) {
+                    *x += d;
+                }
+            }
+            a.step(0).unwrap();
+        }
+        assert_eq!(b.pending(), None);
+        for (i, &x) in acc.iter().enumerate() {
+            assert_eq!(b.completions_since_decision(i).unwrap_or(0), x);
+        }
+    }
+
+    #[test]
+    fn bad_actions_are_typed() {
+        let mut env = Env::new(Arc::new(Plant::tiny()), 1);
+        let a = env.pending().unwrap().agent as usize;
+        let n = env.n_actions(a);
+        assert_eq!(
+            env.step(-1),
+            Err(EnvError::BadAction {
+                agent: a,
+                action: -1,
+                n
+            })
+        );
+        assert!(matches!(
+            env.step(n as i64),
+            Err(EnvError::BadAction { .. })
+        ));
+        assert!(env.step(0).is_ok());
+    }
+}
