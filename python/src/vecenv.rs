@@ -1,16 +1,98 @@
 //! Many plants stepped together: one call answers the pending decision of
 //! every plant and runs each to its next decision, on Rust threads with the
 //! GIL released, writing straight into numpy arrays.
+//!
+//! With `threads = t > 1` the plants are cut into a few chunks of
+//! contiguous plants per thread, which the calling thread and the workers of
+//! a [`Gang`] claim in turn: no per-step allocation besides the result
+//! arrays, no thread wake-up while steps keep coming, and no waiting for a
+//! worker the OS has not scheduled.
 
 use crate::plantspec::PlantHandle;
+use mhs_des::env::gang::Gang;
 use mhs_des::env::{Env, Status};
 use mhs_des::model::plant::Plant;
 use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use rayon::prelude::*;
-use std::sync::Arc;
+use std::sync::{Arc, Mutex, PoisonError};
+
+/// The result arrays of one step (or of a chunk of it) as flat slices:
+/// plant `i`'s rows start at `i * width`.
+struct Out<'a> {
+    obs: &'a mut [f32],
+    mask: &'a mut [i8],
+    agent: &'a mut [i64],
+    reward: &'a mut [f32],
+    terminated: &'a mut [bool],
+    truncated: &'a mut [bool],
+    final_reward: &'a mut [f32],
+    episode_throughput: &'a mut [i64],
+    seed: &'a mut [u64],
+}
+
+/// Row widths of [`Out`]: observation, mask, final rewards.
+#[derive(Clone, Copy)]
+struct Widths {
+    obs: usize,
+    mask: usize,
+    agents: usize,
+}
+
+impl<'a> Out<'a> {
+    /// Splits off the rows of the first `k` plants.
+    fn split(self, k: usize, w: Widths) -> (Out<'a>, Out<'a>) {
+        let (o0, o1) = self.obs.split_at_mut(k * w.obs);
+        let (m0, m1) = self.mask.split_at_mut(k * w.mask);
+        let (a0, a1) = self.agent.split_at_mut(k);
+        let (r0, r1) = self.reward.split_at_mut(k);
+        let (te0, te1) = self.terminated.split_at_mut(k);
+        let (tr0, tr1) = self.truncated.split_at_mut(k);
+        let (f0, f1) = self.final_reward.split_at_mut(k * w.agents);
+        let (e0, e1) = self.episode_throughput.split_at_mut(k);
+        let (s0, s1) = self.seed.split_at_mut(k);
+        (
+            Out {
+                obs: o0,
+                mask: m0,
+                agent: a0,
+                reward: r0,
+                terminated: te0,
+                truncated: tr0,
+                final_reward: f0,
+                episode_throughput: e0,
+                seed: s0,
+            },
+            Out {
+                obs: o1,
+                mask: m1,
+                agent: a1,
+                reward: r1,
+                terminated: te1,
+                truncated: tr1,
+                final_reward: f1,
+                episode_throughput: e1,
+                seed: s1,
+            },
+        )
+    }
+
+    /// Plant `i`'s row.
+    fn row(&mut self, i: usize, w: Widths) -> Row<'_> {
+        Row {
+            obs: &mut self.obs[i * w.obs..(i + 1) * w.obs],
+            mask: &mut self.mask[i * w.mask..(i + 1) * w.mask],
+            agent: &mut self.agent[i],
+            reward: &mut self.reward[i],
+            terminated: &mut self.terminated[i],
+            truncated: &mut self.truncated[i],
+            final_reward: &mut self.final_reward[i * w.agents..(i + 1) * w.agents],
+            episode_throughput: &mut self.episode_throughput[i],
+            seed: &mut self.seed[i],
+        }
+    }
+}
 
 /// Per-plant outputs of one step, as mutable rows of the result arrays.
 struct Row<'a> {
@@ -23,6 +105,40 @@ struct Row<'a> {
     final_reward: &'a mut [f32],
     episode_throughput: &'a mut i64,
     seed: &'a mut u64,
+}
+
+impl Row<'_> {
+    /// Records that the episode of `env` ended with `status`: each agent's
+    /// reward since its last decision and the episode's throughput.
+    fn ended(&mut self, env: &Env, status: Status) {
+        *self.terminated = status == Status::Terminated;
+        *self.truncated = status == Status::Truncated;
+        for (a, r) in self.final_reward.iter_mut().enumerate() {
+            *r = env.reward_since_decision(a) as f32;
+        }
+        *self.episode_throughput = env.throughput() as i64;
+    }
+
+    /// Writes what the next decision of `env` needs: seed, agent,
+    /// observation, mask and that agent's reward since its last decision.
+    fn fill(&mut self, env: &Env) {
+        *self.seed = env.seed();
+        match env.pending() {
+            Some(pd) => {
+                let a = pd.agent as usize;
+                env.observe(a, self.obs);
+                *self.agent = a as i64;
+                for (m, &ok) in self.mask.iter_mut().zip(env.mask_of(a)) {
+                    *m = ok as i8;
+                }
+                *self.reward = env.reward_since_decision(a) as f32;
+            }
+            None => {
+                env.observe(0, self.obs);
+                *self.agent = -1;
+            }
+        }
+    }
 }
 
 /// One plant of the batch and its seed schedule.
@@ -39,6 +155,12 @@ fn seed_of(base: u64, n: u64, i: u64, k: u64) -> u64 {
     base.wrapping_add(k.wrapping_mul(n)).wrapping_add(i)
 }
 
+/// Chunks per thread of a step (see `VecEnv::for_each_row`).
+const CHUNKS_PER_THREAD: usize = 4;
+
+/// What a chunk of a step holds until a thread works on it.
+type Chunk<'a> = Mutex<Option<(&'a mut [Slot], Out<'a>)>>;
+
 /// A batch of `n` plants stepped together (the Rust side of
 /// `mhs_des.VecEnv`).
 #[pyclass(module = "mhs_des._core")]
@@ -46,7 +168,8 @@ pub struct VecEnv {
     plant: Arc<Plant>,
     slots: Vec<Slot>,
     base: u64,
-    pool: Option<rayon::ThreadPool>,
+    /// The threads (None: one thread, the caller's).
+    gang: Option<Gang>,
     max_actions: usize,
     /// No step since construction: a seedless `reset` replays the first seeds.
     fresh: bool,
@@ -58,62 +181,62 @@ impl VecEnv {
         self.slots.iter_mut().map(|s| &mut s.ep)
     }
 
-    fn fill(&self, slot: &Slot, row: Row<'_>) {
-        let ep = &slot.ep;
-        *row.seed = ep.seed();
-        match ep.pending() {
-            Some(pd) => {
-                let a = pd.agent as usize;
-                ep.observe(a, row.obs);
-                *row.agent = a as i64;
-                for (m, &ok) in row.mask.iter_mut().zip(ep.mask_of(a)) {
-                    *m = ok as i8;
-                }
-                *row.reward = ep.reward_since_decision(a) as f32;
-            }
-            None => {
-                ep.observe(0, row.obs);
-                *row.agent = -1;
-            }
-        }
-    }
-
-    /// Runs `f` over (slot, row) pairs, in parallel when a pool exists.
-    fn for_each_row<'a, F>(
-        pool: Option<&rayon::ThreadPool>,
-        slots: &mut [Slot],
-        rows: Vec<Row<'a>>,
-        f: F,
-    ) where
-        F: Fn(&mut Slot, Row<'a>) + Sync + Send,
+    /// Runs `f` on every plant with its row: on the gang's threads in
+    /// chunks of contiguous plants, or here.
+    fn for_each_row<F>(gang: Option<&mut Gang>, slots: &mut [Slot], out: Out<'_>, w: Widths, f: &F)
+    where
+        F: Fn(&mut Slot, &mut Row<'_>) + Sync,
     {
-        match pool {
-            Some(pool) if slots.len() > 1 => {
-                let min = (slots.len() / (4 * pool.current_num_threads())).max(1);
-                pool.install(|| {
-                    slots
-                        .par_iter_mut()
-                        .zip(rows.into_par_iter())
-                        .with_min_len(min)
-                        .for_each(|(s, r)| f(s, r))
-                })
+        let each = |slots: &mut [Slot], mut out: Out<'_>| {
+            for (i, slot) in slots.iter_mut().enumerate() {
+                f(slot, &mut out.row(i, w));
             }
-            _ => slots.iter_mut().zip(rows).for_each(|(s, r)| f(s, r)),
+        };
+        let Some(gang) = gang else {
+            return each(slots, out);
+        };
+        let n = slots.len();
+        // CHUNKS_PER_THREAD chunks per thread: enough for the caller to take
+        // over a worker's part when the OS runs that worker late, few enough
+        // that each chunk is a run of plants (their engines stay in cache).
+        let c = (CHUNKS_PER_THREAD * gang.threads()).min(n);
+        let mut chunks: Vec<Chunk<'_>> = Vec::with_capacity(c);
+        let (mut slots, mut out) = (slots, out);
+        for k in 0..c {
+            // Chunk k holds plants k*n/c .. (k+1)*n/c: sizes differ by at most one.
+            let len = (k + 1) * n / c - k * n / c;
+            let (s0, s1) = slots.split_at_mut(len);
+            let (o0, o1) = out.split(len, w);
+            chunks.push(Mutex::new(Some((s0, o0))));
+            slots = s1;
+            out = o1;
         }
+        gang.run(c, &|k| {
+            let chunk = chunks[k]
+                .lock()
+                .unwrap_or_else(PoisonError::into_inner)
+                .take();
+            if let Some((s, o)) = chunk {
+                each(s, o);
+            }
+        });
     }
 
     /// Allocates the result arrays, runs `f` on every plant with its row,
     /// GIL released, and packs the arrays into Python objects.
     fn run<'py, F>(&mut self, py: Python<'py>, f: F) -> PyResult<Bound<'py, PyDict>>
     where
-        F: Fn(&mut Slot) -> (Option<Status>, Vec<f32>, i64) + Sync + Send,
+        F: Fn(&mut Slot, &mut Row<'_>) + Sync,
     {
         let n = self.slots.len();
         let na = self.plant.n_agents();
-        let l = self.plant.obs_len();
-        let w = self.max_actions;
-        let obs = PyArray2::<f32>::zeros(py, [n, l], false);
-        let mask = PyArray2::<i8>::zeros(py, [n, w], false);
+        let w = Widths {
+            obs: self.plant.obs_len(),
+            mask: self.max_actions,
+            agents: na,
+        };
+        let obs = PyArray2::<f32>::zeros(py, [n, w.obs], false);
+        let mask = PyArray2::<i8>::zeros(py, [n, w.mask], false);
         let agent = PyArray1::<i64>::zeros(py, n, false);
         let reward = PyArray1::<f32>::zeros(py, n, false);
         let term = PyArray1::<bool>::zeros(py, n, false);
@@ -125,81 +248,41 @@ impl VecEnv {
             // SAFETY: all arrays were just created here; nobody else holds
             // them until they are returned.
             let err = || PyRuntimeError::new_err("fresh arrays are contiguous");
-            let (o, m, a, r, te, tr, fi, et, se) = unsafe {
-                (
-                    obs.as_slice_mut().map_err(|_| err())?,
-                    mask.as_slice_mut().map_err(|_| err())?,
-                    agent.as_slice_mut().map_err(|_| err())?,
-                    reward.as_slice_mut().map_err(|_| err())?,
-                    term.as_slice_mut().map_err(|_| err())?,
-                    trunc.as_slice_mut().map_err(|_| err())?,
-                    fin.as_slice_mut().map_err(|_| err())?,
-                    etp.as_slice_mut().map_err(|_| err())?,
-                    seeds.as_slice_mut().map_err(|_| err())?,
-                )
+            let out = unsafe {
+                Out {
+                    obs: obs.as_slice_mut().map_err(|_| err())?,
+                    mask: mask.as_slice_mut().map_err(|_| err())?,
+                    agent: agent.as_slice_mut().map_err(|_| err())?,
+                    reward: reward.as_slice_mut().map_err(|_| err())?,
+                    terminated: term.as_slice_mut().map_err(|_| err())?,
+                    truncated: trunc.as_slice_mut().map_err(|_| err())?,
+                    final_reward: fin.as_slice_mut().map_err(|_| err())?,
+                    episode_throughput: etp.as_slice_mut().map_err(|_| err())?,
+                    seed: seeds.as_slice_mut().map_err(|_| err())?,
+                }
             };
-            let rows: Vec<Row<'_>> = o
-                .chunks_mut(l)
-                .zip(m.chunks_mut(w))
-                .zip(a.iter_mut())
-                .zip(r.iter_mut())
-                .zip(te.iter_mut())
-                .zip(tr.iter_mut())
-                .zip(fi.chunks_mut(na.max(1)))
-                .zip(et.iter_mut())
-                .zip(se.iter_mut())
-                .map(
-                    |(
-                        (
-                            (
-                                (((((obs, mask), agent), reward), terminated), truncated),
-                                final_reward,
-                            ),
-                            episode_throughput,
-                        ),
-                        seed,
-                    )| Row {
-                        obs,
-                        mask,
-                        agent,
-                        reward,
-                        terminated,
-                        truncated,
-                        final_reward,
-                        episode_throughput,
-                        seed,
-                    },
-                )
-                .collect();
-            let mut slots = std::mem::take(&mut self.slots);
-            let this = &*self;
+            let gang = self.gang.as_mut();
+            let slots = &mut self.slots;
             py.detach(|| {
-                Self::for_each_row(this.pool.as_ref(), &mut slots, rows, |slot, row| {
+                Self::for_each_row(gang, slots, out, w, &|slot, row| {
                     *row.episode_throughput = -1;
-                    let (done, finals, tp) = f(slot);
-                    if let Some(st) = done {
-                        *row.terminated = st == Status::Terminated;
-                        *row.truncated = st == Status::Truncated;
-                        row.final_reward.copy_from_slice(&finals);
-                        *row.episode_throughput = tp;
-                    }
-                    this.fill(slot, row);
+                    f(slot, row);
+                    row.fill(&slot.ep);
                 })
             });
-            self.slots = slots;
         }
         let d = PyDict::new(py);
         let o = PyDict::new(py);
-        o.set_item("observation", obs)?;
-        o.set_item("action_mask", mask)?;
-        o.set_item("agent", agent)?;
-        d.set_item("obs", o)?;
-        d.set_item("reward", reward)?;
-        d.set_item("terminated", term)?;
-        d.set_item("truncated", trunc)?;
-        d.set_item("final_reward", fin)?;
-        d.set_item("episode_throughput", etp)?;
-        d.set_item("seed", seeds)?;
+        o.set_item(pyo3::intern!(py, "observation"), obs)?;
+        o.set_item(pyo3::intern!(py, "action_mask"), mask)?;
+        o.set_item(pyo3::intern!(py, "agent"), agent)?;
+        d.set_item(pyo3::intern!(py, "obs"), o)?;
+        d.set_item(pyo3::intern!(py, "reward"), reward)?;
+        d.set_item(pyo3::intern!(py, "terminated"), term)?;
+        d.set_item(pyo3::intern!(py, "truncated"), trunc)?;
+        d.set_item(pyo3::intern!(py, "final_reward"), fin)?;
+        d.set_item(pyo3::intern!(py, "episode_throughput"), etp)?;
+        d.set_item(pyo3::intern!(py, "seed"), seeds)?;
         Ok(d)
     }
 }
@@ -207,7 +290,8 @@ impl VecEnv {
 #[pymethods]
 impl VecEnv {
     /// `n` plants; plant `i` plays seeds `seed + i`, `seed + n + i`, ...;
-    /// `threads` Rust threads step them (default: all cores, 1 = no pool).
+    /// `threads` Rust threads step them, the caller's included (default:
+    /// all cores; 1: the caller's only).
     #[new]
     #[pyo3(signature = (plant, n, seed = 0, threads = None))]
     fn new(plant: &PlantHandle, n: usize, seed: u64, threads: Option<usize>) -> PyResult<VecEnv> {
@@ -217,14 +301,8 @@ impl VecEnv {
         let threads = threads
             .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |x| x.get()))
             .clamp(1, n);
-        let pool = if threads > 1 {
-            Some(
-                rayon::ThreadPoolBuilder::new()
-                    .num_threads(threads)
-                    .thread_name(|i| format!("mhs-vecenv-{i}"))
-                    .build()
-                    .map_err(|e| PyRuntimeError::new_err(e.to_string()))?,
-            )
+        let gang = if threads > 1 {
+            Some(Gang::new(threads).map_err(|e| PyRuntimeError::new_err(e.to_string()))?)
         } else {
             None
         };
@@ -246,7 +324,7 @@ impl VecEnv {
             plant: p,
             slots,
             base: seed,
-            pool,
+            gang,
             max_actions,
             fresh: true,
         })
@@ -267,7 +345,7 @@ impl VecEnv {
     /// Threads stepping the plants.
     #[getter]
     fn threads(&self) -> usize {
-        self.pool.as_ref().map_or(1, |p| p.current_num_threads())
+        self.gang.as_ref().map_or(1, Gang::threads)
     }
 
     /// Restarts every plant: with `seed`, plant `i` plays `seed + i` (and
@@ -286,11 +364,9 @@ impl VecEnv {
         self.fresh = false;
         let base = self.base;
         let n = self.slots.len() as u64;
-        let na = self.plant.n_agents();
-        self.run(py, move |slot| {
+        self.run(py, move |slot, _row| {
             slot.ep.reset(seed_of(base, n, slot.index, slot.episodes));
             slot.episodes += 1;
-            (None, vec![0.0; na], 0)
         })
     }
 
@@ -332,23 +408,17 @@ impl VecEnv {
         self.fresh = false;
         let base = self.base;
         let nu = n as u64;
-        let na = self.plant.n_agents();
-        self.run(py, move |slot| {
+        self.run(py, move |slot, row| {
             let i = slot.index as usize;
             // Every action was checked above (the same test `step` makes),
             // so this cannot fail; a failure would leave the plant as it was.
             let _ = slot.ep.step(acts[i]);
             let st = slot.ep.status();
-            if st == Status::Running {
-                return (None, Vec::new(), 0);
+            if st != Status::Running {
+                row.ended(&slot.ep, st);
+                slot.ep.reset(seed_of(base, nu, slot.index, slot.episodes));
+                slot.episodes += 1;
             }
-            let finals: Vec<f32> = (0..na)
-                .map(|a| slot.ep.reward_since_decision(a) as f32)
-                .collect();
-            let tp = slot.ep.throughput() as i64;
-            slot.ep.reset(seed_of(base, nu, slot.index, slot.episodes));
-            slot.episodes += 1;
-            (Some(st), finals, tp)
         })
     }
 

@@ -57,7 +57,8 @@ def test_matches_aec_env():
 
 def test_threads_do_not_change_results():
     runs = []
-    for threads in (1, 2):
+    # 3 threads: chunks of uneven size, claimed by whichever thread is free.
+    for threads in (1, 2, 3):
         v = mhs_des.VecEnv(8, layout="mini", seed=3, hours=0.02, threads=threads)
         obs, _ = v.reset()
         rng = np.random.default_rng(1)
@@ -67,7 +68,7 @@ def test_threads_do_not_change_results():
             obs_sum += float(obs["observation"].sum()) + float(rew.sum())
             tps += [int(x) for x in info["episode_throughput"] if x >= 0]
         runs.append((tps, obs_sum, list(info["seed"])))
-    assert runs[0] == runs[1]
+    assert runs[0] == runs[1] == runs[2]
     assert len(runs[0][0]) > 8  # episodes ended and restarted on fresh seeds
 
 
