@@ -4,8 +4,8 @@
 
 use crate::plantspec::PlantHandle;
 use mhs_des::env::{reward, Env, Status};
-use numpy::{PyArray1, PyArray2, PyArrayMethods};
-use pyo3::exceptions::{PyRuntimeError, PyTypeError, PyValueError};
+use numpy::{PyArray1, PyArrayMethods};
+use pyo3::exceptions::{PyKeyError, PyRuntimeError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyFloat, PyString};
 use std::fmt::Write as _;
@@ -190,16 +190,92 @@ impl AecCore {
             .map(|p| self.names[p.agent as usize].clone_ref(py)))
     }
 
-    /// Parallel step: answers the pending decision and runs to the next one.
-    /// Returns every agent's reward for this step (the throughput completed
-    /// meanwhile, times 0.01, for agents that have decided; 0 otherwise).
-    fn advance(&mut self, action: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
-        let a = extract_action(action)?;
+    /// Parallel step: answers the pending decision with `actions[name]` (any
+    /// mapping) of
+    /// the agent whose event is pending and runs to the next one. Returns
+    /// the parallel API's `(observations, rewards, terminations,
+    /// truncations, infos)` dicts, built here in one call (every agent that
+    /// has decided earns the throughput completed meanwhile, times 0.01; the
+    /// others 0).
+    #[allow(clippy::type_complexity)]
+    fn parallel_step<'py>(
+        &mut self,
+        py: Python<'py>,
+        actions: &Bound<'py, PyAny>,
+    ) -> PyResult<(
+        Bound<'py, PyDict>,
+        Bound<'py, PyDict>,
+        Bound<'py, PyDict>,
+        Bound<'py, PyDict>,
+        Bound<'py, PyDict>,
+    )> {
+        let Some(sel) = self.ep.pending().map(|p| p.agent as usize) else {
+            return Err(PyRuntimeError::new_err("the episode is over: call reset()"));
+        };
+        let name = self.names[sel].bind(py);
+        let action = match actions.get_item(name) {
+            Ok(a) => a,
+            Err(e) if e.is_instance_of::<PyKeyError>(py) => {
+                return Err(PyValueError::new_err(format!(
+                    "no action for {name}, the agent whose event is pending \
+                     (its mask is non-zero and infos['{name}']['event'] is True)"
+                )))
+            }
+            Err(e) => return Err(e),
+        };
+        let a = extract_action(&action)?;
         let d = self.ep.step(a).map_err(env_err)?;
-        let r = reward(d);
-        Ok((0..self.names.len())
-            .map(|i| if self.ep.has_decided(i) { r } else { 0.0 })
-            .collect())
+        let r = PyFloat::new(py, reward(d));
+        let zero = PyFloat::new(py, 0.0);
+        let rewards = PyDict::new(py);
+        for (i, n) in self.names.iter().enumerate() {
+            let v = if self.ep.has_decided(i) { &r } else { &zero };
+            rewards.set_item(n, v)?;
+        }
+        let status = self.ep.status();
+        let (term, trunc) = (status == Status::Terminated, status == Status::Truncated);
+        let terminations = PyDict::new(py);
+        let truncations = PyDict::new(py);
+        for n in &self.names {
+            terminations.set_item(n, term)?;
+            truncations.set_item(n, trunc)?;
+        }
+        let (obs, infos) = self.parallel_obs_infos(py, status != Status::Running)?;
+        Ok((obs, rewards, terminations, truncations, infos))
+    }
+
+    /// The parallel API's `observations` and `infos` dicts for the current
+    /// state: each agent's `{"observation", "action_mask"}` (see `observe`)
+    /// and `{"event": whether its decision is pending}`, plus the episode's
+    /// `"throughput"` in every info with `throughput = True` (the step that
+    /// ends the episode).
+    #[pyo3(signature = (throughput = false))]
+    fn parallel_obs_infos<'py>(
+        &self,
+        py: Python<'py>,
+        throughput: bool,
+    ) -> PyResult<(Bound<'py, PyDict>, Bound<'py, PyDict>)> {
+        let sel = self.ep.pending().map(|p| p.agent as usize);
+        let k_obs = pyo3::intern!(py, "observation");
+        let k_mask = pyo3::intern!(py, "action_mask");
+        let k_event = pyo3::intern!(py, "event");
+        let k_tp = pyo3::intern!(py, "throughput");
+        let tp = throughput.then(|| self.ep.throughput());
+        let obs = PyDict::new(py);
+        let infos = PyDict::new(py);
+        for (i, n) in self.names.iter().enumerate() {
+            let o = PyDict::new(py);
+            o.set_item(k_obs, self.obs_array(py, i))?;
+            o.set_item(k_mask, self.mask_of(py, i))?;
+            obs.set_item(n, o)?;
+            let info = PyDict::new(py);
+            info.set_item(k_event, sel == Some(i))?;
+            if let Some(tp) = tp {
+                info.set_item(k_tp, tp)?;
+            }
+            infos.set_item(n, info)?;
+        }
+        Ok((obs, infos))
     }
 
     /// `{"observation": float32[obs_len], "action_mask": int8[n]}` of
@@ -212,24 +288,6 @@ impl AecCore {
         d.set_item(pyo3::intern!(py, "observation"), self.obs_array(py, agent))?;
         d.set_item(pyo3::intern!(py, "action_mask"), self.mask_of(py, agent))?;
         Ok(d)
-    }
-
-    /// Observations of all agents as one `(n_agents, obs_len)` array, and
-    /// their masks (see `observe`).
-    fn observe_all<'py>(
-        &self,
-        py: Python<'py>,
-    ) -> (Bound<'py, PyArray2<f32>>, Vec<Py<PyArray1<i8>>>) {
-        let n = self.names.len();
-        let l = self.ep.plant().obs_len();
-        let arr = PyArray2::<f32>::zeros(py, [n, l], false);
-        // SAFETY: the array was just created here and nobody else holds it.
-        let out = unsafe { arr.as_slice_mut() }.expect("fresh arrays are contiguous");
-        for (a, row) in out.chunks_mut(l).enumerate() {
-            self.ep.observe(a, row);
-        }
-        let masks = (0..n).map(|a| self.mask_of(py, a)).collect();
-        (arr, masks)
     }
 
     /// The global state: the observation without the agent id

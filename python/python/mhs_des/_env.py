@@ -277,49 +277,19 @@ class MhsParallelEnv(_Common, ParallelEnv):
     ):
         self._setup(layout, seed, hours, overrides, render_mode)
 
-    def _obs(self):
-        arr, masks = self._core.observe_all()
-        return {
-            a: {"observation": arr[i], "action_mask": masks[i]}
-            for i, a in enumerate(self.possible_agents)
-        }
-
-    def _infos(self):
-        sel = self._core.selected
-        return {a: {"event": i == sel} for i, a in enumerate(self.possible_agents)}
-
     def reset(self, seed: int | None = None, options: dict | None = None):
         s = self._seeds.take(seed)
         first = self._core.reset(s)
         self.agents = self.possible_agents[:] if first is not None else []
-        return self._obs(), self._infos()
+        return self._core.parallel_obs_infos()
 
     def step(self, actions):
         if not self.agents:
             raise RuntimeError("the episode is over: call reset()")
-        sel = self.possible_agents[self._core.selected]
-        try:
-            action = actions[sel]
-        except KeyError:
-            raise ValueError(
-                f"no action for {sel}, the agent whose event is pending "
-                f"(its mask is non-zero and infos[{sel!r}]['event'] is True)"
-            ) from None
-        r = self._core.advance(action)
-        names = self.possible_agents
-        rewards = dict(zip(names, r))
-        status = self._core.status
-        term = status == "terminated"
-        trunc = status == "truncated"
-        terminations = dict.fromkeys(names, term)
-        truncations = dict.fromkeys(names, trunc)
-        obs = self._obs()
-        infos = self._infos()
-        if term or trunc:
+        # One Rust call checks the action, steps, and builds all five dicts.
+        obs, rewards, terminations, truncations, infos = self._core.parallel_step(actions)
+        if self._core.selected is None:
             self.agents = []
-            tp = self._core.throughput
-            for i in infos.values():
-                i["throughput"] = tp
         if self.render_mode == "human":
             self.render()
         return obs, rewards, terminations, truncations, infos
