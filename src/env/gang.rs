@@ -1,7 +1,8 @@
 //! A small gang of worker threads for stepping many [`super::Env`]s at once
 //! (the Python `VecEnv`): a job is cut into chunks that the calling thread
-//! and the workers claim from one counter, and idle workers spin briefly
-//! before they sleep, so back-to-back steps pay no thread wake-up.
+//! and the workers claim from one counter, and idle workers wait actively
+//! (spin, then yield) briefly before they sleep, so back-to-back steps pay
+//! no thread wake-up.
 //!
 //! Why not rayon: a `VecEnv` step is short (about 1.5 µs per plant, so
 //! 100 µs for 64 plants), and `ThreadPool::install` parks the calling thread
@@ -22,10 +23,25 @@ use std::sync::{Arc, Condvar, Mutex, MutexGuard, PoisonError};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-/// How long an idle worker spins before it sleeps: longer than the Python
-/// work between two steps of a tight loop (10-20 µs), short enough not to
-/// burn a shared core for long once the steps stop.
+/// How long an idle worker waits actively before it sleeps: longer than the
+/// Python work between two steps of a tight loop (10-20 µs), short enough
+/// not to hold a shared core for long once the steps stop.
 pub const SPIN: Duration = Duration::from_micros(60);
+
+/// Pure spinning (no yield) for this long first: a core that nothing else
+/// wants answers fastest that way.
+const HOT_SPIN: Duration = Duration::from_micros(3);
+
+/// One round of active waiting begun at `t0`: a pause instruction while
+/// young, then a yield, so that on a busy machine the core goes to whoever
+/// can use it (our own caller included) instead of to spinning.
+fn pause(t0: Instant, spins: u32) {
+    if spins < 64 || t0.elapsed() < HOT_SPIN {
+        std::hint::spin_loop();
+    } else {
+        std::thread::yield_now();
+    }
+}
 
 /// How long the caller spins for chunks that workers still run before it
 /// sleeps (a worker preempted mid-chunk can take a scheduler slice).
@@ -213,7 +229,7 @@ impl Gang {
         let mut spins = 0u32;
         while s.completed.load(Ordering::Acquire) < chunks {
             spins = spins.wrapping_add(1);
-            if spins % 64 == 0 && t0.elapsed() > WAIT_SPIN {
+            if spins % 16 == 0 && t0.elapsed() > WAIT_SPIN {
                 let mut asleep = lock(&s.caller_asleep);
                 *asleep = true;
                 while s.completed.load(Ordering::Acquire) < chunks {
@@ -222,7 +238,7 @@ impl Gang {
                 *asleep = false;
                 return;
             }
-            std::hint::spin_loop();
+            pause(t0, spins);
         }
     }
 }
@@ -258,7 +274,7 @@ fn worker(s: &Shared) {
                 break;
             }
             spins = spins.wrapping_add(1);
-            if spins % 64 == 0 && t0.elapsed() > SPIN {
+            if spins % 16 == 0 && t0.elapsed() > SPIN {
                 let mut sleepers = lock(&s.sleepers);
                 *sleepers += 1;
                 while s.claim.load(Ordering::Acquire) >> IDX_BITS == seen
@@ -271,7 +287,7 @@ fn worker(s: &Shared) {
                 }
                 *sleepers -= 1;
             } else {
-                std::hint::spin_loop();
+                pause(t0, spins);
             }
         }
         let posted = *lock(&s.posted);
