@@ -2,8 +2,8 @@
 //! every plant and runs each to its next decision, on Rust threads with the
 //! GIL released, writing straight into numpy arrays.
 //!
-//! With `threads = t > 1` the plants are cut into a few chunks of
-//! contiguous plants per thread, which the calling thread and the workers of
+//! With `threads = t > 1` the plants are cut into chunks of contiguous
+//! plants, big ones first, which the calling thread and the workers of
 //! a [`Gang`] claim in turn: no per-step allocation besides the result
 //! arrays, no thread wake-up while steps keep coming, and no waiting for a
 //! worker the OS has not scheduled.
@@ -155,9 +155,6 @@ fn seed_of(base: u64, n: u64, i: u64, k: u64) -> u64 {
     base.wrapping_add(k.wrapping_mul(n)).wrapping_add(i)
 }
 
-/// Chunks per thread of a step (see `VecEnv::for_each_row`).
-const CHUNKS_PER_THREAD: usize = 4;
-
 /// What a chunk of a step holds until a thread works on it.
 type Chunk<'a> = Mutex<Option<(&'a mut [Slot], Out<'a>)>>;
 
@@ -195,22 +192,23 @@ impl VecEnv {
         let Some(gang) = gang else {
             return each(slots, out);
         };
-        let n = slots.len();
-        // CHUNKS_PER_THREAD chunks per thread: enough for the caller to take
-        // over a worker's part when the OS runs that worker late, few enough
-        // that each chunk is a run of plants (their engines stay in cache).
-        let c = (CHUNKS_PER_THREAD * gang.threads()).min(n);
-        let mut chunks: Vec<Chunk<'_>> = Vec::with_capacity(c);
+        let t = gang.threads();
+        let mut chunks: Vec<Chunk<'_>> = Vec::new();
         let (mut slots, mut out) = (slots, out);
-        for k in 0..c {
-            // Chunk k holds plants k*n/c .. (k+1)*n/c: sizes differ by at most one.
-            let len = (k + 1) * n / c - k * n / c;
+        // Guided chunks, claimed in order: each takes 1/(2t) of the plants
+        // still unassigned, so the first t chunks (one per thread) are big
+        // runs of plants (their engines stay in that core's cache) and the
+        // last ones are single plants that even out the finish, also when
+        // the OS runs a worker late and the caller takes over its part.
+        while !slots.is_empty() {
+            let len = (slots.len() / (2 * t)).clamp(1, slots.len());
             let (s0, s1) = slots.split_at_mut(len);
             let (o0, o1) = out.split(len, w);
             chunks.push(Mutex::new(Some((s0, o0))));
             slots = s1;
             out = o1;
         }
+        let c = chunks.len();
         gang.run(c, &|k| {
             let chunk = chunks[k]
                 .lock()
