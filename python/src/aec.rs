@@ -2,10 +2,10 @@
 //! episode, stepped one decision at a time, with the reward dictionaries of
 //! the AEC API updated in place.
 
-use crate::episode::{Episode, Status, REWARD_SCALE};
 use crate::plantspec::PlantHandle;
-use numpy::{PyArray1, PyArray2, PyArrayMethods};
-use pyo3::exceptions::{PyRuntimeError, PyTypeError, PyValueError};
+use mhs_des::env::{reward, Env, Status};
+use numpy::{PyArray1, PyArrayMethods};
+use pyo3::exceptions::{PyKeyError, PyRuntimeError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyFloat, PyString};
 use std::fmt::Write as _;
@@ -30,17 +30,24 @@ pub fn extract_action(action: &Bound<'_, PyAny>) -> PyResult<i64> {
     })
 }
 
-/// A read-only int8 array of `n` copies of `v`.
-fn const_mask(py: Python<'_>, n: usize, v: i8) -> PyResult<Py<PyArray1<i8>>> {
-    let a = PyArray1::<i8>::from_vec(py, vec![v; n]);
+/// A read-only int8 array: 1 where `mask` allows the action, 0 elsewhere,
+/// or all 0 for an agent that is not to move (`live = false`).
+fn const_mask(py: Python<'_>, mask: &[bool], live: bool) -> PyResult<Py<PyArray1<i8>>> {
+    let v = mask.iter().map(|&m| (live && m) as i8).collect();
+    let a = PyArray1::<i8>::from_vec(py, v);
     a.getattr("flags")?.setattr("writeable", false)?;
     Ok(a.unbind())
+}
+
+/// An environment error as the Python exception the envs raise for it.
+pub fn env_err(e: mhs_des::env::EnvError) -> PyErr {
+    PyValueError::new_err(e.to_string())
 }
 
 /// One episode behind an AEC or parallel environment.
 #[pyclass(module = "mhs_des._core")]
 pub struct AecCore {
-    ep: Episode,
+    ep: Env,
     names: Vec<Py<PyString>>,
     ones: Vec<Py<PyArray1<i8>>>,
     zeros: Vec<Py<PyArray1<i8>>>,
@@ -51,8 +58,8 @@ pub struct AecCore {
 }
 
 impl AecCore {
-    /// The episode (for policies).
-    pub fn episode_mut(&mut self) -> &mut Episode {
+    /// The environment (for policies).
+    pub fn env_mut(&mut self) -> &mut Env {
         &mut self.ep
     }
 
@@ -67,7 +74,7 @@ impl AecCore {
     }
 
     fn obs_array<'py>(&self, py: Python<'py>, agent: usize) -> Bound<'py, PyArray1<f32>> {
-        let n = self.ep.plant.obs_len();
+        let n = self.ep.plant().obs_len();
         let arr = PyArray1::<f32>::zeros(py, n, false);
         // SAFETY: the array was just created here and nobody else holds it.
         let out = unsafe { arr.as_slice_mut() }.expect("fresh arrays are contiguous");
@@ -76,7 +83,7 @@ impl AecCore {
     }
 
     fn mask_of(&self, py: Python<'_>, agent: usize) -> Py<PyArray1<i8>> {
-        let live = self.ep.pending.map(|p| p.agent as usize) == Some(agent);
+        let live = self.ep.pending().map(|p| p.agent as usize) == Some(agent);
         if live {
             self.ones[agent].clone_ref(py)
         } else {
@@ -90,20 +97,21 @@ impl AecCore {
     /// An episode of `plant` on `seed`, run to its first decision.
     #[new]
     fn new(py: Python<'_>, plant: &PlantHandle, seed: u64) -> PyResult<AecCore> {
-        let n = plant.plant.n_agents();
+        let ep = Env::new(Arc::clone(&plant.plant), seed);
+        let n = ep.n_agents();
         let names = plant
             .names
             .iter()
             .map(|s| PyString::intern(py, s).unbind())
             .collect();
         let ones = (0..n)
-            .map(|a| const_mask(py, plant.actions_of(a), 1))
+            .map(|a| const_mask(py, ep.mask_of(a), true))
             .collect::<PyResult<_>>()?;
         let zeros = (0..n)
-            .map(|a| const_mask(py, plant.actions_of(a), 0))
+            .map(|a| const_mask(py, ep.mask_of(a), false))
             .collect::<PyResult<_>>()?;
         Ok(AecCore {
-            ep: Episode::new(Arc::clone(&plant.plant), seed),
+            ep,
             names,
             ones,
             zeros,
@@ -136,7 +144,7 @@ impl AecCore {
         self.cum = cumulative;
         self.cum_v.iter_mut().for_each(|x| *x = 0.0);
         self.dirty = false;
-        self.ep.pending.map(|p| p.agent as usize)
+        self.ep.pending().map(|p| p.agent as usize)
     }
 
     /// AEC step: answers the pending decision with `action` and runs to the
@@ -150,17 +158,17 @@ impl AecCore {
         action: &Bound<'_, PyAny>,
     ) -> PyResult<Option<Py<PyString>>> {
         let a = extract_action(action)?;
-        let a = self.ep.check(a).map_err(PyValueError::new_err)?;
-        let sel = self.ep.pending.map(|p| p.agent as usize).unwrap_or(0);
+        let a = self.ep.check(a).map_err(env_err)?;
+        let sel = self.ep.pending().map(|p| p.agent as usize).unwrap_or(0);
         let (Some(rew), Some(cum)) = (self.rewards.as_ref(), self.cum.as_ref()) else {
             return Err(PyRuntimeError::new_err(
                 "reset() was not given the reward dicts",
             ));
         };
         let (rew, cum) = (rew.bind(py), cum.bind(py));
+        let d = self.ep.step(a).map_err(env_err)?;
         self.cum_v[sel] = 0.0;
-        let d = self.ep.act(a);
-        let r = REWARD_SCALE * d as f64;
+        let r = reward(d);
         if d > 0 || self.dirty {
             let rf = PyFloat::new(py, r);
             for i in 0..self.names.len() {
@@ -178,21 +186,96 @@ impl AecCore {
         }
         Ok(self
             .ep
-            .pending
+            .pending()
             .map(|p| self.names[p.agent as usize].clone_ref(py)))
     }
 
-    /// Parallel step: answers the pending decision and runs to the next one.
-    /// Returns every agent's reward for this step (the throughput completed
-    /// meanwhile, times 0.01, for agents that have decided; 0 otherwise).
-    fn advance(&mut self, action: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
-        let a = extract_action(action)?;
-        let a = self.ep.check(a).map_err(PyValueError::new_err)?;
-        let d = self.ep.act(a);
-        let r = REWARD_SCALE * d as f64;
-        Ok((0..self.names.len())
-            .map(|i| if self.ep.has_decided(i) { r } else { 0.0 })
-            .collect())
+    /// Parallel step: answers the pending decision with `actions[name]` (any
+    /// mapping) of
+    /// the agent whose event is pending and runs to the next one. Returns
+    /// the parallel API's `(observations, rewards, terminations,
+    /// truncations, infos)` dicts, built here in one call (every agent that
+    /// has decided earns the throughput completed meanwhile, times 0.01; the
+    /// others 0).
+    #[allow(clippy::type_complexity)]
+    fn parallel_step<'py>(
+        &mut self,
+        py: Python<'py>,
+        actions: &Bound<'py, PyAny>,
+    ) -> PyResult<(
+        Bound<'py, PyDict>,
+        Bound<'py, PyDict>,
+        Bound<'py, PyDict>,
+        Bound<'py, PyDict>,
+        Bound<'py, PyDict>,
+    )> {
+        let Some(sel) = self.ep.pending().map(|p| p.agent as usize) else {
+            return Err(PyRuntimeError::new_err("the episode is over: call reset()"));
+        };
+        let name = self.names[sel].bind(py);
+        let action = match actions.get_item(name) {
+            Ok(a) => a,
+            Err(e) if e.is_instance_of::<PyKeyError>(py) => {
+                return Err(PyValueError::new_err(format!(
+                    "no action for {name}, the agent whose event is pending \
+                     (its mask is non-zero and infos['{name}']['event'] is True)"
+                )))
+            }
+            Err(e) => return Err(e),
+        };
+        let a = extract_action(&action)?;
+        let d = self.ep.step(a).map_err(env_err)?;
+        let r = PyFloat::new(py, reward(d));
+        let zero = PyFloat::new(py, 0.0);
+        let rewards = PyDict::new(py);
+        for (i, n) in self.names.iter().enumerate() {
+            let v = if self.ep.has_decided(i) { &r } else { &zero };
+            rewards.set_item(n, v)?;
+        }
+        let status = self.ep.status();
+        let (term, trunc) = (status == Status::Terminated, status == Status::Truncated);
+        let terminations = PyDict::new(py);
+        let truncations = PyDict::new(py);
+        for n in &self.names {
+            terminations.set_item(n, term)?;
+            truncations.set_item(n, trunc)?;
+        }
+        let (obs, infos) = self.parallel_obs_infos(py, status != Status::Running)?;
+        Ok((obs, rewards, terminations, truncations, infos))
+    }
+
+    /// The parallel API's `observations` and `infos` dicts for the current
+    /// state: each agent's `{"observation", "action_mask"}` (see `observe`)
+    /// and `{"event": whether its decision is pending}`, plus the episode's
+    /// `"throughput"` in every info with `throughput = True` (the step that
+    /// ends the episode).
+    #[pyo3(signature = (throughput = false))]
+    fn parallel_obs_infos<'py>(
+        &self,
+        py: Python<'py>,
+        throughput: bool,
+    ) -> PyResult<(Bound<'py, PyDict>, Bound<'py, PyDict>)> {
+        let sel = self.ep.pending().map(|p| p.agent as usize);
+        let k_obs = pyo3::intern!(py, "observation");
+        let k_mask = pyo3::intern!(py, "action_mask");
+        let k_event = pyo3::intern!(py, "event");
+        let k_tp = pyo3::intern!(py, "throughput");
+        let tp = throughput.then(|| self.ep.throughput());
+        let obs = PyDict::new(py);
+        let infos = PyDict::new(py);
+        for (i, n) in self.names.iter().enumerate() {
+            let o = PyDict::new(py);
+            o.set_item(k_obs, self.obs_array(py, i))?;
+            o.set_item(k_mask, self.mask_of(py, i))?;
+            obs.set_item(n, o)?;
+            let info = PyDict::new(py);
+            info.set_item(k_event, sel == Some(i))?;
+            if let Some(tp) = tp {
+                info.set_item(k_tp, tp)?;
+            }
+            infos.set_item(n, info)?;
+        }
+        Ok((obs, infos))
     }
 
     /// `{"observation": float32[obs_len], "action_mask": int8[n]}` of
@@ -207,28 +290,10 @@ impl AecCore {
         Ok(d)
     }
 
-    /// Observations of all agents as one `(n_agents, obs_len)` array, and
-    /// their masks (see `observe`).
-    fn observe_all<'py>(
-        &self,
-        py: Python<'py>,
-    ) -> (Bound<'py, PyArray2<f32>>, Vec<Py<PyArray1<i8>>>) {
-        let n = self.names.len();
-        let l = self.ep.plant.obs_len();
-        let arr = PyArray2::<f32>::zeros(py, [n, l], false);
-        // SAFETY: the array was just created here and nobody else holds it.
-        let out = unsafe { arr.as_slice_mut() }.expect("fresh arrays are contiguous");
-        for (a, row) in out.chunks_mut(l).enumerate() {
-            self.ep.observe(a, row);
-        }
-        let masks = (0..n).map(|a| self.mask_of(py, a)).collect();
-        (arr, masks)
-    }
-
     /// The global state: the observation without the agent id
     /// (`obs_len - 1` numbers in [0, 1]).
     fn state<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f32>> {
-        let l = self.ep.plant.obs_len();
+        let l = self.ep.plant().obs_len();
         let mut buf = vec![0.0; l];
         self.ep.observe(0, &mut buf);
         PyArray1::from_slice(py, &buf[1..])
@@ -237,7 +302,7 @@ impl AecCore {
     /// Index of the agent whose decision is pending (None once over).
     #[getter]
     fn selected(&self) -> Option<usize> {
-        self.ep.pending.map(|p| p.agent as usize)
+        self.ep.pending().map(|p| p.agent as usize)
     }
 
     /// `running`, `truncated` (horizon) or `terminated` (gridlock).
@@ -253,19 +318,19 @@ impl AecCore {
     /// Throughput so far.
     #[getter]
     fn throughput(&self) -> u64 {
-        self.ep.sim.throughput()
+        self.ep.throughput()
     }
 
     /// Current tick (0.1 s).
     #[getter]
     fn tick(&self) -> i64 {
-        self.ep.sim.now()
+        self.ep.sim().now()
     }
 
     /// Seed of the episode.
     #[getter]
     fn seed(&self) -> u64 {
-        self.ep.seed
+        self.ep.seed()
     }
 
     /// MODEL.md reward of `agent` for its last decision so far.
@@ -276,15 +341,15 @@ impl AecCore {
 
     /// The episode's KPIs as JSON (what `mhs-des run --json` prints).
     fn kpis_json(&self) -> PyResult<String> {
-        serde_json::to_string(&self.ep.sim.kpis())
+        serde_json::to_string(&self.ep.sim().kpis())
             .map_err(|e| PyRuntimeError::new_err(e.to_string()))
     }
 
     /// A text summary of the plant state.
     fn render_text(&self) -> String {
         let ep = &self.ep;
-        let p = &*ep.plant;
-        let v = ep.sim.view();
+        let p = &**ep.plant();
+        let v = ep.view();
         let mut s = String::new();
         let status = match ep.status() {
             Status::Running => "running",
@@ -295,12 +360,12 @@ impl AecCore {
             s,
             "{} seed {}  t = {:.1} s / {:.1} s  throughput {}  [{status}]",
             p.name,
-            ep.seed,
-            ep.sim.now() as f64 / 10.0,
+            ep.seed(),
+            ep.sim().now() as f64 / 10.0,
             p.horizon as f64 / 10.0,
-            ep.sim.throughput()
+            ep.throughput()
         );
-        match ep.pending {
+        match ep.pending() {
             Some(pd) => {
                 let _ = writeln!(
                     s,
