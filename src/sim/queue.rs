@@ -58,6 +58,10 @@ pub struct EventQueue {
     summary: Vec<u64>,
     in_heap: Vec<bool>,
     cur: Tick,
+    /// Offset in `bits` of the current tick's slot (wheel only).
+    cur_row: usize,
+    /// Sources with an event pending.
+    len: usize,
 }
 
 impl EventQueue {
@@ -78,6 +82,8 @@ impl EventQueue {
             summary: vec![0; SLOTS / 64],
             in_heap: vec![false; sources],
             cur: 0,
+            cur_row: 0,
+            len: 0,
         }
     }
 
@@ -87,8 +93,22 @@ impl EventQueue {
         (t != NOT_SCHEDULED).then_some(t)
     }
 
+    /// How many sources have an event pending. O(1).
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// Whether no source has an event pending. O(1).
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
     /// Schedules `src` at `tick`, or keeps its earlier event. Returns true if
     /// `src` had nothing scheduled before.
+    ///
+    /// Cost: a few bit operations on the wheel (an event less than 4096 ticks
+    /// ahead); O(log n) for the far future or with [`QueueKind::Heap`].
+    #[inline]
     pub fn schedule_min(&mut self, src: u32, tick: Tick) -> bool {
         let old = self.sched[src as usize];
         if tick >= old {
@@ -96,11 +116,14 @@ impl EventQueue {
         }
         if old != NOT_SCHEDULED {
             self.unlink(src, old);
+        } else {
+            self.len += 1;
         }
         self.link(src, tick);
         old == NOT_SCHEDULED
     }
 
+    #[inline]
     fn link(&mut self, src: u32, tick: Tick) {
         debug_assert!(tick >= self.cur);
         self.sched[src as usize] = tick;
@@ -191,6 +214,7 @@ impl EventQueue {
         debug_assert!(tick >= self.cur);
         self.cur = tick;
         if self.kind == QueueKind::Wheel {
+            self.cur_row = (tick as usize & (SLOTS - 1)) * self.words;
             // Far-future events whose tick has come join the wheel's slot so
             // that they pop in canonical order with the others.
             while let Some((&src, &Reverse(k))) = self.heap.peek() {
@@ -205,35 +229,36 @@ impl EventQueue {
     }
 
     /// Pops the lowest source scheduled at the current tick.
+    ///
+    /// Cost on the wheel: a scan of the current slot's few words (one per 64
+    /// sources) and a trailing-zero count; O(log n) with [`QueueKind::Heap`].
+    #[inline]
     pub fn pop_now(&mut self) -> Option<u32> {
-        let now = self.cur;
         let src = match self.kind {
             QueueKind::Heap => {
                 let (&src, &Reverse(k)) = self.heap.peek()?;
-                if key_tick(k) != now {
+                if key_tick(k) != self.cur {
                     return None;
                 }
                 self.heap.pop();
                 src
             }
             QueueKind::Wheel => {
-                let slot = now as usize & (SLOTS - 1);
-                let sbit = 1u64 << (slot % 64);
-                if self.summary[slot / 64] & sbit == 0 {
-                    return None;
-                }
-                let row = &mut self.bits[slot * self.words..(slot + 1) * self.words];
+                let row = &mut self.bits[self.cur_row..self.cur_row + self.words];
                 let wi = row.iter().position(|&w| w != 0)?;
                 let w = row[wi];
-                row[wi] = w & (w - 1);
-                if row[wi] == 0 && row[wi + 1..].iter().all(|&x| x == 0) {
+                let rest = w & (w - 1);
+                row[wi] = rest;
+                if rest == 0 && row[wi + 1..].iter().all(|&x| x == 0) {
                     // Lower words were already empty: the slot is done.
-                    self.summary[slot / 64] &= !sbit;
+                    let slot = self.cur as usize & (SLOTS - 1);
+                    self.summary[slot / 64] &= !(1u64 << (slot % 64));
                 }
                 (wi * 64) as u32 + w.trailing_zeros()
             }
         };
         self.sched[src as usize] = NOT_SCHEDULED;
+        self.len -= 1;
         Some(src)
     }
 }

@@ -41,28 +41,24 @@ impl Sim {
             Ok(())
         };
         for (s, seg) in self.segs.iter().enumerate() {
-            if seg.q.len() as u32 > seg.cap {
-                return Err(format!(
-                    "segment {s} holds {} > cap {}",
-                    seg.q.len(),
-                    seg.cap
-                ));
+            if seg.len > seg.cap {
+                return Err(format!("segment {s} holds {} > cap {}", seg.len, seg.cap));
             }
-            for &(id, _) in &seg.q {
+            for id in self.seg_pallets(s as u32) {
                 mark(id, "segment")?;
                 seen += 1;
             }
         }
         for (i, pt) in self.pts.iter().enumerate() {
-            if pt.buf.len() as u32 > pt.cap {
+            if pt.buf_len > pt.cap {
                 return Err(format!(
                     "point {} holds {} > buffer {}",
                     p.point_name(i as u32),
-                    pt.buf.len(),
+                    pt.buf_len,
                     pt.cap
                 ));
             }
-            for &id in &pt.buf {
+            for id in self.buf_pallets(i as u32) {
                 mark(id, "buffer")?;
                 seen += 1;
             }
@@ -80,11 +76,11 @@ impl Sim {
         for (s, seg) in self.segs.iter().enumerate() {
             let l = p.segments[s].loop_id;
             if l != NONE {
-                per_loop[l as usize] += seg.q.len() as u32;
+                per_loop[l as usize] += seg.len;
             }
         }
         for (i, pt) in self.pts.iter().enumerate() {
-            per_loop[p.points[i].loop_id as usize] += pt.buf.len() as u32;
+            per_loop[p.points[i].loop_id as usize] += pt.buf_len;
         }
         for jn in &self.jns {
             if jn.holding != NONE {

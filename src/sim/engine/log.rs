@@ -78,7 +78,7 @@ impl Sim {
             }
             if let Some(ss) = self.seg_samples.as_mut() {
                 for (s, v) in ss.iter_mut().enumerate() {
-                    v.push(self.segs[s].q.len() as u32);
+                    v.push(self.segs[s].len);
                 }
             }
             self.next_sample += self.sample_every;

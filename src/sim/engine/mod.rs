@@ -48,7 +48,9 @@ const FAR_PAST: Tick = Tick::MIN / 4;
 enum End {
     Point(u32),
     Junction(u32),
+    /// The loop input of a merge; the merge's output segment.
     MergeLoop(u32),
+    /// The connector input of a merge; the merge's output segment.
     MergeConn(u32),
 }
 
@@ -95,19 +97,37 @@ struct Pallet {
     order_tick: Tick,
 }
 
+/// One place of a segment's FIFO.
+#[derive(Clone, Copy, Debug)]
+struct Slot {
+    /// Entry tick + travel.
+    ready: Tick,
+    pallet: u32,
+}
+
+/// A segment's run-time state. Its FIFO is a fixed ring of `cap` places in
+/// [`Sim::slots`] (from `base`), so a move is two index operations and no
+/// segment owns an allocation of its own.
 #[derive(Clone)]
 struct Seg {
+    base: u32,
     cap: u32,
+    /// Ring position of the head.
+    head: u32,
+    /// Pallets on the segment.
+    len: u32,
     travel: Tick,
     headway: Tick,
     end: End,
     feed: Feed,
-    q: VecDeque<(u32, Tick)>,
+    /// Upstream segments of a merge-fed segment: [loop input, connector].
+    up: [u32; 2],
+    /// Loop index, NONE for a connector.
+    loop_id: u32,
     last_entry: Tick,
     last_dep: Tick,
     head_at_end: bool,
     req: [Tick; 2],
-    dirty: bool,
     /// Integral of occupancy over time, for connector KPIs.
     occ_area: i64,
     occ_since: Tick,
@@ -121,7 +141,10 @@ struct Pt {
     cap: u32,
     seg_in: u32,
     seg_out: u32,
-    buf: VecDeque<u32>,
+    /// The buffer: a ring of `cap` places in [`Sim::pbuf`] from `buf_base`.
+    buf_base: u32,
+    buf_head: u32,
+    buf_len: u32,
     server: Server,
     job: Job,
     completions: u64,
@@ -153,7 +176,8 @@ struct Jn {
     holding: u32,
     chosen: u8,
     req_tick: Tick,
-    evaluated: bool,
+    /// Tick of the last phase 2 that judged this junction.
+    judged: Tick,
     kpi: JunctionKpi,
 }
 
@@ -209,7 +233,6 @@ pub struct Sim {
     in_phase2: bool,
     suppress_touch: u32,
     queue: EventQueue,
-    pallet_events: u32,
     moves_after_horizon: bool,
     src_goods: u32,
     src_orders: u32,
@@ -218,12 +241,18 @@ pub struct Sim {
     src_arrive: u32,
     src_wake: u32,
     segs: Vec<Seg>,
+    /// Every segment's FIFO places, segment after segment.
+    slots: Vec<Slot>,
     pts: Vec<Pt>,
+    /// Every point's buffer places, point after point.
+    pbuf: Vec<u32>,
     jns: Vec<Jn>,
     pallets: Vec<Pallet>,
-    dirty: Vec<u32>,
-    admits: Vec<(u32, u8)>,
-    jlist: Vec<u32>,
+    /// Bitset of segments to look at in phase 2.
+    dirty: Vec<u64>,
+    /// Bitset of segments admitting this phase 2, and the class each admits.
+    admit_bits: Vec<u64>,
+    admit_class: Vec<u8>,
     goods: Vec<Arrivals>,
     orders: Arrivals,
     dock: Vec<u32>,
@@ -280,6 +309,7 @@ impl Sim {
         let src_wake = src_arrive + p.segments.len() as u32;
         let n_src = (src_wake + p.segments.len() as u32) as usize;
 
+        let mut base = 0u32;
         let segs: Vec<Seg> = p
             .segments
             .iter()
@@ -289,35 +319,52 @@ impl Sim {
                     NodeRole::Point(x) => End::Point(x),
                     NodeRole::Junction(j) => End::Junction(j),
                     NodeRole::Merge(m) => {
+                        let d = p.merges[m as usize].seg_out;
                         if s.is_connector() {
-                            End::MergeConn(m)
+                            End::MergeConn(d)
                         } else {
-                            End::MergeLoop(m)
+                            End::MergeLoop(d)
                         }
                     }
                 };
-                let feed = match p.nodes[s.from as usize].role {
-                    NodeRole::Point(x) => Feed::Point(x),
-                    NodeRole::Junction(j) => Feed::Junction(j),
-                    NodeRole::Merge(m) => Feed::Merge(m),
+                let (feed, up) = match p.nodes[s.from as usize].role {
+                    NodeRole::Point(x) => (Feed::Point(x), [NONE; 2]),
+                    NodeRole::Junction(j) => (Feed::Junction(j), [NONE; 2]),
+                    NodeRole::Merge(m) => {
+                        let mg = &p.merges[m as usize];
+                        (Feed::Merge(m), [mg.seg_loop, mg.seg_conn])
+                    }
                 };
-                Seg {
+                let seg = Seg {
+                    base,
                     cap: s.cap,
+                    head: 0,
+                    len: 0,
                     travel: s.travel,
                     headway: s.headway,
                     end,
                     feed,
-                    q: VecDeque::with_capacity(s.cap as usize),
+                    up,
+                    loop_id: s.loop_id,
                     last_entry: FAR_PAST,
                     last_dep: FAR_PAST,
                     head_at_end: false,
                     req: [NO_REQ; 2],
-                    dirty: false,
                     occ_area: 0,
                     occ_since: 0,
-                }
+                };
+                base += s.cap;
+                seg
             })
             .collect();
+        let slots = vec![
+            Slot {
+                ready: 0,
+                pallet: NONE
+            };
+            base as usize
+        ];
+        let mut pbase = 0u32;
         let pts: Vec<Pt> = p
             .points
             .iter()
@@ -328,7 +375,12 @@ impl Sim {
                 cap: pt.buffer,
                 seg_in: pt.seg_in,
                 seg_out: pt.seg_out,
-                buf: VecDeque::with_capacity(pt.buffer as usize),
+                buf_base: {
+                    pbase += pt.buffer;
+                    pbase - pt.buffer
+                },
+                buf_head: 0,
+                buf_len: 0,
                 server: Server::Idle,
                 job: Job::Idle,
                 completions: 0,
@@ -354,7 +406,7 @@ impl Sim {
                 holding: NONE,
                 chosen: 0,
                 req_tick: 0,
-                evaluated: false,
+                judged: FAR_PAST,
                 kpi: JunctionKpi {
                     name: p.nodes[j.node as usize].name.clone(),
                     ..Default::default()
@@ -383,7 +435,6 @@ impl Sim {
             in_phase2: false,
             suppress_touch: NONE,
             queue: EventQueue::new(n_src, kind),
-            pallet_events: 0,
             moves_after_horizon: false,
             src_goods,
             src_orders,
@@ -392,12 +443,14 @@ impl Sim {
             src_arrive,
             src_wake,
             segs,
+            slots,
             pts,
+            pbuf: vec![NONE; pbase as usize],
             jns,
             pallets: Vec::with_capacity(p.pallets as usize),
-            dirty: Vec::with_capacity(p.segments.len()),
-            admits: Vec::with_capacity(p.segments.len()),
-            jlist: Vec::with_capacity(p.junctions.len()),
+            dirty: vec![0; p.segments.len().div_ceil(64)],
+            admit_bits: vec![0; p.segments.len().div_ceil(64)],
+            admit_class: vec![0; p.segments.len()],
             goods,
             orders,
             dock: vec![0; p.incoming.len()],
@@ -453,7 +506,6 @@ impl Sim {
     fn place_initial_pallets(&mut self) {
         let plant = self.plant.clone();
         for (s, &n) in plant.initial.iter().enumerate() {
-            let seg = &mut self.segs[s];
             for k in 0..n as i64 {
                 let id = self.pallets.len() as u32;
                 self.pallets.push(Pallet {
@@ -462,8 +514,8 @@ impl Sim {
                     order_tick: 0,
                 });
                 // Evenly spaced, the k-th nearest the end at (k + 1/2) / n of the way.
-                let ready = seg.travel * (2 * k + 1) / (2 * n as i64);
-                seg.q.push_back((id, ready));
+                let ready = self.segs[s].travel * (2 * k + 1) / (2 * n as i64);
+                self.seg_push(s as u32, id, ready);
             }
             let l = plant.segments[s].loop_id;
             if l != NONE {
@@ -515,7 +567,21 @@ impl Sim {
         src >= self.src_point
     }
 
+    /// Whether no pallet source (point, junction, segment head or retry) has
+    /// an event pending. O(1) while the queue holds more events than there are
+    /// goods and order streams (nearly always), else O(streams).
+    fn no_pallet_event(&self) -> bool {
+        let n = self.queue.len();
+        n <= self.src_point as usize
+            && (0..self.src_point)
+                .filter(|&s| self.queue.scheduled(s).is_some())
+                .count()
+                == n
+    }
+
     /// Schedules `src` at `tick`, keeping the earlier one if already scheduled.
+    /// Cost: one wheel insertion (a few bit operations).
+    #[inline]
     fn schedule(&mut self, src: u32, tick: Tick) {
         if tick >= self.horizon {
             if tick != Tick::MAX && self.is_pallet_src(src) {
@@ -524,9 +590,7 @@ impl Sim {
             }
             return;
         }
-        if self.queue.schedule_min(src, tick) && self.is_pallet_src(src) {
-            self.pallet_events += 1;
-        }
+        self.queue.schedule_min(src, tick);
     }
 
     /// Runs until the next decision (returned) or the end of the episode (None).
@@ -538,9 +602,6 @@ impl Sim {
         while !self.finished {
             if self.in_tick {
                 if let Some(src) = self.queue.pop_now() {
-                    if self.is_pallet_src(src) {
-                        self.pallet_events -= 1;
-                    }
                     self.events += 1;
                     self.handle(src);
                     if self.check {
@@ -560,7 +621,7 @@ impl Sim {
                 self.in_tick = false;
             }
             let next = self.queue.next_tick().unwrap_or(self.plant.horizon);
-            if self.pallet_events == 0 && !self.moves_after_horizon && !self.can_ever_move() {
+            if !self.moves_after_horizon && self.no_pallet_event() && !self.can_ever_move() {
                 self.gridlock = Some(self.now);
                 self.finish(self.now);
                 break;
@@ -737,20 +798,101 @@ impl Sim {
 
     fn can_enter(&self, p: u32, pallet: u32) -> bool {
         let pt = &self.pts[p as usize];
-        if pt.buf.len() as u32 >= pt.cap {
+        if pt.buf_len >= pt.cap {
             return false;
         }
         let dest = self.pallets[pallet as usize].dest;
         dest == p || (dest == NONE && self.wants_empty(p))
     }
 
-    /// Removes the head of segment s (it has just left at `now`).
+    /// The head of segment s: (pallet, ready tick). O(1); s must be non-empty.
+    #[inline]
+    fn seg_front(&self, s: u32) -> Slot {
+        let seg = &self.segs[s as usize];
+        debug_assert!(seg.len > 0, "segment {s} has a head");
+        self.slots[(seg.base + seg.head) as usize]
+    }
+
+    /// Appends a pallet to segment s's FIFO (no bookkeeping). O(1).
+    #[inline]
+    fn seg_push(&mut self, s: u32, pallet: u32, ready: Tick) {
+        let seg = &mut self.segs[s as usize];
+        debug_assert!(seg.len < seg.cap);
+        let mut at = seg.head + seg.len;
+        if at >= seg.cap {
+            at -= seg.cap;
+        }
+        seg.len += 1;
+        self.slots[(seg.base + at) as usize] = Slot { ready, pallet };
+    }
+
+    /// The pallets on segment s, head first (for checks; O(len)).
+    fn seg_pallets(&self, s: u32) -> impl Iterator<Item = u32> + '_ {
+        let seg = &self.segs[s as usize];
+        (0..seg.len).map(move |i| {
+            let at = (seg.head + i) % seg.cap;
+            self.slots[(seg.base + at) as usize].pallet
+        })
+    }
+
+    /// The head of point p's buffer. O(1); the buffer must be non-empty.
+    #[inline]
+    fn buf_front(&self, p: u32) -> u32 {
+        let pt = &self.pts[p as usize];
+        debug_assert!(pt.buf_len > 0, "point {p} has a head");
+        self.pbuf[(pt.buf_base + pt.buf_head) as usize]
+    }
+
+    /// Appends a pallet to point p's buffer. O(1).
+    #[inline]
+    fn buf_push(&mut self, p: u32, pallet: u32) {
+        let pt = &mut self.pts[p as usize];
+        debug_assert!(pt.buf_len < pt.cap);
+        let mut at = pt.buf_head + pt.buf_len;
+        if at >= pt.cap {
+            at -= pt.cap;
+        }
+        pt.buf_len += 1;
+        self.pbuf[(pt.buf_base + at) as usize] = pallet;
+    }
+
+    /// Removes and returns the head of point p's buffer. O(1).
+    #[inline]
+    fn buf_pop(&mut self, p: u32) -> u32 {
+        let pallet = self.buf_front(p);
+        let pt = &mut self.pts[p as usize];
+        pt.buf_head += 1;
+        if pt.buf_head == pt.cap {
+            pt.buf_head = 0;
+        }
+        pt.buf_len -= 1;
+        pallet
+    }
+
+    /// The pallets in point p's buffer, head first (for checks; O(len)).
+    fn buf_pallets(&self, p: u32) -> impl Iterator<Item = u32> + '_ {
+        let pt = &self.pts[p as usize];
+        (0..pt.buf_len).map(move |i| {
+            let at = (pt.buf_head + i) % pt.cap;
+            self.pbuf[(pt.buf_base + at) as usize]
+        })
+    }
+
+    /// Removes the head of segment s (it has just left at `now`). O(1): the
+    /// ring pop, the occupancy integral, and at most two wheel insertions
+    /// (the new head's arrival, a retry).
     fn depart(&mut self, s: u32) -> u32 {
         let t = self.now;
         let seg = &mut self.segs[s as usize];
-        let (pallet, _) = seg.q.pop_front().expect("departing segment has a head");
-        seg.occ_area += (seg.q.len() as i64 + 1) * (t - seg.occ_since);
+        debug_assert!(seg.len > 0, "departing segment has a head");
+        let pallet = self.slots[(seg.base + seg.head) as usize].pallet;
+        seg.occ_area += seg.len as i64 * (t - seg.occ_since);
         seg.occ_since = t;
+        seg.head += 1;
+        if seg.head == seg.cap {
+            seg.head = 0;
+        }
+        seg.len -= 1;
         seg.last_dep = t;
         seg.head_at_end = false;
         self.promote(s);
@@ -767,6 +909,7 @@ impl Sim {
         pallet
     }
 
+    #[inline]
     fn has_request(&self, s: u32) -> bool {
         let seg = &self.segs[s as usize];
         match seg.feed {
@@ -775,9 +918,12 @@ impl Sim {
         }
     }
 
+    /// Schedules the arrival of s's new head, if any. O(1).
+    #[inline]
     fn promote(&mut self, s: u32) {
         let seg = &self.segs[s as usize];
-        if let Some(&(_, ready)) = seg.q.front() {
+        if seg.len > 0 {
+            let ready = self.slots[(seg.base + seg.head) as usize].ready;
             let at = ready.max(seg.last_dep + seg.headway);
             // The previous head's arrival has fired (it departed from the
             // end), so nothing is scheduled for this source.
@@ -786,24 +932,22 @@ impl Sim {
         }
     }
 
+    /// Asks phase 2 to look at s. O(1): one bit.
+    #[inline]
     fn mark_dirty(&mut self, s: u32) {
-        let seg = &mut self.segs[s as usize];
-        if !seg.dirty {
-            seg.dirty = true;
-            self.dirty.push(s);
-        }
+        self.dirty[s as usize / 64] |= 1 << (s % 64);
     }
 
+    /// A pallet enters segment s at `now`. O(1).
     fn push_into(&mut self, s: u32, pallet: u32) {
         let t = self.now;
         let seg = &mut self.segs[s as usize];
-        debug_assert!((seg.q.len() as u32) < seg.cap);
-        seg.occ_area += seg.q.len() as i64 * (t - seg.occ_since);
+        seg.occ_area += seg.len as i64 * (t - seg.occ_since);
         seg.occ_since = t;
-        seg.q.push_back((pallet, t + seg.travel));
         seg.last_entry = t;
-        let first = seg.q.len() == 1;
-        if first {
+        let ready = t + seg.travel;
+        self.seg_push(s, pallet, ready);
+        if self.segs[s as usize].len == 1 {
             self.promote(s);
         }
         let dest = self.pallets[pallet as usize].dest;
@@ -812,10 +956,9 @@ impl Sim {
 
     fn head_arrives(&mut self, s: u32) {
         let t = self.now;
-        let seg = &mut self.segs[s as usize];
-        seg.head_at_end = true;
-        let pallet = seg.q.front().expect("arriving segment has a head").0;
-        match seg.end {
+        self.segs[s as usize].head_at_end = true;
+        let pallet = self.seg_front(s).pallet;
+        match self.segs[s as usize].end {
             End::Point(p) => {
                 if self.can_enter(p, pallet) {
                     self.enter_point(p);
@@ -830,13 +973,11 @@ impl Sim {
                     self.start_service(j);
                 }
             }
-            End::MergeLoop(m) => {
-                let d = self.plant.merges[m as usize].seg_out;
+            End::MergeLoop(d) => {
                 self.segs[d as usize].req[0] = t;
                 self.mark_dirty(d);
             }
-            End::MergeConn(m) => {
-                let d = self.plant.merges[m as usize].seg_out;
+            End::MergeConn(d) => {
                 self.segs[d as usize].req[1] = t;
                 self.mark_dirty(d);
             }
@@ -847,8 +988,8 @@ impl Sim {
     fn enter_point(&mut self, p: u32) {
         let s = self.pts[p as usize].seg_in;
         let pallet = self.depart(s);
-        let pt = &mut self.pts[p as usize];
-        pt.buf.push_back(pallet);
+        self.buf_push(p, pallet);
+        let pt = &self.pts[p as usize];
         let kind = pt.kind;
         let local = pt.local as usize;
         if self.pallets[pallet as usize].dest == NONE {
@@ -876,9 +1017,10 @@ impl Sim {
         if pt.server != Server::Idle {
             return;
         }
-        let Some(&head) = pt.buf.front() else {
+        if pt.buf_len == 0 {
             return;
-        };
+        }
+        let head = self.buf_front(p);
         let local = pt.local as usize;
         let job = match pt.kind {
             PointKind::Incoming => {
@@ -912,10 +1054,7 @@ impl Sim {
 
     fn point_done(&mut self, p: u32) {
         let t = self.now;
-        let pallet = *self.pts[p as usize]
-            .buf
-            .front()
-            .expect("a busy point has a head");
+        let pallet = self.buf_front(p);
         self.log(LogKind::Done, p, pallet, NONE);
         let local = self.pts[p as usize].local as usize;
         match self.pts[p as usize].job {
@@ -997,7 +1136,7 @@ impl Sim {
         let s = self.pts[p as usize].seg_in;
         let seg = &self.segs[s as usize];
         if seg.head_at_end {
-            let head = seg.q.front().expect("a head at the end exists").0;
+            let head = self.seg_front(s).pallet;
             if self.can_enter(p, head) {
                 let d = self.pts[p as usize].seg_out;
                 self.segs[d as usize].req[0] = NO_REQ;
@@ -1025,7 +1164,7 @@ impl Sim {
             pt.state = state;
             pt.state_since = t;
         }
-        let len = pt.buf.len() as u32;
+        let len = pt.buf_len;
         if len != pt.occ_len {
             pt.occ_area += pt.occ_len as i64 * (t - pt.occ_since);
             pt.occ_len = len;
@@ -1079,75 +1218,88 @@ impl Sim {
 
     fn can_admit(&self, s: u32) -> bool {
         let seg = &self.segs[s as usize];
-        (seg.q.len() as u32) < seg.cap && self.now >= seg.last_entry + seg.headway
+        seg.len < seg.cap && self.now >= seg.last_entry + seg.headway
     }
 
     /// Ticks until s could admit, if only its headway stops it.
     fn headway_wake(&mut self, s: u32) {
         let seg = &self.segs[s as usize];
-        if (seg.q.len() as u32) < seg.cap && self.now < seg.last_entry + seg.headway {
+        if seg.len < seg.cap && self.now < seg.last_entry + seg.headway {
             let w = seg.last_entry + seg.headway;
             self.schedule(self.src_wake + s, w);
         }
     }
 
+    /// Phase 2 (admissions). Cost: O(dirty segments) to judge, then one
+    /// [`Sim::admit`] per admission, in segment order (bit order of the
+    /// bitsets, so no sort).
     fn phase2(&mut self) {
-        if self.dirty.is_empty() {
+        if self.dirty.iter().all(|&w| w == 0) {
             return;
         }
         // Decide every admission on the state after phase 1 ...
-        self.admits.clear();
-        self.jlist.clear();
-        let mut dirty = std::mem::take(&mut self.dirty);
-        for &s in &dirty {
-            self.segs[s as usize].dirty = false;
-            match self.segs[s as usize].feed {
-                Feed::Junction(j) => {
-                    let jn = &mut self.jns[j as usize];
-                    if jn.state == JState::Waiting && !jn.evaluated {
-                        jn.evaluated = true;
-                        self.jlist.push(j);
-                    }
-                }
-                _ => {
-                    let seg = &self.segs[s as usize];
-                    if seg.req[0] == NO_REQ && seg.req[1] == NO_REQ {
-                        continue;
-                    }
-                    if self.can_admit(s) {
-                        let c = u8::from(seg.req[1] < seg.req[0]);
-                        self.admits.push((s, c));
-                    } else {
-                        self.headway_wake(s);
-                    }
-                }
-            }
-        }
-        dirty.clear();
-        self.dirty = dirty;
-        for idx in 0..self.jlist.len() {
-            let j = self.jlist[idx];
-            let jn = &mut self.jns[j as usize];
-            jn.evaluated = false;
-            let chosen = jn.out[jn.chosen as usize];
-            let other = jn.out[1 - jn.chosen as usize];
-            if self.can_admit(chosen) {
-                self.admits.push((chosen, 0));
-            } else if self.can_admit(other) {
-                self.admits.push((other, 1));
-            } else {
-                self.headway_wake(chosen);
-                self.headway_wake(other);
+        for wi in 0..self.dirty.len() {
+            let mut w = std::mem::take(&mut self.dirty[wi]);
+            while w != 0 {
+                let s = (wi * 64) as u32 + w.trailing_zeros();
+                w &= w - 1;
+                self.judge(s);
             }
         }
         // ... then apply them together, in segment order.
-        if self.admits.len() > 1 {
-            self.admits.sort_unstable();
+        for wi in 0..self.admit_bits.len() {
+            let mut w = std::mem::take(&mut self.admit_bits[wi]);
+            while w != 0 {
+                let s = (wi * 64) as u32 + w.trailing_zeros();
+                w &= w - 1;
+                let c = self.admit_class[s as usize];
+                self.admit(s, c);
+            }
         }
-        for idx in 0..self.admits.len() {
-            let (s, c) = self.admits[idx];
-            self.admit(s, c);
+    }
+
+    /// Phase 2's decision for dirty segment s: records an admission (segment
+    /// and class) or schedules a retry at the end of a headway. O(1).
+    fn judge(&mut self, s: u32) {
+        match self.segs[s as usize].feed {
+            Feed::Junction(j) => {
+                let now = self.now;
+                let jn = &mut self.jns[j as usize];
+                // Both outputs may be dirty; judge the junction once.
+                if jn.state != JState::Waiting || jn.judged == now {
+                    return;
+                }
+                jn.judged = now;
+                let chosen = jn.out[jn.chosen as usize];
+                let other = jn.out[1 - jn.chosen as usize];
+                if self.can_admit(chosen) {
+                    self.record_admit(chosen, 0);
+                } else if self.can_admit(other) {
+                    self.record_admit(other, 1);
+                } else {
+                    self.headway_wake(chosen);
+                    self.headway_wake(other);
+                }
+            }
+            _ => {
+                let seg = &self.segs[s as usize];
+                if seg.req[0] == NO_REQ && seg.req[1] == NO_REQ {
+                    return;
+                }
+                if self.can_admit(s) {
+                    let c = u8::from(seg.req[1] < seg.req[0]);
+                    self.record_admit(s, c);
+                } else {
+                    self.headway_wake(s);
+                }
+            }
         }
+    }
+
+    #[inline]
+    fn record_admit(&mut self, s: u32, c: u8) {
+        self.admit_bits[s as usize / 64] |= 1 << (s % 64);
+        self.admit_class[s as usize] = c;
     }
 
     fn admit(&mut self, s: u32, c: u8) {
@@ -1164,8 +1316,8 @@ impl Sim {
             }
             Feed::Point(p) => {
                 self.segs[s as usize].req[1] = NO_REQ;
+                let pallet = self.buf_pop(p);
                 let pt = &mut self.pts[p as usize];
-                let pallet = pt.buf.pop_front().expect("a finished point has a head");
                 pt.server = Server::Idle;
                 pt.job = Job::Idle;
                 if pt.kind == PointKind::Storage && self.pallets[pallet as usize].dest != NONE {
@@ -1175,13 +1327,12 @@ impl Sim {
                 self.start_job(p);
                 self.touch(p);
             }
-            Feed::Merge(m) => {
+            Feed::Merge(_) => {
                 self.segs[s as usize].req[c as usize] = NO_REQ;
-                let mg = &self.plant.merges[m as usize];
-                let u = if c == 0 { mg.seg_loop } else { mg.seg_conn };
+                let u = self.segs[s as usize].up[c as usize];
                 let pallet = self.depart(u);
                 if c == 1 {
-                    let l = self.plant.segments[s as usize].loop_id;
+                    let l = self.segs[s as usize].loop_id;
                     self.loop_pallets[l as usize] += 1;
                 }
                 self.push_into(s, pallet);
@@ -1214,8 +1365,7 @@ impl Sim {
         }
         // A loser may still wait for this segment: retry after the headway,
         // unless the segment is now full (its next departure wakes it).
-        if self.has_request(s) && self.segs[s as usize].q.len() < self.segs[s as usize].cap as usize
-        {
+        if self.has_request(s) && self.segs[s as usize].len < self.segs[s as usize].cap {
             let seg = &self.segs[s as usize];
             let w = t + seg.headway;
             self.schedule(self.src_wake + s, w);
@@ -1229,11 +1379,11 @@ impl Sim {
         let p = &*self.plant;
         for (pi, pt) in self.pts.iter().enumerate() {
             let seg = &self.segs[pt.seg_in as usize];
-            if !seg.head_at_end || pt.buf.len() as u32 >= pt.cap {
+            if !seg.head_at_end || pt.buf_len >= pt.cap || seg.len == 0 {
                 continue;
             }
-            let head = seg.q.front().map(|h| h.0).unwrap_or(NONE);
-            if head == NONE || self.pallets[head as usize].dest != NONE {
+            let head = self.seg_front(pt.seg_in).pallet;
+            if self.pallets[head as usize].dest != NONE {
                 continue;
             }
             match pt.kind {

@@ -31,7 +31,7 @@ impl Sim {
         }
         for (j, jn) in self.jns.iter().enumerate() {
             let c = &self.segs[jn.out[1] as usize];
-            out[1 + ns + j] = c.q.len() as f32 / c.cap as f32;
+            out[1 + ns + j] = c.len as f32 / c.cap as f32;
         }
     }
 }
