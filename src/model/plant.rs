@@ -186,6 +186,9 @@ pub struct Plant {
     pub incoming: Vec<u32>,
     /// Point index of each storage action.
     pub storages: Vec<u32>,
+    /// Loop of each storage action (what heuristics ask per decision, kept
+    /// flat so that they need not go through `points`).
+    pub storage_loop: Vec<u32>,
     /// Point index of each outgoing point.
     pub outgoing: Vec<u32>,
     /// `dist[a * n + b]`: static travel ticks from node a to node b (segments'
@@ -593,6 +596,10 @@ impl Plant {
         }
         let initial = spread_pallets(layout.pallets, &segments);
         let canonical = ron::to_string(&layout).unwrap_or_default();
+        let storage_loop = storages
+            .iter()
+            .map(|&p| points[p as usize].loop_id)
+            .collect();
         Ok(Plant {
             name: layout.name.clone(),
             layout_hash: fnv1a(&canonical),
@@ -608,6 +615,7 @@ impl Plant {
             loops,
             incoming,
             storages,
+            storage_loop,
             outgoing,
             dist,
             route,

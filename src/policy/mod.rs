@@ -124,6 +124,7 @@ fn argmin(set: impl Iterator<Item = u32>, key: impl Fn(u32) -> i64) -> Option<u3
     best.map(|b| b.1)
 }
 
+/// Medium. Cost: O(storages + loops), no allocation.
 fn medium(v: &View<'_>, own: u32, c1: f64, c_l: f64) -> u32 {
     let plant = v.plant;
     let ns = plant.storages.len() as u32;
@@ -131,12 +132,15 @@ fn medium(v: &View<'_>, own: u32, c1: f64, c_l: f64) -> u32 {
     let any = (0..ns).any(passes);
     let keep = |k: u32| !any || passes(k);
     let nl = plant.loops.len();
-    let xs: Vec<f64> = (0..nl)
-        .filter(|&l| !plant.loops[l].storages.is_empty())
-        .map(|l| v.loop_in(l) as f64)
-        .collect();
-    let xmin = xs.iter().cloned().fold(f64::INFINITY, f64::min);
-    let xmax = xs.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+    // Normalisation over the loops that hold storages.
+    let (mut xmin, mut xmax) = (f64::INFINITY, f64::NEG_INFINITY);
+    for l in 0..nl {
+        if !plant.loops[l].storages.is_empty() {
+            let x = v.loop_in(l) as f64;
+            xmin = xmin.min(x);
+            xmax = xmax.max(x);
+        }
+    }
     let mut best: Option<(f64, u32, usize)> = None;
     for l in 0..nl {
         if !plant.loops[l].storages.iter().any(|&k| keep(k)) {
@@ -162,15 +166,31 @@ fn medium(v: &View<'_>, own: u32, c1: f64, c_l: f64) -> u32 {
     .unwrap_or(0)
 }
 
+/// The running argmin of one candidate set: ties to the lower index because
+/// storages are offered in increasing order and only a strictly smaller key
+/// replaces the best.
+#[derive(Clone, Copy)]
+struct Best(Option<(i64, u32)>);
+
+impl Best {
+    #[inline]
+    fn offer(&mut self, k: u32, x: i64) {
+        if self.0.is_none_or(|(bx, _)| x < bx) {
+            self.0 = Some((x, k));
+        }
+    }
+}
+
+/// High. Cost: one pass over the storages (O(storages + loops)), no
+/// allocation.
 fn high(v: &View<'_>, own: u32, c1: f64, c2: f64, c3: f64) -> u32 {
     let plant = v.plant;
-    let ns = plant.storages.len() as u32;
-    let same = |k: u32| plant.points[plant.storages[k as usize] as usize].loop_id == own;
-    let x_same = v.loop_in(own as usize) as f64;
-    let x_other: f64 = (0..plant.loops.len())
-        .filter(|&l| l != own as usize)
-        .map(|l| v.loop_in(l) as f64)
-        .sum();
+    let x_same_n = v.loop_in(own as usize);
+    // Every storage is on exactly one loop, so the other loops hold the rest
+    // (integer sums, exact in f64).
+    let total: u32 = v.in_s.iter().sum();
+    let x_same = x_same_n as f64;
+    let x_other = (total - x_same_n) as f64;
     // 0 all, 1 same, 2 other. Strict comparisons; equalities fall to all.
     let branch = if x_same < c1 && x_other < c2 {
         0
@@ -181,25 +201,40 @@ fn high(v: &View<'_>, own: u32, c1: f64, c2: f64, c3: f64) -> u32 {
     } else {
         0
     };
-    let in_branch = |k: u32| match branch {
-        1 => same(k),
-        2 => !same(k),
-        _ => true,
-    };
-    let light = |k: u32| in_branch(k) && v.in_s[k as usize] as f64 <= c3;
-    let any_light = (0..ns).any(light);
-    if !any_light {
-        return argmin((0..ns).filter(|&k| in_branch(k)), |k| {
-            v.in_s[k as usize] as i64
-        })
-        .unwrap_or(0);
+    // One pass for the three candidate sets: the branch's storages by In(s)
+    // (used when none is light), the light ones of the own loop and all the
+    // light ones by Out(s) - In(s).
+    let mut by_in = Best(None);
+    let mut light_same = Best(None);
+    let mut light_any = Best(None);
+    for (k, (&i, &l)) in v.in_s.iter().zip(&plant.storage_loop).enumerate() {
+        let k = k as u32;
+        let same = l == own;
+        let in_branch = match branch {
+            1 => same,
+            2 => !same,
+            _ => true,
+        };
+        if !in_branch {
+            continue;
+        }
+        by_in.offer(k, i as i64);
+        if i as f64 <= c3 {
+            let x = v.out_s[k as usize] as i64 - i as i64;
+            light_any.offer(k, x);
+            if same {
+                light_same.offer(k, x);
+            }
+        }
     }
-    let any_light_same = (0..ns).any(|k| light(k) && same(k));
-    let keep = |k: u32| light(k) && (!any_light_same || same(k));
-    argmin((0..ns).filter(|&k| keep(k)), |k| {
-        v.out_s[k as usize] as i64 - v.in_s[k as usize] as i64
-    })
-    .unwrap_or(0)
+    let pick = if light_any.0.is_none() {
+        by_in
+    } else if light_same.0.is_some() {
+        light_same
+    } else {
+        light_any
+    };
+    pick.0.map_or(0, |b| b.1)
 }
 
 /// Why a policy could not be built.

@@ -52,14 +52,16 @@ pub struct EventQueue {
     kind: QueueKind,
     sched: Vec<Tick>,
     heap: Heap,
-    // Wheel state.
-    words: usize,
-    bits: Vec<u64>,
-    summary: Vec<u64>,
+    /// Tick of the heap's earliest event (`NOT_SCHEDULED` if none), kept so
+    /// that the per-tick questions need not look into the heap.
+    heap_min: Tick,
+    // Wheel state. `rows[w][slot]` bit b: source 64 w + b is due at the tick
+    // of `slot`; word-major with fixed-size rows so that a slot index, masked
+    // to the wheel's size, needs no bounds check.
+    rows: Vec<Box<[u64; SLOTS]>>,
+    summary: Box<[u64; SLOTS / 64]>,
     in_heap: Vec<bool>,
     cur: Tick,
-    /// Offset in `bits` of the current tick's slot (wheel only).
-    cur_row: usize,
     /// Sources with an event pending.
     len: usize,
 }
@@ -73,16 +75,15 @@ impl EventQueue {
             kind,
             sched: vec![NOT_SCHEDULED; sources],
             heap: Heap::with_capacity_and_hasher(sources, FxBuildHasher),
-            words,
-            bits: if kind == QueueKind::Wheel {
-                vec![0; SLOTS * words]
+            heap_min: NOT_SCHEDULED,
+            rows: if kind == QueueKind::Wheel {
+                (0..words).map(|_| Box::new([0; SLOTS])).collect()
             } else {
                 Vec::new()
             },
-            summary: vec![0; SLOTS / 64],
+            summary: Box::new([0; SLOTS / 64]),
             in_heap: vec![false; sources],
             cur: 0,
-            cur_row: 0,
             len: 0,
         }
     }
@@ -106,72 +107,74 @@ impl EventQueue {
     /// Schedules `src` at `tick`, or keeps its earlier event. Returns true if
     /// `src` had nothing scheduled before.
     ///
-    /// Cost: a few bit operations on the wheel (an event less than 4096 ticks
-    /// ahead); O(log n) for the far future or with [`QueueKind::Heap`].
+    /// Cost: two bit sets on the wheel (an event less than 4096 ticks ahead,
+    /// nearly all); O(log n) for the far future or with [`QueueKind::Heap`].
     #[inline]
     pub fn schedule_min(&mut self, src: u32, tick: Tick) -> bool {
         let old = self.sched[src as usize];
         if tick >= old {
             return false;
         }
-        if old != NOT_SCHEDULED {
-            self.unlink(src, old);
-        } else {
+        self.sched[src as usize] = tick;
+        if old == NOT_SCHEDULED {
             self.len += 1;
+        } else {
+            self.unlink(src, old);
         }
-        self.link(src, tick);
+        debug_assert!(tick >= self.cur);
+        if self.kind == QueueKind::Wheel && ((tick - self.cur) as u64) < SLOTS as u64 {
+            self.link_wheel(src, tick);
+        } else {
+            self.link_heap(src, tick);
+        }
         old == NOT_SCHEDULED
     }
 
     #[inline]
-    fn link(&mut self, src: u32, tick: Tick) {
-        debug_assert!(tick >= self.cur);
-        self.sched[src as usize] = tick;
-        match self.kind {
-            QueueKind::Heap => {
-                self.heap.push(src, key(tick, src));
-            }
-            QueueKind::Wheel => {
-                if tick - self.cur < SLOTS as Tick {
-                    let slot = tick as usize & (SLOTS - 1);
-                    self.bits[slot * self.words + src as usize / 64] |= 1 << (src % 64);
-                    self.summary[slot / 64] |= 1 << (slot % 64);
-                } else {
-                    self.in_heap[src as usize] = true;
-                    self.heap.push(src, key(tick, src));
-                }
-            }
+    fn link_wheel(&mut self, src: u32, tick: Tick) {
+        let slot = tick as usize & (SLOTS - 1);
+        self.rows[src as usize / 64][slot] |= 1 << (src % 64);
+        self.summary[slot / 64] |= 1 << (slot % 64);
+    }
+
+    #[cold]
+    fn link_heap(&mut self, src: u32, tick: Tick) {
+        if self.kind == QueueKind::Wheel {
+            self.in_heap[src as usize] = true;
         }
+        self.heap.push(src, key(tick, src));
+        self.heap_min = self.heap_min.min(tick);
+    }
+
+    fn heap_changed(&mut self) {
+        self.heap_min = self
+            .heap
+            .peek()
+            .map_or(NOT_SCHEDULED, |(_, Reverse(k))| key_tick(*k));
     }
 
     fn unlink(&mut self, src: u32, tick: Tick) {
-        match self.kind {
-            QueueKind::Heap => {
-                self.heap.remove(&src);
-            }
-            QueueKind::Wheel => {
-                if self.in_heap[src as usize] {
-                    self.in_heap[src as usize] = false;
-                    self.heap.remove(&src);
-                } else {
-                    let slot = tick as usize & (SLOTS - 1);
-                    self.bits[slot * self.words + src as usize / 64] &= !(1 << (src % 64));
-                    self.clear_summary_if_empty(slot);
-                }
-            }
+        if self.kind == QueueKind::Heap || self.in_heap[src as usize] {
+            self.in_heap[src as usize] = false;
+            self.heap.remove(&src);
+            self.heap_changed();
+        } else {
+            let slot = tick as usize & (SLOTS - 1);
+            self.rows[src as usize / 64][slot] &= !(1 << (src % 64));
+            self.clear_summary_if_empty(slot);
         }
     }
 
     fn clear_summary_if_empty(&mut self, slot: usize) {
-        let row = &self.bits[slot * self.words..(slot + 1) * self.words];
-        if row.iter().all(|&w| w == 0) {
+        if self.rows.iter().all(|r| r[slot] == 0) {
             self.summary[slot / 64] &= !(1 << (slot % 64));
         }
     }
 
-    /// The earliest scheduled tick, if any.
+    /// The earliest scheduled tick, if any. Cost: a scan of the wheel's
+    /// summary from the current slot (one word when the next event is near).
     pub fn next_tick(&self) -> Option<Tick> {
-        let heap_min = self.heap.peek().map(|(_, Reverse(k))| key_tick(*k));
+        let heap_min = (self.heap_min != NOT_SCHEDULED).then_some(self.heap_min);
         match self.kind {
             QueueKind::Heap => heap_min,
             QueueKind::Wheel => {
@@ -209,12 +212,12 @@ impl EventQueue {
         None
     }
 
-    /// Moves the clock to `tick` (no event may be pending before it).
+    /// Moves the clock to `tick` (no event may be pending before it). O(1)
+    /// unless far-future events come due.
     pub fn advance_to(&mut self, tick: Tick) {
         debug_assert!(tick >= self.cur);
         self.cur = tick;
-        if self.kind == QueueKind::Wheel {
-            self.cur_row = (tick as usize & (SLOTS - 1)) * self.words;
+        if self.kind == QueueKind::Wheel && self.heap_min == tick {
             // Far-future events whose tick has come join the wheel's slot so
             // that they pop in canonical order with the others.
             while let Some((&src, &Reverse(k))) = self.heap.peek() {
@@ -223,35 +226,35 @@ impl EventQueue {
                 }
                 self.heap.pop();
                 self.in_heap[src as usize] = false;
-                self.link(src, tick);
+                self.link_wheel(src, tick);
             }
+            self.heap_changed();
         }
     }
 
     /// Pops the lowest source scheduled at the current tick.
     ///
-    /// Cost on the wheel: a scan of the current slot's few words (one per 64
-    /// sources) and a trailing-zero count; O(log n) with [`QueueKind::Heap`].
+    /// Cost on the wheel: a look at the current slot's word of each 64
+    /// sources and a trailing-zero count; O(log n) with [`QueueKind::Heap`].
     #[inline]
     pub fn pop_now(&mut self) -> Option<u32> {
         let src = match self.kind {
             QueueKind::Heap => {
-                let (&src, &Reverse(k)) = self.heap.peek()?;
-                if key_tick(k) != self.cur {
+                if self.heap_min != self.cur {
                     return None;
                 }
-                self.heap.pop();
+                let (src, _) = self.heap.pop()?;
+                self.heap_changed();
                 src
             }
             QueueKind::Wheel => {
-                let row = &mut self.bits[self.cur_row..self.cur_row + self.words];
-                let wi = row.iter().position(|&w| w != 0)?;
-                let w = row[wi];
+                let slot = self.cur as usize & (SLOTS - 1);
+                let wi = self.rows.iter().position(|r| r[slot] != 0)?;
+                let w = self.rows[wi][slot];
                 let rest = w & (w - 1);
-                row[wi] = rest;
-                if rest == 0 && row[wi + 1..].iter().all(|&x| x == 0) {
+                self.rows[wi][slot] = rest;
+                if rest == 0 && self.rows[wi + 1..].iter().all(|r| r[slot] == 0) {
                     // Lower words were already empty: the slot is done.
-                    let slot = self.cur as usize & (SLOTS - 1);
                     self.summary[slot / 64] &= !(1u64 << (slot % 64));
                 }
                 (wi * 64) as u32 + w.trailing_zeros()

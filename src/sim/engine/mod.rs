@@ -581,7 +581,7 @@ impl Sim {
 
     /// Schedules `src` at `tick`, keeping the earlier one if already scheduled.
     /// Cost: one wheel insertion (a few bit operations).
-    #[inline]
+    #[inline(always)]
     fn schedule(&mut self, src: u32, tick: Tick) {
         if tick >= self.horizon {
             if tick != Tick::MAX && self.is_pallet_src(src) {
@@ -806,7 +806,7 @@ impl Sim {
     }
 
     /// The head of segment s: (pallet, ready tick). O(1); s must be non-empty.
-    #[inline]
+    #[inline(always)]
     fn seg_front(&self, s: u32) -> Slot {
         let seg = &self.segs[s as usize];
         debug_assert!(seg.len > 0, "segment {s} has a head");
@@ -814,7 +814,7 @@ impl Sim {
     }
 
     /// Appends a pallet to segment s's FIFO (no bookkeeping). O(1).
-    #[inline]
+    #[inline(always)]
     fn seg_push(&mut self, s: u32, pallet: u32, ready: Tick) {
         let seg = &mut self.segs[s as usize];
         debug_assert!(seg.len < seg.cap);
@@ -881,6 +881,7 @@ impl Sim {
     /// Removes the head of segment s (it has just left at `now`). O(1): the
     /// ring pop, the occupancy integral, and at most two wheel insertions
     /// (the new head's arrival, a retry).
+    #[inline(always)]
     fn depart(&mut self, s: u32) -> u32 {
         let t = self.now;
         let seg = &mut self.segs[s as usize];
@@ -909,7 +910,7 @@ impl Sim {
         pallet
     }
 
-    #[inline]
+    #[inline(always)]
     fn has_request(&self, s: u32) -> bool {
         let seg = &self.segs[s as usize];
         match seg.feed {
@@ -919,7 +920,7 @@ impl Sim {
     }
 
     /// Schedules the arrival of s's new head, if any. O(1).
-    #[inline]
+    #[inline(always)]
     fn promote(&mut self, s: u32) {
         let seg = &self.segs[s as usize];
         if seg.len > 0 {
@@ -933,12 +934,13 @@ impl Sim {
     }
 
     /// Asks phase 2 to look at s. O(1): one bit.
-    #[inline]
+    #[inline(always)]
     fn mark_dirty(&mut self, s: u32) {
         self.dirty[s as usize / 64] |= 1 << (s % 64);
     }
 
     /// A pallet enters segment s at `now`. O(1).
+    #[inline(always)]
     fn push_into(&mut self, s: u32, pallet: u32) {
         let t = self.now;
         let seg = &mut self.segs[s as usize];
@@ -954,6 +956,7 @@ impl Sim {
         self.log(LogKind::Admit, s, pallet, dest);
     }
 
+    #[inline(always)]
     fn head_arrives(&mut self, s: u32) {
         let t = self.now;
         self.segs[s as usize].head_at_end = true;
@@ -1216,12 +1219,14 @@ impl Sim {
         self.mark_dirty(b);
     }
 
+    #[inline(always)]
     fn can_admit(&self, s: u32) -> bool {
         let seg = &self.segs[s as usize];
         seg.len < seg.cap && self.now >= seg.last_entry + seg.headway
     }
 
     /// Ticks until s could admit, if only its headway stops it.
+    #[inline(always)]
     fn headway_wake(&mut self, s: u32) {
         let seg = &self.segs[s as usize];
         if seg.len < seg.cap && self.now < seg.last_entry + seg.headway {
@@ -1260,6 +1265,7 @@ impl Sim {
 
     /// Phase 2's decision for dirty segment s: records an admission (segment
     /// and class) or schedules a retry at the end of a headway. O(1).
+    #[inline(always)]
     fn judge(&mut self, s: u32) {
         match self.segs[s as usize].feed {
             Feed::Junction(j) => {
@@ -1296,7 +1302,7 @@ impl Sim {
         }
     }
 
-    #[inline]
+    #[inline(always)]
     fn record_admit(&mut self, s: u32, c: u8) {
         self.admit_bits[s as usize / 64] |= 1 << (s % 64);
         self.admit_class[s as usize] = c;
