@@ -193,7 +193,12 @@ impl EventQueue {
         let first = start / 64;
         // The first word, from `start` on; then the others, wrapping around;
         // then the first word's bits before `start` (the far end of the window).
-        let w = self.summary[first] & (!0u64 << (start % 64));
+        let mut w = self.summary[first] & (!0u64 << (start % 64));
+        // Popping leaves the current slot's summary bit set until a pop
+        // finds the slot empty; skip it if it is.
+        if w & 1 << (start % 64) != 0 && self.rows.iter().all(|r| r[start] == 0) {
+            w &= !(1 << (start % 64));
+        }
         if w != 0 {
             return Some(self.cur + (first * 64 + w.trailing_zeros() as usize - start) as Tick);
         }
@@ -249,14 +254,15 @@ impl EventQueue {
             }
             QueueKind::Wheel => {
                 let slot = self.cur as usize & (SLOTS - 1);
-                let wi = self.rows.iter().position(|r| r[slot] != 0)?;
-                let w = self.rows[wi][slot];
-                let rest = w & (w - 1);
-                self.rows[wi][slot] = rest;
-                if rest == 0 && self.rows[wi + 1..].iter().all(|r| r[slot] == 0) {
-                    // Lower words were already empty: the slot is done.
+                let Some(wi) = self.rows.iter().position(|r| r[slot] != 0) else {
+                    // The slot is done. (Clearing its summary bit here rather
+                    // than at its last event keeps a hard-to-predict branch
+                    // off every pop.)
                     self.summary[slot / 64] &= !(1u64 << (slot % 64));
-                }
+                    return None;
+                };
+                let w = self.rows[wi][slot];
+                self.rows[wi][slot] = w & (w - 1);
                 (wi * 64) as u32 + w.trailing_zeros()
             }
         };

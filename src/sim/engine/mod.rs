@@ -601,7 +601,8 @@ impl Sim {
         }
         while !self.finished {
             if self.in_tick {
-                if let Some(src) = self.queue.pop_now() {
+                // Phase 1: the tick's events, in source order.
+                while let Some(src) = self.queue.pop_now() {
                     self.events += 1;
                     self.handle(src);
                     if self.check {
@@ -610,7 +611,6 @@ impl Sim {
                     if self.pending.is_some() {
                         return self.pending;
                     }
-                    continue;
                 }
                 self.in_phase2 = true;
                 self.phase2();
@@ -630,7 +630,9 @@ impl Sim {
                 self.finish(self.plant.horizon);
                 break;
             }
-            self.sample_until(next);
+            if next >= self.next_sample {
+                self.sample_until(next);
+            }
             self.queue.advance_to(next);
             self.now = next;
             self.in_tick = true;
