@@ -109,7 +109,7 @@ impl EventQueue {
     ///
     /// Cost: two bit sets on the wheel (an event less than 4096 ticks ahead,
     /// nearly all); O(log n) for the far future or with [`QueueKind::Heap`].
-    #[inline]
+    #[inline(always)]
     pub fn schedule_min(&mut self, src: u32, tick: Tick) -> bool {
         let old = self.sched[src as usize];
         if tick >= old {
@@ -130,7 +130,7 @@ impl EventQueue {
         old == NOT_SCHEDULED
     }
 
-    #[inline]
+    #[inline(always)]
     fn link_wheel(&mut self, src: u32, tick: Tick) {
         let slot = tick as usize & (SLOTS - 1);
         self.rows[src as usize / 64][slot] |= 1 << (src % 64);
@@ -153,6 +153,7 @@ impl EventQueue {
             .map_or(NOT_SCHEDULED, |(_, Reverse(k))| key_tick(*k));
     }
 
+    #[cold]
     fn unlink(&mut self, src: u32, tick: Tick) {
         if self.kind == QueueKind::Heap || self.in_heap[src as usize] {
             self.in_heap[src as usize] = false;
@@ -241,7 +242,7 @@ impl EventQueue {
     ///
     /// Cost on the wheel: a look at the current slot's word of each 64
     /// sources and a trailing-zero count; O(log n) with [`QueueKind::Heap`].
-    #[inline]
+    #[inline(always)]
     pub fn pop_now(&mut self) -> Option<u32> {
         let src = match self.kind {
             QueueKind::Heap => {

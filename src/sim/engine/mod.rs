@@ -128,9 +128,13 @@ struct Seg {
     last_dep: Tick,
     head_at_end: bool,
     req: [Tick; 2],
-    /// Integral of occupancy over time, for connector KPIs.
-    occ_area: i64,
-    occ_since: Tick,
+    /// Sums of entry and of departure ticks: the occupancy integral up to
+    /// `end` is `dep_sum - entry_sum + len * end` (connector KPIs), kept as
+    /// two additions per move instead of an integral updated at every move.
+    entry_sum: i64,
+    dep_sum: i64,
+    /// Phase 2: the class this segment admits (when its admit bit is set).
+    admit_class: u8,
 }
 
 #[derive(Clone)]
@@ -252,7 +256,6 @@ pub struct Sim {
     dirty: Vec<u64>,
     /// Bitset of segments admitting this phase 2, and the class each admits.
     admit_bits: Vec<u64>,
-    admit_class: Vec<u8>,
     goods: Vec<Arrivals>,
     orders: Arrivals,
     dock: Vec<u32>,
@@ -350,8 +353,9 @@ impl Sim {
                     last_dep: FAR_PAST,
                     head_at_end: false,
                     req: [NO_REQ; 2],
-                    occ_area: 0,
-                    occ_since: 0,
+                    entry_sum: 0,
+                    dep_sum: 0,
+                    admit_class: 0,
                 };
                 base += s.cap;
                 seg
@@ -450,7 +454,6 @@ impl Sim {
             pallets: Vec::with_capacity(p.pallets as usize),
             dirty: vec![0; p.segments.len().div_ceil(64)],
             admit_bits: vec![0; p.segments.len().div_ceil(64)],
-            admit_class: vec![0; p.segments.len()],
             goods,
             orders,
             dock: vec![0; p.incoming.len()],
@@ -889,8 +892,7 @@ impl Sim {
         let seg = &mut self.segs[s as usize];
         debug_assert!(seg.len > 0, "departing segment has a head");
         let pallet = self.slots[(seg.base + seg.head) as usize].pallet;
-        seg.occ_area += seg.len as i64 * (t - seg.occ_since);
-        seg.occ_since = t;
+        seg.dep_sum += t;
         seg.head += 1;
         if seg.head == seg.cap {
             seg.head = 0;
@@ -946,16 +948,17 @@ impl Sim {
     fn push_into(&mut self, s: u32, pallet: u32) {
         let t = self.now;
         let seg = &mut self.segs[s as usize];
-        seg.occ_area += seg.len as i64 * (t - seg.occ_since);
-        seg.occ_since = t;
+        seg.entry_sum += t;
         seg.last_entry = t;
         let ready = t + seg.travel;
         self.seg_push(s, pallet, ready);
         if self.segs[s as usize].len == 1 {
             self.promote(s);
         }
-        let dest = self.pallets[pallet as usize].dest;
-        self.log(LogKind::Admit, s, pallet, dest);
+        if self.log.is_some() {
+            let dest = self.pallets[pallet as usize].dest;
+            self.log(LogKind::Admit, s, pallet, dest);
+        }
     }
 
     #[inline(always)]
@@ -1259,7 +1262,7 @@ impl Sim {
             while w != 0 {
                 let s = (wi * 64) as u32 + w.trailing_zeros();
                 w &= w - 1;
-                let c = self.admit_class[s as usize];
+                let c = self.segs[s as usize].admit_class;
                 self.admit(s, c);
             }
         }
@@ -1291,7 +1294,7 @@ impl Sim {
             }
             _ => {
                 let seg = &self.segs[s as usize];
-                if seg.req[0] == NO_REQ && seg.req[1] == NO_REQ {
+                if seg.req[0].min(seg.req[1]) == NO_REQ {
                     return;
                 }
                 if self.can_admit(s) {
@@ -1307,7 +1310,7 @@ impl Sim {
     #[inline(always)]
     fn record_admit(&mut self, s: u32, c: u8) {
         self.admit_bits[s as usize / 64] |= 1 << (s % 64);
-        self.admit_class[s as usize] = c;
+        self.segs[s as usize].admit_class = c;
     }
 
     fn admit(&mut self, s: u32, c: u8) {

@@ -37,7 +37,7 @@ impl Sim {
             .iter()
             .map(|jn| {
                 let c = &self.segs[jn.out[1] as usize];
-                let occ = c.occ_area + c.len as i64 * (end - c.occ_since);
+                let occ = c.dep_sum - c.entry_sum + c.len as i64 * end;
                 let mut k = jn.kpi.clone();
                 if jn.state == JState::Waiting {
                     k.blocked_ticks += (end - jn.req_tick).max(0) as u64;
