@@ -1152,21 +1152,15 @@ impl Sim {
                 return; // enter_point touched p again
             }
         }
-        let starved = match self.pts[p as usize].kind {
-            PointKind::Incoming => {
-                let l = self.pts[p as usize].local as usize;
-                self.dock[l] > self.queued_empties[l]
-            }
-            PointKind::Storage => self.wants_empty(p),
-            PointKind::Outgoing => false,
-        };
-        let pt = &mut self.pts[p as usize];
-        let state = match pt.server {
+        // Starvation is asked only of an idle server (the usual case is busy
+        // or blocked).
+        let state = match self.pts[p as usize].server {
             Server::Busy => TimeState::Busy,
             Server::Done => TimeState::Blocked,
-            Server::Idle if starved => TimeState::Starved,
+            Server::Idle if self.wants_empty(p) => TimeState::Starved,
             Server::Idle => TimeState::Idle,
         };
+        let pt = &mut self.pts[p as usize];
         if state != pt.state {
             pt.time_in[pt.state as usize] += t - pt.state_since;
             pt.state = state;
