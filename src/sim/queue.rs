@@ -52,12 +52,18 @@ pub struct EventQueue {
     kind: QueueKind,
     sched: Vec<Tick>,
     heap: Heap,
-    // Wheel state.
-    words: usize,
-    bits: Vec<u64>,
-    summary: Vec<u64>,
+    /// Tick of the heap's earliest event (`NOT_SCHEDULED` if none), kept so
+    /// that the per-tick questions need not look into the heap.
+    heap_min: Tick,
+    // Wheel state. `rows[w][slot]` bit b: source 64 w + b is due at the tick
+    // of `slot`; word-major with fixed-size rows so that a slot index, masked
+    // to the wheel's size, needs no bounds check.
+    rows: Vec<Box<[u64; SLOTS]>>,
+    summary: Box<[u64; SLOTS / 64]>,
     in_heap: Vec<bool>,
     cur: Tick,
+    /// Sources with an event pending.
+    len: usize,
 }
 
 impl EventQueue {
@@ -69,15 +75,16 @@ impl EventQueue {
             kind,
             sched: vec![NOT_SCHEDULED; sources],
             heap: Heap::with_capacity_and_hasher(sources, FxBuildHasher),
-            words,
-            bits: if kind == QueueKind::Wheel {
-                vec![0; SLOTS * words]
+            heap_min: NOT_SCHEDULED,
+            rows: if kind == QueueKind::Wheel {
+                (0..words).map(|_| Box::new([0; SLOTS])).collect()
             } else {
                 Vec::new()
             },
-            summary: vec![0; SLOTS / 64],
+            summary: Box::new([0; SLOTS / 64]),
             in_heap: vec![false; sources],
             cur: 0,
+            len: 0,
         }
     }
 
@@ -87,68 +94,88 @@ impl EventQueue {
         (t != NOT_SCHEDULED).then_some(t)
     }
 
+    /// How many sources have an event pending. O(1).
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// Whether no source has an event pending. O(1).
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
     /// Schedules `src` at `tick`, or keeps its earlier event. Returns true if
     /// `src` had nothing scheduled before.
+    ///
+    /// Cost: two bit sets on the wheel (an event less than 4096 ticks ahead,
+    /// nearly all); O(log n) for the far future or with [`QueueKind::Heap`].
+    #[inline(always)]
     pub fn schedule_min(&mut self, src: u32, tick: Tick) -> bool {
         let old = self.sched[src as usize];
         if tick >= old {
             return false;
         }
-        if old != NOT_SCHEDULED {
+        self.sched[src as usize] = tick;
+        if old == NOT_SCHEDULED {
+            self.len += 1;
+        } else {
             self.unlink(src, old);
         }
-        self.link(src, tick);
+        debug_assert!(tick >= self.cur);
+        if self.kind == QueueKind::Wheel && ((tick - self.cur) as u64) < SLOTS as u64 {
+            self.link_wheel(src, tick);
+        } else {
+            self.link_heap(src, tick);
+        }
         old == NOT_SCHEDULED
     }
 
-    fn link(&mut self, src: u32, tick: Tick) {
-        debug_assert!(tick >= self.cur);
-        self.sched[src as usize] = tick;
-        match self.kind {
-            QueueKind::Heap => {
-                self.heap.push(src, key(tick, src));
-            }
-            QueueKind::Wheel => {
-                if tick - self.cur < SLOTS as Tick {
-                    let slot = tick as usize & (SLOTS - 1);
-                    self.bits[slot * self.words + src as usize / 64] |= 1 << (src % 64);
-                    self.summary[slot / 64] |= 1 << (slot % 64);
-                } else {
-                    self.in_heap[src as usize] = true;
-                    self.heap.push(src, key(tick, src));
-                }
-            }
-        }
+    #[inline(always)]
+    fn link_wheel(&mut self, src: u32, tick: Tick) {
+        let slot = tick as usize & (SLOTS - 1);
+        self.rows[src as usize / 64][slot] |= 1 << (src % 64);
+        self.summary[slot / 64] |= 1 << (slot % 64);
     }
 
+    #[cold]
+    fn link_heap(&mut self, src: u32, tick: Tick) {
+        if self.kind == QueueKind::Wheel {
+            self.in_heap[src as usize] = true;
+        }
+        self.heap.push(src, key(tick, src));
+        self.heap_min = self.heap_min.min(tick);
+    }
+
+    fn heap_changed(&mut self) {
+        self.heap_min = self
+            .heap
+            .peek()
+            .map_or(NOT_SCHEDULED, |(_, Reverse(k))| key_tick(*k));
+    }
+
+    #[cold]
     fn unlink(&mut self, src: u32, tick: Tick) {
-        match self.kind {
-            QueueKind::Heap => {
-                self.heap.remove(&src);
-            }
-            QueueKind::Wheel => {
-                if self.in_heap[src as usize] {
-                    self.in_heap[src as usize] = false;
-                    self.heap.remove(&src);
-                } else {
-                    let slot = tick as usize & (SLOTS - 1);
-                    self.bits[slot * self.words + src as usize / 64] &= !(1 << (src % 64));
-                    self.clear_summary_if_empty(slot);
-                }
-            }
+        if self.kind == QueueKind::Heap || self.in_heap[src as usize] {
+            self.in_heap[src as usize] = false;
+            self.heap.remove(&src);
+            self.heap_changed();
+        } else {
+            let slot = tick as usize & (SLOTS - 1);
+            self.rows[src as usize / 64][slot] &= !(1 << (src % 64));
+            self.clear_summary_if_empty(slot);
         }
     }
 
     fn clear_summary_if_empty(&mut self, slot: usize) {
-        let row = &self.bits[slot * self.words..(slot + 1) * self.words];
-        if row.iter().all(|&w| w == 0) {
+        if self.rows.iter().all(|r| r[slot] == 0) {
             self.summary[slot / 64] &= !(1 << (slot % 64));
         }
     }
 
-    /// The earliest scheduled tick, if any.
+    /// The earliest scheduled tick, if any. Cost: a scan of the wheel's
+    /// summary from the current slot (one word when the next event is near).
     pub fn next_tick(&self) -> Option<Tick> {
-        let heap_min = self.heap.peek().map(|(_, Reverse(k))| key_tick(*k));
+        let heap_min = (self.heap_min != NOT_SCHEDULED).then_some(self.heap_min);
         match self.kind {
             QueueKind::Heap => heap_min,
             QueueKind::Wheel => {
@@ -167,7 +194,12 @@ impl EventQueue {
         let first = start / 64;
         // The first word, from `start` on; then the others, wrapping around;
         // then the first word's bits before `start` (the far end of the window).
-        let w = self.summary[first] & (!0u64 << (start % 64));
+        let mut w = self.summary[first] & (!0u64 << (start % 64));
+        // Popping leaves the current slot's summary bit set until a pop
+        // finds the slot empty; skip it if it is.
+        if w & 1 << (start % 64) != 0 && self.rows.iter().all(|r| r[start] == 0) {
+            w &= !(1 << (start % 64));
+        }
         if w != 0 {
             return Some(self.cur + (first * 64 + w.trailing_zeros() as usize - start) as Tick);
         }
@@ -186,11 +218,12 @@ impl EventQueue {
         None
     }
 
-    /// Moves the clock to `tick` (no event may be pending before it).
+    /// Moves the clock to `tick` (no event may be pending before it). O(1)
+    /// unless far-future events come due.
     pub fn advance_to(&mut self, tick: Tick) {
         debug_assert!(tick >= self.cur);
         self.cur = tick;
-        if self.kind == QueueKind::Wheel {
+        if self.kind == QueueKind::Wheel && self.heap_min == tick {
             // Far-future events whose tick has come join the wheel's slot so
             // that they pop in canonical order with the others.
             while let Some((&src, &Reverse(k))) = self.heap.peek() {
@@ -199,41 +232,43 @@ impl EventQueue {
                 }
                 self.heap.pop();
                 self.in_heap[src as usize] = false;
-                self.link(src, tick);
+                self.link_wheel(src, tick);
             }
+            self.heap_changed();
         }
     }
 
     /// Pops the lowest source scheduled at the current tick.
+    ///
+    /// Cost on the wheel: a look at the current slot's word of each 64
+    /// sources and a trailing-zero count; O(log n) with [`QueueKind::Heap`].
+    #[inline(always)]
     pub fn pop_now(&mut self) -> Option<u32> {
-        let now = self.cur;
         let src = match self.kind {
             QueueKind::Heap => {
-                let (&src, &Reverse(k)) = self.heap.peek()?;
-                if key_tick(k) != now {
+                if self.heap_min != self.cur {
                     return None;
                 }
-                self.heap.pop();
+                let (src, _) = self.heap.pop()?;
+                self.heap_changed();
                 src
             }
             QueueKind::Wheel => {
-                let slot = now as usize & (SLOTS - 1);
-                let sbit = 1u64 << (slot % 64);
-                if self.summary[slot / 64] & sbit == 0 {
+                let slot = self.cur as usize & (SLOTS - 1);
+                let Some(wi) = self.rows.iter().position(|r| r[slot] != 0) else {
+                    // The slot is done. (Clearing its summary bit here rather
+                    // than at its last event keeps a hard-to-predict branch
+                    // off every pop.)
+                    self.summary[slot / 64] &= !(1u64 << (slot % 64));
                     return None;
-                }
-                let row = &mut self.bits[slot * self.words..(slot + 1) * self.words];
-                let wi = row.iter().position(|&w| w != 0)?;
-                let w = row[wi];
-                row[wi] = w & (w - 1);
-                if row[wi] == 0 && row[wi + 1..].iter().all(|&x| x == 0) {
-                    // Lower words were already empty: the slot is done.
-                    self.summary[slot / 64] &= !sbit;
-                }
+                };
+                let w = self.rows[wi][slot];
+                self.rows[wi][slot] = w & (w - 1);
                 (wi * 64) as u32 + w.trailing_zeros()
             }
         };
         self.sched[src as usize] = NOT_SCHEDULED;
+        self.len -= 1;
         Some(src)
     }
 }
