@@ -105,7 +105,8 @@ fn build(s: &Shape) -> Layout {
                 from: format!("J{li}_{}", li + 1),
                 to: format!("M{li}_{}", li + 1),
                 length: s.conn.0,
-                cap: Some(s.conn.1),
+                // No more than fit on it (validation refuses more).
+                cap: Some(s.conn.1.min(capacity(s.conn.0, 1.25))),
                 speed: None,
             });
         }
@@ -126,7 +127,8 @@ fn build(s: &Shape) -> Layout {
                 from: format!("J{li}_{}", li - 1),
                 to: format!("M{li}_{}", li - 1),
                 length: s.conn.0,
-                cap: Some(s.conn.1),
+                // No more than fit on it (validation refuses more).
+                cap: Some(s.conn.1.min(capacity(s.conn.0, 1.25))),
                 speed: None,
             });
         }

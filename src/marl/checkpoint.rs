@@ -21,6 +21,9 @@ use std::path::Path;
 /// The `format` field of every checkpoint this version writes.
 pub const FORMAT: &str = "mhs-des-marl/1";
 
+/// Largest checkpoint file read (the shipped one is well under 1 MiB).
+pub const MAX_CHECKPOINT_BYTES: u64 = 256 << 20;
+
 /// The metadata key holding [`Meta`].
 pub const META_KEY: &str = "mhs_des";
 
@@ -251,10 +254,13 @@ impl Checkpoint {
 
     /// Reads a checkpoint file.
     pub fn load(path: &Path) -> Result<Checkpoint> {
-        let bytes = std::fs::read(path).map_err(|reason| MarlError::Io {
-            path: path.to_path_buf(),
-            reason,
-        })?;
+        let bytes =
+            crate::model::ronfile::read_bounded(path, MAX_CHECKPOINT_BYTES).map_err(|reason| {
+                MarlError::Io {
+                    path: path.to_path_buf(),
+                    reason,
+                }
+            })?;
         Checkpoint::from_bytes(&bytes, &path.display().to_string())
     }
 

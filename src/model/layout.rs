@@ -260,6 +260,62 @@ pub fn capacity(length: f64, pitch: f64) -> u32 {
     ((length / pitch) + 1e-9).floor().max(0.0) as u32
 }
 
+/// What validation accepts. Each bound keeps a checked layout inside what
+/// the engine can represent (ticks of 0.1 s in an `i64`, counts in `u32`,
+/// sums in `i64` for the whole horizon) and what memory allows (every pallet
+/// place is allocated up front, distances are a nodes x nodes table), with a
+/// wide margin above any real plant. Messages quote these ranges.
+pub mod limits {
+    /// Longest episode: about 11.6 days of simulated time. Every event source
+    /// may fire once per tick, so this also bounds the work of an episode.
+    pub const MAX_HORIZON_S: f64 = 1_000_000.0;
+    /// Longest processing time of a point or junction.
+    pub const MAX_TIME_S: f64 = 1_000_000.0;
+    /// Slowest and fastest conveyor, m/s.
+    pub const SPEED_M_S: (f64, f64) = (0.01, 100.0);
+    /// Smallest and largest pallet pitch, m.
+    pub const PITCH_M: (f64, f64) = (0.01, 100.0);
+    /// Longest loop or connector, m.
+    pub const MAX_LENGTH_M: f64 = 1_000_000.0;
+    /// Most pallet places in the plant: loop segments, connectors and point
+    /// buffers together (each place is allocated when an episode starts).
+    pub const MAX_PLACES: u64 = 1_000_000;
+    /// Fastest Poisson rate of goods at one incoming point, or of orders for
+    /// the plant: one per tick on average, the engine's time resolution.
+    pub const MAX_RATE_PER_HOUR: f64 = 36_000.0;
+    /// Largest demand weight of an outgoing point.
+    pub const MAX_DEMAND_WEIGHT: f64 = 1_000_000.0;
+    /// Most initial stock units at one storage point.
+    pub const MAX_STOCK: u32 = 1_000_000_000;
+    /// Most nodes in the plant (the distance table has nodes^2 entries).
+    pub const MAX_NODES: usize = 2_000;
+    /// Longest name, in characters.
+    pub const MAX_NAME_CHARS: usize = 64;
+}
+
+/// Why a name cannot be used, if it cannot: names appear in reports, CSV
+/// files and drawings, and a blank or invisible one cannot be told apart.
+pub fn name_problem(name: &str) -> Option<String> {
+    if name.is_empty() {
+        Some("a name must not be empty".into())
+    } else if name.chars().any(char::is_control) {
+        Some(format!(
+            "name {name:?} contains a control character; names must be printable"
+        ))
+    } else if name.trim() != name {
+        Some(format!(
+            "name {name:?} starts or ends with white space (or is blank)"
+        ))
+    } else if name.chars().count() > limits::MAX_NAME_CHARS {
+        Some(format!(
+            "name is longer than {} characters",
+            limits::MAX_NAME_CHARS
+        ))
+    } else {
+        None
+    }
+}
+
 impl Layout {
     /// Parses RON text; `file` is only used in messages.
     pub fn parse(text: &str, file: &str) -> Result<Layout, LayoutError> {
@@ -310,13 +366,24 @@ impl Layout {
         let mut v = Validator {
             out: Vec::new(),
             source,
+            out_of_range: false,
         };
         self.check(&mut v);
         v.out
     }
 
     fn check(&self, v: &mut Validator<'_>) {
-        v.positive("horizon_s", self.horizon_s, "horizon_s:");
+        use limits::*;
+        if let Some(m) = name_problem(&self.name) {
+            v.push("name", &m, "name:");
+        }
+        v.upto(
+            "horizon_s",
+            self.horizon_s,
+            MAX_HORIZON_S,
+            "s",
+            "horizon_s:",
+        );
         if self.horizon_s > 0.0 && ticks(self.horizon_s) < 1 {
             v.push(
                 "horizon_s",
@@ -324,28 +391,56 @@ impl Layout {
                 "horizon_s:",
             );
         }
-        v.positive("conveyor.speed", self.conveyor.speed, "speed:");
-        v.positive("conveyor.pitch", self.conveyor.pitch, "pitch:");
+        v.within(
+            "conveyor.speed",
+            self.conveyor.speed,
+            SPEED_M_S,
+            "m/s",
+            "speed:",
+        );
+        v.within(
+            "conveyor.pitch",
+            self.conveyor.pitch,
+            PITCH_M,
+            "m",
+            "pitch:",
+        );
         v.time("incoming.process_s", self.incoming.process_s, "incoming:");
-        v.at_least_one("incoming.buffer", self.incoming.buffer, "incoming:");
-        v.non_negative(
+        v.count("incoming.buffer", self.incoming.buffer, "incoming:");
+        v.rate(
             "incoming.arrivals_per_hour",
             self.incoming.arrivals_per_hour,
             "incoming:",
         );
         v.time("storage.process_s", self.storage.process_s, "storage:");
-        v.at_least_one("storage.buffer", self.storage.buffer, "storage:");
+        v.count("storage.buffer", self.storage.buffer, "storage:");
+        v.stock(
+            "storage.initial_stock",
+            self.storage.initial_stock,
+            "storage:",
+        );
         v.time("outgoing.process_s", self.outgoing.process_s, "outgoing:");
-        v.at_least_one("outgoing.buffer", self.outgoing.buffer, "outgoing:");
+        v.count("outgoing.buffer", self.outgoing.buffer, "outgoing:");
         v.time("junction.process_s", self.junction.process_s, "junction:");
-        v.non_negative("orders.per_hour", self.orders.per_hour, "orders:");
+        v.rate("orders.per_hour", self.orders.per_hour, "orders:");
         if self.pallets == 0 {
             v.push("pallets", "must be at least 1", "pallets:");
         }
         if self.loops.is_empty() {
             v.push("loops", "a plant needs at least one loop", "loops:");
         }
-
+        let n_nodes: usize = self.loops.iter().map(|l| l.nodes.len()).sum();
+        if n_nodes > MAX_NODES {
+            v.push(
+                "loops",
+                &format!("{n_nodes} nodes; the engine takes at most {MAX_NODES}"),
+                "loops:",
+            );
+        }
+        // Pitch out of range would make capacities meaningless (and huge):
+        // its own problem is reported above, so skip those checks then.
+        let pitch_ok = in_range(self.conveyor.pitch, PITCH_M);
+        let mut buffers: u64 = 0;
         let mut names: HashMap<&str, (usize, usize, NodeKind)> = HashMap::new();
         let mut loop_names: HashMap<&str, usize> = HashMap::new();
         let pitch = self.conveyor.pitch;
@@ -362,9 +457,18 @@ impl Layout {
                     &lneedle,
                 );
             }
-            v.positive(&format!("{lpath}.length"), lp.length, &lneedle);
+            if let Some(m) = name_problem(&lp.name) {
+                v.push(&format!("{lpath}.name"), &m, &lneedle);
+            }
+            v.upto(
+                &format!("{lpath}.length"),
+                lp.length,
+                MAX_LENGTH_M,
+                "m",
+                &lneedle,
+            );
             if let Some(s) = lp.speed {
-                v.positive(&format!("{lpath}.speed"), s, &lneedle);
+                v.within(&format!("{lpath}.speed"), s, SPEED_M_S, "m/s", &lneedle);
             }
             if lp.nodes.is_empty() {
                 v.push(
@@ -378,6 +482,9 @@ impl Layout {
                 let npath = format!("{lpath}.nodes[{ni}]");
                 let nneedle = quoted(&n.name);
                 *counts.entry(n.kind).or_default() += 1;
+                if let Some(m) = name_problem(&n.name) {
+                    v.push(&format!("{npath}.name"), &m, &nneedle);
+                }
                 if let Some((pl, pn, _)) = names.insert(n.name.as_str(), (li, ni, n.kind)) {
                     v.push(
                         &format!("{npath}.name"),
@@ -412,6 +519,7 @@ impl Layout {
                     }
                 }
                 self.check_node(v, &npath, &nneedle, n, &mut demand_sum);
+                buffers += u64::from(self.buffer_of(n));
             }
             // Segment capacities, once positions are sane.
             let k = lp.nodes.len();
@@ -423,7 +531,7 @@ impl Layout {
                 } else {
                     lp.length - a.at + b.at
                 };
-                if len > 0.0 && pitch > 0.0 {
+                if len > 0.0 && pitch_ok {
                     let cap = capacity(len, pitch);
                     if cap == 0 {
                         v.push(
@@ -459,7 +567,7 @@ impl Layout {
                 "demand_weight",
             );
         }
-        if pitch > 0.0 && loop_capacity > 0 && self.pallets as u64 > loop_capacity {
+        if pitch_ok && loop_capacity > 0 && u64::from(self.pallets) > loop_capacity {
             v.push(
                 "pallets",
                 &format!(
@@ -469,7 +577,28 @@ impl Layout {
                 "pallets:",
             );
         }
-        self.check_connectors(v, &names);
+        let connectors = self.check_connectors(v, &names, pitch_ok);
+        let places = loop_capacity + connectors + buffers;
+        // Only the sum is news: a single field out of range already says so.
+        if pitch_ok && !v.out_of_range && places > MAX_PLACES {
+            v.push(
+                "loops",
+                &format!(
+                    "the plant has {places} pallet places (loop segments {loop_capacity}, connectors {connectors}, point buffers {buffers}); the engine allocates every place and takes at most {MAX_PLACES}"
+                ),
+                "loops:",
+            );
+        }
+    }
+
+    /// The buffer a point node has (0 for junctions and merges).
+    fn buffer_of(&self, n: &Node) -> u32 {
+        match n.kind {
+            NodeKind::Incoming => n.buffer.unwrap_or(self.incoming.buffer),
+            NodeKind::Storage => n.buffer.unwrap_or(self.storage.buffer),
+            NodeKind::Outgoing => n.buffer.unwrap_or(self.outgoing.buffer),
+            NodeKind::Junction | NodeKind::Merge => 0,
+        }
     }
 
     fn check_node(
@@ -503,15 +632,17 @@ impl Layout {
                     needle,
                 );
             } else {
-                v.at_least_one(&format!("{npath}.buffer"), b, needle);
+                v.count(&format!("{npath}.buffer"), b, needle);
             }
         }
-        if n.stock.is_some() && n.kind != NodeKind::Storage {
-            v.push(
+        match n.stock {
+            Some(_) if n.kind != NodeKind::Storage => v.push(
                 &format!("{npath}.stock"),
                 "only storage points hold stock",
                 needle,
-            );
+            ),
+            Some(s) => v.stock(&format!("{npath}.stock"), s, needle),
+            None => {}
         }
         if let Some(r) = n.arrivals_per_hour {
             if n.kind != NodeKind::Incoming {
@@ -521,13 +652,19 @@ impl Layout {
                     needle,
                 );
             } else {
-                v.non_negative(&format!("{npath}.arrivals_per_hour"), r, needle);
+                v.rate(&format!("{npath}.arrivals_per_hour"), r, needle);
             }
         }
         match (n.kind, n.demand_weight) {
             (NodeKind::Outgoing, Some(w)) => {
-                v.non_negative(&format!("{npath}.demand_weight"), w, needle);
-                if w.is_finite() && w > 0.0 {
+                v.within(
+                    &format!("{npath}.demand_weight"),
+                    w,
+                    (0.0, limits::MAX_DEMAND_WEIGHT),
+                    "",
+                    needle,
+                );
+                if w.is_finite() && w > 0.0 && w <= limits::MAX_DEMAND_WEIGHT {
                     *demand_sum += w;
                 }
             }
@@ -545,32 +682,56 @@ impl Layout {
         }
     }
 
+    /// Checks the connectors; returns the pallet places they add.
     fn check_connectors(
         &self,
         v: &mut Validator<'_>,
         names: &HashMap<&str, (usize, usize, NodeKind)>,
-    ) {
+        pitch_ok: bool,
+    ) -> u64 {
+        let mut places: u64 = 0;
         let mut from_used: HashMap<&str, usize> = HashMap::new();
         let mut to_used: HashMap<&str, usize> = HashMap::new();
         for (ci, c) in self.connectors.iter().enumerate() {
             let cpath = format!("connectors[{ci}]");
             let needle = format!("from: {}", quoted(&c.from));
-            v.positive(&format!("{cpath}.length"), c.length, &needle);
+            v.upto(
+                &format!("{cpath}.length"),
+                c.length,
+                limits::MAX_LENGTH_M,
+                "m",
+                &needle,
+            );
             if let Some(s) = c.speed {
-                v.positive(&format!("{cpath}.speed"), s, &needle);
+                v.within(
+                    &format!("{cpath}.speed"),
+                    s,
+                    limits::SPEED_M_S,
+                    "m/s",
+                    &needle,
+                );
             }
-            match c.cap {
-                Some(0) => v.push(&format!("{cpath}.cap"), "must be at least 1", &needle),
-                None if self.conveyor.pitch > 0.0
-                    && c.length > 0.0
-                    && capacity(c.length, self.conveyor.pitch) == 0 =>
-                {
-                    v.push(
-                        &format!("{cpath}.length"),
-                        "shorter than one pallet pitch: its capacity would be 0",
-                        &needle,
-                    )
-                }
+            let fits = (pitch_ok && c.length > 0.0 && c.length <= limits::MAX_LENGTH_M)
+                .then(|| capacity(c.length, self.conveyor.pitch));
+            match (c.cap, fits) {
+                (Some(0), _) => v.push(&format!("{cpath}.cap"), "must be at least 1", &needle),
+                (_, Some(0)) => v.push(
+                    &format!("{cpath}.length"),
+                    &format!(
+                        "{} m is shorter than one pallet pitch ({} m): the connector holds no pallet",
+                        c.length, self.conveyor.pitch
+                    ),
+                    &needle,
+                ),
+                (Some(cap), Some(fit)) if cap > fit => v.push(
+                    &format!("{cpath}.cap"),
+                    &format!(
+                        "{cap} pallets do not fit on {} m at pitch {} m: at most {fit}",
+                        c.length, self.conveyor.pitch
+                    ),
+                    &needle,
+                ),
+                (cap, Some(fit)) => places += u64::from(cap.unwrap_or(fit)),
                 _ => {}
             }
             let from = names.get(c.from.as_str());
@@ -648,6 +809,7 @@ impl Layout {
                 &quoted(name),
             );
         }
+        places
     }
 }
 
@@ -658,6 +820,8 @@ fn quoted(s: &str) -> String {
 struct Validator<'a> {
     out: Vec<Problem>,
     source: Option<&'a str>,
+    /// A length or count was out of its range (so sums are not news).
+    out_of_range: bool,
 }
 
 impl Validator<'_> {
@@ -673,19 +837,44 @@ impl Validator<'_> {
             message: message.to_string(),
         });
     }
-    fn positive(&mut self, path: &str, x: f64, needle: &str) {
-        if !(x.is_finite() && x > 0.0) {
-            self.push(path, &format!("must be > 0 (got {x})"), needle);
+    /// `0 < x <= hi`.
+    fn upto(&mut self, path: &str, x: f64, hi: f64, unit: &str, needle: &str) {
+        if !(x.is_finite() && x > 0.0 && x <= hi) {
+            self.out_of_range = true;
+            self.push(
+                path,
+                &format!("must be > 0 and at most {hi}{} (got {x:?})", spaced(unit)),
+                needle,
+            );
         }
     }
-    fn non_negative(&mut self, path: &str, x: f64, needle: &str) {
-        if !(x.is_finite() && x >= 0.0) {
-            self.push(path, &format!("must be >= 0 (got {x})"), needle);
+    /// `lo <= x <= hi`.
+    fn within(&mut self, path: &str, x: f64, (lo, hi): (f64, f64), unit: &str, needle: &str) {
+        if !in_range(x, (lo, hi)) {
+            self.push(
+                path,
+                &format!("must be in [{lo}, {hi}]{} (got {x:?})", spaced(unit)),
+                needle,
+            );
+        }
+    }
+    /// A Poisson rate per hour.
+    fn rate(&mut self, path: &str, x: f64, needle: &str) {
+        let hi = limits::MAX_RATE_PER_HOUR;
+        if !in_range(x, (0.0, hi)) {
+            self.push(
+                path,
+                &format!("must be in [0, {hi}] per hour, at most one per 0.1 s tick on average (got {x:?})"),
+                needle,
+            );
         }
     }
     fn time(&mut self, path: &str, x: f64, needle: &str) {
+        let hi = limits::MAX_TIME_S;
         if !(x.is_finite() && x > 0.0) {
-            self.push(path, &format!("must be > 0 s (got {x})"), needle);
+            self.push(path, &format!("must be > 0 s (got {x:?})"), needle);
+        } else if x > hi {
+            self.push(path, &format!("must be at most {hi} s (got {x:?})"), needle);
         } else if ticks(x) < 1 {
             self.push(
                 path,
@@ -694,10 +883,37 @@ impl Validator<'_> {
             );
         }
     }
-    fn at_least_one(&mut self, path: &str, x: u32, needle: &str) {
+    /// A buffer: 1 ..= MAX_PLACES pallets.
+    fn count(&mut self, path: &str, x: u32, needle: &str) {
+        let hi = limits::MAX_PLACES;
         if x == 0 {
             self.push(path, "must be at least 1", needle);
+        } else if u64::from(x) > hi {
+            self.out_of_range = true;
+            self.push(
+                path,
+                &format!("must be in [1, {hi}] pallets (got {x:?})"),
+                needle,
+            );
         }
+    }
+    fn stock(&mut self, path: &str, x: u32, needle: &str) {
+        let hi = limits::MAX_STOCK;
+        if x > hi {
+            self.push(path, &format!("must be in [0, {hi}] (got {x:?})"), needle);
+        }
+    }
+}
+
+fn in_range(x: f64, (lo, hi): (f64, f64)) -> bool {
+    x.is_finite() && x >= lo && x <= hi
+}
+
+fn spaced(unit: &str) -> String {
+    if unit.is_empty() {
+        String::new()
+    } else {
+        format!(" {unit}")
     }
 }
 

@@ -506,29 +506,51 @@ impl Plant {
             }
         }
 
-        // Reachability: every point must reach every other point.
+        // Reachability: every point must reach every other point. On one
+        // loop that always holds (validation bounds travel times, so no sum
+        // overflows), so a miss means no chain of connectors between loops.
         let mut problems = Vec::new();
         for a in &points {
-            let missing: Vec<&str> = points
+            let missing: Vec<&NodeInfo> = points
                 .iter()
                 .filter(|b| dist[a.node as usize * n + b.node as usize] == Tick::MAX)
-                .map(|b| nodes[b.node as usize].name.as_str())
+                .map(|b| &nodes[b.node as usize])
                 .collect();
-            if !missing.is_empty() {
-                let first = nodes
-                    .iter()
-                    .position(|x| x.loop_id == a.loop_id)
-                    .unwrap_or(0);
-                problems.push(Problem {
-                    path: format!("loops[{}].nodes[{}]", a.loop_id, a.node as usize - first),
-                    line: None,
-                    message: format!(
-                        "{} cannot reach {}: add a connector between their loops",
-                        nodes[a.node as usize].name,
-                        missing.join(", ")
-                    ),
-                });
+            if missing.is_empty() {
+                continue;
             }
+            let first = nodes
+                .iter()
+                .position(|x| x.loop_id == a.loop_id)
+                .unwrap_or(0);
+            let own = &loops[a.loop_id as usize].name;
+            let names: Vec<&str> = missing.iter().map(|b| b.name.as_str()).collect();
+            let mut other: Vec<&str> = missing
+                .iter()
+                .filter(|b| b.loop_id != a.loop_id)
+                .map(|b| loops[b.loop_id as usize].name.as_str())
+                .collect();
+            other.sort_unstable();
+            other.dedup();
+            let message = if other.is_empty() {
+                format!(
+                    "{} cannot reach {} on its own loop {own}: travel times too long to represent",
+                    nodes[a.node as usize].name,
+                    names.join(", ")
+                )
+            } else {
+                format!(
+                    "{} cannot reach {}: no chain of connectors leads from loop {own} to loop {}; add a connector between their loops",
+                    nodes[a.node as usize].name,
+                    names.join(", "),
+                    other.join(", ")
+                )
+            };
+            problems.push(Problem {
+                path: format!("loops[{}].nodes[{}]", a.loop_id, a.node as usize - first),
+                line: None,
+                message,
+            });
         }
         if !problems.is_empty() {
             return Err(LayoutError::Invalid {
@@ -619,13 +641,16 @@ impl Plant {
         })
     }
 
-    /// Total pallets the loop segments hold.
+    /// Total pallets the loop segments hold (summed in `u64`; validation
+    /// keeps it far below `u32::MAX`).
     pub fn loop_capacity(&self) -> u32 {
-        self.segments
+        let total: u64 = self
+            .segments
             .iter()
             .filter(|s| !s.is_connector())
-            .map(|s| s.cap)
-            .sum()
+            .map(|s| u64::from(s.cap))
+            .sum();
+        u32::try_from(total).unwrap_or(u32::MAX)
     }
 
     /// A one-screen summary: counts, loop lengths, capacities, travel times.
@@ -652,15 +677,15 @@ impl Plant {
             self.segments
                 .iter()
                 .filter(|x| x.is_connector())
-                .map(|x| x.cap)
-                .sum::<u32>(),
-            self.points.iter().map(|p| p.buffer).sum::<u32>()
+                .map(|x| u64::from(x.cap))
+                .sum::<u64>(),
+            self.points.iter().map(|p| u64::from(p.buffer)).sum::<u64>()
         );
         for l in &self.loops {
-            let cap: u32 = l
+            let cap: u64 = l
                 .segments
                 .iter()
-                .map(|&x| self.segments[x as usize].cap)
+                .map(|&x| u64::from(self.segments[x as usize].cap))
                 .sum();
             let lap: Tick = l
                 .segments

@@ -4,8 +4,14 @@
 use serde::de::DeserializeOwned;
 use std::path::Path;
 
+/// Largest text input read (layouts, policy files, run JSON): far above any
+/// real layout, small enough that `--layout /dev/zero` fails at once
+/// instead of filling memory.
+pub const MAX_TEXT_BYTES: u64 = 16 << 20;
+
 /// Why a RON file could not be read into a value.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum RonFileError {
     /// The file could not be read.
     // The reason is part of the message and deliberately not a `source`:
@@ -31,9 +37,40 @@ pub enum RonFileError {
     },
 }
 
-/// Reads `path` as text; the error names the file as given.
+/// Reads at most `limit` bytes of `path`; a longer file (or an endless
+/// one, like `/dev/zero`) is an error naming the limit, not a memory blow-up.
+pub fn read_bounded(path: &Path, limit: u64) -> std::io::Result<Vec<u8>> {
+    use std::io::Read;
+    let file = std::fs::File::open(path)?;
+    let mut bytes = Vec::new();
+    file.take(limit + 1).read_to_end(&mut bytes)?;
+    if bytes.len() as u64 > limit {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            format!(
+                "larger than {} MiB, the limit for this kind of input",
+                limit >> 20
+            ),
+        ));
+    }
+    Ok(bytes)
+}
+
+/// Reads at most [`MAX_TEXT_BYTES`] of `path` as UTF-8 text.
+pub fn read_text(path: &Path) -> std::io::Result<String> {
+    let bytes = read_bounded(path, MAX_TEXT_BYTES)?;
+    String::from_utf8(bytes).map_err(|_| {
+        std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            "not a text file (it is not UTF-8); expected RON or JSON text",
+        )
+    })
+}
+
+/// Reads `path` as text (bounded, see [`read_text`]); the error names the
+/// file as given.
 pub fn read(path: &Path) -> Result<String, RonFileError> {
-    std::fs::read_to_string(path).map_err(|reason| RonFileError::Io {
+    read_text(path).map_err(|reason| RonFileError::Io {
         file: path.display().to_string(),
         reason,
     })

@@ -96,7 +96,7 @@ impl RunUse {
     /// Reads a run's JSON and checks that it describes `plant`.
     pub fn load(path: &Path, plant: &Plant) -> Result<RunUse, DrawError> {
         let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|reason| DrawError::Io {
+        let text = crate::model::ronfile::read_text(path).map_err(|reason| DrawError::Io {
             file: file.clone(),
             reason,
         })?;

@@ -222,9 +222,13 @@ pub fn write_trace_csv(rows: &[TraceRow], path: &Path) -> Result<(), csv::Error>
 
 /// Reads a trace written by [`write_trace_csv`].
 pub fn read_trace_csv(path: &Path) -> Result<Vec<TraceRow>, csv::Error> {
-    let mut r = csv::Reader::from_path(path)?;
+    let bytes = crate::model::ronfile::read_bounded(path, MAX_TRACE_BYTES)?;
+    let mut r = csv::Reader::from_reader(bytes.as_slice());
     r.deserialize().collect()
 }
+
+/// Largest trace CSV `timeline` reads (a one-hour trace is well under 1 MiB).
+pub const MAX_TRACE_BYTES: u64 = 256 << 20;
 
 /// Share of junction decisions overridden, and of incoming decisions sent
 /// off the agent's own loop: a one-line summary of a trace.
