@@ -1,7 +1,7 @@
 //! Arguments and helpers every command shares: where the plant comes from,
 //! how checkpoints act, the thread pool, and writing output files.
 
-use crate::model::layout::Layout;
+use crate::model::layout::{limits, Layout};
 use crate::model::plant::Plant;
 use crate::registry::PolicySpec;
 use anyhow::{bail, Context, Result};
@@ -15,8 +15,9 @@ pub struct PlantArgs {
     /// Layout RON file (default: the embedded three_loop plant).
     #[arg(long)]
     pub layout: Option<PathBuf>,
-    /// Episode length in hours (default: the layout's horizon).
-    #[arg(long)]
+    /// Episode length in hours, at most 277.7 (10^6 s; default: the
+    /// layout's horizon).
+    #[arg(long, value_parser = hours_arg)]
     pub hours: Option<f64>,
 }
 
@@ -28,9 +29,8 @@ impl PlantArgs {
             None => (Layout::three_loop(), "three_loop".to_string()),
         };
         if let Some(h) = self.hours {
-            if !(h.is_finite() && h > 0.0) {
-                bail!("--hours must be > 0 (got {h})");
-            }
+            // Parsed by `hours_arg`, but the struct may be built by hand.
+            hours_arg(&h.to_string()).map_err(|m| anyhow::anyhow!("--hours {m} (got {h})"))?;
             layout.horizon_s = h * 3600.0;
         }
         Ok(Arc::new(Plant::compile(layout, &file)?))
@@ -71,12 +71,135 @@ impl MarlArgs {
     }
 }
 
+/// Most seeds one command runs per policy and grid point: every episode's
+/// KPIs are kept for the paired statistics, so this bounds memory.
+pub const MAX_SEEDS: usize = 100_000;
+
+/// Most worker threads (`--threads`): far above any core count the work
+/// scales to, and low enough that a typo does not spawn thousands.
+pub const MAX_THREADS: usize = 256;
+
+/// Parses a whole number in `lo..=hi` for clap; the message states the range
+/// (negative numbers reach here too: every subcommand allows them, so that
+/// `--seed -1` is answered with the range rather than "unexpected argument").
+fn whole(s: &str, lo: u64, hi: u64) -> std::result::Result<u64, String> {
+    let t = s.trim();
+    let bad = || format!("must be a whole number in {lo}..={hi}");
+    if let Ok(v) = t.parse::<u64>() {
+        if (lo..=hi).contains(&v) {
+            return Ok(v);
+        }
+    } else if t.parse::<i128>().is_err() {
+        return Err(format!("{} (not a whole number)", bad()));
+    }
+    Err(bad())
+}
+
+/// `--seed`, `--seed-base`: any u64.
+pub fn seed_arg(s: &str) -> std::result::Result<u64, String> {
+    whole(s, 0, u64::MAX)
+}
+
+/// `--seeds`: 1 ..= [`MAX_SEEDS`].
+pub fn seeds_arg(s: &str) -> std::result::Result<usize, String> {
+    whole(s, 1, MAX_SEEDS as u64).map(|v| v as usize)
+}
+
+/// `--threads`: 1 ..= [`MAX_THREADS`].
+pub fn threads_arg(s: &str) -> std::result::Result<usize, String> {
+    whole(s, 1, MAX_THREADS as u64).map(|v| v as usize)
+}
+
+/// A count of at least 1 (episodes, batch sizes...), at most 10^9.
+pub fn positive_count_arg(s: &str) -> std::result::Result<usize, String> {
+    whole(s, 1, 1_000_000_000).map(|v| v as usize)
+}
+
+/// A count that may be 0, at most 10^9.
+pub fn count_arg(s: &str) -> std::result::Result<usize, String> {
+    whole(s, 0, 1_000_000_000).map(|v| v as usize)
+}
+
+/// `--hours`: more than 0, at most the longest horizon a layout may have.
+pub fn hours_arg(s: &str) -> std::result::Result<f64, String> {
+    let hi = limits::MAX_HORIZON_S / 3600.0;
+    match s.trim().parse::<f64>() {
+        Ok(h) if h.is_finite() && h > 0.0 && h <= hi => Ok(h),
+        _ => Err(format!("must be a number of hours > 0 and at most {hi:.1}")),
+    }
+}
+
+/// Seconds on a time axis: a finite number >= 0.
+pub fn seconds_arg(s: &str) -> std::result::Result<f64, String> {
+    match s.trim().parse::<f64>() {
+        Ok(x) if x.is_finite() && x >= 0.0 => Ok(x),
+        _ => Err("must be a number of seconds >= 0".into()),
+    }
+}
+
+/// `count` consecutive seeds from `base`, refused if the range would run
+/// past `u64::MAX` (it would wrap to seed 0 and repeat seeds).
+pub fn seed_range(base: u64, count: usize) -> Result<Vec<u64>> {
+    if count == 0 {
+        bail!("--seeds must be at least 1");
+    }
+    match base.checked_add(count as u64 - 1) {
+        Some(_) => Ok(crate::study::eval::seeds(base, count)),
+        None => bail!(
+            "--seed-base {base} with --seeds {count} runs past the last seed ({}): use a --seed-base of at most {}",
+            u64::MAX,
+            u64::MAX - (count as u64 - 1)
+        ),
+    }
+}
+
+/// Prepares every output file a command will write, before any work: one
+/// rule for all of them. The folder is created; the path must not be a
+/// folder and must be writable. A file that did not exist is not left
+/// behind, so a command that fails later leaves nothing half-made.
+pub fn prepare_outputs<'a>(paths: impl IntoIterator<Item = &'a Path>) -> Result<()> {
+    for path in paths {
+        if let Some(dir) = path.parent() {
+            if !dir.as_os_str().is_empty() {
+                std::fs::create_dir_all(dir)
+                    .with_context(|| format!("creating folder {} for output", dir.display()))?;
+            }
+        }
+        if path.is_dir() {
+            bail!(
+                "{} is a folder; an output file was expected",
+                path.display()
+            );
+        }
+        let existed = path.exists();
+        std::fs::OpenOptions::new()
+            .append(true)
+            .create(true)
+            .open(path)
+            .with_context(|| format!("cannot write output {}", path.display()))?;
+        if !existed {
+            let _ = std::fs::remove_file(path);
+        }
+    }
+    Ok(())
+}
+
+/// Prepares an output folder (`tune --out-dir`): created, and checked.
+pub fn prepare_output_dir(dir: &Path) -> Result<()> {
+    std::fs::create_dir_all(dir)
+        .with_context(|| format!("creating output folder {}", dir.display()))?;
+    if !dir.is_dir() {
+        bail!("{} is not a folder", dir.display());
+    }
+    Ok(())
+}
+
 /// Runs `f` on a pool of `threads` threads (default: rayon's global pool).
 pub fn with_threads<T: Send>(threads: Option<usize>, f: impl FnOnce() -> T + Send) -> Result<T> {
     match threads {
         Some(n) => {
-            if n == 0 {
-                bail!("--threads must be at least 1");
+            if !(1..=MAX_THREADS).contains(&n) {
+                bail!("--threads must be in 1..={MAX_THREADS} (got {n})");
             }
             let pool = rayon::ThreadPoolBuilder::new().num_threads(n).build()?;
             Ok(pool.install(f))

@@ -6,12 +6,14 @@ use crate::policy::to_ron;
 use crate::render::report;
 use crate::rng::Streams;
 use crate::sim::engine::Sim;
-use crate::study::eval::{progress_bar, run_matrix, seeds, summarize, Contender};
+use crate::study::eval::{progress_bar, run_matrix, summarize, Contender};
 use crate::study::tune;
 pub mod common;
 pub mod whatif;
 
-use common::{with_threads, write_file, MarlArgs, PlantArgs};
+use common::{
+    prepare_output_dir, prepare_outputs, seed_range, with_threads, write_file, MarlArgs, PlantArgs,
+};
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand};
@@ -74,8 +76,8 @@ pub struct RunArgs {
     /// Junction policy: rule, random, or a policy file.
     #[arg(long, default_value = "rule")]
     pub junction: String,
-    /// Seed.
-    #[arg(long, default_value_t = 0)]
+    /// Seed (0..=18446744073709551615).
+    #[arg(long, default_value_t = 0, value_parser = common::seed_arg)]
     pub seed: u64,
     /// Print the KPIs as JSON instead of a summary.
     #[arg(long)]
@@ -107,14 +109,14 @@ pub struct EvalArgs {
     /// Junction policy for all of them.
     #[arg(long, default_value = "rule")]
     pub junction: String,
-    /// Number of seeds.
-    #[arg(long, default_value_t = 150)]
+    /// Number of seeds (1..=100000).
+    #[arg(long, default_value_t = 150, value_parser = common::seeds_arg)]
     pub seeds: usize,
     /// First seed (evaluation seeds start at 0; tuning uses 1000000..).
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = 0, value_parser = common::seed_arg)]
     pub seed_base: u64,
-    /// Worker threads (default: all cores).
-    #[arg(long)]
+    /// Worker threads, 1..=256 (default: all cores).
+    #[arg(long, value_parser = common::threads_arg)]
     pub threads: Option<usize>,
     /// Policy the others are compared to (default: the first).
     #[arg(long)]
@@ -145,21 +147,38 @@ pub struct TuneArgs {
     /// Which heuristic: high, medium, or all.
     #[arg(long, default_value = "all")]
     pub heuristic: String,
-    /// Training seeds per grid point.
-    #[arg(long, default_value_t = 30)]
+    /// Training seeds per grid point (1..=100000).
+    #[arg(long, default_value_t = 30, value_parser = common::seeds_arg)]
     pub seeds: usize,
     /// First training seed (keep it away from evaluation seeds).
-    #[arg(long, default_value_t = tune::TRAIN_SEED_BASE)]
+    #[arg(long, default_value_t = tune::TRAIN_SEED_BASE, value_parser = common::seed_arg)]
     pub seed_base: u64,
     /// Folder the tuned policy files are written to.
     #[arg(long, default_value = "policies")]
     pub out_dir: PathBuf,
-    /// Worker threads (default: all cores).
-    #[arg(long)]
+    /// Worker threads, 1..=256 (default: all cores).
+    #[arg(long, value_parser = common::threads_arg)]
     pub threads: Option<usize>,
     /// Print the grid's best without writing files.
     #[arg(long)]
     pub dry_run: bool,
+}
+
+/// The clap command with every subcommand allowing negative numbers as
+/// values, so that `--seed -1` reaches the value parser and is answered with
+/// the range instead of "unexpected argument '-1'".
+pub fn command() -> clap::Command {
+    fn allow(c: clap::Command) -> clap::Command {
+        c.allow_negative_numbers(true).mut_subcommands(allow)
+    }
+    allow(<Cli as clap::CommandFactory>::command())
+}
+
+/// Parses the process's arguments with [`command`] (exits on `--help` or an
+/// error, as clap does).
+pub fn parse() -> Cli {
+    let matches = command().get_matches();
+    <Cli as clap::FromArgMatches>::from_arg_matches(&matches).unwrap_or_else(|e| e.exit())
 }
 
 /// Runs the parsed command line.
@@ -169,7 +188,15 @@ pub fn main_with(cli: Cli) -> Result<()> {
         Command::Eval(a) => eval(a),
         Command::Tune(a) => tune_cmd(a),
         #[cfg(feature = "marl")]
-        Command::Train(a) => crate::marl::train::run(&a).map(|_| ()).map_err(Into::into),
+        Command::Train(a) => {
+            // The checkpoint and the learning curve beside it (x.csv, x.svg).
+            prepare_outputs([
+                a.out.as_path(),
+                a.out.with_extension("csv").as_path(),
+                a.out.with_extension("svg").as_path(),
+            ])?;
+            crate::marl::train::run(&a).map(|_| ()).map_err(Into::into)
+        }
         Command::Layout(LayoutCommand::Check { file }) => layout_check(&file),
         Command::Layout(LayoutCommand::Draw(a)) => whatif::draw_cmd(a),
         Command::Sweep(a) => whatif::sweep_cmd(a),
@@ -179,6 +206,12 @@ pub fn main_with(cli: Cli) -> Result<()> {
 }
 
 fn run(a: RunArgs) -> Result<()> {
+    prepare_outputs(
+        [&a.events_out, &a.trace, &a.trace_svg]
+            .into_iter()
+            .flatten()
+            .map(PathBuf::as_path),
+    )?;
     let plant = a.plant.plant()?;
     let (inc, jun) = a.marl.specs(&a.policy, &a.junction, &plant)?;
     let mut inc = inc.build(&plant, AgentClass::Incoming)?;
@@ -228,10 +261,14 @@ fn run(a: RunArgs) -> Result<()> {
 }
 
 fn eval(a: EvalArgs) -> Result<()> {
+    let seeds = seed_range(a.seed_base, a.seeds)?;
+    prepare_outputs(
+        [&a.csv, &a.json, &a.svg]
+            .into_iter()
+            .flatten()
+            .map(PathBuf::as_path),
+    )?;
     let plant = a.plant.plant()?;
-    if a.seeds == 0 {
-        bail!("--seeds must be at least 1");
-    }
     let mut contenders = Vec::new();
     for p in &a.policies {
         let (incoming, junction) = a.marl.specs(p, &a.junction, &plant)?;
@@ -260,7 +297,6 @@ fn eval(a: EvalArgs) -> Result<()> {
             .with_context(|| format!("--baseline {b} is not one of --policies"))?,
         None => 0,
     };
-    let seeds = seeds(a.seed_base, a.seeds);
     let show = !a.quiet && std::io::stderr().is_terminal();
     let pb = progress_bar((contenders.len() * seeds.len()) as u64, show, "episodes");
     let t0 = std::time::Instant::now();
@@ -293,10 +329,10 @@ fn tune_cmd(a: TuneArgs) -> Result<()> {
         "medium" => vec!["medium"],
         other => bail!("--heuristic must be high, medium or all (got {other})"),
     };
-    if a.seeds == 0 {
-        bail!("--seeds must be at least 1");
+    let seeds = seed_range(a.seed_base, a.seeds)?;
+    if !a.dry_run {
+        prepare_output_dir(&a.out_dir)?;
     }
-    let seeds = seeds(a.seed_base, a.seeds);
     for h in which {
         let grid = if h == "high" {
             tune::high_grid()

@@ -2,13 +2,13 @@
 //! and `layout draw`, plus the helpers `run --trace` and `eval --svg` call.
 //! The clap structs live here so that `cli.rs` only names them.
 
-use super::common::{with_threads, write_file, MarlArgs, PlantArgs};
+use super::common::{prepare_outputs, seed_range, with_threads, write_file, MarlArgs, PlantArgs};
 use crate::model::plant::Plant;
 use crate::render::draw::{layout_svg, RunUse};
 use crate::render::plots::{eval_box_svg, sweep_svg};
 use crate::render::report::write_json;
 use crate::study::analyze::{analysis_svg, analysis_text, analyze, write_analysis_csv};
-use crate::study::eval::{progress_bar, seeds, Contender, Evaluation};
+use crate::study::eval::{progress_bar, Contender, Evaluation};
 use crate::study::sweep::{
     compile_grid, paths_help, run_compiled, sweep_table, write_sweep_csv, Grid, Plan,
 };
@@ -37,14 +37,14 @@ pub struct SweepArgs {
     /// Junction policy for all of them.
     #[arg(long, default_value = "rule")]
     pub junction: String,
-    /// Seeds per grid point (the same seeds at every point).
-    #[arg(long, default_value_t = 30)]
+    /// Seeds per grid point (the same seeds at every point; 1..=100000).
+    #[arg(long, default_value_t = 30, value_parser = super::common::seeds_arg)]
     pub seeds: usize,
     /// First seed.
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = 0, value_parser = super::common::seed_arg)]
     pub seed_base: u64,
-    /// Worker threads (default: all cores).
-    #[arg(long)]
+    /// Worker threads, 1..=256 (default: all cores).
+    #[arg(long, value_parser = super::common::threads_arg)]
     pub threads: Option<usize>,
     /// Policy the others are compared to at each point (default: the first).
     #[arg(long)]
@@ -92,14 +92,14 @@ pub struct AnalyzeArgs {
     /// Junction policy.
     #[arg(long, default_value = "rule")]
     pub junction: String,
-    /// Seeds to average over.
-    #[arg(long, default_value_t = 30)]
+    /// Seeds to average over (1..=100000).
+    #[arg(long, default_value_t = 30, value_parser = super::common::seeds_arg)]
     pub seeds: usize,
     /// First seed.
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = 0, value_parser = super::common::seed_arg)]
     pub seed_base: u64,
-    /// Worker threads (default: all cores).
-    #[arg(long)]
+    /// Worker threads, 1..=256 (default: all cores).
+    #[arg(long, value_parser = super::common::threads_arg)]
     pub threads: Option<usize>,
     /// Write the whole analysis as JSON.
     #[arg(long)]
@@ -144,10 +144,10 @@ pub struct TimelineArgs {
     #[arg(long)]
     pub svg: PathBuf,
     /// Start of the time window, seconds.
-    #[arg(long)]
+    #[arg(long, value_parser = super::common::seconds_arg)]
     pub from_s: Option<f64>,
     /// End of the time window, seconds.
-    #[arg(long)]
+    #[arg(long, value_parser = super::common::seconds_arg)]
     pub to_s: Option<f64>,
 }
 
@@ -185,9 +185,13 @@ pub fn sweep_cmd(a: SweepArgs) -> Result<()> {
         print!("parameter paths for --set PATH=VALUES:\n{}", paths_help());
         return Ok(());
     }
-    if a.seeds == 0 {
-        bail!("--seeds must be at least 1");
-    }
+    let seeds = seed_range(a.seed_base, a.seeds)?;
+    prepare_outputs(
+        [&a.csv, &a.json, &a.svg]
+            .into_iter()
+            .flatten()
+            .map(PathBuf::as_path),
+    )?;
     let base_plant = a.plant.plant()?;
     let base = base_plant.layout.clone();
     let file = layout_file(&a.plant);
@@ -208,7 +212,6 @@ pub fn sweep_cmd(a: SweepArgs) -> Result<()> {
         None | Some("first") => None,
         Some(t) => Some(grid.parse_point(t)?),
     };
-    let seeds = seeds(a.seed_base, a.seeds);
     let (ok, skipped) = compile_grid(&base, &file, &grid);
     // `first` means the first point that runs.
     let reference = match (a.reference.as_deref(), ok.first()) {
@@ -263,9 +266,13 @@ pub fn sweep_cmd(a: SweepArgs) -> Result<()> {
 
 /// `mhs-des analyze`.
 pub fn analyze_cmd(a: AnalyzeArgs) -> Result<()> {
-    if a.seeds == 0 {
-        bail!("--seeds must be at least 1");
-    }
+    let seeds = seed_range(a.seed_base, a.seeds)?;
+    prepare_outputs(
+        [&a.json, &a.csv, &a.svg]
+            .into_iter()
+            .flatten()
+            .map(PathBuf::as_path),
+    )?;
     let mut plant = a.plant.plant()?;
     if !a.set.is_empty() {
         let grid = Grid::parse(&a.set, &plant.layout)?;
@@ -289,7 +296,6 @@ pub fn analyze_cmd(a: AnalyzeArgs) -> Result<()> {
         &a.marl,
         &plant,
     )?;
-    let seeds = seeds(a.seed_base, a.seeds);
     let show = !a.quiet && std::io::stderr().is_terminal();
     let pb = progress_bar(seeds.len() as u64, show, "episodes");
     let an = with_threads(a.threads, || analyze(&plant, &c[0], &seeds, &pb))??;
@@ -312,6 +318,7 @@ pub fn analyze_cmd(a: AnalyzeArgs) -> Result<()> {
 
 /// `mhs-des layout draw`.
 pub fn draw_cmd(a: DrawArgs) -> Result<()> {
+    prepare_outputs([a.svg.as_path()])?;
     let plant = Plant::load(&a.file)?;
     let run = match &a.from_run {
         Some(p) => Some(RunUse::load(p, &plant)?),
@@ -331,6 +338,7 @@ pub fn timeline_cmd(a: TimelineArgs) -> Result<()> {
             a.traces.len()
         );
     }
+    prepare_outputs([a.svg.as_path()])?;
     let mut traces = Vec::new();
     for (i, p) in a.traces.iter().enumerate() {
         let rows = read_trace_csv(p).with_context(|| format!("reading trace {}", p.display()))?;

@@ -49,6 +49,7 @@ pub const JUNCTION_ACTIONS: usize = 2;
 
 /// Misuse of the environment's turn order.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[non_exhaustive]
 pub enum EnvError {
     /// `step` was called when no agent is waiting for an action.
     #[error("no agent is waiting for an action (call next_turn first, and not after done)")]

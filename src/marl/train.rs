@@ -54,7 +54,7 @@ pub struct TrainArgs {
     #[arg(long)]
     pub layout: Option<PathBuf>,
     /// Training episodes.
-    #[arg(long, default_value_t = 300)]
+    #[arg(long, default_value_t = 300, value_parser = crate::cli::common::positive_count_arg)]
     pub episodes: usize,
     /// Assistant interleaved on odd decisions: none, low, medium, high, or a
     /// policy file (a heuristic .ron or a trained .safetensors: MARL*).
@@ -80,26 +80,26 @@ pub struct TrainArgs {
     #[arg(long)]
     pub per_storage: bool,
     /// Run seed (initial weights, training seeds, sampling).
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = 0, value_parser = crate::cli::common::seed_arg)]
     pub seed: u64,
     /// Evaluate every K episodes (0: only at the end).
-    #[arg(long, default_value_t = 10)]
+    #[arg(long, default_value_t = 10, value_parser = crate::cli::common::count_arg)]
     pub eval_every: usize,
     /// Evaluation seeds for selecting the best checkpoint.
-    #[arg(long, default_value_t = 30)]
+    #[arg(long, default_value_t = 30, value_parser = crate::cli::common::seeds_arg)]
     pub eval_seeds: usize,
     /// Evaluate (and select the best checkpoint) with sampled actions
     /// instead of argmax.
     #[arg(long)]
     pub eval_sample: bool,
     /// Episodes collected in parallel per PPO update.
-    #[arg(long, default_value_t = 2)]
+    #[arg(long, default_value_t = 2, value_parser = crate::cli::common::positive_count_arg)]
     pub batch: usize,
     /// PPO epochs per update.
-    #[arg(long, default_value_t = 4)]
+    #[arg(long, default_value_t = 4, value_parser = crate::cli::common::positive_count_arg)]
     pub epochs: usize,
     /// Minibatches per epoch.
-    #[arg(long, default_value_t = 4)]
+    #[arg(long, default_value_t = 4, value_parser = crate::cli::common::positive_count_arg)]
     pub minibatches: usize,
     /// AdamW learning rate.
     #[arg(long, default_value_t = 1e-3)]
@@ -124,8 +124,8 @@ pub struct TrainArgs {
     /// Normalise advantages (off, as in the paper).
     #[arg(long)]
     pub adv_norm: bool,
-    /// Worker threads (default: all cores).
-    #[arg(long)]
+    /// Worker threads, 1..=256 (default: all cores).
+    #[arg(long, value_parser = crate::cli::common::threads_arg)]
     pub threads: Option<usize>,
     /// No progress bar.
     #[arg(long)]

@@ -35,6 +35,7 @@ impl fmt::Display for Problem {
 
 /// Why a layout could not be loaded.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum LayoutError {
     /// The file could not be read, or is not valid RON for a layout.
     #[error(transparent)]

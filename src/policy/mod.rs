@@ -204,6 +204,7 @@ fn high(v: &View<'_>, own: u32, c1: f64, c2: f64, c3: f64) -> u32 {
 
 /// Why a policy could not be built.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum PolicyError {
     /// Not a known name nor a readable file.
     #[error(

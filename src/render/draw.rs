@@ -16,6 +16,7 @@ use std::path::Path;
 
 /// Why a run file could not be used.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum DrawError {
     /// The file could not be read.
     #[error("{file}: cannot read: {reason}")]

@@ -84,6 +84,7 @@ pub const PATHS: &[(&str, &str)] = &[
 
 /// Why a sweep could not be set up or run.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum SweepError {
     /// A `--set` without `=`.
     #[error("--set \"{spec}\": expected PATH=VALUES, e.g. pallets=300..700:50 or demand_scale=0.8,1.0,1.2")]
@@ -150,6 +151,14 @@ pub enum SweepError {
     /// A policy could not be built.
     #[error(transparent)]
     Policy(#[from] RegistryError),
+    /// A policy does not fit one grid point's plant.
+    #[error("grid point {point}: {reason}; a checkpoint serves only the layout it was trained on (its horizon may differ), so leave it out of --policies here")]
+    PointPolicy {
+        /// The point, as `path=value` pairs.
+        point: String,
+        /// Why the policy does not fit (in the message, so not a `source`).
+        reason: Box<RegistryError>,
+    },
 }
 
 /// Fields of a node that can be swept.
@@ -968,10 +977,19 @@ pub fn run_compiled(
     // Every checkpoint must fit every grid point it will run on.
     for p in &ok {
         for c in contenders {
-            c.incoming
-                .build(&p.plant, crate::decision::AgentClass::Incoming)?;
-            c.junction
-                .build(&p.plant, crate::decision::AgentClass::Junction)?;
+            let built = c
+                .incoming
+                .build(&p.plant, crate::decision::AgentClass::Incoming)
+                .and_then(|_| {
+                    c.junction
+                        .build(&p.plant, crate::decision::AgentClass::Junction)
+                });
+            if let Err(e) = built {
+                return Err(SweepError::PointPolicy {
+                    point: grid.label(&p.values),
+                    reason: Box::new(e),
+                });
+            }
         }
     }
     // Points run side by side and each point's episodes in parallel again;

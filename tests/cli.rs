@@ -1,0 +1,175 @@
+//! The command line refuses bad arguments up front with their range, ends
+//! quietly on a closed pipe, prepares every output before the work, and
+//! never panics (exit status 101) on what a user types.
+
+use std::io::Read;
+use std::process::{Command, Output, Stdio};
+
+fn mhs(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_mhs-des"))
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .expect("the binary runs")
+}
+
+/// Fails with status 1 or 2 (never a panic) and says `needle` on stderr.
+fn refuses(args: &[&str], needle: &str) {
+    let out = mhs(args);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        matches!(out.status.code(), Some(1) | Some(2)),
+        "{args:?}: status {:?}: {err}",
+        out.status
+    );
+    assert!(err.contains(needle), "{args:?}: {err}");
+    assert!(!err.contains("panicked"), "{args:?}: {err}");
+}
+
+#[test]
+fn negative_and_huge_numbers_get_their_range() {
+    refuses(
+        &["run", "--seed", "-1"],
+        "must be a whole number in 0..=18446744073709551615",
+    );
+    refuses(
+        &["run", "--hours", "-1"],
+        "must be a number of hours > 0 and at most 277.8",
+    );
+    refuses(&["run", "--hours", "1e9"], "at most 277.8");
+    refuses(&["eval", "--seeds", "4294967296"], "1..=100000");
+    refuses(&["eval", "--seeds", "0"], "1..=100000");
+    refuses(&["eval", "--threads", "10000"], "1..=256");
+    refuses(
+        &["analyze", "--seed-base", "-5"],
+        "0..=18446744073709551615",
+    );
+    refuses(
+        &[
+            "eval",
+            "--seed-base",
+            "18446744073709551615",
+            "--seeds",
+            "4",
+        ],
+        "runs past the last seed",
+    );
+    refuses(
+        &["timeline", "x.csv", "--svg", "y.svg", "--from-s", "-3"],
+        "seconds >= 0",
+    );
+}
+
+#[test]
+fn endless_input_is_refused_with_a_limit() {
+    refuses(&["run", "--layout", "/dev/zero"], "larger than 16 MiB");
+    refuses(&["layout", "check", "/dev/zero"], "larger than 16 MiB");
+}
+
+#[test]
+fn outputs_are_checked_before_the_work() {
+    let dir = std::env::temp_dir().join(format!("mhs-des-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("a-file");
+    std::fs::write(&file, "x").unwrap();
+    let under_file = file.join("out.csv");
+    let under = under_file.to_str().unwrap();
+    // A folder that cannot be made: refused at once, no episode ran.
+    for args in [
+        vec!["eval", "--seeds", "1", "--policies", "high", "--csv", under],
+        vec![
+            "eval",
+            "--seeds",
+            "1",
+            "--policies",
+            "high",
+            "--json",
+            under,
+        ],
+        vec!["run", "--events-out", under],
+        vec!["run", "--trace", under],
+        vec![
+            "sweep",
+            "--set",
+            "pallets=400",
+            "--seeds",
+            "1",
+            "--csv",
+            under,
+        ],
+        vec!["analyze", "--seeds", "1", "--json", under],
+        vec!["layout", "draw", "layouts/tiny.ron", "--svg", under],
+    ] {
+        let out = mhs(&args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{args:?}: {err}");
+        assert!(err.contains("creating folder"), "{args:?}: {err}");
+        assert!(out.stdout.is_empty(), "{args:?} did the work first");
+    }
+    // A missing folder is made, for every output alike.
+    let made = dir.join("new/sub/e.csv");
+    let out = mhs(&[
+        "eval",
+        "--seeds",
+        "1",
+        "--policies",
+        "high",
+        "--hours",
+        "0.05",
+        "--csv",
+        made.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(made.exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_closed_pipe_ends_quietly() {
+    for args in [
+        &["layout", "check", "layouts/three_loop.ron"][..],
+        &["sweep", "--list"][..],
+        &["run", "--hours", "0.05"][..],
+    ] {
+        // Close the reading end before the tool writes: every write fails.
+        let mut child = Command::new(env!("CARGO_BIN_EXE_mhs-des"))
+            .args(args)
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        drop(child.stdout.take());
+        let mut err = String::new();
+        child
+            .stderr
+            .take()
+            .unwrap()
+            .read_to_string(&mut err)
+            .unwrap();
+        let status = child.wait().unwrap();
+        assert!(!err.contains("failed printing"), "{args:?}: {err}");
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+        assert_ne!(status.code(), Some(101), "{args:?}: {err}");
+    }
+}
+
+#[test]
+fn a_checkpoint_that_does_not_fit_a_grid_point_is_an_error_not_a_panic() {
+    refuses(
+        &[
+            "sweep",
+            "--set",
+            "pallets=400",
+            "--policies",
+            "marl",
+            "--seeds",
+            "2",
+        ],
+        "grid point pallets=400",
+    );
+}
