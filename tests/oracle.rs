@@ -462,3 +462,21 @@ fn dense_tiny_and_gridlock_match_engine() {
     tally.report("tiny dense, full horizon");
     assert!(!gridlocks.is_empty(), "no variant gridlocked any more");
 }
+
+/// The four-loop one-way ring (`layouts/ring4.ron`): connectors that close
+/// a cycle, routes that cross three connectors, and a congested variant.
+#[test]
+fn four_loop_ring_matches_engine() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("layouts/ring4.ron");
+    let ring = Plant::load(&path).unwrap();
+    assert_eq!((ring.loops.len(), ring.junctions.len()), (4, 4));
+    let mut l = ring.layout.clone();
+    l.horizon_s = 900.0;
+    compare_all(&compile(l.clone()), 1..=3, "ring4, 900 s");
+    l.pallets = 230;
+    l.orders.per_hour = 1500.0;
+    for c in l.connectors.iter_mut() {
+        c.cap = Some(2);
+    }
+    compare_all(&compile(l), 1..=2, "ring4 congested, 900 s");
+}

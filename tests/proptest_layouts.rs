@@ -20,21 +20,22 @@ struct Shape {
     orders: f64,
     conn: (f64, u32),
     speed: f64,
+    ring: bool,
 }
 
 fn shape() -> impl Strategy<Value = Shape> {
     (
-        prop::collection::vec(prop::collection::vec((0u8..3, 2.0f64..30.0), 1..6), 1..4),
+        prop::collection::vec(prop::collection::vec((0u8..3, 2.0f64..30.0), 1..6), 1..=6),
         0.05f64..0.95,
         (1u32..6, 1u32..9, 1u32..9),
         (0.5f64..8.0, 1.0f64..15.0, 1.0f64..10.0, 0.1f64..2.0),
         0.0f64..1500.0,
         0.0f64..2500.0,
         (3.0f64..15.0, 1u32..7),
-        0.5f64..2.5,
+        (0.5f64..2.5, any::<bool>()),
     )
         .prop_map(
-            |(loops, pallet_frac, buffers, times, arrivals, orders, conn, speed)| Shape {
+            |(loops, pallet_frac, buffers, times, arrivals, orders, conn, (speed, ring))| Shape {
                 loops,
                 pallet_frac,
                 buffers,
@@ -43,6 +44,7 @@ fn shape() -> impl Strategy<Value = Shape> {
                 orders,
                 conn,
                 speed,
+                ring,
             },
         )
 }
@@ -60,8 +62,22 @@ fn node(name: String, at: f64, kind: NodeKind) -> Node {
     }
 }
 
+/// Connectors (from loop, to loop) of `n` loops: a chain joins neighbours
+/// both ways; a ring goes one way round, 0 -> 1 -> ... -> n-1 -> 0. Both
+/// keep every loop reachable from every other.
+fn edges(n: usize, ring: bool) -> Vec<(usize, usize)> {
+    if ring && n >= 3 {
+        (0..n).map(|a| (a, (a + 1) % n)).collect()
+    } else {
+        (0..n.saturating_sub(1))
+            .flat_map(|a| [(a, a + 1), (a + 1, a)])
+            .collect()
+    }
+}
+
 fn build(s: &Shape) -> Layout {
     let n = s.loops.len();
+    let edges = edges(n, s.ring);
     let mut loops = Vec::new();
     let mut connectors = Vec::new();
     for (li, kinds) in s.loops.iter().enumerate() {
@@ -85,52 +101,23 @@ fn build(s: &Shape) -> Layout {
             };
             push(kind, format!("{tag}{li}_{k}"), gap, &mut nodes);
         }
-        // Connectors a -> b leave junction "J{a}_{b}" on loop a and join merge
-        // "M{a}_{b}" on loop b; neighbours are joined both ways, so the plant
-        // stays strongly connected.
-        if li + 1 < n {
-            push(
-                NodeKind::Junction,
-                format!("J{li}_{}", li + 1),
-                4.0,
-                &mut nodes,
-            );
-            push(
-                NodeKind::Merge,
-                format!("M{}_{li}", li + 1),
-                4.0,
-                &mut nodes,
-            );
-            connectors.push(Connector {
-                from: format!("J{li}_{}", li + 1),
-                to: format!("M{li}_{}", li + 1),
-                length: s.conn.0,
-                // No more than fit on it (validation refuses more).
-                cap: Some(s.conn.1.min(capacity(s.conn.0, 1.25))),
-                speed: None,
-            });
-        }
-        if li > 0 {
-            push(
-                NodeKind::Merge,
-                format!("M{}_{li}", li - 1),
-                4.0,
-                &mut nodes,
-            );
-            push(
-                NodeKind::Junction,
-                format!("J{li}_{}", li - 1),
-                4.0,
-                &mut nodes,
-            );
-            connectors.push(Connector {
-                from: format!("J{li}_{}", li - 1),
-                to: format!("M{li}_{}", li - 1),
-                length: s.conn.0,
-                // No more than fit on it (validation refuses more).
-                cap: Some(s.conn.1.min(capacity(s.conn.0, 1.25))),
-                speed: None,
-            });
+        // Connector a -> b leaves junction "J{a}_{b}" on loop a and joins
+        // merge "M{a}_{b}" on loop b.
+        for &(a, b) in &edges {
+            if a == li {
+                push(NodeKind::Junction, format!("J{a}_{b}"), 4.0, &mut nodes);
+                connectors.push(Connector {
+                    from: format!("J{a}_{b}"),
+                    to: format!("M{a}_{b}"),
+                    length: s.conn.0,
+                    // No more than fit on it (validation refuses more).
+                    cap: Some(s.conn.1.min(capacity(s.conn.0, 1.25))),
+                    speed: None,
+                });
+            }
+            if b == li {
+                push(NodeKind::Merge, format!("M{a}_{b}"), 4.0, &mut nodes);
+            }
         }
         loops.push(Loop {
             name: format!("L{li}"),
@@ -214,5 +201,30 @@ proptest! {
             prop_assert_eq!(k.throughput, k.putaways + k.shipped);
             prop_assert!(k.ticks <= plant.horizon);
         }
+    }
+}
+
+/// The generator makes what it promises: six-loop rings and chains compile,
+/// with the hop counts of their topology.
+#[test]
+fn six_loop_rings_and_chains_compile() {
+    for ring in [false, true] {
+        let s = Shape {
+            loops: vec![vec![(1, 6.0), (2, 6.0)]; 6],
+            pallet_frac: 0.5,
+            buffers: (2, 4, 4),
+            times: (2.0, 5.0, 3.0, 0.5),
+            arrivals: 600.0,
+            orders: 900.0,
+            conn: (6.0, 3),
+            speed: 1.25,
+            ring,
+        };
+        let plant = Plant::compile(build(&s), "six").unwrap();
+        assert_eq!(plant.loops.len(), 6);
+        let hops = |a: usize, b: usize| plant.loop_hops[a * 6 + b];
+        // Loop 5 to loop 0: one hop round a ring, five down a chain.
+        assert_eq!((hops(0, 5), hops(5, 0)), if ring { (5, 1) } else { (5, 5) });
+        assert_eq!(plant.junctions.len(), if ring { 6 } else { 10 });
     }
 }
