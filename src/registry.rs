@@ -32,6 +32,9 @@ pub enum RegistryError {
     #[cfg(feature = "marl")]
     #[error(transparent)]
     Marl(Box<crate::marl::MarlError>),
+    /// A checkpoint file was named, but this build cannot serve checkpoints.
+    #[error("{0} is a MARL checkpoint, but this build has no `marl` feature")]
+    NoMarl(String),
 }
 
 #[cfg(feature = "marl")]
@@ -55,6 +58,24 @@ impl From<crate::marl::MarlError> for RegistryError {
     }
 }
 
+/// Whether `path` is a file that starts like a safetensors file: an 8-byte
+/// little-endian header length no longer than the file, then `{`.
+pub fn looks_like_checkpoint(path: &std::path::Path) -> bool {
+    use std::io::Read;
+    let Ok(mut f) = std::fs::File::open(path) else {
+        return false;
+    };
+    let len = f.metadata().map(|m| m.len()).unwrap_or(0);
+    let mut head = [0u8; 9];
+    if !f.metadata().is_ok_and(|m| m.is_file()) || f.read_exact(&mut head).is_err() {
+        return false;
+    }
+    let n = u64::from_le_bytes([
+        head[0], head[1], head[2], head[3], head[4], head[5], head[6], head[7],
+    ]);
+    head[8] == b'{' && n > 1 && n <= len.saturating_sub(8)
+}
+
 impl PolicySpec {
     /// Resolves a CLI word: a heuristic name, a checkpoint, or a file.
     pub fn parse(word: &str) -> Result<PolicySpec, RegistryError> {
@@ -62,10 +83,23 @@ impl PolicySpec {
         if let Some(m) = crate::marl::serve::parse_word(word)? {
             return Ok(PolicySpec::Marl(m));
         }
+        // A checkpoint under another name (`x.bin`) is still a checkpoint:
+        // read it as one rather than fail on it as RON text.
+        if looks_like_checkpoint(std::path::Path::new(word)) {
+            #[cfg(feature = "marl")]
+            {
+                let m = crate::marl::serve::MarlModel::load(std::path::Path::new(word))?;
+                return Ok(PolicySpec::Marl(crate::marl::serve::MarlSpec::new(
+                    std::sync::Arc::new(m),
+                )));
+            }
+            #[cfg(not(feature = "marl"))]
+            return Err(RegistryError::NoMarl(word.to_string()));
+        }
         #[cfg(not(feature = "marl"))]
         if word.to_ascii_lowercase().ends_with(".safetensors") || word.eq_ignore_ascii_case("marl")
         {
-            return Err(RegistryError::Unknown(word.to_string()));
+            return Err(RegistryError::NoMarl(word.to_string()));
         }
         Ok(PolicySpec::Heuristic(Heuristic::parse(word)?))
     }

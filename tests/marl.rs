@@ -382,7 +382,20 @@ fn checkpoint_round_trip_is_bit_exact() {
         c.save(&path).unwrap();
         assert_eq!(std::fs::read(&path).unwrap(), bytes);
         let back = Checkpoint::load_for(&path, &plant).unwrap();
-        assert_eq!(back.meta, c.meta);
+        // The file records the tensors' checksum; the rest is as given.
+        assert!(back
+            .meta
+            .checksum
+            .as_deref()
+            .unwrap()
+            .starts_with("fnv1a64:"));
+        assert_eq!(
+            Meta {
+                checksum: None,
+                ..back.meta.clone()
+            },
+            c.meta
+        );
         assert_eq!(back.to_bytes().unwrap(), bytes, "save(load(x)) == x");
         for (name, v) in c.nets.named() {
             let a = v
@@ -693,4 +706,73 @@ fn shipped_checkpoint_resolves_and_fits_three_loop() {
     // The copy built into the binary is the file in policies/.
     let disk = std::fs::read("policies/marl.safetensors").unwrap();
     assert_eq!(disk, mhs_des::marl::serve::EMBEDDED);
+}
+
+#[test]
+fn checkpoint_checksum_catches_any_flipped_weight_byte() {
+    let plant = three_loop(5.0);
+    let nets = Nets::new(spec_for(&plant, true, false, CriticDesign::Separate), 3).unwrap();
+    let c = Checkpoint {
+        meta: Meta::new(&plant, &nets.spec),
+        nets,
+    };
+    let bytes = c.to_bytes().unwrap();
+    let header = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize + 8;
+    // Flip one bit in a few places across the tensor data: each is caught,
+    // even where the flipped weight stays a finite number.
+    let data = bytes.len() - header;
+    for k in [0, 1, data / 3, data / 2 + 1, data - 1] {
+        let mut bad = bytes.clone();
+        bad[header + k] ^= 0x01;
+        let e = Checkpoint::from_bytes(&bad, "flipped").err().unwrap();
+        assert!(
+            e.to_string().contains("do not match their checksum"),
+            "{k}: {e}"
+        );
+    }
+    // The shipped checkpoint carries one too (and so passes it).
+    let shipped = Checkpoint::from_bytes(mhs_des::marl::serve::EMBEDDED, "shipped").unwrap();
+    assert!(shipped.meta.checksum.is_some());
+}
+
+#[test]
+fn checkpoint_errors_speak_of_checkpoints() {
+    let plant = three_loop(5.0);
+    let nets = Nets::new(spec_for(&plant, false, false, CriticDesign::Separate), 5).unwrap();
+    let dir = std::env::temp_dir().join(format!("mhs_marl_words_{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut meta = Meta::new(&plant, &nets.spec);
+    meta.assist = dir.join("gone.ron").display().to_string();
+    let c = Checkpoint { meta, nets };
+    // A checkpoint under another name is still read as a checkpoint.
+    let bin = dir.join("model.bin");
+    std::fs::write(&bin, c.to_bytes().unwrap()).unwrap();
+    let spec = PolicySpec::parse(bin.to_str().unwrap()).unwrap();
+    assert!(spec.is_checkpoint(), "{}", spec.name());
+    // Its assistant file is gone: the error says it came from the checkpoint.
+    let e = spec
+        .clone()
+        .with_options(false, true)
+        .build(&plant, AgentClass::Incoming)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        e.contains("model.bin")
+            && e.contains("trained with the assistant")
+            && e.contains("gone.ron"),
+        "{e}"
+    );
+    // Binary junk under a policy name is not a RON or UTF-8 error.
+    let junk = dir.join("junk.bin");
+    std::fs::write(&junk, [0xffu8, 0x00, 0xfe, 0x12]).unwrap();
+    let e = PolicySpec::parse(junk.to_str().unwrap())
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        e.contains("not a text file") && !e.contains("stream did not contain"),
+        "{e}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -7,7 +7,10 @@
 //! header first (format, the set of names, every shape and dtype against the
 //! spec the metadata describes) and only then the tensors, so a truncated,
 //! foreign or hand-edited file fails with a message instead of loading
-//! partially; [`Checkpoint::check_plant`] then compares it with the plant.
+//! partially; then the tensors' checksum ([`Meta::checksum`], written by
+//! every save) is verified, so a flipped byte in the weights is an error
+//! rather than a silently different policy; [`Checkpoint::check_plant`] then
+//! compares it with the plant.
 
 use super::net::{CriticDesign, NetSpec, Nets, PerStorage};
 use super::{MarlError, Result};
@@ -78,6 +81,11 @@ pub struct Meta {
     pub eval_score: f64,
     /// Number of evaluation seeds behind `eval_score`.
     pub eval_seeds: usize,
+    /// Checksum of the tensors ([`tensor_checksum`]) as `fnv1a64:` and 16
+    /// hex digits; written by [`Checkpoint::to_bytes`], verified on load.
+    /// Absent in files written before it existed (loaded unverified).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub checksum: Option<String>,
 }
 
 impl Meta {
@@ -115,6 +123,7 @@ impl Meta {
             episodes: 0,
             eval_score: 0.0,
             eval_seeds: 0,
+            checksum: None,
         }
     }
 
@@ -202,6 +211,32 @@ pub fn structure_hash(plant: &Plant) -> u64 {
     h
 }
 
+/// FNV-1a (64 bit) over every tensor in name order: its name, a 0 byte, its
+/// dimensions (u64 little-endian) and its f32 little-endian bytes. Any one
+/// changed byte changes it (each FNV-1a step is a bijection of the state).
+pub fn tensor_checksum<'a>(
+    tensors: impl IntoIterator<Item = (&'a str, &'a [usize], &'a [u8])>,
+) -> String {
+    let mut sorted: Vec<_> = tensors.into_iter().collect();
+    sorted.sort_by(|a, b| a.0.cmp(b.0));
+    let mut h: u64 = 0xcbf29ce484222325;
+    let mut eat = |bytes: &[u8]| {
+        for &b in bytes {
+            h ^= u64::from(b);
+            h = h.wrapping_mul(0x100000001b3);
+        }
+    };
+    for (name, dims, data) in sorted {
+        eat(name.as_bytes());
+        eat(&[0]);
+        for &d in dims {
+            eat(&(d as u64).to_le_bytes());
+        }
+        eat(data);
+    }
+    format!("fnv1a64:{h:016x}")
+}
+
 /// Networks plus metadata.
 pub struct Checkpoint {
     /// The record.
@@ -228,8 +263,15 @@ impl Checkpoint {
                     .map_err(|e| MarlError::Config(format!("{n}: {e}")))
             })
             .collect::<Result<Vec<_>>>()?;
+        let meta = Meta {
+            checksum: Some(tensor_checksum(
+                bufs.iter()
+                    .map(|(n, s, b)| (n.as_str(), s.as_slice(), b.as_slice())),
+            )),
+            ..self.meta.clone()
+        };
         let meta_json =
-            serde_json::to_string(&self.meta).map_err(|e| MarlError::Config(e.to_string()))?;
+            serde_json::to_string(&meta).map_err(|e| MarlError::Config(e.to_string()))?;
         let info = HashMap::from([(META_KEY.to_string(), meta_json)]);
         safetensors::tensor::serialize(views, Some(info))
             .map_err(|e| MarlError::Config(e.to_string()))
@@ -310,6 +352,21 @@ impl Checkpoint {
         }
         let st = SafeTensors::deserialize(bytes)
             .map_err(|e| corrupt(format!("bad tensor data: {e}")))?;
+        if let Some(want_sum) = &meta.checksum {
+            let mut views = Vec::new();
+            for name in want.keys() {
+                let view = st
+                    .tensor(name)
+                    .map_err(|e| corrupt(format!("{name}: {e}")))?;
+                views.push((name.as_str(), view));
+            }
+            let got = tensor_checksum(views.iter().map(|(n, v)| (*n, v.shape(), v.data())));
+            if &got != want_sum {
+                return Err(corrupt(format!(
+                    "the weights do not match their checksum ({want_sum} recorded, {got} computed): the file was damaged or edited after it was saved"
+                )));
+            }
+        }
         let mut tensors = BTreeMap::new();
         for name in want.keys() {
             let view = st

@@ -70,11 +70,23 @@ pub enum MarlError {
     /// A policy (assistant) could not be built.
     #[error(transparent)]
     Policy(#[from] crate::policy::PolicyError),
-    /// The assistant a checkpoint names is neither a heuristic nor a checkpoint.
-    #[error("the checkpoint's assistant \"{word}\" is neither a heuristic nor a readable checkpoint or policy file")]
+    /// An assistant word is neither a heuristic nor a checkpoint.
+    #[error(
+        "assistant \"{word}\" is neither a heuristic nor a readable checkpoint or policy file"
+    )]
     Assistant {
-        /// The word recorded in the checkpoint.
+        /// The word.
         word: String,
+    },
+    /// The assistant recorded in a checkpoint cannot be used.
+    #[error("{checkpoint}: this checkpoint was trained with the assistant \"{word}\", which cannot be used here: {reason}")]
+    CheckpointAssistant {
+        /// The checkpoint.
+        checkpoint: String,
+        /// The assistant word it records.
+        word: String,
+        /// Why it cannot be used (in the message, so not a `source`).
+        reason: Box<MarlError>,
     },
     /// `marl` was asked for but this build ships no checkpoint.
     #[error("this build has no shipped checkpoint (policies/marl.safetensors)")]

@@ -120,6 +120,14 @@ impl MarlSpec {
     /// made for).
     pub fn build(&self, plant: &Plant, class: AgentClass) -> Result<Box<dyn DispatchPolicy>> {
         self.model.check_plant(plant)?;
+        // The assistant comes from the checkpoint: say so when it fails.
+        let assistant_for = |word: &str, plant: &Plant, class| {
+            assistant_for(word, plant, class).map_err(|e| MarlError::CheckpointAssistant {
+                checkpoint: self.model.origin.clone(),
+                word: word.to_string(),
+                reason: Box::new(e),
+            })
+        };
         let learned = self.model.actors.spec.learns(class);
         if !learned {
             if class == AgentClass::Incoming {
