@@ -296,6 +296,33 @@ fn marker(s: &mut Svg, x: f64, y: f64, role: &str, fill: &str, title: &str) {
     s.close_group();
 }
 
+/// An arrowhead ending just short of `to`, pointing from `from`.
+fn arrowhead(s: &mut Svg, from: (f64, f64), to: (f64, f64)) {
+    let (dx, dy) = (to.0 - from.0, to.1 - from.1);
+    let dl = (dx * dx + dy * dy).sqrt().max(1e-9);
+    let (ux, uy) = (dx / dl, dy / dl);
+    let tip = (to.0 - ux * 5.0, to.1 - uy * 5.0);
+    s.polygon(
+        &[
+            tip,
+            (tip.0 - ux * 11.0 - uy * 5.5, tip.1 - uy * 11.0 + ux * 5.5),
+            (tip.0 - ux * 11.0 + uy * 5.5, tip.1 - uy * 11.0 - ux * 5.5),
+        ],
+        "fill=\"#7b3294\"",
+    );
+}
+
+/// Whether the segment a-b meets the axis-aligned box lo-hi (sampled: the
+/// drawing only needs to know whether a straight connector would cross a
+/// loop).
+fn segment_meets_box(a: (f64, f64), b: (f64, f64), lo: (f64, f64), hi: (f64, f64)) -> bool {
+    (0..=64).any(|i| {
+        let t = i as f64 / 64.0;
+        let (x, y) = (a.0 + (b.0 - a.0) * t, a.1 + (b.1 - a.1) * t);
+        x >= lo.0 && x <= hi.0 && y >= lo.1 && y <= hi.1
+    })
+}
+
 /// Draws the plant. With `run`, storage, incoming and outgoing points are
 /// filled by their busy fraction in that run (colour ramp) and labelled
 /// with it, and connectors show their mean load.
@@ -311,6 +338,24 @@ pub fn layout_svg(plant: &Plant, run: Option<&RunUse>) -> String {
     let slot_w = 2.0 * radius + 230.0;
     let slot_h = (pmax - 2.0 * std::f64::consts::PI * radius) / 2.0 + 2.0 * radius + 150.0;
     let top = 96.0;
+    let title = format!(
+        "Layout {}: {} loops, {} incoming, {} storage, {} outgoing points, {} connectors; {} pallets",
+        plant.name,
+        plant.loops.len(),
+        plant.incoming.len(),
+        plant.storages.len(),
+        plant.outgoing.len(),
+        plant.junctions.len(),
+        plant.pallets
+    );
+    let subtitle = match run {
+        Some(r) => format!(
+            "points coloured by busy share in run of seed {} (throughput {}); connector labels: cap and mean pallets on it",
+            r.seed, r.throughput
+        ),
+        None => "one-way loops, clockwise; connectors run from a junction (diamond) to a merge (ring) on another loop".to_string(),
+    };
+    // A title wider than a small plant widens the canvas (`Svg::finish`).
     let width = per_row as f64 * slot_w + 40.0;
     let height = top + rows as f64 * slot_h + 40.0;
     let mut s = Svg::new(width, height);
@@ -357,37 +402,10 @@ pub fn layout_svg(plant: &Plant, run: Option<&RunUse>) -> String {
         24.0,
         17.0,
         Anchor::Start,
-        &format!(
-            "Layout {}: {} loops, {} incoming, {} storage, {} outgoing points, {} connectors; {} pallets",
-            plant.name,
-            plant.loops.len(),
-            plant.incoming.len(),
-            plant.storages.len(),
-            plant.outgoing.len(),
-            plant.junctions.len(),
-            plant.pallets
-        ),
+        &title,
         "font-weight=\"bold\"",
     );
-    match run {
-        Some(r) => s.text(
-            14.0,
-            44.0,
-            12.0,
-            Anchor::Start,
-            &format!(
-                "points coloured by busy share in run of seed {} (throughput {}); connector labels: cap and mean pallets on it",
-                r.seed, r.throughput
-            ),
-        ),
-        None => s.text(
-            14.0,
-            44.0,
-            12.0,
-            Anchor::Start,
-            "one-way loops, clockwise; connectors run from a junction (diamond) to a merge (ring) on the next loop",
-        ),
-    }
+    s.text(14.0, 44.0, 12.0, Anchor::Start, &subtitle);
     // Legend of shapes.
     let mut lx = 14.0;
     for (role, word, kind) in [
@@ -456,11 +474,86 @@ pub fn layout_svg(plant: &Plant, run: Option<&RunUse>) -> String {
         );
     }
 
-    // Connectors under the node markers.
+    // Connectors under the node markers. One between loops side by side is
+    // a curve; one that would cross other loops (a ring's closing connector,
+    // or any between loops further apart) goes around them: out of its
+    // loop's slot, along a lane below the rows, and back up to the merge.
+    let mut lanes = 0;
     for j in &plant.junctions {
         let c = &plant.segments[j.seg_cross as usize];
         let ((x0, y0), (n0x, n0y)) = pos(c.from as usize);
         let ((x1, y1), (n1x, n1y)) = pos(c.to as usize);
+        let (la, lb) = (
+            plant.nodes[c.from as usize].loop_id as usize,
+            plant.nodes[c.to as usize].loop_id as usize,
+        );
+        let crosses = tracks.iter().enumerate().any(|(l, t)| {
+            l != la
+                && l != lb
+                && segment_meets_box(
+                    (x0, y0),
+                    (x1, y1),
+                    (t.cx - t.r - 16.0, t.cy - t.half - t.r - 16.0),
+                    (t.cx + t.r + 16.0, t.cy + t.half + t.r + 16.0),
+                )
+        });
+        if crosses {
+            let lane_y = tracks
+                .iter()
+                .map(|t| t.cy + t.half + t.r)
+                .fold(f64::MIN, f64::max)
+                + 34.0
+                + 9.0 * lanes as f64;
+            lanes += 1;
+            // The gap beside each loop's slot on the side the node faces.
+            let edge = |t: &Track, x: f64| {
+                if x < t.cx {
+                    t.cx - slot_w / 2.0 + 12.0
+                } else {
+                    t.cx + slot_w / 2.0 - 12.0
+                }
+            };
+            let p1 = (x0 + n0x * 18.0, y0 + n0y * 18.0);
+            let p4 = (x1 + n1x * 18.0, y1 + n1y * 18.0);
+            let (e0, e1) = (edge(&tracks[la], p1.0), edge(&tracks[lb], p4.0));
+            let pts = [
+                (x0, y0),
+                p1,
+                (e0, p1.1),
+                (e0, lane_y),
+                (e1, lane_y),
+                (e1, p4.1),
+                p4,
+                (x1, y1),
+            ];
+            s.polyline(
+                &pts,
+                "stroke=\"#7b3294\" stroke-width=\"3\" stroke-opacity=\"0.85\" stroke-linejoin=\"round\"",
+            );
+            arrowhead(&mut s, p4, (x1, y1));
+            let jname = &plant.nodes[j.node as usize].name;
+            let label = match conn_use.get(jname.as_str()) {
+                Some(u) => format!("cap {}, avg {:.1}", c.cap, u.mean_connector),
+                None => format!("cap {}", c.cap),
+            };
+            let mx = 0.5 * (e0 + e1);
+            s.rect(
+                mx - 34.0,
+                lane_y - 10.0,
+                68.0,
+                14.0,
+                "fill=\"#ffffff\" fill-opacity=\"0.85\"",
+            );
+            s.text_attrs(
+                mx,
+                lane_y + 1.0,
+                10.0,
+                Anchor::Middle,
+                &label,
+                "fill=\"#5e2475\"",
+            );
+            continue;
+        }
         let dist = ((x1 - x0).powi(2) + (y1 - y0).powi(2)).sqrt();
         let k = (dist * 0.45).clamp(30.0, 160.0);
         let (c0, c1) = ((x0 + n0x * k, y0 + n0y * k), (x1 + n1x * k, y1 + n1y * k));
@@ -479,18 +572,7 @@ pub fn layout_svg(plant: &Plant, run: Option<&RunUse>) -> String {
             "fill=\"none\" stroke=\"#7b3294\" stroke-width=\"3\" stroke-opacity=\"0.85\"",
         );
         // Arrowhead at the merge, along the curve's end tangent.
-        let (dx, dy) = (x1 - c1.0, y1 - c1.1);
-        let dl = (dx * dx + dy * dy).sqrt().max(1e-9);
-        let (ux, uy) = (dx / dl, dy / dl);
-        let tip = (x1 - ux * 5.0, y1 - uy * 5.0);
-        s.polygon(
-            &[
-                tip,
-                (tip.0 - ux * 11.0 - uy * 5.5, tip.1 - uy * 11.0 + ux * 5.5),
-                (tip.0 - ux * 11.0 + uy * 5.5, tip.1 - uy * 11.0 - ux * 5.5),
-            ],
-            "fill=\"#7b3294\"",
-        );
+        arrowhead(&mut s, c1, (x1, y1));
         // Label at the curve's midpoint.
         let mx = 0.125 * x0 + 0.375 * c0.0 + 0.375 * c1.0 + 0.125 * x1;
         let my = 0.125 * y0 + 0.375 * c0.1 + 0.375 * c1.1 + 0.125 * y1;

@@ -87,18 +87,27 @@ pub struct Svg {
     width: f64,
     height: f64,
     body: String,
+    /// Estimated right end of the widest text: [`Svg::finish`] widens the
+    /// canvas to it, so a title longer than a small plot is never cut.
+    text_right: f64,
+}
+
+/// Rough width of `s` at `size` px in Helvetica (text is not measured; this
+/// errs wide, as a cut title is worse than a margin).
+fn text_width(s: &str, size: f64) -> f64 {
+    s.chars().count() as f64 * size * 0.6
 }
 
 impl Svg {
     /// A blank white canvas of `width` x `height` pixels.
     pub fn new(width: f64, height: f64) -> Svg {
-        let mut s = Svg {
+        // The white background is written by `finish`, at the final width.
+        Svg {
             width,
             height,
             body: String::new(),
-        };
-        s.rect(0.0, 0.0, width, height, "fill=\"#ffffff\"");
-        s
+            text_right: 0.0,
+        }
     }
 
     /// Canvas width.
@@ -184,6 +193,13 @@ impl Svg {
 
     /// Text with extra attributes (e.g. `font-weight="bold"`, `fill=...`).
     pub fn text_attrs(&mut self, x: f64, y: f64, size: f64, anchor: Anchor, s: &str, attrs: &str) {
+        let w = text_width(s, size);
+        let right = match anchor {
+            Anchor::Start => x + w,
+            Anchor::Middle => x + w / 2.0,
+            Anchor::End => x,
+        };
+        self.text_right = self.text_right.max(right);
         let _ = writeln!(
             self.body,
             "<text x=\"{}\" y=\"{}\" font-size=\"{}\" text-anchor=\"{}\" {attrs}>{}</text>",
@@ -221,10 +237,11 @@ impl Svg {
 
     /// The finished document.
     pub fn finish(self) -> String {
+        let width = self.width.max((self.text_right + 10.0).ceil());
         format!(
-            "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" viewBox=\"0 0 {w} {h}\" font-family=\"Helvetica, Arial, sans-serif\">\n{}</svg>\n",
+            "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" viewBox=\"0 0 {w} {h}\" font-family=\"Helvetica, Arial, sans-serif\">\n<rect x=\"0\" y=\"0\" width=\"{w}\" height=\"{h}\" fill=\"#ffffff\"/>\n{}</svg>\n",
             self.body,
-            w = c(self.width),
+            w = c(width),
             h = c(self.height)
         )
     }
