@@ -173,3 +173,25 @@ fn a_checkpoint_that_does_not_fit_a_grid_point_is_an_error_not_a_panic() {
         "grid point pallets=400",
     );
 }
+
+#[test]
+fn analyze_never_prints_nan() {
+    // Nothing arrives: the capacity bound is 0 and there is no share of it.
+    let text = mhs_des::model::layout::TINY
+        .replace("arrivals_per_hour: 120.0", "arrivals_per_hour: 0.0")
+        .replace("per_hour: 90.0", "per_hour: 0.0");
+    let f = std::env::temp_dir().join(format!("mhs-des-nan-{}.ron", std::process::id()));
+    std::fs::write(&f, text).unwrap();
+    let out = mhs(&["analyze", "--layout", f.to_str().unwrap(), "--seeds", "2"]);
+    let _ = std::fs::remove_file(&f);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        !stdout.contains("NaN") && stdout.contains("n/a"),
+        "{stdout}"
+    );
+}

@@ -271,7 +271,7 @@ impl DispatchPolicy for Checked {
         let k = self.counts[a];
         self.counts[a] += 1;
         let x = self.inner.decide(d, rng);
-        if self.inner.last_by_actor() != (k % 2 == 0) {
+        if self.inner.last_by_actor() != k.is_multiple_of(2) {
             self.wrong += 1;
         }
         x

@@ -6,6 +6,7 @@ use crate::policy::to_ron;
 use crate::render::report;
 use crate::rng::Streams;
 use crate::sim::engine::Sim;
+use crate::sim::episode::run_with_progress;
 use crate::study::eval::{progress_bar, run_matrix, summarize, Contender};
 use crate::study::tune;
 pub mod common;
@@ -64,16 +65,21 @@ pub enum LayoutCommand {
     Draw(whatif::DrawArgs),
 }
 
+/// `run` shows a progress bar from this horizon on (10 simulated hours,
+/// about a tenth of a second of work on three_loop).
+pub const RUN_PROGRESS_FROM: crate::model::plant::Tick = 10 * 36_000;
+
 /// `run` arguments.
 #[derive(Args, Debug)]
 pub struct RunArgs {
     #[command(flatten)]
     /// Plant.
     pub plant: PlantArgs,
-    /// Incoming policy: random, low, medium, high, or a policy file.
+    /// Incoming policy: random, low, medium, high, a policies/*.ron file, marl (the shipped checkpoint) or a *.safetensors checkpoint.
     #[arg(long, default_value = "high")]
     pub policy: String,
-    /// Junction policy: rule, random, or a policy file.
+    /// Junction policy: rule, random (junction-random), or a policy file; a
+    /// hybrid checkpoint given as --policy also takes the junctions.
     #[arg(long, default_value = "rule")]
     pub junction: String,
     /// Seed (0..=18446744073709551615).
@@ -82,8 +88,8 @@ pub struct RunArgs {
     /// Print the KPIs as JSON instead of a summary.
     #[arg(long)]
     pub json: bool,
-    /// Write the event log as CSV.
-    #[arg(long)]
+    /// Write the event log as CSV (`--help` for its columns).
+    #[arg(long, long_help = format!("Write the event log as CSV. {}", report::LOG_CSV_HELP))]
     pub events_out: Option<PathBuf>,
     /// Write one row per decision as CSV (tick, agent, observation summary,
     /// action, override).
@@ -103,7 +109,7 @@ pub struct EvalArgs {
     #[command(flatten)]
     /// Plant.
     pub plant: PlantArgs,
-    /// Comma-separated incoming policies.
+    /// Comma-separated incoming policies, each random, low, medium, high, a policies/*.ron file, marl (the shipped checkpoint) or a *.safetensors checkpoint.
     #[arg(long, default_value = "random,low,medium,high", value_delimiter = ',')]
     pub policies: Vec<String>,
     /// Junction policy for all of them.
@@ -153,7 +159,8 @@ pub struct TuneArgs {
     /// First training seed (keep it away from evaluation seeds).
     #[arg(long, default_value_t = tune::TRAIN_SEED_BASE, value_parser = common::seed_arg)]
     pub seed_base: u64,
-    /// Folder the tuned policy files are written to.
+    /// Folder the tuned policy files are written to: high.ron and/or
+    /// medium.ron (existing ones are replaced).
     #[arg(long, default_value = "policies")]
     pub out_dir: PathBuf,
     /// Worker threads, 1..=256 (default: all cores).
@@ -223,14 +230,27 @@ fn run(a: RunArgs) -> Result<()> {
     }
     let mut rng = Streams::new(a.seed).policy();
     let tracer = crate::study::trace::Tracer::default();
+    // Long horizons show how far the simulation has got (in simulated
+    // seconds); short ones finish before a bar would be seen.
+    let show = plant.horizon >= RUN_PROGRESS_FROM && std::io::stderr().is_terminal();
+    let pb = progress_bar((plant.horizon / 10) as u64, show, "simulated s");
+    let mut progress = |now: crate::model::plant::Tick| pb.set_position((now / 10) as u64);
     let t0 = std::time::Instant::now();
     if tracing {
         let (mut ti, mut tj) = (tracer.wrap(inc.as_mut()), tracer.wrap(jun.as_mut()));
-        sim.run(&mut ti, &mut tj, &mut rng);
+        run_with_progress(&mut sim, &mut ti, &mut tj, &mut rng, 4096, &mut progress);
     } else {
-        sim.run(inc.as_mut(), jun.as_mut(), &mut rng);
+        run_with_progress(
+            &mut sim,
+            inc.as_mut(),
+            jun.as_mut(),
+            &mut rng,
+            4096,
+            &mut progress,
+        );
     }
     let dt = t0.elapsed();
+    pb.finish_and_clear();
     let k = sim.kpis();
     let log = sim.take_log();
     if let Some(p) = &a.events_out {

@@ -31,7 +31,8 @@ pub struct SweepArgs {
     /// `--list` shows every path.
     #[arg(long = "set", value_name = "PATH=VALUES")]
     pub set: Vec<String>,
-    /// Comma-separated incoming policies.
+    /// Comma-separated incoming policies, each random, low, medium, high, a policies/*.ron file, marl (the shipped checkpoint) or a *.safetensors checkpoint
+    /// (a checkpoint must fit every grid point).
     #[arg(long, default_value = "medium,high", value_delimiter = ',')]
     pub policies: Vec<String>,
     /// Junction policy for all of them.
@@ -86,7 +87,7 @@ pub struct AnalyzeArgs {
     /// Change the plant first, `PATH=VALUE` (one value; see `sweep --list`).
     #[arg(long = "set", value_name = "PATH=VALUE")]
     pub set: Vec<String>,
-    /// Incoming policy.
+    /// Incoming policy: random, low, medium, high, a policies/*.ron file, marl (the shipped checkpoint) or a *.safetensors checkpoint.
     #[arg(long, default_value = "high")]
     pub policy: String,
     /// Junction policy.

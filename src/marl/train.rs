@@ -130,7 +130,8 @@ pub struct TrainArgs {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
-    /// Where to write the best checkpoint.
+    /// Where to write the best checkpoint (X.safetensors); the learning
+    /// curve goes beside it as X.csv and X.svg.
     #[arg(long)]
     pub out: PathBuf,
 }

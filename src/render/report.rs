@@ -1,6 +1,7 @@
 //! Tables and files for people: the evaluation table in the paper's shape,
 //! per-episode CSV, JSON summaries, and the event log as CSV.
 
+use crate::model::plant::NONE;
 use crate::sim::engine::LogRecord;
 use crate::study::eval::Evaluation;
 use std::fmt::Write as _;
@@ -123,17 +124,31 @@ pub fn write_json<T: serde::Serialize>(value: &T, path: &Path) -> std::io::Resul
 }
 
 /// The engine's event log as CSV (`tick,kind,entity,pallet,info`).
+///
+/// Columns `tick,kind,entity,pallet,info`; `pallet` and `info` are empty
+/// where they do not apply (the engine's [`NONE`] sentinel, 4294967295, is
+/// never written). See [`LOG_CSV_HELP`].
 pub fn write_log_csv(log: &[LogRecord], path: &Path) -> std::io::Result<()> {
     let mut w = csv::Writer::from_path(path)?;
     w.write_record(["tick", "kind", "entity", "pallet", "info"])?;
+    let opt = |x: u32| {
+        if x == NONE {
+            String::new()
+        } else {
+            x.to_string()
+        }
+    };
     for r in log {
         w.write_record([
             r.tick.to_string(),
             format!("{:?}", r.kind),
             r.entity.to_string(),
-            r.pallet.to_string(),
-            r.info.to_string(),
+            opt(r.pallet),
+            opt(r.info),
         ])?;
     }
     w.flush()
 }
+
+/// The event-log CSV's format, as `run --help` states it.
+pub const LOG_CSV_HELP: &str = "CSV columns tick,kind,entity,pallet,info; tick in 0.1 s. kind: Admit (pallet entered segment <entity>; info: its destination point, empty for an empty pallet), Enter (pallet entered point <entity>'s buffer), Done (point <entity> finished its pallet), Serve (junction <entity> started serving the pallet), Decide (agent <entity> chose action <info> for the pallet), Assign (an order for outgoing point <info> went to storage <entity>). Indices are the plant's (segments, points, junctions, agents, storages in layout order, as in docs/semantics.md); pallet and info are empty where they do not apply. The row count is not the summary's \"events\": that counts the engine's scheduled events (segment-end arrivals, completions, arrivals of goods and orders, retries), not these records.";

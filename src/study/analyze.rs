@@ -645,8 +645,22 @@ fn station_limit(
     }
 }
 
+/// The achieved share of the capacity bound, or why there is none (a bound
+/// of 0 /h: nothing arrives), instead of "NaN %".
+fn share_of_bound(a: &Analysis) -> String {
+    if a.fraction_of_bound.is_finite() {
+        format!("{:.1} %", a.fraction_of_bound * 100.0)
+    } else {
+        "n/a (the bound is 0: nothing can arrive)".into()
+    }
+}
+
 fn pct(x: f64) -> String {
-    format!("{:.0} %", x * 100.0)
+    if x.is_finite() {
+        format!("{:.0} %", x * 100.0)
+    } else {
+        "n/a".into()
+    }
 }
 
 fn findings(
@@ -831,11 +845,11 @@ pub fn analysis_text(a: &Analysis) -> String {
     );
     let _ = writeln!(
         s,
-        "capacity bound {:.0} /h, set by {}; achieved {:.0} /h = {:.1} % of it",
+        "capacity bound {:.0} /h, set by {}; achieved {:.0} /h = {} of it",
         a.bound.per_hour,
         a.bound.limiting,
         a.throughput_per_hour,
-        a.fraction_of_bound * 100.0
+        share_of_bound(a)
     );
     let _ = writeln!(s, "  bound terms (per hour):");
     for tm in &a.bound.terms {
@@ -1035,12 +1049,12 @@ pub fn analysis_svg(a: &Analysis) -> String {
         16.0,
         Anchor::Start,
         &format!(
-            "Bottlenecks — {} under {}, {} seeds: median {:.0}/h = {:.1} % of the {:.0}/h bound ({})",
+            "Bottlenecks — {} under {}, {} seeds: median {:.0}/h = {} of the {:.0}/h bound ({})",
             a.layout,
             a.policy,
             a.seeds.len(),
             a.throughput_per_hour,
-            a.fraction_of_bound * 100.0,
+            share_of_bound(a),
             a.bound.per_hour,
             a.bound.limiting
         ),

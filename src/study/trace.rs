@@ -371,7 +371,10 @@ pub fn timeline_svg(traces: &[(String, Vec<TraceRow>)], window: Option<(f64, f64
                 "fill=\"#ffffff\"",
             );
             let every = (n_st / 10).max(1);
-            for (k, name, _) in storages.iter().filter(|(k, _, _)| *k as usize % every == 0) {
+            for (k, name, _) in storages
+                .iter()
+                .filter(|(k, _, _)| (*k as usize).is_multiple_of(every))
+            {
                 s.text(
                     f.left - 5.0,
                     f.y.at(*k as f64) + 3.5,
