@@ -6,13 +6,16 @@ use crate::policy::to_ron;
 use crate::render::report;
 use crate::rng::Streams;
 use crate::sim::engine::Sim;
-use crate::study::eval::{progress_bar, run_matrix, seeds, summarize, Contender};
+use crate::sim::episode::run_with_progress;
+use crate::study::eval::{progress_bar, run_matrix, summarize, Contender};
 use crate::study::tune;
 pub mod calibrate;
 pub mod common;
 pub mod whatif;
 
-use common::{with_threads, write_file, MarlArgs, PlantArgs};
+use common::{
+    prepare_output_dir, prepare_outputs, seed_range, with_threads, write_file, MarlArgs, PlantArgs,
+};
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand};
@@ -66,26 +69,31 @@ pub enum LayoutCommand {
     Draw(whatif::DrawArgs),
 }
 
+/// `run` shows a progress bar from this horizon on (10 simulated hours,
+/// about a tenth of a second of work on three_loop).
+pub const RUN_PROGRESS_FROM: crate::model::plant::Tick = 10 * 36_000;
+
 /// `run` arguments.
 #[derive(Args, Debug)]
 pub struct RunArgs {
     #[command(flatten)]
     /// Plant.
     pub plant: PlantArgs,
-    /// Incoming policy: random, low, medium, high, or a policy file.
+    /// Incoming policy: random, low, medium, high, a policies/*.ron file, marl (the shipped checkpoint) or a *.safetensors checkpoint.
     #[arg(long, default_value = "high")]
     pub policy: String,
-    /// Junction policy: rule, random, or a policy file.
+    /// Junction policy: rule, random (junction-random), or a policy file; a
+    /// hybrid checkpoint given as --policy also takes the junctions.
     #[arg(long, default_value = "rule")]
     pub junction: String,
-    /// Seed.
-    #[arg(long, default_value_t = 0)]
+    /// Seed (0..=18446744073709551615).
+    #[arg(long, default_value_t = 0, value_parser = common::seed_arg)]
     pub seed: u64,
     /// Print the KPIs as JSON instead of a summary.
     #[arg(long)]
     pub json: bool,
-    /// Write the event log as CSV.
-    #[arg(long)]
+    /// Write the event log as CSV (`--help` for its columns).
+    #[arg(long, long_help = format!("Write the event log as CSV. {}", report::LOG_CSV_HELP))]
     pub events_out: Option<PathBuf>,
     /// Write one row per decision as CSV (tick, agent, observation summary,
     /// action, override).
@@ -105,20 +113,20 @@ pub struct EvalArgs {
     #[command(flatten)]
     /// Plant.
     pub plant: PlantArgs,
-    /// Comma-separated incoming policies.
+    /// Comma-separated incoming policies, each random, low, medium, high, a policies/*.ron file, marl (the shipped checkpoint) or a *.safetensors checkpoint.
     #[arg(long, default_value = "random,low,medium,high", value_delimiter = ',')]
     pub policies: Vec<String>,
     /// Junction policy for all of them.
     #[arg(long, default_value = "rule")]
     pub junction: String,
-    /// Number of seeds.
-    #[arg(long, default_value_t = 150)]
+    /// Number of seeds (1..=100000).
+    #[arg(long, default_value_t = 150, value_parser = common::seeds_arg)]
     pub seeds: usize,
     /// First seed (evaluation seeds start at 0; tuning uses 1000000..).
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = 0, value_parser = common::seed_arg)]
     pub seed_base: u64,
-    /// Worker threads (default: all cores).
-    #[arg(long)]
+    /// Worker threads, 1..=256 (default: all cores).
+    #[arg(long, value_parser = common::threads_arg)]
     pub threads: Option<usize>,
     /// Policy the others are compared to (default: the first).
     #[arg(long)]
@@ -149,23 +157,41 @@ pub struct TuneArgs {
     /// Which heuristic: high, medium, or all.
     #[arg(long, default_value = "all")]
     pub heuristic: String,
-    /// Training seeds per grid point.
-    #[arg(long, default_value_t = 30)]
+    /// Training seeds per grid point (1..=100000).
+    #[arg(long, default_value_t = 30, value_parser = common::seeds_arg)]
     pub seeds: usize,
     /// First training seed (keep it away from evaluation seeds).
-    #[arg(long, default_value_t = tune::TRAIN_SEED_BASE)]
+    #[arg(long, default_value_t = tune::TRAIN_SEED_BASE, value_parser = common::seed_arg)]
     pub seed_base: u64,
-    /// Folder the tuned constants are written to (high.ron, medium.ron);
-    /// default `policies/<layout name>/`, where `--policy high` finds them
-    /// for that plant.
+    /// Folder the tuned constants are written to (high.ron and/or
+    /// medium.ron; existing ones are replaced); default
+    /// `policies/<layout name>/`, where `--policy high` finds them for that
+    /// plant.
     #[arg(long)]
     pub out_dir: Option<PathBuf>,
-    /// Worker threads (default: all cores).
-    #[arg(long)]
+    /// Worker threads, 1..=256 (default: all cores).
+    #[arg(long, value_parser = common::threads_arg)]
     pub threads: Option<usize>,
     /// Print the grid's best without writing files.
     #[arg(long)]
     pub dry_run: bool,
+}
+
+/// The clap command with every subcommand allowing negative numbers as
+/// values, so that `--seed -1` reaches the value parser and is answered with
+/// the range instead of "unexpected argument '-1'".
+pub fn command() -> clap::Command {
+    fn allow(c: clap::Command) -> clap::Command {
+        c.allow_negative_numbers(true).mut_subcommands(allow)
+    }
+    allow(<Cli as clap::CommandFactory>::command())
+}
+
+/// Parses the process's arguments with [`command`] (exits on `--help` or an
+/// error, as clap does).
+pub fn parse() -> Cli {
+    let matches = command().get_matches();
+    <Cli as clap::FromArgMatches>::from_arg_matches(&matches).unwrap_or_else(|e| e.exit())
 }
 
 /// Runs the parsed command line.
@@ -175,7 +201,15 @@ pub fn main_with(cli: Cli) -> Result<()> {
         Command::Eval(a) => eval(a),
         Command::Tune(a) => tune_cmd(a),
         #[cfg(feature = "marl")]
-        Command::Train(a) => crate::marl::train::run(&a).map(|_| ()).map_err(Into::into),
+        Command::Train(a) => {
+            // The checkpoint and the learning curve beside it (x.csv, x.svg).
+            prepare_outputs([
+                a.out.as_path(),
+                a.out.with_extension("csv").as_path(),
+                a.out.with_extension("svg").as_path(),
+            ])?;
+            crate::marl::train::run(&a).map(|_| ()).map_err(Into::into)
+        }
         Command::Calibrate(a) => calibrate::calibrate_cmd(a),
         Command::Layout(LayoutCommand::Check { file }) => layout_check(&file),
         Command::Layout(LayoutCommand::Draw(a)) => whatif::draw_cmd(a),
@@ -186,6 +220,12 @@ pub fn main_with(cli: Cli) -> Result<()> {
 }
 
 fn run(a: RunArgs) -> Result<()> {
+    prepare_outputs(
+        [&a.events_out, &a.trace, &a.trace_svg]
+            .into_iter()
+            .flatten()
+            .map(PathBuf::as_path),
+    )?;
     let plant = a.plant.plant()?;
     let (inc, jun) = a.marl.specs(&a.policy, &a.junction, &plant)?;
     let mut inc = inc.build(&plant, AgentClass::Incoming)?;
@@ -197,14 +237,27 @@ fn run(a: RunArgs) -> Result<()> {
     }
     let mut rng = Streams::new(a.seed).policy();
     let tracer = crate::study::trace::Tracer::default();
+    // Long horizons show how far the simulation has got (in simulated
+    // seconds); short ones finish before a bar would be seen.
+    let show = plant.horizon >= RUN_PROGRESS_FROM && std::io::stderr().is_terminal();
+    let pb = progress_bar((plant.horizon / 10) as u64, show, "simulated s");
+    let mut progress = |now: crate::model::plant::Tick| pb.set_position((now / 10) as u64);
     let t0 = std::time::Instant::now();
     if tracing {
         let (mut ti, mut tj) = (tracer.wrap(inc.as_mut()), tracer.wrap(jun.as_mut()));
-        sim.run(&mut ti, &mut tj, &mut rng);
+        run_with_progress(&mut sim, &mut ti, &mut tj, &mut rng, 4096, &mut progress);
     } else {
-        sim.run(inc.as_mut(), jun.as_mut(), &mut rng);
+        run_with_progress(
+            &mut sim,
+            inc.as_mut(),
+            jun.as_mut(),
+            &mut rng,
+            4096,
+            &mut progress,
+        );
     }
     let dt = t0.elapsed();
+    pb.finish_and_clear();
     let k = sim.kpis();
     let log = sim.take_log();
     if let Some(p) = &a.events_out {
@@ -235,10 +288,14 @@ fn run(a: RunArgs) -> Result<()> {
 }
 
 fn eval(a: EvalArgs) -> Result<()> {
+    let seeds = seed_range(a.seed_base, a.seeds)?;
+    prepare_outputs(
+        [&a.csv, &a.json, &a.svg]
+            .into_iter()
+            .flatten()
+            .map(PathBuf::as_path),
+    )?;
     let plant = a.plant.plant()?;
-    if a.seeds == 0 {
-        bail!("--seeds must be at least 1");
-    }
     let mut contenders = Vec::new();
     for p in &a.policies {
         let (incoming, junction) = a.marl.specs(p, &a.junction, &plant)?;
@@ -267,7 +324,6 @@ fn eval(a: EvalArgs) -> Result<()> {
             .with_context(|| format!("--baseline {b} is not one of --policies"))?,
         None => 0,
     };
-    let seeds = seeds(a.seed_base, a.seeds);
     let show = !a.quiet && std::io::stderr().is_terminal();
     let pb = progress_bar((contenders.len() * seeds.len()) as u64, show, "episodes");
     let t0 = std::time::Instant::now();
@@ -300,10 +356,14 @@ fn tune_cmd(a: TuneArgs) -> Result<()> {
         "medium" => vec!["medium"],
         other => bail!("--heuristic must be high, medium or all (got {other})"),
     };
-    if a.seeds == 0 {
-        bail!("--seeds must be at least 1");
+    let seeds = seed_range(a.seed_base, a.seeds)?;
+    let out_dir = a
+        .out_dir
+        .clone()
+        .unwrap_or_else(|| crate::policy::tuned::folder(&plant.name));
+    if !a.dry_run {
+        prepare_output_dir(&out_dir)?;
     }
-    let seeds = seeds(a.seed_base, a.seeds);
     for h in which {
         let grid = if h == "high" {
             tune::high_grid()
@@ -328,11 +388,7 @@ fn tune_cmd(a: TuneArgs) -> Result<()> {
         }
         let best = &scored[0];
         if !a.dry_run {
-            let dir = a
-                .out_dir
-                .clone()
-                .unwrap_or_else(|| crate::policy::tuned::folder(&plant.name));
-            let path = dir.join(format!("{h}.ron"));
+            let path = out_dir.join(format!("{h}.ron"));
             let comment = format!(
                 "{h} constants for {}, written by `mhs-des tune` ({} grid points, {} training seeds from {}: median {:.1})",
                 plant.name,

@@ -37,11 +37,11 @@ pub fn analysis_text(a: &Analysis) -> String {
     );
     let _ = writeln!(
         s,
-        "capacity bound {:.0} /h, set by {}; achieved {:.0} /h = {:.1} % of it",
+        "capacity bound {:.0} /h, set by {}; achieved {:.0} /h = {} of it",
         a.bound.per_hour,
         a.bound.limiting,
         a.throughput_per_hour,
-        a.fraction_of_bound * 100.0
+        share_of_bound(a)
     );
     let _ = writeln!(s, "  bound terms (per hour):");
     for tm in &a.bound.terms {
@@ -241,12 +241,12 @@ pub fn analysis_svg(a: &Analysis) -> String {
         16.0,
         Anchor::Start,
         &format!(
-            "Bottlenecks — {} under {}, {} seeds: median {:.0}/h = {:.1} % of the {:.0}/h bound ({})",
+            "Bottlenecks — {} under {}, {} seeds: median {:.0}/h = {} of the {:.0}/h bound ({})",
             a.layout,
             a.policy,
             a.seeds.len(),
             a.throughput_per_hour,
-            a.fraction_of_bound * 100.0,
+            share_of_bound(a),
             a.bound.per_hour,
             a.bound.limiting
         ),
@@ -460,5 +460,15 @@ pub fn kind_colour(kind: &str) -> &'static str {
         "storage" => "#2166ac",
         "outgoing" => "#b2182b",
         _ => "#333333",
+    }
+}
+
+/// The achieved share of the capacity bound, or why there is none (a bound
+/// of 0 /h: nothing arrives), instead of "NaN %".
+fn share_of_bound(a: &Analysis) -> String {
+    if a.fraction_of_bound.is_finite() {
+        format!("{:.1} %", a.fraction_of_bound * 100.0)
+    } else {
+        "n/a (the bound is 0: nothing can arrive)".into()
     }
 }

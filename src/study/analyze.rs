@@ -649,7 +649,11 @@ fn station_limit(
 }
 
 fn pct(x: f64) -> String {
-    format!("{:.0} %", x * 100.0)
+    if x.is_finite() {
+        format!("{:.0} %", x * 100.0)
+    } else {
+        "n/a".into()
+    }
 }
 
 fn findings(
