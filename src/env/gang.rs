@@ -229,7 +229,7 @@ impl Gang {
         let mut spins = 0u32;
         while s.completed.load(Ordering::Acquire) < chunks {
             spins = spins.wrapping_add(1);
-            if spins % 16 == 0 && t0.elapsed() > WAIT_SPIN {
+            if spins.is_multiple_of(16) && t0.elapsed() > WAIT_SPIN {
                 let mut asleep = lock(&s.caller_asleep);
                 *asleep = true;
                 while s.completed.load(Ordering::Acquire) < chunks {
@@ -274,7 +274,7 @@ fn worker(s: &Shared) {
                 break;
             }
             spins = spins.wrapping_add(1);
-            if spins % 16 == 0 && t0.elapsed() > SPIN {
+            if spins.is_multiple_of(16) && t0.elapsed() > SPIN {
                 let mut sleepers = lock(&s.sleepers);
                 *sleepers += 1;
                 while s.claim.load(Ordering::Acquire) >> IDX_BITS == seen
