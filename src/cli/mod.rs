@@ -9,6 +9,7 @@ use crate::sim::engine::Sim;
 use crate::study::eval::{progress_bar, run_matrix, seeds, summarize, Contender};
 use crate::study::tune;
 pub mod common;
+pub mod headroom;
 pub mod whatif;
 
 use common::{with_threads, write_file, MarlArgs, PlantArgs};
@@ -48,6 +49,9 @@ pub enum Command {
     Analyze(whatif::AnalyzeArgs),
     /// Plot decision traces from `run --trace` over time.
     Timeline(whatif::TimelineArgs),
+    /// How much room a plant leaves above a base policy: a clairvoyant
+    /// rollout bound and the best linear rule found by search.
+    Headroom(headroom::HeadroomArgs),
 }
 
 /// Layout subcommands.
@@ -177,6 +181,7 @@ pub fn main_with(cli: Cli) -> Result<()> {
         Command::Sweep(a) => whatif::sweep_cmd(a),
         Command::Analyze(a) => whatif::analyze_cmd(a),
         Command::Timeline(a) => whatif::timeline_cmd(a),
+        Command::Headroom(a) => headroom::headroom_cmd(a),
     }
 }
 

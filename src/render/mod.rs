@@ -3,6 +3,7 @@
 
 pub mod analysis;
 pub mod draw;
+pub mod headroom;
 pub mod plots;
 pub mod report;
 pub mod svg;

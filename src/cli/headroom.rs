@@ -1,0 +1,126 @@
+//! `mhs-des headroom`: the clap struct and glue; the study is
+//! [`crate::study::headroom`], the table [`crate::render::headroom`].
+
+use super::common::{untuned_note, with_threads, PlantArgs};
+use crate::render::headroom::headroom_table;
+use crate::render::report::write_json;
+use crate::study::eval::{progress_bar, seeds};
+use crate::study::headroom::{
+    headroom, Base, BoundConfig, HeadroomConfig, SearchConfig, TRAIN_SEED_BASE,
+};
+use anyhow::{Context, Result};
+use clap::{Args, ValueEnum};
+use std::io::IsTerminal;
+use std::path::PathBuf;
+
+/// Which half of the study to run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Only {
+    /// Only the clairvoyant rollout bound.
+    Bound,
+    /// Only the linear-rule search.
+    Linear,
+}
+
+/// `headroom` arguments.
+#[derive(Args, Debug)]
+pub struct HeadroomArgs {
+    #[command(flatten)]
+    /// Plant.
+    pub plant: PlantArgs,
+    /// Base incoming heuristic (random, low, medium, high or a policy file;
+    /// medium and high with this layout's tuned constants).
+    #[arg(long, default_value = "high")]
+    pub base: String,
+    /// Base junction heuristic (rule, junction-random or a policy file).
+    #[arg(long, default_value = "rule")]
+    pub junction: String,
+    /// Bound: seconds each fork is played ahead under the base.
+    #[arg(long, default_value_t = 600.0)]
+    pub look: f64,
+    /// Bound: storages tried besides the base's choice, those of lowest
+    /// In(s); `all` (or the storage count less one) tries every one.
+    #[arg(long, default_value = "5", value_parser = parse_k)]
+    pub k: usize,
+    /// Held-out seeds the bound, the best linear rule and the base run on.
+    #[arg(long, default_value_t = 20)]
+    pub seeds: usize,
+    /// First held-out seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed_base: u64,
+    /// Linear search: training seeds each candidate is scored on.
+    #[arg(long, default_value_t = 20)]
+    pub train_seeds: usize,
+    /// Linear search: first training seed (keep it away from the held-out seeds).
+    #[arg(long, default_value_t = TRAIN_SEED_BASE)]
+    pub train_seed_base: u64,
+    /// Linear search: CEM iterations.
+    #[arg(long, default_value_t = 20)]
+    pub iters: usize,
+    /// Linear search: candidates per iteration.
+    #[arg(long, default_value_t = 32)]
+    pub population: usize,
+    /// Linear search: best candidates each refit keeps.
+    #[arg(long, default_value_t = 8)]
+    pub elite: usize,
+    /// Linear search: seed of the candidate draws.
+    #[arg(long, default_value_t = 1)]
+    pub cem_seed: u64,
+    /// Run only the bound or only the linear search (default: both).
+    #[arg(long, value_enum)]
+    pub only: Option<Only>,
+    /// Write everything (per-seed throughput, the rule's weights, the
+    /// search's path) as JSON.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// `--k`: a count or `all`.
+fn parse_k(s: &str) -> Result<usize, String> {
+    if s.eq_ignore_ascii_case("all") {
+        return Ok(usize::MAX);
+    }
+    s.parse()
+        .map_err(|_| format!("expected a number of storages or `all`, got {s:?}"))
+}
+
+/// Runs `headroom`.
+pub fn headroom_cmd(a: HeadroomArgs) -> Result<()> {
+    let plant = a.plant.plant()?;
+    untuned_note(&a.base, &plant);
+    let base = Base::parse(&a.base, &a.junction, &plant)?;
+    let cfg = HeadroomConfig {
+        seeds: seeds(a.seed_base, a.seeds),
+        bound: (a.only != Some(Only::Linear)).then_some(BoundConfig {
+            look_s: a.look,
+            k: a.k,
+        }),
+        search: (a.only != Some(Only::Bound)).then_some(SearchConfig {
+            iters: a.iters,
+            population: a.population,
+            elite: a.elite,
+            cem_seed: a.cem_seed,
+            train_seeds: a.train_seeds,
+            train_seed_base: a.train_seed_base,
+        }),
+    };
+    let show = !a.quiet && std::io::stderr().is_terminal();
+    let t0 = std::time::Instant::now();
+    let h = with_threads(a.threads, || {
+        headroom(&plant, &base, &cfg, &mut |phase, len| {
+            progress_bar(len, show, phase.label())
+        })
+    })??;
+    print!("{}", headroom_table(&h));
+    eprintln!("headroom in {:.1} s", t0.elapsed().as_secs_f64());
+    if let Some(p) = &a.json {
+        write_json(&h, p).with_context(|| format!("writing {}", p.display()))?;
+    }
+    Ok(())
+}

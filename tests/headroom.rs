@@ -1,0 +1,343 @@
+//! `headroom`: the clairvoyant rollout bound and the linear-rule search.
+
+use indicatif::ProgressBar;
+use mhs_des::cli::{main_with, Cli};
+use mhs_des::decision::AgentClass;
+use mhs_des::model::layout::{Layout, Node, NodeKind};
+use mhs_des::model::plant::Plant;
+use mhs_des::registry::PolicySpec;
+use mhs_des::sim::episode::run_episode;
+use mhs_des::study::headroom::{
+    bound_episode, headroom, search_linear, Base, BoundConfig, Headroom, HeadroomConfig,
+    HeadroomError, LinearRule, LinearWeights, SearchConfig,
+};
+use std::sync::Arc;
+
+fn plant(mut layout: Layout, horizon_s: f64) -> Arc<Plant> {
+    layout.horizon_s = horizon_s;
+    let name = layout.name.clone();
+    Arc::new(Plant::compile(layout, &name).unwrap())
+}
+
+fn hidden() -> impl FnMut(mhs_des::study::headroom::Phase, u64) -> ProgressBar {
+    |_, _| ProgressBar::hidden()
+}
+
+fn small_search() -> SearchConfig {
+    SearchConfig {
+        iters: 2,
+        population: 4,
+        elite: 2,
+        cem_seed: 3,
+        train_seeds: 2,
+        ..SearchConfig::default()
+    }
+}
+
+fn base_tp(p: &Arc<Plant>, b: &Base, seed: u64) -> u64 {
+    let (mut i, mut j) = (b.incoming, b.junction);
+    run_episode(p, seed, &mut i, &mut j).throughput
+}
+
+/// With a look-ahead past the horizon every fork is played to the end, and
+/// keeping the base's own action (whose fork replays the base exactly, same
+/// policy stream) means the kept value never drops from one decision to the
+/// next: the bound cannot end below the base on any seed. Checked for a
+/// deterministic base and a random one, on tiny and on a short three_loop
+/// (junctions in the rollouts).
+#[test]
+fn full_lookahead_bound_never_below_the_base() {
+    let cases = [
+        (plant(Layout::tiny(), 1800.0), "high"),
+        (plant(Layout::tiny(), 1800.0), "random"),
+        (plant(Layout::three_loop(), 120.0), "high"),
+        (plant(Layout::three_loop(), 120.0), "random"),
+    ];
+    for (p, word) in &cases {
+        let b = Base::parse(word, "rule", p).unwrap();
+        let cfg = BoundConfig {
+            look_s: p.horizon as f64 / 10.0 + 1.0,
+            k: usize::MAX,
+        };
+        let mut better = 0;
+        for seed in 0..6 {
+            let base = base_tp(p, &b, seed);
+            let (tp, _) = bound_episode(p, seed, &b, &cfg, &ProgressBar::hidden());
+            assert!(
+                tp >= base,
+                "{} {word} seed {seed}: bound {tp} < base {base}",
+                p.name
+            );
+            better += usize::from(tp > base);
+        }
+        eprintln!("{} {word}: bound above base on {better}/6 seeds", p.name);
+    }
+}
+
+/// With no other candidate the rule is the base, to the pallet, whatever the
+/// look-ahead.
+#[test]
+fn k_zero_is_the_base_exactly() {
+    for (p, word) in [
+        (plant(Layout::tiny(), 1800.0), "random"),
+        (plant(Layout::three_loop(), 300.0), "high"),
+        (plant(Layout::three_loop(), 300.0), "low"),
+    ] {
+        let b = Base::parse(word, "rule", &p).unwrap();
+        let cfg = HeadroomConfig {
+            seeds: (0..4).collect(),
+            bound: Some(BoundConfig { look_s: 30.0, k: 0 }),
+            search: None,
+        };
+        let h = headroom(&p, &b, &cfg, &mut hidden()).unwrap();
+        let bound = h.bound.as_ref().unwrap();
+        assert_eq!(bound.result.throughput, h.base_throughput, "{word}");
+        assert_eq!(bound.result.vs_base.wins + bound.result.vs_base.losses, 0);
+        for (i, &s) in h.seeds.iter().enumerate() {
+            assert_eq!(h.base_throughput[i], base_tp(&p, &b, s));
+        }
+    }
+}
+
+fn json(h: &Headroom) -> String {
+    serde_json::to_string(h).unwrap()
+}
+
+/// Same arguments, same numbers, whatever the thread count.
+#[test]
+fn deterministic_across_runs_and_threads() {
+    let p = plant(Layout::three_loop(), 300.0);
+    let b = Base::parse("high", "rule", &p).unwrap();
+    let cfg = HeadroomConfig {
+        seeds: (0..3).collect(),
+        bound: Some(BoundConfig { look_s: 60.0, k: 3 }),
+        search: Some(small_search()),
+    };
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| json(&headroom(&p, &b, &cfg, &mut hidden()).unwrap()))
+    };
+    let one = run(1);
+    assert_eq!(one, run(2));
+    assert_eq!(one, run(1));
+    let h = headroom(&p, &b, &cfg, &mut hidden()).unwrap();
+    let l = h.linear.as_ref().unwrap();
+    assert_eq!(l.search.history.len(), 2);
+    // The best of all candidates is at least the starting mean (candidate 0).
+    assert!(l.search.best_train_mean >= l.search.history[0].mean_candidate);
+    assert_eq!(l.result.throughput.len(), 3);
+}
+
+/// The tuned constants of the plant are used: the base is what
+/// `PolicySpec::parse` resolves for it.
+#[test]
+fn the_base_is_resolved_for_the_plant() {
+    let p = Plant::three_loop();
+    let b = Base::parse("high", "rule", &p).unwrap();
+    match PolicySpec::parse("high", &p).unwrap() {
+        PolicySpec::Heuristic(h) => assert_eq!(b.incoming, h),
+        #[allow(unreachable_patterns)]
+        _ => panic!("high is a heuristic"),
+    }
+    assert_eq!(b.name(), "high + rule");
+    // `random` at the junctions is the coin flip.
+    let r = Base::parse("random", "random", &p).unwrap();
+    assert_eq!(r.junction.class(), AgentClass::Junction);
+    // Wrong classes and checkpoints are typed errors.
+    assert!(matches!(
+        Base::parse("rule", "rule", &p),
+        Err(HeadroomError::Policy(_))
+    ));
+    assert!(matches!(
+        Base::parse("high", "high", &p),
+        Err(HeadroomError::Policy(_))
+    ));
+    assert!(Base::parse("marl", "rule", &p).is_err());
+    assert!(matches!(
+        Base::parse("nonsense", "rule", &p),
+        Err(HeadroomError::Registry(_))
+    ));
+}
+
+/// A plant with more storages than the probe's old 64-slot array.
+fn many_storages(n: usize) -> Arc<Plant> {
+    let mut l = Layout::tiny();
+    l.name = "many".into();
+    l.pallets = 40;
+    let lp = &mut l.loops[0];
+    let storage = lp
+        .nodes
+        .iter()
+        .find(|nd| nd.kind == NodeKind::Storage)
+        .cloned()
+        .unwrap();
+    lp.nodes.retain(|nd| nd.kind != NodeKind::Storage);
+    lp.length = 20.0 * (n as f64 + 3.0);
+    for nd in lp.nodes.iter_mut() {
+        if nd.kind == NodeKind::Outgoing {
+            nd.at = 20.0 * (n as f64 + 1.0);
+        }
+    }
+    for i in 0..n {
+        lp.nodes.push(Node {
+            name: format!("S{}", i + 1),
+            at: 20.0 * (i as f64 + 1.0),
+            ..storage.clone()
+        });
+    }
+    lp.nodes.sort_by(|a, b| a.at.total_cmp(&b.at));
+    plant(l, 300.0)
+}
+
+#[test]
+fn more_than_64_storages() {
+    let p = many_storages(70);
+    assert_eq!(p.storages.len(), 70);
+    let b = Base::parse("high", "rule", &p).unwrap();
+    let cfg = HeadroomConfig {
+        seeds: vec![0, 1],
+        bound: Some(BoundConfig {
+            look_s: 30.0,
+            k: 80,
+        }),
+        search: Some(small_search()),
+    };
+    let h = headroom(&p, &b, &cfg, &mut hidden()).unwrap();
+    assert_eq!(h.bound.as_ref().unwrap().k, 69);
+    let w = &h.linear.as_ref().unwrap().search.weights;
+    assert_eq!(w.storage_bias.len(), 70);
+    assert_eq!(LinearWeights::from_flat(&p, &w.to_flat()).unwrap(), *w);
+}
+
+#[test]
+fn weights_must_fit_the_plant() {
+    let p = Plant::three_loop();
+    let n = LinearWeights::dim(&p);
+    assert!(LinearWeights::from_flat(&p, &vec![0.0; n]).is_ok());
+    assert!(matches!(
+        LinearWeights::from_flat(&p, &vec![0.0; n - 1]),
+        Err(HeadroomError::Weights { .. })
+    ));
+    let tiny = Plant::tiny();
+    assert!(LinearRule::new(&tiny, LinearWeights::start(&p)).is_err());
+    assert!(LinearRule::new(&p, LinearWeights::start(&p)).is_ok());
+}
+
+#[test]
+fn bad_search_settings_are_errors() {
+    let p = Arc::new(Plant::tiny());
+    let b = Base::parse("high", "rule", &p).unwrap();
+    let pb = ProgressBar::hidden();
+    for bad in [
+        SearchConfig {
+            elite: 4,
+            ..small_search()
+        },
+        SearchConfig {
+            population: 1,
+            elite: 0,
+            ..small_search()
+        },
+        SearchConfig {
+            iters: 0,
+            ..small_search()
+        },
+        SearchConfig {
+            train_seeds: 0,
+            ..small_search()
+        },
+    ] {
+        assert!(search_linear(&p, &b, &bad, &pb).is_err(), "{bad:?}");
+    }
+    let no_seeds = HeadroomConfig {
+        seeds: vec![],
+        bound: None,
+        search: None,
+    };
+    assert!(headroom(&p, &b, &no_seeds, &mut hidden()).is_err());
+    for look_s in [0.0, -1.0, f64::NAN] {
+        let cfg = HeadroomConfig {
+            seeds: vec![0],
+            bound: Some(BoundConfig { look_s, k: 1 }),
+            search: None,
+        };
+        assert!(matches!(
+            headroom(&p, &b, &cfg, &mut hidden()),
+            Err(HeadroomError::Look(_))
+        ));
+    }
+}
+
+fn cli(args: &[&str]) -> anyhow::Result<()> {
+    let mut v = vec!["mhs-des", "headroom", "--layout", "layouts/tiny.ron"];
+    v.extend_from_slice(args);
+    main_with(<Cli as clap::Parser>::try_parse_from(v)?)
+}
+
+#[test]
+fn cli_runs_and_writes_json() {
+    let dir = std::env::temp_dir().join(format!("mhs-headroom-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let f = dir.join("h.json");
+    let fs = f.display().to_string();
+    cli(&[
+        "--seeds",
+        "3",
+        "--k",
+        "all",
+        "--look",
+        "60",
+        "--iters",
+        "2",
+        "--population",
+        "4",
+        "--elite",
+        "2",
+        "--train-seeds",
+        "2",
+        "--threads",
+        "1",
+        "--quiet",
+        "--json",
+        &fs,
+    ])
+    .unwrap();
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&f).unwrap()).unwrap();
+    assert_eq!(v["layout"], "tiny");
+    assert_eq!(v["bound"]["k"], 1);
+    assert_eq!(v["seeds"].as_array().unwrap().len(), 3);
+    assert!(v["linear"]["result"]["vs_base"]["pct"]["mean"].is_number());
+    assert!(v["linear"]["search"]["weights"]["storage_bias"].is_array());
+    cli(&[
+        "--only", "bound", "--seeds", "2", "--k", "0", "--quiet", "--json", &fs,
+    ])
+    .unwrap();
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&f).unwrap()).unwrap();
+    assert!(v["linear"].is_null());
+    assert_eq!(v["bound"]["result"]["throughput"], v["base_throughput"]);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn cli_argument_errors() {
+    let err = |args: &[&str]| {
+        let mut a = vec!["--quiet"];
+        a.extend_from_slice(args);
+        cli(&a).unwrap_err().to_string()
+    };
+    assert!(err(&["--seeds", "0", "--only", "bound"]).contains("--seeds"));
+    assert!(err(&["--look", "0", "--only", "bound"]).contains("--look"));
+    assert!(err(&["--population", "4", "--elite", "4", "--only", "linear"]).contains("--elite"));
+    assert!(err(&["--iters", "0", "--only", "linear"]).contains("--iters"));
+    assert!(err(&["--train-seeds", "0", "--only", "linear"]).contains("--train-seeds"));
+    assert!(err(&["--k", "some"]).contains("all"));
+    assert!(err(&["--only", "both"]).contains("both"));
+    assert!(err(&["--base", "rule"]).contains("Junction"));
+    assert!(err(&["--junction", "high"]).contains("Incoming"));
+    assert!(err(&["--base", "nope"]).contains("unknown policy"));
+    assert!(err(&["--threads", "0", "--only", "bound", "--seeds", "1"]).contains("--threads"));
+    assert!(err(&["--hours", "0"]).contains("--hours"));
+}
