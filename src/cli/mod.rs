@@ -11,6 +11,7 @@ use crate::study::eval::{progress_bar, run_matrix, summarize, Contender};
 use crate::study::tune;
 pub mod calibrate;
 pub mod common;
+pub mod headroom;
 pub mod whatif;
 
 use common::{
@@ -55,6 +56,9 @@ pub enum Command {
     Analyze(whatif::AnalyzeArgs),
     /// Plot decision traces from `run --trace` over time.
     Timeline(whatif::TimelineArgs),
+    /// How much room a plant leaves above a base policy: a clairvoyant
+    /// rollout bound and the best linear rule found by search.
+    Headroom(headroom::HeadroomArgs),
 }
 
 /// Layout subcommands.
@@ -216,6 +220,7 @@ pub fn main_with(cli: Cli) -> Result<()> {
         Command::Sweep(a) => whatif::sweep_cmd(a),
         Command::Analyze(a) => whatif::analyze_cmd(a),
         Command::Timeline(a) => whatif::timeline_cmd(a),
+        Command::Headroom(a) => headroom::headroom_cmd(a),
     }
 }
 

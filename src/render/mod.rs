@@ -4,6 +4,7 @@
 pub mod analysis;
 pub mod calibration;
 pub mod draw;
+pub mod headroom;
 pub mod plots;
 pub mod report;
 pub mod svg;
