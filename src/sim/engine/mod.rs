@@ -226,7 +226,7 @@ impl Arrivals {
 /// Cloning forks the episode: the copy carries the same random streams, so
 /// it meets the same future goods and orders as the original. That is what
 /// counterfactual and lookahead studies need (try an action on a copy, keep
-/// the original); see `examples/headroom.rs`.
+/// the original); see `study::headroom`.
 #[derive(Clone)]
 pub struct Sim {
     plant: Arc<Plant>,
