@@ -60,6 +60,54 @@ fn negative_and_huge_numbers_get_their_range() {
     );
 }
 
+#[cfg(feature = "marl")]
+#[test]
+fn training_numbers_get_their_range() {
+    for (flag, value, range) in [
+        ("--lr", "-1", "(0, 1]"),
+        ("--lr", "0", "(0, 1]"),
+        ("--gamma", "1.5", "[0, 1]"),
+        ("--clip", "-0.2", "(0, 1]"),
+        ("--entropy", "-1", "[0, 100]"),
+        ("--imitation", "nan", "[0, 100]"),
+        ("--time-horizon-s", "-5", "(0, "),
+    ] {
+        refuses(&["train", "--out", "x.safetensors", flag, value], range);
+    }
+}
+
+#[test]
+fn calibrate_and_headroom_refuse_bad_input() {
+    refuses(
+        &[
+            "calibrate",
+            "--layout",
+            "layouts/tiny.ron",
+            "--free",
+            "palets=1..5",
+            "--target",
+            "layouts/targets/paper_table.ron",
+            "--out",
+            "/tmp/x.ron",
+        ],
+        "unknown parameter",
+    );
+    refuses(
+        &[
+            "calibrate",
+            "--layout",
+            "layouts/tiny.ron",
+            "--free",
+            "pallets=2..5",
+            "--target",
+            "layouts/tiny.ron",
+            "--out",
+            "/tmp/x.ron",
+        ],
+        "layouts/tiny.ron",
+    );
+}
+
 #[test]
 fn endless_input_is_refused_with_a_limit() {
     refuses(&["run", "--layout", "/dev/zero"], "larger than 16 MiB");

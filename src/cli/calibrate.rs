@@ -224,7 +224,6 @@ pub fn calibrate_cmd(a: CalibrateArgs) -> Result<()> {
         }
         head.push('\n');
     }
-    head.push_str("#![enable(implicit_some)]\n");
     write_file(&a.out, &(head + &fitted.to_ron() + "\n"))?;
     println!("wrote {}", a.out.display());
 

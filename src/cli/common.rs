@@ -141,6 +141,39 @@ pub fn hours_arg(s: &str) -> std::result::Result<f64, String> {
     }
 }
 
+/// A finite number in `lo..=hi` (or `(lo, hi]` when `open_lo`), with the
+/// range in the message.
+fn real(s: &str, lo: f64, hi: f64, open_lo: bool) -> std::result::Result<f64, String> {
+    let ok = |x: f64| x.is_finite() && x <= hi && if open_lo { x > lo } else { x >= lo };
+    match s.trim().parse::<f64>() {
+        Ok(x) if ok(x) => Ok(x),
+        _ => Err(format!(
+            "must be a number in {}{lo}, {hi}]",
+            if open_lo { "(" } else { "[" }
+        )),
+    }
+}
+
+/// A learning rate or a PPO clip: in (0, 1].
+pub fn unit_open_arg(s: &str) -> std::result::Result<f64, String> {
+    real(s, 0.0, 1.0, true)
+}
+
+/// A discount factor: in [0, 1].
+pub fn unit_arg(s: &str) -> std::result::Result<f64, String> {
+    real(s, 0.0, 1.0, false)
+}
+
+/// A loss weight (entropy, imitation): in [0, 100].
+pub fn weight_arg(s: &str) -> std::result::Result<f64, String> {
+    real(s, 0.0, 100.0, false)
+}
+
+/// A positive time in seconds, at most the longest horizon.
+pub fn positive_seconds_arg(s: &str) -> std::result::Result<f64, String> {
+    real(s, 0.0, limits::MAX_HORIZON_S, true)
+}
+
 /// Seconds on a time axis: a finite number >= 0.
 pub fn seconds_arg(s: &str) -> std::result::Result<f64, String> {
     match s.trim().parse::<f64>() {

@@ -12,6 +12,8 @@ use crate::study::tune;
 pub mod calibrate;
 pub mod common;
 pub mod headroom;
+#[cfg(feature = "marl")]
+pub mod train;
 pub mod whatif;
 
 use common::{
@@ -43,7 +45,7 @@ pub enum Command {
     Tune(TuneArgs),
     /// Train MARL dispatchers (event-based multi-agent PPO) into a checkpoint.
     #[cfg(feature = "marl")]
-    Train(crate::marl::train::TrainArgs),
+    Train(train::TrainArgs),
     /// Fit a layout's free parameters to observed statistics (a digital
     /// twin's calibration).
     Calibrate(calibrate::CalibrateArgs),
@@ -212,7 +214,7 @@ pub fn main_with(cli: Cli) -> Result<()> {
                 a.out.with_extension("csv").as_path(),
                 a.out.with_extension("svg").as_path(),
             ])?;
-            crate::marl::train::run(&a).map(|_| ()).map_err(Into::into)
+            train::train_cmd(&a).map(|_| ()).map_err(Into::into)
         }
         Command::Calibrate(a) => calibrate::calibrate_cmd(a),
         Command::Layout(LayoutCommand::Check { file }) => layout_check(&file),

@@ -48,11 +48,18 @@ pub enum Tuning {
 }
 
 /// Constants of the shipped plants: (layout name, high, medium).
-const EMBEDDED: &[(&str, &str, &str)] = &[(
-    "three_loop",
-    include_str!("../../policies/three_loop/high.ron"),
-    include_str!("../../policies/three_loop/medium.ron"),
-)];
+const EMBEDDED: &[(&str, &str, &str)] = &[
+    (
+        "three_loop",
+        include_str!("../../policies/three_loop/high.ron"),
+        include_str!("../../policies/three_loop/medium.ron"),
+    ),
+    (
+        "paper",
+        include_str!("../../policies/paper/high.ron"),
+        include_str!("../../policies/paper/medium.ron"),
+    ),
+];
 
 /// The folder of a layout's tuned constants, relative to the working folder.
 pub fn folder(layout: &str) -> PathBuf {
