@@ -2,12 +2,13 @@
 //! [`crate::marl::train::train`] (the trainer itself knows nothing of the
 //! command line).
 
-use super::common;
+use super::common::{self, with_threads, write_file};
 use crate::marl::net::CriticDesign;
 use crate::marl::ppo::PpoConfig;
 use crate::marl::train::{train, TrainConfig, TrainReport};
-use crate::marl::{MarlError, Result};
 use crate::model::plant::Plant;
+use crate::render::curve::{curve_svg, write_curve_csv};
+use anyhow::Context;
 use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -134,7 +135,7 @@ fn config_of(a: &TrainArgs) -> TrainConfig {
 }
 
 /// `mhs-des train`: trains, writes the checkpoint and curve, prints a summary.
-pub fn train_cmd(a: &TrainArgs) -> Result<TrainReport> {
+pub fn train_cmd(a: &TrainArgs) -> anyhow::Result<TrainReport> {
     // Candle's CPU backend spreads even tiny element-wise ops over a
     // spinning barrier pool; on a small machine shared with other work that
     // costs 4x (measured: 1.1 s against 4.3 s per hybrid update). The
@@ -145,19 +146,14 @@ pub fn train_cmd(a: &TrainArgs) -> Result<TrainReport> {
         std::env::set_var("CANDLE_NUM_THREADS", "1");
     }
     let plant = Arc::new(match &a.layout {
-        Some(p) => Plant::load(p).map_err(|e| MarlError::Config(e.to_string()))?,
+        Some(p) => Plant::load(p)?,
         None => Plant::three_loop(),
     });
     let cfg = config_of(a);
-    let go = || train(&plant, &cfg);
-    let r = match a.threads {
-        Some(n) => rayon::ThreadPoolBuilder::new()
-            .num_threads(n.max(1))
-            .build()
-            .map_err(|e| MarlError::Config(e.to_string()))?
-            .install(go)?,
-        None => go()?,
-    };
+    let r = with_threads(a.threads, || train(&plant, &cfg))??;
+    let (csv, svg) = (a.out.with_extension("csv"), a.out.with_extension("svg"));
+    write_curve_csv(&r.curve, &csv).with_context(|| format!("writing {}", csv.display()))?;
+    write_file(&svg, &curve_svg(&r.curve, &plant.name))?;
     eprintln!(
         "trained {} episodes on {} in {:.1} s (collect {:.1} s, update {:.1} s, eval {:.1} s); best eval {:.1} at episode {} -> {}",
         cfg.episodes,

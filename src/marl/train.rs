@@ -6,8 +6,8 @@
 //! `eval_every` episodes the actors are evaluated deterministically and
 //! non-assisted on `eval_seeds` evaluation seeds, and the checkpoint with the
 //! best mean evaluation throughput is written to `out` (the paper keeps the
-//! best policy by evaluation reward). A learning curve goes to `<out>.csv`
-//! and `<out>.svg`.
+//! best policy by evaluation reward); the run returns its learning curve,
+//! which `mhs-des train` writes beside the checkpoint (`render::curve`).
 //!
 //! Seeds: training episode `i` of run seed `s` uses
 //! `TRAIN_SEED_BASE + s * 2^20 + i`; in-training evaluation uses
@@ -288,8 +288,6 @@ pub fn train(plant: &Arc<Plant>, cfg: &TrainConfig) -> Result<TrainReport> {
     let best = Checkpoint { meta, nets };
     if let Some(out) = &cfg.out {
         best.save(out)?;
-        write_curve_csv(&curve, &out.with_extension("csv"))?;
-        write_curve_svg(&curve, &out.with_extension("svg"), &plant.name)?;
     }
     Ok(TrainReport {
         best,
@@ -311,156 +309,4 @@ fn save_best(best: Option<&(f64, Nets, usize)>, meta: &Meta, out: &Path) -> Resu
         nets: snapshot(nets)?,
     }
     .save(out)
-}
-
-/// Writes the learning curve as CSV.
-pub fn write_curve_csv(curve: &[CurveRow], path: &Path) -> Result<()> {
-    let mut s = String::from("episode,train_throughput,eval_throughput,best_eval,policy_loss,value_loss,entropy,actor_share,transitions,seconds\n");
-    for r in curve {
-        let f = |x: f64| {
-            if x.is_finite() {
-                format!("{x:.2}")
-            } else {
-                String::new()
-            }
-        };
-        s.push_str(&format!(
-            "{},{},{},{},{:.5},{:.5},{:.4},{:.3},{},{:.2}\n",
-            r.episode,
-            f(r.train_throughput),
-            r.eval_throughput.map(f).unwrap_or_default(),
-            f(r.best_eval),
-            r.stats.policy_loss,
-            r.stats.value_loss,
-            r.stats.entropy,
-            r.stats.actor_share,
-            r.stats.transitions,
-            r.seconds
-        ));
-    }
-    std::fs::write(path, s).map_err(|reason| MarlError::Io {
-        path: path.to_path_buf(),
-        reason,
-    })
-}
-
-/// Writes the learning curve as a small SVG plot: training throughput per
-/// update (grey), evaluation throughput (blue dots), best so far (orange).
-pub fn write_curve_svg(curve: &[CurveRow], path: &Path, title: &str) -> Result<()> {
-    let (w, h, ml, mr, mt, mb) = (720.0, 400.0, 60.0, 20.0, 30.0, 40.0);
-    let xmax = curve.iter().map(|r| r.episode).max().unwrap_or(1).max(1) as f64;
-    let ys: Vec<f64> = curve
-        .iter()
-        .flat_map(|r| {
-            [
-                r.train_throughput,
-                r.eval_throughput.unwrap_or(f64::NAN),
-                r.best_eval,
-            ]
-        })
-        .filter(|y| y.is_finite())
-        .collect();
-    let (mut ymin, mut ymax) = ys
-        .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &y| {
-            (a.min(y), b.max(y))
-        });
-    if !ymin.is_finite() {
-        (ymin, ymax) = (0.0, 1.0);
-    }
-    if ymax - ymin < 1.0 {
-        ymax = ymin + 1.0;
-    }
-    let pad = (ymax - ymin) * 0.05;
-    let (ymin, ymax) = (ymin - pad, ymax + pad);
-    let px = |x: f64| ml + (w - ml - mr) * x / xmax;
-    let py = |y: f64| mt + (h - mt - mb) * (1.0 - (y - ymin) / (ymax - ymin));
-    let mut s = format!(
-        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" font-family=\"sans-serif\" font-size=\"12\">\n<rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n<text x=\"{}\" y=\"18\" text-anchor=\"middle\">{} learning curve (throughput per hour)</text>\n",
-        w / 2.0,
-        xml_escape(title)
-    );
-    s.push_str(&format!(
-        "<line x1=\"{ml}\" y1=\"{}\" x2=\"{}\" y2=\"{}\" stroke=\"black\"/>\n<line x1=\"{ml}\" y1=\"{mt}\" x2=\"{ml}\" y2=\"{}\" stroke=\"black\"/>\n",
-        h - mb,
-        w - mr,
-        h - mb,
-        h - mb
-    ));
-    for k in 0..=4 {
-        let y = ymin + (ymax - ymin) * k as f64 / 4.0;
-        s.push_str(&format!(
-            "<text x=\"{}\" y=\"{:.1}\" text-anchor=\"end\">{y:.0}</text>\n",
-            ml - 5.0,
-            py(y) + 4.0
-        ));
-        let x = xmax * k as f64 / 4.0;
-        s.push_str(&format!(
-            "<text x=\"{:.1}\" y=\"{}\" text-anchor=\"middle\">{x:.0}</text>\n",
-            px(x),
-            h - mb + 16.0
-        ));
-    }
-    s.push_str(&format!(
-        "<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">episode</text>\n",
-        w / 2.0,
-        h - 6.0
-    ));
-    let line = |pts: Vec<(f64, f64)>, color: &str| -> String {
-        if pts.is_empty() {
-            return String::new();
-        }
-        let d: Vec<String> = pts
-            .iter()
-            .map(|&(x, y)| format!("{:.1},{:.1}", px(x), py(y)))
-            .collect();
-        format!(
-            "<polyline fill=\"none\" stroke=\"{color}\" stroke-width=\"1.5\" points=\"{}\"/>\n",
-            d.join(" ")
-        )
-    };
-    s.push_str(&line(
-        curve
-            .iter()
-            .filter(|r| r.train_throughput.is_finite())
-            .map(|r| (r.episode as f64, r.train_throughput))
-            .collect(),
-        "#aaaaaa",
-    ));
-    s.push_str(&line(
-        curve
-            .iter()
-            .filter(|r| r.best_eval.is_finite())
-            .map(|r| (r.episode as f64, r.best_eval))
-            .collect(),
-        "#e08000",
-    ));
-    for r in curve {
-        if let Some(y) = r.eval_throughput {
-            s.push_str(&format!(
-                "<circle cx=\"{:.1}\" cy=\"{:.1}\" r=\"3\" fill=\"#1f5fbf\"/>\n",
-                px(r.episode as f64),
-                py(y)
-            ));
-        }
-    }
-    s.push_str(&format!(
-        "<text x=\"{}\" y=\"{}\" fill=\"#aaaaaa\">training episodes</text>\n<text x=\"{}\" y=\"{}\" fill=\"#1f5fbf\">evaluation (NA, argmax)</text>\n<text x=\"{}\" y=\"{}\" fill=\"#e08000\">best evaluation</text>\n</svg>\n",
-        ml + 10.0,
-        mt + 14.0,
-        ml + 150.0,
-        mt + 14.0,
-        ml + 320.0,
-        mt + 14.0
-    ));
-    std::fs::write(path, s).map_err(|reason| MarlError::Io {
-        path: path.to_path_buf(),
-        reason,
-    })
-}
-
-fn xml_escape(s: &str) -> String {
-    s.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
 }

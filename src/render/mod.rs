@@ -3,6 +3,8 @@
 
 pub mod analysis;
 pub mod calibration;
+#[cfg(feature = "marl")]
+pub mod curve;
 pub mod draw;
 pub mod headroom;
 pub mod plots;
