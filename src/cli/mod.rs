@@ -214,7 +214,7 @@ pub fn main_with(cli: Cli) -> Result<()> {
                 a.out.with_extension("csv").as_path(),
                 a.out.with_extension("svg").as_path(),
             ])?;
-            train::train_cmd(&a).map(|_| ()).map_err(Into::into)
+            train::train_cmd(&a).map(|_| ())
         }
         Command::Calibrate(a) => calibrate::calibrate_cmd(a),
         Command::Layout(LayoutCommand::Check { file }) => layout_check(&file),
