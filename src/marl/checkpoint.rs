@@ -260,7 +260,7 @@ impl Checkpoint {
             .map(|(n, s, b)| {
                 TensorView::new(Dtype::F32, s.clone(), b)
                     .map(|v| (n.clone(), v))
-                    .map_err(|e| MarlError::Config(format!("{n}: {e}")))
+                    .map_err(|e| MarlError::Internal(format!("{n}: {e}")))
             })
             .collect::<Result<Vec<_>>>()?;
         let meta = Meta {
@@ -271,10 +271,10 @@ impl Checkpoint {
             ..self.meta.clone()
         };
         let meta_json =
-            serde_json::to_string(&meta).map_err(|e| MarlError::Config(e.to_string()))?;
+            serde_json::to_string(&meta).map_err(|e| MarlError::Internal(e.to_string()))?;
         let info = HashMap::from([(META_KEY.to_string(), meta_json)]);
         safetensors::tensor::serialize(views, Some(info))
-            .map_err(|e| MarlError::Config(e.to_string()))
+            .map_err(|e| MarlError::Internal(e.to_string()))
     }
 
     /// Writes the checkpoint to `path` (atomically: a temporary file, then a rename).

@@ -67,9 +67,34 @@ pub enum MarlError {
         /// What the plant has.
         got: String,
     },
-    /// A configuration value is out of range.
-    #[error("invalid configuration: {0}")]
-    Config(String),
+    /// A training configuration that cannot run (a user's choice: fatal for
+    /// that run, nothing else).
+    #[error("invalid training configuration: {0}")]
+    Config(&'static str),
+    /// A set of tensors that is not the networks it claims to be.
+    #[error("the tensors {found:?} do not match the networks' variables {expected:?}")]
+    WrongVariables {
+        /// Names found.
+        found: Vec<String>,
+        /// Names expected.
+        expected: Vec<String>,
+    },
+    /// A tensor of the wrong shape for its variable.
+    #[error("tensor {name} has shape {found:?}, the networks need {expected:?}")]
+    WrongShape {
+        /// The variable.
+        name: String,
+        /// Its shape in the file.
+        found: Vec<usize>,
+        /// The shape the networks need.
+        expected: Vec<usize>,
+    },
+    /// Training ended without an evaluation to keep.
+    #[error("no checkpoint was taken (evaluate at least once: --eval-every)")]
+    NoCheckpoint,
+    /// An internal invariant broke: a bug in mhs-des, not in the input.
+    #[error("internal error (please report): {0}")]
+    Internal(String),
     /// A policy (assistant) could not be built.
     #[error(transparent)]
     Policy(#[from] crate::policy::PolicyError),

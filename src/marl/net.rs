@@ -253,7 +253,7 @@ impl NetSpec {
             .into_iter()
             .find(|(n, _)| n == prefix)
             .map(|(_, d)| d)
-            .ok_or_else(|| MarlError::Config(format!("no network {prefix}")))
+            .ok_or_else(|| MarlError::Internal(format!("no network {prefix}")))
     }
 }
 
@@ -333,20 +333,19 @@ impl Nets {
         let names_match =
             want.len() == tensors.len() && want.keys().zip(tensors.keys()).all(|(a, b)| a == b);
         if !names_match {
-            return Err(MarlError::Config(format!(
-                "variables {:?} do not match the expected {:?}",
-                tensors.keys().collect::<Vec<_>>(),
-                want.keys().collect::<Vec<_>>()
-            )));
+            return Err(MarlError::WrongVariables {
+                found: tensors.keys().cloned().collect(),
+                expected: want.keys().cloned().collect(),
+            });
         }
         let mut vars = BTreeMap::new();
         for (name, t) in tensors {
             if t.dims() != want[&name].as_slice() {
-                return Err(MarlError::Config(format!(
-                    "{name}: shape {:?}, expected {:?}",
-                    t.dims(),
-                    want[&name]
-                )));
+                return Err(MarlError::WrongShape {
+                    expected: want[&name].clone(),
+                    found: t.dims().to_vec(),
+                    name,
+                });
             }
             let t = t.to_dtype(DType::F32)?;
             vars.insert(name, Var::from_tensor(&t)?);
@@ -370,7 +369,7 @@ impl Nets {
             self.vars
                 .get(&n)
                 .map(|v| v.as_tensor().clone())
-                .ok_or_else(|| MarlError::Config(format!("no variable {n}")))
+                .ok_or_else(|| MarlError::Internal(format!("no variable {n}")))
         };
         let layer = |l: usize| -> Result<Linear> {
             Ok(Linear::new(
@@ -388,7 +387,7 @@ impl Nets {
         let v = self
             .vars
             .get(name)
-            .ok_or_else(|| MarlError::Config(format!("no variable {name}")))?;
+            .ok_or_else(|| MarlError::Internal(format!("no variable {name}")))?;
         Ok(v.as_tensor().flatten_all()?.to_vec1::<f32>()?)
     }
 }

@@ -160,7 +160,7 @@ impl Trainer {
     pub fn new(nets: Nets, cfg: PpoConfig, masks: Vec<Vec<bool>>) -> Result<Trainer> {
         if cfg.epochs == 0 || cfg.minibatches == 0 {
             return Err(MarlError::Config(
-                "epochs and minibatches must be at least 1".into(),
+                "epochs and minibatches must be at least 1",
             ));
         }
         let opt = AdamW::new(
@@ -222,7 +222,7 @@ impl Trainer {
                     for &a in &agents {
                         let t = &ep.traces[a];
                         if t.rewards.len() != t.actions.len() {
-                            return Err(MarlError::Config(format!(
+                            return Err(MarlError::Internal(format!(
                                 "agent {a}: {} rewards for {} actions",
                                 t.rewards.len(),
                                 t.actions.len()
@@ -250,7 +250,9 @@ impl Trainer {
                 }
                 let actor_in = if spec.is_per_storage(class) {
                     let f = self.features.as_ref().ok_or_else(|| {
-                        MarlError::Config("per-storage actors need the plant's features".into())
+                        MarlError::Internal(
+                            "per-storage actors without the plant's features".into(),
+                        )
                     })?;
                     let (rows, width) = (f.storages(), f.len());
                     let mut x = vec![0.0f32; n * rows * width];

@@ -87,7 +87,7 @@ pub fn collect(
     } else {
         inc_fixed = Some(
             assistant(assist, plant, AgentClass::Incoming)?.ok_or_else(|| {
-                MarlError::Config("incoming agents that do not learn need an assistant".into())
+                MarlError::Config("incoming agents that do not learn need an assistant")
             })?,
         );
     }

@@ -130,12 +130,10 @@ fn snapshot(nets: &Nets) -> Result<Nets> {
 /// Trains on `plant` as `cfg` says.
 pub fn train(plant: &Arc<Plant>, cfg: &TrainConfig) -> Result<TrainReport> {
     if cfg.episodes == 0 || cfg.batch == 0 {
-        return Err(MarlError::Config(
-            "episodes and batch must be at least 1".into(),
-        ));
+        return Err(MarlError::Config("episodes and batch must be at least 1"));
     }
     if plant.incoming.is_empty() {
-        return Err(MarlError::Config("the plant has no incoming agents".into()));
+        return Err(MarlError::Config("the plant has no incoming agents"));
     }
     let t0 = Instant::now();
     let assist = if cfg.assist.eq_ignore_ascii_case("none") {
@@ -152,8 +150,7 @@ pub fn train(plant: &Arc<Plant>, cfg: &TrainConfig) -> Result<TrainReport> {
     if cfg.junctions_only {
         if !spec.hybrid || assist.is_none() {
             return Err(MarlError::Config(
-                "junction-only training needs junctions and an assistant for the incoming agents"
-                    .into(),
+                "junction-only training needs junctions and an assistant for the incoming agents",
             ));
         }
         spec.fixed_incoming = true;
@@ -281,7 +278,7 @@ pub fn train(plant: &Arc<Plant>, cfg: &TrainConfig) -> Result<TrainReport> {
     pb.finish_and_clear();
     let (score, nets, at) = match best {
         Some(b) => b,
-        None => return Err(MarlError::Config("no checkpoint was taken".into())),
+        None => return Err(MarlError::NoCheckpoint),
     };
     meta.episodes = at;
     meta.eval_score = score;
