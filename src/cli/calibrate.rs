@@ -36,9 +36,9 @@ pub struct CalibrateArgs {
     #[arg(long)]
     pub target: PathBuf,
     /// Where the fitted layout is written. Also written: its tuned
-    /// constants in policies/<name>/, the search log `<out>.log.jsonl`
-    /// (resumable), and the report folder `<out stem>_fit/` (report.md,
-    /// search.csv, search.svg, boxes.svg).
+    /// constants in policies/<name>/{high,medium}.ron, the search log
+    /// (--log), and the report folder (--report-dir: report.md, search.csv,
+    /// search.svg, boxes.svg).
     #[arg(long)]
     pub out: PathBuf,
     /// The fitted layout's name (default: the file stem of --out).
@@ -63,6 +63,12 @@ pub struct CalibrateArgs {
     /// Training seeds of the final tuning on `mhs-des tune`'s full grids.
     #[arg(long, default_value_t = 30)]
     pub final_tune_seeds: usize,
+    /// The search log (JSON lines; resumable). Default `<out>.log.jsonl`.
+    #[arg(long)]
+    pub log: Option<PathBuf>,
+    /// The report folder. Default `<out stem>_fit/`.
+    #[arg(long)]
+    pub report_dir: Option<PathBuf>,
     /// Start afresh even if the log holds iterations of this search.
     #[arg(long)]
     pub restart: bool,
@@ -98,9 +104,15 @@ pub fn calibrate_cmd(a: CalibrateArgs) -> Result<()> {
     // any time is spent.
     Plant::compile(base.clone(), &a.layout.display().to_string())?;
     let stem = a.out.with_extension("");
-    let report_dir = PathBuf::from(format!("{}_fit", stem.display()));
-    let log = PathBuf::from(format!("{}.log.jsonl", stem.display()));
-    for dir in [a.out.parent(), Some(report_dir.as_path())]
+    let report_dir = a
+        .report_dir
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(format!("{}_fit", stem.display())));
+    let log = a
+        .log
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(format!("{}.log.jsonl", stem.display())));
+    for dir in [a.out.parent(), log.parent(), Some(report_dir.as_path())]
         .into_iter()
         .flatten()
     {
