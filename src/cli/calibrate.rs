@@ -2,7 +2,7 @@
 //! statistics, then write the fitted layout, its tuned constants and a
 //! report.
 
-use super::common::{with_threads, write_file};
+use super::common::{prepare_outputs, with_threads, write_file};
 use crate::model::layout::Layout;
 use crate::model::plant::Plant;
 use crate::policy::{to_ron, tuned, Tunable};
@@ -120,6 +120,10 @@ pub fn calibrate_cmd(a: CalibrateArgs) -> Result<()> {
             std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
         }
     }
+    let mut outputs = vec![a.out.clone(), log.clone()];
+    outputs
+        .extend(["report.md", "search.csv", "search.svg", "boxes.svg"].map(|f| report_dir.join(f)));
+    prepare_outputs(outputs.iter().map(|p| p.as_path()))?;
     if a.restart && log.exists() {
         std::fs::remove_file(&log).with_context(|| format!("removing {}", log.display()))?;
     }

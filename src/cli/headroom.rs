@@ -1,10 +1,10 @@
 //! `mhs-des headroom`: the clap struct and glue; the study is
 //! [`crate::study::headroom`], the table [`crate::render::headroom`].
 
-use super::common::{untuned_note, with_threads, PlantArgs};
+use super::common::{self, prepare_outputs, seed_range, untuned_note, with_threads, PlantArgs};
 use crate::render::headroom::headroom_table;
 use crate::render::report::write_json;
-use crate::study::eval::{progress_bar, seeds};
+use crate::study::eval::progress_bar;
 use crate::study::headroom::{
     headroom, Base, BoundConfig, HeadroomConfig, SearchConfig, TRAIN_SEED_BASE,
 };
@@ -36,26 +36,26 @@ pub struct HeadroomArgs {
     #[arg(long, default_value = "rule")]
     pub junction: String,
     /// Bound: seconds each fork is played ahead under the base.
-    #[arg(long, default_value_t = 600.0)]
+    #[arg(long, default_value_t = 600.0, value_parser = common::positive_seconds_arg)]
     pub look: f64,
     /// Bound: storages tried besides the base's choice, those of lowest
     /// In(s); `all` (or the storage count less one) tries every one.
     #[arg(long, default_value = "5", value_parser = parse_k)]
     pub k: usize,
     /// Held-out seeds the bound, the best linear rule and the base run on.
-    #[arg(long, default_value_t = 20)]
+    #[arg(long, default_value_t = 20, value_parser = common::seeds_arg)]
     pub seeds: usize,
     /// First held-out seed.
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = 0, value_parser = common::seed_arg)]
     pub seed_base: u64,
     /// Linear search: training seeds each candidate is scored on.
-    #[arg(long, default_value_t = 20)]
+    #[arg(long, default_value_t = 20, value_parser = common::seeds_arg)]
     pub train_seeds: usize,
     /// Linear search: first training seed (keep it away from the held-out seeds).
-    #[arg(long, default_value_t = TRAIN_SEED_BASE)]
+    #[arg(long, default_value_t = TRAIN_SEED_BASE, value_parser = common::seed_arg)]
     pub train_seed_base: u64,
     /// Linear search: CEM iterations.
-    #[arg(long, default_value_t = 20)]
+    #[arg(long, default_value_t = 20, value_parser = common::positive_count_arg)]
     pub iters: usize,
     /// Linear search: candidates per iteration.
     #[arg(long, default_value_t = 32)]
@@ -74,7 +74,7 @@ pub struct HeadroomArgs {
     #[arg(long)]
     pub json: Option<PathBuf>,
     /// Worker threads (default: all cores).
-    #[arg(long)]
+    #[arg(long, value_parser = common::threads_arg)]
     pub threads: Option<usize>,
     /// No progress bar.
     #[arg(long)]
@@ -95,8 +95,12 @@ pub fn headroom_cmd(a: HeadroomArgs) -> Result<()> {
     let plant = a.plant.plant()?;
     untuned_note(&a.base, &plant);
     let base = Base::parse(&a.base, &a.junction, &plant)?;
+    if let Some(p) = &a.json {
+        prepare_outputs([p.as_path()])?;
+    }
+    seed_range(a.train_seed_base, a.train_seeds)?;
     let cfg = HeadroomConfig {
-        seeds: seeds(a.seed_base, a.seeds),
+        seeds: seed_range(a.seed_base, a.seeds)?,
         bound: (a.only != Some(Only::Linear)).then_some(BoundConfig {
             look_s: a.look,
             k: a.k,
