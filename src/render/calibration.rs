@@ -3,7 +3,7 @@
 //! of the observed and the simulated five numbers side by side.
 
 use crate::render::plots::box_glyph;
-use crate::render::svg::{nice_ticks, num, padded_range, series_colour, Anchor, Frame, Svg};
+use crate::render::svg::{data_range, nice_ticks, num, series_colour, Anchor, Frame, Svg};
 use crate::study::calibrate::{Fit, Fitted, Free, Stat};
 use crate::study::stats::FiveNumber;
 use std::fmt::Write as _;
@@ -155,11 +155,7 @@ pub fn search_svg(title: &str, fit: &Fit, elite: usize) -> String {
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
             (a.min(*x), b.max(*x))
         });
-    let yr = if lo.is_finite() {
-        padded_range(lo, hi)
-    } else {
-        (0.0, 1.0)
-    };
+    let yr = data_range(lo, hi);
     let n = per_it.len().max(2) as f64;
     let (left, top, w, h) = (70.0, 60.0, 640.0, 320.0);
     let mut s = Svg::new(left + w + 160.0, top + h + 60.0);
@@ -169,14 +165,7 @@ pub fn search_svg(title: &str, fit: &Fit, elite: usize) -> String {
         .map(|t| (t, num(t, 0)))
         .collect();
     f.draw_axes(&mut s, &xt, 1);
-    s.text_attrs(
-        14.0,
-        24.0,
-        15.0,
-        Anchor::Start,
-        title,
-        "font-weight=\"bold\"",
-    );
+    s.title(15.0, title);
     s.text(
         14.0,
         42.0,
@@ -252,21 +241,10 @@ pub fn compare_box_svg(
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
             (a.min(x.min), b.max(x.max))
         });
-    let yr = if lo.is_finite() {
-        padded_range(lo, hi)
-    } else {
-        (0.0, 1.0)
-    };
+    let yr = data_range(lo, hi);
     let f = Frame::new(left, top, n as f64 * slot, ph, (0.0, n as f64), yr);
     f.draw_axes(&mut s, &[], 0);
-    s.text_attrs(
-        14.0,
-        24.0,
-        15.0,
-        Anchor::Start,
-        title,
-        "font-weight=\"bold\"",
-    );
+    s.title(15.0, title);
     s.text(
         14.0,
         44.0,

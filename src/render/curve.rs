@@ -2,7 +2,7 @@
 //! (training throughput per update, evaluations, best so far).
 
 use crate::marl::train::CurveRow;
-use crate::render::svg::{nice_ticks, num, padded_range, Anchor, Frame, Svg};
+use crate::render::svg::{data_range, nice_ticks, num, Anchor, Frame, Svg};
 use std::path::Path;
 
 /// Writes the learning curve as CSV.
@@ -53,11 +53,7 @@ pub fn curve_svg(curve: &[CurveRow], title: &str) -> String {
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &y| {
             (a.min(y), b.max(y))
         });
-    let yr = if lo.is_finite() {
-        padded_range(lo, hi.max(lo + 1.0))
-    } else {
-        (0.0, 1.0)
-    };
+    let yr = data_range(lo, hi.max(lo + 1.0));
     let (left, top, w, h) = (70.0, 56.0, 620.0, 300.0);
     let mut s = Svg::new(left + w + 30.0, top + h + 56.0);
     let f = Frame::new(left, top, w, h, (0.0, xmax), yr);
@@ -66,13 +62,9 @@ pub fn curve_svg(curve: &[CurveRow], title: &str) -> String {
         .map(|t| (t, num(t, 0)))
         .collect();
     f.draw_axes(&mut s, &xt, 0);
-    s.text_attrs(
-        14.0,
-        24.0,
+    s.title(
         15.0,
-        Anchor::Start,
         &format!("{title}: learning curve (throughput per hour)"),
-        "font-weight=\"bold\"",
     );
     s.text(
         left + w / 2.0,

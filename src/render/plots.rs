@@ -1,7 +1,7 @@
 //! Charts for people: the sweep's throughput lines and the evaluation's box
 //! plots, as self-contained SVG (see [`crate::render::svg`]).
 
-use crate::render::svg::{num, padded_range, series_colour, Anchor, Frame, Svg};
+use crate::render::svg::{data_range, num, padded_range, series_colour, Anchor, Frame, Svg};
 use crate::study::eval::Evaluation;
 use crate::study::stats::FiveNumber;
 use crate::study::sweep::{Grid, Sweep};
@@ -271,18 +271,11 @@ pub fn eval_box_svg(ev: &Evaluation) -> String {
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
             (a.min(x.throughput.min), b.max(x.throughput.max))
         });
-    let yr = if lo.is_finite() {
-        padded_range(lo, hi)
-    } else {
-        (0.0, 1.0)
-    };
+    let yr = data_range(lo, hi);
     let f = Frame::new(left, top, n as f64 * slot, ph, (0.0, n as f64), yr);
     f.draw_axes(&mut s, &[], 0);
-    s.text_attrs(
-        14.0,
-        24.0,
+    s.title(
         16.0,
-        Anchor::Start,
         &format!(
             "Throughput per policy — {}, {} seeds ({}..={})",
             ev.layout,
@@ -290,7 +283,6 @@ pub fn eval_box_svg(ev: &Evaluation) -> String {
             ev.seeds.first().copied().unwrap_or(0),
             ev.seeds.last().copied().unwrap_or(0)
         ),
-        "font-weight=\"bold\"",
     );
     s.text(
         14.0,

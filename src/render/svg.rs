@@ -216,6 +216,18 @@ impl Svg {
         self.body.push_str("</g>\n");
     }
 
+    /// A chart's bold title at the top left.
+    pub fn title(&mut self, size: f64, text: &str) {
+        self.text_attrs(
+            14.0,
+            24.0,
+            size,
+            Anchor::Start,
+            text,
+            "font-weight=\"bold\"",
+        );
+    }
+
     /// The finished document.
     pub fn finish(self) -> String {
         let width = self.width.max((self.text_right + 10.0).ceil());
@@ -309,6 +321,16 @@ pub fn padded_range(lo: f64, hi: f64) -> (f64, f64) {
     let t = nice_ticks(lo, hi, 6);
     let step = if t.len() >= 2 { t[1] - t[0] } else { span };
     ((lo / step).floor() * step, (hi / step).ceil() * step)
+}
+
+/// The y range of a chart whose data spans `lo..hi`: [`padded_range`], or
+/// 0..1 when there is no data (both infinite).
+pub fn data_range(lo: f64, hi: f64) -> (f64, f64) {
+    if lo.is_finite() && hi.is_finite() {
+        padded_range(lo, hi)
+    } else {
+        (0.0, 1.0)
+    }
 }
 
 /// Sequential colour for `t` in [0, 1] (a viridis-like ramp: dark blue to
