@@ -9,7 +9,7 @@
 //! - [`rng`]: the seeded random streams;
 //! - [`decision`]: what a policy sees and the [`decision::DispatchPolicy`] trait;
 //! - [`sim`]: the event engine (events -> KPIs) and its oracle;
-//! - [`env`]: the reinforcement-learning environment over the engine (turns,
+//! - [`mod@env`]: the reinforcement-learning environment over the engine (turns,
 //!   rewards, action masks), shared by the trainer and the Python package;
 //! - [`policy`]: the paper's heuristics;
 //! - `marl` (cargo feature `marl`, on by default; the only user of candle):

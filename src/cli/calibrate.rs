@@ -36,7 +36,7 @@ pub struct CalibrateArgs {
     #[arg(long)]
     pub target: PathBuf,
     /// Where the fitted layout is written. Also written: its tuned
-    /// constants in policies/<name>/{high,medium}.ron, the search log
+    /// constants in `policies/<name>/{high,medium}.ron`, the search log
     /// (--log), and the report folder (--report-dir: report.md, search.csv,
     /// search.svg, boxes.svg).
     #[arg(long)]
