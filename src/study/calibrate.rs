@@ -357,11 +357,18 @@ impl Free {
     }
 }
 
+/// Candidate `x` as it is applied: counts rounded to whole numbers.
+pub fn as_applied(free: &[Free], x: &[f64]) -> Vec<f64> {
+    x.iter()
+        .zip(free)
+        .map(|(&v, f)| if f.param.integral() { v.round() } else { v })
+        .collect()
+}
+
 /// The base layout with candidate `x` applied (counts rounded).
 pub fn layout_at(base: &Layout, free: &[Free], x: &[f64]) -> Layout {
     let mut l = base.clone();
-    for (f, &v) in free.iter().zip(x) {
-        let v = if f.param.integral() { v.round() } else { v };
+    for (f, v) in free.iter().zip(as_applied(free, x)) {
         f.param.apply(&mut l, v);
     }
     l
@@ -655,11 +662,7 @@ pub fn calibrate(
         let candidates: Vec<Scored> = xs
             .par_iter()
             .map(|x| {
-                let x: Vec<f64> = x
-                    .iter()
-                    .zip(free)
-                    .map(|(&v, f)| if f.param.integral() { v.round() } else { v })
-                    .collect();
+                let x = as_applied(free, x);
                 let s = match score_layout(layout_at(base, free, &x), target) {
                     Ok((loss, stats, tuned)) => Scored {
                         x,
