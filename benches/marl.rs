@@ -118,9 +118,8 @@ fn bench_training(c: &mut Criterion) {
         let mut rng = Stream::seed_from_u64(3);
         g.bench_function(format!("ppo_update_one_episode_{tag}"), |b| {
             b.iter(|| {
-                trainer
-                    .update(std::slice::from_ref(&ep), &mut rng)
-                    .expect("update")
+                let batch = trainer.prepare(std::slice::from_ref(&ep)).expect("prepare");
+                trainer.update(&batch, &mut rng).expect("update")
             })
         });
     }

@@ -135,6 +135,36 @@ impl PolicySpec {
         }
     }
 
+    /// With `--other-layout`: a checkpoint may run on a plant other than
+    /// its own when its actors can move (per-storage actors; see
+    /// `marl::checkpoint::Meta::check_transfer`). Heuristics are unchanged.
+    pub fn allow_other_layout(self, yes: bool) -> PolicySpec {
+        match self {
+            #[cfg(feature = "marl")]
+            PolicySpec::Marl(m) => PolicySpec::Marl(crate::marl::serve::MarlSpec {
+                other_layout: yes,
+                ..m
+            }),
+            h => {
+                let _ = yes;
+                h
+            }
+        }
+    }
+
+    /// What differs when this policy runs on `plant` instead of its own
+    /// (a checkpoint moved with `--other-layout`); `None` otherwise.
+    pub fn transfer_note(&self, plant: &Plant) -> Option<String> {
+        match self {
+            #[cfg(feature = "marl")]
+            PolicySpec::Marl(m) if m.other_layout => m.model.meta.transfer_note(plant),
+            _ => {
+                let _ = plant;
+                None
+            }
+        }
+    }
+
     /// Whether this policy also decides for junctions (a hybrid checkpoint).
     pub fn has_junction_actors(&self) -> bool {
         match self {
@@ -162,7 +192,7 @@ impl PolicySpec {
                 Ok(())
             }
             #[cfg(feature = "marl")]
-            PolicySpec::Marl(m) => Ok(m.model.check_plant(plant)?),
+            PolicySpec::Marl(m) => Ok(m.check_plant(plant)?),
         }
     }
 

@@ -8,7 +8,7 @@ use mhs_des::marl::checkpoint::{Checkpoint, Meta};
 use mhs_des::marl::fast::{act, act_per_storage, masked_softmax, FastActors, FastMlp};
 use mhs_des::marl::features::StorageFeatures;
 use mhs_des::marl::net::{CriticDesign, NetSpec, Nets};
-use mhs_des::marl::ppo::{discounted_returns, time_discounted_returns, PpoConfig};
+use mhs_des::marl::ppo::{discounted_returns, time_discounted_returns};
 use mhs_des::marl::rollout::collect;
 use mhs_des::marl::serve::{MarlModel, MarlPolicy, MarlSpec};
 use mhs_des::marl::train::{train, TrainConfig};
@@ -252,6 +252,7 @@ fn assisted_interleave_alternates_per_agent() {
             AgentClass::Incoming,
             false,
             Some(Box::new(Recorder(calls.clone()))),
+            false,
         )
         .unwrap(),
         counts: vec![0; 8],
@@ -264,6 +265,7 @@ fn assisted_interleave_alternates_per_agent() {
             AgentClass::Junction,
             false,
             Some(Box::new(Heuristic::JunctionRule)),
+            false,
         )
         .unwrap(),
         counts: vec![0; 8],
@@ -448,19 +450,9 @@ fn quick_config(episodes: usize, seed: u64) -> TrainConfig {
     TrainConfig {
         episodes,
         assist: "none".into(),
-        hybrid: false,
-        junctions_only: false,
-        critic: CriticDesign::Separate,
-        share: false,
-        per_storage: false,
         seed,
-        eval_every: 10,
         eval_seeds: 4,
-        eval_sample: false,
-        batch: 2,
-        ppo: PpoConfig::default(),
-        out: None,
-        progress: false,
+        ..TrainConfig::default()
     }
 }
 
@@ -470,13 +462,17 @@ fn training_is_deterministic() {
     let mut cfg = quick_config(4, 5);
     cfg.assist = "high".into();
     cfg.hybrid = true;
-    let a = train(&plant, &cfg).unwrap().best.to_bytes().unwrap();
+    let a = train(&plant, &cfg, None, false)
+        .unwrap()
+        .best
+        .to_bytes()
+        .unwrap();
     let one = rayon::ThreadPoolBuilder::new()
         .num_threads(1)
         .build()
         .unwrap();
     let b = one
-        .install(|| train(&plant, &cfg))
+        .install(|| train(&plant, &cfg, None, false))
         .unwrap()
         .best
         .to_bytes()
@@ -486,7 +482,11 @@ fn training_is_deterministic() {
         "same seed and config, different thread counts: same bytes"
     );
     cfg.seed = 6;
-    let c = train(&plant, &cfg).unwrap().best.to_bytes().unwrap();
+    let c = train(&plant, &cfg, None, false)
+        .unwrap()
+        .best
+        .to_bytes()
+        .unwrap();
     assert_ne!(a, c);
 }
 
@@ -519,7 +519,7 @@ fn learns_the_near_storage() {
     let mut cfg = quick_config(40, 0);
     // Evaluate only at the end, so the checkpoint is the final policy.
     cfg.eval_every = 0;
-    cfg.ppo.time_horizon = Some(1200.0);
+    cfg.ppo.time_horizon_s = Some(120.0);
     let nets = Nets::new(spec_for(&plant, false, false, CriticDesign::Separate), 0).unwrap();
     let before = p_s1(&plant, &model(&plant, &nets, "none"), 99);
     assert!(
@@ -527,7 +527,7 @@ fn learns_the_near_storage() {
         "untrained actor is near uniform: {before}"
     );
     let t0 = std::time::Instant::now();
-    let r = train(&plant, &cfg).unwrap();
+    let r = train(&plant, &cfg, None, false).unwrap();
     let secs = t0.elapsed().as_secs_f64();
     let m = MarlModel::from_checkpoint(&r.best, "learned").unwrap();
     let after = p_s1(&plant, &m, 99);
@@ -605,7 +605,7 @@ fn per_storage_actor_learns_the_near_storage() {
     let mut cfg = quick_config(80, 0);
     cfg.eval_every = 0;
     cfg.per_storage = true;
-    cfg.ppo.time_horizon = Some(1200.0);
+    cfg.ppo.time_horizon_s = Some(120.0);
     // Share of S1 among the sampled actions of one training-style episode.
     let share_s1 = |m: &Arc<MarlModel>| {
         let ep = collect(&plant, m, None, 99).unwrap();
@@ -615,7 +615,7 @@ fn per_storage_actor_learns_the_near_storage() {
     let spec0 = spec_for(&plant, false, false, CriticDesign::Separate).with_per_storage(&plant);
     let before = share_s1(&model(&plant, &Nets::new(spec0, 0).unwrap(), "none"));
     assert!((before - 0.5).abs() < 0.1, "untrained: {before}");
-    let r = train(&plant, &cfg).unwrap();
+    let r = train(&plant, &cfg, None, false).unwrap();
     assert!(r.best.nets.spec.per_storage.is_some());
     let m = Arc::new(MarlModel::from_checkpoint(&r.best, "learned").unwrap());
     let after = share_s1(&m);
@@ -727,4 +727,134 @@ fn checkpoint_errors_speak_of_checkpoints() {
         "{e}"
     );
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn checkpoint_stores_the_config_and_the_diagnostics_are_sane() {
+    let plant = three_loop(4.0);
+    let mut cfg = quick_config(4, 2);
+    cfg.assist = "high".into();
+    cfg.ppo.adv_norm = true;
+    let r = train(&plant, &cfg, None, false).unwrap();
+    // The metadata carries the whole configuration, and it survives a save.
+    let bytes = r.best.to_bytes().unwrap();
+    let back = Checkpoint::from_bytes(&bytes, "x").unwrap();
+    assert_eq!(back.meta.config.as_ref(), Some(&cfg));
+    assert_eq!(
+        back.meta.version.as_deref(),
+        Some(env!("CARGO_PKG_VERSION"))
+    );
+    assert_eq!(
+        cfg.command_line(),
+        "mhs-des train --episodes 4 --seed 2 --eval-seeds 4 --adv-norm"
+    );
+    let updates: Vec<_> = r.curve.iter().filter(|c| c.episode > 0).collect();
+    assert_eq!(updates.len(), 2);
+    for c in updates {
+        let s = &c.stats;
+        assert!(s.transitions > 0);
+        // (rho - 1) - log rho >= 0 for every rho, so its mean is too.
+        assert!(
+            s.approx_kl >= 0.0 && s.approx_kl < 1.0,
+            "kl {}",
+            s.approx_kl
+        );
+        assert!((0.0..=1.0).contains(&s.clip_frac), "clip {}", s.clip_frac);
+        assert!(s.explained_variance <= 1.0 && s.explained_variance.is_finite());
+        assert!(s.entropy > 0.0 && s.entropy <= (20f32).ln() + 1e-4);
+        assert!(s.grad_norm > 0.0 && s.grad_norm.is_finite());
+        assert!(c.decisions_per_s > 0.0);
+    }
+}
+
+#[test]
+fn gradient_clipping_changes_the_steps_only_when_on() {
+    let plant = three_loop(4.0);
+    let mut cfg = quick_config(2, 3);
+    cfg.eval_every = 0;
+    let plain = train(&plant, &cfg, None, false).unwrap();
+    let norm = plain.curve.last().unwrap().stats.grad_norm;
+    // A bound far above the norms seen leaves the run bit-identical...
+    cfg.ppo.max_grad_norm = Some(norm * 1000.0);
+    let loose = train(&plant, &cfg, None, false).unwrap();
+    let same = |a: &Checkpoint, b: &Checkpoint| {
+        a.nets
+            .named()
+            .iter()
+            .zip(b.nets.named())
+            .all(|((_, x), (_, y))| {
+                x.as_tensor()
+                    .flatten_all()
+                    .unwrap()
+                    .to_vec1::<f32>()
+                    .unwrap()
+                    == y.as_tensor()
+                        .flatten_all()
+                        .unwrap()
+                        .to_vec1::<f32>()
+                        .unwrap()
+            })
+    };
+    assert!(same(&plain.best, &loose.best));
+    // ...and a tight one changes the weights.
+    cfg.ppo.max_grad_norm = Some(norm * 0.01);
+    let tight = train(&plant, &cfg, None, false).unwrap();
+    assert!(!same(&plain.best, &tight.best));
+}
+
+/// The four-loop ring (2 incoming agents, 4 junctions), cut to 4 minutes.
+fn ring4() -> Arc<Plant> {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/layouts/ring4.ron");
+    let mut l = Plant::load(std::path::Path::new(path)).unwrap().layout;
+    l.horizon_s = 240.0;
+    Arc::new(Plant::compile(l, "ring4").unwrap())
+}
+
+#[test]
+fn per_storage_checkpoints_move_to_other_plants_only_when_asked() {
+    let plant = three_loop(4.0);
+    let other = ring4();
+    assert!(other.incoming.len() < plant.incoming.len());
+    let mut cfg = quick_config(2, 4);
+    cfg.per_storage = true;
+    cfg.share = true;
+    let ck = train(&plant, &cfg, None, false).unwrap().best;
+    let m = Arc::new(MarlModel::from_checkpoint(&ck, "ps.safetensors").unwrap());
+    let spec = PolicySpec::Marl(MarlSpec::new(m.clone()));
+    // Without the flag: refused as another plant's checkpoint.
+    assert!(matches!(
+        spec.check_plant(&other),
+        Err(mhs_des::registry::RegistryError::Marl(_))
+    ));
+    let moved = spec.clone().allow_other_layout(true);
+    moved.check_plant(&other).unwrap();
+    let note = moved.transfer_note(&other).unwrap();
+    assert!(
+        note.contains("ring4") && note.contains("2 incoming"),
+        "{note}"
+    );
+    assert!(moved.transfer_note(&plant).is_none());
+    let mut inc = moved.build(&other, AgentClass::Incoming).unwrap();
+    let mut jun = moved.build(&other, AgentClass::Junction).unwrap();
+    let k = mhs_des::sim::episode::run_episode(&other, 1, inc.as_mut(), jun.as_mut());
+    assert!(k.throughput > 0);
+    // One actor per agent does not move to a plant with fewer agents; the
+    // paper's actor and junction actors never move.
+    for (per_storage, share, hybrid, why) in [
+        (true, false, false, "one actor per incoming agent"),
+        (false, true, false, "whole observation"),
+        (true, true, true, "junction actors"),
+    ] {
+        let mut c = quick_config(2, 4);
+        c.eval_every = 0;
+        (c.per_storage, c.share, c.hybrid) = (per_storage, share, hybrid);
+        let ck = train(&plant, &c, None, false).unwrap().best;
+        let m = Arc::new(MarlModel::from_checkpoint(&ck, "x.safetensors").unwrap());
+        let e = PolicySpec::Marl(MarlSpec::new(m))
+            .allow_other_layout(true)
+            .check_plant(&other)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains(why), "{e}");
+    }
 }

@@ -48,6 +48,12 @@ pub struct MarlArgs {
     /// Sample the actors' actions instead of argmax.
     #[arg(long)]
     pub sample: bool,
+    /// Let a checkpoint run on a plant other than the one it was trained
+    /// on, when its actors can move (per-storage actors with the same number
+    /// of junctions; one shared actor or as many incoming agents). Says on
+    /// stderr what differs.
+    #[arg(long)]
+    pub other_layout: bool,
 }
 
 impl MarlArgs {
@@ -60,12 +66,26 @@ impl MarlArgs {
         plant: &Plant,
     ) -> Result<(PolicySpec, PolicySpec)> {
         untuned_note(word, plant);
-        let inc = PolicySpec::parse(word, plant)?.with_options(self.sample, self.assist);
-        inc.check_plant(plant)?;
+        let inc = PolicySpec::parse(word, plant)?
+            .with_options(self.sample, self.assist)
+            .allow_other_layout(self.other_layout);
+        if let Err(e) = inc.check_plant(plant) {
+            if inc.is_checkpoint() && !self.other_layout {
+                return Err(anyhow::Error::new(e).context(
+                    "this checkpoint was trained on another plant (--other-layout runs a per-storage checkpoint on other plants)",
+                ));
+            }
+            return Err(e.into());
+        }
+        if let Some(note) = inc.transfer_note(plant) {
+            eprintln!("{note}");
+        }
         let jun = if inc.has_junction_actors() && junction.eq_ignore_ascii_case("rule") {
             inc.clone()
         } else {
-            let j = PolicySpec::parse(junction, plant)?.with_options(self.sample, self.assist);
+            let j = PolicySpec::parse(junction, plant)?
+                .with_options(self.sample, self.assist)
+                .allow_other_layout(self.other_layout);
             j.check_plant(plant)?;
             j
         };
@@ -162,6 +182,11 @@ pub fn unit_open_arg(s: &str) -> std::result::Result<f64, String> {
 /// A discount factor: in [0, 1].
 pub fn unit_arg(s: &str) -> std::result::Result<f64, String> {
     real(s, 0.0, 1.0, false)
+}
+
+/// A gradient-norm bound: in (0, 10^6].
+pub fn grad_norm_arg(s: &str) -> std::result::Result<f32, String> {
+    real(s, 0.0, 1e6, true).map(|x| x as f32)
 }
 
 /// A loss weight (entropy, imitation): in [0, 100].

@@ -10,6 +10,8 @@ use crate::sim::episode::run_with_progress;
 use crate::study::eval::{progress_bar, run_matrix, summarize, Contender};
 use crate::study::tune;
 pub mod calibrate;
+#[cfg(feature = "marl")]
+pub mod checkpoint;
 pub mod common;
 pub mod headroom;
 #[cfg(feature = "marl")]
@@ -46,6 +48,10 @@ pub enum Command {
     /// Train MARL dispatchers (event-based multi-agent PPO) into a checkpoint.
     #[cfg(feature = "marl")]
     Train(train::TrainArgs),
+    /// Inspect MARL checkpoints.
+    #[cfg(feature = "marl")]
+    #[command(subcommand)]
+    Checkpoint(checkpoint::CheckpointCommand),
     /// Fit a layout's free parameters to observed statistics (a digital
     /// twin's calibration).
     Calibrate(calibrate::CalibrateArgs),
@@ -216,6 +222,8 @@ pub fn main_with(cli: Cli) -> Result<()> {
             ])?;
             train::train_cmd(&a).map(|_| ())
         }
+        #[cfg(feature = "marl")]
+        Command::Checkpoint(c) => checkpoint::checkpoint_cmd(&c),
         Command::Calibrate(a) => calibrate::calibrate_cmd(a),
         Command::Layout(LayoutCommand::Check { file }) => layout_check(&file),
         Command::Layout(LayoutCommand::Draw(a)) => whatif::draw_cmd(a),

@@ -3,7 +3,8 @@
 //! command line).
 
 use super::common::{self, with_threads, write_file};
-use crate::marl::net::CriticDesign;
+use crate::marl::checkpoint::Checkpoint;
+use crate::marl::net::{CriticDesign, HIDDEN, PER_STORAGE_HIDDEN};
 use crate::marl::ppo::PpoConfig;
 use crate::marl::train::{train, TrainConfig, TrainReport};
 use crate::model::plant::Plant;
@@ -45,6 +46,21 @@ pub struct TrainArgs {
     /// Not the paper's; see docs/results.md
     #[arg(long)]
     pub per_storage: bool,
+    /// Hidden width of the paper's actors and of the critics.
+    #[arg(long, default_value_t = HIDDEN, value_parser = common::positive_count_arg)]
+    pub hidden: usize,
+    /// Hidden width of the per-storage actor.
+    #[arg(long, default_value_t = PER_STORAGE_HIDDEN, value_parser = common::positive_count_arg)]
+    pub per_storage_hidden: usize,
+    /// Start from this checkpoint's weights (every variable with the same
+    /// name and shape; the rest start fresh): a fine-tune. A checkpoint of
+    /// another plant also needs --other-layout.
+    #[arg(long)]
+    pub init: Option<PathBuf>,
+    /// Let --init name a checkpoint trained on another plant, when its
+    /// actors can move (per-storage actors; see `run --help`).
+    #[arg(long)]
+    pub other_layout: bool,
     /// Run seed (initial weights, training seeds, sampling).
     #[arg(long, default_value_t = 0, value_parser = common::seed_arg)]
     pub seed: u64,
@@ -90,6 +106,10 @@ pub struct TrainArgs {
     /// Normalise advantages (off, as in the paper).
     #[arg(long)]
     pub adv_norm: bool,
+    /// Clip each minibatch's gradient to this global L2 norm (off, as in the
+    /// paper; CleanRL uses 0.5).
+    #[arg(long, value_parser = common::grad_norm_arg)]
+    pub max_grad_norm: Option<f32>,
     /// Worker threads, 1..=256 (default: all cores).
     #[arg(long, value_parser = common::threads_arg)]
     pub threads: Option<usize>,
@@ -112,14 +132,17 @@ fn config_of(a: &TrainArgs) -> TrainConfig {
         critic: a.critic,
         share: a.share,
         per_storage: a.per_storage,
+        hidden: a.hidden,
+        per_storage_hidden: a.per_storage_hidden,
         seed: a.seed,
+        init: a.init.as_ref().map(|p| p.display().to_string()),
         eval_every: a.eval_every,
         eval_seeds: a.eval_seeds,
         eval_sample: a.eval_sample,
         batch: a.batch,
         ppo: PpoConfig {
             gamma: a.gamma,
-            time_horizon: a.time_horizon_s.map(|s| s * 10.0),
+            time_horizon_s: a.time_horizon_s,
             clip: a.clip,
             lr: a.lr,
             epochs: a.epochs,
@@ -127,10 +150,9 @@ fn config_of(a: &TrainArgs) -> TrainConfig {
             entropy: a.entropy,
             adv_norm: a.adv_norm,
             imitation: a.imitation,
+            max_grad_norm: a.max_grad_norm,
             ..PpoConfig::default()
         },
-        out: Some(a.out.clone()),
-        progress: !a.quiet && std::io::stderr().is_terminal(),
     }
 }
 
@@ -150,7 +172,22 @@ pub fn train_cmd(a: &TrainArgs) -> anyhow::Result<TrainReport> {
         None => Plant::three_loop(),
     });
     let cfg = config_of(a);
-    let r = with_threads(a.threads, || train(&plant, &cfg))??;
+    if let Some(init) = &a.init {
+        let c = Checkpoint::load(init)?;
+        let origin = init.display().to_string();
+        if let Err(e) = c.meta.check_plant(&plant, &origin) {
+            if !a.other_layout {
+                return Err(anyhow::Error::new(e)
+                    .context("--init names a checkpoint of another plant (add --other-layout to fine-tune it here)"));
+            }
+            c.meta.check_transfer(&plant, &origin)?;
+            if let Some(note) = c.meta.transfer_note(&plant) {
+                eprintln!("{note}");
+            }
+        }
+    }
+    let progress = !a.quiet && std::io::stderr().is_terminal();
+    let r = with_threads(a.threads, || train(&plant, &cfg, Some(&a.out), progress))??;
     let (csv, svg) = (a.out.with_extension("csv"), a.out.with_extension("svg"));
     write_curve_csv(&r.curve, &csv).with_context(|| format!("writing {}", csv.display()))?;
     write_file(&svg, &curve_svg(&r.curve, &plant.name))?;

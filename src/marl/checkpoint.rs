@@ -12,6 +12,7 @@
 //! rather than a silently different policy; [`Checkpoint::check_plant`] then
 //! compares it with the plant.
 
+use super::config::TrainConfig;
 use super::net::{CriticDesign, NetSpec, Nets, PerStorage};
 use super::{MarlError, Result};
 use crate::model::plant::Plant;
@@ -86,6 +87,13 @@ pub struct Meta {
     /// Absent in files written before it existed (loaded unverified).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub checksum: Option<String>,
+    /// The whole training configuration (absent in files written before
+    /// it was stored).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub config: Option<TrainConfig>,
+    /// The mhs-des version that trained it (absent in older files).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub version: Option<String>,
 }
 
 impl Meta {
@@ -124,6 +132,8 @@ impl Meta {
             eval_score: 0.0,
             eval_seeds: 0,
             checksum: None,
+            config: None,
+            version: None,
         }
     }
 
@@ -194,6 +204,69 @@ impl Meta {
             }
         }
         Ok(())
+    }
+}
+
+impl Meta {
+    /// Checks that the checkpoint's actors can serve `plant`, a plant other
+    /// than the one it was trained on (asked for with `--other-layout`).
+    /// Only per-storage incoming actors move: they score each storage from
+    /// its own row of features, so nothing in their weights counts
+    /// storages. They need the same row width (the rows end with one
+    /// connector load per junction, so the same number of junctions), and
+    /// either one shared actor or as many incoming agents. Junction actors
+    /// and critics read the whole observation, whose length and meaning are
+    /// the plant's, so a hybrid checkpoint does not move.
+    pub fn check_transfer(&self, plant: &Plant, origin: &str) -> Result<()> {
+        let no = |why: String| MarlError::Transfer {
+            path: origin.to_string(),
+            to: plant.name.clone(),
+            why,
+        };
+        let Some([f, _]) = self.per_storage else {
+            return Err(no(
+                "its incoming actors map the whole observation to one logit per storage of its own plant (only --per-storage actors move)".into(),
+            ));
+        };
+        if self.hybrid {
+            return Err(no(
+                "it has junction actors, which read the whole observation of its own plant".into(),
+            ));
+        }
+        let have = super::features::StorageFeatures::new(plant).len();
+        if f != have {
+            return Err(no(format!(
+                "its storage rows have {f} features ({} junctions), this plant's have {have} ({} junctions)",
+                f.saturating_sub(have - plant.junctions.len()),
+                plant.junctions.len()
+            )));
+        }
+        if !self.share && self.n_incoming != plant.incoming.len() {
+            return Err(no(format!(
+                "it has one actor per incoming agent ({}) and this plant has {} incoming agents (train with --share for one actor)",
+                self.n_incoming,
+                plant.incoming.len()
+            )));
+        }
+        Ok(())
+    }
+
+    /// One line on what differs when the checkpoint runs on `plant`
+    /// instead of its own plant (`None`: it is its own plant).
+    pub fn transfer_note(&self, plant: &Plant) -> Option<String> {
+        if self.check_plant(plant, "").is_ok() {
+            return None;
+        }
+        Some(format!(
+            "note: running a checkpoint trained on {:?} ({} incoming agents, {} storages) on {:?} ({} incoming agents, {} storages, {} junctions): its per-storage actor scores each of this plant's storages; the connector loads are this plant's, in its junction order",
+            self.layout,
+            self.n_incoming,
+            self.incoming_actions,
+            plant.name,
+            plant.incoming.len(),
+            plant.storages.len(),
+            plant.junctions.len()
+        ))
     }
 }
 

@@ -138,8 +138,9 @@ impl FastActors {
 
     /// Scratch buffers fitting every actor.
     pub fn scratch(&self) -> Scratch {
+        let per_storage = self.spec.per_storage.map_or(0, |p| p.hidden);
         Scratch::new(
-            self.spec.hidden,
+            self.spec.hidden.max(per_storage),
             self.spec.incoming_actions.max(self.spec.junction_actions),
         )
     }

@@ -10,17 +10,22 @@
 //!   [`net::NetSpec`] that describes a set of them.
 //! - [`fast`]: allocation-free single-sample inference of the same MLPs on
 //!   weights copied out of candle (rollouts and serving).
+//! - [`config`]: the one typed training configuration, stored in every
+//!   checkpoint.
 //! - [`checkpoint`]: safetensors files with metadata, checked against the
 //!   layout before anything is loaded.
 //! - [`rollout`]: episodes with the assisted interleave, stored per agent.
-//! - [`ppo`]: Monte-Carlo returns and the clipped PPO update.
-//! - [`train`]: the `mhs-des train` loop (parallel collection, periodic
-//!   evaluation, best checkpoint, learning curve).
+//! - [`ppo`]: Monte-Carlo returns, advantages and the clipped PPO update
+//!   with its diagnostics (approx KL, clip fraction, explained variance,
+//!   entropy, gradient norm).
+//! - [`train`]: the `mhs-des train` loop, top to bottom in one function
+//!   (collect, returns/advantages, update, diagnostics, select, save).
 //! - [`serve`]: a checkpoint as a [`crate::decision::DispatchPolicy`].
 //!
 //! See `docs/results.md` for the experiments and their numbers.
 
 pub mod checkpoint;
+pub mod config;
 pub mod fast;
 pub mod features;
 pub mod net;
@@ -66,6 +71,16 @@ pub enum MarlError {
         want: String,
         /// What the plant has.
         got: String,
+    },
+    /// A checkpoint that cannot serve a plant other than its own.
+    #[error("{path}: cannot run on {to:?}: {why}")]
+    Transfer {
+        /// The checkpoint.
+        path: String,
+        /// The plant it was asked to run on.
+        to: String,
+        /// What stands in the way.
+        why: String,
     },
     /// A training configuration that cannot run (a user's choice: fatal for
     /// that run, nothing else).

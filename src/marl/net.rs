@@ -39,7 +39,10 @@ pub const LAYERS: usize = 3;
 pub const ACTOR_OUT_INIT: f32 = 0.01;
 
 /// The two critic designs of the paper.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "lowercase")]
 pub enum CriticDesign {
     /// One critic for all actors.
     Joint,
@@ -324,6 +327,23 @@ impl Nets {
             vars.insert(name, Var::from_tensor(&t)?);
         }
         Ok(Nets { spec, vars })
+    }
+
+    /// Fresh networks of `spec` (seeded as [`Nets::new`]) that take every
+    /// variable of `from` with the same name and shape (a fine-tune, possibly
+    /// on another plant); returns them with the names taken.
+    pub fn new_from(spec: NetSpec, seed: u64, from: &Nets) -> Result<(Nets, Vec<String>)> {
+        let mut nets = Nets::new(spec, seed)?;
+        let mut taken = Vec::new();
+        for (name, var) in nets.vars.iter_mut() {
+            if let Some(src) = from.vars.get(name) {
+                if src.as_tensor().dims() == var.as_tensor().dims() {
+                    *var = Var::from_tensor(&src.as_tensor().copy()?)?;
+                    taken.push(name.clone());
+                }
+            }
+        }
+        Ok((nets, taken))
     }
 
     /// Networks from named tensors, which must be exactly the spec's

@@ -22,19 +22,22 @@ use super::net::{Mlp, NetSpec, Nets};
 use super::rollout::TrainingEpisode;
 use super::{MarlError, Result};
 use crate::decision::AgentClass;
+use crate::model::plant::TICKS_PER_SECOND;
 use crate::rng::Stream;
 use candle_core::{Device, Tensor, D};
 use candle_nn::{AdamW, Optimizer, ParamsAdamW};
 use rand::seq::SliceRandom;
 
 /// PPO hyper-parameters.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct PpoConfig {
     /// Discount over each agent's decision sequence (paper: 0.99).
     pub gamma: f32,
-    /// Discount by elapsed time instead, with this time constant in ticks
-    /// (see [`time_discounted_returns`]); `None`: per decision, as the paper.
-    pub time_horizon: Option<f64>,
+    /// Discount by elapsed time instead, with this time constant in
+    /// seconds (see [`time_discounted_returns`]); `None`: per decision, as
+    /// the paper.
+    pub time_horizon_s: Option<f64>,
     /// Clipping range epsilon (paper: 0.2).
     pub clip: f32,
     /// AdamW learning rate (paper: 1e-3).
@@ -54,13 +57,17 @@ pub struct PpoConfig {
     /// Weight of a behaviour-cloning term, `-imitation * log pi(a|s)` on the
     /// assistant's transitions (0: off, the paper has none).
     pub imitation: f32,
+    /// Rescale each minibatch's gradient to at most this global L2 norm
+    /// (CleanRL's `max_grad_norm`; `None`: no clipping, as the paper).
+    #[serde(default)]
+    pub max_grad_norm: Option<f32>,
 }
 
 impl Default for PpoConfig {
     fn default() -> PpoConfig {
         PpoConfig {
             gamma: 0.99,
-            time_horizon: None,
+            time_horizon_s: None,
             clip: 0.2,
             lr: 1e-3,
             weight_decay: 0.01,
@@ -70,6 +77,7 @@ impl Default for PpoConfig {
             adv_norm: false,
             value_coef: 1.0,
             imitation: 0.0,
+            max_grad_norm: None,
         }
     }
 }
@@ -106,7 +114,7 @@ pub fn time_discounted_returns(rewards: &[f32], ticks: &[i64], horizon: f64, out
     }
 }
 
-/// What one update did.
+/// What one update did: the learner's diagnostics (CleanRL's set).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct UpdateStats {
     /// Transitions used.
@@ -119,6 +127,19 @@ pub struct UpdateStats {
     pub entropy: f32,
     /// Fraction of the actor's own transitions in the data.
     pub actor_share: f32,
+    /// Approximate KL divergence of the updated policy from the collecting
+    /// one, `mean((rho - 1) - log rho)` over the last epoch (CleanRL's
+    /// `approx_kl`; above ~0.05 the step is too large).
+    pub approx_kl: f32,
+    /// Fraction of the last epoch's transitions whose ratio left
+    /// `[1 - clip, 1 + clip]`.
+    pub clip_frac: f32,
+    /// Explained variance of the critics before the update,
+    /// `1 - Var(R - V) / Var(R)`: 1 is a perfect critic, 0 no better than a
+    /// constant, below 0 worse.
+    pub explained_variance: f32,
+    /// Mean global gradient L2 norm of the minibatches, before clipping.
+    pub grad_norm: f32,
 }
 
 struct Group {
@@ -135,6 +156,18 @@ struct Group {
     logp_old: Tensor,
     adv: Tensor,
     n: usize,
+}
+
+/// One update's data: per actor, its transitions with their Monte-Carlo
+/// returns, advantages and the collecting policy's log-probabilities.
+pub struct Batch {
+    groups: Vec<Group>,
+    /// Transitions in all groups.
+    pub transitions: usize,
+    /// Fraction of them chosen by the actors (the rest: the assistant).
+    pub actor_share: f32,
+    /// The critics' explained variance on this data before the update.
+    pub explained_variance: f32,
 }
 
 /// The learner: networks, optimizer and configuration.
@@ -155,6 +188,25 @@ fn log_probs(mlp: &Mlp, x: &Tensor, mask: Option<&Tensor>) -> Result<Tensor> {
     Ok(candle_nn::ops::log_softmax(&logits, D::Minus1)?)
 }
 
+/// `1 - Var(y - v) / Var(y)` (0 when `y` is constant).
+fn explained_variance(y: &[f32], v: &[f32]) -> f32 {
+    let n = y.len() as f64;
+    if y.is_empty() {
+        return 0.0;
+    }
+    let var = |it: &mut dyn Iterator<Item = f64>| {
+        let xs: Vec<f64> = it.collect();
+        let m = xs.iter().sum::<f64>() / n;
+        xs.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / n
+    };
+    let vy = var(&mut y.iter().map(|&a| a as f64));
+    if vy <= 0.0 {
+        return 0.0;
+    }
+    let vr = var(&mut y.iter().zip(v).map(|(&a, &b)| (a - b) as f64));
+    (1.0 - vr / vy) as f32
+}
+
 impl Trainer {
     /// A learner for `nets`; `masks[agent]` is each agent's static action mask.
     pub fn new(nets: Nets, cfg: PpoConfig, masks: Vec<Vec<bool>>) -> Result<Trainer> {
@@ -162,6 +214,12 @@ impl Trainer {
             return Err(MarlError::Config(
                 "epochs and minibatches must be at least 1",
             ));
+        }
+        if cfg
+            .max_grad_norm
+            .is_some_and(|g| !(g > 0.0 && g.is_finite()))
+        {
+            return Err(MarlError::Config("max_grad_norm must be positive"));
         }
         let opt = AdamW::new(
             nets.vars(),
@@ -191,7 +249,10 @@ impl Trainer {
         &self.cfg
     }
 
-    fn groups(&self, episodes: &[TrainingEpisode]) -> Result<Vec<Group>> {
+    /// Groups `episodes`' transitions by actor and computes their returns
+    /// (Monte-Carlo, per decision or per elapsed time), the critics' values,
+    /// the advantages and the collecting policy's log-probabilities.
+    pub fn prepare(&self, episodes: &[TrainingEpisode]) -> Result<Batch> {
         let spec: &NetSpec = &self.nets.spec;
         let dev = Device::Cpu;
         let critics = spec
@@ -201,6 +262,7 @@ impl Trainer {
             .collect::<Result<Vec<_>>>()?;
         let mut groups = Vec::new();
         let mut ret = Vec::new();
+        let (mut all_returns, mut all_values) = (Vec::new(), Vec::new());
         for class in [AgentClass::Incoming, AgentClass::Junction] {
             let (first, count) = match class {
                 AgentClass::Incoming => (0, spec.n_incoming),
@@ -228,8 +290,13 @@ impl Trainer {
                                 t.actions.len()
                             )));
                         }
-                        match self.cfg.time_horizon {
-                            Some(h) => time_discounted_returns(&t.rewards, &t.ticks, h, &mut ret),
+                        match self.cfg.time_horizon_s {
+                            Some(h) => time_discounted_returns(
+                                &t.rewards,
+                                &t.ticks,
+                                h * TICKS_PER_SECOND,
+                                &mut ret,
+                            ),
                             None => discounted_returns(&t.rewards, self.cfg.gamma, &mut ret),
                         }
                         obs.extend_from_slice(&t.obs);
@@ -270,6 +337,7 @@ impl Trainer {
                 let obs = Tensor::from_vec(obs, (n, spec.obs_len), &dev)?;
                 let actor_in = actor_in.unwrap_or_else(|| obs.clone());
                 let actions = Tensor::from_vec(actions, n, &dev)?;
+                all_returns.extend_from_slice(&returns);
                 let returns = Tensor::from_vec(returns, n, &dev)?;
                 let mask = if masked {
                     Some(Tensor::from_vec(mask_rows, (n, na), &dev)?)
@@ -283,6 +351,7 @@ impl Trainer {
                     .squeeze(1)?
                     .detach();
                 let v = critics[critic].forward(&obs)?.squeeze(1)?.detach();
+                all_values.extend(v.to_vec1::<f32>()?);
                 let mut adv = (&returns - &v)?;
                 if self.cfg.adv_norm && n > 1 {
                     let mean = adv.mean_all()?;
@@ -305,17 +374,30 @@ impl Trainer {
                 });
             }
         }
-        Ok(groups)
+        let transitions = groups.iter().map(|g| g.n).sum();
+        let own: usize = episodes
+            .iter()
+            .flat_map(|e| e.traces.iter())
+            .map(|t| t.by_actor.iter().filter(|&&b| b).count())
+            .sum();
+        Ok(Batch {
+            groups,
+            transitions,
+            actor_share: own as f32 / transitions.max(1) as f32,
+            explained_variance: explained_variance(&all_returns, &all_values),
+        })
     }
 
-    /// One PPO update on the transitions of `episodes`; `rng` shuffles.
-    pub fn update(
-        &mut self,
-        episodes: &[TrainingEpisode],
-        rng: &mut Stream,
-    ) -> Result<UpdateStats> {
-        let groups = self.groups(episodes)?;
-        let mut stats = UpdateStats::default();
+    /// `epochs` passes of `minibatches` clipped-PPO steps over `batch`;
+    /// `rng` shuffles.
+    pub fn update(&mut self, batch: &Batch, rng: &mut Stream) -> Result<UpdateStats> {
+        let groups = &batch.groups;
+        let mut stats = UpdateStats {
+            transitions: batch.transitions,
+            actor_share: batch.actor_share,
+            explained_variance: batch.explained_variance,
+            ..UpdateStats::default()
+        };
         if groups.is_empty() {
             return Ok(stats);
         }
@@ -325,16 +407,10 @@ impl Trainer {
             .iter()
             .map(|c| self.nets.mlp(c))
             .collect::<Result<Vec<_>>>()?;
-        stats.transitions = groups.iter().map(|g| g.n).sum();
-        let own: usize = episodes
-            .iter()
-            .flat_map(|e| e.traces.iter())
-            .map(|t| t.by_actor.iter().filter(|&&b| b).count())
-            .sum();
-        stats.actor_share = own as f32 / stats.transitions.max(1) as f32;
+        let vars = self.nets.vars();
         // Entropy before the update (diagnostic).
         let mut ent_sum = 0.0f32;
-        for g in &groups {
+        for g in groups {
             let lp = log_probs(&g.mlp, &g.actor_in, g.mask.as_ref())?;
             let e = (lp.exp()? * &lp)?
                 .sum(1)?
@@ -346,7 +422,10 @@ impl Trainer {
         stats.entropy = ent_sum / stats.transitions as f32;
         let mb = self.cfg.minibatches;
         let eps = self.cfg.clip as f64;
+        let (mut kl_sum, mut clipped, mut last_n) = (0.0f64, 0.0f64, 0usize);
+        let (mut norm_sum, mut steps) = (0.0f64, 0usize);
         for epoch in 0..self.cfg.epochs {
+            let last = epoch + 1 == self.cfg.epochs;
             let perms: Vec<Vec<u32>> = groups
                 .iter()
                 .map(|g| {
@@ -361,10 +440,11 @@ impl Trainer {
                 let mut loss: Option<Tensor> = None;
                 let mut pl_parts = Vec::new();
                 let mut vl_parts = Vec::new();
+                let mut ratios = Vec::new();
                 // Critic sample counts in this minibatch, for the MSE mean.
                 let mut critic_n = vec![0usize; critics.len()];
                 let mut slices = Vec::with_capacity(groups.len());
-                for g in &groups {
+                for g in groups {
                     let lo = k * g.n / mb;
                     let hi = (k + 1) * g.n / mb;
                     slices.push((lo, hi));
@@ -387,7 +467,11 @@ impl Trainer {
                     };
                     let lp_all = log_probs(&g.mlp, &x, mask.as_ref())?;
                     let lp = lp_all.gather(&act.unsqueeze(1)?, 1)?.squeeze(1)?;
-                    let ratio = (&lp - old)?.exp()?;
+                    let log_ratio = (&lp - old)?;
+                    let ratio = log_ratio.exp()?;
+                    if last {
+                        ratios.push((ratio.detach(), log_ratio.detach()));
+                    }
                     let s1 = (&ratio * &adv)?;
                     let s2 = (ratio.clamp(1.0 - eps, 1.0 + eps)? * &adv)?;
                     let mut pl = s1.minimum(&s2)?.mean_all()?.neg()?;
@@ -412,28 +496,77 @@ impl Trainer {
                     });
                 }
                 let Some(loss) = loss else { continue };
-                self.opt.backward_step(&loss)?;
-                if epoch + 1 == self.cfg.epochs {
+                let mut grads = loss.backward()?;
+                let norm = grad_norm(&grads, &vars)?;
+                norm_sum += norm as f64;
+                steps += 1;
+                if let Some(max) = self.cfg.max_grad_norm {
+                    if norm > max {
+                        let scale = (max / (norm + 1e-6)) as f64;
+                        for v in &vars {
+                            if let Some(g) = grads.remove(v) {
+                                grads.insert(v, (g * scale)?);
+                            }
+                        }
+                    }
+                }
+                self.opt.step(&grads)?;
+                if last {
                     for t in &pl_parts {
                         pl_sum += t.to_scalar::<f32>()?;
                     }
                     for t in &vl_parts {
                         vl_sum += t.to_scalar::<f32>()?;
                     }
+                    for (ratio, log_ratio) in &ratios {
+                        let kl = ((ratio - 1.0)? - log_ratio)?
+                            .sum_all()?
+                            .to_scalar::<f32>()?;
+                        kl_sum += kl as f64;
+                        let out = ((ratio - 1.0)?.abs()?.gt(eps)?)
+                            .to_dtype(candle_core::DType::F32)?
+                            .sum_all()?
+                            .to_scalar::<f32>()?;
+                        clipped += out as f64;
+                        last_n += ratio.dims1()?;
+                    }
                 }
             }
-            if epoch + 1 == self.cfg.epochs {
+            if last {
                 stats.policy_loss = pl_sum / mb as f32;
                 stats.value_loss = vl_sum / mb as f32;
             }
         }
+        stats.approx_kl = (kl_sum / last_n.max(1) as f64) as f32;
+        stats.clip_frac = (clipped / last_n.max(1) as f64) as f32;
+        stats.grad_norm = (norm_sum / steps.max(1) as f64) as f32;
         Ok(stats)
     }
+}
+
+/// Global L2 norm of the gradients of `vars` (in their name order, so the
+/// sum is the same bits every run).
+fn grad_norm(grads: &candle_core::backprop::GradStore, vars: &[candle_core::Var]) -> Result<f32> {
+    let mut sq = 0.0f64;
+    for v in vars {
+        if let Some(g) = grads.get(v) {
+            sq += g.sqr()?.sum_all()?.to_scalar::<f32>()? as f64;
+        }
+    }
+    Ok(sq.sqrt() as f32)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn explained_variance_by_hand() {
+        assert_eq!(explained_variance(&[1.0, 2.0, 3.0], &[1.0, 2.0, 3.0]), 1.0);
+        assert_eq!(explained_variance(&[1.0, 2.0, 3.0], &[2.0, 2.0, 2.0]), 0.0);
+        assert_eq!(explained_variance(&[1.0, 1.0], &[0.0, 5.0]), 0.0);
+        assert!(explained_variance(&[1.0, 3.0], &[3.0, 1.0]) < 0.0);
+    }
 
     #[test]
     fn returns_by_hand() {

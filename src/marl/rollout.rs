@@ -83,6 +83,7 @@ pub fn collect(
             AgentClass::Incoming,
             true,
             assistant(assist, plant, AgentClass::Incoming)?,
+            false,
         )?);
     } else {
         inc_fixed = Some(
@@ -98,6 +99,7 @@ pub fn collect(
             AgentClass::Junction,
             true,
             assistant(assist, plant, AgentClass::Junction)?,
+            false,
         )?)
     } else {
         None

@@ -83,6 +83,9 @@ pub struct MarlSpec {
     pub sample: bool,
     /// Assisted evaluation: interleave the training assistant.
     pub assist: bool,
+    /// May run on a plant other than its own, when its actors can move
+    /// ([`Meta::check_transfer`]; `--other-layout`).
+    pub other_layout: bool,
 }
 
 impl PartialEq for MarlSpec {
@@ -90,6 +93,7 @@ impl PartialEq for MarlSpec {
         (Arc::ptr_eq(&self.model, &o.model) || self.model == o.model)
             && self.sample == o.sample
             && self.assist == o.assist
+            && self.other_layout == o.other_layout
     }
 }
 
@@ -100,6 +104,7 @@ impl MarlSpec {
             model,
             sample: false,
             assist: false,
+            other_layout: false,
         }
     }
 
@@ -119,7 +124,7 @@ impl MarlSpec {
     /// must fit (checked here, so a policy never meets a plant it was not
     /// made for).
     pub fn build(&self, plant: &Plant, class: AgentClass) -> Result<Box<dyn DispatchPolicy>> {
-        self.model.check_plant(plant)?;
+        self.check_plant(plant)?;
         // The assistant comes from the checkpoint: say so when it fails.
         let assistant_for = |word: &str, plant: &Plant, class| {
             assistant_for(word, plant, class).map_err(|e| MarlError::CheckpointAssistant {
@@ -153,7 +158,23 @@ impl MarlSpec {
             class,
             self.sample,
             assistant,
+            self.other_layout,
         )?))
+    }
+
+    /// Checks that the model serves `plant`: its own plant, or with
+    /// `other_layout` one its actors can move to.
+    pub fn check_plant(&self, plant: &Plant) -> Result<()> {
+        check_serves(&self.model, plant, self.other_layout)
+    }
+}
+
+fn check_serves(model: &MarlModel, plant: &Plant, other_layout: bool) -> Result<()> {
+    match model.check_plant(plant) {
+        Err(MarlError::Mismatch { .. }) if other_layout => {
+            model.meta.check_transfer(plant, &model.origin)
+        }
+        r => r,
     }
 }
 
@@ -200,17 +221,19 @@ pub struct MarlPolicy {
 
 impl MarlPolicy {
     /// The actors of `class` in `model` on `plant` (checked against the
-    /// checkpoint); `assistant` takes every odd decision of each agent if
-    /// given.
+    /// checkpoint, or with `other_layout` against
+    /// [`Meta::check_transfer`]); `assistant` takes every odd decision of
+    /// each agent if given.
     pub fn new(
         model: Arc<MarlModel>,
         plant: &Plant,
         class: AgentClass,
         sample: bool,
         assistant: Option<Box<dyn DispatchPolicy>>,
+        other_layout: bool,
     ) -> Result<MarlPolicy> {
-        model.check_plant(plant)?;
-        let n = model.meta.n_incoming + model.meta.n_junction;
+        check_serves(&model, plant, other_layout)?;
+        let n = plant.n_agents();
         let mut scratch = model.actors.scratch();
         let features = if model.actors.spec.is_per_storage(class) {
             let f = StorageFeatures::new(plant);

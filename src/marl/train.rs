@@ -16,10 +16,12 @@
 //! tuning seeds (1000000..). Same configuration and seed give the same
 //! checkpoint bytes whatever the thread count.
 
+pub use super::config::TrainConfig;
+
 use super::checkpoint::{Checkpoint, Meta};
 use super::features::StorageFeatures;
-use super::net::{CriticDesign, NetSpec, Nets};
-use super::ppo::{PpoConfig, Trainer, UpdateStats};
+use super::net::{NetSpec, Nets};
+use super::ppo::{Trainer, UpdateStats};
 use super::rollout::{collect, evaluate, TrainingEpisode};
 use super::serve::{MarlModel, MarlSpec};
 use super::{MarlError, Result};
@@ -30,7 +32,7 @@ use crate::rng::Stream;
 use indicatif::{ProgressBar, ProgressStyle};
 use rand::SeedableRng;
 use rayon::prelude::*;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -46,41 +48,6 @@ pub fn train_seed(seed: u64, i: usize) -> u64 {
         .wrapping_add(i as u64)
 }
 
-/// Everything a training run needs besides the plant.
-#[derive(Debug, Clone)]
-pub struct TrainConfig {
-    /// Training episodes.
-    pub episodes: usize,
-    /// The assistant's spec word (`none` for no interleave).
-    pub assist: String,
-    /// Junctions learn too.
-    pub hybrid: bool,
-    /// Only junctions learn; incoming agents follow the assistant.
-    pub junctions_only: bool,
-    /// Critic design.
-    pub critic: CriticDesign,
-    /// Shared actors per class.
-    pub share: bool,
-    /// Per-storage incoming actors.
-    pub per_storage: bool,
-    /// Run seed.
-    pub seed: u64,
-    /// Evaluate every this many episodes (0: at the end only).
-    pub eval_every: usize,
-    /// Evaluation seeds.
-    pub eval_seeds: usize,
-    /// Evaluate with sampled actions instead of argmax.
-    pub eval_sample: bool,
-    /// Episodes per update.
-    pub batch: usize,
-    /// PPO settings.
-    pub ppo: PpoConfig,
-    /// Best checkpoint goes here (None: keep it in memory only).
-    pub out: Option<PathBuf>,
-    /// Show a progress bar.
-    pub progress: bool,
-}
-
 /// One row of the learning curve.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CurveRow {
@@ -94,6 +61,9 @@ pub struct CurveRow {
     pub best_eval: f64,
     /// The update's statistics.
     pub stats: UpdateStats,
+    /// Transitions collected per second of collection wall time (all
+    /// learning agents' decisions; NaN at episode 0).
+    pub decisions_per_s: f64,
     /// Seconds since the start.
     pub seconds: f64,
 }
@@ -127,15 +97,30 @@ fn snapshot(nets: &Nets) -> Result<Nets> {
     Nets::from_tensors(nets.spec.clone(), tensors)
 }
 
-/// Trains on `plant` as `cfg` says.
-pub fn train(plant: &Arc<Plant>, cfg: &TrainConfig) -> Result<TrainReport> {
+/// Trains on `plant` as `cfg` says, writing the best checkpoint to `out`
+/// (if given) each time it improves; `progress` shows a bar with the
+/// per-update diagnostics. The loop, top to bottom: collect `batch`
+/// episodes with the current actors, compute returns and advantages, run
+/// the PPO update, record the diagnostics, evaluate when due, keep and save
+/// the best.
+pub fn train(
+    plant: &Arc<Plant>,
+    cfg: &TrainConfig,
+    out: Option<&Path>,
+    progress: bool,
+) -> Result<TrainReport> {
     if cfg.episodes == 0 || cfg.batch == 0 {
         return Err(MarlError::Config("episodes and batch must be at least 1"));
+    }
+    if cfg.hidden == 0 || cfg.per_storage_hidden == 0 {
+        return Err(MarlError::Config("network widths must be at least 1"));
     }
     if plant.incoming.is_empty() {
         return Err(MarlError::Config("the plant has no incoming agents"));
     }
     let t0 = Instant::now();
+
+    // --- Setup: assistant, networks, learner, seeds.
     let assist = if cfg.assist.eq_ignore_ascii_case("none") {
         None
     } else {
@@ -143,23 +128,17 @@ pub fn train(plant: &Arc<Plant>, cfg: &TrainConfig) -> Result<TrainReport> {
         super::serve::assistant_for(&cfg.assist, plant, AgentClass::Incoming)?;
         Some(cfg.assist.as_str())
     };
-    let mut spec = NetSpec::for_plant(plant, cfg.hybrid, cfg.share, cfg.critic);
-    if cfg.per_storage && !cfg.junctions_only {
-        spec = spec.with_per_storage(plant);
-    }
-    if cfg.junctions_only {
-        if !spec.hybrid || assist.is_none() {
-            return Err(MarlError::Config(
-                "junction-only training needs junctions and an assistant for the incoming agents",
-            ));
-        }
-        spec.fixed_incoming = true;
-    }
+    let spec = net_spec(plant, cfg, assist.is_some())?;
     let mut meta = Meta::new(plant, &spec);
     meta.assist = cfg.assist.clone();
     meta.seed = cfg.seed;
     meta.eval_seeds = cfg.eval_seeds;
-    let nets = Nets::new(spec, cfg.seed)?;
+    meta.config = Some(cfg.clone());
+    meta.version = Some(env!("CARGO_PKG_VERSION").to_string());
+    let nets = match &cfg.init {
+        None => Nets::new(spec, cfg.seed)?,
+        Some(path) => init_nets(spec, cfg.seed, Path::new(path), plant)?,
+    };
     let masks = (0..plant.n_agents())
         .map(|a| action_mask(plant, a))
         .collect();
@@ -169,19 +148,7 @@ pub fn train(plant: &Arc<Plant>, cfg: &TrainConfig) -> Result<TrainReport> {
     let eval_seeds: Vec<u64> = (0..cfg.eval_seeds as u64)
         .map(|j| TRAIN_EVAL_SEED_BASE + j)
         .collect();
-    let pb = if cfg.progress {
-        let pb = ProgressBar::new(cfg.episodes as u64);
-        pb.set_style(
-            ProgressStyle::with_template(
-                "{spinner} train [{bar:30}] {pos}/{len} ep {elapsed_precise} {msg}",
-            )
-            .unwrap_or_else(|_| ProgressStyle::default_bar())
-            .progress_chars("=> "),
-        );
-        pb
-    } else {
-        ProgressBar::hidden()
-    };
+    let pb = progress_bar(cfg.episodes, progress);
     let mut split = [0.0f64; 3];
     let mut curve = Vec::new();
     let mut best: Option<(f64, Nets, usize)> = None;
@@ -199,7 +166,7 @@ pub fn train(plant: &Arc<Plant>, cfg: &TrainConfig) -> Result<TrainReport> {
         split[2] += t.elapsed().as_secs_f64();
         Ok(Some(tps.iter().sum::<u64>() as f64 / tps.len() as f64))
     };
-    // Episode 0: the untrained actors.
+    // Episode 0: the untrained (or initial) actors.
     if cfg.eval_every > 0 {
         let e = eval_now(&trainer.nets, &mut split)?;
         if let Some(score) = e {
@@ -211,11 +178,14 @@ pub fn train(plant: &Arc<Plant>, cfg: &TrainConfig) -> Result<TrainReport> {
             eval_throughput: e,
             best_eval: e.unwrap_or(f64::NAN),
             stats: UpdateStats::default(),
+            decisions_per_s: f64::NAN,
             seconds: t0.elapsed().as_secs_f64(),
         });
     }
+
     let mut done = 0;
     while done < cfg.episodes {
+        // --- Collect: `b` episodes in parallel with the current actors.
         let b = cfg.batch.min(cfg.episodes - done);
         let t = Instant::now();
         let model = model_of(&trainer.nets, &meta)?;
@@ -223,13 +193,22 @@ pub fn train(plant: &Arc<Plant>, cfg: &TrainConfig) -> Result<TrainReport> {
             .into_par_iter()
             .map(|i| collect(plant, &model, assist, train_seed(cfg.seed, i)))
             .collect::<Result<_>>()?;
-        split[0] += t.elapsed().as_secs_f64();
+        let collect_s = t.elapsed().as_secs_f64();
+        split[0] += collect_s;
+
+        // --- Returns and advantages, then the clipped PPO update.
         let t = Instant::now();
-        let stats = trainer.update(&eps, &mut rng)?;
+        let batch = trainer.prepare(&eps)?;
+        let stats = trainer.update(&batch, &mut rng)?;
         split[1] += t.elapsed().as_secs_f64();
+
+        // --- Diagnostics.
         let before = done;
         done += b;
         let train_tp = eps.iter().map(|e| e.throughput as f64).sum::<f64>() / b as f64;
+        let decisions_per_s = stats.transitions as f64 / collect_s.max(1e-9);
+
+        // --- Evaluate when due; keep and save the best.
         let due = match (
             done.checked_div(cfg.eval_every),
             before.checked_div(cfg.eval_every),
@@ -241,13 +220,9 @@ pub fn train(plant: &Arc<Plant>, cfg: &TrainConfig) -> Result<TrainReport> {
         if due {
             e = eval_now(&trainer.nets, &mut split)?;
             let score = e.unwrap_or(train_tp);
-            let better = match &best {
-                None => true,
-                Some((s, _, _)) => score > *s,
-            };
-            if better {
+            if best.as_ref().is_none_or(|(s, _, _)| score > *s) {
                 best = Some((score, snapshot(&trainer.nets)?, done));
-                if let Some(out) = &cfg.out {
+                if let Some(out) = out {
                     save_best(best.as_ref(), &meta, out)?;
                 }
             }
@@ -259,31 +234,20 @@ pub fn train(plant: &Arc<Plant>, cfg: &TrainConfig) -> Result<TrainReport> {
             eval_throughput: e,
             best_eval,
             stats,
+            decisions_per_s,
             seconds: t0.elapsed().as_secs_f64(),
         });
         pb.set_position(done as u64);
-        let cur = match e {
-            Some(x) => format!("{x:.1}"),
-            None => curve
-                .iter()
-                .rev()
-                .find_map(|r| r.eval_throughput)
-                .map(|x| format!("{x:.1}"))
-                .unwrap_or_else(|| "-".into()),
-        };
-        pb.set_message(format!(
-            "train {train_tp:.0} | eval {cur} | best {best_eval:.1}"
-        ));
+        pb.set_message(progress_line(&curve));
     }
     pb.finish_and_clear();
-    let (score, nets, at) = match best {
-        Some(b) => b,
-        None => return Err(MarlError::NoCheckpoint),
-    };
+
+    // --- The best checkpoint.
+    let (score, nets, at) = best.ok_or(MarlError::NoCheckpoint)?;
     meta.episodes = at;
     meta.eval_score = score;
     let best = Checkpoint { meta, nets };
-    if let Some(out) = &cfg.out {
+    if let Some(out) = out {
         best.save(out)?;
     }
     Ok(TrainReport {
@@ -292,6 +256,93 @@ pub fn train(plant: &Arc<Plant>, cfg: &TrainConfig) -> Result<TrainReport> {
         seconds: t0.elapsed().as_secs_f64(),
         split,
     })
+}
+
+/// The networks `cfg` asks for on `plant`.
+fn net_spec(plant: &Plant, cfg: &TrainConfig, assisted: bool) -> Result<NetSpec> {
+    let mut spec = NetSpec::for_plant(
+        plant,
+        cfg.hybrid || cfg.junctions_only,
+        cfg.share,
+        cfg.critic,
+    );
+    spec.hidden = cfg.hidden;
+    if cfg.per_storage && !cfg.junctions_only {
+        spec = spec.with_per_storage(plant);
+        if let Some(p) = spec.per_storage.as_mut() {
+            p.hidden = cfg.per_storage_hidden;
+        }
+    }
+    if cfg.junctions_only {
+        if !spec.hybrid || !assisted {
+            return Err(MarlError::Config(
+                "junction-only training needs junctions and an assistant for the incoming agents",
+            ));
+        }
+        spec.fixed_incoming = true;
+    }
+    Ok(spec)
+}
+
+/// Networks of `spec` starting from the checkpoint at `path` (every
+/// variable it has with the same name and shape; the rest fresh). A
+/// checkpoint of another plant is accepted only when its actors can move
+/// ([`Meta::check_transfer`]): the caller asked for it by giving `--init`.
+fn init_nets(spec: NetSpec, seed: u64, path: &Path, plant: &Plant) -> Result<Nets> {
+    let from = Checkpoint::load(path)?;
+    let origin = path.display().to_string();
+    if from.meta.check_plant(plant, &origin).is_err() {
+        from.meta.check_transfer(plant, &origin)?;
+    }
+    let (nets, taken) = Nets::new_from(spec, seed, &from.nets)?;
+    if taken.is_empty() {
+        return Err(MarlError::Mismatch {
+            path: origin,
+            want: "networks with variables of the same names and shapes as this run's".into(),
+            got: "none in common".into(),
+        });
+    }
+    Ok(nets)
+}
+
+fn progress_bar(episodes: usize, show: bool) -> ProgressBar {
+    if !show {
+        return ProgressBar::hidden();
+    }
+    let pb = ProgressBar::new(episodes as u64);
+    pb.set_style(
+        ProgressStyle::with_template(
+            "{spinner} train [{bar:30}] {pos}/{len} ep {elapsed_precise} {msg}",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar())
+        .progress_chars("=> "),
+    );
+    pb
+}
+
+/// The progress bar's message: the last update's throughput and learner
+/// diagnostics, and the latest and best evaluations.
+fn progress_line(curve: &[CurveRow]) -> String {
+    let Some(r) = curve.last() else {
+        return String::new();
+    };
+    let eval = curve
+        .iter()
+        .rev()
+        .find_map(|r| r.eval_throughput)
+        .map(|x| format!("{x:.1}"))
+        .unwrap_or_else(|| "-".into());
+    let s = &r.stats;
+    format!(
+        "train {:.0} | eval {eval} | best {:.1} | kl {:.4} clip {:.2} ev {:.2} ent {:.2} | {:.0} dec/s",
+        r.train_throughput,
+        r.best_eval,
+        s.approx_kl,
+        s.clip_frac,
+        s.explained_variance,
+        s.entropy,
+        r.decisions_per_s
+    )
 }
 
 fn save_best(best: Option<&(f64, Nets, usize)>, meta: &Meta, out: &Path) -> Result<()> {

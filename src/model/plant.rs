@@ -15,6 +15,9 @@ use std::path::Path;
 /// Simulation time in ticks of 0.1 s.
 pub type Tick = i64;
 
+/// Ticks per simulated second.
+pub const TICKS_PER_SECOND: f64 = 10.0;
+
 /// Sentinel for "no index".
 pub const NONE: u32 = u32::MAX;
 

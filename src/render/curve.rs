@@ -1,32 +1,41 @@
 //! A training run's learning curve: CSV for programs, SVG for people
-//! (training throughput per update, evaluations, best so far).
+//! (training throughput per update, evaluations, best so far, and one small
+//! panel per learner diagnostic: approx KL, clip fraction, explained
+//! variance, entropy, gradient norm, decisions per second).
 
 use crate::marl::train::CurveRow;
 use crate::render::svg::{data_range, nice_ticks, num, Anchor, Frame, Svg};
 use std::path::Path;
 
-/// Writes the learning curve as CSV.
+/// Writes the learning curve as CSV, one row per update (row 0: the
+/// initial evaluation); empty cells where a value does not exist.
 pub fn write_curve_csv(curve: &[CurveRow], path: &Path) -> std::io::Result<()> {
-    let mut s = String::from("episode,train_throughput,eval_throughput,best_eval,policy_loss,value_loss,entropy,actor_share,transitions,seconds\n");
+    let mut s = String::from("episode,train_throughput,eval_throughput,best_eval,policy_loss,value_loss,entropy,approx_kl,clip_frac,explained_variance,grad_norm,actor_share,transitions,decisions_per_s,seconds\n");
     for r in curve {
-        let f = |x: f64| {
+        let f = |x: f64, d: usize| {
             if x.is_finite() {
-                format!("{x:.2}")
+                format!("{x:.d$}")
             } else {
                 String::new()
             }
         };
+        let st = &r.stats;
         s.push_str(&format!(
-            "{},{},{},{},{:.5},{:.5},{:.4},{:.3},{},{:.2}\n",
+            "{},{},{},{},{:.5},{:.5},{:.4},{:.6},{:.4},{:.4},{:.4},{:.3},{},{},{:.2}\n",
             r.episode,
-            f(r.train_throughput),
-            r.eval_throughput.map(f).unwrap_or_default(),
-            f(r.best_eval),
-            r.stats.policy_loss,
-            r.stats.value_loss,
-            r.stats.entropy,
-            r.stats.actor_share,
-            r.stats.transitions,
+            f(r.train_throughput, 2),
+            r.eval_throughput.map(|x| f(x, 2)).unwrap_or_default(),
+            f(r.best_eval, 2),
+            st.policy_loss,
+            st.value_loss,
+            st.entropy,
+            st.approx_kl,
+            st.clip_frac,
+            st.explained_variance,
+            st.grad_norm,
+            st.actor_share,
+            st.transitions,
+            f(r.decisions_per_s, 0),
             r.seconds
         ));
     }
@@ -55,7 +64,9 @@ pub fn curve_svg(curve: &[CurveRow], title: &str) -> String {
         });
     let yr = data_range(lo, hi.max(lo + 1.0));
     let (left, top, w, h) = (70.0, 56.0, 620.0, 300.0);
-    let mut s = Svg::new(left + w + 30.0, top + h + 56.0);
+    let (ph, pgap) = (90.0, 44.0);
+    let panels_top = top + h + 70.0;
+    let mut s = Svg::new(left + w + 30.0, panels_top + 2.0 * (ph + pgap) + 10.0);
     let f = Frame::new(left, top, w, h, (0.0, xmax), yr);
     let xt: Vec<(f64, String)> = nice_ticks(0.0, xmax, 6)
         .into_iter()
@@ -109,5 +120,76 @@ pub fn curve_svg(curve: &[CurveRow], title: &str) -> String {
             &format!("fill=\"{col}\""),
         );
     }
+    diagnostics(&mut s, curve, xmax, left, panels_top, w, ph, pgap);
     s.finish()
+}
+
+/// Signature of one diagnostic panel's value.
+type Pick = fn(&CurveRow) -> f64;
+
+/// Six small panels under the curve, one per learner diagnostic (rows
+/// after episode 0, where an update happened).
+#[allow(clippy::too_many_arguments)]
+fn diagnostics(
+    s: &mut Svg,
+    curve: &[CurveRow],
+    xmax: f64,
+    left: f64,
+    top: f64,
+    w: f64,
+    ph: f64,
+    pgap: f64,
+) {
+    let panels: [(&str, Pick); 6] = [
+        ("approx KL", |r| r.stats.approx_kl as f64),
+        ("clip fraction", |r| r.stats.clip_frac as f64),
+        ("explained variance", |r| r.stats.explained_variance as f64),
+        ("entropy (nats)", |r| r.stats.entropy as f64),
+        ("gradient norm", |r| r.stats.grad_norm as f64),
+        ("decisions / s", |r| r.decisions_per_s),
+    ];
+    let rows: Vec<&CurveRow> = curve.iter().filter(|r| r.episode > 0).collect();
+    let (cols, gap) = (3usize, 60.0);
+    let pw = (w - gap * (cols as f64 - 1.0)) / cols as f64;
+    for (i, (label, pick)) in panels.iter().enumerate() {
+        let (cx, cy) = (i % cols, i / cols);
+        let (px, py) = (left + cx as f64 * (pw + gap), top + cy as f64 * (ph + pgap));
+        let ys: Vec<f64> = rows
+            .iter()
+            .map(|r| pick(r))
+            .filter(|y| y.is_finite())
+            .collect();
+        let (lo, hi) = ys
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &y| {
+                (a.min(y), b.max(y))
+            });
+        let (lo, hi) = if lo.is_finite() { (lo, hi) } else { (0.0, 1.0) };
+        let span = (hi - lo).abs().max(hi.abs() * 1e-3).max(1e-6);
+        let yr = data_range(lo, lo + span);
+        let f = Frame::new(px, py, pw, ph, (0.0, xmax), yr);
+        let xt: Vec<(f64, String)> = nice_ticks(0.0, xmax, 3)
+            .into_iter()
+            .map(|t| (t, num(t, 0)))
+            .collect();
+        let digits = if span >= 10.0 {
+            0
+        } else if span >= 0.1 {
+            2
+        } else {
+            4
+        };
+        f.draw_axes(s, &xt, digits);
+        s.text(px + pw / 2.0, py - 6.0, 12.0, Anchor::Middle, label);
+        let pts: Vec<(f64, f64)> = rows
+            .iter()
+            .map(|r| (r.episode as f64, pick(r)))
+            .filter(|p| p.1.is_finite())
+            .map(|(x, y)| (f.x.at(x), f.y.at(y)))
+            .collect();
+        s.polyline(
+            &pts,
+            "fill=\"none\" stroke=\"#444444\" stroke-width=\"1.2\"",
+        );
+    }
 }

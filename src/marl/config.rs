@@ -1,0 +1,179 @@
+//! The one typed configuration of a training run.
+//!
+//! [`TrainConfig`] holds every choice that shapes a run's result — the
+//! paper's switches (assistant, hybrid, critic), network sizes, PPO's
+//! hyper-parameters ([`PpoConfig`]), seeds and batch sizes — and nothing that
+//! does not (output path, progress bar, thread count: a run is the same bits
+//! for any of those). Every checkpoint stores it in its metadata
+//! ([`super::checkpoint::Meta::config`]); `mhs-des checkpoint info FILE`
+//! prints it, with the `mhs-des train` line that reproduces the run.
+//!
+//! Its [`Default`] is the paper's configuration (300 episodes, High
+//! assisting, incoming agents only, separate critics, 3 x 64 MLPs, AdamW 1e-3,
+//! gamma 0.99, clip 0.2, Monte-Carlo returns, no entropy bonus).
+
+use super::net::{CriticDesign, HIDDEN, PER_STORAGE_HIDDEN};
+use super::ppo::PpoConfig;
+use serde::{Deserialize, Serialize};
+
+/// Everything that decides what a training run produces.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainConfig {
+    /// Training episodes.
+    pub episodes: usize,
+    /// The assistant interleaved on each agent's odd decisions: `none`, a
+    /// heuristic word, or a policy file (a `.safetensors` one: MARL*).
+    pub assist: String,
+    /// Junction agents learn too (hybrid); otherwise they follow the rule.
+    pub hybrid: bool,
+    /// Only junctions learn; incoming agents follow the assistant (implies
+    /// `hybrid`; not one of the paper's configurations).
+    pub junctions_only: bool,
+    /// Critic design.
+    pub critic: CriticDesign,
+    /// One actor per class instead of one per agent.
+    pub share: bool,
+    /// Per-storage incoming actors (ours; see [`super::features`]).
+    pub per_storage: bool,
+    /// Hidden width of the paper's actors and of every critic.
+    pub hidden: usize,
+    /// Hidden width of the per-storage actor.
+    pub per_storage_hidden: usize,
+    /// Run seed (initial weights, training seeds, shuffling, sampling).
+    pub seed: u64,
+    /// Start from this checkpoint's weights instead of a fresh
+    /// initialisation (a fine-tune; `None`: from scratch).
+    #[serde(default)]
+    pub init: Option<String>,
+    /// Episodes collected (in parallel) per PPO update.
+    pub batch: usize,
+    /// Evaluate every this many episodes (0: only at the end).
+    pub eval_every: usize,
+    /// Evaluation seeds behind each selection score.
+    pub eval_seeds: usize,
+    /// Select by sampled-action evaluation instead of argmax.
+    pub eval_sample: bool,
+    /// The learner's settings.
+    pub ppo: PpoConfig,
+}
+
+impl Default for TrainConfig {
+    fn default() -> TrainConfig {
+        TrainConfig {
+            episodes: 300,
+            assist: "high".into(),
+            hybrid: false,
+            junctions_only: false,
+            critic: CriticDesign::Separate,
+            share: false,
+            per_storage: false,
+            hidden: HIDDEN,
+            per_storage_hidden: PER_STORAGE_HIDDEN,
+            seed: 0,
+            init: None,
+            batch: 2,
+            eval_every: 10,
+            eval_seeds: 30,
+            eval_sample: false,
+            ppo: PpoConfig::default(),
+        }
+    }
+}
+
+impl TrainConfig {
+    /// The `mhs-des train` arguments that give this configuration (defaults
+    /// left out), for `checkpoint info`.
+    pub fn command_line(&self) -> String {
+        let d = TrainConfig::default();
+        let p = &self.ppo;
+        let dp = &d.ppo;
+        let mut a: Vec<String> = Vec::new();
+        let mut flag = |on: bool, s: String| {
+            if on {
+                a.push(s);
+            }
+        };
+        flag(
+            self.episodes != d.episodes,
+            format!("--episodes {}", self.episodes),
+        );
+        flag(self.assist != d.assist, format!("--assist {}", self.assist));
+        flag(self.junctions_only, "--junctions-only".into());
+        flag(self.hybrid && !self.junctions_only, "--hybrid".into());
+        flag(
+            self.critic != d.critic,
+            format!("--critic {}", self.critic.word()),
+        );
+        flag(self.share, "--share".into());
+        flag(self.per_storage, "--per-storage".into());
+        flag(self.hidden != d.hidden, format!("--hidden {}", self.hidden));
+        flag(
+            self.per_storage_hidden != d.per_storage_hidden,
+            format!("--per-storage-hidden {}", self.per_storage_hidden),
+        );
+        flag(self.seed != d.seed, format!("--seed {}", self.seed));
+        if let Some(i) = &self.init {
+            flag(true, format!("--init {i}"));
+        }
+        flag(self.batch != d.batch, format!("--batch {}", self.batch));
+        flag(
+            self.eval_every != d.eval_every,
+            format!("--eval-every {}", self.eval_every),
+        );
+        flag(
+            self.eval_seeds != d.eval_seeds,
+            format!("--eval-seeds {}", self.eval_seeds),
+        );
+        flag(self.eval_sample, "--eval-sample".into());
+        flag(p.lr != dp.lr, format!("--lr {}", p.lr));
+        flag(p.gamma != dp.gamma, format!("--gamma {}", p.gamma));
+        if let Some(h) = p.time_horizon_s {
+            flag(true, format!("--time-horizon-s {h}"));
+        }
+        flag(p.clip != dp.clip, format!("--clip {}", p.clip));
+        flag(p.epochs != dp.epochs, format!("--epochs {}", p.epochs));
+        flag(
+            p.minibatches != dp.minibatches,
+            format!("--minibatches {}", p.minibatches),
+        );
+        flag(p.entropy != dp.entropy, format!("--entropy {}", p.entropy));
+        flag(
+            p.imitation != dp.imitation,
+            format!("--imitation {}", p.imitation),
+        );
+        flag(p.adv_norm, "--adv-norm".into());
+        if let Some(g) = p.max_grad_norm {
+            flag(true, format!("--max-grad-norm {g}"));
+        }
+        // weight_decay and value_coef have no flags (no result changes
+        // them); a library caller's other values show in `info`'s table.
+        let mut s = String::from("mhs-des train");
+        for x in a {
+            s.push(' ');
+            s.push_str(&x);
+        }
+        s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_is_the_paper_and_round_trips() {
+        let d = TrainConfig::default();
+        assert_eq!(d.command_line(), "mhs-des train");
+        let mut c = d.clone();
+        c.per_storage = true;
+        c.ppo.time_horizon_s = Some(120.0);
+        c.ppo.max_grad_norm = Some(0.5);
+        let json = serde_json::to_string(&c).unwrap();
+        assert_eq!(serde_json::from_str::<TrainConfig>(&json).unwrap(), c);
+        assert_eq!(
+            c.command_line(),
+            "mhs-des train --per-storage --time-horizon-s 120 --max-grad-norm 0.5"
+        );
+    }
+}
