@@ -1,5 +1,12 @@
 #!/usr/bin/env bash
-# Reproduces the paper's MARL experiments on three_loop (docs/results.md):
+# Reproduces the paper's MARL experiments (docs/results.md) on three_loop,
+# or with LAYOUT=layouts/paper.ron on the reconstructed plant (then: the
+# paper's rows, our recipe's rows and the transfer study; EXTRAS are
+# three_loop's only):
+#
+#   LAYOUT=layouts/paper.ron scripts/marl_experiments.sh out/paper
+#
+# On either plant it
 # trains every configuration (300 episodes each unless a row says otherwise,
 # seed 0), then evaluates each
 # checkpoint on the 150 held-out seeds 0..149, non-assisted (NA) and
@@ -17,6 +24,10 @@ mkdir -p "$out"
 if [ -z "${MHS_BIN:-}" ]; then cargo build --release --quiet; fi
 bin="${MHS_BIN:-./target/release/mhs-des}"
 flags="${TRAIN_FLAGS:-}"
+lay=()
+if [ -n "${LAYOUT:-}" ]; then lay=(--layout "$LAYOUT"); fi
+paper=0
+case "${LAYOUT:-}" in *paper.ron) paper=1 ;; esac
 
 train() { # name, flags...
     local name=$1
@@ -29,7 +40,7 @@ train() { # name, flags...
     local eps=(--episodes 300)
     for a in "$@"; do [ "$a" = --episodes ] && eps=(); done
     # shellcheck disable=SC2086
-    "$bin" train "${eps[@]}" --quiet --out "$out/$name.safetensors" "$@" $flags 2>&1 | tee "$out/$name.train.log" >&2
+    "$bin" train "${lay[@]}" "${eps[@]}" --quiet --out "$out/$name.safetensors" "$@" $flags 2>&1 | tee "$out/$name.train.log" >&2
 }
 
 evaluate() { # name, baseline heuristic
@@ -41,7 +52,7 @@ evaluate() { # name, baseline heuristic
         local extra=()
         [ "$mode" = assisted ] && extra=(--assist)
         [ "$mode" = na-sampled ] && extra=(--sample)
-        "$bin" eval --seeds 150 --quiet --policies "$base,$out/$name.safetensors" --baseline "$base" \
+        "$bin" eval "${lay[@]}" --seeds 150 --quiet --policies "$base,$out/$name.safetensors" --baseline "$base" \
             --json "$out/$name.$mode.json" "${extra[@]}" >"$out/$name.$mode.txt"
         echo "-- $name ($mode) vs $base" >&2
         cat "$out/$name.$mode.txt" >&2
@@ -49,7 +60,7 @@ evaluate() { # name, baseline heuristic
 }
 
 if [ -z "${SKIP_DONE:-}" ] || [ ! -f "$out/heuristics.json" ]; then
-    "$bin" eval --seeds 150 --quiet --policies random,low,medium,high --baseline high \
+    "$bin" eval "${lay[@]}" --seeds 150 --quiet --policies random,low,medium,high --baseline high \
         --json "$out/heuristics.json" | tee "$out/heuristics.txt" >&2
 fi
 
@@ -68,6 +79,21 @@ evaluate marl_high high
 evaluate hybrid_high_joint high
 evaluate hybrid_high_separate high
 evaluate hybrid_star_separate high
+
+if [ "$paper" = 1 ]; then
+    EXTRAS=0
+    # Our recipe on the paper plant: per-storage actors, one shared (so the
+    # checkpoint moves to other plants), large batches, time-discounted
+    # returns; imitation of High first, then PPO alone from there.
+    ps=(--per-storage --share --time-horizon-s 120 --adv-norm --batch 16 --lr 3e-4 --eval-sample --eval-every 32)
+    train ps_high_imitation "${ps[@]}" --assist high --imitation 1.0 --episodes 600
+    train ps_finetune_na "${ps[@]}" --assist none --init "$out/ps_high_imitation.safetensors" \
+        --lr 1e-4 --max-grad-norm 0.5 --episodes 600
+    train ps_scratch "${ps[@]}" --assist none --episodes 1200
+    evaluate ps_high_imitation high
+    evaluate ps_finetune_na high
+    evaluate ps_scratch high
+fi
 
 # Beyond the paper (see docs/results.md): returns discounted by elapsed time
 # instead of per decision, and junction-only learning with High at the

@@ -71,6 +71,9 @@ fn training_numbers_get_their_range() {
         ("--entropy", "-1", "[0, 100]"),
         ("--imitation", "nan", "[0, 100]"),
         ("--time-horizon-s", "-5", "(0, "),
+        ("--max-grad-norm", "0", "(0, "),
+        ("--hidden", "0", "1..=4096"),
+        ("--per-storage-hidden", "100000", "1..=4096"),
     ] {
         refuses(&["train", "--out", "x.safetensors", flag, value], range);
     }
@@ -242,4 +245,75 @@ fn analyze_never_prints_nan() {
         !stdout.contains("NaN") && stdout.contains("n/a"),
         "{stdout}"
     );
+}
+
+#[cfg(feature = "marl")]
+#[test]
+fn checkpoint_info_prints_the_record_and_its_training_line() {
+    let out = mhs(&["checkpoint", "info", "policies/marl.safetensors"]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for needle in [
+        "verified",
+        "three_loop",
+        "junctions ",
+        "parameters",
+        "assistant      high",
+    ] {
+        assert!(text.contains(needle), "{needle}: {text}");
+    }
+    // A checkpoint trained now records its whole configuration.
+    let dir = std::env::temp_dir().join(format!("mhs_info_{}", std::process::id()));
+    let ck = dir.join("x.safetensors");
+    let ck = ck.to_str().unwrap();
+    let t = mhs(&[
+        "train",
+        "--episodes",
+        "2",
+        "--eval-seeds",
+        "2",
+        "--per-storage",
+        "--share",
+        "--max-grad-norm",
+        "0.5",
+        "--quiet",
+        "--out",
+        ck,
+    ]);
+    assert!(t.status.success(), "{}", String::from_utf8_lossy(&t.stderr));
+    let out = mhs(&["checkpoint", "info", ck]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("ppo.max_grad_norm      0.5"), "{text}");
+    assert!(
+        text.contains("reproduce      mhs-des train --episodes 2 --share --per-storage"),
+        "{text}"
+    );
+    let json = mhs(&["checkpoint", "info", "--json", ck]);
+    let v: serde_json::Value = serde_json::from_slice(&json.stdout).unwrap();
+    assert_eq!(v["config"]["ppo"]["max_grad_norm"], 0.5);
+    // It moves to ring4 only when asked.
+    refuses(
+        &["run", "--layout", "layouts/ring4.ron", "--policy", ck],
+        "--other-layout",
+    );
+    let moved = mhs(&[
+        "run",
+        "--layout",
+        "layouts/ring4.ron",
+        "--policy",
+        ck,
+        "--other-layout",
+    ]);
+    assert!(
+        moved.status.success(),
+        "{}",
+        String::from_utf8_lossy(&moved.stderr)
+    );
+    assert!(String::from_utf8_lossy(&moved.stderr).contains("trained on \"three_loop\""));
+    refuses(&["checkpoint", "info", "layouts/tiny.ron"], "tiny.ron");
+    let _ = std::fs::remove_dir_all(&dir);
 }

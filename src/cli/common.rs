@@ -147,6 +147,15 @@ pub fn positive_count_arg(s: &str) -> std::result::Result<usize, String> {
     whole(s, 1, 1_000_000_000).map(|v| v as usize)
 }
 
+/// Widest hidden layer `train` builds: far above what these small inputs
+/// need, and small enough that a typo cannot ask for gigabytes.
+pub const MAX_WIDTH: u64 = 4096;
+
+/// A network width: 1..=[`MAX_WIDTH`].
+pub fn width_arg(s: &str) -> std::result::Result<usize, String> {
+    whole(s, 1, MAX_WIDTH).map(|v| v as usize)
+}
+
 /// A count that may be 0, at most 10^9.
 pub fn count_arg(s: &str) -> std::result::Result<usize, String> {
     whole(s, 0, 1_000_000_000).map(|v| v as usize)

@@ -47,10 +47,10 @@ pub struct TrainArgs {
     #[arg(long)]
     pub per_storage: bool,
     /// Hidden width of the paper's actors and of the critics.
-    #[arg(long, default_value_t = HIDDEN, value_parser = common::positive_count_arg)]
+    #[arg(long, default_value_t = HIDDEN, value_parser = common::width_arg)]
     pub hidden: usize,
     /// Hidden width of the per-storage actor.
-    #[arg(long, default_value_t = PER_STORAGE_HIDDEN, value_parser = common::positive_count_arg)]
+    #[arg(long, default_value_t = PER_STORAGE_HIDDEN, value_parser = common::width_arg)]
     pub per_storage_hidden: usize,
     /// Start from this checkpoint's weights (every variable with the same
     /// name and shape; the rest start fresh): a fine-tune. A checkpoint of
