@@ -85,11 +85,11 @@ if [ "$paper" = 1 ]; then
     # Our recipe on the paper plant: per-storage actors, one shared (so the
     # checkpoint moves to other plants), large batches, time-discounted
     # returns; imitation of High first, then PPO alone from there.
-    ps=(--per-storage --share --time-horizon-s 120 --adv-norm --batch 16 --lr 3e-4 --eval-sample --eval-every 32)
-    train ps_high_imitation "${ps[@]}" --assist high --imitation 1.0 --episodes 600
+    ps=(--per-storage --share --time-horizon-s 120 --adv-norm --batch 16 --eval-sample --eval-every 32)
+    train ps_high_imitation "${ps[@]}" --lr 3e-4 --assist high --imitation 1.0 --episodes 600
     train ps_finetune_na "${ps[@]}" --assist none --init "$out/ps_high_imitation.safetensors" \
         --lr 1e-4 --max-grad-norm 0.5 --episodes 600
-    train ps_scratch "${ps[@]}" --assist none --episodes 1200
+    train ps_scratch "${ps[@]}" --lr 3e-4 --assist none --episodes 1200
     evaluate ps_high_imitation high
     evaluate ps_finetune_na high
     evaluate ps_scratch high
@@ -147,4 +147,42 @@ if [ "${EXTRAS:-1}" = 1 ]; then
     evaluate scratch_per_storage random
     evaluate high_per_storage high
     evaluate high_per_storage_imitation high
+fi
+
+# The paper plant, more of our recipe: per-storage shared incoming actor and
+# junction actors (hybrid), imitation of High, then PPO alone from there.
+if [ "$paper" = 1 ]; then
+    ps=(--per-storage --share --time-horizon-s 120 --adv-norm --batch 16 --eval-sample --eval-every 32)
+    train ps_hybrid_imitation "${ps[@]}" --lr 3e-4 --hybrid --assist high --imitation 1.0 --episodes 600
+    train ps_hybrid_finetune "${ps[@]}" --hybrid --assist none --init "$out/ps_hybrid_imitation.safetensors" \
+        --lr 1e-4 --max-grad-norm 0.5 --episodes 600
+    evaluate ps_hybrid_imitation high
+    evaluate ps_hybrid_finetune high
+fi
+
+# Transfer (beyond the paper): the per-storage shared actor trained on the
+# paper plant, on three_loop and on the four-loop ring, against their tuned
+# High: zero-shot, and after a 160-episode fine-tune there (PPO alone).
+if [ "$paper" = 1 ]; then
+    src="$out/ps_finetune_na.safetensors"
+    for target in three_loop:layouts/three_loop.ron ring4:layouts/ring4.ron; do
+        tname=${target%%:*}
+        tlay=${target#*:}
+        if [ -z "${SKIP_DONE:-}" ] || [ ! -f "$out/transfer_$tname.zero.json" ]; then
+            "$bin" eval --layout "$tlay" --seeds 150 --quiet --other-layout --policies "high,$src" \
+                --baseline high --json "$out/transfer_$tname.zero.json" >"$out/transfer_$tname.zero.txt"
+            cat "$out/transfer_$tname.zero.txt" >&2
+        fi
+        if [ -z "${SKIP_DONE:-}" ] || [ ! -f "$out/transfer_$tname.tuned.train.log" ]; then
+            "$bin" train --layout "$tlay" --init "$src" --other-layout --quiet \
+                --per-storage --share --time-horizon-s 120 --adv-norm --batch 16 --lr 1e-4 \
+                --max-grad-norm 0.5 --eval-sample --eval-every 32 --assist none --episodes 160 \
+                --out "$out/transfer_$tname.tuned.safetensors" 2>&1 | tee "$out/transfer_$tname.tuned.train.log" >&2
+        fi
+        if [ -z "${SKIP_DONE:-}" ] || [ ! -f "$out/transfer_$tname.tuned.json" ]; then
+            "$bin" eval --layout "$tlay" --seeds 150 --quiet --policies "high,$out/transfer_$tname.tuned.safetensors" \
+                --baseline high --json "$out/transfer_$tname.tuned.json" >"$out/transfer_$tname.tuned.txt"
+            cat "$out/transfer_$tname.tuned.txt" >&2
+        fi
+    done
 fi

@@ -2,13 +2,29 @@
 """Builds the results table of docs/results.md from the JSON files that
 scripts/marl_experiments.sh writes (one per checkpoint and evaluation mode).
 
-    scripts/marl_table.py [OUTDIR]     (default: out/marl)
+    scripts/marl_table.py [OUTDIR]     (default: out/marl; out/paper for the
+                                        paper plant's run)
 """
 import json
 import os
 import sys
 
-out = sys.argv[1] if len(sys.argv) > 1 else "out/marl"
+args = [a for a in sys.argv[1:] if not a.startswith("--")]
+out = args[0] if args else "out/marl"
+# --paper: add the paper's median of the same row (its Table "Numerical
+# statistics of box-plots"), for the paper plant's run.
+with_paper = "--paper" in sys.argv
+
+PAPER = {
+    "Random": 4349, "Low": 4150, "Medium": 4180, "High": 4552,
+    ("marl_scratch", "na"): 4338, ("marl_scratch", "assisted"): 4338,
+    ("marl_low", "assisted"): 4220, ("marl_low", "na"): 4459,
+    ("marl_medium", "assisted"): 4221, ("marl_medium", "na"): 4311,
+    ("marl_high", "assisted"): 4617, ("marl_high", "na"): 4642,
+    ("hybrid_high_joint", "assisted"): 4581, ("hybrid_high_joint", "na"): 4614,
+    ("hybrid_high_separate", "assisted"): 4641, ("hybrid_high_separate", "na"): 4650,
+    ("hybrid_star_separate", "assisted"): 4645, ("hybrid_star_separate", "na"): 4712,
+}
 
 ROWS = [
     ("MARL (from scratch)", "marl_scratch", "random"),
@@ -30,6 +46,12 @@ ROWS = [
     ("MARL, per-storage actors, large batches, 2400 episodes (ours)", "scratch_per_storage", "random"),
     ("MARL + High, per-storage actors, large batches, 1200 episodes (ours)", "high_per_storage", "high"),
     ("MARL + High, per-storage actors, imitation 1.0, 600 episodes (ours)", "high_per_storage_imitation", "high"),
+    # The paper plant's recipe rows (LAYOUT=layouts/paper.ron).
+    ("MARL + High, per-storage shared actor, imitation 1.0, 600 episodes (ours)", "ps_high_imitation", "high"),
+    ("  then PPO alone from it, 600 episodes (ours)", "ps_finetune_na", "high"),
+    ("MARL, per-storage shared actor, from scratch, 1200 episodes (ours)", "ps_scratch", "high"),
+    ("Hybrid, per-storage shared actor + junction actors, High + imitation, 600 episodes (ours)", "ps_hybrid_imitation", "high"),
+    ("  then PPO alone from it, 600 episodes (ours)", "ps_hybrid_finetune", "high"),
 ]
 MODES = [("assisted", "Assisted"), ("na", "NA"), ("na-sampled", "NA, sampled")]
 
@@ -38,9 +60,11 @@ def fmt(x):
     return f"{x:.0f}" if abs(x - round(x)) < 1e-9 else f"{x:.1f}"
 
 
-def row(label, s):
+def row(label, s, paper_key=None):
     t = s["throughput"]
     cells = [label] + [fmt(t[k]) for k in ("min", "q1", "median", "q3", "max")]
+    if with_paper:
+        cells.append(str(PAPER.get(paper_key, "")))
     v = s.get("vs_baseline")
     if v:
         p = v["pct"]
@@ -54,11 +78,16 @@ def row(label, s):
     return "| " + " | ".join(cells) + " |"
 
 
-print("| Experiment | Min | Q1 | Median | Q3 | Max | median % vs assistant | paired % vs assistant (95% CI) | W/L |")
-print("|---|---|---|---|---|---|---|---|---|")
+head = ["Experiment", "Min", "Q1", "Median", "Q3", "Max"]
+if with_paper:
+    head.append("paper's median")
+head += ["median % vs assistant", "paired % vs assistant (95% CI)", "W/L"]
+print("| " + " | ".join(head) + " |")
+print("|" + "---|" * len(head))
 h = json.load(open(os.path.join(out, "heuristics.json")))
 for s in h["summaries"]:
-    print(row(s["label"].capitalize(), {**s, "vs_baseline": None}))
+    label = s["label"].capitalize()
+    print(row(label, {**s, "vs_baseline": None}, label))
 for label, name, base in ROWS:
     for mode, mlabel in MODES:
         p = os.path.join(out, f"{name}.{mode}.json")
@@ -67,4 +96,26 @@ for label, name, base in ROWS:
         d = json.load(open(p))
         s = [x for x in d["summaries"] if x["label"] != base]
         if s:
-            print(row(f"{label} ({mlabel})", s[0]))
+            print(row(f"{label} ({mlabel})", s[0], (name, mode)))
+
+# The transfer study (paper plant run only): the per-storage checkpoint on
+# other plants, zero-shot and fine-tuned, against their own tuned High.
+transfer = []
+for plant in ("three_loop", "ring4"):
+    for mode, mlabel in (("zero", "zero-shot"), ("tuned", "after a 160-episode fine-tune")):
+        p = os.path.join(out, f"transfer_{plant}.{mode}.json")
+        if os.path.exists(p):
+            d = json.load(open(p))
+            hs = [x for x in d["summaries"] if x["label"] == "high"]
+            s = [x for x in d["summaries"] if x["label"] != "high"]
+            if s and hs:
+                transfer.append((plant, mlabel, hs[0], s[0]))
+if transfer:
+    print()
+    print("| Plant | checkpoint | High median | its median | median % vs High | paired % vs High (95% CI) | W/L |")
+    print("|---|---|---|---|---|---|---|")
+    for plant, mlabel, h, s in transfer:
+        v = s["vs_baseline"]
+        p = v["pct"]
+        print(f"| {plant} | {mlabel} | {fmt(h['throughput']['median'])} | {fmt(s['throughput']['median'])} | "
+              f"{v['median_pct']:+.2f} | {p['mean']:+.2f} [{p['lo']:+.2f}, {p['hi']:+.2f}] | {v['wins']}/{v['losses']} |")
