@@ -2,11 +2,11 @@
 //! every plant and runs each to its next decision, on Rust threads with the
 //! GIL released, writing straight into numpy arrays.
 //!
-//! With `threads = t > 1` the plants are cut into chunks of contiguous
-//! plants, big ones first, which the calling thread and the workers of
-//! a [`Gang`] claim in turn: no per-step allocation besides the result
-//! arrays, no thread wake-up while steps keep coming, and no waiting for a
-//! worker the OS has not scheduled.
+//! With `threads = t > 1` the plants are cut into t equal runs, one per
+//! thread of a [`Gang`] (the caller's first), the same every step so that
+//! each plant stays in one core's cache; a thread done early takes the last
+//! chunks of another's run. No thread wake-up while steps keep coming, and
+//! no waiting for a worker the OS has not scheduled.
 
 use crate::plantspec::PlantHandle;
 use mhs_des::env::gang::Gang;
@@ -193,23 +193,29 @@ impl VecEnv {
             return each(slots, out);
         };
         let t = gang.threads();
+        let n = slots.len();
         let mut chunks: Vec<Chunk<'_>> = Vec::new();
+        let mut ends = Vec::with_capacity(t);
         let (mut slots, mut out) = (slots, out);
-        // Guided chunks, claimed in order: each takes 1/(2t) of the plants
-        // still unassigned, so the first t chunks (one per thread) are big
-        // runs of plants (their engines stay in that core's cache) and the
-        // last ones are single plants that even out the finish, also when
-        // the OS runs a worker late and the caller takes over its part.
-        while !slots.is_empty() {
-            let len = (slots.len() / (2 * t)).clamp(1, slots.len());
-            let (s0, s1) = slots.split_at_mut(len);
-            let (o0, o1) = out.split(len, w);
-            chunks.push(Mutex::new(Some((s0, o0))));
-            slots = s1;
-            out = o1;
+        // Thread j's home is the j-th of t equal runs of plants, the same
+        // every step (its engines stay in that core's cache), in guided
+        // chunks: each takes a quarter of what is left of the run, so the
+        // owner claims a few big chunks and a thread done early steals the
+        // small ones at the end (a late worker: all of them).
+        for j in 0..t {
+            let mut left = (j + 1) * n / t - j * n / t;
+            while left > 0 {
+                let len = (left / 4).clamp(1, left);
+                let (s0, s1) = slots.split_at_mut(len);
+                let (o0, o1) = out.split(len, w);
+                chunks.push(Mutex::new(Some((s0, o0))));
+                slots = s1;
+                out = o1;
+                left -= len;
+            }
+            ends.push(chunks.len());
         }
-        let c = chunks.len();
-        gang.run(c, &|k| {
+        gang.run(&ends, &|k| {
             let chunk = chunks[k]
                 .lock()
                 .unwrap_or_else(PoisonError::into_inner)
