@@ -15,7 +15,7 @@ use mhs_des::model::plant::Plant;
 use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
+use pyo3::types::{PyDict, PyTuple};
 use std::sync::{Arc, Mutex, PoisonError};
 
 /// The result arrays of one step (or of a chunk of it) as flat slices:
@@ -170,12 +170,49 @@ pub struct VecEnv {
     max_actions: usize,
     /// No step since construction: a seedless `reset` replays the first seeds.
     fresh: bool,
+    /// Each plant's pending agent after the last step (-1: none), valid
+    /// while `pending_valid`: `step` checks the actions against it, as
+    /// asking every engine costs a cache miss per plant in the serial part
+    /// of a step (about 25 ns each at n = 256).
+    pending: Vec<i64>,
+    pending_valid: bool,
+    /// Per agent: its action count if its mask allows every action (an
+    /// action below it is legal), else 0 (ask the engine).
+    all_legal: Vec<u64>,
+    /// Per agent: its action count (`sample_actions`).
+    n_actions: Vec<i64>,
+    /// The checked actions of a step (kept to reuse the allocation).
+    acts: Vec<u32>,
 }
 
 impl VecEnv {
     /// The environments, in batch order.
     pub fn envs_mut(&mut self) -> impl Iterator<Item = &mut Env> {
+        // The caller may step them: forget the pending agents seen last.
+        self.pending_valid = false;
         self.slots.iter_mut().map(|s| &mut s.ep)
+    }
+
+    /// Checks `actions` (one per plant) against each plant's pending
+    /// decision, into `self.acts`.
+    fn check(&mut self, actions: &[i64]) -> PyResult<()> {
+        self.acts.clear();
+        let fast = self.pending_valid.then_some(&self.pending[..]);
+        for (i, (&x, slot)) in actions.iter().zip(&self.slots).enumerate() {
+            if let Some(&ag) = fast.and_then(|p| p.get(i)) {
+                // A negative action wraps to a huge u64 and fails here.
+                if ag >= 0 && (x as u64) < self.all_legal[ag as usize] {
+                    self.acts.push(x as u32);
+                    continue;
+                }
+            }
+            let a = slot
+                .ep
+                .check(x)
+                .map_err(|e| PyValueError::new_err(format!("plant {i}: {e}")))?;
+            self.acts.push(a);
+        }
+        Ok(())
     }
 
     /// Runs `f` on every plant with its row: on the gang's threads in
@@ -227,8 +264,8 @@ impl VecEnv {
     }
 
     /// Allocates the result arrays, runs `f` on every plant with its row,
-    /// GIL released, and packs the arrays into Python objects.
-    fn run<'py, F>(&mut self, py: Python<'py>, f: F) -> PyResult<Bound<'py, PyDict>>
+    /// GIL released, and packs the arrays into the tuple `step` returns.
+    fn run<'py, F>(&mut self, py: Python<'py>, f: F) -> PyResult<Bound<'py, PyTuple>>
     where
         F: Fn(&mut Slot, &mut Row<'_>) + Sync,
     {
@@ -265,6 +302,7 @@ impl VecEnv {
                     seed: seeds.as_slice_mut().map_err(|_| err())?,
                 }
             };
+            self.pending_valid = false;
             let gang = self.gang.as_mut();
             let slots = &mut self.slots;
             py.detach(|| {
@@ -275,18 +313,30 @@ impl VecEnv {
                 })
             });
         }
-        let d = PyDict::new(py);
+        {
+            let a = agent.readonly();
+            self.pending.clear();
+            self.pending.extend_from_slice(a.as_slice()?);
+            self.pending_valid = true;
+        }
         let o = PyDict::new(py);
         o.set_item(pyo3::intern!(py, "observation"), obs)?;
         o.set_item(pyo3::intern!(py, "action_mask"), mask)?;
         o.set_item(pyo3::intern!(py, "agent"), agent)?;
-        d.set_item(pyo3::intern!(py, "obs"), o)?;
-        d.set_item(pyo3::intern!(py, "reward"), reward)?;
-        d.set_item(pyo3::intern!(py, "terminated"), term)?;
-        d.set_item(pyo3::intern!(py, "truncated"), trunc)?;
-        d.set_item(pyo3::intern!(py, "final_reward"), fin)?;
-        d.set_item(pyo3::intern!(py, "episode_throughput"), etp)?;
-        d.set_item(pyo3::intern!(py, "seed"), seeds)?;
+        let info = PyDict::new(py);
+        info.set_item(pyo3::intern!(py, "final_reward"), fin)?;
+        info.set_item(pyo3::intern!(py, "episode_throughput"), etp)?;
+        info.set_item(pyo3::intern!(py, "seed"), seeds)?;
+        let d = PyTuple::new(
+            py,
+            [
+                o.into_any(),
+                reward.into_any(),
+                term.into_any(),
+                trunc.into_any(),
+                info.into_any(),
+            ],
+        )?;
         Ok(d)
     }
 }
@@ -324,6 +374,19 @@ impl VecEnv {
             .max()
             .unwrap_or(1)
             .max(1);
+        let all_legal = (0..p.n_agents())
+            .map(|a| {
+                let m = mhs_des::env::action_mask(&p, a);
+                if m.iter().all(|&ok| ok) {
+                    m.len() as u64
+                } else {
+                    0
+                }
+            })
+            .collect();
+        let n_actions = (0..p.n_agents())
+            .map(|a| mhs_des::env::n_actions(&p, a) as i64)
+            .collect();
         Ok(VecEnv {
             plant: p,
             slots,
@@ -331,6 +394,11 @@ impl VecEnv {
             gang,
             max_actions,
             fresh: true,
+            pending: Vec::with_capacity(n),
+            pending_valid: false,
+            all_legal,
+            n_actions,
+            acts: Vec::with_capacity(n),
         })
     }
 
@@ -354,9 +422,9 @@ impl VecEnv {
 
     /// Restarts every plant: with `seed`, plant `i` plays `seed + i` (and
     /// then `seed + n + i`, ...); without, each moves on to its next seed.
-    /// Returns the step dict (see `step`), with nothing done.
+    /// Returns the step tuple (see `step`), with nothing done.
     #[pyo3(signature = (seed = None))]
-    fn reset<'py>(&mut self, py: Python<'py>, seed: Option<u64>) -> PyResult<Bound<'py, PyDict>> {
+    fn reset<'py>(&mut self, py: Python<'py>, seed: Option<u64>) -> PyResult<Bound<'py, PyTuple>> {
         if let Some(s) = seed {
             self.base = s;
         }
@@ -377,19 +445,21 @@ impl VecEnv {
     /// Answers every plant's pending decision with `actions[i]` (int64, one
     /// per plant; for a junction, 0 stay / 1 cross) and runs each to its next
     /// decision. A plant whose episode ends starts its next one at once.
-    /// Returns a dict of numpy arrays: `obs` (`observation` (n, obs_len),
-    /// `action_mask` (n, max_actions), `agent` (n,): whose turn it is),
-    /// `reward` (n,): that agent's reward for its previous decision (0 at its
-    /// first), `terminated`/`truncated` (n,): the episode ended in this step
-    /// (gridlock / horizon), `final_reward` (n, n_agents): each agent's
-    /// reward since its last decision until that end, `episode_throughput`
-    /// (n,): the ended episode's throughput (-1 where none ended), `seed`
-    /// (n,): the seed now playing.
+    /// Returns numpy arrays as `(obs, reward, terminated, truncated, info)`
+    /// (what the Python `VecEnv.step` returns as is): `obs` a dict of
+    /// `observation` (n, obs_len), `action_mask` (n, max_actions), `agent`
+    /// (n,): whose turn it is; `reward` (n,): that agent's reward for its
+    /// previous decision (0 at its first); `terminated`/`truncated` (n,):
+    /// the episode ended in this step (gridlock / horizon); `info` a dict of
+    /// `final_reward` (n, n_agents): each agent's reward since its last
+    /// decision until that end, `episode_throughput` (n,): the ended
+    /// episode's throughput (-1 where none ended), `seed` (n,): the seed now
+    /// playing.
     fn step<'py>(
         &mut self,
         py: Python<'py>,
         actions: PyReadonlyArray1<'py, i64>,
-    ) -> PyResult<Bound<'py, PyDict>> {
+    ) -> PyResult<Bound<'py, PyTuple>> {
         let n = self.slots.len();
         if actions.len() != n {
             return Err(PyValueError::new_err(format!(
@@ -397,22 +467,12 @@ impl VecEnv {
                 actions.len()
             )));
         }
-        let acts: Vec<u32> = {
-            let a = actions.as_slice()?;
-            let mut out = Vec::with_capacity(n);
-            for (i, (&x, slot)) in a.iter().zip(&self.slots).enumerate() {
-                out.push(
-                    slot.ep
-                        .check(x)
-                        .map_err(|e| PyValueError::new_err(format!("plant {i}: {e}")))?,
-                );
-            }
-            out
-        };
+        self.check(actions.as_slice()?)?;
         self.fresh = false;
         let base = self.base;
         let nu = n as u64;
-        self.run(py, move |slot, row| {
+        let acts = std::mem::take(&mut self.acts);
+        let r = self.run(py, |slot, row| {
             let i = slot.index as usize;
             // Every action was checked above (the same test `step` makes),
             // so this cannot fail; a failure would leave the plant as it was.
@@ -423,7 +483,38 @@ impl VecEnv {
                 slot.ep.reset(seed_of(base, nu, slot.index, slot.episodes));
                 slot.episodes += 1;
             }
-        })
+        });
+        self.acts = acts;
+        r
+    }
+
+    /// Random actions from uniform draws `u` (one per plant, in [0, 1)):
+    /// `floor(u[i] * n_actions[agent[i]])`, what numpy's
+    /// `(u * n_actions[agent]).astype(int64)` gives, negative agents
+    /// indexing from the end as numpy does, in one call.
+    fn scale_actions<'py>(
+        &self,
+        py: Python<'py>,
+        agent: PyReadonlyArray1<'py, i64>,
+        u: PyReadonlyArray1<'py, f64>,
+    ) -> PyResult<Bound<'py, PyArray1<i64>>> {
+        let (agent, u) = (agent.as_slice()?, u.as_slice()?);
+        if agent.len() != u.len() {
+            return Err(PyValueError::new_err("agent and u differ in length"));
+        }
+        let na = self.n_actions.len() as i64;
+        let out = agent
+            .iter()
+            .zip(u)
+            .map(|(&a, &x)| {
+                let k = if a < 0 { a + na } else { a };
+                match usize::try_from(k).ok().and_then(|k| self.n_actions.get(k)) {
+                    Some(&m) => Ok((x * m as f64) as i64),
+                    None => Err(PyValueError::new_err(format!("no agent {a}"))),
+                }
+            })
+            .collect::<PyResult<Vec<i64>>>()?;
+        Ok(PyArray1::from_vec(py, out))
     }
 
     fn __repr__(&self) -> String {

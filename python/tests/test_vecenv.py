@@ -55,11 +55,13 @@ def test_matches_aec_env():
     assert len(finished) == n
 
 
-def test_threads_do_not_change_results():
+@pytest.mark.parametrize("n", [8, 37])
+def test_threads_do_not_change_results(n):
     runs = []
-    # 3 threads: chunks of uneven size, claimed by whichever thread is free.
+    # 3 threads: uneven home runs of plants, chunks of uneven size, the last
+    # ones taken by whichever thread is free.
     for threads in (1, 2, 3):
-        v = mhs_des.VecEnv(8, layout="mini", seed=3, hours=0.02, threads=threads)
+        v = mhs_des.VecEnv(n, layout="mini", seed=3, hours=0.02, threads=threads)
         obs, _ = v.reset()
         rng = np.random.default_rng(1)
         tps, obs_sum = [], 0.0
@@ -69,7 +71,7 @@ def test_threads_do_not_change_results():
             tps += [int(x) for x in info["episode_throughput"] if x >= 0]
         runs.append((tps, obs_sum, list(info["seed"])))
     assert runs[0] == runs[1] == runs[2]
-    assert len(runs[0][0]) > 8  # episodes ended and restarted on fresh seeds
+    assert len(runs[0][0]) > n  # episodes ended and restarted on fresh seeds
 
 
 def test_reset_seeds_and_errors():
@@ -87,3 +89,30 @@ def test_reset_seeds_and_errors():
         v.step([99, 99])
     with pytest.raises(ValueError):
         mhs_des.VecEnv(0)
+
+
+def test_sample_actions_is_the_numpy_formula():
+    v = mhs_des.VecEnv(16, seed=5)
+    obs, _ = v.reset()
+    for _ in range(50):
+        a = v.sample_actions(obs, np.random.default_rng(7))
+        u = np.random.default_rng(7).random(16)
+        assert np.array_equal(a, (u * v.n_actions[obs["agent"]]).astype(np.int64))
+        obs, *_ = v.step(a)
+
+
+def test_a_bad_action_steps_no_plant():
+    v = mhs_des.VecEnv(3, seed=2)
+    obs, _ = v.reset()
+    for bad in (-1, int(v.n_actions[obs["agent"][1]])):
+        acts = np.zeros(3, dtype=np.int64)
+        acts[1] = bad
+        with pytest.raises(ValueError, match="plant 1"):
+            v.step(acts)
+    # Nothing moved: the same actions from here give what a fresh VecEnv gives.
+    w = mhs_des.VecEnv(3, seed=2)
+    w.reset()
+    a = v.sample_actions(obs, np.random.default_rng(0))
+    o1, r1, *_ = v.step(a)
+    o2, r2, *_ = w.step(a)
+    assert np.array_equal(o1["observation"], o2["observation"]) and np.array_equal(r1, r2)

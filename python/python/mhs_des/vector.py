@@ -60,15 +60,10 @@ class VecEnv:
         """Rust threads stepping the plants."""
         return self._core.threads
 
-    @staticmethod
-    def _split(d):
-        info = {k: d[k] for k in ("final_reward", "episode_throughput", "seed")}
-        return d["obs"], d["reward"], d["terminated"], d["truncated"], info
-
     def reset(self, seed: int | None = None):
         """Restarts every plant (with ``seed``: plant ``i`` plays ``seed + i``;
         without: each moves on to its next seed). Returns ``(obs, info)``."""
-        obs, _, _, _, info = self._split(self._core.reset(seed))
+        obs, _, _, _, info = self._core.reset(seed)
         self._obs = obs
         return obs, info
 
@@ -76,18 +71,20 @@ class VecEnv:
         """Answers every plant's pending decision; returns ``(obs, reward,
         terminated, truncated, info)`` as numpy arrays (see the class)."""
         a = np.ascontiguousarray(actions, dtype=np.int64).reshape(-1)
-        out = self._split(self._core.step(a))
+        out = self._core.step(a)
         self._obs = out[0]
         return out
 
     def sample_actions(self, obs=None, rng: np.random.Generator | None = None) -> np.ndarray:
-        """Uniformly random legal actions for the pending agents."""
+        """Uniformly random legal actions for the pending agents:
+        ``(u * n_actions[agent]).astype(np.int64)`` with ``u = rng.random(n)``
+        (computed in Rust, one call instead of four numpy operations)."""
         obs = self._obs if obs is None else obs
         if obs is None:
             raise RuntimeError("call reset() first")
         rng = np.random.default_rng() if rng is None else rng
-        n = self.n_actions[obs["agent"]]
-        return (rng.random(self.num_envs) * n).astype(np.int64)
+        agent = np.ascontiguousarray(obs["agent"], dtype=np.int64)
+        return self._core.scale_actions(agent, rng.random(self.num_envs))
 
     def close(self):
         """Nothing to release."""
