@@ -107,21 +107,34 @@ pub fn run_matrix(
         c.incoming.build(plant, AgentClass::Incoming)?;
         c.junction.build(plant, AgentClass::Junction)?;
     }
+    run_grid(contenders, seeds, |c, seed| {
+        let mut inc = c.incoming.build(plant, AgentClass::Incoming)?;
+        let mut jun = c.junction.build(plant, AgentClass::Junction)?;
+        let k = run_episode(plant, seed, inc.as_mut(), jun.as_mut());
+        pb.inc(1);
+        Ok(k)
+    })
+}
+
+/// `f(row, seed)` for every row and every seed: per row, the seeds'
+/// results in seed order. The seeds x rows parallel loop of the studies:
+/// one flat loop over (row, seed) pairs, so a slow row does not leave cores
+/// idle, gathered in order, so the results do not depend on the thread
+/// count. The first error (in that order) is returned.
+pub fn run_grid<R, T, E, F>(rows: &[R], seeds: &[u64], f: F) -> Result<Vec<Vec<T>>, E>
+where
+    R: Sync,
+    T: Send,
+    E: Send,
+    F: Fn(&R, u64) -> Result<T, E> + Sync,
+{
     let n = seeds.len();
-    let flat: Vec<Kpis> = (0..contenders.len() * n)
+    let flat: Vec<T> = (0..rows.len() * n)
         .into_par_iter()
-        .map(|i| {
-            let c = &contenders[i / n];
-            let seed = seeds[i % n];
-            let mut inc = c.incoming.build(plant, AgentClass::Incoming)?;
-            let mut jun = c.junction.build(plant, AgentClass::Junction)?;
-            let k = run_episode(plant, seed, inc.as_mut(), jun.as_mut());
-            pb.inc(1);
-            Ok(k)
-        })
-        .collect::<Result<_, RegistryError>>()?;
+        .map(|i| f(&rows[i / n], seeds[i % n]))
+        .collect::<Result<_, E>>()?;
     let mut it = flat.into_iter();
-    Ok((0..contenders.len())
+    Ok((0..rows.len())
         .map(|_| it.by_ref().take(n).collect())
         .collect())
 }

@@ -39,6 +39,7 @@ use crate::rng::{Stream, Streams};
 use crate::sim::engine::Sim;
 use crate::sim::episode::run_episode;
 use crate::study::cem::{Cem, CemConfig};
+use crate::study::eval::run_grid;
 use crate::study::stats::{paired, quantile, Paired};
 use indicatif::ProgressBar;
 use rayon::prelude::*;
@@ -562,7 +563,6 @@ pub fn search_linear(
             ..CemConfig::default()
         },
     );
-    let n = train.len();
     let mut best: Option<(f64, Vec<f64>)> = None;
     let mut history = Vec::with_capacity(cfg.iters);
     for it in 0..cfg.iters {
@@ -571,18 +571,14 @@ pub fn search_linear(
             .iter()
             .map(|w| LinearRule::new(plant, LinearWeights::from_flat(plant, w)?))
             .collect::<Result<Vec<_>, _>>()?;
-        // One flat parallel loop over (candidate, seed), gathered in order,
-        // so the scores do not depend on the thread count.
-        let tp: Vec<u64> = (0..rules.len() * n)
-            .into_par_iter()
-            .map(|i| {
-                let (mut a, mut b) = (rules[i / n].clone(), rules[i / n].clone());
-                let k = run_episode(plant, train[i % n], &mut a, &mut b);
-                pb.inc(1);
-                k.throughput
-            })
-            .collect();
-        let score: Vec<f64> = tp.chunks(n).map(mean).collect();
+        let tp = run_grid(&rules, &train, |rule, seed| {
+            let (mut a, mut b) = (rule.clone(), rule.clone());
+            let k = run_episode(plant, seed, &mut a, &mut b);
+            pb.inc(1);
+            Ok::<u64, std::convert::Infallible>(k.throughput)
+        })
+        .unwrap_or_else(|e| match e {});
+        let score: Vec<f64> = tp.iter().map(|t| mean(t)).collect();
         let loss: Vec<f64> = score.iter().map(|s| -s).collect();
         let mut ranked: Vec<usize> = (0..score.len()).collect();
         ranked.sort_by(|&a, &b| score[b].total_cmp(&score[a]).then(a.cmp(&b)));
