@@ -63,7 +63,7 @@ impl Sim {
                 seen += 1;
             }
         }
-        for jn in &self.jns {
+        for jn in self.jns.iter() {
             if jn.holding != NONE {
                 mark(jn.holding, "junction")?;
                 seen += 1;
@@ -82,7 +82,7 @@ impl Sim {
         for (i, pt) in self.pts.iter().enumerate() {
             per_loop[p.points[i].loop_id as usize] += pt.buf_len;
         }
-        for jn in &self.jns {
+        for jn in self.jns.iter() {
             if jn.holding != NONE {
                 per_loop[jn.loop_id as usize] += 1;
             }

@@ -32,11 +32,13 @@ use crate::sim::queue::{EventQueue, QueueKind};
 use rand::Rng;
 use std::collections::VecDeque;
 use std::sync::Arc;
+use table::Table;
 
 mod checks;
 mod log;
 mod obs;
 mod report;
+mod table;
 
 pub use log::{LogKind, LogRecord};
 pub use obs::{IN_SCALE, OUT_IN_SCALE};
@@ -95,6 +97,15 @@ struct Pallet {
     order_out: u32,
     /// Arrival tick of that order.
     order_tick: Tick,
+}
+
+impl Pallet {
+    /// An empty pallet serving no order.
+    const EMPTY: Pallet = Pallet {
+        dest: NONE,
+        order_out: NONE,
+        order_tick: 0,
+    };
 }
 
 /// One place of a segment's FIFO.
@@ -244,18 +255,18 @@ pub struct Sim {
     src_junction: u32,
     src_arrive: u32,
     src_wake: u32,
-    segs: Vec<Seg>,
+    segs: Table<Seg>,
     /// Every segment's FIFO places, segment after segment.
-    slots: Vec<Slot>,
-    pts: Vec<Pt>,
+    slots: Table<Slot>,
+    pts: Table<Pt>,
     /// Every point's buffer places, point after point.
-    pbuf: Vec<u32>,
-    jns: Vec<Jn>,
-    pallets: Vec<Pallet>,
+    pbuf: Table<u32>,
+    jns: Table<Jn>,
+    pallets: Table<Pallet>,
     /// Bitset of segments to look at in phase 2.
-    dirty: Vec<u64>,
+    dirty: Table<u64>,
     /// Bitset of segments admitting this phase 2, and the class each admits.
-    admit_bits: Vec<u64>,
+    admit_bits: Table<u64>,
     goods: Vec<Arrivals>,
     orders: Arrivals,
     dock: Vec<u32>,
@@ -446,14 +457,14 @@ impl Sim {
             src_junction,
             src_arrive,
             src_wake,
-            segs,
-            slots,
-            pts,
-            pbuf: vec![NONE; pbase as usize],
-            jns,
-            pallets: Vec::with_capacity(p.pallets as usize),
-            dirty: vec![0; p.segments.len().div_ceil(64)],
-            admit_bits: vec![0; p.segments.len().div_ceil(64)],
+            segs: segs.into(),
+            slots: slots.into(),
+            pts: pts.into(),
+            pbuf: vec![NONE; pbase as usize].into(),
+            jns: jns.into(),
+            pallets: vec![Pallet::EMPTY; p.initial.iter().map(|&n| n as usize).sum()].into(),
+            dirty: vec![0; p.segments.len().div_ceil(64)].into(),
+            admit_bits: vec![0; p.segments.len().div_ceil(64)].into(),
             goods,
             orders,
             dock: vec![0; p.incoming.len()],
@@ -496,6 +507,7 @@ impl Sim {
             obs_buf: vec![0.0; p.obs_len()],
             plant: plant.clone(),
         };
+        sim.check_plant_ids();
         sim.place_initial_pallets();
         for i in 0..sim.goods.len() {
             let t = sim.goods[i].tick();
@@ -506,19 +518,43 @@ impl Sim {
         sim
     }
 
+    /// Checks that every id the engine takes from the plant indexes its
+    /// table, which is what lets [`Table`] skip the bounds checks. O(plant).
+    fn check_plant_ids(&self) {
+        let p = &*self.plant;
+        for seg in self.segs.iter() {
+            match seg.end {
+                End::Point(x) => self.pts.check_ids("point", [x]),
+                End::Junction(j) => self.jns.check_ids("junction", [j]),
+                End::MergeLoop(d) | End::MergeConn(d) => self.segs.check_ids("segment", [d]),
+            }
+            match seg.feed {
+                Feed::Point(x) => self.pts.check_ids("point", [x]),
+                Feed::Junction(j) => self.jns.check_ids("junction", [j]),
+                Feed::Merge(_) => {}
+            }
+            self.segs.check_ids("segment", seg.up);
+        }
+        for pt in self.pts.iter() {
+            self.segs.check_ids("segment", [pt.seg_in, pt.seg_out]);
+        }
+        for jn in self.jns.iter() {
+            self.segs
+                .check_ids("segment", [jn.seg_in, jn.out[0], jn.out[1]]);
+        }
+        let points = p.incoming.iter().chain(&p.storages).chain(&p.outgoing);
+        self.pts.check_ids("point", points.copied());
+    }
+
     fn place_initial_pallets(&mut self) {
         let plant = self.plant.clone();
+        let mut id = 0;
         for (s, &n) in plant.initial.iter().enumerate() {
             for k in 0..n as i64 {
-                let id = self.pallets.len() as u32;
-                self.pallets.push(Pallet {
-                    dest: NONE,
-                    order_out: NONE,
-                    order_tick: 0,
-                });
                 // Evenly spaced, the k-th nearest the end at (k + 1/2) / n of the way.
                 let ready = self.segs[s].travel * (2 * k + 1) / (2 * n as i64);
                 self.seg_push(s as u32, id, ready);
+                id += 1;
             }
             let l = plant.segments[s].loop_id;
             if l != NONE {
@@ -1112,11 +1148,7 @@ impl Sim {
                 self.orders_completed += 1;
                 let pl = &mut self.pallets[pallet as usize];
                 self.lead_sum += t - pl.order_tick;
-                *pl = Pallet {
-                    dest: NONE,
-                    order_out: NONE,
-                    order_tick: 0,
-                };
+                *pl = Pallet::EMPTY;
                 self.point_finished(p);
             }
             Job::Idle => unreachable!("a completion is scheduled only for a busy point"),
