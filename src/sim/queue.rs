@@ -50,6 +50,10 @@ fn key_tick(k: u64) -> Tick {
 #[derive(Clone)]
 pub struct EventQueue {
     kind: QueueKind,
+    /// How far ahead an event goes to the wheel rather than the heap:
+    /// `SLOTS` on the wheel, 0 with [`QueueKind::Heap`] (everything to the
+    /// heap), so that one comparison picks the place.
+    window: u64,
     sched: Vec<Tick>,
     heap: Heap,
     /// Tick of the heap's earliest event (`NOT_SCHEDULED` if none), kept so
@@ -57,8 +61,9 @@ pub struct EventQueue {
     heap_min: Tick,
     // Wheel state. `rows[w][slot]` bit b: source 64 w + b is due at the tick
     // of `slot`; word-major with fixed-size rows so that a slot index, masked
-    // to the wheel's size, needs no bounds check.
-    rows: Vec<Box<[u64; SLOTS]>>,
+    // to the wheel's size, needs no bounds check, and the rows in one
+    // allocation so that reaching one is a single offset.
+    rows: Box<[[u64; SLOTS]]>,
     summary: Box<[u64; SLOTS / 64]>,
     in_heap: Vec<bool>,
     cur: Tick,
@@ -73,13 +78,18 @@ impl EventQueue {
         let words = sources.div_ceil(64).max(1);
         EventQueue {
             kind,
+            window: if kind == QueueKind::Wheel {
+                SLOTS as u64
+            } else {
+                0
+            },
             sched: vec![NOT_SCHEDULED; sources],
             heap: Heap::with_capacity_and_hasher(sources, FxBuildHasher),
             heap_min: NOT_SCHEDULED,
             rows: if kind == QueueKind::Wheel {
-                (0..words).map(|_| Box::new([0; SLOTS])).collect()
+                vec![[0; SLOTS]; words].into_boxed_slice()
             } else {
-                Vec::new()
+                Box::new([])
             },
             summary: Box::new([0; SLOTS / 64]),
             in_heap: vec![false; sources],
@@ -122,7 +132,7 @@ impl EventQueue {
             self.unlink(src, old);
         }
         debug_assert!(tick >= self.cur);
-        if self.kind == QueueKind::Wheel && ((tick - self.cur) as u64) < SLOTS as u64 {
+        if ((tick - self.cur) as u64) < self.window {
             self.link_wheel(src, tick);
         } else {
             self.link_heap(src, tick);
@@ -133,7 +143,12 @@ impl EventQueue {
     #[inline(always)]
     fn link_wheel(&mut self, src: u32, tick: Tick) {
         let slot = tick as usize & (SLOTS - 1);
-        self.rows[src as usize / 64][slot] |= 1 << (src % 64);
+        debug_assert!((src as usize / 64) < self.rows.len());
+        // SAFETY: `src` indexed `sched` (checked) in `schedule_min`, or came
+        // from the heap, which holds only such sources; `rows` has a word
+        // for every 64 of `sched`'s sources.
+        let row = unsafe { self.rows.get_unchecked_mut(src as usize / 64) };
+        row[slot] |= 1 << (src % 64);
         self.summary[slot / 64] |= 1 << (slot % 64);
     }
 
@@ -174,6 +189,7 @@ impl EventQueue {
 
     /// The earliest scheduled tick, if any. Cost: a scan of the wheel's
     /// summary from the current slot (one word when the next event is near).
+    #[inline]
     pub fn next_tick(&self) -> Option<Tick> {
         let heap_min = (self.heap_min != NOT_SCHEDULED).then_some(self.heap_min);
         match self.kind {
@@ -220,10 +236,11 @@ impl EventQueue {
 
     /// Moves the clock to `tick` (no event may be pending before it). O(1)
     /// unless far-future events come due.
+    #[inline]
     pub fn advance_to(&mut self, tick: Tick) {
         debug_assert!(tick >= self.cur);
         self.cur = tick;
-        if self.kind == QueueKind::Wheel && self.heap_min == tick {
+        if self.heap_min == tick && self.kind == QueueKind::Wheel {
             // Far-future events whose tick has come join the wheel's slot so
             // that they pop in canonical order with the others.
             while let Some((&src, &Reverse(k))) = self.heap.peek() {
@@ -244,30 +261,30 @@ impl EventQueue {
     /// sources and a trailing-zero count; O(log n) with [`QueueKind::Heap`].
     #[inline(always)]
     pub fn pop_now(&mut self) -> Option<u32> {
-        let src = match self.kind {
-            QueueKind::Heap => {
-                if self.heap_min != self.cur {
-                    return None;
-                }
-                let (src, _) = self.heap.pop()?;
-                self.heap_changed();
-                src
+        let slot = self.cur as usize & (SLOTS - 1);
+        // With `QueueKind::Heap` there are no rows: straight to the heap.
+        let src = if let Some(wi) = self.rows.iter().position(|r| r[slot] != 0) {
+            let word = &mut self.rows[wi][slot];
+            let w = *word;
+            *word = w & (w - 1);
+            (wi * 64) as u32 + w.trailing_zeros()
+        } else if self.kind == QueueKind::Heap {
+            if self.heap_min != self.cur {
+                return None;
             }
-            QueueKind::Wheel => {
-                let slot = self.cur as usize & (SLOTS - 1);
-                let Some(wi) = self.rows.iter().position(|r| r[slot] != 0) else {
-                    // The slot is done. (Clearing its summary bit here rather
-                    // than at its last event keeps a hard-to-predict branch
-                    // off every pop.)
-                    self.summary[slot / 64] &= !(1u64 << (slot % 64));
-                    return None;
-                };
-                let w = self.rows[wi][slot];
-                self.rows[wi][slot] = w & (w - 1);
-                (wi * 64) as u32 + w.trailing_zeros()
-            }
+            let (src, _) = self.heap.pop()?;
+            self.heap_changed();
+            src
+        } else {
+            // The slot is done. (Clearing its summary bit here rather than at
+            // its last event keeps a hard-to-predict branch off every pop.)
+            self.summary[slot / 64] &= !(1u64 << (slot % 64));
+            return None;
         };
-        self.sched[src as usize] = NOT_SCHEDULED;
+        debug_assert!((src as usize) < self.sched.len());
+        // SAFETY: a source is in the wheel or the heap only after indexing
+        // `sched` (checked) in `schedule_min`.
+        unsafe { *self.sched.get_unchecked_mut(src as usize) = NOT_SCHEDULED };
         self.len -= 1;
         Some(src)
     }
