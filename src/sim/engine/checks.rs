@@ -87,7 +87,7 @@ impl Sim {
                 per_loop[jn.loop_id as usize] += 1;
             }
         }
-        if per_loop != self.loop_pallets {
+        if *per_loop != *self.loop_pallets {
             return Err(format!(
                 "loop counts {:?} but counted {:?}",
                 self.loop_pallets, per_loop

@@ -269,15 +269,15 @@ pub struct Sim {
     admit_bits: Table<u64>,
     goods: Vec<Arrivals>,
     orders: Arrivals,
-    dock: Vec<u32>,
-    queued_empties: Vec<u32>,
-    stock: Vec<i64>,
-    committed: Vec<u32>,
-    unreserved: Vec<VecDeque<(u32, Tick)>>,
-    in_s: Vec<u32>,
-    out_s: Vec<u32>,
+    dock: Table<u32>,
+    queued_empties: Table<u32>,
+    stock: Table<i64>,
+    committed: Table<u32>,
+    unreserved: Table<VecDeque<(u32, Tick)>>,
+    in_s: Table<u32>,
+    out_s: Table<u32>,
     waiting_orders: VecDeque<(u32, Tick)>,
-    loop_pallets: Vec<u32>,
+    loop_pallets: Table<u32>,
     pending: Option<Pending>,
     pending_pallet: u32,
     decisions: Vec<u64>,
@@ -467,19 +467,23 @@ impl Sim {
             admit_bits: vec![0; p.segments.len().div_ceil(64)].into(),
             goods,
             orders,
-            dock: vec![0; p.incoming.len()],
-            queued_empties: vec![0; p.incoming.len()],
+            dock: vec![0; p.incoming.len()].into(),
+            queued_empties: vec![0; p.incoming.len()].into(),
             stock: p
                 .storages
                 .iter()
                 .map(|&s| p.points[s as usize].initial_stock as i64)
-                .collect(),
-            committed: vec![0; ns],
-            unreserved: (0..ns).map(|_| VecDeque::with_capacity(64)).collect(),
-            in_s: vec![0; ns],
-            out_s: vec![0; ns],
+                .collect::<Vec<_>>()
+                .into(),
+            committed: vec![0; ns].into(),
+            unreserved: (0..ns)
+                .map(|_| VecDeque::with_capacity(64))
+                .collect::<Vec<_>>()
+                .into(),
+            in_s: vec![0; ns].into(),
+            out_s: vec![0; ns].into(),
             waiting_orders: VecDeque::with_capacity(1024),
-            loop_pallets: vec![0; p.loops.len()],
+            loop_pallets: vec![0; p.loops.len()].into(),
             pending: None,
             pending_pallet: NONE,
             decisions: vec![0; p.n_agents()],
@@ -535,12 +539,24 @@ impl Sim {
             }
             self.segs.check_ids("segment", seg.up);
         }
+        for seg in self.segs.iter() {
+            self.loop_pallets.check_ids("loop", [seg.loop_id]);
+        }
         for pt in self.pts.iter() {
             self.segs.check_ids("segment", [pt.seg_in, pt.seg_out]);
+            match pt.kind {
+                PointKind::Incoming => self.dock.check_ids("incoming point", [pt.local]),
+                PointKind::Storage => self.stock.check_ids("storage", [pt.local]),
+                PointKind::Outgoing => {}
+            }
         }
         for jn in self.jns.iter() {
             self.segs
                 .check_ids("segment", [jn.seg_in, jn.out[0], jn.out[1]]);
+            self.loop_pallets.check_ids("loop", [jn.loop_id]);
+        }
+        for pref in &p.order_pref {
+            self.stock.check_ids("storage", pref.iter().copied());
         }
         let points = p.incoming.iter().chain(&p.storages).chain(&p.outgoing);
         self.pts.check_ids("point", points.copied());
@@ -826,6 +842,7 @@ impl Sim {
         best.map(|b| b.2)
     }
 
+    #[inline(always)]
     fn wants_empty(&self, p: u32) -> bool {
         let pt = &self.pts[p as usize];
         match pt.kind {
@@ -837,6 +854,7 @@ impl Sim {
         }
     }
 
+    #[inline(always)]
     fn can_enter(&self, p: u32, pallet: u32) -> bool {
         let pt = &self.pts[p as usize];
         if pt.buf_len >= pt.cap {
