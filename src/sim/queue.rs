@@ -16,6 +16,13 @@
 //!   few bit operations, and bit order gives the canonical order for free.
 //!   On three_loop it makes an hour about twice as fast as the heap alone
 //!   (see `benches/engine.rs`); both give identical results (tested).
+//!
+//! Costs on the wheel: [`EventQueue::schedule_min`] one checked read of the
+//! source's tick and two bit sets; [`EventQueue::pop_now`] a look at the
+//! current slot's word of each 64 sources (one or two on the shipped plants)
+//! and a trailing-zero count; [`EventQueue::next_tick`] a scan of the summary
+//! words from the current slot (one word when the next event is near);
+//! [`EventQueue::advance_to`] O(1) unless far-future events come due.
 
 use crate::model::plant::Tick;
 use priority_queue::PriorityQueue;

@@ -1,11 +1,11 @@
 //! The discrete-event engine: one episode of one plant.
 //!
 //! [`Sim`] owns all mutable state of an episode and an event queue
-//! (`priority-queue`) keyed by integer tick. Each *event source* (a segment's
-//! head, a point's server, a junction, a goods stream, the order stream, a
-//! segment's retry) has at most one pending event, so the queue stays as small
-//! as the plant (about a hundred entries) and never allocates after start.
-//! Idle ticks are never visited.
+//! ([`crate::sim::queue`], a calendar wheel) keyed by integer tick. Each
+//! *event source* (a segment's head, a point's server, a junction, a goods
+//! stream, the order stream, a segment's retry) has at most one pending event,
+//! so the queue stays as small as the plant (about a hundred entries) and
+//! never allocates after start. Idle ticks are never visited.
 //!
 //! A tick is processed in two phases, which is what makes results independent
 //! of the order events happen to be scheduled in (and lets a naive
@@ -23,6 +23,29 @@
 //!    from the next tick.
 //!
 //! See `docs/semantics.md` for every rule.
+//!
+//! # Cost
+//!
+//! On three_loop under High an hour is about 137 600 events over 35 000
+//! visited ticks and about 44 M instructions (callgrind), some 320 an event,
+//! none of it allocation:
+//!
+//! - [`Sim::next_decision`], per visited tick: one summary-word scan for the
+//!   next tick, then one wheel pop per event (a trailing-zero count) and the
+//!   handler; per tick, phase 2 over the dirty bitset.
+//! - a segment-head arrival: O(1), a ring read and one bit marking the
+//!   requested segment dirty (or the point's entry test).
+//! - phase 2: O(1) per dirty segment to judge, and per admission one
+//!   departure and one entry (two ring updates) and at most four wheel
+//!   insertions (the new heads' arrivals, retries), each a few bit operations.
+//! - [`Sim::act`]: O(1).
+//! - an order arrival or a put-away: per order it assigns, a scan of the
+//!   storages nearest the order's outgoing point.
+//!
+//! The engine's state sits in fixed-length tables (`table::Table`) that skip
+//! bounds checks in release builds: every index comes from the plant, checked
+//! once when the [`Sim`] is built, or from the engine's own rings. Dropping
+//! the checks saved about 15 % of an hour's instructions.
 
 use crate::decision::{AgentClass, Decision, DispatchPolicy, Pending, View};
 use crate::model::plant::{NodeRole, Plant, PointKind, Tick, NONE};
