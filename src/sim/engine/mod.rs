@@ -38,7 +38,7 @@
 //! - phase 2: O(1) per dirty segment to judge, and per admission one
 //!   departure and one entry (two ring updates) and at most four wheel
 //!   insertions (the new heads' arrivals, retries), each a few bit operations.
-//! - [`Sim::act`]: O(1).
+//! - [`Sim::act`] is O(1).
 //! - an order arrival or a put-away: per order it assigns, a scan of the
 //!   storages nearest the order's outgoing point.
 //!
