@@ -1,11 +1,11 @@
 //! The discrete-event engine: one episode of one plant.
 //!
 //! [`Sim`] owns all mutable state of an episode and an event queue
-//! (`priority-queue`) keyed by integer tick. Each *event source* (a segment's
-//! head, a point's server, a junction, a goods stream, the order stream, a
-//! segment's retry) has at most one pending event, so the queue stays as small
-//! as the plant (about a hundred entries) and never allocates after start.
-//! Idle ticks are never visited.
+//! ([`crate::sim::queue`], a calendar wheel) keyed by integer tick. Each
+//! *event source* (a segment's head, a point's server, a junction, a goods
+//! stream, the order stream, a segment's retry) has at most one pending event,
+//! so the queue stays as small as the plant (about a hundred entries) and
+//! never allocates after start. Idle ticks are never visited.
 //!
 //! A tick is processed in two phases, which is what makes results independent
 //! of the order events happen to be scheduled in (and lets a naive
@@ -23,6 +23,29 @@
 //!    from the next tick.
 //!
 //! See `docs/semantics.md` for every rule.
+//!
+//! # Cost
+//!
+//! On three_loop under High an hour is about 137 600 events over 35 000
+//! visited ticks and about 44 M instructions (callgrind), some 320 an event,
+//! none of it allocation:
+//!
+//! - [`Sim::next_decision`], per visited tick: one summary-word scan for the
+//!   next tick, then one wheel pop per event (a trailing-zero count) and the
+//!   handler; per tick, phase 2 over the dirty bitset.
+//! - a segment-head arrival: O(1), a ring read and one bit marking the
+//!   requested segment dirty (or the point's entry test).
+//! - phase 2: O(1) per dirty segment to judge, and per admission one
+//!   departure and one entry (two ring updates) and at most four wheel
+//!   insertions (the new heads' arrivals, retries), each a few bit operations.
+//! - [`Sim::act`] is O(1).
+//! - an order arrival or a put-away: per order it assigns, a scan of the
+//!   storages nearest the order's outgoing point.
+//!
+//! The engine's state sits in fixed-length tables (`table::Table`) that skip
+//! bounds checks in release builds: every index comes from the plant, checked
+//! once when the [`Sim`] is built, or from the engine's own rings. Dropping
+//! the checks saved about 15 % of an hour's instructions.
 
 use crate::decision::{AgentClass, Decision, DispatchPolicy, Pending, View};
 use crate::model::plant::{NodeRole, Plant, PointKind, Tick, NONE};
@@ -32,11 +55,13 @@ use crate::sim::queue::{EventQueue, QueueKind};
 use rand::Rng;
 use std::collections::VecDeque;
 use std::sync::Arc;
+use table::Table;
 
 mod checks;
 mod log;
 mod obs;
 mod report;
+mod table;
 
 pub use log::{LogKind, LogRecord};
 pub use obs::{IN_SCALE, OUT_IN_SCALE};
@@ -95,6 +120,15 @@ struct Pallet {
     order_out: u32,
     /// Arrival tick of that order.
     order_tick: Tick,
+}
+
+impl Pallet {
+    /// An empty pallet serving no order.
+    const EMPTY: Pallet = Pallet {
+        dest: NONE,
+        order_out: NONE,
+        order_tick: 0,
+    };
 }
 
 /// One place of a segment's FIFO.
@@ -244,29 +278,29 @@ pub struct Sim {
     src_junction: u32,
     src_arrive: u32,
     src_wake: u32,
-    segs: Vec<Seg>,
+    segs: Table<Seg>,
     /// Every segment's FIFO places, segment after segment.
-    slots: Vec<Slot>,
-    pts: Vec<Pt>,
+    slots: Table<Slot>,
+    pts: Table<Pt>,
     /// Every point's buffer places, point after point.
-    pbuf: Vec<u32>,
-    jns: Vec<Jn>,
-    pallets: Vec<Pallet>,
+    pbuf: Table<u32>,
+    jns: Table<Jn>,
+    pallets: Table<Pallet>,
     /// Bitset of segments to look at in phase 2.
-    dirty: Vec<u64>,
+    dirty: Table<u64>,
     /// Bitset of segments admitting this phase 2, and the class each admits.
-    admit_bits: Vec<u64>,
+    admit_bits: Table<u64>,
     goods: Vec<Arrivals>,
     orders: Arrivals,
-    dock: Vec<u32>,
-    queued_empties: Vec<u32>,
-    stock: Vec<i64>,
-    committed: Vec<u32>,
-    unreserved: Vec<VecDeque<(u32, Tick)>>,
-    in_s: Vec<u32>,
-    out_s: Vec<u32>,
+    dock: Table<u32>,
+    queued_empties: Table<u32>,
+    stock: Table<i64>,
+    committed: Table<u32>,
+    unreserved: Table<VecDeque<(u32, Tick)>>,
+    in_s: Table<u32>,
+    out_s: Table<u32>,
     waiting_orders: VecDeque<(u32, Tick)>,
-    loop_pallets: Vec<u32>,
+    loop_pallets: Table<u32>,
     pending: Option<Pending>,
     pending_pallet: u32,
     decisions: Vec<u64>,
@@ -446,29 +480,33 @@ impl Sim {
             src_junction,
             src_arrive,
             src_wake,
-            segs,
-            slots,
-            pts,
-            pbuf: vec![NONE; pbase as usize],
-            jns,
-            pallets: Vec::with_capacity(p.pallets as usize),
-            dirty: vec![0; p.segments.len().div_ceil(64)],
-            admit_bits: vec![0; p.segments.len().div_ceil(64)],
+            segs: segs.into(),
+            slots: slots.into(),
+            pts: pts.into(),
+            pbuf: vec![NONE; pbase as usize].into(),
+            jns: jns.into(),
+            pallets: vec![Pallet::EMPTY; p.initial.iter().map(|&n| n as usize).sum()].into(),
+            dirty: vec![0; p.segments.len().div_ceil(64)].into(),
+            admit_bits: vec![0; p.segments.len().div_ceil(64)].into(),
             goods,
             orders,
-            dock: vec![0; p.incoming.len()],
-            queued_empties: vec![0; p.incoming.len()],
+            dock: vec![0; p.incoming.len()].into(),
+            queued_empties: vec![0; p.incoming.len()].into(),
             stock: p
                 .storages
                 .iter()
                 .map(|&s| p.points[s as usize].initial_stock as i64)
-                .collect(),
-            committed: vec![0; ns],
-            unreserved: (0..ns).map(|_| VecDeque::with_capacity(64)).collect(),
-            in_s: vec![0; ns],
-            out_s: vec![0; ns],
+                .collect::<Vec<_>>()
+                .into(),
+            committed: vec![0; ns].into(),
+            unreserved: (0..ns)
+                .map(|_| VecDeque::with_capacity(64))
+                .collect::<Vec<_>>()
+                .into(),
+            in_s: vec![0; ns].into(),
+            out_s: vec![0; ns].into(),
             waiting_orders: VecDeque::with_capacity(1024),
-            loop_pallets: vec![0; p.loops.len()],
+            loop_pallets: vec![0; p.loops.len()].into(),
             pending: None,
             pending_pallet: NONE,
             decisions: vec![0; p.n_agents()],
@@ -496,6 +534,7 @@ impl Sim {
             obs_buf: vec![0.0; p.obs_len()],
             plant: plant.clone(),
         };
+        sim.check_plant_ids();
         sim.place_initial_pallets();
         for i in 0..sim.goods.len() {
             let t = sim.goods[i].tick();
@@ -506,19 +545,55 @@ impl Sim {
         sim
     }
 
+    /// Checks that every id the engine takes from the plant indexes its
+    /// table, which is what lets [`Table`] skip the bounds checks. O(plant).
+    fn check_plant_ids(&self) {
+        let p = &*self.plant;
+        for seg in self.segs.iter() {
+            match seg.end {
+                End::Point(x) => self.pts.check_ids("point", [x]),
+                End::Junction(j) => self.jns.check_ids("junction", [j]),
+                End::MergeLoop(d) | End::MergeConn(d) => self.segs.check_ids("segment", [d]),
+            }
+            match seg.feed {
+                Feed::Point(x) => self.pts.check_ids("point", [x]),
+                Feed::Junction(j) => self.jns.check_ids("junction", [j]),
+                Feed::Merge(_) => {}
+            }
+            self.segs.check_ids("segment", seg.up);
+        }
+        for seg in self.segs.iter() {
+            self.loop_pallets.check_ids("loop", [seg.loop_id]);
+        }
+        for pt in self.pts.iter() {
+            self.segs.check_ids("segment", [pt.seg_in, pt.seg_out]);
+            match pt.kind {
+                PointKind::Incoming => self.dock.check_ids("incoming point", [pt.local]),
+                PointKind::Storage => self.stock.check_ids("storage", [pt.local]),
+                PointKind::Outgoing => {}
+            }
+        }
+        for jn in self.jns.iter() {
+            self.segs
+                .check_ids("segment", [jn.seg_in, jn.out[0], jn.out[1]]);
+            self.loop_pallets.check_ids("loop", [jn.loop_id]);
+        }
+        for pref in &p.order_pref {
+            self.stock.check_ids("storage", pref.iter().copied());
+        }
+        let points = p.incoming.iter().chain(&p.storages).chain(&p.outgoing);
+        self.pts.check_ids("point", points.copied());
+    }
+
     fn place_initial_pallets(&mut self) {
         let plant = self.plant.clone();
+        let mut id = 0;
         for (s, &n) in plant.initial.iter().enumerate() {
             for k in 0..n as i64 {
-                let id = self.pallets.len() as u32;
-                self.pallets.push(Pallet {
-                    dest: NONE,
-                    order_out: NONE,
-                    order_tick: 0,
-                });
                 // Evenly spaced, the k-th nearest the end at (k + 1/2) / n of the way.
                 let ready = self.segs[s].travel * (2 * k + 1) / (2 * n as i64);
                 self.seg_push(s as u32, id, ready);
+                id += 1;
             }
             let l = plant.segments[s].loop_id;
             if l != NONE {
@@ -790,6 +865,7 @@ impl Sim {
         best.map(|b| b.2)
     }
 
+    #[inline(always)]
     fn wants_empty(&self, p: u32) -> bool {
         let pt = &self.pts[p as usize];
         match pt.kind {
@@ -801,6 +877,7 @@ impl Sim {
         }
     }
 
+    #[inline(always)]
     fn can_enter(&self, p: u32, pallet: u32) -> bool {
         let pt = &self.pts[p as usize];
         if pt.buf_len >= pt.cap {
@@ -1112,11 +1189,7 @@ impl Sim {
                 self.orders_completed += 1;
                 let pl = &mut self.pallets[pallet as usize];
                 self.lead_sum += t - pl.order_tick;
-                *pl = Pallet {
-                    dest: NONE,
-                    order_out: NONE,
-                    order_tick: 0,
-                };
+                *pl = Pallet::EMPTY;
                 self.point_finished(p);
             }
             Job::Idle => unreachable!("a completion is scheduled only for a busy point"),
