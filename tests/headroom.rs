@@ -55,17 +55,18 @@ fn full_lookahead_bound_never_below_the_base() {
     ];
     for (p, word) in &cases {
         let b = Base::parse(word, "rule", p).unwrap();
-        let cfg = BoundConfig {
-            look_s: p.horizon as f64 / 10.0 + 1.0,
-            k: usize::MAX,
-        };
         let mut better = 0;
-        for seed in 0..6 {
+        for (seed, junctions) in (0..6).map(|s| (s, s % 2 == 1)) {
+            let cfg = BoundConfig {
+                look_s: p.horizon as f64 / 10.0 + 1.0,
+                k: usize::MAX,
+                junctions,
+            };
             let base = base_tp(p, &b, seed);
             let (tp, _) = bound_episode(p, seed, &b, &cfg, &ProgressBar::hidden());
             assert!(
                 tp >= base,
-                "{} {word} seed {seed}: bound {tp} < base {base}",
+                "{} {word} seed {seed} (junctions {junctions}): bound {tp} < base {base}",
                 p.name
             );
             better += usize::from(tp > base);
@@ -86,7 +87,11 @@ fn k_zero_is_the_base_exactly() {
         let b = Base::parse(word, "rule", &p).unwrap();
         let cfg = HeadroomConfig {
             seeds: (0..4).collect(),
-            bound: Some(BoundConfig { look_s: 30.0, k: 0 }),
+            bound: Some(BoundConfig {
+                look_s: 30.0,
+                k: 0,
+                junctions: false,
+            }),
             search: None,
         };
         let h = headroom(&p, &b, &cfg, &mut hidden()).unwrap();
@@ -110,7 +115,11 @@ fn deterministic_across_runs_and_threads() {
     let b = Base::parse("high", "rule", &p).unwrap();
     let cfg = HeadroomConfig {
         seeds: (0..3).collect(),
-        bound: Some(BoundConfig { look_s: 60.0, k: 3 }),
+        bound: Some(BoundConfig {
+            look_s: 60.0,
+            k: 3,
+            junctions: true,
+        }),
         search: Some(small_search()),
     };
     let run = |threads: usize| {
@@ -202,6 +211,7 @@ fn more_than_64_storages() {
         bound: Some(BoundConfig {
             look_s: 30.0,
             k: 80,
+            junctions: false,
         }),
         search: Some(small_search()),
     };
@@ -261,7 +271,11 @@ fn bad_search_settings_are_errors() {
     for look_s in [0.0, -1.0, f64::NAN] {
         let cfg = HeadroomConfig {
             seeds: vec![0],
-            bound: Some(BoundConfig { look_s, k: 1 }),
+            bound: Some(BoundConfig {
+                look_s,
+                k: 1,
+                junctions: false,
+            }),
             search: None,
         };
         assert!(matches!(

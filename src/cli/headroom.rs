@@ -42,6 +42,10 @@ pub struct HeadroomArgs {
     /// In(s); `all` (or the storage count less one) tries every one.
     #[arg(long, default_value = "5", value_parser = parse_k)]
     pub k: usize,
+    /// Bound: also try the other direction at every junction decision
+    /// (about 10 000 more forks per hour on three_loop).
+    #[arg(long)]
+    pub junctions: bool,
     /// Held-out seeds the bound, the best linear rule and the base run on.
     #[arg(long, default_value_t = 20, value_parser = common::seeds_arg)]
     pub seeds: usize,
@@ -104,6 +108,7 @@ pub fn headroom_cmd(a: HeadroomArgs) -> Result<()> {
         bound: (a.only != Some(Only::Linear)).then_some(BoundConfig {
             look_s: a.look,
             k: a.k,
+            junctions: a.junctions,
         }),
         search: (a.only != Some(Only::Bound)).then_some(SearchConfig {
             iters: a.iters,

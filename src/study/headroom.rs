@@ -167,6 +167,11 @@ pub struct BoundConfig {
     /// Storages tried besides the base's choice, those of lowest In(s)
     /// (ties: lower index); at least the storage count less one means all.
     pub k: usize,
+    /// Also improve the junction decisions: at each, the other direction is
+    /// played ahead too and the better kept (ties: the base's). Off, the
+    /// bound is on incoming decisions only.
+    #[serde(default)]
+    pub junctions: bool,
 }
 
 /// The throughput of one episode of the clairvoyant rollout rule (see the
@@ -192,7 +197,13 @@ pub fn bound_episode(
         shown = shown.max(pd.tick);
         let base_a = base.decide(&sim, pd, &mut rng);
         let mut a = base_a;
-        if pd.class == AgentClass::Incoming && k > 0 {
+        if pd.class == AgentClass::Junction && cfg.junctions {
+            let until = pd.tick.saturating_add(look);
+            let other = u32::from(base_a == 0);
+            if rollout(&sim, other, until, base, &rng) > rollout(&sim, base_a, until, base, &rng) {
+                a = other;
+            }
+        } else if pd.class == AgentClass::Incoming && k > 0 {
             let until = pd.tick.saturating_add(look);
             let mut best = rollout(&sim, base_a, until, base, &rng);
             let v = sim.view();
