@@ -149,22 +149,23 @@ if [ "${EXTRAS:-1}" = 1 ]; then
     evaluate high_per_storage_imitation high
 fi
 
-# The paper plant, more of our recipe: per-storage shared incoming actor and
-# junction actors (hybrid), imitation of High, then PPO alone from there.
+# The paper plant's junctions: High at the incoming points and junction
+# actors, with the paper's returns (the shipped policies/paper_marl.safetensors
+# is junctions_stable): as the paper's learning rate, and stabilised with a
+# lower one and gradient-norm clipping.
 if [ "$paper" = 1 ]; then
-    ps=(--per-storage --share --time-horizon-s 120 --adv-norm --batch 16 --eval-sample --eval-every 32)
-    train ps_hybrid_imitation "${ps[@]}" --lr 3e-4 --hybrid --assist high --imitation 1.0 --episodes 600
-    train ps_hybrid_finetune "${ps[@]}" --hybrid --assist none --init "$out/ps_hybrid_imitation.safetensors" \
-        --lr 1e-4 --max-grad-norm 0.5 --episodes 600
-    evaluate ps_hybrid_imitation high
-    evaluate ps_hybrid_finetune high
+    train junctions_high --assist high --junctions-only
+    train junctions_stable --assist high --junctions-only --lr 3e-4 --max-grad-norm 0.5 \
+        --batch 4 --episodes 600 --eval-every 20
+    evaluate junctions_high high
+    evaluate junctions_stable high
 fi
 
 # Transfer (beyond the paper): the per-storage shared actor trained on the
 # paper plant, on three_loop and on the four-loop ring, against their tuned
 # High: zero-shot, and after a 160-episode fine-tune there (PPO alone).
 if [ "$paper" = 1 ]; then
-    src="$out/ps_finetune_na.safetensors"
+    src="$out/ps_high_imitation.safetensors"
     for target in three_loop:layouts/three_loop.ron ring4:layouts/ring4.ron; do
         tname=${target%%:*}
         tlay=${target#*:}
@@ -175,7 +176,7 @@ if [ "$paper" = 1 ]; then
         fi
         if [ -z "${SKIP_DONE:-}" ] || [ ! -f "$out/transfer_$tname.tuned.train.log" ]; then
             "$bin" train --layout "$tlay" --init "$src" --other-layout --quiet \
-                --per-storage --share --time-horizon-s 120 --adv-norm --batch 16 --lr 1e-4 \
+                --per-storage --share --time-horizon-s 120 --adv-norm --batch 16 --lr 3e-4 \
                 --max-grad-norm 0.5 --eval-sample --eval-every 32 --assist none --episodes 160 \
                 --out "$out/transfer_$tname.tuned.safetensors" 2>&1 | tee "$out/transfer_$tname.tuned.train.log" >&2
         fi
@@ -185,4 +186,12 @@ if [ "$paper" = 1 ]; then
             cat "$out/transfer_$tname.tuned.txt" >&2
         fi
     done
+fi
+
+# The paper plant, more of our recipe: per-storage shared incoming actor and
+# junction actors (hybrid), with imitation of High.
+if [ "$paper" = 1 ]; then
+    ps=(--per-storage --share --time-horizon-s 120 --adv-norm --batch 16 --eval-sample --eval-every 32)
+    train ps_hybrid_imitation "${ps[@]}" --lr 3e-4 --hybrid --assist high --imitation 1.0 --episodes 600
+    evaluate ps_hybrid_imitation high
 fi

@@ -37,6 +37,7 @@ ROWS = [
     ("MARL + High, time-discounted returns (ours)", "marl_high_time", "high"),
     ("MARL, time-discounted returns (ours)", "marl_scratch_time", "random"),
     ("High + MARL junctions only (ours)", "junctions_high", "high"),
+    ("High + MARL junctions only, lr 3e-4, grad-norm 0.5, 600 episodes (ours)", "junctions_stable", "high"),
     ("High + MARL junctions, MARL* (ours)", "junctions_star", "high"),
     ("High + MARL junctions, shared actor (ours)", "junctions_high_share", "high"),
     ("MARL + High, shared actors", "marl_high_share", "high"),
@@ -51,7 +52,6 @@ ROWS = [
     ("  then PPO alone from it, 600 episodes (ours)", "ps_finetune_na", "high"),
     ("MARL, per-storage shared actor, from scratch, 1200 episodes (ours)", "ps_scratch", "high"),
     ("Hybrid, per-storage shared actor + junction actors, High + imitation, 600 episodes (ours)", "ps_hybrid_imitation", "high"),
-    ("  then PPO alone from it, 600 episodes (ours)", "ps_hybrid_finetune", "high"),
 ]
 MODES = [("assisted", "Assisted"), ("na", "NA"), ("na-sampled", "NA, sampled")]
 

@@ -838,12 +838,39 @@ fn per_storage_checkpoints_move_to_other_plants_only_when_asked() {
     let mut jun = moved.build(&other, AgentClass::Junction).unwrap();
     let k = mhs_des::sim::episode::run_episode(&other, 1, inc.as_mut(), jun.as_mut());
     assert!(k.throughput > 0);
+    // Whole-observation actors move only between plants of the same sizes:
+    // three_loop with more pallets (a sweep point) takes them.
+    let mut c = quick_config(2, 4);
+    (c.eval_every, c.hybrid) = (0, true);
+    let ck = train(&plant, &c, None, false).unwrap().best;
+    let m = Arc::new(MarlModel::from_checkpoint(&ck, "h.safetensors").unwrap());
+    let mut l = plant.layout.clone();
+    l.pallets += 40;
+    let more = Arc::new(Plant::compile(l, "three_loop").unwrap());
+    let hybrid = PolicySpec::Marl(MarlSpec::new(m));
+    assert!(hybrid.check_plant(&more).is_err());
+    let hybrid = hybrid.allow_other_layout(true);
+    hybrid.check_plant(&more).unwrap();
+    assert!(hybrid
+        .transfer_note(&more)
+        .unwrap()
+        .contains("slot by slot"));
     // One actor per agent does not move to a plant with fewer agents; the
     // paper's actor and junction actors never move.
     for (per_storage, share, hybrid, why) in [
         (true, false, false, "one actor per incoming agent"),
-        (false, true, false, "whole observation"),
-        (true, true, true, "junction actors"),
+        (
+            false,
+            true,
+            false,
+            "incoming actors read the whole observation",
+        ),
+        (
+            true,
+            true,
+            true,
+            "junction actors read the whole observation",
+        ),
     ] {
         let mut c = quick_config(2, 4);
         c.eval_every = 0;

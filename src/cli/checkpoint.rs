@@ -144,7 +144,7 @@ pub fn info_text(origin: &str, m: &Meta, spec: &NetSpec) -> String {
                 "to other plants with {} incoming agents and the same number of junctions (--other-layout)",
                 m.n_incoming
             ),
-            _ => "only on its own plant".into(),
+            _ => "to plants of the same sizes, e.g. sweep points of its own (--other-layout)".into(),
         },
     );
     match &m.config {

@@ -210,43 +210,59 @@ impl Meta {
 impl Meta {
     /// Checks that the checkpoint's actors can serve `plant`, a plant other
     /// than the one it was trained on (asked for with `--other-layout`).
-    /// Only per-storage incoming actors move: they score each storage from
-    /// its own row of features, so nothing in their weights counts
-    /// storages. They need the same row width (the rows end with one
-    /// connector load per junction, so the same number of junctions), and
-    /// either one shared actor or as many incoming agents. Junction actors
-    /// and critics read the whole observation, whose length and meaning are
-    /// the plant's, so a hybrid checkpoint does not move.
+    ///
+    /// Per-storage incoming actors score each storage from its own row of
+    /// features, so nothing in their weights counts storages: they need the
+    /// same row width (the rows end with one connector load per junction,
+    /// so the same number of junctions) and either one shared actor or as
+    /// many incoming agents. Actors that read the whole observation (the
+    /// paper's incoming actor, junction actors) need the same sizes: as
+    /// many agents of each class, storages and observation numbers; they
+    /// then read this plant's observation slot by slot (the use: a sweep of
+    /// the plant they were trained on, e.g. over its pallet count).
     pub fn check_transfer(&self, plant: &Plant, origin: &str) -> Result<()> {
         let no = |why: String| MarlError::Transfer {
             path: origin.to_string(),
             to: plant.name.clone(),
             why,
         };
-        let Some([f, _]) = self.per_storage else {
-            return Err(no(
-                "its incoming actors map the whole observation to one logit per storage of its own plant (only --per-storage actors move)".into(),
-            ));
-        };
-        if self.hybrid {
-            return Err(no(
-                "it has junction actors, which read the whole observation of its own plant".into(),
-            ));
+        let whole_obs = self.per_storage.is_none() || self.hybrid;
+        if whole_obs {
+            let same = self.obs_len == plant.obs_len()
+                && self.n_incoming == plant.incoming.len()
+                && self.n_junction == plant.junctions.len()
+                && self.incoming_actions == plant.storages.len();
+            if !same {
+                return Err(no(format!(
+                    "its {} actors read the whole observation ({} numbers: {} incoming agents, {} storages, {} junctions) and this plant's has {} ({}, {}, {}); only per-storage incoming actors move between plants of different sizes",
+                    if self.hybrid { "junction" } else { "incoming" },
+                    self.obs_len,
+                    self.n_incoming,
+                    self.incoming_actions,
+                    self.n_junction,
+                    plant.obs_len(),
+                    plant.incoming.len(),
+                    plant.storages.len(),
+                    plant.junctions.len()
+                )));
+            }
         }
-        let have = super::features::StorageFeatures::new(plant).len();
-        if f != have {
-            return Err(no(format!(
-                "its storage rows have {f} features ({} junctions), this plant's have {have} ({} junctions)",
-                f.saturating_sub(have - plant.junctions.len()),
-                plant.junctions.len()
-            )));
-        }
-        if !self.share && self.n_incoming != plant.incoming.len() {
-            return Err(no(format!(
-                "it has one actor per incoming agent ({}) and this plant has {} incoming agents (train with --share for one actor)",
-                self.n_incoming,
-                plant.incoming.len()
-            )));
+        if let Some([f, _]) = self.per_storage {
+            let have = super::features::StorageFeatures::new(plant).len();
+            if f != have {
+                return Err(no(format!(
+                    "its storage rows have {f} features ({} junctions), this plant's have {have} ({} junctions)",
+                    f.saturating_sub(have - plant.junctions.len()),
+                    plant.junctions.len()
+                )));
+            }
+            if !self.share && self.n_incoming != plant.incoming.len() {
+                return Err(no(format!(
+                    "it has one actor per incoming agent ({}) and this plant has {} incoming agents (train with --share for one actor)",
+                    self.n_incoming,
+                    plant.incoming.len()
+                )));
+            }
         }
         Ok(())
     }
@@ -258,14 +274,19 @@ impl Meta {
             return None;
         }
         Some(format!(
-            "note: running a checkpoint trained on {:?} ({} incoming agents, {} storages) on {:?} ({} incoming agents, {} storages, {} junctions): its per-storage actor scores each of this plant's storages; the connector loads are this plant's, in its junction order",
+            "note: running a checkpoint trained on {:?} ({} incoming agents, {} storages) on {:?} ({} incoming agents, {} storages, {} junctions): {}",
             self.layout,
             self.n_incoming,
             self.incoming_actions,
             plant.name,
             plant.incoming.len(),
             plant.storages.len(),
-            plant.junctions.len()
+            plant.junctions.len(),
+            if self.per_storage.is_some() && !self.hybrid {
+                "its per-storage actor scores each of this plant's storages; the connector loads are this plant's, in its junction order"
+            } else {
+                "its actors read this plant's observation slot by slot"
+            }
         ))
     }
 }

@@ -103,7 +103,7 @@ pub enum SweepError {
     #[error(transparent)]
     Policy(#[from] RegistryError),
     /// A policy does not fit one grid point's plant.
-    #[error("grid point {point}: {reason}; a checkpoint serves only the layout it was trained on (its horizon may differ), so leave it out of --policies here")]
+    #[error("grid point {point}: {reason}; a checkpoint serves only the layout it was trained on (its horizon may differ): leave it out of --policies here, or pass --other-layout to run it on plants of the same sizes")]
     PointPolicy {
         /// The point, as `path=value` pairs.
         point: String,
