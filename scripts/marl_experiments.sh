@@ -195,3 +195,19 @@ if [ "$paper" = 1 ]; then
     train ps_hybrid_imitation "${ps[@]}" --lr 3e-4 --hybrid --assist high --imitation 1.0 --episodes 600
     evaluate ps_hybrid_imitation high
 fi
+
+# Transfer, longer: ring4's half-hour episodes are cheap, so 1600 episodes
+# (about 20 s) of fine-tuning from the paper checkpoint, against the same
+# recipe from scratch on ring4.
+if [ "$paper" = 1 ]; then
+    r4=(--layout layouts/ring4.ron --per-storage --share --time-horizon-s 120 --adv-norm --batch 16 --lr 3e-4
+        --max-grad-norm 0.5 --eval-sample --eval-every 32 --assist none --episodes 1600 --quiet)
+    for run in transfer_ring4.long ring4_scratch; do
+        if [ -n "${SKIP_DONE:-}" ] && [ -f "$out/$run.json" ]; then continue; fi
+        init=()
+        [ "$run" = transfer_ring4.long ] && init=(--init "$out/ps_high_imitation.safetensors" --other-layout)
+        "$bin" train "${r4[@]}" "${init[@]}" --out "$out/$run.safetensors"
+        "$bin" eval --layout layouts/ring4.ron --seeds 150 --quiet --policies "high,$out/$run.safetensors" \
+            --baseline high --json "$out/$run.json" >&2
+    done
+fi

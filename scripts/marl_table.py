@@ -102,8 +102,12 @@ for label, name, base in ROWS:
 # other plants, zero-shot and fine-tuned, against their own tuned High.
 transfer = []
 for plant in ("three_loop", "ring4"):
-    for mode, mlabel in (("zero", "zero-shot"), ("tuned", "after a 160-episode fine-tune")):
-        p = os.path.join(out, f"transfer_{plant}.{mode}.json")
+    modes = [("transfer_{}.zero", "zero-shot"), ("transfer_{}.tuned", "after a 160-episode fine-tune")]
+    if plant == "ring4":
+        modes += [("transfer_{}.long", "after a 1600-episode fine-tune"),
+                  ("{}_scratch", "the same 1600 episodes from scratch (no transfer)")]
+    for stem, mlabel in modes:
+        p = os.path.join(out, stem.format(plant) + ".json")
         if os.path.exists(p):
             d = json.load(open(p))
             hs = [x for x in d["summaries"] if x["label"] == "high"]
