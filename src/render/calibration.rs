@@ -3,7 +3,7 @@
 //! of the observed and the simulated five numbers side by side.
 
 use crate::render::plots::box_glyph;
-use crate::render::svg::{data_range, nice_ticks, num, series_colour, Anchor, Frame, Svg};
+use crate::render::svg::{data_range, extent, nice_ticks, num, series_colour, Anchor, Frame, Svg};
 use crate::study::calibrate::{Fit, Fitted, Free, Stat};
 use crate::study::stats::FiveNumber;
 use std::fmt::Write as _;
@@ -150,11 +150,7 @@ pub fn search_svg(title: &str, fit: &Fit, elite: usize) -> String {
         .filter(|x| x.is_finite())
         .map(lg)
         .collect();
-    let (lo, hi) = vals
-        .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
-            (a.min(*x), b.max(*x))
-        });
+    let (lo, hi) = extent(vals.iter().copied());
     let yr = data_range(lo, hi);
     let n = per_it.len().max(2) as f64;
     let (left, top, w, h) = (70.0, 60.0, 640.0, 320.0);
@@ -234,13 +230,12 @@ pub fn compare_box_svg(
     let (left, top, ph) = (78.0, 70.0, 360.0);
     let w = left + n as f64 * slot + 40.0;
     let mut s = Svg::new(w.max(520.0), top + ph + 60.0);
-    let (lo, hi) = rows
-        .iter()
-        .flat_map(|(_, a, b)| [a, b])
-        .flatten()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
-            (a.min(x.min), b.max(x.max))
-        });
+    let (lo, hi) = extent(
+        rows.iter()
+            .flat_map(|(_, a, b)| [a, b])
+            .flatten()
+            .flat_map(|x| [x.min, x.max]),
+    );
     let yr = data_range(lo, hi);
     let f = Frame::new(left, top, n as f64 * slot, ph, (0.0, n as f64), yr);
     f.draw_axes(&mut s, &[], 0);

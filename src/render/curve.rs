@@ -4,7 +4,7 @@
 //! variance, entropy, gradient norm, decisions per second).
 
 use crate::marl::train::CurveRow;
-use crate::render::svg::{data_range, nice_ticks, num, Anchor, Frame, Svg};
+use crate::render::svg::{data_range, extent, nice_ticks, num, Anchor, Frame, Svg};
 use std::path::Path;
 
 /// Writes the learning curve as CSV, one row per update (row 0: the
@@ -46,22 +46,18 @@ pub fn write_curve_csv(curve: &[CurveRow], path: &Path) -> std::io::Result<()> {
 /// throughput (blue dots), best evaluation so far (orange).
 pub fn curve_svg(curve: &[CurveRow], title: &str) -> String {
     let xmax = curve.iter().map(|r| r.episode).max().unwrap_or(1).max(1) as f64;
-    let ys: Vec<f64> = curve
-        .iter()
-        .flat_map(|r| {
-            [
-                r.train_throughput,
-                r.eval_throughput.unwrap_or(f64::NAN),
-                r.best_eval,
-            ]
-        })
-        .filter(|y| y.is_finite())
-        .collect();
-    let (lo, hi) = ys
-        .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &y| {
-            (a.min(y), b.max(y))
-        });
+    let (lo, hi) = extent(
+        curve
+            .iter()
+            .flat_map(|r| {
+                [
+                    r.train_throughput,
+                    r.eval_throughput.unwrap_or(f64::NAN),
+                    r.best_eval,
+                ]
+            })
+            .filter(|y| y.is_finite()),
+    );
     let yr = data_range(lo, hi.max(lo + 1.0));
     let (left, top, w, h) = (70.0, 56.0, 620.0, 300.0);
     let (ph, pgap) = (90.0, 44.0);
@@ -154,16 +150,7 @@ fn diagnostics(
     for (i, (label, pick)) in panels.iter().enumerate() {
         let (cx, cy) = (i % cols, i / cols);
         let (px, py) = (left + cx as f64 * (pw + gap), top + cy as f64 * (ph + pgap));
-        let ys: Vec<f64> = rows
-            .iter()
-            .map(|r| pick(r))
-            .filter(|y| y.is_finite())
-            .collect();
-        let (lo, hi) = ys
-            .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &y| {
-                (a.min(y), b.max(y))
-            });
+        let (lo, hi) = extent(rows.iter().map(|r| pick(r)).filter(|y| y.is_finite()));
         let (lo, hi) = if lo.is_finite() { (lo, hi) } else { (0.0, 1.0) };
         let span = (hi - lo).abs().max(hi.abs() * 1e-3).max(1e-6);
         let yr = data_range(lo, lo + span);

@@ -1,7 +1,9 @@
 //! Charts for people: the sweep's throughput lines and the evaluation's box
 //! plots, as self-contained SVG (see [`crate::render::svg`]).
 
-use crate::render::svg::{data_range, num, padded_range, series_colour, Anchor, Frame, Svg};
+use crate::render::svg::{
+    data_range, extent, num, padded_range, series_colour, Anchor, Frame, Svg,
+};
 use crate::study::eval::Evaluation;
 use crate::study::stats::FiveNumber;
 use crate::study::sweep::{Grid, Sweep};
@@ -36,11 +38,7 @@ pub fn sweep_svg(sw: &Sweep, grid: &Grid, x: usize) -> String {
     let mut s = Svg::new(cols as f64 * pw + 20.0, header + rows as f64 * ph + 10.0);
 
     let xs = &grid.axes[x].values;
-    let (xmin, xmax) = xs
-        .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
-            (a.min(v), b.max(v))
-        });
+    let (xmin, xmax) = extent(xs.iter().copied());
     let (mut ylo, mut yhi) = (f64::INFINITY, f64::NEG_INFINITY);
     for pt in &sw.points {
         for r in &pt.results {
@@ -265,12 +263,11 @@ pub fn eval_box_svg(ev: &Evaluation) -> String {
     let ph = 380.0;
     let w = left + n as f64 * slot + 20.0;
     let mut s = Svg::new(w, top + ph + 70.0);
-    let (lo, hi) = ev
-        .summaries
-        .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
-            (a.min(x.throughput.min), b.max(x.throughput.max))
-        });
+    let (lo, hi) = extent(
+        ev.summaries
+            .iter()
+            .flat_map(|x| [x.throughput.min, x.throughput.max]),
+    );
     let yr = data_range(lo, hi);
     let f = Frame::new(left, top, n as f64 * slot, ph, (0.0, n as f64), yr);
     f.draw_axes(&mut s, &[], 0);

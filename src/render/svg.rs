@@ -323,6 +323,16 @@ pub fn padded_range(lo: f64, hi: f64) -> (f64, f64) {
     ((lo / step).floor() * step, (hi / step).ceil() * step)
 }
 
+/// The smallest and largest of `xs`, `(inf, -inf)` when empty (what
+/// [`data_range`] reads as "no data"); NaNs are skipped.
+pub fn extent(xs: impl IntoIterator<Item = f64>) -> (f64, f64) {
+    xs.into_iter()
+        .filter(|x| !x.is_nan())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
+            (a.min(x), b.max(x))
+        })
+}
+
 /// The y range of a chart whose data spans `lo..hi`: [`padded_range`], or
 /// 0..1 when there is no data (both infinite).
 pub fn data_range(lo: f64, hi: f64) -> (f64, f64) {
