@@ -11,9 +11,10 @@
 //! Its [`Default`] is the paper's configuration (300 episodes, High
 //! assisting, incoming agents only, separate critics, 3 x 64 MLPs, AdamW 1e-3,
 //! gamma 0.99, clip 0.2, Monte-Carlo returns, no entropy bonus).
+//! [`PpoConfig`] lives here too, so the record has no dependencies on the
+//! learner.
 
 use super::net::{CriticDesign, HIDDEN, PER_STORAGE_HIDDEN};
-use super::ppo::PpoConfig;
 use serde::{Deserialize, Serialize};
 
 /// Everything that decides what a training run produces.
@@ -154,6 +155,60 @@ impl TrainConfig {
             s.push_str(&x);
         }
         s
+    }
+}
+
+/// PPO hyper-parameters.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PpoConfig {
+    /// Discount over each agent's decision sequence (paper: 0.99).
+    pub gamma: f32,
+    /// Discount by elapsed time instead, with this time constant in
+    /// seconds (see [`super::ppo::time_discounted_returns`]); `None`: per decision, as
+    /// the paper.
+    pub time_horizon_s: Option<f64>,
+    /// Clipping range epsilon (paper: 0.2).
+    pub clip: f32,
+    /// AdamW learning rate (paper: 1e-3).
+    pub lr: f64,
+    /// AdamW weight decay (PyTorch's default, 0.01).
+    pub weight_decay: f64,
+    /// Passes over each update's transitions.
+    pub epochs: usize,
+    /// Minibatches per pass (each takes a slice of every actor's data).
+    pub minibatches: usize,
+    /// Entropy bonus coefficient (0: off).
+    pub entropy: f32,
+    /// Normalise advantages per actor and update.
+    pub adv_norm: bool,
+    /// Weight of the critics' loss in the summed loss.
+    pub value_coef: f32,
+    /// Weight of a behaviour-cloning term, `-imitation * log pi(a|s)` on the
+    /// assistant's transitions (0: off, the paper has none).
+    pub imitation: f32,
+    /// Rescale each minibatch's gradient to at most this global L2 norm
+    /// (CleanRL's `max_grad_norm`; `None`: no clipping, as the paper).
+    #[serde(default)]
+    pub max_grad_norm: Option<f32>,
+}
+
+impl Default for PpoConfig {
+    fn default() -> PpoConfig {
+        PpoConfig {
+            gamma: 0.99,
+            time_horizon_s: None,
+            clip: 0.2,
+            lr: 1e-3,
+            weight_decay: 0.01,
+            epochs: 4,
+            minibatches: 4,
+            entropy: 0.0,
+            adv_norm: false,
+            value_coef: 1.0,
+            imitation: 0.0,
+            max_grad_norm: None,
+        }
     }
 }
 

@@ -17,6 +17,8 @@
 //! (`entropy > 0` adds `entropy * H(pi)` to each actor's objective) and
 //! advantage normalisation (zero mean, unit variance per actor and update).
 
+pub use super::config::PpoConfig;
+
 use super::features::StorageFeatures;
 use super::net::{Mlp, NetSpec, Nets};
 use super::rollout::TrainingEpisode;
@@ -27,60 +29,6 @@ use crate::rng::Stream;
 use candle_core::{Device, Tensor, D};
 use candle_nn::{AdamW, Optimizer, ParamsAdamW};
 use rand::seq::SliceRandom;
-
-/// PPO hyper-parameters.
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct PpoConfig {
-    /// Discount over each agent's decision sequence (paper: 0.99).
-    pub gamma: f32,
-    /// Discount by elapsed time instead, with this time constant in
-    /// seconds (see [`time_discounted_returns`]); `None`: per decision, as
-    /// the paper.
-    pub time_horizon_s: Option<f64>,
-    /// Clipping range epsilon (paper: 0.2).
-    pub clip: f32,
-    /// AdamW learning rate (paper: 1e-3).
-    pub lr: f64,
-    /// AdamW weight decay (PyTorch's default, 0.01).
-    pub weight_decay: f64,
-    /// Passes over each update's transitions.
-    pub epochs: usize,
-    /// Minibatches per pass (each takes a slice of every actor's data).
-    pub minibatches: usize,
-    /// Entropy bonus coefficient (0: off).
-    pub entropy: f32,
-    /// Normalise advantages per actor and update.
-    pub adv_norm: bool,
-    /// Weight of the critics' loss in the summed loss.
-    pub value_coef: f32,
-    /// Weight of a behaviour-cloning term, `-imitation * log pi(a|s)` on the
-    /// assistant's transitions (0: off, the paper has none).
-    pub imitation: f32,
-    /// Rescale each minibatch's gradient to at most this global L2 norm
-    /// (CleanRL's `max_grad_norm`; `None`: no clipping, as the paper).
-    #[serde(default)]
-    pub max_grad_norm: Option<f32>,
-}
-
-impl Default for PpoConfig {
-    fn default() -> PpoConfig {
-        PpoConfig {
-            gamma: 0.99,
-            time_horizon_s: None,
-            clip: 0.2,
-            lr: 1e-3,
-            weight_decay: 0.01,
-            epochs: 4,
-            minibatches: 4,
-            entropy: 0.0,
-            adv_norm: false,
-            value_coef: 1.0,
-            imitation: 0.0,
-            max_grad_norm: None,
-        }
-    }
-}
 
 /// Writes the discounted Monte-Carlo returns of `rewards` into `out`.
 pub fn discounted_returns(rewards: &[f32], gamma: f32, out: &mut Vec<f32>) {
