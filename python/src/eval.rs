@@ -15,12 +15,26 @@ fn build(plant: &PlantHandle, word: &str, class: AgentClass) -> PyResult<Box<dyn
         .map_err(|e| PyValueError::new_err(e.to_string()))
 }
 
+/// The junction word actually used: as on the command line, a checkpoint
+/// with junction actors given as the incoming policy also takes the
+/// junctions when the junction policy is the default rule.
+fn junction_word<'a>(plant: &PlantHandle, incoming: &'a str, junction: &'a str) -> &'a str {
+    let takes = junction.eq_ignore_ascii_case("rule")
+        && PolicySpec::parse(incoming, &plant.plant).is_ok_and(|s| s.has_junction_actors());
+    if takes {
+        incoming
+    } else {
+        junction
+    }
+}
+
 fn episode_json(
     plant: &PlantHandle,
     seed: u64,
     incoming: &str,
     junction: &str,
 ) -> Result<String, String> {
+    let junction = junction_word(plant, incoming, junction);
     let mut inc = build(plant, incoming, AgentClass::Incoming).map_err(|e| e.to_string())?;
     let mut jun = build(plant, junction, AgentClass::Junction).map_err(|e| e.to_string())?;
     let k = mhs_des::sim::episode::run_episode(&plant.plant, seed, inc.as_mut(), jun.as_mut());

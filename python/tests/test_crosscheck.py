@@ -1,6 +1,8 @@
 """The Python environments against the Rust CLI: same seed and heuristic,
 same throughput (and the same KPIs)."""
 
+import pathlib
+
 import numpy as np
 import pytest
 
@@ -68,6 +70,18 @@ def test_rust_evaluator_matches_cli(cli):
         assert k["throughput"] == cli("--seed", k["seed"], "--policy", "medium")["throughput"]
     one = mhs_des.run_episode(seed=5, incoming="medium")
     assert one["throughput"] == ks[1]["throughput"]
+
+
+def test_shipped_paper_checkpoint_matches_cli(cli):
+    # A junction-only checkpoint given as the incoming policy takes the
+    # junctions too (its incoming agents follow High), as on the CLI.
+    repo = pathlib.Path(__file__).resolve().parents[2]
+    layout = repo / "layouts" / "paper.ron"
+    ck = str(repo / "policies" / "paper_marl.safetensors")
+    k = mhs_des.run_episode(layout=layout, seed=3, incoming=ck)
+    assert k["throughput"] == cli("--seed", 3, "--layout", layout, "--policy", ck)["throughput"]
+    high = mhs_des.run_episode(layout=layout, seed=3, incoming="high")
+    assert k["throughput"] != high["throughput"]
 
 
 def test_evaluator_overrides_match_cli(cli, tmp_path):
