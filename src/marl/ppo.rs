@@ -13,9 +13,19 @@
 //! (their parameters are disjoint, so this equals separate updates), goes
 //! through one AdamW step per minibatch.
 //!
-//! Options, off by default (the paper uses neither): an entropy bonus
-//! (`entropy > 0` adds `entropy * H(pi)` to each actor's objective) and
-//! advantage normalisation (zero mean, unit variance per actor and update).
+//! Options, off by default (the paper uses none): an entropy bonus
+//! (`entropy > 0` adds `entropy * H(pi)` to each actor's objective),
+//! advantage normalisation (zero mean, unit variance per actor and update)
+//! and gradient-norm clipping (`max_grad_norm`: each minibatch's gradient
+//! scaled to at most that global L2 norm before the AdamW step).
+//!
+//! [`Trainer::prepare`] computes an update's returns, values and
+//! advantages once; [`Trainer::update`] runs the epochs and reports CleanRL's
+//! diagnostics ([`UpdateStats`]: approx KL and clip fraction over the last
+//! epoch, the critics' explained variance before the update, entropy,
+//! gradient norm). Cost: one update is a few candle forward/backward passes
+//! per minibatch over every transition, about 0.1 s per incoming-only
+//! episode of data on one core (the per-storage actor about 3x that).
 
 pub use super::config::PpoConfig;
 
