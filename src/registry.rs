@@ -174,6 +174,14 @@ impl PolicySpec {
         }
     }
 
+    /// Whether this incoming policy also takes the junctions when the
+    /// junction policy given beside it is `junction`: a checkpoint with
+    /// junction actors does when that is the default `rule` (the command
+    /// line's and Python's convention).
+    pub fn takes_junctions(&self, junction: &str) -> bool {
+        self.has_junction_actors() && junction.eq_ignore_ascii_case("rule")
+    }
+
     /// Whether it decides for agents of `class` (a checkpoint decides for
     /// both: junctions it has no actors for follow the junction rule).
     pub fn decides(&self, class: AgentClass) -> bool {

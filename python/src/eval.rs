@@ -3,41 +3,50 @@
 
 use crate::plantspec::PlantHandle;
 use mhs_des::decision::AgentClass;
-use mhs_des::decision::DispatchPolicy;
 use mhs_des::registry::PolicySpec;
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use rayon::prelude::*;
 
-fn build(plant: &PlantHandle, word: &str, class: AgentClass) -> PyResult<Box<dyn DispatchPolicy>> {
-    PolicySpec::parse(word, &plant.plant)
-        .and_then(|s| s.build(&plant.plant, class))
-        .map_err(|e| PyValueError::new_err(e.to_string()))
-}
-
-/// The junction word actually used: as on the command line, a checkpoint
-/// with junction actors given as the incoming policy also takes the
-/// junctions when the junction policy is the default rule.
-fn junction_word<'a>(plant: &PlantHandle, incoming: &'a str, junction: &'a str) -> &'a str {
-    let takes = junction.eq_ignore_ascii_case("rule")
-        && PolicySpec::parse(incoming, &plant.plant).is_ok_and(|s| s.has_junction_actors());
-    if takes {
-        incoming
+/// The incoming and junction policies of `incoming` / `junction`, resolved
+/// (and checked against the plant) once per call: a checkpoint file is read
+/// here, not once per episode. A checkpoint with junction actors given as
+/// the incoming policy takes the junctions beside the default rule, as on
+/// the command line.
+fn specs(
+    plant: &PlantHandle,
+    incoming: &str,
+    junction: &str,
+) -> PyResult<(PolicySpec, PolicySpec)> {
+    let parse = |word: &str, class| {
+        let spec = PolicySpec::parse(word, &plant.plant)
+            .map_err(|e| PyValueError::new_err(e.to_string()))?;
+        spec.build(&plant.plant, class)
+            .map_err(|e| PyValueError::new_err(e.to_string()))?;
+        Ok::<_, PyErr>(spec)
+    };
+    let inc = parse(incoming, AgentClass::Incoming)?;
+    let jun = if inc.takes_junctions(junction) {
+        inc.clone()
     } else {
-        junction
-    }
+        parse(junction, AgentClass::Junction)?
+    };
+    Ok((inc, jun))
 }
 
 fn episode_json(
     plant: &PlantHandle,
     seed: u64,
-    incoming: &str,
-    junction: &str,
+    inc: &PolicySpec,
+    jun: &PolicySpec,
 ) -> Result<String, String> {
-    let junction = junction_word(plant, incoming, junction);
-    let mut inc = build(plant, incoming, AgentClass::Incoming).map_err(|e| e.to_string())?;
-    let mut jun = build(plant, junction, AgentClass::Junction).map_err(|e| e.to_string())?;
-    let k = mhs_des::sim::episode::run_episode(&plant.plant, seed, inc.as_mut(), jun.as_mut());
+    let mut i = inc
+        .build(&plant.plant, AgentClass::Incoming)
+        .map_err(|e| e.to_string())?;
+    let mut j = jun
+        .build(&plant.plant, AgentClass::Junction)
+        .map_err(|e| e.to_string())?;
+    let k = mhs_des::sim::episode::run_episode(&plant.plant, seed, i.as_mut(), j.as_mut());
     serde_json::to_string(&k).map_err(|e| e.to_string())
 }
 
@@ -52,9 +61,8 @@ pub fn run_episode(
     incoming: &str,
     junction: &str,
 ) -> PyResult<String> {
-    build(plant, incoming, AgentClass::Incoming)?;
-    build(plant, junction, AgentClass::Junction)?;
-    py.detach(|| episode_json(plant, seed, incoming, junction))
+    let (inc, jun) = specs(plant, incoming, junction)?;
+    py.detach(|| episode_json(plant, seed, &inc, &jun))
         .map_err(PyRuntimeError::new_err)
 }
 
@@ -70,8 +78,7 @@ pub fn evaluate(
     junction: &str,
     threads: Option<usize>,
 ) -> PyResult<Vec<String>> {
-    build(plant, incoming, AgentClass::Incoming)?;
-    build(plant, junction, AgentClass::Junction)?;
+    let (inc, jun) = specs(plant, incoming, junction)?;
     let threads = threads
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |x| x.get()))
         .max(1);
@@ -83,7 +90,7 @@ pub fn evaluate(
         pool.install(|| {
             seeds
                 .par_iter()
-                .map(|&s| episode_json(plant, s, incoming, junction))
+                .map(|&s| episode_json(plant, s, &inc, &jun))
                 .collect()
         })
     });

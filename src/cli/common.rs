@@ -80,7 +80,7 @@ impl MarlArgs {
         if let Some(note) = inc.transfer_note(plant) {
             eprintln!("{note}");
         }
-        let jun = if inc.has_junction_actors() && junction.eq_ignore_ascii_case("rule") {
+        let jun = if inc.takes_junctions(junction) {
             inc.clone()
         } else {
             let j = PolicySpec::parse(junction, plant)?
