@@ -7,6 +7,7 @@ use crate::marl::checkpoint::Checkpoint;
 use crate::marl::net::{CriticDesign, HIDDEN, PER_STORAGE_HIDDEN};
 use crate::marl::ppo::PpoConfig;
 use crate::marl::train::{train, TrainConfig, TrainReport};
+use crate::marl::MarlError;
 use crate::model::plant::Plant;
 use crate::render::curve::{curve_svg, write_curve_csv};
 use anyhow::Context;
@@ -175,15 +176,15 @@ pub fn train_cmd(a: &TrainArgs) -> anyhow::Result<TrainReport> {
     if let Some(init) = &a.init {
         let c = Checkpoint::load(init)?;
         let origin = init.display().to_string();
-        if let Err(e) = c.meta.check_plant(&plant, &origin) {
-            if !a.other_layout {
+        match c.meta.check_serves(&plant, &origin, a.other_layout) {
+            Err(e @ MarlError::Mismatch { .. }) => {
                 return Err(anyhow::Error::new(e)
                     .context("--init names a checkpoint of another plant (add --other-layout to fine-tune it here)"));
             }
-            c.meta.check_transfer(&plant, &origin)?;
-            if let Some(note) = c.meta.transfer_note(&plant) {
-                eprintln!("{note}");
-            }
+            r => r?,
+        }
+        if let Some(note) = c.meta.transfer_note(&plant) {
+            eprintln!("{note}");
         }
     }
     let progress = !a.quiet && std::io::stderr().is_terminal();

@@ -267,6 +267,16 @@ impl Meta {
         Ok(())
     }
 
+    /// Checks that the checkpoint serves `plant`: its own plant
+    /// ([`Meta::check_plant`]), or with `other_layout` one its actors can
+    /// move to ([`Meta::check_transfer`]).
+    pub fn check_serves(&self, plant: &Plant, origin: &str, other_layout: bool) -> Result<()> {
+        match self.check_plant(plant, origin) {
+            Err(MarlError::Mismatch { .. }) if other_layout => self.check_transfer(plant, origin),
+            r => r,
+        }
+    }
+
     /// One line on what differs when the checkpoint runs on `plant`
     /// instead of its own plant (`None`: it is its own plant).
     pub fn transfer_note(&self, plant: &Plant) -> Option<String> {

@@ -170,12 +170,7 @@ impl MarlSpec {
 }
 
 fn check_serves(model: &MarlModel, plant: &Plant, other_layout: bool) -> Result<()> {
-    match model.check_plant(plant) {
-        Err(MarlError::Mismatch { .. }) if other_layout => {
-            model.meta.check_transfer(plant, &model.origin)
-        }
-        r => r,
-    }
+    model.meta.check_serves(plant, &model.origin, other_layout)
 }
 
 /// The assistant named `word` (as recorded in a checkpoint) for `class`:

@@ -287,13 +287,12 @@ fn net_spec(plant: &Plant, cfg: &TrainConfig, assisted: bool) -> Result<NetSpec>
 /// Networks of `spec` starting from the checkpoint at `path` (every
 /// variable it has with the same name and shape; the rest fresh). A
 /// checkpoint of another plant is accepted only when its actors can move
-/// ([`Meta::check_transfer`]): the caller asked for it by giving `--init`.
+/// ([`Meta::check_serves`] with `other_layout`): the command line asks for
+/// that with `--other-layout`, a library caller by giving `init`.
 fn init_nets(spec: NetSpec, seed: u64, path: &Path, plant: &Plant) -> Result<Nets> {
     let from = Checkpoint::load(path)?;
     let origin = path.display().to_string();
-    if from.meta.check_plant(plant, &origin).is_err() {
-        from.meta.check_transfer(plant, &origin)?;
-    }
+    from.meta.check_serves(plant, &origin, true)?;
     let (nets, taken) = Nets::new_from(spec, seed, &from.nets)?;
     if taken.is_empty() {
         return Err(MarlError::Mismatch {
