@@ -146,22 +146,23 @@ fn log_probs(mlp: &Mlp, x: &Tensor, mask: Option<&Tensor>) -> Result<Tensor> {
     Ok(candle_nn::ops::log_softmax(&logits, D::Minus1)?)
 }
 
-/// `1 - Var(y - v) / Var(y)` (0 when `y` is constant).
-fn explained_variance(y: &[f32], v: &[f32]) -> f32 {
-    let n = y.len() as f64;
-    if y.is_empty() {
+/// Population variance of `xs` (0 when empty).
+fn variance(xs: impl Iterator<Item = f64> + Clone) -> f64 {
+    let n = xs.clone().count() as f64;
+    if n == 0.0 {
         return 0.0;
     }
-    let var = |it: &mut dyn Iterator<Item = f64>| {
-        let xs: Vec<f64> = it.collect();
-        let m = xs.iter().sum::<f64>() / n;
-        xs.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / n
-    };
-    let vy = var(&mut y.iter().map(|&a| a as f64));
+    let m = xs.clone().sum::<f64>() / n;
+    xs.map(|x| (x - m) * (x - m)).sum::<f64>() / n
+}
+
+/// `1 - Var(y - v) / Var(y)` (0 when `y` is constant or empty).
+fn explained_variance(y: &[f32], v: &[f32]) -> f32 {
+    let vy = variance(y.iter().map(|&a| a as f64));
     if vy <= 0.0 {
         return 0.0;
     }
-    let vr = var(&mut y.iter().zip(v).map(|(&a, &b)| (a - b) as f64));
+    let vr = variance(y.iter().zip(v).map(|(&a, &b)| (a - b) as f64));
     (1.0 - vr / vy) as f32
 }
 
