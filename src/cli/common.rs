@@ -5,6 +5,7 @@ use crate::model::layout::{limits, Layout};
 use crate::model::plant::Plant;
 use crate::policy::{tuned, Tunable, Tuning};
 use crate::registry::PolicySpec;
+use crate::study::eval::Contender;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use std::path::{Path, PathBuf};
@@ -90,6 +91,30 @@ impl MarlArgs {
             j
         };
         Ok((inc, jun))
+    }
+
+    /// One contender per policy word (labelled by the word), each with its
+    /// junction policy as [`MarlArgs::specs`] resolves it; an empty list is
+    /// an error.
+    pub fn contenders(
+        &self,
+        words: &[String],
+        junction: &str,
+        plant: &Plant,
+    ) -> Result<Vec<Contender>> {
+        let mut v = Vec::new();
+        for p in words {
+            let (incoming, junction) = self.specs(p, junction, plant)?;
+            v.push(Contender {
+                label: p.clone(),
+                incoming,
+                junction,
+            });
+        }
+        if v.is_empty() {
+            bail!("--policies is empty");
+        }
+        Ok(v)
     }
 }
 

@@ -7,7 +7,7 @@ use crate::render::report;
 use crate::rng::Streams;
 use crate::sim::engine::Sim;
 use crate::sim::episode::run_with_progress;
-use crate::study::eval::{progress_bar, run_matrix, summarize, Contender};
+use crate::study::eval::{progress_bar, run_matrix, summarize};
 use crate::study::tune;
 pub mod calibrate;
 #[cfg(feature = "marl")]
@@ -311,25 +311,18 @@ fn eval(a: EvalArgs) -> Result<()> {
             .map(PathBuf::as_path),
     )?;
     let plant = a.plant.plant()?;
-    let mut contenders = Vec::new();
-    for p in &a.policies {
-        let (incoming, junction) = a.marl.specs(p, &a.junction, &plant)?;
-        // Say how a checkpoint acted; heuristics keep their word (--baseline).
-        let label = match (incoming.is_checkpoint(), a.marl.assist, a.marl.sample) {
-            (true, true, true) => format!("{p} (assisted, sampled)"),
-            (true, true, false) => format!("{p} (assisted)"),
-            (true, false, true) => format!("{p} (NA, sampled)"),
-            (true, false, false) => format!("{p} (NA)"),
-            (false, ..) => p.clone(),
-        };
-        contenders.push(Contender {
-            label,
-            incoming,
-            junction,
-        });
-    }
-    if contenders.is_empty() {
-        bail!("--policies is empty");
+    let mut contenders = a.marl.contenders(&a.policies, &a.junction, &plant)?;
+    // Say how a checkpoint acted; heuristics keep their word (--baseline).
+    for c in &mut contenders {
+        if c.incoming.is_checkpoint() {
+            let how = match (a.marl.assist, a.marl.sample) {
+                (true, true) => "assisted, sampled",
+                (true, false) => "assisted",
+                (false, true) => "NA, sampled",
+                (false, false) => "NA",
+            };
+            c.label = format!("{} ({how})", c.label);
+        }
     }
     let baseline = match &a.baseline {
         Some(b) => a

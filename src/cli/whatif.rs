@@ -12,7 +12,7 @@ use crate::render::report::write_json;
 use crate::render::sweep::{sweep_table, write_sweep_csv};
 use crate::render::timeline::{read_trace_csv, timeline_svg, trace_summary, write_trace_csv};
 use crate::study::analyze::analyze;
-use crate::study::eval::{progress_bar, Contender, Evaluation};
+use crate::study::eval::{progress_bar, Evaluation};
 use crate::study::sweep::{compile_grid, run_compiled, Grid, Plan};
 use crate::study::trace::TraceRow;
 use anyhow::{bail, Context, Result};
@@ -161,27 +161,6 @@ fn layout_file(p: &PlantArgs) -> String {
         .unwrap_or_else(|| "three_loop".into())
 }
 
-fn contenders_for(
-    words: &[String],
-    junction: &str,
-    marl: &MarlArgs,
-    plant: &Plant,
-) -> Result<Vec<Contender>> {
-    let mut v = Vec::new();
-    for p in words {
-        let (incoming, junction) = marl.specs(p, junction, plant)?;
-        v.push(Contender {
-            label: p.clone(),
-            incoming,
-            junction,
-        });
-    }
-    if v.is_empty() {
-        bail!("--policies is empty");
-    }
-    Ok(v)
-}
-
 /// `mhs-des sweep`.
 pub fn sweep_cmd(a: SweepArgs) -> Result<()> {
     if a.list {
@@ -203,7 +182,7 @@ pub fn sweep_cmd(a: SweepArgs) -> Result<()> {
         Some(p) => grid.axis_index(p)?,
         None => 0,
     };
-    let contenders = contenders_for(&a.policies, &a.junction, &a.marl, &base_plant)?;
+    let contenders = a.marl.contenders(&a.policies, &a.junction, &base_plant)?;
     let baseline = match &a.baseline {
         Some(b) => contenders
             .iter()
@@ -293,12 +272,9 @@ pub fn analyze_cmd(a: AnalyzeArgs) -> Result<()> {
                 .with_context(|| format!("the layout with {}", grid.label(&values)))?,
         );
     }
-    let c = contenders_for(
-        std::slice::from_ref(&a.policy),
-        &a.junction,
-        &a.marl,
-        &plant,
-    )?;
+    let c = a
+        .marl
+        .contenders(std::slice::from_ref(&a.policy), &a.junction, &plant)?;
     let show = !a.quiet && std::io::stderr().is_terminal();
     let pb = progress_bar(seeds.len() as u64, show, "episodes");
     let an = with_threads(a.threads, || analyze(&plant, &c[0], &seeds, &pb))??;
