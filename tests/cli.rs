@@ -317,3 +317,34 @@ fn checkpoint_info_prints_the_record_and_its_training_line() {
     refuses(&["checkpoint", "info", "layouts/tiny.ron"], "tiny.ron");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `tune --junction` scores the grid with that junction policy, says which
+/// in the file it writes, and refuses an incoming heuristic there.
+#[test]
+fn tune_takes_the_junction_policy_it_is_tuned_for() {
+    refuses(
+        &["tune", "--heuristic", "medium", "--junction", "high", "--dry-run"],
+        "decides for Incoming agents",
+    );
+    let dir = std::env::temp_dir().join(format!("mhs-des-tune-{}", std::process::id()));
+    let d = dir.to_str().unwrap();
+    let out = mhs(&[
+        "tune",
+        "--layout",
+        "layouts/tiny.ron",
+        "--hours",
+        "0.05",
+        "--heuristic",
+        "medium",
+        "--seeds",
+        "2",
+        "--junction",
+        "junction-random",
+        "--out-dir",
+        d,
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = std::fs::read_to_string(dir.join("medium.ron")).unwrap();
+    assert!(text.contains("junctions: junction-random"), "{text}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

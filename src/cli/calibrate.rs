@@ -166,8 +166,15 @@ pub fn calibrate_cmd(a: CalibrateArgs) -> Result<()> {
                 Tunable::Medium => tune::medium_grid(),
             };
             let pb = progress_bar((grid.len() * train.len()) as u64, show, which.word());
-            let scored =
-                with_threads(a.threads, || tune::grid_search(&plant, &grid, &train, &pb))??;
+            let scored = with_threads(a.threads, || {
+                tune::grid_search(
+                    &plant,
+                    &grid,
+                    &crate::registry::PolicySpec::Heuristic(crate::policy::Heuristic::JunctionRule),
+                    &train,
+                    &pb,
+                )
+            })??;
             pb.finish_and_clear();
             let best = scored.first().context("empty tuning grid")?;
             let path = tuned::file(&name, which);

@@ -3,6 +3,7 @@
 use crate::decision::AgentClass;
 use crate::model::plant::Plant;
 use crate::policy::to_ron;
+use crate::registry::PolicySpec;
 use crate::render::report;
 use crate::rng::Streams;
 use crate::sim::engine::Sim;
@@ -169,6 +170,10 @@ pub struct TuneArgs {
     /// Which heuristic: high, medium, or all.
     #[arg(long, default_value = "all")]
     pub heuristic: String,
+    /// Junction policy the constants are tuned with (rule, junction-random
+    /// or a checkpoint whose junction actors then decide).
+    #[arg(long, default_value = "rule")]
+    pub junction: String,
     /// Training seeds per grid point (1..=100000).
     #[arg(long, default_value_t = 30, value_parser = common::seeds_arg)]
     pub seeds: usize,
@@ -365,6 +370,11 @@ fn tune_cmd(a: TuneArgs) -> Result<()> {
         other => bail!("--heuristic must be high, medium or all (got {other})"),
     };
     let seeds = seed_range(a.seed_base, a.seeds)?;
+    let junction = PolicySpec::parse(&a.junction, &plant)?;
+    junction.check_plant(&plant)?;
+    junction
+        .build(&plant, AgentClass::Junction)
+        .with_context(|| format!("--junction {}", a.junction))?;
     let out_dir = a
         .out_dir
         .clone()
@@ -380,7 +390,9 @@ fn tune_cmd(a: TuneArgs) -> Result<()> {
         };
         let show = std::io::stderr().is_terminal();
         let pb = progress_bar((grid.len() * seeds.len()) as u64, show, h);
-        let scored = with_threads(a.threads, || tune::grid_search(&plant, &grid, &seeds, &pb))??;
+        let scored = with_threads(a.threads, || {
+            tune::grid_search(&plant, &grid, &junction, &seeds, &pb)
+        })??;
         pb.finish_and_clear();
         println!(
             "{h}: {} grid points x {} training seeds ({}..); best by median:",
@@ -398,11 +410,12 @@ fn tune_cmd(a: TuneArgs) -> Result<()> {
         if !a.dry_run {
             let path = out_dir.join(format!("{h}.ron"));
             let comment = format!(
-                "{h} constants for {}, written by `mhs-des tune` ({} grid points, {} training seeds from {}: median {:.1})",
+                "{h} constants for {}, written by `mhs-des tune` ({} grid points, {} training seeds from {}, junctions: {}: median {:.1})",
                 plant.name,
                 grid.len(),
                 seeds.len(),
                 a.seed_base,
+                junction.name(),
                 best.median
             );
             write_file(&path, &to_ron(&best.heuristic, &comment))?;

@@ -478,7 +478,13 @@ pub fn tune_for(
     grid: Grid,
 ) -> Result<Heuristic, RegistryError> {
     let g = grid_of(which, grid);
-    let scored = tune::grid_search(plant, &g, seeds, &ProgressBar::hidden())?;
+    let scored = tune::grid_search(
+        plant,
+        &g,
+        &PolicySpec::Heuristic(Heuristic::JunctionRule),
+        seeds,
+        &ProgressBar::hidden(),
+    )?;
     Ok(scored.first().map(|s| s.heuristic).unwrap_or(g[0]))
 }
 

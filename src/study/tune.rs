@@ -49,21 +49,23 @@ pub fn medium_grid() -> Vec<Heuristic> {
     v
 }
 
-/// Scores every grid point on `seeds` (junctions on the rule), best first:
-/// by median, then mean, then grid order.
+/// Scores every grid point on `seeds` with `junction` at the junctions
+/// (the rule, the coin or a checkpoint's junction actors: constants tuned
+/// for one junction policy need not suit another), best first: by median,
+/// then mean, then grid order.
 pub fn grid_search(
     plant: &Arc<Plant>,
     grid: &[Heuristic],
+    junction: &PolicySpec,
     seeds: &[u64],
     pb: &ProgressBar,
 ) -> Result<Vec<Scored>, RegistryError> {
-    let rule = PolicySpec::Heuristic(Heuristic::JunctionRule);
     let contenders: Vec<Contender> = grid
         .iter()
         .map(|h| Contender {
             label: format!("{h:?}"),
             incoming: PolicySpec::Heuristic(*h),
-            junction: rule.clone(),
+            junction: junction.clone(),
         })
         .collect();
     let eps = run_matrix(plant, &contenders, seeds, pb)?;
