@@ -9,6 +9,14 @@
 3. The parallel env (random action for the agent with the event).
 4. `VecEnv` steps/s (one step = one decision of one plant) for several batch
    sizes and thread counts, with random actions from `sample_actions`.
+
+    python examples/benchmark.py --pairs 8  # 2 threads / 1 thread, paired
+
+With `--pairs N` it measures only the VecEnv's thread gain: N interleaved
+1-thread / 2-thread runs per batch size, each started after 0.3 s of at
+least 90 % idle CPU (Linux: /proc/stat), and prints the per-pair ratios'
+median and range (one thread's speed drifts with whatever else runs, so
+single figures mislead).
 """
 
 from __future__ import annotations
@@ -82,11 +90,49 @@ def rust_hour(layout, reps):
     return dt, turns
 
 
+def _cpu_times():
+    with open("/proc/stat") as f:
+        v = [int(x) for x in f.readline().split()[1:]]
+    return v[3] + v[4], sum(v)
+
+
+def wait_idle(max_wait=20.0):
+    """Waits (at most `max_wait` s) for 0.3 s of >= 90 % idle CPU."""
+    t_end = time.time() + max_wait
+    while time.time() < t_end:
+        i0, s0 = _cpu_times()
+        time.sleep(0.3)
+        i1, s1 = _cpu_times()
+        if s1 > s0 and (i1 - i0) / (s1 - s0) >= 0.9:
+            return True
+    return False
+
+
+def thread_pairs(layout, pairs):
+    for n in (16, 64, 256):
+        ones, twos = [], []
+        steps = max(200, 100_000 // n)
+        for _ in range(pairs):
+            wait_idle()
+            ones.append(vec_loop(layout, n, 1, steps)[0])
+            wait_idle()
+            twos.append(vec_loop(layout, n, 2, steps)[0])
+        r = sorted(b / a for a, b in zip(ones, twos))
+        print(f"VecEnv n={n:>3}: 1 thread {min(ones) / 1e3:.0f}-{max(ones) / 1e3:.0f} k, "
+              f"2 threads {min(twos) / 1e3:.0f}-{max(twos) / 1e3:.0f} k plant steps/s; "
+              f"2 / 1 per pair: median {r[len(r) // 2]:.2f} (range {r[0]:.2f}-{r[-1]:.2f})", flush=True)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--layout", default="three_loop")
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--pairs", type=int, default=0, help="only the VecEnv thread gain, N interleaved pairs per n")
     args = ap.parse_args(argv)
+    if args.pairs > 0:
+        print(f"layout {args.layout}")
+        thread_pairs(args.layout, args.pairs)
+        return
     k = 1 if args.quick else 3
     print(f"layout {args.layout}")
     dt, turns = rust_hour(args.layout, 10 * k)
