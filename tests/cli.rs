@@ -323,7 +323,14 @@ fn checkpoint_info_prints_the_record_and_its_training_line() {
 #[test]
 fn tune_takes_the_junction_policy_it_is_tuned_for() {
     refuses(
-        &["tune", "--heuristic", "medium", "--junction", "high", "--dry-run"],
+        &[
+            "tune",
+            "--heuristic",
+            "medium",
+            "--junction",
+            "high",
+            "--dry-run",
+        ],
         "decides for Incoming agents",
     );
     let dir = std::env::temp_dir().join(format!("mhs-des-tune-{}", std::process::id()));
@@ -343,7 +350,11 @@ fn tune_takes_the_junction_policy_it_is_tuned_for() {
         "--out-dir",
         d,
     ]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let text = std::fs::read_to_string(dir.join("medium.ron")).unwrap();
     assert!(text.contains("junctions: junction-random"), "{text}");
     let _ = std::fs::remove_dir_all(&dir);
