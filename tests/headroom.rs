@@ -2,10 +2,12 @@
 
 use indicatif::ProgressBar;
 use mhs_des::cli::{main_with, Cli};
-use mhs_des::decision::AgentClass;
+use mhs_des::decision::{AgentClass, Decision, DispatchPolicy};
 use mhs_des::model::layout::{Layout, Node, NodeKind};
 use mhs_des::model::plant::Plant;
 use mhs_des::registry::PolicySpec;
+use mhs_des::rng::Streams;
+use mhs_des::sim::engine::Sim;
 use mhs_des::sim::episode::run_episode;
 use mhs_des::study::headroom::{
     bound_episode, headroom, search_linear, Base, BoundConfig, Headroom, HeadroomConfig,
@@ -61,6 +63,7 @@ fn full_lookahead_bound_never_below_the_base() {
                 look_s: p.horizon as f64 / 10.0 + 1.0,
                 k: usize::MAX,
                 junctions,
+                futures: 0,
             };
             let base = base_tp(p, &b, seed);
             let (tp, _) = bound_episode(p, seed, &b, &cfg, &ProgressBar::hidden());
@@ -91,6 +94,7 @@ fn k_zero_is_the_base_exactly() {
                 look_s: 30.0,
                 k: 0,
                 junctions: false,
+                futures: 3,
             }),
             search: None,
         };
@@ -119,6 +123,7 @@ fn deterministic_across_runs_and_threads() {
             look_s: 60.0,
             k: 3,
             junctions: true,
+            futures: 0,
         }),
         search: Some(small_search()),
     };
@@ -212,6 +217,7 @@ fn more_than_64_storages() {
             look_s: 30.0,
             k: 80,
             junctions: false,
+            futures: 0,
         }),
         search: Some(small_search()),
     };
@@ -275,6 +281,7 @@ fn bad_search_settings_are_errors() {
                 look_s,
                 k: 1,
                 junctions: false,
+                futures: 0,
             }),
             search: None,
         };
@@ -354,4 +361,121 @@ fn cli_argument_errors() {
     assert!(err(&["--base", "nope"]).contains("unknown policy"));
     assert!(err(&["--threads", "0", "--only", "bound", "--seeds", "1"]).contains("--threads"));
     assert!(err(&["--hours", "0"]).contains("--hours"));
+}
+
+/// Runs `sim` to its end under High and the junction rule.
+fn finish(mut sim: Sim, p: &Arc<Plant>) -> mhs_des::sim::kpi::Kpis {
+    let b = Base::parse("high", "rule", p).unwrap();
+    let (mut i, mut j) = (b.incoming, b.junction);
+    sim.run(&mut i, &mut j, &mut Streams::new(0).policy());
+    sim.kpis()
+}
+
+/// A refreshed fork meets a new future: the same refresh seed gives the
+/// same bits, another seed other goods and orders; arrivals go on at the
+/// layout's rates (a Poisson stream redrawn from now on, not a burst or a
+/// gap); and the engine's invariants hold across the refresh.
+#[test]
+fn refreshed_futures_are_new_reproducible_and_at_the_rates() {
+    let p = plant(Layout::three_loop(), 3600.0);
+    let b = Base::parse("high", "rule", &p).unwrap();
+    let mut sim = Sim::new(p.clone(), 5);
+    sim.enable_checks();
+    let mut rng = Streams::new(5).policy();
+    // Into the episode, stopped at a pending decision (as a rollout forks).
+    while let Some(pd) = sim.next_decision() {
+        let a = {
+            let d = Decision {
+                pending: pd,
+                obs: &[],
+                view: sim.view(),
+            };
+            match pd.class {
+                AgentClass::Incoming => b.incoming.clone().decide(&d, &mut rng),
+                AgentClass::Junction => b.junction.clone().decide(&d, &mut rng),
+            }
+        };
+        sim.act(a);
+        // Half the hour: a fork that forgot to start its new streams at
+        // now would meet half an hour of goods at once.
+        if sim.now() > 18_000 {
+            break;
+        }
+    }
+    let fork = |s: Option<u64>| {
+        let mut c = sim.clone();
+        if let Some(s) = s {
+            c.refresh_future(s);
+        }
+        c
+    };
+    let own = finish(fork(None), &p);
+    let a = finish(fork(Some(7)), &p);
+    let a2 = finish(fork(Some(7)), &p);
+    let c = finish(fork(Some(8)), &p);
+    assert_eq!(format!("{a:?}"), format!("{a2:?}"));
+    assert_ne!(a.goods_arrived, own.goods_arrived);
+    assert_ne!(a.goods_arrived, c.goods_arrived);
+    assert_ne!(a.orders_arrived, c.orders_arrived);
+    let goods_rate: f64 = p
+        .incoming
+        .iter()
+        .map(|&i| p.points[i as usize].arrival_rate_per_tick)
+        .sum();
+    let horizon = p.horizon as f64;
+    for k in [&own, &a, &c] {
+        let want = goods_rate * horizon;
+        let got = k.goods_arrived as f64;
+        assert!(
+            (got - want).abs() < 5.0 * want.sqrt(),
+            "goods {got} against {want}"
+        );
+        let want = p.order_rate_per_tick * horizon;
+        let got = k.orders_arrived as f64;
+        assert!(
+            (got - want).abs() < 5.0 * want.sqrt(),
+            "orders {got} against {want}"
+        );
+    }
+    let mut checked = fork(Some(9));
+    finish_checked(&mut checked, &p);
+    assert_eq!(checked.violation(), None);
+}
+
+fn finish_checked(sim: &mut Sim, p: &Arc<Plant>) {
+    let b = Base::parse("high", "rule", p).unwrap();
+    let (mut i, mut j) = (b.incoming, b.junction);
+    sim.run(&mut i, &mut j, &mut Streams::new(0).policy());
+}
+
+/// The non-clairvoyant rollout (fresh futures) is deterministic for its
+/// arguments and thread count, and with junctions on it decides something
+/// other than the base on a short three_loop.
+#[test]
+fn fresh_future_bound_is_deterministic() {
+    let p = plant(Layout::three_loop(), 300.0);
+    let b = Base::parse("high", "junction-random", &p).unwrap();
+    let cfg = HeadroomConfig {
+        seeds: (0..2).collect(),
+        bound: Some(BoundConfig {
+            look_s: 60.0,
+            k: 2,
+            junctions: true,
+            futures: 2,
+        }),
+        search: None,
+    };
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| json(&headroom(&p, &b, &cfg, &mut hidden()).unwrap()))
+    };
+    let one = run(1);
+    assert_eq!(one, run(2));
+    let h = headroom(&p, &b, &cfg, &mut hidden()).unwrap();
+    let bound = h.bound.as_ref().unwrap();
+    assert_eq!(bound.futures, 2);
+    assert_ne!(bound.result.throughput, h.base_throughput);
 }

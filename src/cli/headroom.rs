@@ -46,6 +46,11 @@ pub struct HeadroomArgs {
     /// (about 10 000 more forks per hour on three_loop).
     #[arg(long)]
     pub junctions: bool,
+    /// Bound: play each candidate on this many fresh random futures and
+    /// keep the best mean (0, the default: on the episode's own future,
+    /// clairvoyant); 0..=1000, each costs as much again.
+    #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u16).range(0..=1000))]
+    pub futures: u16,
     /// Held-out seeds the bound, the best linear rule and the base run on.
     #[arg(long, default_value_t = 20, value_parser = common::seeds_arg)]
     pub seeds: usize,
@@ -109,6 +114,7 @@ pub fn headroom_cmd(a: HeadroomArgs) -> Result<()> {
             look_s: a.look,
             k: a.k,
             junctions: a.junctions,
+            futures: a.futures as usize,
         }),
         search: (a.only != Some(Only::Bound)).then_some(SearchConfig {
             iters: a.iters,

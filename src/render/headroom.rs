@@ -9,7 +9,15 @@ use std::fmt::Write as _;
 pub fn headroom_table(h: &Headroom) -> String {
     let mut rows: Vec<(String, &Comparison)> = Vec::new();
     if let Some(b) = &h.bound {
-        rows.push((format!("bound (look {} s, k {})", b.look_s, b.k), &b.result));
+        let mut label = format!("bound (look {} s, k {}", b.look_s, b.k);
+        if b.junctions {
+            label.push_str(", junctions");
+        }
+        if b.futures > 0 {
+            let _ = write!(label, ", {} fresh futures", b.futures);
+        }
+        label.push(')');
+        rows.push((label, &b.result));
     }
     if let Some(l) = &h.linear {
         rows.push((

@@ -175,6 +175,19 @@ impl EventQueue {
             .map_or(NOT_SCHEDULED, |(_, Reverse(k))| key_tick(*k));
     }
 
+    /// Removes `src`'s pending event, if any. Returns whether it had one.
+    /// Cost: two bit clears on the wheel, O(log n) in the heap.
+    pub fn cancel(&mut self, src: u32) -> bool {
+        let old = self.sched[src as usize];
+        if old == NOT_SCHEDULED {
+            return false;
+        }
+        self.unlink(src, old);
+        self.sched[src as usize] = NOT_SCHEDULED;
+        self.len -= 1;
+        true
+    }
+
     #[cold]
     fn unlink(&mut self, src: u32, tick: Tick) {
         if self.kind == QueueKind::Heap || self.in_heap[src as usize] {

@@ -6,9 +6,12 @@
 //!    random streams, so every fork meets the same future goods and orders),
 //!    the base policy's own choice and the `k` other storages of lowest In(s)
 //!    are each played `look` seconds ahead under the base policy, and the
-//!    best is kept (ties: the base's). The rule sees the future, so it is an
-//!    optimistic bound on what a dispatcher that sees only the present can
-//!    add to the base; if it finds little, MARL has little to find.
+//!    best is kept (ties: the base's). The rule sees the future. It is a
+//!    probe of what one decision is worth, not a ceiling: a policy that
+//!    deviates from the base at every decision can gain more than these
+//!    single steps (`docs/headroom.md`, "A bound it is not"). With
+//!    [`BoundConfig::futures`] the forks meet fresh random futures instead:
+//!    a rule that knows the state but not what is coming.
 //! 2. **The best linear rule found by direct search** ([`search_linear`]): a
 //!    cross-entropy search ([`Cem`]) over the weights of a [`LinearRule`],
 //!    scored on training seeds with common random numbers, then evaluated on
@@ -172,6 +175,13 @@ pub struct BoundConfig {
     /// bound is on incoming decisions only.
     #[serde(default)]
     pub junctions: bool,
+    /// 0: every fork meets the episode's own future (clairvoyant). M > 0:
+    /// each candidate is played on M fresh random futures of goods, orders
+    /// and policy draws ([`Sim::refresh_future`]), the same M for every
+    /// candidate of a decision, and judged by its mean: a rule that knows
+    /// the plant's state but not what is coming.
+    #[serde(default)]
+    pub futures: usize,
 }
 
 /// The throughput of one episode of the clairvoyant rollout rule (see the
@@ -192,26 +202,44 @@ pub fn bound_episode(
     // Reused for every decision: the candidates, lowest In first.
     let mut order: Vec<u32> = Vec::with_capacity(ns);
     let mut shown: Tick = 0;
+    let mut decision: u64 = 0;
     while let Some(pd) = sim.next_decision() {
         pb.inc((pd.tick - shown).max(0) as u64);
         shown = shown.max(pd.tick);
         let base_a = base.decide(&sim, pd, &mut rng);
         let mut a = base_a;
-        if pd.class == AgentClass::Junction && cfg.junctions {
+        decision += 1;
+        let value = |action: u32| {
             let until = pd.tick.saturating_add(look);
+            if cfg.futures == 0 {
+                return rollout(&sim, action, until, base, &rng, None);
+            }
+            (0..cfg.futures as u64)
+                .map(|j| {
+                    rollout(
+                        &sim,
+                        action,
+                        until,
+                        base,
+                        &rng,
+                        Some(future_seed(seed, decision, j)),
+                    )
+                })
+                .sum()
+        };
+        if pd.class == AgentClass::Junction && cfg.junctions {
             let other = u32::from(base_a == 0);
-            if rollout(&sim, other, until, base, &rng) > rollout(&sim, base_a, until, base, &rng) {
+            if value(other) > value(base_a) {
                 a = other;
             }
         } else if pd.class == AgentClass::Incoming && k > 0 {
-            let until = pd.tick.saturating_add(look);
-            let mut best = rollout(&sim, base_a, until, base, &rng);
+            let mut best = value(base_a);
             let v = sim.view();
             order.clear();
             order.extend((0..ns as u32).filter(|&s| s != base_a));
             order.sort_unstable_by_key(|&s| (v.in_s[s as usize], s));
             for &cand in &order[..k] {
-                let tp = rollout(&sim, cand, until, base, &rng);
+                let tp = value(cand);
                 if tp > best {
                     best = tp;
                     a = cand;
@@ -224,13 +252,41 @@ pub fn bound_episode(
     (sim.throughput(), sim.kpis().gridlock.is_some())
 }
 
+/// The seed of fresh future `j` of the `decision`-th decision of the
+/// episode on `seed` (a splitmix-style mix, so nearby triples differ in
+/// every bit).
+fn future_seed(seed: u64, decision: u64, j: u64) -> u64 {
+    let mut z = seed
+        .wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        .wrapping_add(decision.wrapping_mul(0xBF58_476D_1CE4_E5B9))
+        .wrapping_add(j.wrapping_mul(0x94D0_49BB_1331_11EB));
+    z ^= z >> 31;
+    z = z.wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z ^ (z >> 29)
+}
+
 /// Throughput of a fork of `sim` that answers its pending decision with
 /// `action` and the base after it, up to its first decision at or after
-/// `until`. The fork's policy stream is a copy of the episode's, so the
-/// base's own action replays the episode's future exactly.
-fn rollout(sim: &Sim, action: u32, until: Tick, base: &Base, rng: &Stream) -> u64 {
+/// `until`. Without `fresh` the fork's policy stream is a copy of the
+/// episode's, so the base's own action replays the episode's future
+/// exactly; with `fresh`, goods, orders and policy draws after now come from
+/// that seed instead.
+fn rollout(
+    sim: &Sim,
+    action: u32,
+    until: Tick,
+    base: &Base,
+    rng: &Stream,
+    fresh: Option<u64>,
+) -> u64 {
     let mut c = sim.clone();
-    let mut r = rng.clone();
+    let mut r = match fresh {
+        None => rng.clone(),
+        Some(s) => {
+            c.refresh_future(s);
+            Streams::new(s).policy()
+        }
+    };
     c.act(action);
     while let Some(pd) = c.next_decision() {
         if pd.tick >= until {
@@ -652,6 +708,10 @@ pub struct BoundResult {
     /// Storages tried besides the base's choice (capped at the storage
     /// count less one).
     pub k: usize,
+    /// Junction decisions were improved too.
+    pub junctions: bool,
+    /// Fresh futures per candidate (0: the episode's own, clairvoyant).
+    pub futures: usize,
     /// Against the base.
     pub result: Comparison,
 }
@@ -775,6 +835,8 @@ pub fn headroom(
         BoundResult {
             look_s: b.look_s,
             k: b.k.min(plant.storages.len().saturating_sub(1)),
+            junctions: b.junctions,
+            futures: b.futures,
             result: Comparison::new(&eps, &base_tp),
         }
     });

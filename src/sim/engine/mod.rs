@@ -243,6 +243,14 @@ impl Arrivals {
         let u: f64 = self.rng.gen();
         -libm::log(1.0 - u) / self.rate
     }
+    /// The same stream redrawn with `rng` from time `from` on: a Poisson
+    /// process forgets its past, so this is the process's future given
+    /// nothing about it.
+    fn fresh(rng: Stream, rate: f64, from: f64) -> Arrivals {
+        let mut a = Arrivals::new(rng, rate);
+        a.next += from;
+        a
+    }
     fn tick(&self) -> Tick {
         if self.next.is_finite() && self.next < (Tick::MAX / 4) as f64 {
             self.next.floor() as Tick
@@ -603,6 +611,29 @@ impl Sim {
                 self.promote(s as u32);
             }
         }
+    }
+
+    /// Replaces the future goods and orders (every arrival after the
+    /// current tick) with fresh draws from `seed`'s streams, keeping the
+    /// plant's state: a fork that no longer knows what is coming, for
+    /// non-clairvoyant rollouts (`study::headroom`). Goods and orders of the
+    /// current tick have been handled by the time a decision is pending,
+    /// since their events come first in a tick. O(streams).
+    pub fn refresh_future(&mut self, seed: u64) {
+        let streams = Streams::new(seed);
+        let from = (self.now + 1) as f64;
+        for i in 0..self.goods.len() {
+            let rate = self.goods[i].rate;
+            self.goods[i] = Arrivals::fresh(streams.goods(i), rate, from);
+            let src = self.src_goods + i as u32;
+            self.queue.cancel(src);
+            let t = self.goods[i].tick();
+            self.schedule(src, t);
+        }
+        self.orders = Arrivals::fresh(streams.orders(), self.orders.rate, from);
+        self.queue.cancel(self.src_orders);
+        let t = self.orders.tick();
+        self.schedule(self.src_orders, t);
     }
 
     /// The plant.
