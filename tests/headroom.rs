@@ -112,6 +112,15 @@ fn json(h: &Headroom) -> String {
     serde_json::to_string(h).unwrap()
 }
 
+/// The study's JSON, run on a pool of `threads` threads.
+fn json_on(threads: usize, p: &Arc<Plant>, b: &Base, cfg: &HeadroomConfig) -> String {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap();
+    pool.install(|| json(&headroom(p, b, cfg, &mut hidden()).unwrap()))
+}
+
 /// Same arguments, same numbers, whatever the thread count.
 #[test]
 fn deterministic_across_runs_and_threads() {
@@ -127,13 +136,7 @@ fn deterministic_across_runs_and_threads() {
         }),
         search: Some(small_search()),
     };
-    let run = |threads: usize| {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap();
-        pool.install(|| json(&headroom(&p, &b, &cfg, &mut hidden()).unwrap()))
-    };
+    let run = |threads: usize| json_on(threads, &p, &b, &cfg);
     let one = run(1);
     assert_eq!(one, run(2));
     assert_eq!(one, run(1));
@@ -364,7 +367,7 @@ fn cli_argument_errors() {
 }
 
 /// Runs `sim` to its end under High and the junction rule.
-fn finish(mut sim: Sim, p: &Arc<Plant>) -> mhs_des::sim::kpi::Kpis {
+fn finish(sim: &mut Sim, p: &Arc<Plant>) -> mhs_des::sim::kpi::Kpis {
     let b = Base::parse("high", "rule", p).unwrap();
     let (mut i, mut j) = (b.incoming, b.junction);
     sim.run(&mut i, &mut j, &mut Streams::new(0).policy());
@@ -409,10 +412,10 @@ fn refreshed_futures_are_new_reproducible_and_at_the_rates() {
         }
         c
     };
-    let own = finish(fork(None), &p);
-    let a = finish(fork(Some(7)), &p);
-    let a2 = finish(fork(Some(7)), &p);
-    let c = finish(fork(Some(8)), &p);
+    let own = finish(&mut fork(None), &p);
+    let a = finish(&mut fork(Some(7)), &p);
+    let a2 = finish(&mut fork(Some(7)), &p);
+    let c = finish(&mut fork(Some(8)), &p);
     assert_eq!(format!("{a:?}"), format!("{a2:?}"));
     assert_ne!(a.goods_arrived, own.goods_arrived);
     assert_ne!(a.goods_arrived, c.goods_arrived);
@@ -438,14 +441,8 @@ fn refreshed_futures_are_new_reproducible_and_at_the_rates() {
         );
     }
     let mut checked = fork(Some(9));
-    finish_checked(&mut checked, &p);
+    finish(&mut checked, &p);
     assert_eq!(checked.violation(), None);
-}
-
-fn finish_checked(sim: &mut Sim, p: &Arc<Plant>) {
-    let b = Base::parse("high", "rule", p).unwrap();
-    let (mut i, mut j) = (b.incoming, b.junction);
-    sim.run(&mut i, &mut j, &mut Streams::new(0).policy());
 }
 
 /// The non-clairvoyant rollout (fresh futures) is deterministic for its
@@ -465,13 +462,7 @@ fn fresh_future_bound_is_deterministic() {
         }),
         search: None,
     };
-    let run = |threads: usize| {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap();
-        pool.install(|| json(&headroom(&p, &b, &cfg, &mut hidden()).unwrap()))
-    };
+    let run = |threads: usize| json_on(threads, &p, &b, &cfg);
     let one = run(1);
     assert_eq!(one, run(2));
     let h = headroom(&p, &b, &cfg, &mut hidden()).unwrap();
