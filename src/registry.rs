@@ -77,6 +77,11 @@ pub fn looks_like_checkpoint(path: &std::path::Path) -> bool {
 }
 
 impl PolicySpec {
+    /// The junction rule, the default junction policy everywhere.
+    pub fn junction_rule() -> PolicySpec {
+        PolicySpec::Heuristic(Heuristic::JunctionRule)
+    }
+
     /// Resolves a CLI word for `plant`: a heuristic name (`medium` and `high`
     /// with that plant's tuned constants), a checkpoint, or a file.
     pub fn parse(word: &str, plant: &Plant) -> Result<PolicySpec, RegistryError> {

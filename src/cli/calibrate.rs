@@ -170,7 +170,7 @@ pub fn calibrate_cmd(a: CalibrateArgs) -> Result<()> {
                 tune::grid_search(
                     &plant,
                     &grid,
-                    &crate::registry::PolicySpec::Heuristic(crate::policy::Heuristic::JunctionRule),
+                    &crate::registry::PolicySpec::junction_rule(),
                     &train,
                     &pb,
                 )

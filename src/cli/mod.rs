@@ -370,8 +370,9 @@ fn tune_cmd(a: TuneArgs) -> Result<()> {
         other => bail!("--heuristic must be high, medium or all (got {other})"),
     };
     let seeds = seed_range(a.seed_base, a.seeds)?;
+    // Built once here (which also checks a checkpoint against the plant)
+    // so that a wrong word fails before any output is prepared.
     let junction = PolicySpec::parse(&a.junction, &plant)?;
-    junction.check_plant(&plant)?;
     junction
         .build(&plant, AgentClass::Junction)
         .with_context(|| format!("--junction {}", a.junction))?;

@@ -481,7 +481,7 @@ pub fn tune_for(
     let scored = tune::grid_search(
         plant,
         &g,
-        &PolicySpec::Heuristic(Heuristic::JunctionRule),
+        &PolicySpec::junction_rule(),
         seeds,
         &ProgressBar::hidden(),
     )?;

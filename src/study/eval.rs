@@ -8,7 +8,6 @@
 
 use crate::decision::AgentClass;
 use crate::model::plant::Plant;
-use crate::policy::Heuristic;
 use crate::registry::PolicySpec;
 use crate::registry::RegistryError;
 use crate::sim::episode::run_episode;
@@ -37,7 +36,7 @@ impl Contender {
         Ok(Contender {
             label: word.to_string(),
             incoming: PolicySpec::parse(word, plant)?,
-            junction: PolicySpec::Heuristic(Heuristic::JunctionRule),
+            junction: PolicySpec::junction_rule(),
         })
     }
 }
