@@ -225,7 +225,7 @@ fn more_than_64_storages() {
         search: Some(small_search()),
     };
     let h = headroom(&p, &b, &cfg, &mut hidden()).unwrap();
-    assert_eq!(h.bound.as_ref().unwrap().k, 69);
+    assert_eq!(h.bound.as_ref().unwrap().config.k, 69);
     let w = &h.linear.as_ref().unwrap().search.weights;
     assert_eq!(w.storage_bias.len(), 70);
     assert_eq!(LinearWeights::from_flat(&p, &w.to_flat()).unwrap(), *w);
@@ -467,6 +467,6 @@ fn fresh_future_bound_is_deterministic() {
     assert_eq!(one, run(2));
     let h = headroom(&p, &b, &cfg, &mut hidden()).unwrap();
     let bound = h.bound.as_ref().unwrap();
-    assert_eq!(bound.futures, 2);
+    assert_eq!(bound.config.futures, 2);
     assert_ne!(bound.result.throughput, h.base_throughput);
 }

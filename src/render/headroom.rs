@@ -9,12 +9,13 @@ use std::fmt::Write as _;
 pub fn headroom_table(h: &Headroom) -> String {
     let mut rows: Vec<(String, &Comparison)> = Vec::new();
     if let Some(b) = &h.bound {
-        let mut label = format!("bound (look {} s, k {}", b.look_s, b.k);
-        if b.junctions {
+        let c = &b.config;
+        let mut label = format!("bound (look {} s, k {}", c.look_s, c.k);
+        if c.junctions {
             label.push_str(", junctions");
         }
-        if b.futures > 0 {
-            let _ = write!(label, ", {} fresh futures", b.futures);
+        if c.futures > 0 {
+            let _ = write!(label, ", {} fresh futures", c.futures);
         }
         label.push(')');
         rows.push((label, &b.result));

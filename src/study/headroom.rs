@@ -703,15 +703,10 @@ impl Comparison {
 /// The bound's result.
 #[derive(Debug, Clone, Serialize)]
 pub struct BoundResult {
-    /// Look-ahead in seconds.
-    pub look_s: f64,
-    /// Storages tried besides the base's choice (capped at the storage
-    /// count less one).
-    pub k: usize,
-    /// Junction decisions were improved too.
-    pub junctions: bool,
-    /// Fresh futures per candidate (0: the episode's own, clairvoyant).
-    pub futures: usize,
+    /// How it ran, `k` capped at the storage count less one (flattened
+    /// into the JSON: `look_s`, `k`, `junctions`, `futures`).
+    #[serde(flatten)]
+    pub config: BoundConfig,
     /// Against the base.
     pub result: Comparison,
 }
@@ -833,10 +828,10 @@ pub fn headroom(
             .collect();
         pb.finish_and_clear();
         BoundResult {
-            look_s: b.look_s,
-            k: b.k.min(plant.storages.len().saturating_sub(1)),
-            junctions: b.junctions,
-            futures: b.futures,
+            config: BoundConfig {
+                k: b.k.min(plant.storages.len().saturating_sub(1)),
+                ..b
+            },
             result: Comparison::new(&eps, &base_tp),
         }
     });
