@@ -470,3 +470,42 @@ fn fresh_future_bound_is_deterministic() {
     assert_eq!(bound.config.futures, 2);
     assert_ne!(bound.result.throughput, h.base_throughput);
 }
+
+/// `incoming_only`: the junction weights stay at zero, the junctions follow
+/// the base's heuristic (here a coin, which the rule's zero junction weights
+/// are not: the junction rule), and the result is the same on any thread
+/// count.
+#[test]
+fn incoming_only_search_keeps_the_base_junctions() {
+    let p = plant(Layout::three_loop(), 300.0);
+    let b = Base::parse("high", "junction-random", &p).unwrap();
+    let cfg = HeadroomConfig {
+        seeds: (0..3).collect(),
+        bound: None,
+        search: Some(SearchConfig {
+            incoming_only: true,
+            ..small_search()
+        }),
+    };
+    let one = json_on(1, &p, &b, &cfg);
+    assert_eq!(one, json_on(2, &p, &b, &cfg));
+    let h = headroom(&p, &b, &cfg, &mut hidden()).unwrap();
+    let l = h.linear.as_ref().unwrap();
+    assert!(l.config.incoming_only);
+    let w = &l.search.weights;
+    assert!(w
+        .junction_theta
+        .iter()
+        .chain(&w.junction)
+        .all(|&x| x == 0.0));
+    let rule = LinearRule::new(&p, w.clone()).unwrap();
+    let mut by_rule_at_junctions = Vec::new();
+    for (i, &seed) in h.seeds.iter().enumerate() {
+        let (mut a, mut j) = (rule.clone(), b.junction);
+        let k = run_episode(&p, seed, &mut a, &mut j);
+        assert_eq!(l.result.throughput[i], k.throughput, "seed {seed}");
+        let (mut a, mut r) = (rule.clone(), rule.clone());
+        by_rule_at_junctions.push(run_episode(&p, seed, &mut a, &mut r).throughput);
+    }
+    assert_ne!(l.result.throughput, by_rule_at_junctions);
+}

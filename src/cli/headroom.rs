@@ -75,6 +75,11 @@ pub struct HeadroomArgs {
     /// Linear search: seed of the candidate draws.
     #[arg(long, default_value_t = 1)]
     pub cem_seed: u64,
+    /// Linear search: search only the incoming weights; the junctions
+    /// follow `--junction` (without it the rule decides there too, starting
+    /// from the junction rule).
+    #[arg(long)]
+    pub linear_incoming_only: bool,
     /// Run only the bound or only the linear search (default: both).
     #[arg(long, value_enum)]
     pub only: Option<Only>,
@@ -123,6 +128,7 @@ pub fn headroom_cmd(a: HeadroomArgs) -> Result<()> {
             cem_seed: a.cem_seed,
             train_seeds: a.train_seeds,
             train_seed_base: a.train_seed_base,
+            incoming_only: a.linear_incoming_only,
         }),
     };
     let show = !a.quiet && std::io::stderr().is_terminal();

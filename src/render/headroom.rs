@@ -23,8 +23,15 @@ pub fn headroom_table(h: &Headroom) -> String {
     if let Some(l) = &h.linear {
         rows.push((
             format!(
-                "linear ({} x {}, {} train seeds)",
-                l.config.iters, l.config.population, l.config.train_seeds
+                "linear ({} x {}, {} train seeds{})",
+                l.config.iters,
+                l.config.population,
+                l.config.train_seeds,
+                if l.config.incoming_only {
+                    ", incoming only"
+                } else {
+                    ""
+                }
             ),
             &l.result,
         ));

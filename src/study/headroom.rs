@@ -41,6 +41,7 @@ use crate::registry::{PolicySpec, RegistryError};
 use crate::rng::{Stream, Streams};
 use crate::sim::engine::Sim;
 use crate::sim::episode::run_episode;
+use crate::sim::kpi::Kpis;
 use crate::study::cem::{Cem, CemConfig};
 use crate::study::eval::run_grid;
 use crate::study::stats::{paired, quantile, Paired};
@@ -513,6 +514,11 @@ pub struct SearchConfig {
     pub train_seeds: usize,
     /// First training seed.
     pub train_seed_base: u64,
+    /// Search only the incoming weights: the junctions follow the base's
+    /// junction heuristic (a coin, say) and the rule's junction weights stay
+    /// at zero. Off, the rule decides at the junctions too.
+    #[serde(default)]
+    pub incoming_only: bool,
 }
 
 impl Default for SearchConfig {
@@ -524,6 +530,7 @@ impl Default for SearchConfig {
             cem_seed: 1,
             train_seeds: 20,
             train_seed_base: TRAIN_SEED_BASE,
+            incoming_only: false,
         }
     }
 }
@@ -583,17 +590,37 @@ fn check_search(cfg: &SearchConfig) -> Result<(), HeadroomError> {
 
 /// Throughput of `rule` (both classes) on each seed, in parallel, and
 /// whether each episode gridlocked.
+/// One episode of `rule` at the incoming points and, at the junctions,
+/// `rule` or (`incoming_only`) the base's junction heuristic.
+fn rule_episode(
+    plant: &Arc<Plant>,
+    rule: &LinearRule,
+    base: &Base,
+    incoming_only: bool,
+    seed: u64,
+) -> Kpis {
+    let mut i = rule.clone();
+    if incoming_only {
+        let mut j = base.junction;
+        run_episode(plant, seed, &mut i, &mut j)
+    } else {
+        let mut j = rule.clone();
+        run_episode(plant, seed, &mut i, &mut j)
+    }
+}
+
 fn rule_episodes(
     plant: &Arc<Plant>,
     rule: &LinearRule,
+    base: &Base,
+    incoming_only: bool,
     seeds: &[u64],
     pb: &ProgressBar,
 ) -> Vec<(u64, bool)> {
     seeds
         .par_iter()
         .map(|&s| {
-            let (mut i, mut j) = (rule.clone(), rule.clone());
-            let k = run_episode(plant, s, &mut i, &mut j);
+            let k = rule_episode(plant, rule, base, incoming_only, s);
             pb.inc(1);
             (k.throughput, k.gridlock.is_some())
         })
@@ -618,7 +645,14 @@ pub fn search_linear(
         .par_iter()
         .map(|&s| base.episode(plant, s).0)
         .collect();
-    let (lo, hi) = LinearWeights::search_box(plant);
+    let (mut lo, mut hi) = LinearWeights::search_box(plant);
+    if cfg.incoming_only {
+        // A zero-width box pins the unused junction weights at zero.
+        let first = GLOBAL_FEATURES.len() + plant.storages.len();
+        for d in first..lo.len() {
+            (lo[d], hi[d]) = (0.0, 0.0);
+        }
+    }
     let mut cem = Cem::new(
         lo,
         hi,
@@ -639,8 +673,7 @@ pub fn search_linear(
             .map(|w| LinearRule::new(plant, LinearWeights::from_flat(plant, w)?))
             .collect::<Result<Vec<_>, _>>()?;
         let tp = run_grid(&rules, &train, |rule, seed| {
-            let (mut a, mut b) = (rule.clone(), rule.clone());
-            let k = run_episode(plant, seed, &mut a, &mut b);
+            let k = rule_episode(plant, rule, base, cfg.incoming_only, seed);
             pb.inc(1);
             Ok::<u64, std::convert::Infallible>(k.throughput)
         })
@@ -846,7 +879,7 @@ pub fn headroom(
             pb.finish_and_clear();
             let rule = LinearRule::new(plant, found.weights.clone())?;
             let pb = bar(Phase::Linear, seeds.len() as u64);
-            let eps = rule_episodes(plant, &rule, seeds, &pb);
+            let eps = rule_episodes(plant, &rule, base, s.incoming_only, seeds, &pb);
             pb.finish_and_clear();
             Some(LinearResult {
                 config: *s,
