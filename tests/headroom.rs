@@ -66,7 +66,7 @@ fn full_lookahead_bound_never_below_the_base() {
                 futures: 0,
             };
             let base = base_tp(p, &b, seed);
-            let (tp, _) = bound_episode(p, seed, &b, &cfg, &ProgressBar::hidden());
+            let (tp, _) = bound_episode(p, seed, &b, &cfg, &ProgressBar::hidden(), None);
             assert!(
                 tp >= base,
                 "{} {word} seed {seed} (junctions {junctions}): bound {tp} < base {base}",
@@ -89,6 +89,7 @@ fn k_zero_is_the_base_exactly() {
     ] {
         let b = Base::parse(word, "rule", &p).unwrap();
         let cfg = HeadroomConfig {
+            teacher: false,
             seeds: (0..4).collect(),
             bound: Some(BoundConfig {
                 look_s: 30.0,
@@ -127,6 +128,7 @@ fn deterministic_across_runs_and_threads() {
     let p = plant(Layout::three_loop(), 300.0);
     let b = Base::parse("high", "rule", &p).unwrap();
     let cfg = HeadroomConfig {
+        teacher: false,
         seeds: (0..3).collect(),
         bound: Some(BoundConfig {
             look_s: 60.0,
@@ -215,6 +217,7 @@ fn more_than_64_storages() {
     assert_eq!(p.storages.len(), 70);
     let b = Base::parse("high", "rule", &p).unwrap();
     let cfg = HeadroomConfig {
+        teacher: false,
         seeds: vec![0, 1],
         bound: Some(BoundConfig {
             look_s: 30.0,
@@ -272,6 +275,7 @@ fn bad_search_settings_are_errors() {
         assert!(search_linear(&p, &b, &bad, &pb).is_err(), "{bad:?}");
     }
     let no_seeds = HeadroomConfig {
+        teacher: false,
         seeds: vec![],
         bound: None,
         search: None,
@@ -279,6 +283,7 @@ fn bad_search_settings_are_errors() {
     assert!(headroom(&p, &b, &no_seeds, &mut hidden()).is_err());
     for look_s in [0.0, -1.0, f64::NAN] {
         let cfg = HeadroomConfig {
+            teacher: false,
             seeds: vec![0],
             bound: Some(BoundConfig {
                 look_s,
@@ -342,6 +347,39 @@ fn cli_runs_and_writes_json() {
     let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&f).unwrap()).unwrap();
     assert!(v["linear"].is_null());
     assert_eq!(v["bound"]["result"]["throughput"], v["base_throughput"]);
+    // The teacher CSV: a header with the observation's columns, one row per
+    // judged decision (tiny's incoming decisions, every storage tried).
+    let t = dir.join("sub").join("teacher.csv");
+    let ts = t.display().to_string();
+    cli(&[
+        "--only",
+        "bound",
+        "--seeds",
+        "1",
+        "--k",
+        "all",
+        "--look",
+        "30",
+        "--quiet",
+        "--teacher-out",
+        &ts,
+    ])
+    .unwrap();
+    let text = std::fs::read_to_string(&t).unwrap();
+    let mut lines = text.lines();
+    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let p = Plant::tiny();
+    assert_eq!(head[..3], ["seed", "tick", "class"]);
+    assert_eq!(head.len(), 9 + p.obs_len());
+    assert_eq!(
+        head.last().copied(),
+        Some(format!("obs_{}", p.obs_len() - 1).as_str())
+    );
+    let rows: Vec<&str> = lines.collect();
+    assert!(!rows.is_empty());
+    assert!(rows
+        .iter()
+        .all(|r| r.split(',').count() == head.len() && r.contains(",incoming,")));
     std::fs::remove_dir_all(&dir).ok();
 }
 
@@ -364,6 +402,7 @@ fn cli_argument_errors() {
     assert!(err(&["--base", "nope"]).contains("unknown policy"));
     assert!(err(&["--threads", "0", "--only", "bound", "--seeds", "1"]).contains("--threads"));
     assert!(err(&["--hours", "0"]).contains("--hours"));
+    assert!(err(&["--only", "linear", "--teacher-out", "t.csv"]).contains("--teacher-out"));
 }
 
 /// Runs `sim` to its end under High and the junction rule.
@@ -453,6 +492,7 @@ fn fresh_future_bound_is_deterministic() {
     let p = plant(Layout::three_loop(), 300.0);
     let b = Base::parse("high", "junction-random", &p).unwrap();
     let cfg = HeadroomConfig {
+        teacher: false,
         seeds: (0..2).collect(),
         bound: Some(BoundConfig {
             look_s: 60.0,
@@ -480,6 +520,7 @@ fn incoming_only_search_keeps_the_base_junctions() {
     let p = plant(Layout::three_loop(), 300.0);
     let b = Base::parse("high", "junction-random", &p).unwrap();
     let cfg = HeadroomConfig {
+        teacher: false,
         seeds: (0..3).collect(),
         bound: None,
         search: Some(SearchConfig {
@@ -508,4 +549,63 @@ fn incoming_only_search_keeps_the_base_junctions() {
         by_rule_at_junctions.push(run_episode(&p, seed, &mut a, &mut r).throughput);
     }
     assert_ne!(l.result.throughput, by_rule_at_junctions);
+}
+
+/// `teacher`: one row per decision of the rule's episodes, in order. Replaying
+/// the rows' actions on a fresh episode meets the same decisions with the
+/// same observations and ends at the bound's throughput; a changed action
+/// has the higher value; and recording changes no result.
+#[test]
+fn teacher_rows_are_the_rules_episode() {
+    let p = plant(Layout::three_loop(), 300.0);
+    let b = Base::parse("high", "junction-random", &p).unwrap();
+    let mut cfg = HeadroomConfig {
+        teacher: true,
+        seeds: (0..2).collect(),
+        bound: Some(BoundConfig {
+            look_s: 60.0,
+            k: 2,
+            junctions: true,
+            futures: 2,
+        }),
+        search: None,
+    };
+    let h = headroom(&p, &b, &cfg, &mut hidden()).unwrap();
+    let bound = h.bound.as_ref().unwrap();
+    let rows = &bound.teacher;
+    let mut changed = 0;
+    for (i, &seed) in h.seeds.iter().enumerate() {
+        let mine: Vec<_> = rows.iter().filter(|r| r.seed == seed).collect();
+        assert!(mine.iter().any(|r| r.class == AgentClass::Junction));
+        let mut sim = Sim::new(p.clone(), seed);
+        let mut obs = vec![0.0f32; p.obs_len()];
+        let mut n = 0;
+        while let Some(pd) = sim.next_decision() {
+            let r = mine[n];
+            assert_eq!((r.tick, r.agent, r.class), (pd.tick, pd.agent, pd.class));
+            sim.observe(pd.agent as usize, &mut obs);
+            assert_eq!(r.obs, obs);
+            assert!(r.obs.iter().all(|x| (0.0..=1.0).contains(x)));
+            assert!(r.value >= r.runner_up);
+            if r.class == AgentClass::Junction {
+                assert!(r.runner_up == r.base_value || r.value == r.base_value);
+            }
+            if r.action == r.base_action {
+                assert_eq!(r.value, r.base_value);
+            } else {
+                assert!(r.value > r.base_value);
+                changed += 1;
+            }
+            sim.act(r.action);
+            n += 1;
+        }
+        assert_eq!(n, mine.len(), "seed {seed}");
+        assert_eq!(sim.throughput(), bound.result.throughput[i]);
+    }
+    assert!(changed > 0);
+    let with = json(&h);
+    cfg.teacher = false;
+    let h = headroom(&p, &b, &cfg, &mut hidden()).unwrap();
+    assert!(h.bound.as_ref().unwrap().teacher.is_empty());
+    assert_eq!(with, json(&h));
 }

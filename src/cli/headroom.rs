@@ -2,7 +2,7 @@
 //! [`crate::study::headroom`], the table [`crate::render::headroom`].
 
 use super::common::{self, prepare_outputs, seed_range, untuned_note, with_threads, PlantArgs};
-use crate::render::headroom::headroom_table;
+use crate::render::headroom::{headroom_table, write_teacher_csv};
 use crate::render::report::write_json;
 use crate::study::eval::progress_bar;
 use crate::study::headroom::{
@@ -83,6 +83,12 @@ pub struct HeadroomArgs {
     /// Run only the bound or only the linear search (default: both).
     #[arg(long, value_enum)]
     pub only: Option<Only>,
+    /// Bound: write one CSV row per decision it judged (seed, tick, class,
+    /// agent, the base's and the rule's actions and rollout values, the best
+    /// other candidate's value, then the agent's observation obs_0..):
+    /// imitation data for a student of the rollout policy.
+    #[arg(long)]
+    pub teacher_out: Option<PathBuf>,
     /// Write everything (per-seed throughput, the rule's weights, the
     /// search's path) as JSON.
     #[arg(long)]
@@ -109,9 +115,12 @@ pub fn headroom_cmd(a: HeadroomArgs) -> Result<()> {
     let plant = a.plant.plant()?;
     untuned_note(&a.base, &plant);
     let base = Base::parse(&a.base, &a.junction, &plant)?;
-    if let Some(p) = &a.json {
-        prepare_outputs([p.as_path()])?;
+    if a.teacher_out.is_some() && a.only == Some(Only::Linear) {
+        anyhow::bail!(
+            "--teacher-out records the bound's decisions: it needs the bound (drop --only linear)"
+        );
     }
+    prepare_outputs(a.json.iter().chain(&a.teacher_out).map(|p| p.as_path()))?;
     seed_range(a.train_seed_base, a.train_seeds)?;
     let cfg = HeadroomConfig {
         seeds: seed_range(a.seed_base, a.seeds)?,
@@ -130,6 +139,7 @@ pub fn headroom_cmd(a: HeadroomArgs) -> Result<()> {
             train_seed_base: a.train_seed_base,
             incoming_only: a.linear_incoming_only,
         }),
+        teacher: a.teacher_out.is_some(),
     };
     let show = !a.quiet && std::io::stderr().is_terminal();
     let t0 = std::time::Instant::now();
@@ -142,6 +152,10 @@ pub fn headroom_cmd(a: HeadroomArgs) -> Result<()> {
     eprintln!("headroom in {:.1} s", t0.elapsed().as_secs_f64());
     if let Some(p) = &a.json {
         write_json(&h, p).with_context(|| format!("writing {}", p.display()))?;
+    }
+    if let (Some(p), Some(b)) = (&a.teacher_out, &h.bound) {
+        write_teacher_csv(&b.teacher, plant.obs_len(), p)
+            .with_context(|| format!("writing {}", p.display()))?;
     }
     Ok(())
 }

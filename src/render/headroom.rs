@@ -1,8 +1,10 @@
 //! The `headroom` table: the base, the clairvoyant bound and the best linear
 //! rule on the held-out seeds.
 
-use crate::study::headroom::{Comparison, Headroom};
+use crate::decision::AgentClass;
+use crate::study::headroom::{Comparison, Headroom, TeacherRow};
 use std::fmt::Write as _;
+use std::path::Path;
 
 /// One row per contender: median, the medians' %, the mean paired % with
 /// its 95 % interval, and wins / losses against the base.
@@ -100,4 +102,48 @@ fn gridlocked(n: usize) -> String {
     } else {
         String::new()
     }
+}
+
+/// `--teacher-out`: one row per judged decision, `seed, tick, class, agent,
+/// base_action, action, base_value, value, runner_up`, then the observation as
+/// `obs_0 ..` (as many columns as the plant's observation has entries).
+pub fn write_teacher_csv(rows: &[TeacherRow], obs_len: usize, path: &Path) -> std::io::Result<()> {
+    let mut w = csv::Writer::from_path(path)?;
+    let mut head: Vec<String> = [
+        "seed",
+        "tick",
+        "class",
+        "agent",
+        "base_action",
+        "action",
+        "base_value",
+        "value",
+        "runner_up",
+    ]
+    .map(String::from)
+    .to_vec();
+    head.extend((0..obs_len).map(|i| format!("obs_{i}")));
+    w.write_record(&head)?;
+    let mut rec: Vec<String> = Vec::with_capacity(head.len());
+    for r in rows {
+        rec.clear();
+        rec.push(r.seed.to_string());
+        rec.push(r.tick.to_string());
+        rec.push(
+            match r.class {
+                AgentClass::Incoming => "incoming",
+                AgentClass::Junction => "junction",
+            }
+            .into(),
+        );
+        rec.push(r.agent.to_string());
+        rec.push(r.base_action.to_string());
+        rec.push(r.action.to_string());
+        rec.push(r.base_value.to_string());
+        rec.push(r.value.to_string());
+        rec.push(r.runner_up.to_string());
+        rec.extend(r.obs.iter().map(|x| x.to_string()));
+        w.write_record(&rec)?;
+    }
+    w.flush()
 }

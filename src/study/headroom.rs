@@ -185,15 +185,46 @@ pub struct BoundConfig {
     pub futures: usize,
 }
 
+/// One decision the rollout rule judged, with what an actor would have
+/// seen there: imitation data for a student of the rollout policy
+/// (`headroom --teacher-out`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TeacherRow {
+    /// Episode seed.
+    pub seed: u64,
+    /// Tick of the decision.
+    pub tick: Tick,
+    /// Incoming or junction.
+    pub class: AgentClass,
+    /// Agent index (incoming agents first, then junctions).
+    pub agent: u32,
+    /// The base's action.
+    pub base_action: u32,
+    /// The rule's action (the base's unless a candidate did better).
+    pub action: u32,
+    /// Rollout throughput of the base's action: the fork's completions up
+    /// to `look` (mean over the futures with [`BoundConfig::futures`]).
+    pub base_value: f64,
+    /// The same for the rule's action.
+    pub value: f64,
+    /// The best value among the other candidates tried (at a junction, the
+    /// other direction's): `value - runner_up` is how sure the rule is.
+    pub runner_up: f64,
+    /// The agent's observation (MODEL.md; [`Sim::observe`]).
+    pub obs: Vec<f32>,
+}
+
 /// The throughput of one episode of the clairvoyant rollout rule (see the
 /// module docs). `pb` advances by simulated ticks, to `plant.horizon`.
-/// Returns the throughput and whether the episode gridlocked.
+/// Returns the throughput and whether the episode gridlocked; with `rows`,
+/// also one [`TeacherRow`] per decision that had candidates.
 pub fn bound_episode(
     plant: &Arc<Plant>,
     seed: u64,
     base: &Base,
     cfg: &BoundConfig,
     pb: &ProgressBar,
+    mut rows: Option<&mut Vec<TeacherRow>>,
 ) -> (u64, bool) {
     let look = ticks(cfg.look_s).max(1);
     let ns = plant.storages.len();
@@ -204,11 +235,16 @@ pub fn bound_episode(
     let mut order: Vec<u32> = Vec::with_capacity(ns);
     let mut shown: Tick = 0;
     let mut decision: u64 = 0;
+    let mut obs = vec![0.0f32; if rows.is_some() { plant.obs_len() } else { 0 }];
+    let per = cfg.futures.max(1) as f64;
     while let Some(pd) = sim.next_decision() {
         pb.inc((pd.tick - shown).max(0) as u64);
         shown = shown.max(pd.tick);
         let base_a = base.decide(&sim, pd, &mut rng);
         let mut a = base_a;
+        // Rollout values of the base's action and of the kept one, when
+        // candidates were compared.
+        let mut judged: Option<(u64, u64, u64)> = None;
         decision += 1;
         let value = |action: u32| {
             let until = pd.tick.saturating_add(look);
@@ -230,11 +266,14 @@ pub fn bound_episode(
         };
         if pd.class == AgentClass::Junction && cfg.junctions {
             let other = u32::from(base_a == 0);
-            if value(other) > value(base_a) {
+            let (vb, vo) = (value(base_a), value(other));
+            if vo > vb {
                 a = other;
             }
+            judged = Some((vb, vb.max(vo), vb.min(vo)));
         } else if pd.class == AgentClass::Incoming && k > 0 {
-            let mut best = value(base_a);
+            let vb = value(base_a);
+            let (mut best, mut second) = (vb, 0);
             let v = sim.view();
             order.clear();
             order.extend((0..ns as u32).filter(|&s| s != base_a));
@@ -242,10 +281,29 @@ pub fn bound_episode(
             for &cand in &order[..k] {
                 let tp = value(cand);
                 if tp > best {
+                    second = best;
                     best = tp;
                     a = cand;
+                } else {
+                    second = second.max(tp);
                 }
             }
+            judged = Some((vb, best, second));
+        }
+        if let (Some(rows), Some((vb, va, second))) = (rows.as_deref_mut(), judged) {
+            sim.observe(pd.agent as usize, &mut obs);
+            rows.push(TeacherRow {
+                seed,
+                tick: pd.tick,
+                class: pd.class,
+                agent: pd.agent,
+                base_action: base_a,
+                action: a,
+                base_value: vb as f64 / per,
+                value: va as f64 / per,
+                runner_up: second as f64 / per,
+                obs: obs.clone(),
+            });
         }
         sim.act(a);
     }
@@ -742,6 +800,11 @@ pub struct BoundResult {
     pub config: BoundConfig,
     /// Against the base.
     pub result: Comparison,
+    /// The judged decisions, seed after seed, when
+    /// [`HeadroomConfig::teacher`] asked for them (not in the JSON: they
+    /// go to `--teacher-out`'s CSV).
+    #[serde(skip)]
+    pub teacher: Vec<TeacherRow>,
 }
 
 /// The linear search's result.
@@ -764,6 +827,9 @@ pub struct HeadroomConfig {
     pub bound: Option<BoundConfig>,
     /// The linear search, if wanted.
     pub search: Option<SearchConfig>,
+    /// Keep the bound's [`TeacherRow`]s ([`BoundResult::teacher`]).
+    #[serde(default)]
+    pub teacher: bool,
 }
 
 /// A headroom study (what `mhs-des headroom --json` writes).
@@ -855,17 +921,23 @@ pub fn headroom(
             Phase::Bound,
             seeds.len() as u64 * plant.horizon.max(0) as u64,
         );
-        let eps: Vec<(u64, bool)> = seeds
+        let runs: Vec<((u64, bool), Vec<TeacherRow>)> = seeds
             .par_iter()
-            .map(|&s| bound_episode(plant, s, base, &b, &pb))
+            .map(|&s| {
+                let mut rows = Vec::new();
+                let r = bound_episode(plant, s, base, &b, &pb, cfg.teacher.then_some(&mut rows));
+                (r, rows)
+            })
             .collect();
         pb.finish_and_clear();
+        let eps: Vec<(u64, bool)> = runs.iter().map(|r| r.0).collect();
         BoundResult {
             config: BoundConfig {
                 k: b.k.min(plant.storages.len().saturating_sub(1)),
                 ..b
             },
             result: Comparison::new(&eps, &base_tp),
+            teacher: runs.into_iter().flat_map(|r| r.1).collect(),
         }
     });
     let linear = match &cfg.search {
