@@ -484,15 +484,11 @@ fn refreshed_futures_are_new_reproducible_and_at_the_rates() {
     assert_eq!(checked.violation(), None);
 }
 
-/// The non-clairvoyant rollout (fresh futures) is deterministic for its
-/// arguments and thread count, and with junctions on it decides something
-/// other than the base on a short three_loop.
-#[test]
-fn fresh_future_bound_is_deterministic() {
-    let p = plant(Layout::three_loop(), 300.0);
-    let b = Base::parse("high", "junction-random", &p).unwrap();
-    let cfg = HeadroomConfig {
-        teacher: false,
+/// Two seeds of a short three_loop, junctions and two storages judged on
+/// two fresh futures each.
+fn fresh_future_config(teacher: bool) -> HeadroomConfig {
+    HeadroomConfig {
+        teacher,
         seeds: (0..2).collect(),
         bound: Some(BoundConfig {
             look_s: 60.0,
@@ -501,7 +497,17 @@ fn fresh_future_bound_is_deterministic() {
             futures: 2,
         }),
         search: None,
-    };
+    }
+}
+
+/// The non-clairvoyant rollout (fresh futures) is deterministic for its
+/// arguments and thread count, and with junctions on it decides something
+/// other than the base on a short three_loop.
+#[test]
+fn fresh_future_bound_is_deterministic() {
+    let p = plant(Layout::three_loop(), 300.0);
+    let b = Base::parse("high", "junction-random", &p).unwrap();
+    let cfg = fresh_future_config(false);
     let run = |threads: usize| json_on(threads, &p, &b, &cfg);
     let one = run(1);
     assert_eq!(one, run(2));
@@ -559,17 +565,7 @@ fn incoming_only_search_keeps_the_base_junctions() {
 fn teacher_rows_are_the_rules_episode() {
     let p = plant(Layout::three_loop(), 300.0);
     let b = Base::parse("high", "junction-random", &p).unwrap();
-    let mut cfg = HeadroomConfig {
-        teacher: true,
-        seeds: (0..2).collect(),
-        bound: Some(BoundConfig {
-            look_s: 60.0,
-            k: 2,
-            junctions: true,
-            futures: 2,
-        }),
-        search: None,
-    };
+    let mut cfg = fresh_future_config(true);
     let h = headroom(&p, &b, &cfg, &mut hidden()).unwrap();
     let bound = h.bound.as_ref().unwrap();
     let rows = &bound.teacher;
