@@ -15,6 +15,16 @@ pub enum AgentClass {
     Junction,
 }
 
+impl AgentClass {
+    /// `incoming` or `junction`, as variable names, traces and CSVs spell it.
+    pub fn word(self) -> &'static str {
+        match self {
+            AgentClass::Incoming => "incoming",
+            AgentClass::Junction => "junction",
+        }
+    }
+}
+
 /// A decision the engine is waiting for.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Pending {

@@ -184,7 +184,7 @@ impl NetSpec {
 
     /// Name prefix of actor `i` of `class`.
     pub fn actor_name(class: AgentClass, i: usize) -> String {
-        format!("actor.{}.{i}", class_word(class))
+        format!("actor.{}.{i}", class.word())
     }
 
     /// The critics, by name prefix, in order.
@@ -262,14 +262,6 @@ impl NetSpec {
 
 fn dims(input: usize, hidden: usize, out: usize) -> [(usize, usize); LAYERS] {
     [(input, hidden), (hidden, hidden), (hidden, out)]
-}
-
-/// `incoming` or `junction`.
-pub fn class_word(class: AgentClass) -> &'static str {
-    match class {
-        AgentClass::Incoming => "incoming",
-        AgentClass::Junction => "junction",
-    }
 }
 
 /// One MLP: three `Linear` layers with ReLU between them.

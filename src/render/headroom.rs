@@ -1,7 +1,6 @@
 //! The `headroom` table: the base, the clairvoyant bound and the best linear
 //! rule on the held-out seeds.
 
-use crate::decision::AgentClass;
 use crate::study::headroom::{Comparison, Headroom, TeacherRow};
 use std::fmt::Write as _;
 use std::path::Path;
@@ -129,13 +128,7 @@ pub fn write_teacher_csv(rows: &[TeacherRow], obs_len: usize, path: &Path) -> st
         rec.clear();
         rec.push(r.seed.to_string());
         rec.push(r.tick.to_string());
-        rec.push(
-            match r.class {
-                AgentClass::Incoming => "incoming",
-                AgentClass::Junction => "junction",
-            }
-            .into(),
-        );
+        rec.push(r.class.word().into());
         rec.push(r.agent.to_string());
         rec.push(r.base_action.to_string());
         rec.push(r.action.to_string());
