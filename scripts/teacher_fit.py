@@ -1,6 +1,6 @@
 """How much of a rollout teacher's junction choices can the actors' observation predict?
 
-Usage: python scripts/teacher_fit.py TEACHER.csv [...]   (needs numpy)
+Usage: python scripts/teacher_fit.py [--check] [--history] TEACHER.csv [...]   (needs numpy)
 
 Reads the CSVs of `mhs-des headroom --junctions --futures M --teacher-out`.
 Decisions the teacher could not tell apart (margin 0) are left out. Per
@@ -12,6 +12,13 @@ weighting each decision by its margin (how much better the teacher's
 choice looked). It reports held-out accuracy, plain and margin-weighted,
 against always predicting the training majority. Accuracy near the
 majority's says the observation does not carry what the teacher decides on.
+
+--history asks the same of what a recurrent actor could remember: each
+decision's features become the observation, its change since the same
+agent's previous decision, that decision's action, the ticks since it
+(more than an actor sees: the observation has no clock), and the change
+since the plant's previous junction decision of any agent. The CSV has
+every junction decision of each episode in order, so the history is whole.
 """
 import csv, sys
 import numpy as np
@@ -20,8 +27,9 @@ import numpy as np
 # carry (connector load of the first junction above the second's), to see
 # that the fits find what is there.
 check = "--check" in sys.argv
+history = "--history" in sys.argv
 rows = []
-for f in [a for a in sys.argv[1:] if a != "--check"]:
+for f in [a for a in sys.argv[1:] if a not in ("--check", "--history")]:
     with open(f) as fh:
         r = csv.reader(fh)
         head = next(r)
@@ -36,12 +44,31 @@ act = np.array([int(x[i["action"]]) for x in jr])
 base = np.array([int(x[i["base_action"]]) for x in jr])
 margin = np.array([float(x[i["value"]]) - float(x[i["runner_up"]]) for x in jr])
 X = np.array([[float(x[k]) for k in obs_cols] for x in jr])
-if check:
-    c = [k for k, h in enumerate(head) if h.startswith("obs_")]
-    n_st = (len(c) - 1 - len(set(agent))) // 2  # obs: id, In(s), connector loads, Out-In
-    j0 = 1 + n_st
+c = [k for k, h in enumerate(head) if h.startswith("obs_")]
+n_st = (len(c) - 1 - len(set(agent))) // 2  # obs: id, In(s), connector loads, Out-In
+j0 = 1 + n_st
+if check and not history:
     act = (X[:, j0] > X[:, j0 + 1]).astype(int)
     print("check: labels are connector load 0 > connector load 1")
+if history:
+    tick = np.array([int(x[i["tick"]]) for x in jr])
+    own_d = np.zeros_like(X); own_a = np.zeros(len(X)); gap = np.ones(len(X)); any_d = np.zeros_like(X)
+    last, prev = {}, {}
+    for k in range(len(jr)):  # rows are in episode order, seed by seed
+        s_, a_ = seed[k], agent[k]
+        if (s_, a_) in last:
+            q = last[(s_, a_)]
+            own_d[k] = X[k] - X[q]; own_a[k] = act[q]; gap[k] = min((tick[k] - tick[q]) / 100, 1)
+        if s_ in prev:
+            any_d[k] = X[k] - X[prev[s_]]
+        last[(s_, a_)] = k; prev[s_] = k
+    X = np.hstack([X, own_d, own_a[:, None], gap[:, None], any_d])
+    if check:
+        # A rule only the history carries: connector load 0 rose since the
+        # agent's previous decision.
+        act = (own_d[:, j0] > 0).astype(int)
+        print("check: labels are 'connector load 0 rose since this agent's previous decision'")
+    print(f"history: {X.shape[1]} features per decision")
 print(f"{len(jr)} junction decisions, {len(set(seed))} seeds; teacher differs from the coin at {np.mean(act != base):.1%}; "
       f"ties (margin 0) {np.mean(margin == 0):.1%}; mean margin {margin.mean():.2f} completions")
 
