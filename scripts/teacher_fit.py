@@ -23,9 +23,10 @@ every junction decision of each episode in order, so the history is whole.
 import csv, sys
 import numpy as np
 
-# --check: replace the teacher's actions by a rule the observation does
-# carry (connector load of the first junction above the second's), to see
-# that the fits find what is there.
+# --check: replace the teacher's actions by a rule the features do carry,
+# to see that the fits find what is there: connector 0's load above
+# connector 1's, or with --history, connector 0's load risen since the
+# agent's previous decision.
 check = "--check" in sys.argv
 history = "--history" in sys.argv
 rows = []
@@ -44,8 +45,7 @@ act = np.array([int(x[i["action"]]) for x in jr])
 base = np.array([int(x[i["base_action"]]) for x in jr])
 margin = np.array([float(x[i["value"]]) - float(x[i["runner_up"]]) for x in jr])
 X = np.array([[float(x[k]) for k in obs_cols] for x in jr])
-c = [k for k, h in enumerate(head) if h.startswith("obs_")]
-n_st = (len(c) - 1 - len(set(agent))) // 2  # obs: id, In(s), connector loads, Out-In
+n_st = (len(obs_cols) - 1 - len(set(agent))) // 2  # obs: id, In(s), connector loads, Out-In
 j0 = 1 + n_st
 if check and not history:
     act = (X[:, j0] > X[:, j0 + 1]).astype(int)
