@@ -8,13 +8,7 @@ use mhs_des::study::calibrate::{
     SearchConfig, SeedRange, Stat, Target,
 };
 use mhs_des::study::cem::CemConfig;
-use std::path::PathBuf;
-
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("calibrate_{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d.join(name)
-}
+use std::path::{Path, PathBuf};
 
 /// Statistics of `tiny` itself under Random and Low, as a target.
 fn tiny_target() -> Target {
@@ -79,8 +73,8 @@ fn a_fit_recovers_the_goods_and_order_rates_of_tiny() {
             min_sd: 0.01,
         },
     };
-    let log = tmp("tiny.log.jsonl");
-    let _ = std::fs::remove_file(&log);
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("tiny.log.jsonl");
     let fit = calibrate(
         &start,
         &free,
@@ -167,14 +161,15 @@ fn rejected_candidates_are_counted_not_fatal() {
     assert!(fit.best.loss.is_finite());
 }
 
-fn target_file(name: &str, text: &str) -> PathBuf {
-    let p = tmp(name);
+fn target_file(dir: &Path, name: &str, text: &str) -> PathBuf {
+    let p = dir.join(name);
     std::fs::write(&p, text).unwrap();
     p
 }
 
 #[test]
 fn bad_targets_say_what_is_wrong() {
+    let dir = tempfile::tempdir().unwrap();
     let cases = [
         ("empty.ron", "Target(seeds: (base: 0, count: 4), policies: [])", "no policies"),
         (
@@ -205,7 +200,7 @@ fn bad_targets_say_what_is_wrong() {
         ("zero.ron", "Target(seeds: (base: 0, count: 0), policies: [(policy: \"high\", stats: [(stat: Median, value: 5.0)])])", "at least 1"),
     ];
     for (name, text, want) in cases {
-        let e = Target::load(&target_file(name, text)).unwrap_err();
+        let e = Target::load(&target_file(dir.path(), name, text)).unwrap_err();
         assert!(e.to_string().contains(want), "{name}: {e}");
     }
 }

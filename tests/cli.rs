@@ -119,7 +119,8 @@ fn endless_input_is_refused_with_a_limit() {
 
 #[test]
 fn outputs_are_checked_before_the_work() {
-    let dir = std::env::temp_dir().join(format!("mhs-des-cli-{}", std::process::id()));
+    let tmpd = tempfile::tempdir().unwrap();
+    let dir = tmpd.path().to_path_buf();
     std::fs::create_dir_all(&dir).unwrap();
     let file = dir.join("a-file");
     std::fs::write(&file, "x").unwrap();
@@ -176,7 +177,6 @@ fn outputs_are_checked_before_the_work() {
         String::from_utf8_lossy(&out.stderr)
     );
     assert!(made.exists());
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
@@ -231,10 +231,10 @@ fn analyze_never_prints_nan() {
     let text = mhs_des::model::layout::TINY
         .replace("arrivals_per_hour: 120.0", "arrivals_per_hour: 0.0")
         .replace("per_hour: 90.0", "per_hour: 0.0");
-    let f = std::env::temp_dir().join(format!("mhs-des-nan-{}.ron", std::process::id()));
+    let tmpd = tempfile::tempdir().unwrap();
+    let f = tmpd.path().join("mhs-des-nan.ron");
     std::fs::write(&f, text).unwrap();
     let out = mhs(&["analyze", "--layout", f.to_str().unwrap(), "--seeds", "2"]);
-    let _ = std::fs::remove_file(&f);
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(
         out.status.success(),
@@ -267,7 +267,8 @@ fn checkpoint_info_prints_the_record_and_its_training_line() {
         assert!(text.contains(needle), "{needle}: {text}");
     }
     // A checkpoint trained now records its whole configuration.
-    let dir = std::env::temp_dir().join(format!("mhs_info_{}", std::process::id()));
+    let tmpd = tempfile::tempdir().unwrap();
+    let dir = tmpd.path().to_path_buf();
     let ck = dir.join("x.safetensors");
     let ck = ck.to_str().unwrap();
     let t = mhs(&[
@@ -315,7 +316,6 @@ fn checkpoint_info_prints_the_record_and_its_training_line() {
     );
     assert!(String::from_utf8_lossy(&moved.stderr).contains("trained on \"three_loop\""));
     refuses(&["checkpoint", "info", "layouts/tiny.ron"], "tiny.ron");
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// `tune --junction` scores the grid with that junction policy, says which
@@ -333,7 +333,8 @@ fn tune_takes_the_junction_policy_it_is_tuned_for() {
         ],
         "decides for Incoming agents",
     );
-    let dir = std::env::temp_dir().join(format!("mhs-des-tune-{}", std::process::id()));
+    let tmpd = tempfile::tempdir().unwrap();
+    let dir = tmpd.path().to_path_buf();
     let d = dir.to_str().unwrap();
     let out = mhs(&[
         "tune",
@@ -357,5 +358,4 @@ fn tune_takes_the_junction_policy_it_is_tuned_for() {
     );
     let text = std::fs::read_to_string(dir.join("medium.ron")).unwrap();
     assert!(text.contains("junctions: junction-random"), "{text}");
-    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -308,7 +308,8 @@ fn cli(args: &[&str]) -> anyhow::Result<()> {
 
 #[test]
 fn cli_runs_and_writes_json() {
-    let dir = std::env::temp_dir().join(format!("mhs-headroom-{}", std::process::id()));
+    let tmpd = tempfile::tempdir().unwrap();
+    let dir = tmpd.path().to_path_buf();
     std::fs::create_dir_all(&dir).unwrap();
     let f = dir.join("h.json");
     let fs = f.display().to_string();
@@ -380,7 +381,6 @@ fn cli_runs_and_writes_json() {
     assert!(rows
         .iter()
         .all(|r| r.split(',').count() == head.len() && r.contains(",incoming,")));
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]

@@ -318,9 +318,9 @@ fn endless_and_binary_input_files_are_refused_without_reading_them_whole() {
         .unwrap()
         .to_string();
     assert!(e.contains("larger than 16 MiB"), "{e}");
-    let bin = std::env::temp_dir().join(format!("mhs-des-bin-{}.ron", std::process::id()));
+    let tmpd = tempfile::tempdir().unwrap();
+    let bin = tmpd.path().join("mhs-des-bin.ron");
     std::fs::write(&bin, [0xffu8, 0xfe, 0x00, 0x80]).unwrap();
     let e = Plant::load(&bin).err().unwrap().to_string();
-    let _ = std::fs::remove_file(&bin);
     assert!(e.contains("not a text file"), "{e}");
 }

@@ -286,7 +286,8 @@ fn assisted_interleave_alternates_per_agent() {
     }
     // Through PolicySpec with --assist: the recorded assistant (High) plays
     // the odd decisions, so the episode differs from the non-assisted one.
-    let dir = std::env::temp_dir().join(format!("mhs_marl_il_{}", std::process::id()));
+    let tmpd = tempfile::tempdir().unwrap();
+    let dir = tmpd.path().to_path_buf();
     let p = dir.join("m.safetensors");
     let mut meta = Meta::new(&plant, &nets.spec);
     meta.assist = "high".into();
@@ -304,7 +305,6 @@ fn assisted_interleave_alternates_per_agent() {
     };
     assert_ne!(run(&na), run(&assisted));
     assert!(assisted.name().contains("assist"));
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
@@ -327,10 +327,8 @@ fn checkpoint_round_trip_is_bit_exact() {
         meta.assist = "high".into();
         let c = Checkpoint { meta, nets };
         let bytes = c.to_bytes().unwrap();
-        let dir = std::env::temp_dir().join(format!(
-            "mhs_marl_rt_{}_{hybrid}_{share}_{critic:?}",
-            std::process::id()
-        ));
+        let tmpd = tempfile::tempdir().unwrap();
+        let dir = tmpd.path().to_path_buf();
         let path = dir.join("c.safetensors");
         c.save(&path).unwrap();
         assert_eq!(std::fs::read(&path).unwrap(), bytes);
@@ -363,7 +361,6 @@ fn checkpoint_round_trip_is_bit_exact() {
                 "{name}"
             );
         }
-        let _ = std::fs::remove_dir_all(&dir);
     }
 }
 
@@ -411,7 +408,8 @@ fn checkpoint_rejects_corrupt_and_mismatched_files() {
     assert!(matches!(e, MarlError::Mismatch { .. }), "{e}");
     assert!(e.to_string().contains("three_loop"), "{e}");
     // Through PolicySpec: a clear error, no panic.
-    let dir = std::env::temp_dir().join(format!("mhs_marl_bad_{}", std::process::id()));
+    let tmpd = tempfile::tempdir().unwrap();
+    let dir = tmpd.path().to_path_buf();
     std::fs::create_dir_all(&dir).unwrap();
     let p = dir.join("bad.safetensors");
     std::fs::write(&p, &bytes[..100]).unwrap();
@@ -443,7 +441,6 @@ fn checkpoint_rejects_corrupt_and_mismatched_files() {
         .unwrap()
         .name()
         .starts_with("marl("));
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 fn quick_config(episodes: usize, seed: u64) -> TrainConfig {
@@ -691,7 +688,8 @@ fn checkpoint_checksum_catches_any_flipped_weight_byte() {
 fn checkpoint_errors_speak_of_checkpoints() {
     let plant = three_loop(5.0);
     let nets = Nets::new(spec_for(&plant, false, false, CriticDesign::Separate), 5).unwrap();
-    let dir = std::env::temp_dir().join(format!("mhs_marl_words_{}", std::process::id()));
+    let tmpd = tempfile::tempdir().unwrap();
+    let dir = tmpd.path().to_path_buf();
     std::fs::create_dir_all(&dir).unwrap();
     let mut meta = Meta::new(&plant, &nets.spec);
     meta.assist = dir.join("gone.ron").display().to_string();
@@ -726,7 +724,6 @@ fn checkpoint_errors_speak_of_checkpoints() {
         e.contains("not a text file") && !e.contains("stream did not contain"),
         "{e}"
     );
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]

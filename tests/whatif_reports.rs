@@ -17,7 +17,6 @@ use mhs_des::sim::episode::run_episode;
 use mhs_des::study::analyze::{analyze, capacity_bound};
 use mhs_des::study::eval::{seeds, Contender};
 use mhs_des::study::trace::Tracer;
-use std::path::PathBuf;
 use std::sync::Arc;
 
 /// High at the incoming points and the junction rule, as `run` uses them.
@@ -86,10 +85,10 @@ fn high() -> Contender {
     Contender::with_rule("high", &Plant::three_loop()).unwrap()
 }
 
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("whatif_reports_{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d.join(name)
+/// A fresh folder per test: a folder named by the process id can outlive a
+/// run and be met again when the id comes round, as it does in a container.
+fn fresh() -> tempfile::TempDir {
+    tempfile::tempdir().unwrap()
 }
 
 #[test]
@@ -150,6 +149,8 @@ fn station_bound_of_three_loop_by_hand() {
 
 #[test]
 fn trace_has_every_decision_and_the_engines_overrides() {
+    let dir = fresh();
+    let tmp = |n: &str| dir.path().join(n);
     let plant = Arc::new(Plant::three_loop());
     let seed = 5;
     let (mut inc, mut jun) = high_and_rule();
@@ -195,6 +196,8 @@ fn trace_has_every_decision_and_the_engines_overrides() {
 
 #[test]
 fn drawings_are_well_formed_and_use_the_run() {
+    let dir = fresh();
+    let tmp = |n: &str| dir.path().join(n);
     let plant = Plant::three_loop();
     let plain = layout_svg(&plant, None);
     assert_well_formed(&plain);
@@ -233,6 +236,8 @@ fn cli(args: &[&str]) -> anyhow::Result<()> {
 
 #[test]
 fn commands_run_end_to_end() {
+    let dir = fresh();
+    let tmp = |n: &str| dir.path().join(n);
     let out = |n: &str| tmp(n).display().to_string();
     let tiny = "layouts/tiny.ron";
     cli(&[
@@ -366,6 +371,8 @@ fn bad_input_is_refused_with_a_clear_message() {
 
 #[test]
 fn tuned_constants_belong_to_their_layout() {
+    let dir = fresh();
+    let tmp = |n: &str| dir.path().join(n);
     use mhs_des::policy::{tuned, Tunable, Tuning};
     let root = tmp("tuned");
     // Shipped plant: embedded, whatever the working folder.

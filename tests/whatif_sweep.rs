@@ -137,7 +137,8 @@ fn a_sweep_with_no_valid_point_fails_with_the_layout_error() {
 fn csv_has_one_row_per_point_and_policy() {
     let base = Layout::tiny();
     let sw = sweep_on(2, &base, &["pallets=4,81"], 3);
-    let dir = std::env::temp_dir().join(format!("whatif_sweep_csv_{}", std::process::id()));
+    let tmpd = tempfile::tempdir().unwrap();
+    let dir = tmpd.path().to_path_buf();
     std::fs::create_dir_all(&dir).unwrap();
     let p = dir.join("s.csv");
     mhs_des::render::sweep::write_sweep_csv(&sw, &p).unwrap();
@@ -149,7 +150,6 @@ fn csv_has_one_row_per_point_and_policy() {
     assert_eq!(rows.len(), 3);
     assert!(rows.iter().all(|x| x.len() == head.len()));
     assert_eq!(&rows[2][3], "invalid");
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
