@@ -31,8 +31,9 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 /// Cases that once failed, checked on every run. So far the fuzzer has
-/// found no failure in the library (4 000 cases per CI run plus 100 000 from
-/// `FUZZ_SEED=1000000`); the issue's own reproducers, found by hand before
+/// found no failure in the library (4 000 cases per CI run, plus 100 000 from
+/// `FUZZ_SEED=1000000`, 60 000 from `FUZZ_SEED=5000000` and 600 000 from
+/// `FUZZ_SEED=10000000`); the issue's own reproducers, found by hand before
 /// the validation bounds, are explicit tests in `tests/layout_errors.rs`.
 const REGRESSIONS: &[u64] = &[
     // A loop length mutated to infinity made the mutator itself panic
