@@ -120,8 +120,7 @@ fn endless_input_is_refused_with_a_limit() {
 #[test]
 fn outputs_are_checked_before_the_work() {
     let tmpd = tempfile::tempdir().unwrap();
-    let dir = tmpd.path().to_path_buf();
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = tmpd.path();
     let file = dir.join("a-file");
     std::fs::write(&file, "x").unwrap();
     let under_file = file.join("out.csv");
@@ -268,7 +267,7 @@ fn checkpoint_info_prints_the_record_and_its_training_line() {
     }
     // A checkpoint trained now records its whole configuration.
     let tmpd = tempfile::tempdir().unwrap();
-    let dir = tmpd.path().to_path_buf();
+    let dir = tmpd.path();
     let ck = dir.join("x.safetensors");
     let ck = ck.to_str().unwrap();
     let t = mhs(&[
@@ -334,7 +333,7 @@ fn tune_takes_the_junction_policy_it_is_tuned_for() {
         "decides for Incoming agents",
     );
     let tmpd = tempfile::tempdir().unwrap();
-    let dir = tmpd.path().to_path_buf();
+    let dir = tmpd.path();
     let d = dir.to_str().unwrap();
     let out = mhs(&[
         "tune",

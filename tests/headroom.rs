@@ -309,8 +309,7 @@ fn cli(args: &[&str]) -> anyhow::Result<()> {
 #[test]
 fn cli_runs_and_writes_json() {
     let tmpd = tempfile::tempdir().unwrap();
-    let dir = tmpd.path().to_path_buf();
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = tmpd.path();
     let f = dir.join("h.json");
     let fs = f.display().to_string();
     cli(&[

@@ -287,7 +287,7 @@ fn assisted_interleave_alternates_per_agent() {
     // Through PolicySpec with --assist: the recorded assistant (High) plays
     // the odd decisions, so the episode differs from the non-assisted one.
     let tmpd = tempfile::tempdir().unwrap();
-    let dir = tmpd.path().to_path_buf();
+    let dir = tmpd.path();
     let p = dir.join("m.safetensors");
     let mut meta = Meta::new(&plant, &nets.spec);
     meta.assist = "high".into();
@@ -328,7 +328,7 @@ fn checkpoint_round_trip_is_bit_exact() {
         let c = Checkpoint { meta, nets };
         let bytes = c.to_bytes().unwrap();
         let tmpd = tempfile::tempdir().unwrap();
-        let dir = tmpd.path().to_path_buf();
+        let dir = tmpd.path();
         let path = dir.join("c.safetensors");
         c.save(&path).unwrap();
         assert_eq!(std::fs::read(&path).unwrap(), bytes);
@@ -409,8 +409,7 @@ fn checkpoint_rejects_corrupt_and_mismatched_files() {
     assert!(e.to_string().contains("three_loop"), "{e}");
     // Through PolicySpec: a clear error, no panic.
     let tmpd = tempfile::tempdir().unwrap();
-    let dir = tmpd.path().to_path_buf();
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = tmpd.path();
     let p = dir.join("bad.safetensors");
     std::fs::write(&p, &bytes[..100]).unwrap();
     let e = PolicySpec::parse(p.to_str().unwrap(), &Plant::three_loop())
@@ -689,8 +688,7 @@ fn checkpoint_errors_speak_of_checkpoints() {
     let plant = three_loop(5.0);
     let nets = Nets::new(spec_for(&plant, false, false, CriticDesign::Separate), 5).unwrap();
     let tmpd = tempfile::tempdir().unwrap();
-    let dir = tmpd.path().to_path_buf();
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = tmpd.path();
     let mut meta = Meta::new(&plant, &nets.spec);
     meta.assist = dir.join("gone.ron").display().to_string();
     let c = Checkpoint { meta, nets };

@@ -85,12 +85,6 @@ fn high() -> Contender {
     Contender::with_rule("high", &Plant::three_loop()).unwrap()
 }
 
-/// A fresh folder per test: a folder named by the process id can outlive a
-/// run and be met again when the id comes round, as it does in a container.
-fn fresh() -> tempfile::TempDir {
-    tempfile::tempdir().unwrap()
-}
-
 #[test]
 fn analysis_agrees_with_plain_episodes_and_stays_under_its_bound() {
     let plant = Arc::new(Plant::three_loop());
@@ -149,7 +143,7 @@ fn station_bound_of_three_loop_by_hand() {
 
 #[test]
 fn trace_has_every_decision_and_the_engines_overrides() {
-    let dir = fresh();
+    let dir = tempfile::tempdir().unwrap();
     let tmp = |n: &str| dir.path().join(n);
     let plant = Arc::new(Plant::three_loop());
     let seed = 5;
@@ -196,7 +190,7 @@ fn trace_has_every_decision_and_the_engines_overrides() {
 
 #[test]
 fn drawings_are_well_formed_and_use_the_run() {
-    let dir = fresh();
+    let dir = tempfile::tempdir().unwrap();
     let tmp = |n: &str| dir.path().join(n);
     let plant = Plant::three_loop();
     let plain = layout_svg(&plant, None);
@@ -236,7 +230,7 @@ fn cli(args: &[&str]) -> anyhow::Result<()> {
 
 #[test]
 fn commands_run_end_to_end() {
-    let dir = fresh();
+    let dir = tempfile::tempdir().unwrap();
     let tmp = |n: &str| dir.path().join(n);
     let out = |n: &str| tmp(n).display().to_string();
     let tiny = "layouts/tiny.ron";
@@ -371,7 +365,7 @@ fn bad_input_is_refused_with_a_clear_message() {
 
 #[test]
 fn tuned_constants_belong_to_their_layout() {
-    let dir = fresh();
+    let dir = tempfile::tempdir().unwrap();
     let tmp = |n: &str| dir.path().join(n);
     use mhs_des::policy::{tuned, Tunable, Tuning};
     let root = tmp("tuned");

@@ -138,8 +138,7 @@ fn csv_has_one_row_per_point_and_policy() {
     let base = Layout::tiny();
     let sw = sweep_on(2, &base, &["pallets=4,81"], 3);
     let tmpd = tempfile::tempdir().unwrap();
-    let dir = tmpd.path().to_path_buf();
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = tmpd.path();
     let p = dir.join("s.csv");
     mhs_des::render::sweep::write_sweep_csv(&sw, &p).unwrap();
     let mut r = csv::Reader::from_path(&p).unwrap();
