@@ -40,7 +40,7 @@ train() { # name, flags...
     local eps=(--episodes 300)
     for a in "$@"; do [ "$a" = --episodes ] && eps=(); done
     # shellcheck disable=SC2086
-    "$bin" train "${lay[@]}" "${eps[@]}" --quiet --out "$out/$name.safetensors" "$@" $flags 2>&1 | tee "$out/$name.train.log" >&2
+    "$bin" train --recipe paper "${lay[@]}" "${eps[@]}" --quiet --out "$out/$name.safetensors" "$@" $flags 2>&1 | tee "$out/$name.train.log" >&2
 }
 
 evaluate() { # name, baseline heuristic

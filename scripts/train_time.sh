@@ -9,4 +9,4 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release --quiet
 out="${TMPDIR:-/tmp}/mhs_train_time.safetensors"
-time ./target/release/mhs-des train --episodes 300 --assist high --quiet --out "$out" "$@"
+time ./target/release/mhs-des train --recipe paper --episodes 300 --assist high --quiet --out "$out" "$@"

@@ -16,6 +16,10 @@ pub enum PolicySpec {
     /// A trained MARL checkpoint (`*.safetensors`, or `marl` for the shipped one).
     #[cfg(feature = "marl")]
     Marl(crate::marl::serve::MarlSpec),
+    /// Rule-shaped actors made by `train`'s default recipe (a
+    /// `mhs-des-scorer/1` checkpoint, or `marl` on a plant that ships one).
+    #[cfg(feature = "marl")]
+    Scorer(std::sync::Arc<crate::marl::scorer::ScorerModel>),
 }
 
 /// Why a policy could not be named or built.
@@ -86,6 +90,21 @@ impl PolicySpec {
     /// with that plant's tuned constants), a checkpoint, or a file.
     pub fn parse(word: &str, plant: &Plant) -> Result<PolicySpec, RegistryError> {
         #[cfg(feature = "marl")]
+        {
+            use crate::marl::scorer::{is_scorer_file, shipped_for, ScorerModel};
+            use std::sync::Arc;
+            // `marl` on a plant with its own shipped actors serves those.
+            if word.eq_ignore_ascii_case("marl") {
+                if let Some(m) = shipped_for(plant)? {
+                    return Ok(PolicySpec::Scorer(Arc::new(m)));
+                }
+            }
+            let path = std::path::Path::new(word);
+            if looks_like_checkpoint(path) && is_scorer_file(path) {
+                return Ok(PolicySpec::Scorer(Arc::new(ScorerModel::load(path)?)));
+            }
+        }
+        #[cfg(feature = "marl")]
         if let Some(m) = crate::marl::serve::parse_word(word)? {
             return Ok(PolicySpec::Marl(m));
         }
@@ -116,6 +135,8 @@ impl PolicySpec {
             PolicySpec::Heuristic(h) => h.name(),
             #[cfg(feature = "marl")]
             PolicySpec::Marl(m) => m.name(),
+            #[cfg(feature = "marl")]
+            PolicySpec::Scorer(m) => m.name(),
         }
     }
 
@@ -175,6 +196,8 @@ impl PolicySpec {
         match self {
             #[cfg(feature = "marl")]
             PolicySpec::Marl(m) => m.model.has_junction_actors(),
+            #[cfg(feature = "marl")]
+            PolicySpec::Scorer(m) => m.meta.shape.junctions > 0,
             _ => false,
         }
     }
@@ -193,7 +216,7 @@ impl PolicySpec {
         match self {
             PolicySpec::Heuristic(h) => h.build(class).is_ok(),
             #[cfg(feature = "marl")]
-            PolicySpec::Marl(_) => true,
+            PolicySpec::Marl(_) | PolicySpec::Scorer(_) => true,
         }
     }
 
@@ -206,6 +229,8 @@ impl PolicySpec {
             }
             #[cfg(feature = "marl")]
             PolicySpec::Marl(m) => Ok(m.check_plant(plant)?),
+            #[cfg(feature = "marl")]
+            PolicySpec::Scorer(m) => Ok(m.check_plant(plant)?),
         }
     }
 
@@ -223,6 +248,11 @@ impl PolicySpec {
             }
             #[cfg(feature = "marl")]
             PolicySpec::Marl(m) => Ok(m.build(plant, class)?),
+            #[cfg(feature = "marl")]
+            PolicySpec::Scorer(m) => {
+                let _ = class; // the same actors decide for both classes
+                Ok(Box::new(m.policy(plant)?))
+            }
         }
     }
 }

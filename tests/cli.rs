@@ -272,6 +272,8 @@ fn checkpoint_info_prints_the_record_and_its_training_line() {
     let ck = ck.to_str().unwrap();
     let t = mhs(&[
         "train",
+        "--recipe",
+        "paper",
         "--episodes",
         "2",
         "--eval-seeds",
@@ -289,7 +291,9 @@ fn checkpoint_info_prints_the_record_and_its_training_line() {
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(text.contains("ppo.max_grad_norm      0.5"), "{text}");
     assert!(
-        text.contains("reproduce      mhs-des train --episodes 2 --share --per-storage"),
+        text.contains(
+            "reproduce      mhs-des train --recipe paper --episodes 2 --share --per-storage"
+        ),
         "{text}"
     );
     let json = mhs(&["checkpoint", "info", "--json", ck]);

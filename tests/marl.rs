@@ -741,7 +741,7 @@ fn checkpoint_stores_the_config_and_the_diagnostics_are_sane() {
     );
     assert_eq!(
         cfg.command_line(),
-        "mhs-des train --episodes 4 --seed 2 --eval-seeds 4 --adv-norm"
+        "mhs-des train --recipe paper --episodes 4 --seed 2 --eval-seeds 4 --adv-norm"
     );
     let updates: Vec<_> = r.curve.iter().filter(|c| c.episode > 0).collect();
     assert_eq!(updates.len(), 2);

@@ -5,6 +5,7 @@
 use crate::decision::AgentClass;
 use crate::marl::checkpoint::{Checkpoint, Meta};
 use crate::marl::net::NetSpec;
+use crate::marl::scorer::{is_scorer_file, ScorerModel};
 use anyhow::Result;
 use std::fmt::Write as _;
 use std::path::PathBuf;
@@ -26,6 +27,15 @@ pub enum CheckpointCommand {
 /// Runs a checkpoint subcommand.
 pub fn checkpoint_cmd(c: &CheckpointCommand) -> Result<()> {
     match c {
+        CheckpointCommand::Info { file, json } if is_scorer_file(file) => {
+            let m = ScorerModel::load(file)?;
+            if *json {
+                println!("{}", serde_json::to_string_pretty(&m.meta)?);
+            } else {
+                print!("{}", scorer_info_text(&file.display().to_string(), &m));
+            }
+            Ok(())
+        }
         CheckpointCommand::Info { file, json } => {
             let ck = Checkpoint::load(file)?;
             if *json {
@@ -39,6 +49,101 @@ pub fn checkpoint_cmd(c: &CheckpointCommand) -> Result<()> {
             Ok(())
         }
     }
+}
+
+/// The text `checkpoint info` prints for rule-shaped actors: the recipe
+/// and every setting, the features and what they read, the plant, and the
+/// record of selection and held-out comparisons.
+pub fn scorer_info_text(origin: &str, m: &ScorerModel) -> String {
+    let meta = &m.meta;
+    let sh = meta.shape;
+    let mut s = String::new();
+    let mut row = |k: &str, v: String| {
+        let _ = writeln!(s, "{k:<22} {v}");
+    };
+    row("file", origin.to_string());
+    row("format", meta.format.clone());
+    row(
+        "recipe",
+        format!(
+            "{} (rule-shaped actors, cross-entropy search; docs/results.md)",
+            meta.recipe
+        ),
+    );
+    row(
+        "layout",
+        format!(
+            "{} (hash {}, structure {})",
+            meta.layout, meta.layout_hash, meta.structure_hash
+        ),
+    );
+    row("version", meta.version.clone());
+    row(
+        "parameters",
+        format!(
+            "{} ({} storages, {} junctions, residual width {})",
+            sh.dim(),
+            sh.storages,
+            sh.junctions,
+            sh.hidden
+        ),
+    );
+    row("incoming actors", format!("one shared: argmin over reachable storages of bias[s] + w . f(s) + {h}-wide ReLU residual of f(s); f = {}", meta.incoming_features.join(", "), h = sh.hidden));
+    row("junction actors", format!("one shared: cross when g0 + w . g[1..] + {h}-wide ReLU residual of g > theta[j]; g = {}", meta.junction_features.join(", "), h = sh.hidden));
+    row("reads", meta.observation.clone());
+    let c = &meta.config;
+    for (k, v) in [
+        ("hidden", c.hidden.to_string()),
+        ("warm_iters", c.warm_iters.to_string()),
+        ("fine_iters", c.fine_iters.to_string()),
+        ("population", c.population.to_string()),
+        ("elite", c.elite.to_string()),
+        (
+            "train_seeds",
+            format!("{} from {}", c.train_seeds, c.train_seed_base),
+        ),
+        (
+            "select_seeds",
+            format!("{} from {}", c.select_seeds, c.select_seed_base),
+        ),
+        (
+            "test_seeds",
+            format!("{} from {}", c.test_seeds, c.test_seed_base),
+        ),
+        ("seed", c.seed.to_string()),
+    ] {
+        row(&format!("config.{k}"), v);
+    }
+    let r = &meta.record;
+    row(
+        "selected",
+        format!(
+            "{} (selection means: {})",
+            r.selected,
+            r.selection_means
+                .iter()
+                .map(|(n, v)| format!("{n} {v:.1}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
+    );
+    for (what, list) in [("selection", &r.selection), ("held-out", &r.held_out)] {
+        for x in list.iter() {
+            row(
+                &format!("{what} vs {}", x.against),
+                format!(
+                    "{:+.2} % [{:+.2}, {:+.2}] paired, {}/{} W/L, median ratio {:.4}, means {:.1} vs {:.1} ({} seeds from {})",
+                    x.paired_pct, x.ci[0], x.ci[1], x.wins, x.losses, x.median_ratio, x.mean, x.base_mean, x.seeds, x.seed_base
+                ),
+            );
+        }
+    }
+    row("checksum", format!("{} (verified)", meta.checksum));
+    row(
+        "reproduce",
+        format!("{} --layout <the {} layout>", c.command_line(), meta.layout),
+    );
+    s
 }
 
 /// An actor's shape in words, e.g. `per agent, 45-64-64-20`.

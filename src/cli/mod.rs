@@ -220,12 +220,14 @@ pub fn main_with(cli: Cli) -> Result<()> {
         #[cfg(feature = "marl")]
         Command::Train(a) => {
             // The checkpoint and the learning curve beside it (x.csv, x.svg).
-            prepare_outputs([
-                a.out.as_path(),
-                a.out.with_extension("csv").as_path(),
-                a.out.with_extension("svg").as_path(),
-            ])?;
-            train::train_cmd(&a).map(|_| ())
+            if let Some(out) = &a.out {
+                prepare_outputs([
+                    out.as_path(),
+                    out.with_extension("csv").as_path(),
+                    out.with_extension("svg").as_path(),
+                ])?;
+            }
+            train::train_main(&a).map(|_| ())
         }
         #[cfg(feature = "marl")]
         Command::Checkpoint(c) => checkpoint::checkpoint_cmd(&c),

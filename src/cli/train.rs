@@ -4,16 +4,32 @@
 
 use super::common::{self, with_threads, write_file};
 use crate::marl::checkpoint::Checkpoint;
+use crate::marl::config::SearchRecipe;
 use crate::marl::net::{CriticDesign, HIDDEN, PER_STORAGE_HIDDEN};
 use crate::marl::ppo::PpoConfig;
+use crate::marl::scorer::Comparison;
 use crate::marl::train::{train, TrainConfig, TrainReport};
 use crate::marl::MarlError;
 use crate::model::plant::Plant;
+use crate::policy::{Tunable, Tuning};
 use crate::render::curve::{curve_svg, write_curve_csv};
+use crate::render::search::{search_csv, search_svg};
+use crate::study::learn::{learn, total_episodes, Baselines, Learned, Step};
 use anyhow::Context;
 use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::sync::Arc;
+
+/// Which learner `train` runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Recipe {
+    /// The default: rule-shaped actors learned by a paired cross-entropy
+    /// search over their weights, warm-started from a searched linear rule,
+    /// selected against the plant's tuned heuristics (docs/results.md).
+    Search,
+    /// The paper's event-based MAPPO; the MAPPO flags below refine it.
+    Paper,
+}
 
 /// `mhs-des train` arguments.
 #[derive(clap::Args, Debug, Clone)]
@@ -21,6 +37,31 @@ pub struct TrainArgs {
     /// Layout RON file (default: the embedded three_loop plant).
     #[arg(long)]
     pub layout: Option<PathBuf>,
+    /// The learner: `search` (default; the flags --warm-iters ..
+    /// --test-seeds) or `paper` (MAPPO: the flags --episodes .. --max-grad-norm).
+    #[arg(long, value_enum, default_value_t = Recipe::Search)]
+    pub recipe: Recipe,
+    /// search: iterations over the linear weights (the warm start).
+    #[arg(long, default_value_t = 20, value_parser = common::count_arg)]
+    pub warm_iters: usize,
+    /// search: iterations over the linear weights and the residual networks.
+    #[arg(long, default_value_t = 12, value_parser = common::count_arg)]
+    pub fine_iters: usize,
+    /// search: candidates per iteration.
+    #[arg(long, default_value_t = 32, value_parser = common::positive_count_arg)]
+    pub population: usize,
+    /// search: candidates each refit keeps (below --population).
+    #[arg(long, default_value_t = 8, value_parser = common::positive_count_arg)]
+    pub elite: usize,
+    /// search: training seeds every candidate is scored on (from 1000000).
+    #[arg(long, default_value_t = 20, value_parser = common::seeds_arg)]
+    pub train_seeds: usize,
+    /// search: held-out seeds of the closing report (from 0).
+    #[arg(long, default_value_t = 150, value_parser = common::seeds_arg)]
+    pub test_seeds: usize,
+    /// search: hidden width of the residual networks (0: linear actors).
+    #[arg(long, default_value_t = 8, value_parser = common::count_arg)]
+    pub scorer_hidden: usize,
     /// Training episodes.
     #[arg(long, default_value_t = 300, value_parser = common::positive_count_arg)]
     pub episodes: usize,
@@ -68,9 +109,10 @@ pub struct TrainArgs {
     /// Evaluate every K episodes (0: only at the end).
     #[arg(long, default_value_t = 10, value_parser = common::count_arg)]
     pub eval_every: usize,
-    /// Evaluation seeds for selecting the best checkpoint.
-    #[arg(long, default_value_t = 30, value_parser = common::seeds_arg)]
-    pub eval_seeds: usize,
+    /// Evaluation seeds for selecting the best checkpoint (default: 40 for
+    /// search, from 2^39; 30 for paper).
+    #[arg(long, value_parser = common::seeds_arg)]
+    pub eval_seeds: Option<usize>,
     /// Evaluate (and select the best checkpoint) with sampled actions
     /// instead of argmax.
     #[arg(long)]
@@ -118,9 +160,206 @@ pub struct TrainArgs {
     #[arg(long)]
     pub quiet: bool,
     /// Where to write the best checkpoint (X.safetensors); the learning
-    /// curve goes beside it as X.csv and X.svg.
+    /// curve goes beside it as X.csv and X.svg (default:
+    /// out/<layout>_marl.safetensors).
     #[arg(long)]
-    pub out: PathBuf,
+    pub out: Option<PathBuf>,
+}
+
+impl TrainArgs {
+    /// The checkpoint path: `--out`, or `out/<layout>_marl.safetensors`.
+    pub fn out_path(&self, plant: &Plant) -> PathBuf {
+        self.out.clone().unwrap_or_else(|| {
+            PathBuf::from("out").join(format!("{}_marl.safetensors", plant.name))
+        })
+    }
+
+    /// The MAPPO flags given with values other than their defaults (which
+    /// the search recipe would ignore).
+    fn mappo_flags(&self) -> Vec<&'static str> {
+        let d = TrainConfig::default();
+        let p = &d.ppo;
+        let a = self;
+        [
+            ("--episodes", a.episodes != d.episodes),
+            ("--assist", a.assist != d.assist),
+            ("--hybrid", a.hybrid),
+            ("--junctions-only", a.junctions_only),
+            ("--critic", a.critic != d.critic),
+            ("--share", a.share),
+            ("--per-storage", a.per_storage),
+            ("--hidden", a.hidden != d.hidden),
+            (
+                "--per-storage-hidden",
+                a.per_storage_hidden != d.per_storage_hidden,
+            ),
+            ("--init", a.init.is_some()),
+            ("--other-layout", a.other_layout),
+            ("--eval-every", a.eval_every != d.eval_every),
+            ("--eval-sample", a.eval_sample),
+            ("--batch", a.batch != d.batch),
+            ("--epochs", a.epochs != p.epochs),
+            ("--minibatches", a.minibatches != p.minibatches),
+            ("--lr", a.lr != p.lr),
+            ("--gamma", a.gamma != p.gamma),
+            ("--time-horizon-s", a.time_horizon_s.is_some()),
+            ("--clip", a.clip != p.clip),
+            ("--entropy", a.entropy != p.entropy),
+            ("--imitation", a.imitation != p.imitation),
+            ("--adv-norm", a.adv_norm),
+            ("--max-grad-norm", a.max_grad_norm.is_some()),
+        ]
+        .into_iter()
+        .filter_map(|(f, on)| on.then_some(f))
+        .collect()
+    }
+
+    /// The search flags given with values other than their defaults (which
+    /// the paper recipe would ignore).
+    fn search_flags(&self) -> Vec<&'static str> {
+        let d = SearchRecipe::default();
+        let a = self;
+        [
+            ("--warm-iters", a.warm_iters != d.warm_iters),
+            ("--fine-iters", a.fine_iters != d.fine_iters),
+            ("--population", a.population != d.population),
+            ("--elite", a.elite != d.elite),
+            ("--train-seeds", a.train_seeds != d.train_seeds),
+            ("--test-seeds", a.test_seeds != d.test_seeds),
+            ("--scorer-hidden", a.scorer_hidden != d.hidden),
+        ]
+        .into_iter()
+        .filter_map(|(f, on)| on.then_some(f))
+        .collect()
+    }
+
+    /// The search recipe of these arguments.
+    pub fn recipe_of(&self) -> SearchRecipe {
+        SearchRecipe {
+            hidden: self.scorer_hidden,
+            warm_iters: self.warm_iters,
+            fine_iters: self.fine_iters,
+            population: self.population,
+            elite: self.elite,
+            train_seeds: self.train_seeds,
+            select_seeds: self
+                .eval_seeds
+                .unwrap_or(SearchRecipe::default().select_seeds),
+            test_seeds: self.test_seeds,
+            seed: self.seed,
+            ..SearchRecipe::default()
+        }
+    }
+}
+
+/// What `train` made: a MAPPO run's report or the search's result.
+pub enum Trained {
+    /// `--recipe paper`.
+    Paper(Box<TrainReport>),
+    /// `--recipe search`.
+    Search(Box<Learned>),
+}
+
+/// `mhs-des train`: runs the chosen recipe (refusing the other recipe's
+/// flags), writes the checkpoint and curve, prints a summary.
+pub fn train_main(a: &TrainArgs) -> anyhow::Result<Trained> {
+    let (theirs, recipe) = match a.recipe {
+        Recipe::Search => (a.mappo_flags(), "paper"),
+        Recipe::Paper => (a.search_flags(), "search"),
+    };
+    if !theirs.is_empty() {
+        anyhow::bail!(
+            "{} belong{} to --recipe {recipe}; add --recipe {recipe} to use {}",
+            theirs.join(", "),
+            if theirs.len() == 1 { "s" } else { "" },
+            if theirs.len() == 1 { "it" } else { "them" }
+        );
+    }
+    match a.recipe {
+        Recipe::Search => search_cmd(a).map(|l| Trained::Search(Box::new(l))),
+        Recipe::Paper => train_cmd(a).map(|r| Trained::Paper(Box::new(r))),
+    }
+}
+
+fn load_plant(a: &TrainArgs) -> anyhow::Result<Arc<Plant>> {
+    Ok(Arc::new(match &a.layout {
+        Some(p) => Plant::load(p)?,
+        None => Plant::three_loop(),
+    }))
+}
+
+/// One comparison as a line: `vs high: +3.52 % [+3.1, +3.9], 148/2 W/L,
+/// median ratio 1.0351 (150 seeds)`.
+fn comparison_line(c: &Comparison) -> String {
+    format!(
+        "vs tuned {}: {:+.2} % [{:+.2}, {:+.2}] paired, {}/{} W/L, median ratio {:.4} ({} seeds from {})",
+        c.against, c.paired_pct, c.ci[0], c.ci[1], c.wins, c.losses, c.median_ratio, c.seeds, c.seed_base
+    )
+}
+
+/// `train --recipe search`: the search, the checkpoint and its curve, and
+/// the held-out report with a warning when the actors lose to a tuned
+/// heuristic.
+fn search_cmd(a: &TrainArgs) -> anyhow::Result<Learned> {
+    let plant = load_plant(a)?;
+    let out = a.out_path(&plant);
+    let cfg = a.recipe_of();
+    let base = Baselines::for_plant(&plant)?;
+    for which in [Tunable::High, Tunable::Medium] {
+        if let (_, Tuning::Untuned) = crate::policy::tuned::constants(&plant.name, which)? {
+            eprintln!("{}", crate::policy::tuned::untuned_note(&plant.name, which));
+        }
+    }
+    let show = !a.quiet && std::io::stderr().is_terminal();
+    let pb = crate::study::eval::progress_bar(total_episodes(&cfg), show, "episodes");
+    let t0 = std::time::Instant::now();
+    let mut on_step = |s: &Step| {
+        pb.set_message(format!(
+            "{} {}/{}: best {:.1}, elite {:.1}, so far {:.1} (High {:.1}), sd {:.3}",
+            s.stage,
+            s.iteration + 1,
+            s.iters,
+            s.best,
+            s.elite_mean,
+            s.best_so_far,
+            s.high,
+            s.mean_sd
+        ));
+    };
+    let on_episode = || pb.inc(1);
+    let mut learned = with_threads(a.threads, || {
+        learn(&plant, &cfg, base, &on_episode, &mut on_step)
+    })??;
+    pb.finish_and_clear();
+    learned.model.origin = out.display().to_string();
+    learned.model.save(&out)?;
+    let (csv, svg) = (out.with_extension("csv"), out.with_extension("svg"));
+    write_file(&csv, &search_csv(&learned.history))?;
+    write_file(&svg, &search_svg(&learned.history, &plant.name))?;
+    let r = &learned.model.meta.record;
+    eprintln!(
+        "searched {} episodes on {} in {:.1} s; kept the {} actors (selection means: {}) -> {}",
+        learned.episodes,
+        plant.name,
+        t0.elapsed().as_secs_f64(),
+        r.selected,
+        r.selection_means
+            .iter()
+            .map(|(n, m)| format!("{n} {m:.1}"))
+            .collect::<Vec<_>>()
+            .join(", "),
+        out.display()
+    );
+    for c in &r.held_out {
+        println!("held-out {}", comparison_line(c));
+    }
+    for c in r.held_out.iter().filter(|c| c.paired_pct < 0.0) {
+        eprintln!(
+            "warning: the learned actors are WORSE than tuned {} on the held-out seeds ({:+.2} %); keep using {} on this plant",
+            c.against, c.paired_pct, c.against
+        );
+    }
+    Ok(learned)
 }
 
 /// The training configuration of `args`.
@@ -138,7 +377,7 @@ fn config_of(a: &TrainArgs) -> TrainConfig {
         seed: a.seed,
         init: a.init.as_ref().map(|p| p.display().to_string()),
         eval_every: a.eval_every,
-        eval_seeds: a.eval_seeds,
+        eval_seeds: a.eval_seeds.unwrap_or(TrainConfig::default().eval_seeds),
         eval_sample: a.eval_sample,
         batch: a.batch,
         ppo: PpoConfig {
@@ -157,7 +396,7 @@ fn config_of(a: &TrainArgs) -> TrainConfig {
     }
 }
 
-/// `mhs-des train`: trains, writes the checkpoint and curve, prints a summary.
+/// `train --recipe paper`: trains, writes the checkpoint and curve, prints a summary.
 pub fn train_cmd(a: &TrainArgs) -> anyhow::Result<TrainReport> {
     // Candle's CPU backend spreads even tiny element-wise ops over a
     // spinning barrier pool; on a small machine shared with other work that
@@ -168,10 +407,8 @@ pub fn train_cmd(a: &TrainArgs) -> anyhow::Result<TrainReport> {
     if std::env::var_os("CANDLE_NUM_THREADS").is_none() {
         std::env::set_var("CANDLE_NUM_THREADS", "1");
     }
-    let plant = Arc::new(match &a.layout {
-        Some(p) => Plant::load(p)?,
-        None => Plant::three_loop(),
-    });
+    let plant = load_plant(a)?;
+    let out = a.out_path(&plant);
     let cfg = config_of(a);
     if let Some(init) = &a.init {
         let c = Checkpoint::load(init)?;
@@ -188,8 +425,8 @@ pub fn train_cmd(a: &TrainArgs) -> anyhow::Result<TrainReport> {
         }
     }
     let progress = !a.quiet && std::io::stderr().is_terminal();
-    let r = with_threads(a.threads, || train(&plant, &cfg, Some(&a.out), progress))??;
-    let (csv, svg) = (a.out.with_extension("csv"), a.out.with_extension("svg"));
+    let r = with_threads(a.threads, || train(&plant, &cfg, Some(&out), progress))??;
+    let (csv, svg) = (out.with_extension("csv"), out.with_extension("svg"));
     write_curve_csv(&r.curve, &csv).with_context(|| format!("writing {}", csv.display()))?;
     write_file(&svg, &curve_svg(&r.curve, &plant.name))?;
     eprintln!(
@@ -202,7 +439,7 @@ pub fn train_cmd(a: &TrainArgs) -> anyhow::Result<TrainReport> {
         r.split[2],
         r.best.meta.eval_score,
         r.best.meta.episodes,
-        a.out.display()
+        out.display()
     );
     Ok(r)
 }

@@ -149,7 +149,7 @@ impl TrainConfig {
         }
         // weight_decay and value_coef have no flags (no result changes
         // them); a library caller's other values show in `info`'s table.
-        let mut s = String::from("mhs-des train");
+        let mut s = String::from("mhs-des train --recipe paper");
         for x in a {
             s.push(' ');
             s.push_str(&x);
@@ -212,6 +212,110 @@ impl Default for PpoConfig {
     }
 }
 
+/// The default recipe of `mhs-des train` (`--recipe search`): a
+/// cross-entropy search over the weights of rule-shaped actors
+/// ([`crate::policy::scorer`]) with common random numbers, in two stages —
+/// *warm*, the linear part only from High's spirit (the searched-rule warm
+/// start), then *fine*, the linear part near the warm result together with
+/// the residual networks — and selection by paired evaluation against the
+/// plant's tuned heuristics (`study::learn`). Every checkpoint it writes
+/// stores it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SearchRecipe {
+    /// Hidden width of the residual networks (0: linear actors only).
+    pub hidden: usize,
+    /// Iterations of the warm stage (linear weights only).
+    pub warm_iters: usize,
+    /// Iterations of the fine stage (linear weights and residual).
+    pub fine_iters: usize,
+    /// Candidates per iteration.
+    pub population: usize,
+    /// Candidates each refit keeps.
+    pub elite: usize,
+    /// Training seeds every candidate is scored on (the same for all).
+    pub train_seeds: usize,
+    /// First training seed.
+    pub train_seed_base: u64,
+    /// Selection seeds the stages' best candidates are compared on.
+    pub select_seeds: usize,
+    /// First selection seed.
+    pub select_seed_base: u64,
+    /// Held-out seeds of the closing report (seen by nothing else).
+    pub test_seeds: usize,
+    /// First held-out seed.
+    pub test_seed_base: u64,
+    /// Seed of the candidate draws.
+    pub seed: u64,
+}
+
+impl Default for SearchRecipe {
+    fn default() -> SearchRecipe {
+        SearchRecipe {
+            hidden: 8,
+            warm_iters: 20,
+            fine_iters: 12,
+            population: 32,
+            elite: 8,
+            train_seeds: 20,
+            train_seed_base: 1_000_000,
+            select_seeds: 40,
+            select_seed_base: 1 << 39,
+            test_seeds: 150,
+            test_seed_base: 0,
+            seed: 0,
+        }
+    }
+}
+
+impl SearchRecipe {
+    /// The `mhs-des train` arguments that give this recipe (defaults left
+    /// out), for `checkpoint info`.
+    pub fn command_line(&self) -> String {
+        let d = SearchRecipe::default();
+        let mut s = String::from("mhs-des train");
+        let mut flag = |on: bool, name: &str, v: String| {
+            if on {
+                s.push_str(&format!(" --{name} {v}"));
+            }
+        };
+        flag(self.hidden != d.hidden, "hidden", self.hidden.to_string());
+        flag(
+            self.warm_iters != d.warm_iters,
+            "warm-iters",
+            self.warm_iters.to_string(),
+        );
+        flag(
+            self.fine_iters != d.fine_iters,
+            "fine-iters",
+            self.fine_iters.to_string(),
+        );
+        flag(
+            self.population != d.population,
+            "population",
+            self.population.to_string(),
+        );
+        flag(self.elite != d.elite, "elite", self.elite.to_string());
+        flag(
+            self.train_seeds != d.train_seeds,
+            "train-seeds",
+            self.train_seeds.to_string(),
+        );
+        flag(
+            self.select_seeds != d.select_seeds,
+            "eval-seeds",
+            self.select_seeds.to_string(),
+        );
+        flag(
+            self.test_seeds != d.test_seeds,
+            "test-seeds",
+            self.test_seeds.to_string(),
+        );
+        flag(self.seed != d.seed, "seed", self.seed.to_string());
+        s
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -219,7 +323,7 @@ mod tests {
     #[test]
     fn default_is_the_paper_and_round_trips() {
         let d = TrainConfig::default();
-        assert_eq!(d.command_line(), "mhs-des train");
+        assert_eq!(d.command_line(), "mhs-des train --recipe paper");
         let mut c = d.clone();
         c.per_storage = true;
         c.ppo.time_horizon_s = Some(120.0);
@@ -228,7 +332,7 @@ mod tests {
         assert_eq!(serde_json::from_str::<TrainConfig>(&json).unwrap(), c);
         assert_eq!(
             c.command_line(),
-            "mhs-des train --per-storage --time-horizon-s 120 --max-grad-norm 0.5"
+            "mhs-des train --recipe paper --per-storage --time-horizon-s 120 --max-grad-norm 0.5"
         );
     }
 }

@@ -31,6 +31,7 @@ pub mod features;
 pub mod net;
 pub mod ppo;
 pub mod rollout;
+pub mod scorer;
 pub mod serve;
 pub mod train;
 

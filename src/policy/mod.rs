@@ -15,6 +15,7 @@ use serde::{Deserialize, Serialize};
 use std::path::Path;
 pub use tuned::{Tunable, Tuning};
 
+pub mod scorer;
 pub mod tuned;
 
 /// Constants and choice of a heuristic, as stored in `policies/*.ron`.

@@ -9,6 +9,8 @@ pub mod draw;
 pub mod headroom;
 pub mod plots;
 pub mod report;
+#[cfg(feature = "marl")]
+pub mod search;
 pub mod svg;
 pub mod sweep;
 pub mod timeline;

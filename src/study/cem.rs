@@ -100,6 +100,11 @@ impl Cem {
         c
     }
 
+    /// How it draws and refits (population and elite as clamped by [`Cem::new`]).
+    pub fn config(&self) -> &CemConfig {
+        &self.cfg
+    }
+
     /// The current distribution.
     pub fn state(&self) -> &CemState {
         &self.state

@@ -8,6 +8,8 @@ pub mod calibrate;
 pub mod cem;
 pub mod eval;
 pub mod headroom;
+#[cfg(feature = "marl")]
+pub mod learn;
 pub mod stats;
 pub mod sweep;
 pub mod trace;

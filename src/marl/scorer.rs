@@ -1,0 +1,466 @@
+//! Checkpoints of rule-shaped actors ([`crate::policy::scorer`]), the
+//! policies `mhs-des train`'s default recipe learns.
+//!
+//! The file is a safetensors file like a MAPPO checkpoint
+//! ([`super::checkpoint`]): f32 tensors named `scorer.<tensor>` as
+//! [`ScorerShape::tensors`] lists them, and one metadata entry under the
+//! same key, whose JSON ([`ScorerMeta`]) says `format: "mhs-des-scorer/1"`,
+//! the recipe and every setting, the features the actors read, the plant it
+//! was made for and how it compared with the tuned heuristics at selection
+//! and on held-out seeds. The tensors are read with candle
+//! (`candle_core::safetensors`), checked against the metadata's shape and
+//! checksum, then copied out for allocation-free inference (as
+//! [`super::fast`] does for MAPPO actors); [`candle_residual`] evaluates
+//! the same networks with `candle_nn::Linear`, which the tests compare.
+
+use super::checkpoint::{structure_hash, tensor_checksum, MAX_CHECKPOINT_BYTES, META_KEY};
+use super::config::SearchRecipe;
+use super::{MarlError, Result};
+use crate::model::plant::Plant;
+use crate::policy::scorer::{
+    Scorer, ScorerShape, ScorerWeights, INCOMING_FEATURES, JUNCTION_FEATURES,
+};
+use safetensors::tensor::{Dtype, SafeTensors, TensorView};
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+use std::path::Path;
+
+/// The `format` of every scorer checkpoint this version writes.
+pub const FORMAT: &str = "mhs-des-scorer/1";
+
+/// Prefix of every tensor name in the file.
+pub const PREFIX: &str = "scorer.";
+
+/// What the actors read beyond the paper's 45-number observation, in words
+/// (stored in every checkpoint).
+pub const OBSERVATION: &str = "In(s) and Out(s) of every storage (the paper's observation, unnormalised); \
+pallets on each loop (read by the junction rule in real time; not in the 45-number observation); \
+per-storage travel time from the incoming point and whether it is on another loop (static layout facts)";
+
+/// One comparison of the selected actors with a tuned heuristic on the same
+/// seeds (common random numbers).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Comparison {
+    /// The heuristic (`high`, `medium`).
+    pub against: String,
+    /// Seeds compared.
+    pub seeds: usize,
+    /// First seed.
+    pub seed_base: u64,
+    /// Mean throughput of the actors.
+    pub mean: f64,
+    /// Mean throughput of the heuristic.
+    pub base_mean: f64,
+    /// Median of the actors over median of the heuristic.
+    pub median_ratio: f64,
+    /// Mean paired % improvement.
+    pub paired_pct: f64,
+    /// Its Student-t 95 % interval.
+    pub ci: [f64; 2],
+    /// Seeds won.
+    pub wins: usize,
+    /// Seeds lost.
+    pub losses: usize,
+}
+
+/// How the recipe ended: which stage's actors it kept and how they compare.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ScorerRecord {
+    /// `start`, `warm` or `fine`: the candidate the selection kept.
+    pub selected: String,
+    /// Mean selection-seed throughput of `start`, `warm`, `fine`.
+    pub selection_means: Vec<(String, f64)>,
+    /// The kept actors against the tuned heuristics on the selection seeds.
+    pub selection: Vec<Comparison>,
+    /// The same on the held-out seeds (the closing report).
+    pub held_out: Vec<Comparison>,
+}
+
+/// What a scorer checkpoint records besides its weights.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScorerMeta {
+    /// Always [`FORMAT`].
+    pub format: String,
+    /// The recipe that made it (`search`).
+    pub recipe: String,
+    /// Layout name.
+    pub layout: String,
+    /// `plant.layout_hash`, as 16 hex digits.
+    pub layout_hash: String,
+    /// [`structure_hash`] of the plant, as 16 hex digits: the checkpoint
+    /// serves the same plant run for another length.
+    pub structure_hash: String,
+    /// The actors' sizes.
+    pub shape: ScorerShape,
+    /// Names of the incoming features.
+    pub incoming_features: Vec<String>,
+    /// Names of the junction features.
+    pub junction_features: Vec<String>,
+    /// What the actors read ([`OBSERVATION`]).
+    pub observation: String,
+    /// Every setting of the recipe.
+    pub config: SearchRecipe,
+    /// Selection and held-out results.
+    pub record: ScorerRecord,
+    /// Checksum of the tensors (as MAPPO checkpoints), verified on load.
+    pub checksum: String,
+    /// The mhs-des version that made it.
+    pub version: String,
+}
+
+/// Rule-shaped actors and their record.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ScorerModel {
+    /// Where it came from (file name, or `... (embedded)`).
+    pub origin: String,
+    /// Its metadata.
+    pub meta: ScorerMeta,
+    /// Its weights.
+    pub weights: ScorerWeights,
+}
+
+/// Whether `bytes` are a safetensors file whose metadata says [`FORMAT`].
+pub fn is_scorer(bytes: &[u8]) -> bool {
+    let Ok((_, header)) = SafeTensors::read_metadata(bytes) else {
+        return false;
+    };
+    let Some(json) = header.metadata().as_ref().and_then(|m| m.get(META_KEY)) else {
+        return false;
+    };
+    serde_json::from_str::<serde_json::Value>(json)
+        .ok()
+        .and_then(|v| {
+            v.get("format")
+                .and_then(|f| f.as_str())
+                .map(|f| f == FORMAT)
+        })
+        .unwrap_or(false)
+}
+
+/// Whether the file at `path` is a scorer checkpoint (false when unreadable).
+pub fn is_scorer_file(path: &Path) -> bool {
+    crate::model::ronfile::read_bounded(path, MAX_CHECKPOINT_BYTES)
+        .map(|b| is_scorer(&b))
+        .unwrap_or(false)
+}
+
+impl ScorerModel {
+    /// New actors for `plant` with their record (not yet saved).
+    pub fn new(
+        plant: &Plant,
+        weights: ScorerWeights,
+        config: SearchRecipe,
+        record: ScorerRecord,
+    ) -> ScorerModel {
+        ScorerModel {
+            origin: String::new(),
+            meta: ScorerMeta {
+                format: FORMAT.into(),
+                recipe: "search".into(),
+                layout: plant.name.clone(),
+                layout_hash: format!("{:016x}", plant.layout_hash),
+                structure_hash: format!("{:016x}", structure_hash(plant)),
+                shape: weights.shape,
+                incoming_features: INCOMING_FEATURES.iter().map(|s| s.to_string()).collect(),
+                junction_features: JUNCTION_FEATURES.iter().map(|s| s.to_string()).collect(),
+                observation: OBSERVATION.into(),
+                config,
+                record,
+                checksum: String::new(),
+                version: env!("CARGO_PKG_VERSION").into(),
+            },
+            weights,
+        }
+    }
+
+    /// The file's bytes (the checksum filled in).
+    pub fn to_bytes(&self) -> Result<Vec<u8>> {
+        let shape = self.weights.shape;
+        let bufs: Vec<(String, Vec<usize>, Vec<u8>)> = shape
+            .tensors()
+            .into_iter()
+            .zip(&self.weights.tensors)
+            .map(|((name, dims), vals)| {
+                let bytes = vals.iter().flat_map(|v| v.to_le_bytes()).collect();
+                (format!("{PREFIX}{name}"), dims, bytes)
+            })
+            .collect();
+        let views = bufs
+            .iter()
+            .map(|(n, s, b)| {
+                TensorView::new(Dtype::F32, s.clone(), b)
+                    .map(|v| (n.clone(), v))
+                    .map_err(|e| MarlError::Internal(format!("{n}: {e}")))
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let meta = ScorerMeta {
+            checksum: tensor_checksum(
+                bufs.iter()
+                    .map(|(n, s, b)| (n.as_str(), s.as_slice(), b.as_slice())),
+            ),
+            ..self.meta.clone()
+        };
+        let json = serde_json::to_string(&meta).map_err(|e| MarlError::Internal(e.to_string()))?;
+        let info = HashMap::from([(META_KEY.to_string(), json)]);
+        safetensors::tensor::serialize(views, Some(info))
+            .map_err(|e| MarlError::Internal(e.to_string()))
+    }
+
+    /// Writes the checkpoint to `path` atomically (a temporary file in the
+    /// same folder, flushed, then renamed over `path`).
+    pub fn save(&self, path: &Path) -> Result<()> {
+        let bytes = self.to_bytes()?;
+        let io = |reason| MarlError::Io {
+            path: path.to_path_buf(),
+            reason,
+        };
+        if let Some(dir) = path.parent() {
+            if !dir.as_os_str().is_empty() {
+                std::fs::create_dir_all(dir).map_err(io)?;
+            }
+        }
+        let tmp = path.with_extension("safetensors.tmp");
+        {
+            use std::io::Write;
+            let mut f = std::fs::File::create(&tmp).map_err(io)?;
+            f.write_all(&bytes).map_err(io)?;
+            f.sync_all().map_err(io)?;
+        }
+        std::fs::rename(&tmp, path).map_err(io)
+    }
+
+    /// Reads a scorer checkpoint file.
+    pub fn load(path: &Path) -> Result<ScorerModel> {
+        let bytes =
+            crate::model::ronfile::read_bounded(path, MAX_CHECKPOINT_BYTES).map_err(|reason| {
+                MarlError::Io {
+                    path: path.to_path_buf(),
+                    reason,
+                }
+            })?;
+        ScorerModel::from_bytes(&bytes, &path.display().to_string())
+    }
+
+    /// Parses checkpoint bytes; `origin` names them in messages. The header
+    /// is checked (format, names, shapes, dtypes) before any tensor is read,
+    /// then the checksum.
+    pub fn from_bytes(bytes: &[u8], origin: &str) -> Result<ScorerModel> {
+        let corrupt = |why: String| MarlError::Corrupt {
+            path: origin.to_string(),
+            why,
+        };
+        let (_, header) = SafeTensors::read_metadata(bytes)
+            .map_err(|e| corrupt(format!("bad safetensors header: {e}")))?;
+        let json = header
+            .metadata()
+            .as_ref()
+            .and_then(|m| m.get(META_KEY))
+            .ok_or_else(|| corrupt(format!("no \"{META_KEY}\" metadata")))?;
+        let meta: ScorerMeta =
+            serde_json::from_str(json).map_err(|e| corrupt(format!("bad metadata: {e}")))?;
+        if meta.format != FORMAT {
+            return Err(corrupt(format!(
+                "format {:?}, expected {FORMAT:?}",
+                meta.format
+            )));
+        }
+        let want: Vec<(String, Vec<usize>)> = meta
+            .shape
+            .tensors()
+            .into_iter()
+            .map(|(n, s)| (format!("{PREFIX}{n}"), s))
+            .collect();
+        let infos = header.tensors();
+        if infos.len() != want.len() {
+            return Err(corrupt(format!(
+                "{} tensors, the metadata's shape has {}",
+                infos.len(),
+                want.len()
+            )));
+        }
+        for (name, shape) in &want {
+            match infos.get(name) {
+                Some(i) if i.dtype == Dtype::F32 && &i.shape == shape => {}
+                Some(i) => {
+                    return Err(corrupt(format!(
+                        "{name}: {:?} {:?}, expected F32 {shape:?}",
+                        i.dtype, i.shape
+                    )))
+                }
+                None => return Err(corrupt(format!("no tensor {name}"))),
+            }
+        }
+        let tensors = candle_core::safetensors::load_buffer(bytes, &candle_core::Device::Cpu)
+            .map_err(|e| corrupt(format!("bad tensor data: {e}")))?;
+        let mut vals: HashMap<String, Vec<f32>> = HashMap::new();
+        for (name, _) in &want {
+            let v = tensors
+                .get(name)
+                .ok_or_else(|| corrupt(format!("no tensor {name}")))?
+                .flatten_all()?
+                .to_vec1::<f32>()?;
+            if v.iter().any(|x| !x.is_finite()) {
+                return Err(corrupt(format!("{name}: non-finite weights")));
+            }
+            vals.insert(name.clone(), v);
+        }
+        let bytes_of = |v: &[f32]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
+        let raw: Vec<(String, Vec<usize>, Vec<u8>)> = want
+            .iter()
+            .map(|(n, s)| (n.clone(), s.clone(), bytes_of(&vals[n])))
+            .collect();
+        let got = tensor_checksum(
+            raw.iter()
+                .map(|(n, s, b)| (n.as_str(), s.as_slice(), b.as_slice())),
+        );
+        if got != meta.checksum {
+            return Err(corrupt(format!(
+                "the weights do not match their checksum ({} recorded, {got} computed): the file was damaged or edited after it was saved",
+                meta.checksum
+            )));
+        }
+        let weights =
+            ScorerWeights::from_tensors(meta.shape, |n| vals.remove(&format!("{PREFIX}{n}")))
+                .map_err(|e| corrupt(e.to_string()))?;
+        Ok(ScorerModel {
+            origin: origin.to_string(),
+            meta,
+            weights,
+        })
+    }
+
+    /// Checks that the actors were made for `plant` (same layout, or the
+    /// same structure run for another length, and the same sizes).
+    pub fn check_plant(&self, plant: &Plant) -> Result<()> {
+        let m = &self.meta;
+        let hash = format!("{:016x}", plant.layout_hash);
+        let structure = format!("{:016x}", structure_hash(plant));
+        if m.layout_hash != hash && m.structure_hash != structure {
+            return Err(MarlError::Mismatch {
+                path: self.origin.clone(),
+                want: format!("layout {:?} (hash {})", m.layout, m.layout_hash),
+                got: format!("layout {:?} (hash {hash})", plant.name),
+            });
+        }
+        let shape = ScorerShape::for_plant(plant, m.shape.hidden);
+        if shape != m.shape {
+            return Err(MarlError::Mismatch {
+                path: self.origin.clone(),
+                want: format!(
+                    "{} storages, {} junctions",
+                    m.shape.storages, m.shape.junctions
+                ),
+                got: format!("{} storages, {} junctions", shape.storages, shape.junctions),
+            });
+        }
+        Ok(())
+    }
+
+    /// The actors as a policy for `plant` (checked first).
+    pub fn policy(&self, plant: &Plant) -> Result<Scorer> {
+        self.check_plant(plant)?;
+        Scorer::new(plant, self.weights.clone(), &self.name())
+            .map_err(|e| MarlError::Internal(e.to_string()))
+    }
+
+    /// A display name: `scorer(<file stem>)`.
+    pub fn name(&self) -> String {
+        let stem = Path::new(&self.origin)
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| self.origin.clone());
+        format!("scorer({stem})")
+    }
+}
+
+/// A residual network's output `v . relu(W x + c)` computed by candle
+/// (`candle_nn::Linear` layers without output bias), for comparing with the
+/// copied-out inference. `junction` picks the network.
+pub fn candle_residual(w: &ScorerWeights, junction: bool, x: &[f32]) -> Result<f32> {
+    use candle_core::{Device, Module, Tensor};
+    let (w0, b0, w1) = if junction { (7, 8, 9) } else { (2, 3, 4) };
+    let h = w.shape.hidden;
+    let dev = Device::Cpu;
+    let l0 = candle_nn::Linear::new(
+        Tensor::from_vec(w.tensors[w0].clone(), (h, x.len()), &dev)?,
+        Some(Tensor::from_vec(w.tensors[b0].clone(), h, &dev)?),
+    );
+    let l1 = candle_nn::Linear::new(Tensor::from_vec(w.tensors[w1].clone(), (1, h), &dev)?, None);
+    let input = Tensor::from_vec(x.to_vec(), (1, x.len()), &dev)?;
+    let y = l1.forward(&l0.forward(&input)?.relu()?)?;
+    Ok(y.flatten_all()?.to_vec1::<f32>()?[0])
+}
+
+/// The shipped scorer checkpoints, one per plant, built into the binary so
+/// that `--policy marl` on that plant serves its own actors from any folder:
+/// `(layout name, bytes)`.
+pub const SHIPPED: &[(&str, &[u8])] = &[];
+
+/// The shipped scorer checkpoint of `plant`, if one was built in for a
+/// plant of its name and layout (never read from the working folder).
+pub fn shipped_for(plant: &Plant) -> Result<Option<ScorerModel>> {
+    let Some((_, bytes)) = SHIPPED.iter().find(|(n, _)| *n == plant.name) else {
+        return Ok(None);
+    };
+    let m = ScorerModel::from_bytes(
+        bytes,
+        &format!("policies/{}/marl.safetensors (embedded)", plant.name),
+    )?;
+    // A plant of the same name but another layout keeps the old checkpoint.
+    Ok(m.check_plant(plant).is_ok().then_some(m))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::policy::scorer::INCOMING_SCALE;
+
+    fn record() -> ScorerRecord {
+        ScorerRecord {
+            selected: "fine".into(),
+            selection_means: vec![("start".into(), 1.0)],
+            selection: vec![],
+            held_out: vec![],
+        }
+    }
+
+    #[test]
+    fn saves_loads_and_refuses_damage() {
+        let plant = Plant::three_loop();
+        let shape = ScorerShape::for_plant(&plant, 4);
+        let flat: Vec<f64> = (0..shape.dim()).map(|i| (i as f64 * 0.37).sin()).collect();
+        let w = ScorerWeights::from_flat(shape, &flat).unwrap();
+        let m = ScorerModel::new(&plant, w.clone(), SearchRecipe::default(), record());
+        let bytes = m.to_bytes().unwrap();
+        assert!(is_scorer(&bytes));
+        let back = ScorerModel::from_bytes(&bytes, "t").unwrap();
+        assert_eq!(back.weights, w);
+        assert_eq!(back.meta.record, record());
+        back.check_plant(&plant).unwrap();
+        assert!(back.check_plant(&Plant::tiny()).is_err());
+        // The same bytes every time.
+        assert_eq!(back.to_bytes().unwrap(), bytes);
+        // One flipped bit in the last weight.
+        let mut bad = bytes.clone();
+        let n = bad.len();
+        bad[n - 1] ^= 1;
+        let e = ScorerModel::from_bytes(&bad, "t").unwrap_err().to_string();
+        assert!(e.contains("checksum"), "{e}");
+    }
+
+    #[test]
+    fn candle_and_the_copied_out_residual_agree() {
+        let plant = Plant::three_loop();
+        let shape = ScorerShape::for_plant(&plant, 8);
+        let flat: Vec<f64> = (0..shape.dim()).map(|i| (i as f64 * 0.61).cos()).collect();
+        let w = ScorerWeights::from_flat(shape, &flat).unwrap();
+        let scorer = Scorer::new(&plant, w.clone(), "t").unwrap();
+        let f = [2.0, 3.0, 7.5, 12.0, 1.0, 0.8];
+        let x: Vec<f64> = f.iter().zip(INCOMING_SCALE).map(|(a, b)| a * b).collect();
+        let fast = scorer.residual_of(false, &x);
+        let xf: Vec<f32> = x.iter().map(|&v| v as f32).collect();
+        let slow = candle_residual(&w, false, &xf).unwrap();
+        assert!((fast - f64::from(slow)).abs() < 1e-4, "{fast} vs {slow}");
+    }
+}

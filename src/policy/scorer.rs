@@ -1,0 +1,460 @@
+//! Rule-shaped actors: the policy that `mhs-des train`'s default recipe
+//! learns (`study::learn`), stored as candle tensors by `marl::scorer`.
+//!
+//! An incoming agent scores every storage it can reach and takes the lowest
+//! score; a junction crosses when its score is above the junction's
+//! threshold. Each score is a linear term over named features (the features
+//! of `headroom`'s linear rule) plus a small ReLU network of the same
+//! features (the *residual*):
+//!
+//! - incoming, storage k: `bias[k] + w . f(k) + v . relu(W x(k) + c)` with
+//!   `f(k)` = [`INCOMING_FEATURES`] and `x(k) = f(k) * INCOMING_SCALE`;
+//! - junction j: `g0 + w . g[1..] + v . relu(W y + c) > theta[j]` with `g` =
+//!   [`JUNCTION_FEATURES`] and `y = g * JUNCTION_SCALE`.
+//!
+//! With the residual at zero the actor is a rule of `headroom`'s linear
+//! family, so a searched rule is a warm start that the learner leaves only
+//! for something that scores better. The features
+//! are what the paper's heuristics read in real time (In, Out, pallets per
+//! loop, the demand the junction rule weighs) and static facts of the plant
+//! (travel time, which loop); see `docs/results.md` for why the 45-number
+//! observation alone is not enough (it has no pallet counts per loop).
+//!
+//! Deciding allocates nothing and needs no observation vector.
+
+use crate::decision::{AgentClass, Decision, DispatchPolicy};
+use crate::model::plant::{Plant, Tick};
+use crate::rng::Stream;
+use serde::{Deserialize, Serialize};
+
+/// Features of an incoming agent's score of one storage, in order.
+pub const INCOMING_FEATURES: [&str; 6] = [
+    "in",
+    "out",
+    "travel_10s",
+    "loop_in",
+    "other_loop",
+    "loop_pallets_100",
+];
+
+/// Scale of each incoming feature at the residual network's input, so that
+/// every input is of order one on the shipped plants.
+pub const INCOMING_SCALE: [f64; 6] = [0.25, 0.25, 0.1, 0.1, 1.0, 1.0];
+
+/// Features of a junction's score, in order. The first has the fixed weight
+/// 1 (the junction rule is "cross when own - other > 0").
+pub const JUNCTION_FEATURES: [&str; 4] = [
+    "own_minus_other",
+    "demand_other_minus_own",
+    "x_other",
+    "x_own",
+];
+
+/// Scale of each junction feature at the residual network's input.
+pub const JUNCTION_SCALE: [f64; 4] = [0.05, 0.1, 0.1, 0.1];
+
+/// Incoming features per storage.
+pub const NI: usize = INCOMING_FEATURES.len();
+/// Junction features.
+pub const NJ: usize = JUNCTION_FEATURES.len();
+
+/// Sizes of a [`ScorerWeights`]: the plant's storages and junctions and the
+/// residual networks' hidden width.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ScorerShape {
+    /// Storages (incoming actions).
+    pub storages: usize,
+    /// Junction agents.
+    pub junctions: usize,
+    /// Hidden width of both residual networks (0: linear actors).
+    pub hidden: usize,
+}
+
+impl ScorerShape {
+    /// The shape for `plant` with residual width `hidden`.
+    pub fn for_plant(plant: &Plant, hidden: usize) -> ScorerShape {
+        ScorerShape {
+            storages: plant.storages.len(),
+            junctions: plant.junctions.len(),
+            hidden,
+        }
+    }
+
+    /// Every tensor's name and shape, in the flat order of
+    /// [`ScorerWeights::to_flat`]. Weights are `[out, in]` as in
+    /// `candle_nn::Linear`.
+    pub fn tensors(&self) -> Vec<(&'static str, Vec<usize>)> {
+        let h = self.hidden;
+        vec![
+            ("incoming.linear", vec![NI]),
+            ("incoming.bias", vec![self.storages]),
+            ("incoming.l0.weight", vec![h, NI]),
+            ("incoming.l0.bias", vec![h]),
+            ("incoming.l1.weight", vec![1, h]),
+            ("junction.linear", vec![NJ - 1]),
+            ("junction.theta", vec![self.junctions]),
+            ("junction.l0.weight", vec![h, NJ]),
+            ("junction.l0.bias", vec![h]),
+            ("junction.l1.weight", vec![1, h]),
+        ]
+    }
+
+    /// Number of parameters.
+    pub fn dim(&self) -> usize {
+        self.tensors()
+            .iter()
+            .map(|(_, s)| s.iter().product::<usize>())
+            .sum()
+    }
+
+    /// Whether `name` belongs to a residual network.
+    pub fn is_residual(name: &str) -> bool {
+        name.contains(".l0.") || name.contains(".l1.")
+    }
+}
+
+/// The weights of both actors, one `Vec` per tensor of
+/// [`ScorerShape::tensors`], in that order.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ScorerWeights {
+    /// The sizes.
+    pub shape: ScorerShape,
+    /// One flat `Vec` per tensor, row-major.
+    pub tensors: Vec<Vec<f32>>,
+}
+
+/// Indices of the tensors in [`ScorerWeights::tensors`].
+mod t {
+    pub const IN_LINEAR: usize = 0;
+    pub const IN_BIAS: usize = 1;
+    pub const IN_W0: usize = 2;
+    pub const IN_B0: usize = 3;
+    pub const IN_W1: usize = 4;
+    pub const JN_LINEAR: usize = 5;
+    pub const JN_THETA: usize = 6;
+    pub const JN_W0: usize = 7;
+    pub const JN_B0: usize = 8;
+    pub const JN_W1: usize = 9;
+}
+
+/// A flat vector or tensor of the wrong length.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("scorer weights: {what} has {got} numbers, the plant needs {want}")]
+pub struct ShapeError {
+    /// Which tensor (or `flat`).
+    pub what: String,
+    /// Numbers expected.
+    pub want: usize,
+    /// Numbers given.
+    pub got: usize,
+}
+
+impl ScorerWeights {
+    /// All zeros.
+    pub fn zeros(shape: ScorerShape) -> ScorerWeights {
+        ScorerWeights {
+            tensors: shape
+                .tensors()
+                .iter()
+                .map(|(_, s)| vec![0.0; s.iter().product()])
+                .collect(),
+            shape,
+        }
+    }
+
+    /// Where the default recipe starts, in High's spirit (the start of
+    /// `headroom`'s linear search): argmin Out(s) - In(s) with a penalty of
+    /// 2 for another loop; the junction rule at the junctions; no residual.
+    pub fn high_spirit(shape: ScorerShape) -> ScorerWeights {
+        let mut w = ScorerWeights::zeros(shape);
+        w.tensors[t::IN_LINEAR] = vec![-1.0, 1.0, 0.0, 0.0, 2.0, 0.0];
+        w
+    }
+
+    /// From a flat vector in [`ScorerShape::tensors`] order (each number
+    /// rounded to f32: what is searched is what is stored).
+    pub fn from_flat(shape: ScorerShape, flat: &[f64]) -> Result<ScorerWeights, ShapeError> {
+        if flat.len() != shape.dim() {
+            return Err(ShapeError {
+                what: "flat".into(),
+                want: shape.dim(),
+                got: flat.len(),
+            });
+        }
+        let mut rest = flat;
+        let mut tensors = Vec::new();
+        for (_, s) in shape.tensors() {
+            let (a, b) = rest.split_at(s.iter().product());
+            tensors.push(a.iter().map(|&x| x as f32).collect());
+            rest = b;
+        }
+        Ok(ScorerWeights { shape, tensors })
+    }
+
+    /// From named tensors, checked against `shape`.
+    pub fn from_tensors(
+        shape: ScorerShape,
+        mut get: impl FnMut(&str) -> Option<Vec<f32>>,
+    ) -> Result<ScorerWeights, ShapeError> {
+        let mut tensors = Vec::new();
+        for (name, s) in shape.tensors() {
+            let want: usize = s.iter().product();
+            let v = get(name).unwrap_or_default();
+            if v.len() != want {
+                return Err(ShapeError {
+                    what: name.into(),
+                    want,
+                    got: v.len(),
+                });
+            }
+            tensors.push(v);
+        }
+        Ok(ScorerWeights { shape, tensors })
+    }
+
+    /// The flat vector [`ScorerWeights::from_flat`] reads.
+    pub fn to_flat(&self) -> Vec<f64> {
+        self.tensors
+            .iter()
+            .flat_map(|v| v.iter().map(|&x| f64::from(x)))
+            .collect()
+    }
+
+    /// Whether either residual network can change a score (some output
+    /// weight is not zero).
+    pub fn has_residual(&self) -> bool {
+        self.tensors[t::IN_W1]
+            .iter()
+            .chain(&self.tensors[t::JN_W1])
+            .any(|&w| w != 0.0)
+    }
+}
+
+/// `v . relu(W x + c)` for a residual network of width `c.len()`.
+fn residual(w0: &[f32], c: &[f32], v: &[f32], x: &[f64]) -> f64 {
+    let n = x.len();
+    let mut out = 0.0;
+    for (h, (&ch, &vh)) in c.iter().zip(v).enumerate() {
+        if vh == 0.0 {
+            continue;
+        }
+        let row = &w0[h * n..(h + 1) * n];
+        let mut a = f64::from(ch);
+        for (&wi, &xi) in row.iter().zip(x) {
+            a += f64::from(wi) * xi;
+        }
+        out += f64::from(vh) * a.max(0.0);
+    }
+    out
+}
+
+/// The incoming features of storage `k` seen from an incoming point:
+/// In(k), Out(k), `travel` ticks in units of 10 s, In of k's loop, 1 if k is
+/// on another loop, pallets on k's loop / 100.
+pub fn incoming_row(
+    v: &crate::decision::View<'_>,
+    k: usize,
+    loop_in: f64,
+    travel: Tick,
+    other_loop: bool,
+) -> [f64; NI] {
+    let l = v.plant.points[v.plant.storages[k] as usize].loop_id as usize;
+    [
+        v.in_s[k] as f64,
+        v.out_s[k] as f64,
+        travel as f64 / 100.0,
+        loop_in,
+        f64::from(other_loop),
+        v.loop_pallets[l] as f64 / 100.0,
+    ]
+}
+
+/// The junction features of junction `local`: pallets on its loop less on
+/// the other, the other loop's demand for empties less its own (retrievals
+/// waiting for a pallet less the loaded pallets that will free one), X of
+/// the other loop and of its own.
+pub fn junction_row(v: &crate::decision::View<'_>, local: usize) -> [f64; NJ] {
+    let p = v.plant;
+    let jn = &p.junctions[local];
+    let (own, other) = (jn.loop_id as usize, jn.other_loop as usize);
+    let demand = |l: usize| -> f64 {
+        p.loops[l]
+            .storages
+            .iter()
+            .map(|&k| v.out_s[k as usize] as f64 - v.in_s[k as usize] as f64)
+            .sum()
+    };
+    [
+        v.loop_pallets[own] as f64 - v.loop_pallets[other] as f64,
+        demand(other) - demand(own),
+        v.loop_in(other) as f64,
+        v.loop_in(own) as f64,
+    ]
+}
+
+/// Rule-shaped actors for both classes as a [`DispatchPolicy`].
+#[derive(Debug, Clone)]
+pub struct Scorer {
+    w: ScorerWeights,
+    residual: bool,
+    /// `[incoming][storage]`: travel ticks, `Tick::MAX` when unreachable.
+    travel: Vec<Tick>,
+    /// `[incoming][storage]`: the storage is on another loop.
+    other: Vec<bool>,
+    /// Scratch: In of each loop at the current decision.
+    loop_in: Vec<f64>,
+    name: String,
+}
+
+impl Scorer {
+    /// The actors with weights `w` for `plant` (whose sizes `w` must fit).
+    pub fn new(plant: &Plant, w: ScorerWeights, name: &str) -> Result<Scorer, ShapeError> {
+        let want = ScorerShape::for_plant(plant, w.shape.hidden);
+        if w.shape != want {
+            return Err(ShapeError {
+                what: "storages and junctions".into(),
+                want: want.storages + want.junctions,
+                got: w.shape.storages + w.shape.junctions,
+            });
+        }
+        let mut travel = Vec::new();
+        let mut other = Vec::new();
+        for &i in &plant.incoming {
+            let ip = &plant.points[i as usize];
+            for &s in &plant.storages {
+                let pt = &plant.points[s as usize];
+                travel.push(plant.distance(ip.node, pt.node));
+                other.push(pt.loop_id != ip.loop_id);
+            }
+        }
+        Ok(Scorer {
+            residual: w.has_residual(),
+            w,
+            travel,
+            other,
+            loop_in: vec![0.0; plant.loops.len()],
+            name: name.to_string(),
+        })
+    }
+
+    /// Its weights.
+    pub fn weights(&self) -> &ScorerWeights {
+        &self.w
+    }
+
+    /// One residual network's output for the scaled input `x` (`junction`
+    /// picks the network): what the candle layers of `marl::scorer` compute.
+    pub fn residual_of(&self, junction: bool, x: &[f64]) -> f64 {
+        let ts = &self.w.tensors;
+        if junction {
+            residual(&ts[t::JN_W0], &ts[t::JN_B0], &ts[t::JN_W1], x)
+        } else {
+            residual(&ts[t::IN_W0], &ts[t::IN_B0], &ts[t::IN_W1], x)
+        }
+    }
+
+    /// The score of storage `k` for incoming agent `local` (lower is
+    /// better), `None` when `k` is unreachable from it. The scratch
+    /// `loop_in` must hold the current In of each loop.
+    fn incoming_score(&self, v: &crate::decision::View<'_>, local: usize, k: usize) -> Option<f64> {
+        let ns = self.w.shape.storages;
+        let travel = self.travel[local * ns + k];
+        if travel == Tick::MAX {
+            return None;
+        }
+        let l = v.plant.points[v.plant.storages[k] as usize].loop_id as usize;
+        let f = incoming_row(v, k, self.loop_in[l], travel, self.other[local * ns + k]);
+        let ts = &self.w.tensors;
+        let mut s = f64::from(ts[t::IN_BIAS][k]);
+        for (&w, &x) in ts[t::IN_LINEAR].iter().zip(&f) {
+            s += f64::from(w) * x;
+        }
+        if self.residual {
+            let mut x = [0.0; NI];
+            for ((xi, fi), sc) in x.iter_mut().zip(f).zip(INCOMING_SCALE) {
+                *xi = fi * sc;
+            }
+            s += residual(&ts[t::IN_W0], &ts[t::IN_B0], &ts[t::IN_W1], &x);
+        }
+        Some(s)
+    }
+
+    /// Junction `local`'s score less its threshold: it crosses when > 0.
+    fn junction_margin(&self, v: &crate::decision::View<'_>, local: usize) -> f64 {
+        let g = junction_row(v, local);
+        let ts = &self.w.tensors;
+        let mut x = g[0];
+        for (&w, &gi) in ts[t::JN_LINEAR].iter().zip(&g[1..]) {
+            x += f64::from(w) * gi;
+        }
+        if self.residual {
+            let mut y = [0.0; NJ];
+            for ((yi, gi), sc) in y.iter_mut().zip(g).zip(JUNCTION_SCALE) {
+                *yi = gi * sc;
+            }
+            x += residual(&ts[t::JN_W0], &ts[t::JN_B0], &ts[t::JN_W1], &y);
+        }
+        x - f64::from(ts[t::JN_THETA][local])
+    }
+}
+
+impl DispatchPolicy for Scorer {
+    fn name(&self) -> String {
+        self.name.clone()
+    }
+
+    fn needs_observation(&self) -> bool {
+        false
+    }
+
+    fn decide(&mut self, d: &Decision<'_>, _rng: &mut Stream) -> u32 {
+        let v = &d.view;
+        let local = d.pending.local as usize;
+        match d.pending.class {
+            AgentClass::Junction => u32::from(self.junction_margin(v, local) > 0.0),
+            AgentClass::Incoming => {
+                for (l, x) in self.loop_in.iter_mut().enumerate() {
+                    *x = v.loop_in(l) as f64;
+                }
+                let mut best = (f64::INFINITY, 0u32);
+                for k in 0..self.w.shape.storages {
+                    if let Some(s) = self.incoming_score(v, local, k) {
+                        if s < best.0 {
+                            best = (s, k as u32);
+                        }
+                    }
+                }
+                best.1
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn flat_round_trips_and_names_every_parameter() {
+        let plant = Plant::three_loop();
+        let shape = ScorerShape::for_plant(&plant, 8);
+        assert_eq!(shape.dim(), 6 + 20 + 48 + 8 + 8 + 3 + 4 + 32 + 8 + 8);
+        let flat: Vec<f64> = (0..shape.dim()).map(|i| i as f64 * 0.5).collect();
+        let w = ScorerWeights::from_flat(shape, &flat).unwrap();
+        assert_eq!(w.to_flat(), flat);
+        assert!(w.has_residual());
+        assert!(!ScorerWeights::high_spirit(shape).has_residual());
+        assert!(ScorerWeights::from_flat(shape, &flat[1..]).is_err());
+    }
+
+    #[test]
+    fn a_wrong_plant_is_refused() {
+        let plant = Plant::three_loop();
+        let shape = ScorerShape {
+            storages: 3,
+            junctions: 1,
+            hidden: 0,
+        };
+        assert!(Scorer::new(&plant, ScorerWeights::zeros(shape), "x").is_err());
+    }
+}

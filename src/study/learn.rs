@@ -1,0 +1,452 @@
+//! The default recipe of `mhs-des train` (`--recipe search`): rule-shaped
+//! actors ([`crate::policy::scorer`]) learned by a cross-entropy search over
+//! their weights with common random numbers, selected by paired evaluation
+//! against the plant's tuned heuristics, and reported on held-out seeds.
+//!
+//! Why a search and not PPO: on plants with room the paper's PPO recipes
+//! end at or below tuned High while a 20 x 32 search over a linear rule
+//! beats it (`docs/results.md` says why, measured). The recipe keeps what
+//! worked and makes it the learner:
+//!
+//! 1. **warm**: the linear part only (the residual pinned at zero), from
+//!    High's spirit: the searched-rule warm start, the paper's idea that
+//!    heuristics guide exploration;
+//! 2. **fine**: the linear part in a box a quarter as wide around the warm
+//!    result, and the residual networks from zero;
+//! 3. **select**: the start, the warm and the fine best are compared on
+//!    selection seeds (never seen by the search); the best mean is kept, so
+//!    the recipe never ends below where it started on those seeds;
+//! 4. **report**: the kept actors against tuned High and tuned Medium on
+//!    held-out seeds, paired (what `train` prints and the checkpoint keeps).
+//!
+//! Every candidate of an iteration is scored on the same training seeds
+//! (the variance between candidates is then the policies', not the
+//! futures'). Results are the same bits for any thread count.
+
+use crate::marl::config::SearchRecipe;
+use crate::marl::scorer::{Comparison, ScorerModel, ScorerRecord};
+use crate::model::plant::Plant;
+use crate::policy::scorer::{Scorer, ScorerShape, ScorerWeights, ShapeError};
+use crate::policy::{Heuristic, PolicyError};
+use crate::sim::episode::run_episode;
+use crate::study::cem::{Cem, CemConfig};
+use crate::study::eval::{run_grid, seeds};
+use crate::study::stats::{paired, quantile};
+use serde::Serialize;
+use std::sync::Arc;
+
+/// Why the recipe could not run.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum LearnError {
+    /// A setting out of range.
+    #[error("invalid recipe setting: {0}")]
+    Config(String),
+    /// A tuned heuristic could not be resolved.
+    #[error(transparent)]
+    Policy(#[from] PolicyError),
+    /// Weights that do not fit the plant (a bug: the recipe makes them).
+    #[error(transparent)]
+    Shape(#[from] ShapeError),
+}
+
+/// One iteration of a stage, in mean throughput on the training seeds.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Step {
+    /// `warm` or `fine`.
+    pub stage: &'static str,
+    /// Iteration within the stage (0-based).
+    pub iteration: usize,
+    /// Iterations of the stage.
+    pub iters: usize,
+    /// The search distribution's mean (candidate 0).
+    pub mean_candidate: f64,
+    /// Best candidate of the iteration.
+    pub best: f64,
+    /// Mean over the elite.
+    pub elite_mean: f64,
+    /// Best candidate so far (all stages).
+    pub best_so_far: f64,
+    /// Tuned High on the same seeds.
+    pub high: f64,
+    /// Mean standard deviation of the search distribution after the refit.
+    pub mean_sd: f64,
+}
+
+/// What the recipe made.
+#[derive(Debug, Clone)]
+pub struct Learned {
+    /// The kept actors and their record (no origin yet: not saved).
+    pub model: ScorerModel,
+    /// One row per iteration of both stages.
+    pub history: Vec<Step>,
+    /// Episodes simulated.
+    pub episodes: u64,
+}
+
+/// The tuned heuristics the recipe is measured against.
+#[derive(Debug, Clone, Copy)]
+pub struct Baselines {
+    /// Tuned High.
+    pub high: Heuristic,
+    /// Tuned Medium.
+    pub medium: Heuristic,
+}
+
+impl Baselines {
+    /// The plant's tuned High and Medium (as `--policy high` finds them).
+    pub fn for_plant(plant: &Plant) -> Result<Baselines, LearnError> {
+        Ok(Baselines {
+            high: Heuristic::parse("high", &plant.name)?,
+            medium: Heuristic::parse("medium", &plant.name)?,
+        })
+    }
+}
+
+/// Episodes [`learn`] simulates with `cfg` (for a progress bar).
+pub fn total_episodes(cfg: &SearchRecipe) -> u64 {
+    let search = (cfg.warm_iters + cfg.fine_iters) * cfg.population * cfg.train_seeds;
+    (search + cfg.train_seeds + 5 * cfg.select_seeds + 3 * cfg.test_seeds) as u64
+}
+
+fn check(cfg: &SearchRecipe) -> Result<(), LearnError> {
+    let bad = |s: String| Err(LearnError::Config(s));
+    if cfg.population < 2 {
+        return bad(format!(
+            "--population must be at least 2, not {}",
+            cfg.population
+        ));
+    }
+    if cfg.elite == 0 || cfg.elite >= cfg.population {
+        return bad(format!(
+            "--elite must be 1..{} (below --population), not {}",
+            cfg.population - 1,
+            cfg.elite
+        ));
+    }
+    if cfg.warm_iters + cfg.fine_iters == 0 {
+        return bad("--warm-iters and --fine-iters are both 0: nothing to learn".into());
+    }
+    for (what, n) in [
+        ("--train-seeds", cfg.train_seeds),
+        ("--eval-seeds", cfg.select_seeds),
+        ("--test-seeds", cfg.test_seeds),
+    ] {
+        if n == 0 {
+            return bad(format!("{what} must be at least 1"));
+        }
+    }
+    Ok(())
+}
+
+/// One episode of the actors `w` deciding for every agent.
+fn scorer_episode(plant: &Arc<Plant>, w: &ScorerWeights, seed: u64) -> u64 {
+    // The weights fit: they were made for this plant's shape.
+    let Ok(mut i) = Scorer::new(plant, w.clone(), "search") else {
+        return 0;
+    };
+    let mut j = i.clone();
+    run_episode(plant, seed, &mut i, &mut j).throughput
+}
+
+/// One episode of heuristic `h` with the junction rule.
+fn heuristic_episode(plant: &Arc<Plant>, h: Heuristic, seed: u64) -> u64 {
+    let (mut i, mut j) = (h, Heuristic::JunctionRule);
+    run_episode(plant, seed, &mut i, &mut j).throughput
+}
+
+fn mean(xs: &[u64]) -> f64 {
+    xs.iter().sum::<u64>() as f64 / xs.len().max(1) as f64
+}
+
+/// The warm stage's box (flat order): the linear part as `headroom`'s
+/// search box (shared incoming weights in [-3, 3], per-storage biases in
+/// [-1, 1], thresholds in [-20, 20] pallets, junction weights in [-2, 2]);
+/// the residual pinned at zero.
+fn warm_box(shape: ScorerShape) -> (Vec<f64>, Vec<f64>) {
+    let mut half = Vec::new();
+    for (name, s) in shape.tensors() {
+        let h = match name {
+            "incoming.linear" => 3.0,
+            "incoming.bias" => 1.0,
+            "junction.linear" => 2.0,
+            "junction.theta" => 20.0,
+            _ => 0.0,
+        };
+        half.extend(std::iter::repeat_n(h, s.iter().product()));
+    }
+    (half.iter().map(|h| -h).collect(), half)
+}
+
+/// The fine stage's box around `warm`: the linear part a quarter of the
+/// warm box's width around it (inside the warm box), the residual's first
+/// layer in [-1, 1] and its output weights in [-0.5, 0.5].
+fn fine_box(shape: ScorerShape, warm: &[f64]) -> (Vec<f64>, Vec<f64>) {
+    let (wlo, whi) = warm_box(shape);
+    let mut lo = Vec::with_capacity(warm.len());
+    let mut hi = Vec::with_capacity(warm.len());
+    let mut d = 0;
+    for (name, s) in shape.tensors() {
+        for _ in 0..s.iter().product::<usize>() {
+            let (l, h) = if ScorerShape::is_residual(name) {
+                let r = if name.ends_with("l1.weight") {
+                    0.5
+                } else {
+                    1.0
+                };
+                (-r, r)
+            } else {
+                let q = (whi[d] - wlo[d]) / 8.0;
+                ((warm[d] - q).max(wlo[d]), (warm[d] + q).min(whi[d]))
+            };
+            lo.push(l);
+            hi.push(h);
+            d += 1;
+        }
+    }
+    (lo, hi)
+}
+
+/// Runs one stage of the search and returns its best candidate and score.
+#[allow(clippy::too_many_arguments)]
+fn stage(
+    plant: &Arc<Plant>,
+    shape: ScorerShape,
+    cem: &mut Cem,
+    name: &'static str,
+    iters: usize,
+    train: &[u64],
+    high: f64,
+    best: &mut (f64, Vec<f64>),
+    history: &mut Vec<Step>,
+    on_episode: &(dyn Fn() + Sync),
+    on_step: &mut dyn FnMut(&Step),
+) -> Result<(f64, Vec<f64>), LearnError> {
+    let mut stage_best: Option<(f64, Vec<f64>)> = None;
+    for it in 0..iters {
+        let cands = cem.ask();
+        let weights = cands
+            .iter()
+            .map(|c| ScorerWeights::from_flat(shape, c))
+            .collect::<Result<Vec<_>, _>>()?;
+        let tp = run_grid(&weights, train, |w, seed| {
+            let t = scorer_episode(plant, w, seed);
+            on_episode();
+            Ok::<u64, std::convert::Infallible>(t)
+        })
+        .unwrap_or_else(|e| match e {});
+        let score: Vec<f64> = tp.iter().map(|t| mean(t)).collect();
+        let mut ranked: Vec<usize> = (0..score.len()).collect();
+        ranked.sort_by(|&a, &b| score[b].total_cmp(&score[a]).then(a.cmp(&b)));
+        let top = ranked[0];
+        if stage_best.as_ref().is_none_or(|(b, _)| score[top] > *b) {
+            stage_best = Some((score[top], cands[top].clone()));
+        }
+        if score[top] > best.0 {
+            *best = (score[top], cands[top].clone());
+        }
+        let loss: Vec<f64> = score.iter().map(|s| -s).collect();
+        cem.tell(&cands, &loss);
+        let sd = &cem.state().sd;
+        let elite = cem.config().elite.min(ranked.len());
+        let step = Step {
+            stage: name,
+            iteration: it,
+            iters,
+            mean_candidate: score[0],
+            best: score[top],
+            elite_mean: ranked[..elite].iter().map(|&i| score[i]).sum::<f64>() / elite as f64,
+            best_so_far: best.0,
+            high,
+            mean_sd: sd.iter().sum::<f64>() / sd.len().max(1) as f64,
+        };
+        on_step(&step);
+        history.push(step);
+    }
+    Ok(stage_best.unwrap_or_else(|| (f64::NAN, cem.state().mean.clone())))
+}
+
+/// The actors' throughput `xs` against a heuristic's `base` on `seeds`.
+fn compare(against: &str, seeds: &[u64], xs: &[u64], base: &[u64]) -> Comparison {
+    let x: Vec<f64> = xs.iter().map(|&v| v as f64).collect();
+    let b: Vec<f64> = base.iter().map(|&v| v as f64).collect();
+    let p = paired(&x, &b);
+    let mb = quantile(&b, 0.5);
+    Comparison {
+        against: against.to_string(),
+        seeds: seeds.len(),
+        seed_base: seeds.first().copied().unwrap_or(0),
+        mean: mean(xs),
+        base_mean: mean(base),
+        median_ratio: if mb > 0.0 {
+            quantile(&x, 0.5) / mb
+        } else {
+            f64::NAN
+        },
+        paired_pct: p.pct.mean,
+        ci: [p.pct.lo, p.pct.hi],
+        wins: p.wins,
+        losses: p.losses,
+    }
+}
+
+/// Throughput of `h` on every seed, in parallel (in seed order).
+fn heuristic_row(
+    plant: &Arc<Plant>,
+    h: Heuristic,
+    s: &[u64],
+    tick: &(dyn Fn() + Sync),
+) -> Vec<u64> {
+    run_grid(&[h], s, |&h, seed| {
+        let t = heuristic_episode(plant, h, seed);
+        tick();
+        Ok::<u64, std::convert::Infallible>(t)
+    })
+    .unwrap_or_else(|e| match e {})
+    .remove(0)
+}
+
+/// Throughput of each of `ws` on every seed.
+fn scorer_rows(
+    plant: &Arc<Plant>,
+    ws: &[ScorerWeights],
+    s: &[u64],
+    tick: &(dyn Fn() + Sync),
+) -> Vec<Vec<u64>> {
+    run_grid(ws, s, |w, seed| {
+        let t = scorer_episode(plant, w, seed);
+        tick();
+        Ok::<u64, std::convert::Infallible>(t)
+    })
+    .unwrap_or_else(|e| match e {})
+}
+
+/// Runs the recipe on `plant` against `base` (normally
+/// [`Baselines::for_plant`]). `on_episode` is called once per simulated
+/// episode (from worker threads), `on_step` after every iteration.
+pub fn learn(
+    plant: &Arc<Plant>,
+    cfg: &SearchRecipe,
+    base: Baselines,
+    on_episode: &(dyn Fn() + Sync),
+    on_step: &mut dyn FnMut(&Step),
+) -> Result<Learned, LearnError> {
+    check(cfg)?;
+    let shape = ScorerShape::for_plant(plant, cfg.hidden);
+    let train = seeds(cfg.train_seed_base, cfg.train_seeds);
+    let high_train = mean(&heuristic_row(plant, base.high, &train, on_episode));
+    let cem_cfg = |seed: u64| CemConfig {
+        population: cfg.population,
+        elite: cfg.elite,
+        seed,
+        ..CemConfig::default()
+    };
+    let start = ScorerWeights::high_spirit(shape).to_flat();
+    let mut best = (f64::NEG_INFINITY, start.clone());
+    let mut history = Vec::new();
+    let (lo, hi) = warm_box(shape);
+    let mut cem = Cem::new(lo, hi, start.clone(), cem_cfg(cfg.seed));
+    let (_, warm) = stage(
+        plant,
+        shape,
+        &mut cem,
+        "warm",
+        cfg.warm_iters,
+        &train,
+        high_train,
+        &mut best,
+        &mut history,
+        on_episode,
+        on_step,
+    )?;
+    let warm = if cfg.warm_iters == 0 {
+        start.clone()
+    } else {
+        warm
+    };
+    let (lo, hi) = fine_box(shape, &warm);
+    let mut cem = Cem::new(lo, hi, warm.clone(), cem_cfg(cfg.seed ^ 0x5eed_f1ae));
+    let (_, fine) = stage(
+        plant,
+        shape,
+        &mut cem,
+        "fine",
+        cfg.fine_iters,
+        &train,
+        high_train,
+        &mut best,
+        &mut history,
+        on_episode,
+        on_step,
+    )?;
+    let fine = if cfg.fine_iters == 0 {
+        warm.clone()
+    } else {
+        fine
+    };
+    // Selection on seeds the search never saw.
+    let names = ["start", "warm", "fine"];
+    let cands = [&start, &warm, &fine]
+        .iter()
+        .map(|c| ScorerWeights::from_flat(shape, c))
+        .collect::<Result<Vec<_>, _>>()?;
+    let select = seeds(cfg.select_seed_base, cfg.select_seeds);
+    let sel = scorer_rows(plant, &cands, &select, on_episode);
+    let means: Vec<f64> = sel.iter().map(|r| mean(r)).collect();
+    let mut kept = 0;
+    for (i, &m) in means.iter().enumerate() {
+        if m > means[kept] {
+            kept = i;
+        }
+    }
+    let high_sel = heuristic_row(plant, base.high, &select, on_episode);
+    let medium_sel = heuristic_row(plant, base.medium, &select, on_episode);
+    let selection = vec![
+        compare("high", &select, &sel[kept], &high_sel),
+        compare("medium", &select, &sel[kept], &medium_sel),
+    ];
+    // The closing report on held-out seeds.
+    let test = seeds(cfg.test_seed_base, cfg.test_seeds);
+    let kept_w = cands[kept].clone();
+    let tp = scorer_rows(plant, std::slice::from_ref(&kept_w), &test, on_episode).remove(0);
+    let high_t = heuristic_row(plant, base.high, &test, on_episode);
+    let medium_t = heuristic_row(plant, base.medium, &test, on_episode);
+    let held_out = vec![
+        compare("high", &test, &tp, &high_t),
+        compare("medium", &test, &tp, &medium_t),
+    ];
+    let record = ScorerRecord {
+        selected: names[kept].to_string(),
+        selection_means: names.iter().map(|n| n.to_string()).zip(means).collect(),
+        selection,
+        held_out,
+    };
+    Ok(Learned {
+        model: ScorerModel::new(plant, kept_w, cfg.clone(), record),
+        history,
+        episodes: total_episodes(cfg),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_fine_box_stays_inside_the_warm_box() {
+        let plant = Plant::three_loop();
+        let shape = ScorerShape::for_plant(&plant, 2);
+        let (wlo, whi) = warm_box(shape);
+        let warm: Vec<f64> = wlo.clone();
+        let (lo, hi) = fine_box(shape, &warm);
+        for d in 0..warm.len() {
+            assert!(lo[d] <= hi[d]);
+            if whi[d] > wlo[d] {
+                assert!(lo[d] >= wlo[d] && hi[d] <= whi[d], "{d}");
+            }
+        }
+        // The residual is pinned in the warm box and free in the fine one.
+        assert!(whi.iter().zip(&wlo).filter(|(h, l)| h > l).count() < warm.len());
+        assert!(hi.iter().zip(&lo).all(|(h, l)| h >= l));
+    }
+}
