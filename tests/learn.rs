@@ -1,0 +1,148 @@
+//! `train`'s default recipe (`study::learn`): it learns where a plant has
+//! room, it is deterministic for a seed whatever the thread count, and its
+//! checkpoints serve as policies.
+
+use mhs_des::cli::{main_with, Cli};
+use mhs_des::marl::config::SearchRecipe;
+use mhs_des::marl::scorer::ScorerModel;
+use mhs_des::model::plant::Plant;
+use mhs_des::registry::PolicySpec;
+use mhs_des::study::learn::{learn, Baselines, Learned};
+use std::sync::Arc;
+
+fn ring4() -> Arc<Plant> {
+    Arc::new(Plant::load(std::path::Path::new("layouts/ring4.ron")).unwrap())
+}
+
+/// A small budget: a few hundred half-hour ring4 episodes.
+fn small() -> SearchRecipe {
+    SearchRecipe {
+        hidden: 4,
+        warm_iters: 6,
+        fine_iters: 2,
+        population: 12,
+        elite: 3,
+        train_seeds: 6,
+        select_seeds: 12,
+        test_seeds: 20,
+        ..SearchRecipe::default()
+    }
+}
+
+fn run(plant: &Arc<Plant>, cfg: &SearchRecipe) -> Learned {
+    let base = Baselines::for_plant(plant).unwrap();
+    learn(plant, cfg, base, &|| {}, &mut |_| {}).unwrap()
+}
+
+#[test]
+fn the_recipe_takes_room_on_a_plant_that_has_it() {
+    // ring4 leaves room above tuned High (docs/headroom.md): a small search
+    // must beat both its own start and tuned High on seeds it never saw.
+    let l = run(&ring4(), &small());
+    let r = &l.model.meta.record;
+    let means: std::collections::HashMap<_, _> = r.selection_means.iter().cloned().collect();
+    let kept = means[r.selected.as_str()];
+    assert!(kept > means["start"], "{:?}", r.selection_means);
+    let high = &r.held_out[0];
+    assert_eq!(high.against, "high");
+    assert!(
+        high.paired_pct > 1.0 && high.wins > high.losses,
+        "held-out vs tuned High: {high:?}"
+    );
+    assert_eq!(l.history.len(), 8);
+    // Only candidates the search scored can be kept: the best so far never falls.
+    assert!(l
+        .history
+        .windows(2)
+        .all(|w| w[1].best_so_far >= w[0].best_so_far));
+}
+
+#[test]
+fn the_same_seed_gives_the_same_checkpoint_on_any_thread_count() {
+    let plant = ring4();
+    let cfg = SearchRecipe {
+        warm_iters: 2,
+        fine_iters: 2,
+        population: 6,
+        elite: 2,
+        train_seeds: 3,
+        select_seeds: 3,
+        test_seeds: 3,
+        ..small()
+    };
+    let pool = |n| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build()
+            .unwrap()
+    };
+    let a = pool(1).install(|| run(&plant, &cfg));
+    let b = pool(2).install(|| run(&plant, &cfg));
+    assert_eq!(a.model.to_bytes().unwrap(), b.model.to_bytes().unwrap());
+    let c = run(
+        &plant,
+        &SearchRecipe {
+            seed: 7,
+            ..cfg.clone()
+        },
+    );
+    assert_ne!(a.model.weights, c.model.weights, "the seed is not ignored");
+}
+
+#[test]
+fn train_writes_a_checkpoint_that_runs_and_tells_its_recipe() {
+    let dir = tempfile::tempdir().unwrap();
+    let ck = dir.path().join("r.safetensors");
+    let cli = |args: &[&str]| {
+        use clap::Parser;
+        let mut v = vec!["mhs-des"];
+        v.extend_from_slice(args);
+        main_with(Cli::try_parse_from(v).unwrap())
+    };
+    let cks = ck.to_str().unwrap();
+    #[rustfmt::skip]
+    cli(&[
+        "train", "--layout", "layouts/ring4.ron", "--warm-iters", "2", "--fine-iters", "1",
+        "--population", "4", "--elite", "2", "--train-seeds", "2", "--eval-seeds", "2",
+        "--test-seeds", "2", "--quiet", "--out", cks,
+    ])
+    .unwrap();
+    for f in ["r.csv", "r.svg"] {
+        assert!(dir.path().join(f).is_file(), "{f}");
+    }
+    let csv = std::fs::read_to_string(dir.path().join("r.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 1 + 3, "{csv}");
+    let m = ScorerModel::load(&ck).unwrap();
+    assert_eq!(m.meta.recipe, "search");
+    assert_eq!(m.meta.config.population, 4);
+    assert_eq!(m.meta.record.held_out.len(), 2);
+    // It serves ring4 through the registry, and nothing else.
+    let plant = ring4();
+    let spec = PolicySpec::parse(cks, &plant).unwrap();
+    assert!(spec.has_junction_actors() && spec.is_checkpoint());
+    spec.check_plant(&plant).unwrap();
+    assert!(spec.check_plant(&Plant::three_loop()).is_err());
+    cli(&["run", "--layout", "layouts/ring4.ron", "--policy", cks]).unwrap();
+    // The other recipe's flags are refused, by name.
+    let e = cli(&["train", "--episodes", "5", "--out", cks]).unwrap_err();
+    assert!(
+        e.to_string()
+            .contains("--episodes belongs to --recipe paper"),
+        "{e}"
+    );
+    let e = cli(&[
+        "train",
+        "--recipe",
+        "paper",
+        "--population",
+        "5",
+        "--out",
+        cks,
+    ])
+    .unwrap_err();
+    assert!(
+        e.to_string()
+            .contains("--population belongs to --recipe search"),
+        "{e}"
+    );
+}
