@@ -111,6 +111,9 @@ pub fn scorer_info_text(origin: &str, m: &ScorerModel) -> String {
             format!("{} from {}", c.test_seeds, c.test_seed_base),
         ),
         ("seed", c.seed.to_string()),
+        ("unpaired", c.unpaired.to_string()),
+        ("fine_width", c.fine_width.to_string()),
+        ("residual_width", c.residual_width.to_string()),
     ] {
         row(&format!("config.{k}"), v);
     }

@@ -59,6 +59,18 @@ pub struct TrainArgs {
     /// search: held-out seeds of the closing report (from 0).
     #[arg(long, default_value_t = 150, value_parser = common::seeds_arg)]
     pub test_seeds: usize,
+    /// search: score every candidate on training seeds of its own instead of
+    /// common ones (an ablation: what common random numbers are worth).
+    #[arg(long)]
+    pub unpaired: bool,
+    /// search: half-width of the fine stage's box for the linear weights, as
+    /// a fraction of the warm box's width, around the warm result.
+    #[arg(long, default_value_t = 0.125, value_parser = common::unit_open_arg)]
+    pub fine_width: f64,
+    /// search: half-width of the fine stage's box for the residual networks'
+    /// output weights (the first layer's is twice as wide).
+    #[arg(long, default_value_t = 0.5, value_parser = common::weight_arg)]
+    pub residual_width: f64,
     /// search: hidden width of the residual networks (0: linear actors).
     #[arg(long, default_value_t = 8, value_parser = common::count_arg)]
     pub scorer_hidden: usize,
@@ -227,6 +239,9 @@ impl TrainArgs {
             ("--train-seeds", a.train_seeds != d.train_seeds),
             ("--test-seeds", a.test_seeds != d.test_seeds),
             ("--scorer-hidden", a.scorer_hidden != d.hidden),
+            ("--unpaired", a.unpaired),
+            ("--fine-width", a.fine_width != d.fine_width),
+            ("--residual-width", a.residual_width != d.residual_width),
         ]
         .into_iter()
         .filter_map(|(f, on)| on.then_some(f))
@@ -247,6 +262,9 @@ impl TrainArgs {
                 .unwrap_or(SearchRecipe::default().select_seeds),
             test_seeds: self.test_seeds,
             seed: self.seed,
+            unpaired: self.unpaired,
+            fine_width: self.fine_width,
+            residual_width: self.residual_width,
             ..SearchRecipe::default()
         }
     }

@@ -247,6 +247,17 @@ pub struct SearchRecipe {
     pub test_seed_base: u64,
     /// Seed of the candidate draws.
     pub seed: u64,
+    /// Score each candidate on training seeds of its own instead of the
+    /// common ones (an ablation: what common random numbers are worth).
+    #[serde(default)]
+    pub unpaired: bool,
+    /// Half-width of the fine stage's box for the linear part, as a
+    /// fraction of the warm box's width, around the warm result (its first
+    /// spread is half of that).
+    pub fine_width: f64,
+    /// Half-width of the fine stage's box for the residual networks' output
+    /// weights (their first layer's is twice as wide).
+    pub residual_width: f64,
 }
 
 impl Default for SearchRecipe {
@@ -264,6 +275,9 @@ impl Default for SearchRecipe {
             test_seeds: 150,
             test_seed_base: 0,
             seed: 0,
+            unpaired: false,
+            fine_width: 0.125,
+            residual_width: 0.5,
         }
     }
 }
@@ -312,6 +326,19 @@ impl SearchRecipe {
             self.test_seeds.to_string(),
         );
         flag(self.seed != d.seed, "seed", self.seed.to_string());
+        flag(
+            self.fine_width != d.fine_width,
+            "fine-width",
+            self.fine_width.to_string(),
+        );
+        flag(
+            self.residual_width != d.residual_width,
+            "residual-width",
+            self.residual_width.to_string(),
+        );
+        if self.unpaired {
+            s.push_str(" --unpaired");
+        }
         s
     }
 }

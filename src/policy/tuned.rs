@@ -59,6 +59,36 @@ const EMBEDDED: &[(&str, &str, &str)] = &[
         include_str!("../../policies/paper/high.ron"),
         include_str!("../../policies/paper/medium.ron"),
     ),
+    (
+        "ring4",
+        include_str!("../../policies/ring4/high.ron"),
+        include_str!("../../policies/ring4/medium.ron"),
+    ),
+    (
+        "family_ring3a",
+        include_str!("../../policies/family_ring3a/high.ron"),
+        include_str!("../../policies/family_ring3a/medium.ron"),
+    ),
+    (
+        "family_ring5a",
+        include_str!("../../policies/family_ring5a/high.ron"),
+        include_str!("../../policies/family_ring5a/medium.ron"),
+    ),
+    (
+        "family_chain5a",
+        include_str!("../../policies/family_chain5a/high.ron"),
+        include_str!("../../policies/family_chain5a/medium.ron"),
+    ),
+    (
+        "holdout_chain4a",
+        include_str!("../../policies/holdout_chain4a/high.ron"),
+        include_str!("../../policies/holdout_chain4a/medium.ron"),
+    ),
+    (
+        "holdout_ring4a",
+        include_str!("../../policies/holdout_ring4a/high.ron"),
+        include_str!("../../policies/holdout_ring4a/medium.ron"),
+    ),
 ];
 
 /// The folder of a layout's tuned constants, relative to the working folder.

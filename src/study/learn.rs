@@ -124,6 +124,18 @@ fn check(cfg: &SearchRecipe) -> Result<(), LearnError> {
             cfg.elite
         ));
     }
+    if !(cfg.fine_width > 0.0 && cfg.fine_width <= 0.5) {
+        return bad(format!(
+            "--fine-width must be in (0, 0.5], not {}",
+            cfg.fine_width
+        ));
+    }
+    if !(0.0..=10.0).contains(&cfg.residual_width) {
+        return bad(format!(
+            "--residual-width must be in [0, 10], not {}",
+            cfg.residual_width
+        ));
+    }
     if cfg.warm_iters + cfg.fine_iters == 0 {
         return bad("--warm-iters and --fine-iters are both 0: nothing to learn".into());
     }
@@ -178,10 +190,16 @@ fn warm_box(shape: ScorerShape) -> (Vec<f64>, Vec<f64>) {
     (half.iter().map(|h| -h).collect(), half)
 }
 
-/// The fine stage's box around `warm`: the linear part a quarter of the
-/// warm box's width around it (inside the warm box), the residual's first
-/// layer in [-1, 1] and its output weights in [-0.5, 0.5].
-fn fine_box(shape: ScorerShape, warm: &[f64]) -> (Vec<f64>, Vec<f64>) {
+/// The fine stage's box around `warm`: the linear part `fine_width` of the
+/// warm box's width on either side (inside the warm box), the residual's
+/// output weights in `[-residual_width, residual_width]` and its first layer
+/// twice as wide.
+fn fine_box(
+    shape: ScorerShape,
+    warm: &[f64],
+    fine_width: f64,
+    residual_width: f64,
+) -> (Vec<f64>, Vec<f64>) {
     let (wlo, whi) = warm_box(shape);
     let mut lo = Vec::with_capacity(warm.len());
     let mut hi = Vec::with_capacity(warm.len());
@@ -190,13 +208,13 @@ fn fine_box(shape: ScorerShape, warm: &[f64]) -> (Vec<f64>, Vec<f64>) {
         for _ in 0..s.iter().product::<usize>() {
             let (l, h) = if ScorerShape::is_residual(name) {
                 let r = if name.ends_with("l1.weight") {
-                    0.5
+                    residual_width
                 } else {
-                    1.0
+                    2.0 * residual_width
                 };
                 (-r, r)
             } else {
-                let q = (whi[d] - wlo[d]) / 8.0;
+                let q = (whi[d] - wlo[d]) * fine_width;
                 ((warm[d] - q).max(wlo[d]), (warm[d] + q).min(whi[d]))
             };
             lo.push(l);
@@ -208,6 +226,7 @@ fn fine_box(shape: ScorerShape, warm: &[f64]) -> (Vec<f64>, Vec<f64>) {
 }
 
 /// Runs one stage of the search and returns its best candidate and score.
+/// `unpaired` (the ablation) numbers the stage for its own seeds.
 #[allow(clippy::too_many_arguments)]
 fn stage(
     plant: &Arc<Plant>,
@@ -216,6 +235,7 @@ fn stage(
     name: &'static str,
     iters: usize,
     train: &[u64],
+    unpaired: Option<u64>,
     high: f64,
     best: &mut (f64, Vec<f64>),
     history: &mut Vec<Step>,
@@ -223,13 +243,28 @@ fn stage(
     on_step: &mut dyn FnMut(&Step),
 ) -> Result<(f64, Vec<f64>), LearnError> {
     let mut stage_best: Option<(f64, Vec<f64>)> = None;
+    let n = train.len() as u64;
     for it in 0..iters {
         let cands = cem.ask();
         let weights = cands
             .iter()
             .map(|c| ScorerWeights::from_flat(shape, c))
-            .collect::<Result<Vec<_>, _>>()?;
-        let tp = run_grid(&weights, train, |w, seed| {
+            .collect::<Result<Vec<_>, _>>()?
+            .into_iter()
+            .enumerate()
+            .collect::<Vec<_>>();
+        let pop = weights.len() as u64;
+        let offsets: Vec<u64> = (0..n).collect();
+        let tp = run_grid(&weights, &offsets, |(c, w), k| {
+            // Unpaired (the ablation): fresh seeds past the common ones for
+            // every candidate of every iteration of both stages.
+            let seed = match unpaired {
+                None => train[k as usize],
+                Some(stage_no) => {
+                    let slot = (stage_no * 1_000_000 + it as u64 * pop + *c as u64 + 1) * n;
+                    train[0] + slot + k
+                }
+            };
             let t = scorer_episode(plant, w, seed);
             on_episode();
             Ok::<u64, std::convert::Infallible>(t)
@@ -353,6 +388,7 @@ pub fn learn(
         "warm",
         cfg.warm_iters,
         &train,
+        cfg.unpaired.then_some(0),
         high_train,
         &mut best,
         &mut history,
@@ -364,7 +400,7 @@ pub fn learn(
     } else {
         warm
     };
-    let (lo, hi) = fine_box(shape, &warm);
+    let (lo, hi) = fine_box(shape, &warm, cfg.fine_width, cfg.residual_width);
     let mut cem = Cem::new(lo, hi, warm.clone(), cem_cfg(cfg.seed ^ 0x5eed_f1ae));
     let (_, fine) = stage(
         plant,
@@ -373,6 +409,7 @@ pub fn learn(
         "fine",
         cfg.fine_iters,
         &train,
+        cfg.unpaired.then_some(1),
         high_train,
         &mut best,
         &mut history,
@@ -438,7 +475,7 @@ mod tests {
         let shape = ScorerShape::for_plant(&plant, 2);
         let (wlo, whi) = warm_box(shape);
         let warm: Vec<f64> = wlo.clone();
-        let (lo, hi) = fine_box(shape, &warm);
+        let (lo, hi) = fine_box(shape, &warm, 0.125, 0.5);
         for d in 0..warm.len() {
             assert!(lo[d] <= hi[d]);
             if whi[d] > wlo[d] {
