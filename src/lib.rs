@@ -29,6 +29,7 @@
 //! assert!(k.throughput > 0);
 //! ```
 
+pub mod atomic;
 pub mod cli;
 pub mod decision;
 pub mod env;

@@ -42,7 +42,7 @@ pub enum RegistryError {
 }
 
 #[cfg(feature = "marl")]
-const MARL_WORDS: &str = ", marl (the shipped checkpoint) or a *.safetensors checkpoint";
+const MARL_WORDS: &str = ", marl (the plant's shipped checkpoint) or a *.safetensors checkpoint";
 #[cfg(not(feature = "marl"))]
 const MARL_WORDS: &str = " (checkpoints need the `marl` feature)";
 

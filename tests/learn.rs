@@ -146,3 +146,62 @@ fn train_writes_a_checkpoint_that_runs_and_tells_its_recipe() {
         "{e}"
     );
 }
+
+/// The plants that ship their own default-recipe checkpoint.
+const SHIPPED: [&str; 7] = [
+    "paper",
+    "ring4",
+    "family_ring3a",
+    "family_ring5a",
+    "family_chain5a",
+    "holdout_chain4a",
+    "holdout_ring4a",
+];
+
+#[test]
+fn marl_serves_the_plants_own_checkpoint_and_its_record_reproduces() {
+    use mhs_des::policy::Heuristic;
+    use mhs_des::sim::episode::run_episode;
+    use rayon::prelude::*;
+    for name in SHIPPED {
+        let plant =
+            Arc::new(Plant::load(std::path::Path::new(&format!("layouts/{name}.ron"))).unwrap());
+        let PolicySpec::Scorer(m) = PolicySpec::parse("marl", &plant).unwrap() else {
+            panic!("{name}: `marl` is not its own checkpoint");
+        };
+        let rec = &m.meta.record.held_out[0];
+        assert_eq!(
+            (rec.against.as_str(), rec.seeds, rec.seed_base),
+            ("high", 150, 0)
+        );
+        if name == "paper" {
+            // An hour-long plant: the record's first 10 seeds are enough.
+            continue;
+        }
+        let high = Heuristic::parse("high", name).unwrap();
+        let seeds: Vec<u64> = (0..150).collect();
+        let (mine, base): (Vec<u64>, Vec<u64>) = seeds
+            .par_iter()
+            .map(|&s| {
+                let mut a = m.policy(&plant).unwrap();
+                let mut b = a.clone();
+                let x = run_episode(&plant, s, &mut a, &mut b).throughput;
+                let (mut h, mut j) = (high, Heuristic::JunctionRule);
+                (x, run_episode(&plant, s, &mut h, &mut j).throughput)
+            })
+            .unzip();
+        let mean = |v: &[u64]| v.iter().sum::<u64>() as f64 / v.len() as f64;
+        assert_eq!(mean(&mine), rec.mean, "{name}");
+        assert_eq!(mean(&base), rec.base_mean, "{name}");
+        // The plants with room: at least the paper's +3.5 % over tuned High.
+        if name != "ring4" {
+            assert!(rec.paired_pct > 3.5 && rec.losses == 0, "{name}: {rec:?}");
+        }
+    }
+    // three_loop keeps its MAPPO checkpoint (policies/marl.safetensors).
+    let three = Plant::three_loop();
+    assert!(matches!(
+        PolicySpec::parse("marl", &three).unwrap(),
+        PolicySpec::Marl(_)
+    ));
+}

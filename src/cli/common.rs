@@ -319,5 +319,6 @@ pub fn write_file(path: &Path, text: &str) -> Result<()> {
             std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
         }
     }
-    std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
+    crate::atomic::write(path, text.as_bytes())
+        .with_context(|| format!("writing {}", path.display()))
 }

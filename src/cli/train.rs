@@ -42,10 +42,10 @@ pub struct TrainArgs {
     #[arg(long, value_enum, default_value_t = Recipe::Search)]
     pub recipe: Recipe,
     /// search: iterations over the linear weights (the warm start).
-    #[arg(long, default_value_t = 20, value_parser = common::count_arg)]
+    #[arg(long, default_value_t = 30, value_parser = common::count_arg)]
     pub warm_iters: usize,
     /// search: iterations over the linear weights and the residual networks.
-    #[arg(long, default_value_t = 12, value_parser = common::count_arg)]
+    #[arg(long, default_value_t = 20, value_parser = common::count_arg)]
     pub fine_iters: usize,
     /// search: candidates per iteration.
     #[arg(long, default_value_t = 32, value_parser = common::positive_count_arg)]
@@ -54,7 +54,7 @@ pub struct TrainArgs {
     #[arg(long, default_value_t = 8, value_parser = common::positive_count_arg)]
     pub elite: usize,
     /// search: training seeds every candidate is scored on (from 1000000).
-    #[arg(long, default_value_t = 20, value_parser = common::seeds_arg)]
+    #[arg(long, default_value_t = 30, value_parser = common::seeds_arg)]
     pub train_seeds: usize,
     /// search: held-out seeds of the closing report (from 0).
     #[arg(long, default_value_t = 150, value_parser = common::seeds_arg)]

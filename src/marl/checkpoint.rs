@@ -393,9 +393,7 @@ impl Checkpoint {
                 std::fs::create_dir_all(dir).map_err(io)?;
             }
         }
-        let tmp = path.with_extension("safetensors.tmp");
-        std::fs::write(&tmp, &bytes).map_err(io)?;
-        std::fs::rename(&tmp, path).map_err(io)
+        crate::atomic::write(path, &bytes).map_err(io)
     }
 
     /// Reads a checkpoint file.

@@ -264,11 +264,11 @@ impl Default for SearchRecipe {
     fn default() -> SearchRecipe {
         SearchRecipe {
             hidden: 8,
-            warm_iters: 20,
-            fine_iters: 12,
+            warm_iters: 30,
+            fine_iters: 20,
             population: 32,
             elite: 8,
-            train_seeds: 20,
+            train_seeds: 30,
             train_seed_base: 1_000_000,
             select_seeds: 40,
             select_seed_base: 1 << 39,

@@ -220,14 +220,7 @@ impl ScorerModel {
                 std::fs::create_dir_all(dir).map_err(io)?;
             }
         }
-        let tmp = path.with_extension("safetensors.tmp");
-        {
-            use std::io::Write;
-            let mut f = std::fs::File::create(&tmp).map_err(io)?;
-            f.write_all(&bytes).map_err(io)?;
-            f.sync_all().map_err(io)?;
-        }
-        std::fs::rename(&tmp, path).map_err(io)
+        crate::atomic::write(path, &bytes).map_err(io)
     }
 
     /// Reads a scorer checkpoint file.
@@ -395,7 +388,36 @@ pub fn candle_residual(w: &ScorerWeights, junction: bool, x: &[f32]) -> Result<f
 /// The shipped scorer checkpoints, one per plant, built into the binary so
 /// that `--policy marl` on that plant serves its own actors from any folder:
 /// `(layout name, bytes)`.
-pub const SHIPPED: &[(&str, &[u8])] = &[];
+pub const SHIPPED: &[(&str, &[u8])] = &[
+    (
+        "paper",
+        include_bytes!("../../policies/paper/marl.safetensors"),
+    ),
+    (
+        "ring4",
+        include_bytes!("../../policies/ring4/marl.safetensors"),
+    ),
+    (
+        "family_ring3a",
+        include_bytes!("../../policies/family_ring3a/marl.safetensors"),
+    ),
+    (
+        "family_ring5a",
+        include_bytes!("../../policies/family_ring5a/marl.safetensors"),
+    ),
+    (
+        "family_chain5a",
+        include_bytes!("../../policies/family_chain5a/marl.safetensors"),
+    ),
+    (
+        "holdout_chain4a",
+        include_bytes!("../../policies/holdout_chain4a/marl.safetensors"),
+    ),
+    (
+        "holdout_ring4a",
+        include_bytes!("../../policies/holdout_ring4a/marl.safetensors"),
+    ),
+];
 
 /// The shipped scorer checkpoint of `plant`, if one was built in for a
 /// plant of its name and layout (never read from the working folder).

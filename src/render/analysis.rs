@@ -140,7 +140,7 @@ pub fn analysis_text(a: &Analysis) -> String {
 
 /// One CSV row per resource: `kind,name,loop,busy,blocked,starved,full,mean,cap,per_hour,rate_per_hour,recirculations_per_hour`.
 pub fn write_analysis_csv(a: &Analysis, path: &Path) -> std::io::Result<()> {
-    let mut w = csv::Writer::from_path(path)?;
+    let mut w = crate::atomic::csv_writer(path)?;
     w.write_record([
         "kind",
         "name",
@@ -208,7 +208,7 @@ pub fn write_analysis_csv(a: &Analysis, path: &Path) -> std::io::Result<()> {
             String::new(),
         ])?;
     }
-    w.flush()
+    crate::atomic::finish_csv(w)
 }
 
 /// Two panels: stacked busy / blocked / starved bars per point, and a

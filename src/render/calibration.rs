@@ -98,7 +98,7 @@ pub fn report_markdown(title: &str, free: &[Free], fit: &Fit, rows: &[Row<'_>]) 
 /// Every candidate of the search: iteration, candidate, parameters, loss,
 /// why rejected.
 pub fn write_search_csv(free: &[Free], fit: &Fit, path: &Path) -> std::io::Result<()> {
-    let mut w = csv::Writer::from_path(path)?;
+    let mut w = crate::atomic::csv_writer(path)?;
     let mut head = vec!["iteration".to_string(), "candidate".into()];
     head.extend(free.iter().map(|f| f.path.clone()));
     head.extend(["loss".into(), "rejected".into()]);
@@ -120,7 +120,7 @@ pub fn write_search_csv(free: &[Free], fit: &Fit, path: &Path) -> std::io::Resul
             w.write_record(&row)?;
         }
     }
-    w.flush()
+    crate::atomic::finish_csv(w)
 }
 
 /// The search's progress: each iteration's best and elite-mean loss (log

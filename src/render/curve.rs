@@ -39,7 +39,7 @@ pub fn write_curve_csv(curve: &[CurveRow], path: &Path) -> std::io::Result<()> {
             r.seconds
         ));
     }
-    std::fs::write(path, s)
+    crate::atomic::write(path, s.as_bytes())
 }
 
 /// The learning curve: training throughput per update (grey), evaluation

@@ -107,7 +107,7 @@ fn gridlocked(n: usize) -> String {
 /// base_action, action, base_value, value, runner_up`, then the observation as
 /// `obs_0 ..` (as many columns as the plant's observation has entries).
 pub fn write_teacher_csv(rows: &[TeacherRow], obs_len: usize, path: &Path) -> std::io::Result<()> {
-    let mut w = csv::Writer::from_path(path)?;
+    let mut w = crate::atomic::csv_writer(path)?;
     let mut head: Vec<String> = [
         "seed",
         "tick",
@@ -138,5 +138,5 @@ pub fn write_teacher_csv(rows: &[TeacherRow], obs_len: usize, path: &Path) -> st
         rec.extend(r.obs.iter().map(|x| x.to_string()));
         w.write_record(&rec)?;
     }
-    w.flush()
+    crate::atomic::finish_csv(w)
 }

@@ -82,7 +82,7 @@ pub fn eval_table(ev: &Evaluation) -> String {
 
 /// One row per (policy, seed) episode.
 pub fn write_episodes_csv(ev: &Evaluation, path: &Path) -> std::io::Result<()> {
-    let mut w = csv::Writer::from_path(path)?;
+    let mut w = crate::atomic::csv_writer(path)?;
     w.write_record([
         "policy",
         "seed",
@@ -113,14 +113,15 @@ pub fn write_episodes_csv(ev: &Evaluation, path: &Path) -> std::io::Result<()> {
             ])?;
         }
     }
-    w.flush()
+    crate::atomic::finish_csv(w)
 }
 
 /// The summaries as pretty JSON.
 pub fn write_json<T: serde::Serialize>(value: &T, path: &Path) -> std::io::Result<()> {
-    let mut f = std::fs::File::create(path)?;
+    let mut f = crate::atomic::AtomicFile::create(path)?;
     serde_json::to_writer_pretty(&mut f, value)?;
-    writeln!(f)
+    writeln!(f)?;
+    f.commit()
 }
 
 /// The engine's event log as CSV (`tick,kind,entity,pallet,info`).
@@ -129,7 +130,7 @@ pub fn write_json<T: serde::Serialize>(value: &T, path: &Path) -> std::io::Resul
 /// where they do not apply (the engine's [`NONE`] sentinel, 4294967295, is
 /// never written). See [`LOG_CSV_HELP`].
 pub fn write_log_csv(log: &[LogRecord], path: &Path) -> std::io::Result<()> {
-    let mut w = csv::Writer::from_path(path)?;
+    let mut w = crate::atomic::csv_writer(path)?;
     w.write_record(["tick", "kind", "entity", "pallet", "info"])?;
     let opt = |x: u32| {
         if x == NONE {
@@ -147,7 +148,7 @@ pub fn write_log_csv(log: &[LogRecord], path: &Path) -> std::io::Result<()> {
             opt(r.info),
         ])?;
     }
-    w.flush()
+    crate::atomic::finish_csv(w)
 }
 
 /// The event-log CSV's format, as `run --help` states it.

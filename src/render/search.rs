@@ -30,16 +30,27 @@ pub fn search_csv(history: &[Step]) -> String {
 }
 
 /// The curve as SVG: x is the iteration over both stages (a dashed line
-/// where the fine stage starts), y the mean training throughput.
+/// where the fine stage starts), y the mean training throughput (from a
+/// little below tuned High; lower values sit on the axis' floor).
 pub fn search_svg(history: &[Step], title: &str) -> String {
     let n = history.len().max(1) as f64;
-    let (lo, hi) = extent(
+    let (_, hi) = extent(
         history
             .iter()
             .flat_map(|r| [r.mean_candidate, r.best, r.elite_mean, r.high])
             .filter(|y| y.is_finite()),
     );
-    let yr = data_range(lo, hi.max(lo + 1.0));
+    // The first iterations of a search from a poor start lie far below the
+    // rest: the axis starts a little under tuned High and the best so far,
+    // and lower points sit on its floor.
+    let (floor, _) = extent(
+        history
+            .iter()
+            .flat_map(|r| [0.95 * r.high, r.best_so_far])
+            .filter(|y| y.is_finite()),
+    );
+    let yr = data_range(floor, hi.max(floor + 1.0));
+    let lo = yr.0;
     let (left, top, w, h) = (70.0, 56.0, 620.0, 300.0);
     let mut s = Svg::new(left + w + 30.0, top + h + 60.0);
     let f = Frame::new(left, top, w, h, (0.0, n), yr);
@@ -73,7 +84,7 @@ pub fn search_svg(history: &[Step], title: &str) -> String {
         history
             .iter()
             .enumerate()
-            .map(|(i, r)| (i as f64, pick(r)))
+            .map(|(i, r)| (i as f64, pick(r).max(lo)))
             .filter(|p| p.1.is_finite())
             .map(|(x, y)| (f.x.at(x), f.y.at(y)))
             .collect()

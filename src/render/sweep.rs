@@ -87,7 +87,7 @@ pub fn sweep_table(sw: &Sweep) -> String {
 /// One CSV row per (grid point, policy); skipped points get one row with
 /// `status = invalid` and the reason.
 pub fn write_sweep_csv(sw: &Sweep, path: &Path) -> std::io::Result<()> {
-    let mut w = csv::Writer::from_path(path)?;
+    let mut w = crate::atomic::csv_writer(path)?;
     let mut head: Vec<String> = vec!["point".into()];
     head.extend(sw.params.iter().cloned());
     for h in [
@@ -157,5 +157,5 @@ pub fn write_sweep_csv(sw: &Sweep, path: &Path) -> std::io::Result<()> {
         row.push(sk.reason.clone());
         w.write_record(&row)?;
     }
-    w.flush()
+    crate::atomic::finish_csv(w)
 }

@@ -7,11 +7,11 @@ use std::path::Path;
 
 /// Writes a trace as CSV (one row per decision; header = [`TraceRow`]'s fields).
 pub fn write_trace_csv(rows: &[TraceRow], path: &Path) -> Result<(), csv::Error> {
-    let mut w = csv::Writer::from_path(path)?;
+    let mut w = crate::atomic::csv_writer(path)?;
     for r in rows {
         w.serialize(r)?;
     }
-    w.flush()?;
+    crate::atomic::finish_csv(w)?;
     Ok(())
 }
 
