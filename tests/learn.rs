@@ -148,7 +148,8 @@ fn train_writes_a_checkpoint_that_runs_and_tells_its_recipe() {
 }
 
 /// The plants that ship their own default-recipe checkpoint.
-const SHIPPED: [&str; 7] = [
+const SHIPPED: [&str; 8] = [
+    "three_loop",
     "paper",
     "ring4",
     "family_ring3a",
@@ -174,7 +175,7 @@ fn marl_serves_the_plants_own_checkpoint_and_its_record_reproduces() {
             (rec.against.as_str(), rec.seeds, rec.seed_base),
             ("high", 150, 0)
         );
-        if name == "paper" {
+        if name == "paper" || name == "three_loop" {
             // An hour-long plant: the record's first 10 seeds are enough.
             continue;
         }
@@ -194,14 +195,14 @@ fn marl_serves_the_plants_own_checkpoint_and_its_record_reproduces() {
         assert_eq!(mean(&mine), rec.mean, "{name}");
         assert_eq!(mean(&base), rec.base_mean, "{name}");
         // The plants with room: at least the paper's +3.5 % over tuned High.
-        if name != "ring4" {
+        if !["ring4", "three_loop", "paper"].contains(&name) {
             assert!(rec.paired_pct > 3.5 && rec.losses == 0, "{name}: {rec:?}");
         }
     }
-    // three_loop keeps its MAPPO checkpoint (policies/marl.safetensors).
+    // The MAPPO checkpoint of three_loop is still there by its file name.
     let three = Plant::three_loop();
     assert!(matches!(
-        PolicySpec::parse("marl", &three).unwrap(),
+        PolicySpec::parse("policies/marl.safetensors", &three).unwrap(),
         PolicySpec::Marl(_)
     ));
 }

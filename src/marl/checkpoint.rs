@@ -341,6 +341,58 @@ pub fn tensor_checksum<'a>(
     format!("fnv1a64:{h:016x}")
 }
 
+/// f32 tensors as a checkpoint writes them: name, shape, little-endian bytes.
+pub(crate) type RawTensor = (String, Vec<usize>, Vec<u8>);
+
+/// [`tensor_checksum`] of raw tensors.
+pub(crate) fn checksum_of(bufs: &[RawTensor]) -> String {
+    tensor_checksum(
+        bufs.iter()
+            .map(|(n, s, b)| (n.as_str(), s.as_slice(), b.as_slice())),
+    )
+}
+
+/// A safetensors file of `bufs` with `meta`'s JSON under [`META_KEY`] (one
+/// key, so equal inputs give equal bytes).
+pub(crate) fn f32_safetensors<M: Serialize>(bufs: &[RawTensor], meta: &M) -> Result<Vec<u8>> {
+    let views = bufs
+        .iter()
+        .map(|(n, s, b)| {
+            TensorView::new(Dtype::F32, s.clone(), b)
+                .map(|v| (n.clone(), v))
+                .map_err(|e| MarlError::Internal(format!("{n}: {e}")))
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let json = serde_json::to_string(meta).map_err(|e| MarlError::Internal(e.to_string()))?;
+    let info = HashMap::from([(META_KEY.to_string(), json)]);
+    safetensors::tensor::serialize(views, Some(info))
+        .map_err(|e| MarlError::Internal(e.to_string()))
+}
+
+/// A checkpoint file's bytes (at most [`MAX_CHECKPOINT_BYTES`]).
+pub(crate) fn read_bytes(path: &Path) -> Result<Vec<u8>> {
+    crate::model::ronfile::read_bounded(path, MAX_CHECKPOINT_BYTES).map_err(|reason| {
+        MarlError::Io {
+            path: path.to_path_buf(),
+            reason,
+        }
+    })
+}
+
+/// Writes checkpoint bytes to `path` atomically, creating its folder.
+pub(crate) fn save_bytes(path: &Path, bytes: &[u8]) -> Result<()> {
+    let io = |reason| MarlError::Io {
+        path: path.to_path_buf(),
+        reason,
+    };
+    if let Some(dir) = path.parent() {
+        if !dir.as_os_str().is_empty() {
+            std::fs::create_dir_all(dir).map_err(io)?;
+        }
+    }
+    crate::atomic::write(path, bytes).map_err(io)
+}
+
 /// Networks plus metadata.
 pub struct Checkpoint {
     /// The record.
@@ -359,53 +411,21 @@ impl Checkpoint {
             let bytes: Vec<u8> = vals.iter().flat_map(|v| v.to_le_bytes()).collect();
             bufs.push((name.clone(), t.dims().to_vec(), bytes));
         }
-        let views = bufs
-            .iter()
-            .map(|(n, s, b)| {
-                TensorView::new(Dtype::F32, s.clone(), b)
-                    .map(|v| (n.clone(), v))
-                    .map_err(|e| MarlError::Internal(format!("{n}: {e}")))
-            })
-            .collect::<Result<Vec<_>>>()?;
         let meta = Meta {
-            checksum: Some(tensor_checksum(
-                bufs.iter()
-                    .map(|(n, s, b)| (n.as_str(), s.as_slice(), b.as_slice())),
-            )),
+            checksum: Some(checksum_of(&bufs)),
             ..self.meta.clone()
         };
-        let meta_json =
-            serde_json::to_string(&meta).map_err(|e| MarlError::Internal(e.to_string()))?;
-        let info = HashMap::from([(META_KEY.to_string(), meta_json)]);
-        safetensors::tensor::serialize(views, Some(info))
-            .map_err(|e| MarlError::Internal(e.to_string()))
+        f32_safetensors(&bufs, &meta)
     }
 
     /// Writes the checkpoint to `path` (atomically: a temporary file, then a rename).
     pub fn save(&self, path: &Path) -> Result<()> {
-        let bytes = self.to_bytes()?;
-        let io = |reason| MarlError::Io {
-            path: path.to_path_buf(),
-            reason,
-        };
-        if let Some(dir) = path.parent() {
-            if !dir.as_os_str().is_empty() {
-                std::fs::create_dir_all(dir).map_err(io)?;
-            }
-        }
-        crate::atomic::write(path, &bytes).map_err(io)
+        save_bytes(path, &self.to_bytes()?)
     }
 
     /// Reads a checkpoint file.
     pub fn load(path: &Path) -> Result<Checkpoint> {
-        let bytes =
-            crate::model::ronfile::read_bounded(path, MAX_CHECKPOINT_BYTES).map_err(|reason| {
-                MarlError::Io {
-                    path: path.to_path_buf(),
-                    reason,
-                }
-            })?;
-        Checkpoint::from_bytes(&bytes, &path.display().to_string())
+        Checkpoint::from_bytes(&read_bytes(path)?, &path.display().to_string())
     }
 
     /// Parses a checkpoint; `origin` names it in messages.

@@ -13,14 +13,17 @@
 //! [`super::fast`] does for MAPPO actors); [`candle_residual`] evaluates
 //! the same networks with `candle_nn::Linear`, which the tests compare.
 
-use super::checkpoint::{structure_hash, tensor_checksum, MAX_CHECKPOINT_BYTES, META_KEY};
+use super::checkpoint::{
+    checksum_of, f32_safetensors, read_bytes, save_bytes, structure_hash, MAX_CHECKPOINT_BYTES,
+    META_KEY,
+};
 use super::config::SearchRecipe;
 use super::{MarlError, Result};
 use crate::model::plant::Plant;
 use crate::policy::scorer::{
     Scorer, ScorerShape, ScorerWeights, INCOMING_FEATURES, JUNCTION_FEATURES,
 };
-use safetensors::tensor::{Dtype, SafeTensors, TensorView};
+use safetensors::tensor::{Dtype, SafeTensors};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use std::path::Path;
@@ -186,53 +189,22 @@ impl ScorerModel {
                 (format!("{PREFIX}{name}"), dims, bytes)
             })
             .collect();
-        let views = bufs
-            .iter()
-            .map(|(n, s, b)| {
-                TensorView::new(Dtype::F32, s.clone(), b)
-                    .map(|v| (n.clone(), v))
-                    .map_err(|e| MarlError::Internal(format!("{n}: {e}")))
-            })
-            .collect::<Result<Vec<_>>>()?;
         let meta = ScorerMeta {
-            checksum: tensor_checksum(
-                bufs.iter()
-                    .map(|(n, s, b)| (n.as_str(), s.as_slice(), b.as_slice())),
-            ),
+            checksum: checksum_of(&bufs),
             ..self.meta.clone()
         };
-        let json = serde_json::to_string(&meta).map_err(|e| MarlError::Internal(e.to_string()))?;
-        let info = HashMap::from([(META_KEY.to_string(), json)]);
-        safetensors::tensor::serialize(views, Some(info))
-            .map_err(|e| MarlError::Internal(e.to_string()))
+        f32_safetensors(&bufs, &meta)
     }
 
     /// Writes the checkpoint to `path` atomically (a temporary file in the
     /// same folder, flushed, then renamed over `path`).
     pub fn save(&self, path: &Path) -> Result<()> {
-        let bytes = self.to_bytes()?;
-        let io = |reason| MarlError::Io {
-            path: path.to_path_buf(),
-            reason,
-        };
-        if let Some(dir) = path.parent() {
-            if !dir.as_os_str().is_empty() {
-                std::fs::create_dir_all(dir).map_err(io)?;
-            }
-        }
-        crate::atomic::write(path, &bytes).map_err(io)
+        save_bytes(path, &self.to_bytes()?)
     }
 
     /// Reads a scorer checkpoint file.
     pub fn load(path: &Path) -> Result<ScorerModel> {
-        let bytes =
-            crate::model::ronfile::read_bounded(path, MAX_CHECKPOINT_BYTES).map_err(|reason| {
-                MarlError::Io {
-                    path: path.to_path_buf(),
-                    reason,
-                }
-            })?;
-        ScorerModel::from_bytes(&bytes, &path.display().to_string())
+        ScorerModel::from_bytes(&read_bytes(path)?, &path.display().to_string())
     }
 
     /// Parses checkpoint bytes; `origin` names them in messages. The header
@@ -303,10 +275,7 @@ impl ScorerModel {
             .iter()
             .map(|(n, s)| (n.clone(), s.clone(), bytes_of(&vals[n])))
             .collect();
-        let got = tensor_checksum(
-            raw.iter()
-                .map(|(n, s, b)| (n.as_str(), s.as_slice(), b.as_slice())),
-        );
+        let got = checksum_of(&raw);
         if got != meta.checksum {
             return Err(corrupt(format!(
                 "the weights do not match their checksum ({} recorded, {got} computed): the file was damaged or edited after it was saved",
@@ -389,6 +358,10 @@ pub fn candle_residual(w: &ScorerWeights, junction: bool, x: &[f32]) -> Result<f
 /// that `--policy marl` on that plant serves its own actors from any folder:
 /// `(layout name, bytes)`.
 pub const SHIPPED: &[(&str, &[u8])] = &[
+    (
+        "three_loop",
+        include_bytes!("../../policies/three_loop/marl.safetensors"),
+    ),
     (
         "paper",
         include_bytes!("../../policies/paper/marl.safetensors"),

@@ -6,6 +6,7 @@
 use super::{Base, HeadroomError, TRAIN_SEED_BASE};
 use crate::decision::{AgentClass, Decision, DispatchPolicy};
 use crate::model::plant::{Plant, Tick};
+use crate::policy::scorer::junction_row;
 use crate::rng::Stream;
 use crate::sim::episode::run_episode;
 use crate::sim::kpi::Kpis;
@@ -17,14 +18,7 @@ use serde::Serialize;
 use std::sync::Arc;
 
 /// Names of the weights every storage's score shares, in order.
-pub const GLOBAL_FEATURES: [&str; 6] = [
-    "in",
-    "out",
-    "travel_10s",
-    "loop_in",
-    "other_loop",
-    "loop_pallets_100",
-];
+pub const GLOBAL_FEATURES: [&str; 6] = crate::policy::scorer::INCOMING_FEATURES;
 
 /// Names of the junction weights shared by all junctions, in order.
 pub const JUNCTION_FEATURES: [&str; 3] = ["demand_other_minus_own", "x_other", "x_own"];
@@ -167,22 +161,11 @@ impl DispatchPolicy for LinearRule {
         let w = &self.w;
         match d.pending.class {
             AgentClass::Junction => {
+                // The same sums in the same order as before the features
+                // were shared with the scorer: headroom's numbers keep their bits.
                 let local = d.pending.local as usize;
-                let jn = &p.junctions[local];
-                let (own_l, other_l) = (jn.loop_id as usize, jn.other_loop as usize);
-                // Demand for empties on a loop: retrievals waiting for a
-                // pallet less the loaded pallets that will free one there.
-                let demand = |l: usize| -> f64 {
-                    p.loops[l]
-                        .storages
-                        .iter()
-                        .map(|&k| v.out_s[k as usize] as f64 - v.in_s[k as usize] as f64)
-                        .sum()
-                };
-                let x = v.loop_pallets[own_l] as f64 - v.loop_pallets[other_l] as f64
-                    + w.junction[0] * (demand(other_l) - demand(own_l))
-                    + w.junction[1] * v.loop_in(other_l) as f64
-                    + w.junction[2] * v.loop_in(own_l) as f64;
+                let g = junction_row(v, local);
+                let x = g[0] + w.junction[0] * g[1] + w.junction[1] * g[2] + w.junction[2] * g[3];
                 u32::from(x > w.junction_theta[local])
             }
             AgentClass::Incoming => {
