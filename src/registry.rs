@@ -27,7 +27,7 @@ pub enum PolicySpec {
 #[non_exhaustive]
 pub enum RegistryError {
     /// Not a known name nor a readable file.
-    #[error("unknown policy \"{0}\": use random, low, medium, high, rule, junction-random, a policies/*.ron file{}", MARL_WORDS)]
+    #[error("{}", unknown_message(.0))]
     Unknown(String),
     /// A heuristic could not be read or does not fit.
     #[error(transparent)]
@@ -62,6 +62,55 @@ impl From<crate::marl::MarlError> for RegistryError {
     }
 }
 
+/// The words a policy can be named by (besides files).
+const WORDS: [&str; 8] = [
+    "random",
+    "low",
+    "medium",
+    "high",
+    "rule",
+    "junction-random",
+    "marl",
+    "marl.safetensors",
+];
+
+/// Edit distance (insertions, deletions, substitutions) of two short words.
+fn edit_distance(a: &str, b: &str) -> usize {
+    let b: Vec<char> = b.chars().collect();
+    let mut row: Vec<usize> = (0..=b.len()).collect();
+    for (i, ca) in a.chars().enumerate() {
+        let mut prev = row[0];
+        row[0] = i + 1;
+        for (j, &cb) in b.iter().enumerate() {
+            let cur = row[j + 1];
+            row[j + 1] = (prev + usize::from(ca != cb)).min(row[j] + 1).min(cur + 1);
+            prev = cur;
+        }
+    }
+    row[b.len()]
+}
+
+/// What [`RegistryError::Unknown`] says: "no such file" for a word that
+/// names a file, else the nearest policy word (if close) and the choices.
+fn unknown_message(word: &str) -> String {
+    let lower = word.to_ascii_lowercase();
+    let path_like = word.contains('/')
+        || word.contains('\\')
+        || lower.ends_with(".ron")
+        || lower.ends_with(".safetensors");
+    if path_like && !std::path::Path::new(word).exists() {
+        return format!("no such policy file \"{word}\" (a policies/*.ron heuristic or a *.safetensors checkpoint)");
+    }
+    let near = WORDS
+        .iter()
+        .map(|w| (edit_distance(&lower, w), *w))
+        .min()
+        .filter(|(d, _)| *d <= 2 && !path_like)
+        .map(|(_, w)| format!(" (did you mean {w}?)"))
+        .unwrap_or_default();
+    format!("unknown policy \"{word}\"{near}: incoming policies are random, low, medium, high, a policies/*.ron file{MARL_WORDS}; junction policies are rule and junction-random")
+}
+
 /// Whether `path` is a file that starts like a safetensors file: an 8-byte
 /// little-endian header length no longer than the file, then `{`.
 pub fn looks_like_checkpoint(path: &std::path::Path) -> bool {
@@ -89,6 +138,8 @@ impl PolicySpec {
     /// Resolves a CLI word for `plant`: a heuristic name (`medium` and `high`
     /// with that plant's tuned constants), a checkpoint, or a file.
     pub fn parse(word: &str, plant: &Plant) -> Result<PolicySpec, RegistryError> {
+        // `--policies "high, medium"`: the space after a comma is not part of the word.
+        let word = word.trim();
         #[cfg(feature = "marl")]
         {
             use crate::marl::scorer::{is_scorer_file, shipped_for, ScorerModel};

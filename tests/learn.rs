@@ -206,3 +206,26 @@ fn marl_serves_the_plants_own_checkpoint_and_its_record_reproduces() {
         PolicySpec::Marl(_)
     ));
 }
+
+#[test]
+fn policy_words_are_forgiving_and_their_errors_helpful() {
+    let plant = Plant::three_loop();
+    let e = |w: &str| PolicySpec::parse(w, &plant).unwrap_err().to_string();
+    assert!(e("hihg").contains("did you mean high?"), "{}", e("hihg"));
+    assert!(
+        e("nope").contains("unknown policy \"nope\""),
+        "{}",
+        e("nope")
+    );
+    assert!(!e("nope").contains("did you mean"), "{}", e("nope"));
+    let m = e("policies/nothere.ron");
+    assert!(
+        m.contains("no such policy file \"policies/nothere.ron\""),
+        "{m}"
+    );
+    // A space after a comma in --policies is not part of the word.
+    assert_eq!(
+        PolicySpec::parse(" medium", &plant).unwrap().name(),
+        PolicySpec::parse("medium", &plant).unwrap().name()
+    );
+}

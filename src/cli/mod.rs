@@ -92,7 +92,7 @@ pub struct RunArgs {
     #[command(flatten)]
     /// Plant.
     pub plant: PlantArgs,
-    /// Incoming policy: random, low, medium, high, a policies/*.ron file, marl (the plant's shipped checkpoint: policies/<plant>/marl.safetensors, or policies/marl.safetensors on three_loop) or a *.safetensors checkpoint.
+    /// Incoming policy: random, low, medium, high, a policies/*.ron file, marl (the plant's own shipped checkpoint, policies/PLANT/marl.safetensors; policies/marl.safetensors on a plant without one) or a *.safetensors checkpoint.
     #[arg(long, default_value = "high")]
     pub policy: String,
     /// Junction policy: rule, random (junction-random), or a policy file; a
@@ -126,7 +126,7 @@ pub struct EvalArgs {
     #[command(flatten)]
     /// Plant.
     pub plant: PlantArgs,
-    /// Comma-separated incoming policies, each random, low, medium, high, a policies/*.ron file, marl (the plant's shipped checkpoint: policies/<plant>/marl.safetensors, or policies/marl.safetensors on three_loop) or a *.safetensors checkpoint.
+    /// Comma-separated incoming policies, each random, low, medium, high, a policies/*.ron file, marl (the plant's own shipped checkpoint, policies/PLANT/marl.safetensors; policies/marl.safetensors on a plant without one) or a *.safetensors checkpoint.
     #[arg(long, default_value = "random,low,medium,high", value_delimiter = ',')]
     pub policies: Vec<String>,
     /// Junction policy for all of them.

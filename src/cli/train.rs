@@ -173,7 +173,7 @@ pub struct TrainArgs {
     pub quiet: bool,
     /// Where to write the best checkpoint (X.safetensors); the learning
     /// curve goes beside it as X.csv and X.svg (default:
-    /// out/<layout>_marl.safetensors).
+    /// out/LAYOUT_marl.safetensors).
     #[arg(long)]
     pub out: Option<PathBuf>,
 }

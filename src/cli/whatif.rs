@@ -33,7 +33,7 @@ pub struct SweepArgs {
     /// `--list` shows every path.
     #[arg(long = "set", value_name = "PATH=VALUES")]
     pub set: Vec<String>,
-    /// Comma-separated incoming policies, each random, low, medium, high, a policies/*.ron file, marl (the plant's shipped checkpoint: policies/<plant>/marl.safetensors, or policies/marl.safetensors on three_loop) or a *.safetensors checkpoint
+    /// Comma-separated incoming policies, each random, low, medium, high, a policies/*.ron file, marl (the plant's own shipped checkpoint, policies/PLANT/marl.safetensors; policies/marl.safetensors on a plant without one) or a *.safetensors checkpoint
     /// (a checkpoint must fit every grid point).
     #[arg(long, default_value = "medium,high", value_delimiter = ',')]
     pub policies: Vec<String>,
@@ -89,7 +89,7 @@ pub struct AnalyzeArgs {
     /// Change the plant first, `PATH=VALUE` (one value; see `sweep --list`).
     #[arg(long = "set", value_name = "PATH=VALUE")]
     pub set: Vec<String>,
-    /// Incoming policy: random, low, medium, high, a policies/*.ron file, marl (the plant's shipped checkpoint: policies/<plant>/marl.safetensors, or policies/marl.safetensors on three_loop) or a *.safetensors checkpoint.
+    /// Incoming policy: random, low, medium, high, a policies/*.ron file, marl (the plant's own shipped checkpoint, policies/PLANT/marl.safetensors; policies/marl.safetensors on a plant without one) or a *.safetensors checkpoint.
     #[arg(long, default_value = "high")]
     pub policy: String,
     /// Junction policy.
