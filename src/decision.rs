@@ -67,7 +67,7 @@ impl View<'_> {
 pub struct Decision<'a> {
     /// Who decides, and when.
     pub pending: Pending,
-    /// The agent's observation (MODEL.md, `plant.obs_len()` numbers in [0, 1]).
+    /// The agent's observation (docs/semantics.md, `plant.obs_len()` numbers in [0, 1]).
     pub obs: &'a [f32],
     /// Typed plant state for heuristics.
     pub view: View<'a>,

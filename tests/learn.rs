@@ -110,6 +110,11 @@ fn train_writes_a_checkpoint_that_runs_and_tells_its_recipe() {
     for f in ["r.csv", "r.svg"] {
         assert!(dir.path().join(f).is_file(), "{f}");
     }
+    let svg = std::fs::read_to_string(dir.path().join("r.svg")).unwrap();
+    assert!(
+        svg.starts_with("<?xml") && !svg.contains("fill=\"none\" fill="),
+        "an attribute given twice makes the SVG invalid XML"
+    );
     let csv = std::fs::read_to_string(dir.path().join("r.csv")).unwrap();
     assert_eq!(csv.lines().count(), 1 + 3, "{csv}");
     let m = ScorerModel::load(&ck).unwrap();

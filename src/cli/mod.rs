@@ -353,9 +353,11 @@ fn eval(a: EvalArgs) -> Result<()> {
     );
     if let Some(p) = &a.csv {
         report::write_episodes_csv(&ev, p).with_context(|| format!("writing {}", p.display()))?;
+        eprintln!("wrote {}", p.display());
     }
     if let Some(p) = &a.json {
         report::write_json(&ev, p).with_context(|| format!("writing {}", p.display()))?;
+        eprintln!("wrote {}", p.display());
     }
     if let Some(p) = &a.svg {
         whatif::write_eval_svg(&ev, p)?;

@@ -363,12 +363,8 @@ pub fn write_trace_outputs(
 ) -> Result<()> {
     if let Some(p) = csv {
         write_trace_csv(rows, p).with_context(|| format!("writing {}", p.display()))?;
-        eprintln!(
-            "wrote {} decisions to {} ({})",
-            rows.len(),
-            p.display(),
-            trace_summary(rows)
-        );
+        // The summary starts with the count of decisions.
+        eprintln!("wrote {} ({})", p.display(), trace_summary(rows));
     }
     if let Some(p) = svg {
         write_file(

@@ -1,4 +1,4 @@
-//! The reinforcement-learning environment over the engine (turns, MODEL.md rewards, action masks), shared by the MAPPO trainer and the Python package.
+//! The reinforcement-learning environment over the engine (turns, docs/semantics.md's rewards, action masks), shared by the MAPPO trainer and the Python package.
 //!
 //! ```
 //! use mhs_des::env::Env;
@@ -32,7 +32,7 @@
 //!   `done = true` and its reward since its last decision; no action is
 //!   expected then, and after the last of those `next_turn` returns `None`.
 //!
-//! Rewards follow MODEL.md: the plant's throughput completed between an
+//! Rewards follow docs/semantics.md: the plant's throughput completed between an
 //! agent's decision and its next one (the last one: until the episode ends),
 //! times [`REWARD_SCALE`]. An agent's first decision is preceded by reward 0
 //! (nothing happened on its account yet), so summed over its turns an
@@ -62,7 +62,7 @@ pub const REWARD_SCALE: f64 = 0.01;
 /// Actions of a junction agent: 0 stay, 1 cross.
 pub const JUNCTION_ACTIONS: usize = 2;
 
-/// MODEL.md's reward for `completions` pallets completed, in f64 (what the
+/// docs/semantics.md's reward for `completions` pallets completed, in f64 (what the
 /// Python environments report).
 pub fn reward(completions: u64) -> f64 {
     REWARD_SCALE * completions as f64
@@ -309,7 +309,7 @@ impl Env {
         }
     }
 
-    /// MODEL.md's reward of agent `a` for its last decision so far (0 before
+    /// docs/semantics.md's reward of agent `a` for its last decision so far (0 before
     /// its first decision), in f64.
     pub fn reward_since_decision(&self, a: usize) -> f64 {
         self.completions_since_decision(a).map_or(0.0, reward)
@@ -321,7 +321,7 @@ impl Env {
     }
 
     /// Writes agent `a`'s observation into `out` (`obs_len` numbers;
-    /// MODEL.md's 45 on three_loop).
+    /// 45 on three_loop; docs/semantics.md).
     pub fn observe(&self, a: usize, out: &mut [f32]) {
         self.sim.observe(a, out);
     }

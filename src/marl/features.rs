@@ -7,7 +7,7 @@
 //! shared by all storages, from that storage's row of features, and the
 //! softmax runs over the 20 scores: what it learns about one storage holds
 //! for all, and rules like High's (filter by In, then argmin Out - In) are
-//! one comparison per row. The rows are built from the MODEL.md
+//! one comparison per row. The rows are built from the docs/semantics.md
 //! observation only, plus static facts of the plant (where the storage is
 //! relative to the agent's incoming point), so the actor sees no more of
 //! the plant state than the paper's.

@@ -4,7 +4,7 @@
 //!
 //! A policy is asked only on decision events: an incoming point that has just
 //! loaded a pallet (choose a storage) or a junction that has just served an
-//! empty pallet (0 stay, 1 cross). It sees the observation of MODEL.md and a
+//! empty pallet (0 stay, 1 cross). It sees the observation of docs/semantics.md and a
 //! typed [`View`] of the plant; it never mutates the plant.
 
 use crate::decision::{AgentClass, Decision, DispatchPolicy, View};

@@ -201,10 +201,7 @@ pub fn search_svg(title: &str, fit: &Fit, elite: usize) -> String {
             .map(|(i, y)| (f.x.at(i as f64), f.y.at(lg(*y))))
             .collect();
         let col = series_colour(k);
-        s.polyline(
-            &pts,
-            &format!("fill=\"none\" stroke=\"{col}\" stroke-width=\"2\""),
-        );
+        s.polyline(&pts, &format!("stroke=\"{col}\" stroke-width=\"2\""));
         let ly = top + 14.0 + 18.0 * k as f64;
         s.line(
             left + w + 12.0,

@@ -90,11 +90,11 @@ pub fn curve_svg(curve: &[CurveRow], title: &str) -> String {
     };
     s.polyline(
         &series(&|r| r.train_throughput),
-        "fill=\"none\" stroke=\"#aaaaaa\" stroke-width=\"1.5\"",
+        "stroke=\"#aaaaaa\" stroke-width=\"1.5\"",
     );
     s.polyline(
         &series(&|r| r.best_eval),
-        "fill=\"none\" stroke=\"#e08000\" stroke-width=\"1.5\"",
+        "stroke=\"#e08000\" stroke-width=\"1.5\"",
     );
     for (x, y) in series(&|r| r.eval_throughput.unwrap_or(f64::NAN)) {
         s.circle(x, y, 3.0, "fill=\"#1f5fbf\"");
@@ -174,9 +174,6 @@ fn diagnostics(
             .filter(|p| p.1.is_finite())
             .map(|(x, y)| (f.x.at(x), f.y.at(y)))
             .collect();
-        s.polyline(
-            &pts,
-            "fill=\"none\" stroke=\"#444444\" stroke-width=\"1.2\"",
-        );
+        s.polyline(&pts, "stroke=\"#444444\" stroke-width=\"1.2\"");
     }
 }

@@ -54,8 +54,10 @@ pub fn search_svg(history: &[Step], title: &str) -> String {
     let (left, top, w, h) = (70.0, 56.0, 620.0, 300.0);
     let mut s = Svg::new(left + w + 30.0, top + h + 60.0);
     let f = Frame::new(left, top, w, h, (0.0, n), yr);
+    // Iterations are whole: no tick between two of them.
     let xt: Vec<(f64, String)> = nice_ticks(0.0, n, 6)
         .into_iter()
+        .filter(|t| t.fract() == 0.0)
         .map(|t| (t, num(t, 0)))
         .collect();
     f.draw_axes(&mut s, &xt, 0);
@@ -98,7 +100,7 @@ pub fn search_svg(history: &[Step], title: &str) -> String {
     for (k, (label, col, pick)) in lines.iter().enumerate() {
         s.polyline(
             &series(pick),
-            &format!("fill=\"none\" stroke=\"{col}\" stroke-width=\"1.5\""),
+            &format!("stroke=\"{col}\" stroke-width=\"1.5\""),
         );
         s.text_attrs(
             left + 10.0 + 150.0 * k as f64,

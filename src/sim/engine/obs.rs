@@ -1,4 +1,4 @@
-//! The agents' observation (MODEL.md): agent id, In(s), connector loads and
+//! The agents' observation (docs/semantics.md): agent id, In(s), connector loads and
 //! Out(s) - In(s), each scaled into [0, 1]. Costs O(storages + junctions)
 //! per call, with no allocation; the engine builds it only for policies that
 //! ask for it.
@@ -11,7 +11,7 @@ pub const IN_SCALE: f32 = 16.0;
 pub const OUT_IN_SCALE: f32 = 16.0;
 
 impl Sim {
-    /// Writes the observation of `agent` (MODEL.md: id, In, connector load,
+    /// Writes the observation of `agent` (docs/semantics.md: id, In, connector load,
     /// Out - In, all in [0, 1]) into `out`, which must have `obs_len` entries.
     pub fn observe(&self, agent: usize, out: &mut [f32]) {
         let p = &*self.plant;

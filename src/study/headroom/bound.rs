@@ -62,7 +62,7 @@ pub struct TeacherRow {
     /// The best value among the other candidates tried (at a junction, the
     /// other direction's): `value - runner_up` is how sure the rule is.
     pub runner_up: f64,
-    /// The agent's observation (MODEL.md; [`Sim::observe`]).
+    /// The agent's observation (docs/semantics.md; [`Sim::observe`]).
     pub obs: Vec<f32>,
 }
 
