@@ -333,7 +333,7 @@ impl AecCore {
         self.ep.seed()
     }
 
-    /// MODEL.md reward of `agent` for its last decision so far.
+    /// docs/semantics.md's reward of `agent` for its last decision so far.
     fn reward_since_decision(&self, agent: usize) -> PyResult<f64> {
         self.check_agent(agent)?;
         Ok(self.ep.reward_since_decision(agent))

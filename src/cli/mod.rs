@@ -46,7 +46,7 @@ pub enum Command {
     Eval(EvalArgs),
     /// Grid-search the heuristics' constants on training seeds.
     Tune(TuneArgs),
-    /// Train MARL dispatchers (event-based multi-agent PPO) into a checkpoint.
+    /// Learn dispatchers for a plant into a checkpoint (default: the search recipe, which reports against the tuned heuristics; --recipe paper: the paper's event-based MAPPO).
     #[cfg(feature = "marl")]
     Train(train::TrainArgs),
     /// Inspect MARL checkpoints.
