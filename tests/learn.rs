@@ -234,3 +234,75 @@ fn policy_words_are_forgiving_and_their_errors_helpful() {
         PolicySpec::parse("medium", &plant).unwrap().name()
     );
 }
+
+#[test]
+fn a_killed_search_resumes_to_the_same_checkpoint_bytes() {
+    use clap::Parser;
+    let dir = tempfile::tempdir().unwrap();
+    let cli = |args: &[&str]| {
+        let mut v = vec!["mhs-des"];
+        v.extend_from_slice(args);
+        main_with(Cli::try_parse_from(v).unwrap())
+    };
+    let ck = dir.path().join("k.safetensors");
+    let cks = ck.to_str().unwrap();
+    #[rustfmt::skip]
+    let args = |extra: &[&'static str]| -> Vec<String> {
+        let mut v: Vec<String> = [
+            "train", "--layout", "layouts/ring4.ron", "--warm-iters", "3", "--fine-iters", "2",
+            "--population", "4", "--elite", "2", "--train-seeds", "2", "--eval-seeds", "2",
+            "--test-seeds", "2", "--scorer-hidden", "2", "--quiet", "--out", cks,
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+        v.extend(extra.iter().map(|s| s.to_string()));
+        v
+    };
+    let run = |extra: &[&'static str]| {
+        let a = args(extra);
+        cli(&a.iter().map(|s| s.as_str()).collect::<Vec<_>>())
+    };
+    run(&[]).unwrap();
+    let whole = std::fs::read(&ck).unwrap();
+    let log_path = dir.path().join("k.progress.jsonl");
+    let log = std::fs::read_to_string(&log_path).unwrap();
+    let lines: Vec<&str> = log.lines().collect();
+    assert_eq!(lines.len(), 1 + 5, "a header and one line per iteration");
+    // What a kill leaves: the header and the first k iterations, perhaps a
+    // torn line after them.
+    for (k, torn) in [(0, false), (1, true), (3, false), (4, true), (5, false)] {
+        let mut text = lines[..=k].join("\n") + "\n";
+        if torn {
+            text.push_str(&lines[k + 1][..20]);
+        }
+        std::fs::write(&log_path, text).unwrap();
+        std::fs::remove_file(&ck).unwrap();
+        run(&["--resume"]).unwrap();
+        assert_eq!(
+            std::fs::read(&ck).unwrap(),
+            whole,
+            "resumed after {k} iterations"
+        );
+        assert_eq!(
+            std::fs::read_to_string(&log_path).unwrap(),
+            log,
+            "after {k}"
+        );
+    }
+    // Other arguments are refused, by name.
+    let e = cli(&[
+        "train",
+        "--layout",
+        "layouts/ring4.ron",
+        "--resume",
+        "--quiet",
+        "--out",
+        cks,
+    ])
+    .unwrap_err();
+    assert!(
+        e.to_string().contains("warm_iters (3 there, 30 here)"),
+        "{e}"
+    );
+}

@@ -14,7 +14,9 @@ use crate::model::plant::Plant;
 use crate::policy::{Tunable, Tuning};
 use crate::render::curve::{curve_svg, write_curve_csv};
 use crate::render::search::{search_csv, search_svg};
-use crate::study::learn::{learn, total_episodes, Baselines, Learned, Step};
+use crate::study::learn::{
+    learn_with, total_episodes, Baselines, IterRecord, Journal, Learned, ProgressLog, Step,
+};
 use anyhow::Context;
 use std::io::IsTerminal;
 use std::path::PathBuf;
@@ -71,6 +73,12 @@ pub struct TrainArgs {
     /// output weights (the first layer's is twice as wide).
     #[arg(long, default_value_t = 0.5, value_parser = common::weight_arg)]
     pub residual_width: f64,
+    /// search: continue a killed run from its progress log (X.progress.jsonl
+    /// beside --out, one line per finished iteration); the same arguments
+    /// give the same checkpoint bytes as an uninterrupted run, other
+    /// arguments are refused, naming what differs.
+    #[arg(long)]
+    pub resume: bool,
     /// search: hidden width of the residual networks (0: linear actors).
     #[arg(long, default_value_t = 8, value_parser = common::count_arg)]
     pub scorer_hidden: usize,
@@ -240,6 +248,7 @@ impl TrainArgs {
             ("--test-seeds", a.test_seeds != d.test_seeds),
             ("--scorer-hidden", a.scorer_hidden != d.hidden),
             ("--unpaired", a.unpaired),
+            ("--resume", a.resume),
             ("--fine-width", a.fine_width != d.fine_width),
             ("--residual-width", a.residual_width != d.residual_width),
         ]
@@ -345,8 +354,24 @@ fn search_cmd(a: &TrainArgs) -> anyhow::Result<Learned> {
         ));
     };
     let on_episode = || pb.inc(1);
+    let log_path = out.with_extension("progress.jsonl");
+    let (mut log, done) = if a.resume {
+        ProgressLog::resume(&log_path, &plant, &cfg)?
+    } else {
+        (ProgressLog::create(&log_path, &plant, &cfg)?, Vec::new())
+    };
+    if !done.is_empty() {
+        eprintln!(
+            "resuming after {} finished iterations from {}",
+            done.len(),
+            log_path.display()
+        );
+        pb.inc((done.len() * cfg.population * cfg.train_seeds) as u64);
+    }
+    let mut record = |r: &IterRecord| log.append(r);
     let mut learned = with_threads(a.threads, || {
-        learn(&plant, &cfg, base, &on_episode, &mut on_step)
+        let journal = Journal::new(done, &mut record);
+        learn_with(&plant, &cfg, base, &on_episode, &mut on_step, journal)
     })??;
     pb.finish_and_clear();
     learned.model.origin = out.display().to_string();

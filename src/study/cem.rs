@@ -105,6 +105,11 @@ impl Cem {
         &self.cfg
     }
 
+    /// Puts the search back at a logged state (of the same box and config).
+    pub fn restore(&mut self, state: CemState) {
+        self.state = state;
+    }
+
     /// The current distribution.
     pub fn state(&self) -> &CemState {
         &self.state

@@ -29,10 +29,12 @@ use crate::model::plant::Plant;
 use crate::policy::scorer::{Scorer, ScorerShape, ScorerWeights, ShapeError};
 use crate::policy::{Heuristic, PolicyError};
 use crate::sim::episode::run_episode;
+use crate::study::cem::CemState;
 use crate::study::cem::{Cem, CemConfig};
 use crate::study::eval::{run_grid, seeds};
 use crate::study::stats::{paired, quantile};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
+use std::collections::VecDeque;
 use std::sync::Arc;
 
 /// Why the recipe could not run.
@@ -48,13 +50,16 @@ pub enum LearnError {
     /// Weights that do not fit the plant (a bug: the recipe makes them).
     #[error(transparent)]
     Shape(#[from] ShapeError),
+    /// The progress log could not be written, or does not fit this run.
+    #[error("progress log: {0}")]
+    Log(String),
 }
 
 /// One iteration of a stage, in mean throughput on the training seeds.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Step {
     /// `warm` or `fine`.
-    pub stage: &'static str,
+    pub stage: String,
     /// Iteration within the stage (0-based).
     pub iteration: usize,
     /// Iterations of the stage.
@@ -71,6 +76,42 @@ pub struct Step {
     pub high: f64,
     /// Mean standard deviation of the search distribution after the refit.
     pub mean_sd: f64,
+}
+
+/// One finished iteration as a progress log keeps it: enough to continue the
+/// search exactly where it stopped (the search distribution after the
+/// refit, the best candidates so far and the iteration's row).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct IterRecord {
+    /// The iteration's row of the learning curve.
+    pub step: Step,
+    /// The search distribution after this iteration's refit.
+    pub cem: CemState,
+    /// Best candidate of all stages so far: mean training throughput, weights.
+    pub best: (f64, Vec<f64>),
+    /// Best candidate of this stage so far.
+    pub stage_best: (f64, Vec<f64>),
+}
+
+/// Resuming and recording: iterations already done (replayed, not run) and
+/// a sink for every iteration that is run.
+pub struct Journal<'a> {
+    done: VecDeque<IterRecord>,
+    record: &'a mut dyn FnMut(&IterRecord) -> Result<(), LearnError>,
+}
+
+impl<'a> Journal<'a> {
+    /// A journal that continues after `done` (in order, from a log of the
+    /// same recipe) and hands every new iteration to `record`.
+    pub fn new(
+        done: Vec<IterRecord>,
+        record: &'a mut dyn FnMut(&IterRecord) -> Result<(), LearnError>,
+    ) -> Journal<'a> {
+        Journal {
+            done: done.into(),
+            record,
+        }
+    }
 }
 
 /// What the recipe made.
@@ -225,6 +266,15 @@ fn fine_box(
     (lo, hi)
 }
 
+/// The search's state across stages, and where it reports.
+struct Run<'a, 'j> {
+    best: (f64, Vec<f64>),
+    history: Vec<Step>,
+    on_episode: &'a (dyn Fn() + Sync),
+    on_step: &'a mut dyn FnMut(&Step),
+    journal: Journal<'j>,
+}
+
 /// Runs one stage of the search and returns its best candidate and score.
 /// `unpaired` (the ablation) numbers the stage for its own seeds.
 #[allow(clippy::too_many_arguments)]
@@ -237,14 +287,25 @@ fn stage(
     train: &[u64],
     unpaired: Option<u64>,
     high: f64,
-    best: &mut (f64, Vec<f64>),
-    history: &mut Vec<Step>,
-    on_episode: &(dyn Fn() + Sync),
-    on_step: &mut dyn FnMut(&Step),
+    run: &mut Run<'_, '_>,
 ) -> Result<(f64, Vec<f64>), LearnError> {
     let mut stage_best: Option<(f64, Vec<f64>)> = None;
     let n = train.len() as u64;
     for it in 0..iters {
+        if let Some(r) = run.journal.done.pop_front() {
+            if r.step.stage != name || r.step.iteration != it {
+                return Err(LearnError::Log(format!(
+                    "it holds {} iteration {} where this run is at {name} iteration {it}",
+                    r.step.stage, r.step.iteration
+                )));
+            }
+            cem.restore(r.cem);
+            run.best = r.best;
+            stage_best = Some(r.stage_best);
+            (run.on_step)(&r.step);
+            run.history.push(r.step);
+            continue;
+        }
         let cands = cem.ask();
         let weights = cands
             .iter()
@@ -266,11 +327,12 @@ fn stage(
                 }
             };
             let t = scorer_episode(plant, w, seed);
-            on_episode();
+            (run.on_episode)();
             Ok::<u64, std::convert::Infallible>(t)
         })
         .unwrap_or_else(|e| match e {});
         let score: Vec<f64> = tp.iter().map(|t| mean(t)).collect();
+        let best = &mut run.best;
         let mut ranked: Vec<usize> = (0..score.len()).collect();
         ranked.sort_by(|&a, &b| score[b].total_cmp(&score[a]).then(a.cmp(&b)));
         let top = ranked[0];
@@ -285,7 +347,7 @@ fn stage(
         let sd = &cem.state().sd;
         let elite = cem.config().elite.min(ranked.len());
         let step = Step {
-            stage: name,
+            stage: name.to_string(),
             iteration: it,
             iters,
             mean_candidate: score[0],
@@ -295,8 +357,15 @@ fn stage(
             high,
             mean_sd: sd.iter().sum::<f64>() / sd.len().max(1) as f64,
         };
-        on_step(&step);
-        history.push(step);
+        (run.on_step)(&step);
+        let rec = IterRecord {
+            step,
+            cem: cem.state().clone(),
+            best: run.best.clone(),
+            stage_best: stage_best.clone().unwrap_or_else(|| run.best.clone()),
+        };
+        (run.journal.record)(&rec)?;
+        run.history.push(rec.step);
     }
     Ok(stage_best.unwrap_or_else(|| (f64::NAN, cem.state().mean.clone())))
 }
@@ -366,6 +435,28 @@ pub fn learn(
     on_episode: &(dyn Fn() + Sync),
     on_step: &mut dyn FnMut(&Step),
 ) -> Result<Learned, LearnError> {
+    let mut nothing = |_: &IterRecord| Ok(());
+    learn_with(
+        plant,
+        cfg,
+        base,
+        on_episode,
+        on_step,
+        Journal::new(Vec::new(), &mut nothing),
+    )
+}
+
+/// [`learn`] that continues after the iterations `journal` holds (read back
+/// from a progress log of the same recipe and plant) and hands it every
+/// iteration it runs: the result is the same bits as an uninterrupted run.
+pub fn learn_with(
+    plant: &Arc<Plant>,
+    cfg: &SearchRecipe,
+    base: Baselines,
+    on_episode: &(dyn Fn() + Sync),
+    on_step: &mut dyn FnMut(&Step),
+    journal: Journal<'_>,
+) -> Result<Learned, LearnError> {
     check(cfg)?;
     let shape = ScorerShape::for_plant(plant, cfg.hidden);
     let train = seeds(cfg.train_seed_base, cfg.train_seeds);
@@ -377,8 +468,13 @@ pub fn learn(
         ..CemConfig::default()
     };
     let start = ScorerWeights::high_spirit(shape).to_flat();
-    let mut best = (f64::NEG_INFINITY, start.clone());
-    let mut history = Vec::new();
+    let mut run = Run {
+        best: (f64::NEG_INFINITY, start.clone()),
+        history: Vec::new(),
+        on_episode,
+        on_step,
+        journal,
+    };
     let (lo, hi) = warm_box(shape);
     let mut cem = Cem::new(lo, hi, start.clone(), cem_cfg(cfg.seed));
     let (_, warm) = stage(
@@ -390,10 +486,7 @@ pub fn learn(
         &train,
         cfg.unpaired.then_some(0),
         high_train,
-        &mut best,
-        &mut history,
-        on_episode,
-        on_step,
+        &mut run,
     )?;
     let warm = if cfg.warm_iters == 0 {
         start.clone()
@@ -411,10 +504,7 @@ pub fn learn(
         &train,
         cfg.unpaired.then_some(1),
         high_train,
-        &mut best,
-        &mut history,
-        on_episode,
-        on_step,
+        &mut run,
     )?;
     let fine = if cfg.fine_iters == 0 {
         warm.clone()
@@ -460,9 +550,127 @@ pub fn learn(
     };
     Ok(Learned {
         model: ScorerModel::new(plant, kept_w, cfg.clone(), record),
-        history,
+        history: run.history,
         episodes: total_episodes(cfg),
     })
+}
+
+/// The `format` of a progress log's header line.
+pub const LOG_FORMAT: &str = "mhs-des-search-log/1";
+
+/// A progress log: an append-only JSON-lines file whose first line names the
+/// plant and the recipe and whose other lines are [`IterRecord`]s, one per
+/// finished iteration (flushed to disk before the next starts). A run
+/// killed at any moment loses at most the iteration it was in.
+#[derive(Debug)]
+pub struct ProgressLog {
+    path: std::path::PathBuf,
+    file: std::fs::File,
+}
+
+fn header(plant: &Plant, cfg: &SearchRecipe) -> serde_json::Value {
+    serde_json::json!({
+        "format": LOG_FORMAT,
+        "layout": plant.name,
+        "layout_hash": format!("{:016x}", plant.layout_hash),
+        "config": cfg,
+    })
+}
+
+/// The names of the top-level and `config` fields where two headers differ.
+fn differences(a: &serde_json::Value, b: &serde_json::Value) -> Vec<String> {
+    let mut out = Vec::new();
+    let (Some(ao), Some(bo)) = (a.as_object(), b.as_object()) else {
+        return vec!["the header".into()];
+    };
+    for (k, av) in ao {
+        let bv = bo.get(k).unwrap_or(&serde_json::Value::Null);
+        match (k.as_str(), av.as_object(), bv.as_object()) {
+            ("config", Some(ac), Some(bc)) => {
+                for (ck, acv) in ac {
+                    let bcv = bc.get(ck).unwrap_or(&serde_json::Value::Null);
+                    if acv != bcv {
+                        out.push(format!("{ck} ({acv} there, {bcv} here)"));
+                    }
+                }
+            }
+            _ if av != bv => out.push(format!("{k} ({av} there, {bv} here)")),
+            _ => {}
+        }
+    }
+    out
+}
+
+impl ProgressLog {
+    /// Starts a fresh log at `path` (replacing any).
+    pub fn create(
+        path: &std::path::Path,
+        plant: &Plant,
+        cfg: &SearchRecipe,
+    ) -> Result<ProgressLog, LearnError> {
+        let line = format!("{}\n", header(plant, cfg));
+        crate::atomic::write(path, line.as_bytes()).map_err(|e| log_io(path, e))?;
+        ProgressLog::open(path)
+    }
+
+    /// Reads the log at `path` for a resumed run of `cfg` on `plant`: the
+    /// iterations done, after checking that the log was written by the same
+    /// recipe on the same plant (else an error naming what differs). A torn
+    /// last line (the run was killed while writing it) is dropped.
+    pub fn resume(
+        path: &std::path::Path,
+        plant: &Plant,
+        cfg: &SearchRecipe,
+    ) -> Result<(ProgressLog, Vec<IterRecord>), LearnError> {
+        let text = std::fs::read_to_string(path).map_err(|e| log_io(path, e))?;
+        let mut lines = text.lines();
+        let first: serde_json::Value = lines
+            .next()
+            .and_then(|l| serde_json::from_str(l).ok())
+            .ok_or_else(|| LearnError::Log(format!("{}: no header line", path.display())))?;
+        let diff = differences(&first, &header(plant, cfg));
+        if !diff.is_empty() {
+            return Err(LearnError::Log(format!(
+                "{} was written by another run: {} differ{}; rerun without --resume to start over",
+                path.display(),
+                diff.join(", "),
+                if diff.len() == 1 { "s" } else { "" }
+            )));
+        }
+        let done: Vec<IterRecord> = lines.map_while(|l| serde_json::from_str(l).ok()).collect();
+        // Rewrite what is kept, so a torn line is not left between records.
+        let mut kept = format!("{first}\n");
+        for r in &done {
+            kept.push_str(&serde_json::to_string(r).map_err(|e| LearnError::Log(e.to_string()))?);
+            kept.push('\n');
+        }
+        crate::atomic::write(path, kept.as_bytes()).map_err(|e| log_io(path, e))?;
+        Ok((ProgressLog::open(path)?, done))
+    }
+
+    fn open(path: &std::path::Path) -> Result<ProgressLog, LearnError> {
+        let file = std::fs::OpenOptions::new()
+            .append(true)
+            .open(path)
+            .map_err(|e| log_io(path, e))?;
+        Ok(ProgressLog {
+            path: path.to_path_buf(),
+            file,
+        })
+    }
+
+    /// Appends one iteration and flushes it to disk.
+    pub fn append(&mut self, r: &IterRecord) -> Result<(), LearnError> {
+        use std::io::Write;
+        let line = serde_json::to_string(r).map_err(|e| LearnError::Log(e.to_string()))?;
+        writeln!(self.file, "{line}")
+            .and_then(|_| self.file.sync_data())
+            .map_err(|e| log_io(&self.path, e))
+    }
+}
+
+fn log_io(path: &std::path::Path, e: std::io::Error) -> LearnError {
+    LearnError::Log(format!("{}: {e}", path.display()))
 }
 
 #[cfg(test)]
