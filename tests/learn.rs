@@ -306,3 +306,47 @@ fn a_killed_search_resumes_to_the_same_checkpoint_bytes() {
         "{e}"
     );
 }
+
+#[cfg(unix)]
+#[test]
+fn sigkill_at_seeded_moments_then_resume_gives_the_same_bytes() {
+    use std::process::{Command, Stdio};
+    let exe = env!("CARGO_BIN_EXE_mhs-des");
+    let dir = tempfile::tempdir().unwrap();
+    #[rustfmt::skip]
+    let cmd = |out: &std::path::Path, resume: bool| {
+        let mut c = Command::new(exe);
+        c.args([
+            "train", "--layout", "layouts/ring4.ron", "--warm-iters", "6", "--fine-iters", "4",
+            "--population", "8", "--elite", "2", "--train-seeds", "4", "--eval-seeds", "4",
+            "--test-seeds", "4", "--scorer-hidden", "2", "--threads", "1", "--quiet", "--out",
+        ])
+        .arg(out)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null());
+        if resume {
+            c.arg("--resume");
+        }
+        c
+    };
+    let whole = dir.path().join("whole.safetensors");
+    let t0 = std::time::Instant::now();
+    assert!(cmd(&whole, false).status().unwrap().success());
+    let span = t0.elapsed().as_micros() as u64;
+    let want = std::fs::read(&whole).unwrap();
+    // Five kill moments from a fixed-seed generator, over the run's length.
+    let mut x: u64 = 0x9E37_79B9_7F4A_7C15;
+    for i in 0..5 {
+        x = x
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        let at = (x >> 33) % span.max(1);
+        let out = dir.path().join(format!("k{i}.safetensors"));
+        let mut child = cmd(&out, false).spawn().unwrap();
+        std::thread::sleep(std::time::Duration::from_micros(at));
+        let _ = child.kill(); // SIGKILL; it may have finished already
+        let _ = child.wait();
+        assert!(cmd(&out, true).status().unwrap().success(), "resume {i}");
+        assert_eq!(std::fs::read(&out).unwrap(), want, "killed at {at} us");
+    }
+}

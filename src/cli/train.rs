@@ -355,9 +355,16 @@ fn search_cmd(a: &TrainArgs) -> anyhow::Result<Learned> {
     };
     let on_episode = || pb.inc(1);
     let log_path = out.with_extension("progress.jsonl");
-    let (mut log, done) = if a.resume {
+    let (mut log, done) = if a.resume && log_path.exists() {
         ProgressLog::resume(&log_path, &plant, &cfg)?
     } else {
+        if a.resume {
+            // Killed before its first line: nothing was done yet.
+            eprintln!(
+                "no progress log {} yet: starting from the beginning",
+                log_path.display()
+            );
+        }
         (ProgressLog::create(&log_path, &plant, &cfg)?, Vec::new())
     };
     if !done.is_empty() {
