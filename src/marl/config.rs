@@ -287,55 +287,61 @@ impl SearchRecipe {
     /// out), for `checkpoint info`.
     pub fn command_line(&self) -> String {
         let d = SearchRecipe::default();
+        let pairs: [(&str, String, String); 11] = [
+            (
+                "scorer-hidden",
+                self.hidden.to_string(),
+                d.hidden.to_string(),
+            ),
+            (
+                "warm-iters",
+                self.warm_iters.to_string(),
+                d.warm_iters.to_string(),
+            ),
+            (
+                "fine-iters",
+                self.fine_iters.to_string(),
+                d.fine_iters.to_string(),
+            ),
+            (
+                "population",
+                self.population.to_string(),
+                d.population.to_string(),
+            ),
+            ("elite", self.elite.to_string(), d.elite.to_string()),
+            (
+                "train-seeds",
+                self.train_seeds.to_string(),
+                d.train_seeds.to_string(),
+            ),
+            (
+                "eval-seeds",
+                self.select_seeds.to_string(),
+                d.select_seeds.to_string(),
+            ),
+            (
+                "test-seeds",
+                self.test_seeds.to_string(),
+                d.test_seeds.to_string(),
+            ),
+            ("seed", self.seed.to_string(), d.seed.to_string()),
+            (
+                "fine-width",
+                self.fine_width.to_string(),
+                d.fine_width.to_string(),
+            ),
+            (
+                "residual-width",
+                self.residual_width.to_string(),
+                d.residual_width.to_string(),
+            ),
+        ];
         let mut s = String::from("mhs-des train");
-        let mut flag = |on: bool, name: &str, v: String| {
-            if on {
+        for (name, v, dv) in pairs {
+            if v != dv {
                 s.push_str(&format!(" --{name} {v}"));
             }
-        };
-        flag(self.hidden != d.hidden, "hidden", self.hidden.to_string());
-        flag(
-            self.warm_iters != d.warm_iters,
-            "warm-iters",
-            self.warm_iters.to_string(),
-        );
-        flag(
-            self.fine_iters != d.fine_iters,
-            "fine-iters",
-            self.fine_iters.to_string(),
-        );
-        flag(
-            self.population != d.population,
-            "population",
-            self.population.to_string(),
-        );
-        flag(self.elite != d.elite, "elite", self.elite.to_string());
-        flag(
-            self.train_seeds != d.train_seeds,
-            "train-seeds",
-            self.train_seeds.to_string(),
-        );
-        flag(
-            self.select_seeds != d.select_seeds,
-            "eval-seeds",
-            self.select_seeds.to_string(),
-        );
-        flag(
-            self.test_seeds != d.test_seeds,
-            "test-seeds",
-            self.test_seeds.to_string(),
-        );
-        flag(self.seed != d.seed, "seed", self.seed.to_string());
-        flag(
-            self.fine_width != d.fine_width,
-            "fine-width",
-            self.fine_width.to_string(),
-        );
-        flag(
-            self.residual_width != d.residual_width,
-            "residual-width",
-            self.residual_width.to_string(),
-        );
+        }
         if self.unpaired {
             s.push_str(" --unpaired");
         }
@@ -346,6 +352,22 @@ impl SearchRecipe {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_search_recipe_names_its_own_flags() {
+        let d = SearchRecipe::default();
+        assert_eq!(d.command_line(), "mhs-des train");
+        let c = SearchRecipe {
+            hidden: 4,
+            population: 16,
+            unpaired: true,
+            ..d
+        };
+        assert_eq!(
+            c.command_line(),
+            "mhs-des train --scorer-hidden 4 --population 16 --unpaired"
+        );
+    }
 
     #[test]
     fn default_is_the_paper_and_round_trips() {

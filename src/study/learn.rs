@@ -526,22 +526,18 @@ pub fn learn_with(
             kept = i;
         }
     }
-    let high_sel = heuristic_row(plant, base.high, &select, on_episode);
-    let medium_sel = heuristic_row(plant, base.medium, &select, on_episode);
-    let selection = vec![
-        compare("high", &select, &sel[kept], &high_sel),
-        compare("medium", &select, &sel[kept], &medium_sel),
-    ];
+    let against = |s: &[u64], xs: &[u64]| -> Vec<Comparison> {
+        [("high", base.high), ("medium", base.medium)]
+            .into_iter()
+            .map(|(name, h)| compare(name, s, xs, &heuristic_row(plant, h, s, on_episode)))
+            .collect()
+    };
+    let selection = against(&select, &sel[kept]);
     // The closing report on held-out seeds.
     let test = seeds(cfg.test_seed_base, cfg.test_seeds);
     let kept_w = cands[kept].clone();
     let tp = scorer_rows(plant, std::slice::from_ref(&kept_w), &test, on_episode).remove(0);
-    let high_t = heuristic_row(plant, base.high, &test, on_episode);
-    let medium_t = heuristic_row(plant, base.medium, &test, on_episode);
-    let held_out = vec![
-        compare("high", &test, &tp, &high_t),
-        compare("medium", &test, &tp, &medium_t),
-    ];
+    let held_out = against(&test, &tp);
     let record = ScorerRecord {
         selected: names[kept].to_string(),
         selection_means: names.iter().map(|n| n.to_string()).zip(means).collect(),
