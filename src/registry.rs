@@ -142,7 +142,7 @@ impl PolicySpec {
         let word = word.trim();
         #[cfg(feature = "marl")]
         {
-            use crate::marl::scorer::{is_scorer_file, shipped_for, ScorerModel};
+            use crate::marl::scorer::{shipped_for, ScorerModel};
             use std::sync::Arc;
             // `marl` on a plant with its own shipped actors serves those.
             if word.eq_ignore_ascii_case("marl") {
@@ -151,29 +151,28 @@ impl PolicySpec {
                 }
             }
             let path = std::path::Path::new(word);
-            if looks_like_checkpoint(path) && is_scorer_file(path) {
-                return Ok(PolicySpec::Scorer(Arc::new(ScorerModel::load(path)?)));
+            // A checkpoint under any name (`x.bin` too) is read as one
+            // rather than failed on as RON text; one read serves both kinds.
+            if looks_like_checkpoint(path) {
+                let origin = path.display().to_string();
+                return Ok(match ScorerModel::load_if_scorer(path)? {
+                    Ok(m) => PolicySpec::Scorer(Arc::new(m)),
+                    Err(bytes) => PolicySpec::Marl(crate::marl::serve::MarlSpec::new(Arc::new(
+                        crate::marl::serve::MarlModel::from_bytes(&bytes, &origin)?,
+                    ))),
+                });
             }
         }
         #[cfg(feature = "marl")]
         if let Some(m) = crate::marl::serve::parse_word(word)? {
             return Ok(PolicySpec::Marl(m));
         }
-        // A checkpoint under another name (`x.bin`) is still a checkpoint:
-        // read it as one rather than fail on it as RON text.
-        if looks_like_checkpoint(std::path::Path::new(word)) {
-            #[cfg(feature = "marl")]
-            {
-                let m = crate::marl::serve::MarlModel::load(std::path::Path::new(word))?;
-                return Ok(PolicySpec::Marl(crate::marl::serve::MarlSpec::new(
-                    std::sync::Arc::new(m),
-                )));
-            }
-            #[cfg(not(feature = "marl"))]
-            return Err(RegistryError::NoMarl(word.to_string()));
-        }
+        // A checkpoint under any name (`x.bin` too) was read above; without
+        // the feature it is an error rather than RON text.
         #[cfg(not(feature = "marl"))]
-        if word.to_ascii_lowercase().ends_with(".safetensors") || word.eq_ignore_ascii_case("marl")
+        if looks_like_checkpoint(std::path::Path::new(word))
+            || word.to_ascii_lowercase().ends_with(".safetensors")
+            || word.eq_ignore_ascii_case("marl")
         {
             return Err(RegistryError::NoMarl(word.to_string()));
         }

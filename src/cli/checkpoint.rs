@@ -5,7 +5,7 @@
 use crate::decision::AgentClass;
 use crate::marl::checkpoint::{Checkpoint, Meta};
 use crate::marl::net::NetSpec;
-use crate::marl::scorer::{is_scorer_file, ScorerModel};
+use crate::marl::scorer::ScorerModel;
 use anyhow::Result;
 use std::fmt::Write as _;
 use std::path::PathBuf;
@@ -27,17 +27,20 @@ pub enum CheckpointCommand {
 /// Runs a checkpoint subcommand.
 pub fn checkpoint_cmd(c: &CheckpointCommand) -> Result<()> {
     match c {
-        CheckpointCommand::Info { file, json } if is_scorer_file(file) => {
-            let m = ScorerModel::load(file)?;
-            if *json {
-                println!("{}", serde_json::to_string_pretty(&m.meta)?);
-            } else {
-                print!("{}", scorer_info_text(&file.display().to_string(), &m));
-            }
-            Ok(())
-        }
         CheckpointCommand::Info { file, json } => {
-            let ck = Checkpoint::load(file)?;
+            // One read of the file, whichever kind of checkpoint it is.
+            let bytes = match ScorerModel::load_if_scorer(file)? {
+                Ok(m) => {
+                    if *json {
+                        println!("{}", serde_json::to_string_pretty(&m.meta)?);
+                    } else {
+                        print!("{}", scorer_info_text(&file.display().to_string(), &m));
+                    }
+                    return Ok(());
+                }
+                Err(bytes) => bytes,
+            };
+            let ck = Checkpoint::from_bytes(&bytes, &file.display().to_string())?;
             if *json {
                 println!("{}", serde_json::to_string_pretty(&ck.meta)?);
             } else {

@@ -369,6 +369,22 @@ pub(crate) fn f32_safetensors<M: Serialize>(bufs: &[RawTensor], meta: &M) -> Res
         .map_err(|e| MarlError::Internal(e.to_string()))
 }
 
+/// A checkpoint's safetensors header and the metadata JSON it holds under
+/// [`META_KEY`], read before any tensor; the error says what is wrong.
+pub(crate) fn read_header(
+    bytes: &[u8],
+) -> std::result::Result<(safetensors::tensor::Metadata, String), String> {
+    let (_, header) =
+        SafeTensors::read_metadata(bytes).map_err(|e| format!("bad safetensors header: {e}"))?;
+    let json = header
+        .metadata()
+        .as_ref()
+        .and_then(|m| m.get(META_KEY))
+        .cloned()
+        .ok_or_else(|| format!("no \"{META_KEY}\" metadata (not written by mhs-des train)"))?;
+    Ok((header, json))
+}
+
 /// A checkpoint file's bytes (at most [`MAX_CHECKPOINT_BYTES`]).
 pub(crate) fn read_bytes(path: &Path) -> Result<Vec<u8>> {
     crate::model::ronfile::read_bounded(path, MAX_CHECKPOINT_BYTES).map_err(|reason| {
@@ -434,19 +450,9 @@ impl Checkpoint {
             path: origin.to_string(),
             why,
         };
-        let (_, header) = SafeTensors::read_metadata(bytes)
-            .map_err(|e| corrupt(format!("bad safetensors header: {e}")))?;
-        let meta_json = header
-            .metadata()
-            .as_ref()
-            .and_then(|m| m.get(META_KEY))
-            .ok_or_else(|| {
-                corrupt(format!(
-                    "no \"{META_KEY}\" metadata (not written by mhs-des train)"
-                ))
-            })?;
+        let (header, meta_json) = read_header(bytes).map_err(corrupt)?;
         let meta: Meta =
-            serde_json::from_str(meta_json).map_err(|e| corrupt(format!("bad metadata: {e}")))?;
+            serde_json::from_str(&meta_json).map_err(|e| corrupt(format!("bad metadata: {e}")))?;
         if meta.format != FORMAT {
             return Err(corrupt(format!(
                 "format {:?}, this build reads {FORMAT:?}",

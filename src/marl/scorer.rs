@@ -14,8 +14,7 @@
 //! the same networks with `candle_nn::Linear`, which the tests compare.
 
 use super::checkpoint::{
-    checksum_of, f32_safetensors, read_bytes, save_bytes, structure_hash, MAX_CHECKPOINT_BYTES,
-    META_KEY,
+    checksum_of, f32_safetensors, read_bytes, read_header, save_bytes, structure_hash,
 };
 use super::config::SearchRecipe;
 use super::{MarlError, Result};
@@ -23,7 +22,7 @@ use crate::model::plant::Plant;
 use crate::policy::scorer::{
     Scorer, ScorerShape, ScorerWeights, INCOMING_FEATURES, JUNCTION_FEATURES,
 };
-use safetensors::tensor::{Dtype, SafeTensors};
+use safetensors::tensor::Dtype;
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use std::path::Path;
@@ -125,26 +124,16 @@ pub struct ScorerModel {
 
 /// Whether `bytes` are a safetensors file whose metadata says [`FORMAT`].
 pub fn is_scorer(bytes: &[u8]) -> bool {
-    let Ok((_, header)) = SafeTensors::read_metadata(bytes) else {
+    let Ok((_, json)) = read_header(bytes) else {
         return false;
     };
-    let Some(json) = header.metadata().as_ref().and_then(|m| m.get(META_KEY)) else {
-        return false;
-    };
-    serde_json::from_str::<serde_json::Value>(json)
+    serde_json::from_str::<serde_json::Value>(&json)
         .ok()
         .and_then(|v| {
             v.get("format")
                 .and_then(|f| f.as_str())
                 .map(|f| f == FORMAT)
         })
-        .unwrap_or(false)
-}
-
-/// Whether the file at `path` is a scorer checkpoint (false when unreadable).
-pub fn is_scorer_file(path: &Path) -> bool {
-    crate::model::ronfile::read_bounded(path, MAX_CHECKPOINT_BYTES)
-        .map(|b| is_scorer(&b))
         .unwrap_or(false)
 }
 
@@ -202,6 +191,17 @@ impl ScorerModel {
         save_bytes(path, &self.to_bytes()?)
     }
 
+    /// Reads the file at `path` once: its actors if it is a scorer
+    /// checkpoint, else `None` (and the bytes, for the caller to read as
+    /// another kind of checkpoint).
+    pub fn load_if_scorer(path: &Path) -> Result<std::result::Result<ScorerModel, Vec<u8>>> {
+        let bytes = read_bytes(path)?;
+        if is_scorer(&bytes) {
+            return ScorerModel::from_bytes(&bytes, &path.display().to_string()).map(Ok);
+        }
+        Ok(Err(bytes))
+    }
+
     /// Reads a scorer checkpoint file.
     pub fn load(path: &Path) -> Result<ScorerModel> {
         ScorerModel::from_bytes(&read_bytes(path)?, &path.display().to_string())
@@ -215,15 +215,9 @@ impl ScorerModel {
             path: origin.to_string(),
             why,
         };
-        let (_, header) = SafeTensors::read_metadata(bytes)
-            .map_err(|e| corrupt(format!("bad safetensors header: {e}")))?;
-        let json = header
-            .metadata()
-            .as_ref()
-            .and_then(|m| m.get(META_KEY))
-            .ok_or_else(|| corrupt(format!("no \"{META_KEY}\" metadata")))?;
+        let (header, json) = read_header(bytes).map_err(corrupt)?;
         let meta: ScorerMeta =
-            serde_json::from_str(json).map_err(|e| corrupt(format!("bad metadata: {e}")))?;
+            serde_json::from_str(&json).map_err(|e| corrupt(format!("bad metadata: {e}")))?;
         if meta.format != FORMAT {
             return Err(corrupt(format!(
                 "format {:?}, expected {FORMAT:?}",

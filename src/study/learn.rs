@@ -511,9 +511,28 @@ pub fn learn_with(
     } else {
         fine
     };
+    let (kept_w, record) = select_and_report(plant, cfg, base, [start, warm, fine], on_episode)?;
+    Ok(Learned {
+        model: ScorerModel::new(plant, kept_w, cfg.clone(), record),
+        history: run.history,
+        episodes: total_episodes(cfg),
+    })
+}
+
+/// Steps 3 and 4: keeps the best of the start, the warm and the fine result
+/// on the selection seeds, and compares it with tuned High and Medium there
+/// and on the held-out seeds.
+fn select_and_report(
+    plant: &Arc<Plant>,
+    cfg: &SearchRecipe,
+    base: Baselines,
+    results: [Vec<f64>; 3],
+    on_episode: &(dyn Fn() + Sync),
+) -> Result<(ScorerWeights, ScorerRecord), LearnError> {
+    let shape = ScorerShape::for_plant(plant, cfg.hidden);
     // Selection on seeds the search never saw.
     let names = ["start", "warm", "fine"];
-    let cands = [&start, &warm, &fine]
+    let cands = results
         .iter()
         .map(|c| ScorerWeights::from_flat(shape, c))
         .collect::<Result<Vec<_>, _>>()?;
@@ -544,11 +563,7 @@ pub fn learn_with(
         selection,
         held_out,
     };
-    Ok(Learned {
-        model: ScorerModel::new(plant, kept_w, cfg.clone(), record),
-        history: run.history,
-        episodes: total_episodes(cfg),
-    })
+    Ok((kept_w, record))
 }
 
 /// The `format` of a progress log's header line.
