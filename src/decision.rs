@@ -7,7 +7,7 @@ use crate::model::plant::{Plant, Tick};
 use crate::rng::Stream;
 
 /// The two classes of decision-making agents.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum AgentClass {
     /// Chooses the storage for a freshly loaded pallet (20 actions on three_loop).
     Incoming,

@@ -39,6 +39,7 @@ pub mod model;
 pub mod policy;
 pub mod registry;
 pub mod render;
+pub mod resume;
 pub mod rng;
 pub mod sim;
 pub mod study;

@@ -6,7 +6,12 @@ fn main() {
     if let Err(e) = mhs_des::cli::main_with(cli) {
         // Plain words for people: the whole cause chain, no backtrace.
         eprintln!("error: {e:#}");
-        std::process::exit(1);
+        // 130, as a shell reports a Ctrl-C: the run stopped, it did not fail.
+        let interrupted = matches!(
+            e.downcast_ref::<mhs_des::resume::ResumeError>(),
+            Some(mhs_des::resume::ResumeError::Interrupted { .. })
+        );
+        std::process::exit(if interrupted { 130 } else { 1 });
     }
 }
 

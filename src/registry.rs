@@ -190,6 +190,16 @@ impl PolicySpec {
         }
     }
 
+    /// What decides this policy's episodes, as a progress log records it:
+    /// a heuristic with its constants, a checkpoint by its name.
+    pub fn identity(&self) -> String {
+        match self {
+            PolicySpec::Heuristic(h) => format!("{h:?}"),
+            #[cfg(feature = "marl")]
+            _ => self.name(),
+        }
+    }
+
     /// Whether this is a trained checkpoint (not a heuristic).
     pub fn is_checkpoint(&self) -> bool {
         !matches!(self, PolicySpec::Heuristic(_))

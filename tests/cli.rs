@@ -34,9 +34,9 @@ fn negative_and_huge_numbers_get_their_range() {
     );
     refuses(
         &["run", "--hours", "-1"],
-        "must be a number of hours > 0 and at most 277.8",
+        "must be a number of hours > 0 and at most 2777.8",
     );
-    refuses(&["run", "--hours", "1e9"], "at most 277.8");
+    refuses(&["run", "--hours", "1e9"], "at most 2777.8");
     refuses(&["eval", "--seeds", "4294967296"], "1..=100000");
     refuses(&["eval", "--seeds", "0"], "1..=100000");
     refuses(&["eval", "--threads", "10000"], "1..=256");

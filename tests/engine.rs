@@ -249,12 +249,30 @@ fn thread_count_does_not_change_results() {
         .num_threads(1)
         .build()
         .unwrap()
-        .install(|| run_matrix(&plant, &cs, &seeds, &pb).unwrap());
+        .install(|| {
+            run_matrix(
+                &plant,
+                &cs,
+                &seeds,
+                &pb,
+                (&mhs_des::resume::Cells::none(), ""),
+            )
+            .unwrap()
+        });
     let two = rayon::ThreadPoolBuilder::new()
         .num_threads(2)
         .build()
         .unwrap()
-        .install(|| run_matrix(&plant, &cs, &seeds, &pb).unwrap());
+        .install(|| {
+            run_matrix(
+                &plant,
+                &cs,
+                &seeds,
+                &pb,
+                (&mhs_des::resume::Cells::none(), ""),
+            )
+            .unwrap()
+        });
     assert_eq!(one, two);
 }
 

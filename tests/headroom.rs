@@ -6,6 +6,7 @@ use mhs_des::decision::{AgentClass, Decision, DispatchPolicy};
 use mhs_des::model::layout::{Layout, Node, NodeKind};
 use mhs_des::model::plant::Plant;
 use mhs_des::registry::PolicySpec;
+use mhs_des::resume::Cells;
 use mhs_des::rng::Streams;
 use mhs_des::sim::engine::Sim;
 use mhs_des::sim::episode::run_episode;
@@ -99,7 +100,7 @@ fn k_zero_is_the_base_exactly() {
             }),
             search: None,
         };
-        let h = headroom(&p, &b, &cfg, &mut hidden()).unwrap();
+        let h = headroom(&p, &b, &cfg, &mut hidden(), &Cells::none()).unwrap();
         let bound = h.bound.as_ref().unwrap();
         assert_eq!(bound.result.throughput, h.base_throughput, "{word}");
         assert_eq!(bound.result.vs_base.wins + bound.result.vs_base.losses, 0);
@@ -119,7 +120,7 @@ fn json_on(threads: usize, p: &Arc<Plant>, b: &Base, cfg: &HeadroomConfig) -> St
         .num_threads(threads)
         .build()
         .unwrap();
-    pool.install(|| json(&headroom(p, b, cfg, &mut hidden()).unwrap()))
+    pool.install(|| json(&headroom(p, b, cfg, &mut hidden(), &Cells::none()).unwrap()))
 }
 
 /// Same arguments, same numbers, whatever the thread count.
@@ -142,7 +143,7 @@ fn deterministic_across_runs_and_threads() {
     let one = run(1);
     assert_eq!(one, run(2));
     assert_eq!(one, run(1));
-    let h = headroom(&p, &b, &cfg, &mut hidden()).unwrap();
+    let h = headroom(&p, &b, &cfg, &mut hidden(), &Cells::none()).unwrap();
     let l = h.linear.as_ref().unwrap();
     assert_eq!(l.search.history.len(), 2);
     // The best of all candidates is at least the starting mean (candidate 0).
@@ -227,7 +228,7 @@ fn more_than_64_storages() {
         }),
         search: Some(small_search()),
     };
-    let h = headroom(&p, &b, &cfg, &mut hidden()).unwrap();
+    let h = headroom(&p, &b, &cfg, &mut hidden(), &Cells::none()).unwrap();
     assert_eq!(h.bound.as_ref().unwrap().config.k, 69);
     let w = &h.linear.as_ref().unwrap().search.weights;
     assert_eq!(w.storage_bias.len(), 70);
@@ -272,7 +273,10 @@ fn bad_search_settings_are_errors() {
             ..small_search()
         },
     ] {
-        assert!(search_linear(&p, &b, &bad, &pb).is_err(), "{bad:?}");
+        assert!(
+            search_linear(&p, &b, &bad, &pb, &Cells::none()).is_err(),
+            "{bad:?}"
+        );
     }
     let no_seeds = HeadroomConfig {
         teacher: false,
@@ -280,7 +284,7 @@ fn bad_search_settings_are_errors() {
         bound: None,
         search: None,
     };
-    assert!(headroom(&p, &b, &no_seeds, &mut hidden()).is_err());
+    assert!(headroom(&p, &b, &no_seeds, &mut hidden(), &Cells::none()).is_err());
     for look_s in [0.0, -1.0, f64::NAN] {
         let cfg = HeadroomConfig {
             teacher: false,
@@ -294,7 +298,7 @@ fn bad_search_settings_are_errors() {
             search: None,
         };
         assert!(matches!(
-            headroom(&p, &b, &cfg, &mut hidden()),
+            headroom(&p, &b, &cfg, &mut hidden(), &Cells::none()),
             Err(HeadroomError::Look(_))
         ));
     }
@@ -510,7 +514,7 @@ fn fresh_future_bound_is_deterministic() {
     let run = |threads: usize| json_on(threads, &p, &b, &cfg);
     let one = run(1);
     assert_eq!(one, run(2));
-    let h = headroom(&p, &b, &cfg, &mut hidden()).unwrap();
+    let h = headroom(&p, &b, &cfg, &mut hidden(), &Cells::none()).unwrap();
     let bound = h.bound.as_ref().unwrap();
     assert_eq!(bound.config.futures, 2);
     assert_ne!(bound.result.throughput, h.base_throughput);
@@ -535,7 +539,7 @@ fn incoming_only_search_keeps_the_base_junctions() {
     };
     let one = json_on(1, &p, &b, &cfg);
     assert_eq!(one, json_on(2, &p, &b, &cfg));
-    let h = headroom(&p, &b, &cfg, &mut hidden()).unwrap();
+    let h = headroom(&p, &b, &cfg, &mut hidden(), &Cells::none()).unwrap();
     let l = h.linear.as_ref().unwrap();
     assert!(l.config.incoming_only);
     let w = &l.search.weights;
@@ -565,7 +569,7 @@ fn teacher_rows_are_the_rules_episode() {
     let p = plant(Layout::three_loop(), 300.0);
     let b = Base::parse("high", "junction-random", &p).unwrap();
     let mut cfg = fresh_future_config(true);
-    let h = headroom(&p, &b, &cfg, &mut hidden()).unwrap();
+    let h = headroom(&p, &b, &cfg, &mut hidden(), &Cells::none()).unwrap();
     let bound = h.bound.as_ref().unwrap();
     let rows = &bound.teacher;
     let mut changed = 0;
@@ -600,7 +604,7 @@ fn teacher_rows_are_the_rules_episode() {
     assert!(changed > 0);
     let with = json(&h);
     cfg.teacher = false;
-    let h = headroom(&p, &b, &cfg, &mut hidden()).unwrap();
+    let h = headroom(&p, &b, &cfg, &mut hidden(), &Cells::none()).unwrap();
     assert!(h.bound.as_ref().unwrap().teacher.is_empty());
     assert_eq!(with, json(&h));
 }

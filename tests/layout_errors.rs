@@ -179,13 +179,13 @@ fn numbers_beyond_what_the_engine_represents_are_refused_with_their_range() {
         "horizon_s: 600.0",
         "horizon_s: 1e308",
         "horizon_s",
-        "at most 1000000 s (got 1e308)",
+        "at most 10000000 s (got 1e308)",
     );
     rejects(
         "horizon_s: 600.0",
         "horizon_s: 1e9",
         "horizon_s",
-        "at most 1000000 s",
+        "at most 10000000 s",
     );
     rejects(
         "arrivals_per_hour: 120.0",

@@ -89,7 +89,14 @@ fn high() -> Contender {
 fn analysis_agrees_with_plain_episodes_and_stays_under_its_bound() {
     let plant = Arc::new(Plant::three_loop());
     let s = seeds(0, 3);
-    let a = analyze(&plant, &high(), &s, &ProgressBar::hidden()).unwrap();
+    let a = analyze(
+        &plant,
+        &high(),
+        &s,
+        &ProgressBar::hidden(),
+        &mhs_des::resume::Cells::none(),
+    )
+    .unwrap();
     // Instrumentation does not change the episodes.
     let plain: Vec<f64> = s
         .iter()

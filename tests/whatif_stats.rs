@@ -100,6 +100,7 @@ fn a_sweeps_summaries_are_the_statistics_of_its_throughputs() {
         seeds: &s,
         baseline: 0,
         reference: None,
+        log: &mhs_des::resume::Cells::none(),
     };
     let sw = run_sweep(&base, "tiny", &grid, plan, &ProgressBar::hidden()).unwrap();
     assert_eq!(sw.points.len(), 4);

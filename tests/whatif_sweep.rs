@@ -28,6 +28,7 @@ fn sweep_on(threads: usize, base: &Layout, specs: &[&str], n_seeds: usize) -> Sw
         seeds: &s,
         baseline: 0,
         reference: None,
+        log: &mhs_des::resume::Cells::none(),
     };
     pool.install(|| run_sweep(base, "test", &grid, plan, &ProgressBar::hidden()))
         .unwrap()
@@ -125,6 +126,7 @@ fn a_sweep_with_no_valid_point_fails_with_the_layout_error() {
         seeds: &[1],
         baseline: 0,
         reference: None,
+        log: &mhs_des::resume::Cells::none(),
     };
     let e = run_sweep(&base, "t", &grid, plan, &ProgressBar::hidden()).unwrap_err();
     assert!(matches!(e, SweepError::AllInvalid { .. }));

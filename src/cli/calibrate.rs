@@ -10,6 +10,7 @@ use crate::registry::PolicySpec;
 use crate::render::calibration::{
     compare_box_svg, five_of, report_markdown, search_svg, write_search_csv, Row,
 };
+use crate::resume::Cells;
 use crate::study::calibrate::{calibrate, layout_at, Free, Kpi, SearchConfig, Stat, Target};
 use crate::study::cem::CemConfig;
 use crate::study::eval::{progress_bar, run_matrix, seeds, Contender};
@@ -173,6 +174,7 @@ pub fn calibrate_cmd(a: CalibrateArgs) -> Result<()> {
                     &crate::registry::PolicySpec::junction_rule(),
                     &train,
                     &pb,
+                    (&Cells::none(), ""),
                 )
             })??;
             pb.finish_and_clear();
@@ -216,7 +218,9 @@ pub fn calibrate_cmd(a: CalibrateArgs) -> Result<()> {
             .collect::<Result<_>>()?;
         let hs = seeds(0, a.holdout);
         let pb = progress_bar((contenders.len() * hs.len()) as u64, show, "held out");
-        let eps = with_threads(a.threads, || run_matrix(&plant, &contenders, &hs, &pb))??;
+        let eps = with_threads(a.threads, || {
+            run_matrix(&plant, &contenders, &hs, &pb, (&Cells::none(), ""))
+        })??;
         pb.finish_and_clear();
         held = eps
             .iter()

@@ -17,7 +17,7 @@ pub struct PlantArgs {
     /// Layout RON file (default: the embedded three_loop plant).
     #[arg(long)]
     pub layout: Option<PathBuf>,
-    /// Episode length in hours, at most 277.8 (10^6 s; default: the
+    /// Episode length in hours, at most 2777.8 (10^7 s; default: the
     /// layout's horizon).
     #[arg(long, value_parser = hours_arg)]
     pub hours: Option<f64>,

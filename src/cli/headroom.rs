@@ -2,6 +2,7 @@
 //! [`crate::study::headroom`], the table [`crate::render::headroom`].
 
 use super::common::{self, prepare_outputs, seed_range, untuned_note, with_threads, PlantArgs};
+use super::resume;
 use crate::render::headroom::{headroom_table, write_teacher_csv};
 use crate::render::report::write_json;
 use crate::study::eval::progress_bar;
@@ -99,6 +100,9 @@ pub struct HeadroomArgs {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+    #[command(flatten)]
+    /// Progress log and resuming.
+    pub resume: super::resume::ResumeArgs,
 }
 
 /// `--k`: a count or `all`.
@@ -141,13 +145,20 @@ pub fn headroom_cmd(a: HeadroomArgs) -> Result<()> {
         }),
         teacher: a.teacher_out.is_some(),
     };
+    let settings = serde_json::json!({ "base": format!("{base:?}"), "config": cfg });
+    let cells = a.resume.cells(
+        "headroom",
+        resume::merged(resume::plant_settings(&plant), settings),
+        &[a.json.as_deref(), a.teacher_out.as_deref()],
+    )?;
     let show = !a.quiet && std::io::stderr().is_terminal();
     let t0 = std::time::Instant::now();
     let h = with_threads(a.threads, || {
-        headroom(&plant, &base, &cfg, &mut |phase, len| {
-            progress_bar(len, show, phase.label())
-        })
+        let mut bar =
+            |phase: crate::study::headroom::Phase, len| progress_bar(len, show, phase.label());
+        headroom(&plant, &base, &cfg, &mut bar, &cells)
     })??;
+    cells.finish()?;
     print!("{}", headroom_table(&h));
     eprintln!("headroom in {:.1} s", t0.elapsed().as_secs_f64());
     if let Some(p) = &a.json {

@@ -15,6 +15,7 @@ pub mod calibrate;
 pub mod checkpoint;
 pub mod common;
 pub mod headroom;
+pub mod resume;
 #[cfg(feature = "marl")]
 pub mod train;
 pub mod whatif;
@@ -25,6 +26,7 @@ use common::{
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand};
+use serde_json::json;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 
@@ -43,10 +45,28 @@ pub enum Command {
     /// Simulate one episode and print its KPIs.
     Run(RunArgs),
     /// Evaluate policies over many seeds (paired, in parallel).
+    ///
+    /// Outputs are written whole or not at all. A progress log beside the
+    /// first output file (NAME.progress.jsonl, or --log FILE) lets a killed
+    /// or interrupted (Ctrl-C) run continue with --resume and end with the
+    /// same bytes as an uninterrupted one; a kill loses at most the
+    /// episodes that were running (docs/robustness.md).
     Eval(EvalArgs),
     /// Grid-search the heuristics' constants on training seeds.
+    ///
+    /// Outputs are written whole or not at all. A progress log beside the
+    /// first output file (NAME.progress.jsonl, or --log FILE) lets a killed
+    /// or interrupted (Ctrl-C) run continue with --resume and end with the
+    /// same bytes as an uninterrupted one; a kill loses at most the
+    /// episodes that were running (docs/robustness.md).
     Tune(TuneArgs),
     /// Learn dispatchers for a plant into a checkpoint (default: the search recipe, which reports against the tuned heuristics; --recipe paper: the paper's event-based MAPPO).
+    ///
+    /// Outputs are written whole or not at all. The search recipe keeps a
+    /// progress log beside the checkpoint (X.progress.jsonl): a killed or
+    /// interrupted (Ctrl-C) run continues with --resume and writes the same
+    /// checkpoint bytes; a kill loses at most the running iteration
+    /// (docs/robustness.md).
     #[cfg(feature = "marl")]
     Train(train::TrainArgs),
     /// Inspect MARL checkpoints.
@@ -60,13 +80,31 @@ pub enum Command {
     #[command(subcommand)]
     Layout(LayoutCommand),
     /// Sweep layout parameters over a grid (what-if study).
+    ///
+    /// Outputs are written whole or not at all. A progress log beside the
+    /// first output file (NAME.progress.jsonl, or --log FILE) lets a killed
+    /// or interrupted (Ctrl-C) run continue with --resume and end with the
+    /// same bytes as an uninterrupted one; a kill loses at most the
+    /// episodes that were running (docs/robustness.md).
     Sweep(whatif::SweepArgs),
     /// Bottleneck report: utilisation, occupancy, capacity bound.
+    ///
+    /// Outputs are written whole or not at all. A progress log beside the
+    /// first output file (NAME.progress.jsonl, or --log FILE) lets a killed
+    /// or interrupted (Ctrl-C) run continue with --resume and end with the
+    /// same bytes as an uninterrupted one; a kill loses at most the
+    /// episodes that were running (docs/robustness.md).
     Analyze(whatif::AnalyzeArgs),
     /// Plot decision traces from `run --trace` over time.
     Timeline(whatif::TimelineArgs),
     /// How much room a plant leaves above a base policy: a clairvoyant
     /// rollout bound and the best linear rule found by search.
+    ///
+    /// Outputs are written whole or not at all. A progress log beside the
+    /// first output file (NAME.progress.jsonl, or --log FILE) lets a killed
+    /// or interrupted (Ctrl-C) run continue with --resume and end with the
+    /// same bytes as an uninterrupted one; a kill loses at most the
+    /// episodes that were running (docs/robustness.md).
     Headroom(headroom::HeadroomArgs),
 }
 
@@ -159,6 +197,9 @@ pub struct EvalArgs {
     #[command(flatten)]
     /// How MARL checkpoints act.
     pub marl: MarlArgs,
+    #[command(flatten)]
+    /// Progress log and resuming.
+    pub resume: resume::ResumeArgs,
 }
 
 /// `tune` arguments.
@@ -192,6 +233,9 @@ pub struct TuneArgs {
     /// Print the grid's best without writing files.
     #[arg(long)]
     pub dry_run: bool,
+    #[command(flatten)]
+    /// Progress log (default: OUT_DIR/tune.progress.jsonl) and resuming.
+    pub resume: resume::ResumeArgs,
 }
 
 /// The clap command with every subcommand allowing negative numbers as
@@ -339,11 +383,25 @@ fn eval(a: EvalArgs) -> Result<()> {
             .with_context(|| format!("--baseline {b} is not one of --policies"))?,
         None => 0,
     };
+    let settings = json!({
+        "contenders": resume::contender_settings(&contenders),
+        "seeds": [a.seed_base, seeds.len()],
+        "marl": [a.marl.assist, a.marl.sample, a.marl.other_layout],
+    });
+    let outputs = [a.csv.as_deref(), a.json.as_deref(), a.svg.as_deref()];
+    let cells = a.resume.cells(
+        "eval",
+        resume::merged(resume::plant_settings(&plant), settings),
+        &outputs,
+    )?;
     let show = !a.quiet && std::io::stderr().is_terminal();
     let pb = progress_bar((contenders.len() * seeds.len()) as u64, show, "episodes");
     let t0 = std::time::Instant::now();
-    let eps = with_threads(a.threads, || run_matrix(&plant, &contenders, &seeds, &pb))??;
+    let eps = with_threads(a.threads, || {
+        run_matrix(&plant, &contenders, &seeds, &pb, (&cells, ""))
+    })??;
     pb.finish_and_clear();
+    cells.finish()?;
     let ev = summarize(&plant.name, &contenders, &seeds, eps, baseline);
     print!("{}", report::eval_table(&ev));
     eprintln!(
@@ -387,6 +445,17 @@ fn tune_cmd(a: TuneArgs) -> Result<()> {
     if !a.dry_run {
         prepare_output_dir(&out_dir)?;
     }
+    let settings = json!({
+        "heuristics": which,
+        "junction": junction.identity(),
+        "seeds": [a.seed_base, seeds.len()],
+    });
+    let log_at = (!a.dry_run).then(|| out_dir.join("tune.ron"));
+    let cells = a.resume.cells(
+        "tune",
+        resume::merged(resume::plant_settings(&plant), settings),
+        &[log_at.as_deref()],
+    )?;
     for h in which {
         let grid = if h == "high" {
             tune::high_grid()
@@ -396,9 +465,17 @@ fn tune_cmd(a: TuneArgs) -> Result<()> {
         let show = std::io::stderr().is_terminal();
         let pb = progress_bar((grid.len() * seeds.len()) as u64, show, h);
         let scored = with_threads(a.threads, || {
-            tune::grid_search(&plant, &grid, &junction, &seeds, &pb)
+            tune::grid_search(
+                &plant,
+                &grid,
+                &junction,
+                &seeds,
+                &pb,
+                (&cells, &format!("{h}/")),
+            )
         })??;
         pb.finish_and_clear();
+        cells.finish()?;
         println!(
             "{h}: {} grid points x {} training seeds ({}..); best by median:",
             grid.len(),

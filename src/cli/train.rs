@@ -376,10 +376,20 @@ fn search_cmd(a: &TrainArgs) -> anyhow::Result<Learned> {
         pb.inc((done.len() * cfg.population * cfg.train_seeds) as u64);
     }
     let mut record = |r: &IterRecord| log.append(r);
-    let mut learned = with_threads(a.threads, || {
+    super::resume::stop_on_ctrl_c();
+    let learned = with_threads(a.threads, || {
         let journal = Journal::new(done, &mut record);
         learn_with(&plant, &cfg, base, &on_episode, &mut on_step, journal)
-    })??;
+    })?;
+    let mut learned = learned.map_err(|e| match e {
+        crate::study::learn::LearnError::Stopped(n) => {
+            anyhow::Error::new(crate::resume::ResumeError::Interrupted {
+                done: n as u64,
+                log: log_path.display().to_string(),
+            })
+        }
+        e => e.into(),
+    })?;
     pb.finish_and_clear();
     learned.model.origin = out.display().to_string();
     learned.model.save(&out)?;

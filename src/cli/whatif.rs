@@ -3,6 +3,7 @@
 //! The clap structs live here so that `cli.rs` only names them.
 
 use super::common::{prepare_outputs, seed_range, with_threads, write_file, MarlArgs, PlantArgs};
+use super::resume;
 use crate::model::params::paths_help;
 use crate::model::plant::Plant;
 use crate::render::analysis::{analysis_svg, analysis_text, write_analysis_csv};
@@ -78,6 +79,9 @@ pub struct SweepArgs {
     #[command(flatten)]
     /// How MARL checkpoints act.
     pub marl: MarlArgs,
+    #[command(flatten)]
+    /// Progress log and resuming.
+    pub resume: resume::ResumeArgs,
 }
 
 /// `analyze` arguments.
@@ -119,6 +123,9 @@ pub struct AnalyzeArgs {
     #[command(flatten)]
     /// How MARL checkpoints act.
     pub marl: MarlArgs,
+    #[command(flatten)]
+    /// Progress log and resuming.
+    pub resume: resume::ResumeArgs,
 }
 
 /// `layout draw` arguments.
@@ -208,6 +215,17 @@ pub fn sweep_cmd(a: SweepArgs) -> Result<()> {
             sk.reason
         );
     }
+    let settings = serde_json::json!({
+        "set": a.set,
+        "contenders": resume::contender_settings(&contenders),
+        "seeds": [a.seed_base, seeds.len()],
+        "marl": [a.marl.assist, a.marl.sample, a.marl.other_layout],
+    });
+    let log = a.resume.cells(
+        "sweep",
+        resume::merged(resume::plant_settings(&base_plant), settings),
+        &[a.csv.as_deref(), a.json.as_deref(), a.svg.as_deref()],
+    )?;
     let total = ok.len() * contenders.len() * seeds.len();
     let show = !a.quiet && std::io::stderr().is_terminal();
     let pb = progress_bar(total as u64, show, "episodes");
@@ -218,10 +236,12 @@ pub fn sweep_cmd(a: SweepArgs) -> Result<()> {
             seeds: &seeds,
             baseline,
             reference,
+            log: &log,
         };
         run_compiled(&base, &grid, ok, skipped, plan, &pb)
     })??;
     pb.finish_and_clear();
+    log.finish()?;
     let dt = t0.elapsed().as_secs_f64();
     print!("{}", sweep_table(&sw));
     eprintln!(
@@ -275,10 +295,22 @@ pub fn analyze_cmd(a: AnalyzeArgs) -> Result<()> {
     let c = a
         .marl
         .contenders(std::slice::from_ref(&a.policy), &a.junction, &plant)?;
+    let settings = serde_json::json!({
+        "set": a.set,
+        "contenders": resume::contender_settings(&c),
+        "seeds": [a.seed_base, seeds.len()],
+        "marl": [a.marl.assist, a.marl.sample, a.marl.other_layout],
+    });
+    let cells = a.resume.cells(
+        "analyze",
+        resume::merged(resume::plant_settings(&plant), settings),
+        &[a.json.as_deref(), a.csv.as_deref(), a.svg.as_deref()],
+    )?;
     let show = !a.quiet && std::io::stderr().is_terminal();
     let pb = progress_bar(seeds.len() as u64, show, "episodes");
-    let an = with_threads(a.threads, || analyze(&plant, &c[0], &seeds, &pb))??;
+    let an = with_threads(a.threads, || analyze(&plant, &c[0], &seeds, &pb, &cells))??;
     pb.finish_and_clear();
+    cells.finish()?;
     print!("{}", analysis_text(&an));
     if let Some(p) = &a.json {
         write_json(&an, p).with_context(|| format!("writing {}", p.display()))?;

@@ -267,9 +267,10 @@ pub fn capacity(length: f64, pitch: f64) -> u32 {
 /// place is allocated up front, distances are a nodes x nodes table), with a
 /// wide margin above any real plant. Messages quote these ranges.
 pub mod limits {
-    /// Longest episode: about 11.6 days of simulated time. Every event source
-    /// may fire once per tick, so this also bounds the work of an episode.
-    pub const MAX_HORIZON_S: f64 = 1_000_000.0;
+    /// Longest episode: about 116 days (2777.8 h) of simulated time, so that
+    /// `run --hours 1000` fits. Every event source may fire once per tick,
+    /// so this also bounds the work of an episode.
+    pub const MAX_HORIZON_S: f64 = 10_000_000.0;
     /// Longest processing time of a point or junction.
     pub const MAX_TIME_S: f64 = 1_000_000.0;
     /// Slowest and fastest conveyor, m/s.

@@ -4,10 +4,10 @@
 //! [`Kpis`] is the finished, serialisable summary of one episode.
 
 use crate::model::plant::{PointKind, Tick};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// Per-point figures.
-#[derive(Debug, Clone, Default, Serialize, PartialEq)]
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
 pub struct PointKpi {
     /// Point name.
     pub name: String,
@@ -34,7 +34,7 @@ pub struct PointKpi {
 }
 
 /// Per-junction figures.
-#[derive(Debug, Clone, Default, Serialize, PartialEq)]
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
 pub struct JunctionKpi {
     /// Junction name.
     pub name: String,
@@ -56,7 +56,7 @@ pub struct JunctionKpi {
 }
 
 /// Pallets on each loop over time.
-#[derive(Debug, Clone, Default, Serialize, PartialEq)]
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
 pub struct LoopSeries {
     /// Loop name.
     pub name: String,
@@ -65,7 +65,7 @@ pub struct LoopSeries {
 }
 
 /// Everything measured in one episode.
-#[derive(Debug, Clone, Default, Serialize, PartialEq)]
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
 pub struct Kpis {
     /// Layout name.
     pub layout: String,

@@ -12,6 +12,7 @@
 use crate::decision::AgentClass;
 use crate::model::plant::{Plant, PointKind, NONE};
 use crate::registry::RegistryError;
+use crate::resume::Cells;
 use crate::rng::Streams;
 use crate::sim::engine::{LogKind, Sim};
 use crate::sim::kpi::Kpis;
@@ -19,11 +20,11 @@ use crate::study::eval::Contender;
 use crate::study::stats::{five_number, mean_ci, FiveNumber, MeanCi};
 use indicatif::ProgressBar;
 use rayon::prelude::*;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
 /// What one analysed episode leaves behind.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
 pub struct InstrumentedEpisode {
     /// The usual KPIs.
     pub kpis: Kpis,
@@ -278,19 +279,22 @@ fn seg_name(plant: &Plant, s: usize) -> String {
     )
 }
 
-/// Runs `contender` on `seeds` (in parallel) and analyses the episodes.
+/// Runs `contender` on `seeds` (in parallel) and analyses the episodes,
+/// each a unit `{seed}` of `cells` (call its `finish` before using the
+/// analysis).
 pub fn analyze(
     plant: &Arc<Plant>,
     contender: &Contender,
     seeds: &[u64],
     pb: &ProgressBar,
+    cells: &Cells,
 ) -> Result<Analysis, RegistryError> {
     contender.incoming.build(plant, AgentClass::Incoming)?;
     contender.junction.build(plant, AgentClass::Junction)?;
     let eps: Vec<InstrumentedEpisode> = seeds
         .par_iter()
         .map(|&s| {
-            let e = run_instrumented(plant, contender, s);
+            let e = cells.try_cell(&s.to_string(), || run_instrumented(plant, contender, s));
             pb.inc(1);
             e
         })

@@ -18,7 +18,7 @@
 //!   (JSON lines) so an interrupted fit resumes exactly where it stopped.
 
 use super::cem::{Cem, CemConfig, CemState};
-use super::eval::{run_matrix, seeds, Contender};
+use super::eval::{run_matrix, seeds, Contender, Outcome};
 use super::stats::five_number;
 use super::tune;
 use crate::model::layout::{Layout, LayoutError};
@@ -26,7 +26,7 @@ use crate::model::params::{num, Param};
 use crate::model::plant::Plant;
 use crate::policy::{Heuristic, Tunable};
 use crate::registry::{PolicySpec, RegistryError};
-use crate::sim::kpi::Kpis;
+use crate::resume::Cells;
 use indicatif::ProgressBar;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -68,7 +68,7 @@ pub enum Kpi {
 }
 
 impl Kpi {
-    fn of(self, k: &Kpis) -> f64 {
+    fn of(self, k: &Outcome) -> f64 {
         (match self {
             Kpi::Throughput => k.throughput,
             Kpi::Putaways => k.putaways,
@@ -484,6 +484,7 @@ pub fn tune_for(
         &PolicySpec::junction_rule(),
         seeds,
         &ProgressBar::hidden(),
+        (&Cells::none(), ""),
     )?;
     Ok(scored.first().map(|s| s.heuristic).unwrap_or(g[0]))
 }
@@ -536,6 +537,7 @@ pub fn score_layout(
         &contenders,
         &target.seeds.seeds(),
         &ProgressBar::hidden(),
+        (&Cells::none(), ""),
     )
     .map_err(|e| Reject::Invalid(e.to_string()))?;
     if eps.iter().flatten().any(|k| k.gridlock.is_some()) {

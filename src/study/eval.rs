@@ -8,14 +8,16 @@
 
 use crate::decision::AgentClass;
 use crate::model::plant::Plant;
+use crate::model::plant::Tick;
 use crate::registry::PolicySpec;
 use crate::registry::RegistryError;
+use crate::resume::Cells;
 use crate::sim::episode::run_episode;
 use crate::sim::kpi::Kpis;
 use crate::study::stats::{five_number, mean_ci, paired, FiveNumber, MeanCi, Paired};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
 /// One policy pair to evaluate.
@@ -71,9 +73,107 @@ pub struct Evaluation {
     pub baseline: String,
     /// One summary per contender, in input order.
     pub summaries: Vec<Summary>,
-    /// `episodes[c][i]`: KPIs of contender c on `seeds[i]`.
+    /// `episodes[c][i]`: contender c on `seeds[i]`.
     #[serde(skip)]
-    pub episodes: Vec<Vec<Kpis>>,
+    pub episodes: Vec<Vec<Outcome>>,
+}
+
+/// What the studies keep of an episode: the figures their tables, CSVs and
+/// charts show. Small, so that a progress log holds one per line (as a JSON
+/// array in field order, see [`OUTCOME_COLUMNS`]) and a resumed study
+/// rebuilds its outputs from the log alone.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(from = "OutcomeRow", into = "OutcomeRow")]
+pub struct Outcome {
+    /// Seed of the episode.
+    pub seed: u64,
+    /// Put-aways + shipments.
+    pub throughput: u64,
+    /// Put-aways.
+    pub putaways: u64,
+    /// Shipments.
+    pub shipped: u64,
+    /// Loaded pallets that passed a full destination.
+    pub recirculations: u64,
+    /// Junction overrides.
+    pub overrides: u64,
+    /// Junction detours.
+    pub detours: u64,
+    /// Orders arrived but not shipped at the end.
+    pub order_backlog: u64,
+    /// Mean arrival-to-shipment time of shipped orders, seconds.
+    pub mean_lead_time_s: f64,
+    /// Tick at which the plant gridlocked, if it did.
+    pub gridlock: Option<Tick>,
+}
+
+/// The names of an [`Outcome`]'s fields, in the order a progress log holds them.
+pub const OUTCOME_COLUMNS: [&str; 10] = [
+    "seed",
+    "throughput",
+    "putaways",
+    "shipped",
+    "recirculations",
+    "overrides",
+    "detours",
+    "order_backlog",
+    "mean_lead_time_s",
+    "gridlock",
+];
+
+type OutcomeRow = (u64, u64, u64, u64, u64, u64, u64, u64, f64, Option<Tick>);
+
+impl From<OutcomeRow> for Outcome {
+    fn from(r: OutcomeRow) -> Outcome {
+        let (seed, throughput, putaways, shipped, recirculations, overrides, detours) =
+            (r.0, r.1, r.2, r.3, r.4, r.5, r.6);
+        Outcome {
+            seed,
+            throughput,
+            putaways,
+            shipped,
+            recirculations,
+            overrides,
+            detours,
+            order_backlog: r.7,
+            mean_lead_time_s: r.8,
+            gridlock: r.9,
+        }
+    }
+}
+
+impl From<Outcome> for OutcomeRow {
+    fn from(o: Outcome) -> OutcomeRow {
+        (
+            o.seed,
+            o.throughput,
+            o.putaways,
+            o.shipped,
+            o.recirculations,
+            o.overrides,
+            o.detours,
+            o.order_backlog,
+            o.mean_lead_time_s,
+            o.gridlock,
+        )
+    }
+}
+
+impl From<&Kpis> for Outcome {
+    fn from(k: &Kpis) -> Outcome {
+        Outcome {
+            seed: k.seed,
+            throughput: k.throughput,
+            putaways: k.putaways,
+            shipped: k.shipped,
+            recirculations: k.recirculations,
+            overrides: k.overrides,
+            detours: k.detours,
+            order_backlog: k.order_backlog,
+            mean_lead_time_s: k.mean_lead_time_s,
+            gridlock: k.gridlock,
+        }
+    }
 }
 
 /// A progress bar on stderr (hidden when `show` is false or stderr is not a terminal).
@@ -93,25 +193,37 @@ pub fn progress_bar(len: u64, show: bool, what: &str) -> ProgressBar {
     pb
 }
 
-/// Runs every contender on every seed.
+/// Runs every contender on every seed. Each episode is a unit of `cells`
+/// keyed `{scope}{contender}/{seed}`: one already in its log is not run
+/// again. Call `cells.finish()` before using the results.
 pub fn run_matrix(
     plant: &Arc<Plant>,
     contenders: &[Contender],
     seeds: &[u64],
     pb: &ProgressBar,
-) -> Result<Vec<Vec<Kpis>>, RegistryError> {
+    (cells, scope): (&Cells, &str),
+) -> Result<Vec<Vec<Outcome>>, RegistryError> {
     // Fail on unbuildable policies (a checkpoint that does not fit this
     // plant) before spending any time.
     for c in contenders {
         c.incoming.build(plant, AgentClass::Incoming)?;
         c.junction.build(plant, AgentClass::Junction)?;
     }
-    run_grid(contenders, seeds, |c, seed| {
-        let mut inc = c.incoming.build(plant, AgentClass::Incoming)?;
-        let mut jun = c.junction.build(plant, AgentClass::Junction)?;
-        let k = run_episode(plant, seed, inc.as_mut(), jun.as_mut());
+    let rows: Vec<usize> = (0..contenders.len()).collect();
+    run_grid(&rows, seeds, |&c, seed| {
+        let r = cells.try_cell(&format!("{scope}{c}/{seed}"), || {
+            let c = &contenders[c];
+            let mut inc = c.incoming.build(plant, AgentClass::Incoming)?;
+            let mut jun = c.junction.build(plant, AgentClass::Junction)?;
+            Ok(Outcome::from(&run_episode(
+                plant,
+                seed,
+                inc.as_mut(),
+                jun.as_mut(),
+            )))
+        });
         pb.inc(1);
-        Ok(k)
+        r
     })
 }
 
@@ -143,7 +255,7 @@ pub fn summarize(
     layout: &str,
     contenders: &[Contender],
     seeds: &[u64],
-    episodes: Vec<Vec<Kpis>>,
+    episodes: Vec<Vec<Outcome>>,
     baseline: usize,
 ) -> Evaluation {
     let tp = |c: usize| -> Vec<f64> { episodes[c].iter().map(|k| k.throughput as f64).collect() };

@@ -53,6 +53,10 @@ pub enum LearnError {
     /// The progress log could not be written, or does not fit this run.
     #[error("progress log: {0}")]
     Log(String),
+    /// A stop was requested ([`crate::resume::request_stop`], Ctrl-C)
+    /// after this many iterations were logged.
+    #[error("interrupted after {0} iterations")]
+    Stopped(usize),
 }
 
 /// One iteration of a stage, in mean throughput on the training seeds.
@@ -305,6 +309,9 @@ fn stage(
             (run.on_step)(&r.step);
             run.history.push(r.step);
             continue;
+        }
+        if crate::resume::stop_requested() {
+            return Err(LearnError::Stopped(run.history.len()));
         }
         let cands = cem.ask();
         let weights = cands
@@ -588,30 +595,6 @@ fn header(plant: &Plant, cfg: &SearchRecipe) -> serde_json::Value {
     })
 }
 
-/// The names of the top-level and `config` fields where two headers differ.
-fn differences(a: &serde_json::Value, b: &serde_json::Value) -> Vec<String> {
-    let mut out = Vec::new();
-    let (Some(ao), Some(bo)) = (a.as_object(), b.as_object()) else {
-        return vec!["the header".into()];
-    };
-    for (k, av) in ao {
-        let bv = bo.get(k).unwrap_or(&serde_json::Value::Null);
-        match (k.as_str(), av.as_object(), bv.as_object()) {
-            ("config", Some(ac), Some(bc)) => {
-                for (ck, acv) in ac {
-                    let bcv = bc.get(ck).unwrap_or(&serde_json::Value::Null);
-                    if acv != bcv {
-                        out.push(format!("{ck} ({acv} there, {bcv} here)"));
-                    }
-                }
-            }
-            _ if av != bv => out.push(format!("{k} ({av} there, {bv} here)")),
-            _ => {}
-        }
-    }
-    out
-}
-
 impl ProgressLog {
     /// Starts a fresh log at `path` (replacing any).
     pub fn create(
@@ -619,9 +602,11 @@ impl ProgressLog {
         plant: &Plant,
         cfg: &SearchRecipe,
     ) -> Result<ProgressLog, LearnError> {
-        let line = format!("{}\n", header(plant, cfg));
-        crate::atomic::write(path, line.as_bytes()).map_err(|e| log_io(path, e))?;
-        ProgressLog::open(path)
+        let file = crate::resume::create(path, &header(plant, cfg)).map_err(log_err)?;
+        Ok(ProgressLog {
+            path: path.to_path_buf(),
+            file,
+        })
     }
 
     /// Reads the log at `path` for a resumed run of `cfg` on `plant`: the
@@ -633,41 +618,17 @@ impl ProgressLog {
         plant: &Plant,
         cfg: &SearchRecipe,
     ) -> Result<(ProgressLog, Vec<IterRecord>), LearnError> {
-        let text = std::fs::read_to_string(path).map_err(|e| log_io(path, e))?;
-        let mut lines = text.lines();
-        let first: serde_json::Value = lines
-            .next()
-            .and_then(|l| serde_json::from_str(l).ok())
-            .ok_or_else(|| LearnError::Log(format!("{}: no header line", path.display())))?;
-        let diff = differences(&first, &header(plant, cfg));
-        if !diff.is_empty() {
-            return Err(LearnError::Log(format!(
-                "{} was written by another run: {} differ{}; rerun without --resume to start over",
-                path.display(),
-                diff.join(", "),
-                if diff.len() == 1 { "s" } else { "" }
-            )));
-        }
-        let done: Vec<IterRecord> = lines.map_while(|l| serde_json::from_str(l).ok()).collect();
-        // Rewrite what is kept, so a torn line is not left between records.
-        let mut kept = format!("{first}\n");
-        for r in &done {
-            kept.push_str(&serde_json::to_string(r).map_err(|e| LearnError::Log(e.to_string()))?);
-            kept.push('\n');
-        }
-        crate::atomic::write(path, kept.as_bytes()).map_err(|e| log_io(path, e))?;
-        Ok((ProgressLog::open(path)?, done))
-    }
-
-    fn open(path: &std::path::Path) -> Result<ProgressLog, LearnError> {
-        let file = std::fs::OpenOptions::new()
-            .append(true)
-            .open(path)
-            .map_err(|e| log_io(path, e))?;
-        Ok(ProgressLog {
+        let records = crate::resume::read_for_resume(path, &header(plant, cfg)).map_err(log_err)?;
+        let done = records
+            .into_iter()
+            .map_while(|r| serde_json::from_value(r).ok())
+            .collect();
+        let file = crate::resume::append_to(path).map_err(log_err)?;
+        let log = ProgressLog {
             path: path.to_path_buf(),
             file,
-        })
+        };
+        Ok((log, done))
     }
 
     /// Appends one iteration and flushes it to disk.
@@ -682,6 +643,10 @@ impl ProgressLog {
 
 fn log_io(path: &std::path::Path, e: std::io::Error) -> LearnError {
     LearnError::Log(format!("{}: {e}", path.display()))
+}
+
+fn log_err(e: crate::resume::ResumeError) -> LearnError {
+    LearnError::Log(e.to_string())
 }
 
 #[cfg(test)]

@@ -21,7 +21,8 @@ use crate::model::params::{num, paths_help, Param};
 use crate::model::plant::Plant;
 use crate::registry::PolicySpec;
 use crate::registry::RegistryError;
-use crate::study::eval::{run_matrix, summarize, Contender, Summary};
+use crate::resume::Cells;
+use crate::study::eval::{run_matrix, summarize, Contender, Outcome, Summary};
 use crate::study::stats::{paired, Paired};
 use indicatif::ProgressBar;
 use rayon::prelude::*;
@@ -492,6 +493,9 @@ pub struct Plan<'a> {
     /// Grid index of the point others are compared with; None: the base
     /// layout's own point if the grid has it, else the first valid point.
     pub reference: Option<usize>,
+    /// Where finished episodes are logged (keyed `p{point}/{contender}/{seed}`)
+    /// and found again when resuming; call its `finish` before using the sweep.
+    pub log: &'a Cells,
 }
 
 /// Runs the sweep: every valid grid point x every contender x every seed,
@@ -524,6 +528,7 @@ pub fn run_compiled(
         seeds,
         baseline,
         reference,
+        log,
     } = plan;
     if ok.is_empty() {
         let first = skipped.first();
@@ -567,11 +572,19 @@ pub fn run_compiled(
     }
     // Points run side by side and each point's episodes in parallel again;
     // rayon's work stealing keeps every core busy to the end either way.
-    let runs: Vec<Vec<Vec<crate::sim::kpi::Kpis>>> = ok
+    let runs: Vec<Vec<Vec<Outcome>>> = ok
         .par_iter()
-        .map(|p| run_matrix(&p.plant, contenders, seeds, pb))
+        .map(|p| {
+            run_matrix(
+                &p.plant,
+                contenders,
+                seeds,
+                pb,
+                (log, &format!("p{}/", p.index)),
+            )
+        })
         .collect::<Result<_, _>>()?;
-    let tp_of = |eps: &Vec<Vec<crate::sim::kpi::Kpis>>| -> Vec<Vec<f64>> {
+    let tp_of = |eps: &Vec<Vec<Outcome>>| -> Vec<Vec<f64>> {
         eps.iter()
             .map(|e| e.iter().map(|k| k.throughput as f64).collect())
             .collect()

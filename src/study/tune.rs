@@ -7,6 +7,7 @@ use crate::model::plant::Plant;
 use crate::policy::Heuristic;
 use crate::registry::PolicySpec;
 use crate::registry::RegistryError;
+use crate::resume::Cells;
 use crate::study::eval::{run_matrix, Contender};
 use indicatif::ProgressBar;
 use std::sync::Arc;
@@ -52,13 +53,15 @@ pub fn medium_grid() -> Vec<Heuristic> {
 /// Scores every grid point on `seeds` with `junction` at the junctions
 /// (the rule, the coin or a checkpoint's junction actors: constants tuned
 /// for one junction policy need not suit another), best first: by median,
-/// then mean, then grid order.
+/// then mean, then grid order. Episodes are units of `cells` (call its
+/// `finish` before using the result).
 pub fn grid_search(
     plant: &Arc<Plant>,
     grid: &[Heuristic],
     junction: &PolicySpec,
     seeds: &[u64],
     pb: &ProgressBar,
+    cells: (&Cells, &str),
 ) -> Result<Vec<Scored>, RegistryError> {
     let contenders: Vec<Contender> = grid
         .iter()
@@ -68,7 +71,7 @@ pub fn grid_search(
             junction: junction.clone(),
         })
         .collect();
-    let eps = run_matrix(plant, &contenders, seeds, pb)?;
+    let eps = run_matrix(plant, &contenders, seeds, pb, cells)?;
     let mut scored: Vec<(usize, Scored)> = grid
         .iter()
         .zip(eps)

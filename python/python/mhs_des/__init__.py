@@ -10,9 +10,10 @@ material-handling simulator, which runs in Rust.
 from __future__ import annotations
 
 import json
+import os
 from typing import Any, Iterable
 
-from . import _core, policies
+from . import _core, _resume, policies
 from ._core import REWARD_SCALE, PlantHandle
 from ._env import MhsAecEnv, MhsParallelEnv, load_plant, packaged_layouts
 from .vector import VecEnv
@@ -92,12 +93,45 @@ def evaluate(
     hours: float | None = None,
     overrides: dict[str, Any] | None = None,
     threads: int | None = None,
+    log: str | None = None,
+    resume: bool = False,
 ) -> list[dict[str, Any]]:
     """Episodes on many seeds (an int ``k`` means seeds ``0..k-1``) in
-    parallel on Rust threads, GIL released; KPIs per seed, in seed order."""
+    parallel on Rust threads, GIL released; KPIs per seed, in seed order.
+
+    With ``log`` (a path), finished episodes are appended to that progress
+    log (JSON lines, the command line's format) as they come, in batches of
+    a few per thread; ``resume=True`` takes the episodes already there as
+    done and runs only the rest, returning exactly what an uninterrupted
+    call returns. A log written with other arguments is refused with a
+    ``ValueError`` naming the argument. A killed call loses at most the batch
+    that was running."""
     plant = load_plant(layout, hours, overrides)
     seeds = list(range(seeds)) if isinstance(seeds, int) else [int(s) for s in seeds]
-    return [json.loads(k) for k in _core.evaluate(plant, seeds, incoming, junction, threads)]
+    if log is None:
+        if resume:
+            raise ValueError("resume=True needs the progress log: pass log=PATH")
+        return [json.loads(k) for k in _core.evaluate(plant, seeds, incoming, junction, threads)]
+    settings = {
+        "layout": str(layout),
+        "hours": hours,
+        "overrides": overrides,
+        "incoming": incoming,
+        "junction": junction,
+        "seeds": seeds,
+    }
+    journal = _resume.ProgressLog(log, "python.evaluate", settings, resume)
+    try:
+        todo = [s for s in seeds if str(s) not in journal.done]
+        batch = 4 * (threads or os.cpu_count() or 1)
+        for i in range(0, len(todo), batch):
+            part = todo[i : i + batch]
+            for s, k in zip(part, _core.evaluate(plant, part, incoming, junction, threads)):
+                journal.done[str(s)] = json.loads(k)
+                journal.append(str(s), journal.done[str(s)])
+    finally:
+        journal.close()
+    return [journal.done[str(s)] for s in seeds]
 
 
 __all__ = [

@@ -11,7 +11,7 @@ use crate::model::plant::{Plant, Tick};
 use crate::rng::{Stream, Streams};
 use crate::sim::engine::Sim;
 use indicatif::ProgressBar;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
 /// Settings of the clairvoyant rollout bound.
@@ -40,7 +40,7 @@ pub struct BoundConfig {
 /// One decision the rollout rule judged, with what an actor would have
 /// seen there: imitation data for a student of the rollout policy
 /// (`headroom --teacher-out`).
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TeacherRow {
     /// Episode seed.
     pub seed: u64,

@@ -7,6 +7,7 @@ use super::{Base, HeadroomError, TRAIN_SEED_BASE};
 use crate::decision::{AgentClass, Decision, DispatchPolicy};
 use crate::model::plant::{Plant, Tick};
 use crate::policy::scorer::junction_row;
+use crate::resume::Cells;
 use crate::rng::Stream;
 use crate::sim::episode::run_episode;
 use crate::sim::kpi::Kpis;
@@ -308,7 +309,7 @@ fn rule_episode(
 }
 
 /// Throughput of [`rule_episode`] on each seed, in parallel, and whether
-/// each episode gridlocked.
+/// each episode gridlocked (units `linear/{seed}` of `cells`).
 pub(super) fn rule_episodes(
     plant: &Arc<Plant>,
     rule: &LinearRule,
@@ -316,13 +317,17 @@ pub(super) fn rule_episodes(
     incoming_only: bool,
     seeds: &[u64],
     pb: &ProgressBar,
+    cells: &Cells,
 ) -> Vec<(u64, bool)> {
     seeds
         .par_iter()
         .map(|&s| {
-            let k = rule_episode(plant, rule, base, incoming_only, s);
+            let r = cells.cell(&format!("linear/{s}"), || {
+                let k = rule_episode(plant, rule, base, incoming_only, s);
+                (k.throughput, k.gridlock.is_some())
+            });
             pb.inc(1);
-            (k.throughput, k.gridlock.is_some())
+            r
         })
         .collect()
 }
@@ -330,12 +335,15 @@ pub(super) fn rule_episodes(
 /// Searches linear rules with CEM, each candidate scored by its mean
 /// throughput on the training seeds (the same seeds for all, so candidates
 /// are compared on common random numbers). `pb` advances by episodes, to
-/// `iters * population * train_seeds`.
+/// `iters * population * train_seeds`. Episodes are units of `cells`
+/// (`train/{seed}`, `it{i}/{candidate}/{seed}`): the search asks for the
+/// same candidates whatever was logged, so a resumed search replays.
 pub fn search_linear(
     plant: &Arc<Plant>,
     base: &Base,
     cfg: &SearchConfig,
     pb: &ProgressBar,
+    cells: &Cells,
 ) -> Result<SearchResult, HeadroomError> {
     check_search(cfg)?;
     let train: Vec<u64> = (0..cfg.train_seeds as u64)
@@ -343,7 +351,7 @@ pub fn search_linear(
         .collect();
     let base_train: Vec<u64> = train
         .par_iter()
-        .map(|&s| base.episode(plant, s).0)
+        .map(|&s| cells.cell(&format!("train/{s}"), || base.episode(plant, s).0))
         .collect();
     let (mut lo, mut hi) = LinearWeights::search_box(plant);
     if cfg.incoming_only {
@@ -372,10 +380,13 @@ pub fn search_linear(
             .iter()
             .map(|w| LinearRule::new(plant, LinearWeights::from_flat(plant, w)?))
             .collect::<Result<Vec<_>, _>>()?;
-        let tp = run_grid(&rules, &train, |rule, seed| {
-            let k = rule_episode(plant, rule, base, cfg.incoming_only, seed);
+        let idx: Vec<usize> = (0..rules.len()).collect();
+        let tp = run_grid(&idx, &train, |&c, seed| {
+            let t = cells.cell(&format!("it{it}/{c}/{seed}"), || {
+                rule_episode(plant, &rules[c], base, cfg.incoming_only, seed).throughput
+            });
             pb.inc(1);
-            Ok::<u64, std::convert::Infallible>(k.throughput)
+            Ok::<u64, std::convert::Infallible>(t)
         })
         .unwrap_or_else(|e| match e {});
         let score: Vec<f64> = tp.iter().map(|t| mean(t)).collect();

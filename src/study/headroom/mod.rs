@@ -37,6 +37,7 @@ use crate::decision::{AgentClass, Decision, DispatchPolicy, Pending};
 use crate::model::plant::Plant;
 use crate::policy::{Heuristic, PolicyError};
 use crate::registry::{PolicySpec, RegistryError};
+use crate::resume::Cells;
 use crate::rng::Stream;
 use crate::sim::engine::Sim;
 use crate::sim::episode::run_episode;
@@ -287,12 +288,17 @@ impl Phase {
 
 /// Runs the study: the base on the held-out seeds, then the bound and the
 /// linear search if configured. `bar(phase, len)` makes each phase's
-/// progress bar, which this function finishes.
+/// progress bar, which this function finishes. Every episode is a unit of
+/// `cells` (keys `base/`, `bound/`, `train/`, `it{i}/{candidate}/`,
+/// `linear/` + seed), so a resumed study runs only what its log lacks and
+/// replays the search from the logged scores; call `cells.finish()` before
+/// using the result.
 pub fn headroom(
     plant: &Arc<Plant>,
     base: &Base,
     cfg: &HeadroomConfig,
     bar: &mut dyn FnMut(Phase, u64) -> ProgressBar,
+    cells: &Cells,
 ) -> Result<Headroom, HeadroomError> {
     if cfg.seeds.is_empty() {
         return Err(HeadroomError::TooSmall {
@@ -314,7 +320,7 @@ pub fn headroom(
     let base_eps: Vec<(u64, bool)> = seeds
         .par_iter()
         .map(|&s| {
-            let r = base.episode(plant, s);
+            let r = cells.cell(&format!("base/{s}"), || base.episode(plant, s));
             pb.inc(1);
             r
         })
@@ -329,9 +335,16 @@ pub fn headroom(
         let runs: Vec<((u64, bool), Vec<TeacherRow>)> = seeds
             .par_iter()
             .map(|&s| {
-                let mut rows = Vec::new();
-                let r = bound_episode(plant, s, base, &b, &pb, cfg.teacher.then_some(&mut rows));
-                (r, rows)
+                let key = format!("bound/{s}");
+                if cells.has(&key) {
+                    pb.inc(plant.horizon.max(0) as u64);
+                }
+                cells.cell(&key, || {
+                    let mut rows = Vec::new();
+                    let r =
+                        bound_episode(plant, s, base, &b, &pb, cfg.teacher.then_some(&mut rows));
+                    (r, rows)
+                })
             })
             .collect();
         pb.finish_and_clear();
@@ -352,11 +365,11 @@ pub fn headroom(
                 Phase::Search,
                 (s.iters * s.population * s.train_seeds) as u64,
             );
-            let found = search_linear(plant, base, s, &pb)?;
+            let found = search_linear(plant, base, s, &pb, cells)?;
             pb.finish_and_clear();
             let rule = LinearRule::new(plant, found.weights.clone())?;
             let pb = bar(Phase::Linear, seeds.len() as u64);
-            let eps = rule_episodes(plant, &rule, base, s.incoming_only, seeds, &pb);
+            let eps = rule_episodes(plant, &rule, base, s.incoming_only, seeds, &pb, cells);
             pb.finish_and_clear();
             Some(LinearResult {
                 config: *s,
