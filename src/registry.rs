@@ -151,6 +151,13 @@ impl PolicySpec {
                 }
             }
             let path = std::path::Path::new(word);
+            // A missing checkpoint is a missing file, as a missing .ron is,
+            // not an I/O error from deep in the loader (`marl.safetensors`
+            // alone is the shipped checkpoint's word).
+            let lower = word.to_ascii_lowercase();
+            if lower.ends_with(".safetensors") && lower != "marl.safetensors" && !path.exists() {
+                return Err(RegistryError::Unknown(word.to_string()));
+            }
             // A checkpoint under any name (`x.bin` too) is read as one
             // rather than failed on as RON text; one read serves both kinds.
             if looks_like_checkpoint(path) {

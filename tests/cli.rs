@@ -362,3 +362,113 @@ fn tune_takes_the_junction_policy_it_is_tuned_for() {
     let text = std::fs::read_to_string(dir.join("medium.ron")).unwrap();
     assert!(text.contains("junctions: junction-random"), "{text}");
 }
+
+#[test]
+fn policy_word_errors_suggest_and_list_incoming_and_junction_words_apart() {
+    refuses(&["run", "--policy", "hihg"], "(did you mean high?)");
+    refuses(&["run", "--junction", "rul"], "(did you mean rule?)");
+    refuses(
+        &["eval", "--policies", "high,mediun"],
+        "(did you mean medium?)",
+    );
+    let err = String::from_utf8_lossy(&mhs(&["run", "--policy", "hihg"]).stderr).into_owned();
+    let (incoming, junction) = err
+        .split_once("junction policies are")
+        .unwrap_or_else(|| panic!("junction words listed apart: {err}"));
+    assert!(incoming.contains("incoming policies are"), "{err}");
+    assert!(
+        !incoming.contains("junction-random") && junction.contains("junction-random"),
+        "{err}"
+    );
+    // A far miss gets the lists but no guess.
+    let far = String::from_utf8_lossy(&mhs(&["run", "--policy", "qqqqqq"]).stderr).into_owned();
+    assert!(!far.contains("did you mean"), "{far}");
+    // A path that is not there is a missing file, not an unknown word.
+    refuses(
+        &["run", "--policy", "policies/nothere.ron"],
+        "no such policy file \"policies/nothere.ron\"",
+    );
+    refuses(
+        &["eval", "--policies", "high,out/nothere.safetensors"],
+        "no such policy file",
+    );
+}
+
+#[test]
+fn a_space_after_a_comma_in_policies_is_accepted() {
+    let out = mhs(&[
+        "eval",
+        "--policies",
+        "high, medium",
+        "--seeds",
+        "2",
+        "--hours",
+        "0.1",
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    let table = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        table.lines().any(|l| l.trim_start().starts_with("medium")),
+        "{table}"
+    );
+}
+
+/// The stderr lines of a successful run.
+fn wrote_lines(args: &[&str]) -> Vec<String> {
+    let out = mhs(args);
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(out.status.success(), "{args:?}: {err}");
+    err.lines()
+        .filter(|l| l.starts_with("wrote "))
+        .map(String::from)
+        .collect()
+}
+
+#[test]
+fn every_output_file_says_wrote_once() {
+    let tmpd = tempfile::tempdir().unwrap();
+    let p = |name: &str| tmpd.path().join(name).to_str().unwrap().to_string();
+    let (csv, json, svg) = (p("e.csv"), p("e.json"), p("e.svg"));
+    let lines = wrote_lines(&[
+        "eval",
+        "--seeds",
+        "2",
+        "--hours",
+        "0.1",
+        "--policies",
+        "high",
+        "--csv",
+        &csv,
+        "--json",
+        &json,
+        "--svg",
+        &svg,
+    ]);
+    for f in [&csv, &json, &svg] {
+        assert!(lines.contains(&format!("wrote {f}")), "{f}: {lines:?}");
+    }
+    // The trace's line names the file once and counts the decisions once.
+    let (trace, events) = (p("t.csv"), p("ev.csv"));
+    let lines = wrote_lines(&[
+        "run",
+        "--hours",
+        "0.1",
+        "--trace",
+        &trace,
+        "--events-out",
+        &events,
+    ]);
+    let t = lines
+        .iter()
+        .find(|l| l.starts_with(&format!("wrote {trace} (")))
+        .unwrap_or_else(|| panic!("{lines:?}"));
+    let rows = std::fs::read_to_string(&trace).unwrap().lines().count() - 1;
+    assert_eq!(t.matches(&format!("{rows} decisions")).count(), 1, "{t}");
+    assert_eq!(t.matches("decisions").count(), 1, "{t}");
+    let ev_rows = std::fs::read_to_string(&events).unwrap().lines().count() - 1;
+    assert!(
+        lines.contains(&format!("wrote {ev_rows} events to {events}")),
+        "{lines:?}"
+    );
+}

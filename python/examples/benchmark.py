@@ -1,4 +1,4 @@
-"""Speed of the Python environments (the figures in the README).
+"""Speed of the Python environments (the figures in docs/performance.md).
 
     python examples/benchmark.py            # three_loop, about 40 s
     python examples/benchmark.py --quick    # fewer repetitions
