@@ -29,6 +29,7 @@ const PAGES: &[&str] = &[
     "docs/cli.md",
     "docs/code.md",
     "docs/semantics.md",
+    "docs/robustness.md",
 ];
 
 /// The pages of `docs/` whose commands do not run, and why.
