@@ -15,123 +15,48 @@ const EXE: &str = env!("CARGO_BIN_EXE_mhs-des");
 /// One long command, small enough for a test: `{d}` in its arguments is
 /// the folder of one try; `outputs` are the files it writes there.
 struct Case {
-    args: &'static [&'static str],
+    /// The arguments, split at spaces.
+    args: &'static str,
     outputs: &'static [&'static str],
 }
 
 const EVAL: Case = Case {
-    args: &[
-        "eval",
-        "--hours",
-        "0.2",
-        "--seeds",
-        "16",
-        "--policies",
-        "random,high",
-        "--threads",
-        "2",
-        "--quiet",
-        "--csv",
-        "{d}/e.csv",
-        "--json",
-        "{d}/e.json",
-        "--svg",
-        "{d}/e.svg",
-    ],
+    args: "eval --hours 0.5 --seeds 48 --policies random,high --threads 2 --quiet --csv {d}/e.csv --json {d}/e.json --svg {d}/e.svg",
     outputs: &["e.csv", "e.json", "e.svg"],
 };
 
 const SWEEP: Case = Case {
-    args: &[
-        "sweep",
-        "--hours",
-        "0.1",
-        "--seeds",
-        "6",
-        "--set",
-        "demand_scale=0.9,1.1",
-        "--threads",
-        "2",
-        "--quiet",
-        "--csv",
-        "{d}/s.csv",
-        "--json",
-        "{d}/s.json",
-    ],
+    args: "sweep --hours 0.5 --seeds 16 --set demand_scale=0.9,1.1 --threads 2 --quiet --csv {d}/s.csv --json {d}/s.json",
     outputs: &["s.csv", "s.json"],
 };
 
 const TUNE: Case = Case {
-    args: &[
-        "tune",
-        "--heuristic",
-        "all",
-        "--hours",
-        "0.05",
-        "--seeds",
-        "2",
-        "--threads",
-        "2",
-        "--out-dir",
-        "{d}/t",
-    ],
+    args: "tune --heuristic all --hours 0.1 --seeds 2 --threads 2 --out-dir {d}/t",
     outputs: &["t/high.ron", "t/medium.ron"],
 };
 
 const HEADROOM: Case = Case {
-    args: &[
-        "headroom",
-        "--layout",
-        "layouts/ring4.ron",
-        "--hours",
-        "0.1",
-        "--seeds",
-        "3",
-        "--train-seeds",
-        "3",
-        "--iters",
-        "3",
-        "--population",
-        "6",
-        "--elite",
-        "2",
-        "--look",
-        "30",
-        "--threads",
-        "2",
-        "--quiet",
-        "--json",
-        "{d}/h.json",
-    ],
+    args: "headroom --layout layouts/ring4.ron --hours 0.3 --seeds 4 --train-seeds 4 --iters 4 --population 8 --elite 2 --look 60 --threads 2 --quiet --json {d}/h.json",
     outputs: &["h.json"],
 };
 
 const ANALYZE: Case = Case {
-    args: &[
-        "analyze",
-        "--hours",
-        "0.2",
-        "--seeds",
-        "8",
-        "--threads",
-        "2",
-        "--quiet",
-        "--json",
-        "{d}/a.json",
-        "--csv",
-        "{d}/a.csv",
-    ],
+    args: "analyze --hours 1 --seeds 24 --threads 2 --quiet --json {d}/a.json --csv {d}/a.csv",
     outputs: &["a.json", "a.csv"],
 };
 
 fn command(case: &Case, dir: &Path, extra: &[&str]) -> Command {
     let mut c = Command::new(EXE);
     c.current_dir(env!("CARGO_MANIFEST_DIR"));
-    for a in case.args {
+    for a in case.args.split_whitespace() {
         c.arg(a.replace("{d}", &dir.display().to_string()));
     }
     c.args(extra).stdout(Stdio::null()).stderr(Stdio::piped());
     c
+}
+
+fn name(case: &Case) -> &str {
+    case.args.split_whitespace().next().unwrap_or_default()
 }
 
 fn run(case: &Case, dir: &Path, extra: &[&str]) -> Output {
@@ -139,7 +64,7 @@ fn run(case: &Case, dir: &Path, extra: &[&str]) -> Output {
     assert!(
         out.status.success(),
         "{:?} {extra:?} failed: {}",
-        case.args[0],
+        name(case),
         String::from_utf8_lossy(&out.stderr)
     );
     out
@@ -195,7 +120,7 @@ fn killed_then_resumed_is_whole(case: &Case, seed: u64) {
         assert!(
             read_all(case, &d) == want,
             "{}: killed at {at:?} (of {span:?}), resumed: outputs differ from the whole run's",
-            case.args[0]
+            name(case)
         );
     }
     // Else every kill came before the first episode finished, and nothing
@@ -203,7 +128,7 @@ fn killed_then_resumed_is_whole(case: &Case, seed: u64) {
     assert!(
         resumed > 0,
         "{}: no try resumed from a partial log",
-        case.args[0]
+        name(case)
     );
 }
 
@@ -242,7 +167,7 @@ fn a_resume_with_other_settings_is_refused_by_name() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success());
     assert!(
-        err.contains("seeds ([0,16] there, [5,16] here) differs"),
+        err.contains("seeds ([0,48] there, [5,48] here) differs"),
         "{err}"
     );
     assert!(err.contains("rerun without --resume"), "{err}");
@@ -263,20 +188,7 @@ fn resume_without_a_log_to_find_says_so() {
 fn ctrl_c_stops_cleanly_and_says_how_to_resume() {
     let d = tempfile::tempdir().unwrap();
     let long = Case {
-        args: &[
-            "eval",
-            "--hours",
-            "1",
-            "--seeds",
-            "5000",
-            "--policies",
-            "high",
-            "--threads",
-            "2",
-            "--quiet",
-            "--csv",
-            "{d}/e.csv",
-        ],
+        args: "eval --hours 1 --seeds 5000 --policies high --threads 2 --quiet --csv {d}/e.csv",
         outputs: &["e.csv"],
     };
     let mut child = command(&long, d.path(), &[]).spawn().unwrap();
@@ -367,20 +279,7 @@ fn a_read_only_folder_is_an_error_naming_the_path() {
 fn a_reader_never_sees_a_half_written_output_and_writers_never_interleave() {
     let d = tempfile::tempdir().unwrap();
     let case = Case {
-        args: &[
-            "eval",
-            "--hours",
-            "0.05",
-            "--seeds",
-            "60",
-            "--policies",
-            "random,low,high",
-            "--threads",
-            "1",
-            "--quiet",
-            "--csv",
-            "{d}/e.csv",
-        ],
+        args: "eval --hours 0.05 --seeds 60 --policies random,low,high --threads 1 --quiet --csv {d}/e.csv",
         outputs: &["e.csv"],
     };
     run(&case, d.path(), &[]);
