@@ -172,7 +172,8 @@ fn marl_serves_the_plants_own_checkpoint_and_its_record_reproduces() {
     for name in SHIPPED {
         let plant =
             Arc::new(Plant::load(std::path::Path::new(&format!("layouts/{name}.ron"))).unwrap());
-        let PolicySpec::Scorer(m) = PolicySpec::parse("marl", &plant).unwrap() else {
+        let spec = PolicySpec::parse("marl", &plant).unwrap();
+        let Some(m) = spec.trained_as::<mhs_des::marl::scorer::ScorerModel>() else {
             panic!("{name}: `marl` is not its own checkpoint");
         };
         let rec = &m.meta.record.held_out[0];
@@ -206,10 +207,10 @@ fn marl_serves_the_plants_own_checkpoint_and_its_record_reproduces() {
     }
     // The MAPPO checkpoint of three_loop is still there by its file name.
     let three = Plant::three_loop();
-    assert!(matches!(
-        PolicySpec::parse("policies/marl.safetensors", &three).unwrap(),
-        PolicySpec::Marl(_)
-    ));
+    assert!(PolicySpec::parse("policies/marl.safetensors", &three)
+        .unwrap()
+        .trained_as::<mhs_des::marl::serve::MarlSpec>()
+        .is_some());
 }
 
 #[test]

@@ -815,7 +815,7 @@ fn per_storage_checkpoints_move_to_other_plants_only_when_asked() {
     cfg.share = true;
     let ck = train(&plant, &cfg, None, false).unwrap().best;
     let m = Arc::new(MarlModel::from_checkpoint(&ck, "ps.safetensors").unwrap());
-    let spec = PolicySpec::Marl(MarlSpec::new(m.clone()));
+    let spec = PolicySpec::Trained(std::sync::Arc::new(MarlSpec::new(m.clone())));
     // Without the flag: refused as another plant's checkpoint.
     assert!(matches!(
         spec.check_plant(&other),
@@ -842,7 +842,7 @@ fn per_storage_checkpoints_move_to_other_plants_only_when_asked() {
     let mut l = plant.layout.clone();
     l.pallets += 40;
     let more = Arc::new(Plant::compile(l, "three_loop").unwrap());
-    let hybrid = PolicySpec::Marl(MarlSpec::new(m));
+    let hybrid = PolicySpec::Trained(std::sync::Arc::new(MarlSpec::new(m)));
     assert!(hybrid.check_plant(&more).is_err());
     let hybrid = hybrid.allow_other_layout(true);
     hybrid.check_plant(&more).unwrap();
@@ -872,7 +872,7 @@ fn per_storage_checkpoints_move_to_other_plants_only_when_asked() {
         (c.per_storage, c.share, c.hybrid) = (per_storage, share, hybrid);
         let ck = train(&plant, &c, None, false).unwrap().best;
         let m = Arc::new(MarlModel::from_checkpoint(&ck, "x.safetensors").unwrap());
-        let e = PolicySpec::Marl(MarlSpec::new(m))
+        let e = PolicySpec::Trained(std::sync::Arc::new(MarlSpec::new(m)))
             .allow_other_layout(true)
             .check_plant(&other)
             .unwrap_err()

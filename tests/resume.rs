@@ -191,7 +191,7 @@ fn ctrl_c_stops_cleanly_and_says_how_to_resume() {
         args: "eval --hours 1 --seeds 5000 --policies high --threads 2 --quiet --csv {d}/e.csv",
         outputs: &["e.csv"],
     };
-    let mut child = command(&long, d.path(), &[]).spawn().unwrap();
+    let child = command(&long, d.path(), &[]).spawn().unwrap();
     let log = d.path().join("e.progress.jsonl");
     let t0 = Instant::now();
     // Interrupt once some episodes are logged.

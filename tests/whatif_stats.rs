@@ -4,9 +4,9 @@
 use indicatif::ProgressBar;
 use mhs_des::model::layout::Layout;
 use mhs_des::model::plant::Plant;
-use mhs_des::study::eval::seeds;
+use mhs_des::study::eval::{contenders, seeds};
 use mhs_des::study::stats::{five_number, mean_ci, paired, quantile, t975};
-use mhs_des::study::sweep::{contenders, run_sweep, Grid, Plan};
+use mhs_des::study::sweep::{run_sweep, Grid, Plan};
 
 fn close(a: f64, b: f64, tol: f64) -> bool {
     (a - b).abs() <= tol
@@ -92,8 +92,10 @@ fn a_sweeps_summaries_are_the_statistics_of_its_throughputs() {
         &["high".to_string(), "random".to_string()],
         "rule",
         &Plant::tiny(),
+        Default::default(),
     )
-    .unwrap();
+    .unwrap()
+    .0;
     let s = seeds(0, 12);
     let plan = Plan {
         contenders: &c,

@@ -6,8 +6,8 @@ use mhs_des::decision::AgentClass;
 use mhs_des::model::layout::Layout;
 use mhs_des::model::plant::Plant;
 use mhs_des::sim::episode::run_episode;
-use mhs_des::study::eval::seeds;
-use mhs_des::study::sweep::{contenders, run_sweep, Grid, Plan, Sweep, SweepError};
+use mhs_des::study::eval::{contenders, seeds};
+use mhs_des::study::sweep::{run_sweep, Grid, Plan, Sweep, SweepError};
 use std::sync::Arc;
 
 fn sweep_on(threads: usize, base: &Layout, specs: &[&str], n_seeds: usize) -> Sweep {
@@ -16,8 +16,10 @@ fn sweep_on(threads: usize, base: &Layout, specs: &[&str], n_seeds: usize) -> Sw
         &["high".to_string(), "low".to_string()],
         "rule",
         &Plant::tiny(),
+        Default::default(),
     )
-    .unwrap();
+    .unwrap()
+    .0;
     let s = seeds(100, n_seeds);
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
@@ -120,7 +122,14 @@ fn invalid_points_are_skipped_with_the_layout_problem() {
 fn a_sweep_with_no_valid_point_fails_with_the_layout_error() {
     let base = Layout::tiny();
     let grid = Grid::parse(&["storage.buffer=0"], &base).unwrap();
-    let c = contenders(&["high".to_string()], "rule", &Plant::tiny()).unwrap();
+    let c = contenders(
+        &["high".to_string()],
+        "rule",
+        &Plant::tiny(),
+        Default::default(),
+    )
+    .unwrap()
+    .0;
     let plan = Plan {
         contenders: &c,
         seeds: &[1],

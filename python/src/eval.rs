@@ -3,35 +3,28 @@
 
 use crate::plantspec::PlantHandle;
 use mhs_des::decision::AgentClass;
-use mhs_des::registry::PolicySpec;
-use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use mhs_des::registry::{resolve, Options, PolicySpec};
+use pyo3::exceptions::{PyRuntimeError, PyUserWarning, PyValueError};
 use pyo3::prelude::*;
 use rayon::prelude::*;
 
-/// The incoming and junction policies of `incoming` / `junction`, resolved
-/// (and checked against the plant) once per call: a checkpoint file is read
-/// here, not once per episode. A checkpoint with junction actors given as
-/// the incoming policy takes the junctions beside the default rule, as on
-/// the command line.
+/// The incoming and junction policies of `incoming` / `junction`, paired
+/// and checked against the plant by [`mhs_des::registry::resolve`] once per
+/// call (a checkpoint file is read here, not once per episode), as on the
+/// command line; its notes (an untuned plant, ...) become Python warnings.
 fn specs(
+    py: Python<'_>,
     plant: &PlantHandle,
     incoming: &str,
     junction: &str,
 ) -> PyResult<(PolicySpec, PolicySpec)> {
-    let parse = |word: &str, class| {
-        let spec = PolicySpec::parse(word, &plant.plant)
-            .map_err(|e| PyValueError::new_err(e.to_string()))?;
-        spec.build(&plant.plant, class)
-            .map_err(|e| PyValueError::new_err(e.to_string()))?;
-        Ok::<_, PyErr>(spec)
-    };
-    let inc = parse(incoming, AgentClass::Incoming)?;
-    let jun = if inc.takes_junctions(junction) {
-        inc.clone()
-    } else {
-        parse(junction, AgentClass::Junction)?
-    };
-    Ok((inc, jun))
+    let pair = resolve(incoming, junction, &plant.plant, Options::default())
+        .map_err(|e| PyValueError::new_err(e.to_string()))?;
+    for note in &pair.notes {
+        let msg = std::ffi::CString::new(note.as_str()).unwrap_or_default();
+        PyErr::warn(py, &py.get_type::<PyUserWarning>(), &msg, 1)?;
+    }
+    Ok((pair.incoming, pair.junction))
 }
 
 fn episode_json(
@@ -61,7 +54,7 @@ pub fn run_episode(
     incoming: &str,
     junction: &str,
 ) -> PyResult<String> {
-    let (inc, jun) = specs(plant, incoming, junction)?;
+    let (inc, jun) = specs(py, plant, incoming, junction)?;
     py.detach(|| episode_json(plant, seed, &inc, &jun))
         .map_err(PyRuntimeError::new_err)
 }
@@ -78,7 +71,7 @@ pub fn evaluate(
     junction: &str,
     threads: Option<usize>,
 ) -> PyResult<Vec<String>> {
-    let (inc, jun) = specs(plant, incoming, junction)?;
+    let (inc, jun) = specs(py, plant, incoming, junction)?;
     let threads = threads
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |x| x.get()))
         .max(1);

@@ -3,9 +3,8 @@
 
 use crate::model::layout::{limits, Layout};
 use crate::model::plant::Plant;
-use crate::policy::{tuned, Tunable, Tuning};
-use crate::registry::PolicySpec;
-use crate::study::eval::Contender;
+use crate::registry::{resolve, Options, PolicyPair};
+use crate::study::eval::{contenders, Contender};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use std::path::{Path, PathBuf};
@@ -58,58 +57,37 @@ pub struct MarlArgs {
 }
 
 impl MarlArgs {
-    /// Parses a policy word with these options; a hybrid checkpoint also
-    /// takes the junctions when `junction` is the default rule.
-    pub fn specs(
-        &self,
-        word: &str,
-        junction: &str,
-        plant: &Plant,
-    ) -> Result<(PolicySpec, PolicySpec)> {
-        untuned_note(word, plant);
-        let inc = PolicySpec::parse(word, plant)?
-            .with_options(self.sample, self.assist)
-            .allow_other_layout(self.other_layout);
-        if let Err(e) = inc.check_plant(plant) {
-            if inc.is_checkpoint() && !self.other_layout {
-                return Err(anyhow::Error::new(e).context(
-                    "this checkpoint was trained on another plant (--other-layout runs a per-storage checkpoint on other plants)",
-                ));
-            }
-            return Err(e.into());
+    /// These options for [`crate::registry::resolve`].
+    pub fn options(&self) -> Options {
+        Options {
+            sample: self.sample,
+            assist: self.assist,
+            other_layout: self.other_layout,
         }
-        if let Some(note) = inc.transfer_note(plant) {
-            eprintln!("{note}");
-        }
-        let jun = if inc.takes_junctions(junction) {
-            inc.clone()
-        } else {
-            let j = PolicySpec::parse(junction, plant)?
-                .with_options(self.sample, self.assist)
-                .allow_other_layout(self.other_layout);
-            j.check_plant(plant)?;
-            j
-        };
-        Ok((inc, jun))
     }
 
-    /// One contender per policy word (labelled by the word), each with its
-    /// junction policy as [`MarlArgs::specs`] resolves it; an empty list is
-    /// an error.
+    /// The policy pair of `word` and `junction` ([`crate::registry::resolve`]),
+    /// its notes said on stderr.
+    pub fn pair(&self, word: &str, junction: &str, plant: &Plant) -> Result<PolicyPair> {
+        let pair = resolve(word, junction, plant, self.options())?;
+        for note in &pair.notes {
+            eprintln!("{note}");
+        }
+        Ok(pair)
+    }
+
+    /// One contender per policy word (labelled by the word), each paired
+    /// with `junction` by [`crate::registry::resolve`], notes said on
+    /// stderr; an empty list is an error.
     pub fn contenders(
         &self,
         words: &[String],
         junction: &str,
         plant: &Plant,
     ) -> Result<Vec<Contender>> {
-        let mut v = Vec::new();
-        for p in words {
-            let (incoming, junction) = self.specs(p, junction, plant)?;
-            v.push(Contender {
-                label: p.clone(),
-                incoming,
-                junction,
-            });
+        let (v, notes) = contenders(words, junction, plant, self.options())?;
+        for note in &notes {
+            eprintln!("{note}");
         }
         if v.is_empty() {
             bail!("--policies is empty");
@@ -118,13 +96,11 @@ impl MarlArgs {
     }
 }
 
-/// Says on stderr when `word` is a tunable heuristic that `plant` has no
-/// constants of its own for (three_loop's then stand in).
+/// Says on stderr when `word` is a tuned heuristic the plant has no
+/// constants for (see [`crate::registry::untuned_note`]).
 pub fn untuned_note(word: &str, plant: &Plant) {
-    if let Some(which) = Tunable::from_word(word) {
-        if let Ok((_, Tuning::Untuned)) = tuned::constants(&plant.name, which) {
-            eprintln!("{}", tuned::untuned_note(&plant.name, which));
-        }
+    if let Some(note) = crate::registry::untuned_note(word, plant) {
+        eprintln!("{note}");
     }
 }
 

@@ -293,9 +293,9 @@ fn run(a: RunArgs) -> Result<()> {
             .map(PathBuf::as_path),
     )?;
     let plant = a.plant.plant()?;
-    let (inc, jun) = a.marl.specs(&a.policy, &a.junction, &plant)?;
-    let mut inc = inc.build(&plant, AgentClass::Incoming)?;
-    let mut jun = jun.build(&plant, AgentClass::Junction)?;
+    let pair = a.marl.pair(&a.policy, &a.junction, &plant)?;
+    let mut inc = pair.incoming.build(&plant, AgentClass::Incoming)?;
+    let mut jun = pair.junction.build(&plant, AgentClass::Junction)?;
     let mut sim = Sim::new(plant.clone(), a.seed);
     let tracing = a.trace.is_some() || a.trace_svg.is_some();
     if a.events_out.is_some() || tracing {

@@ -289,8 +289,6 @@ pub fn analyze(
     pb: &ProgressBar,
     cells: &Cells,
 ) -> Result<Analysis, RegistryError> {
-    contender.incoming.build(plant, AgentClass::Incoming)?;
-    contender.junction.build(plant, AgentClass::Junction)?;
     let eps: Vec<InstrumentedEpisode> = seeds
         .par_iter()
         .map(|&s| {

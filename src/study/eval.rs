@@ -9,8 +9,7 @@
 use crate::decision::AgentClass;
 use crate::model::plant::Plant;
 use crate::model::plant::Tick;
-use crate::registry::PolicySpec;
-use crate::registry::RegistryError;
+use crate::registry::{resolve, Options, PolicySpec, RegistryError};
 use crate::resume::Cells;
 use crate::sim::episode::run_episode;
 use crate::sim::kpi::Kpis;
@@ -41,6 +40,33 @@ impl Contender {
             junction: PolicySpec::junction_rule(),
         })
     }
+}
+
+/// One contender per policy word, labelled by the word, each paired with
+/// `junction` by [`crate::registry::resolve`], and the notes the pairing
+/// left (each said once).
+pub fn contenders(
+    words: &[String],
+    junction: &str,
+    plant: &Plant,
+    opts: Options,
+) -> Result<(Vec<Contender>, Vec<String>), RegistryError> {
+    let mut notes: Vec<String> = Vec::new();
+    let mut v = Vec::with_capacity(words.len());
+    for w in words {
+        let pair = resolve(w, junction, plant, opts)?;
+        for n in pair.notes {
+            if !notes.contains(&n) {
+                notes.push(n);
+            }
+        }
+        v.push(Contender {
+            label: w.clone(),
+            incoming: pair.incoming,
+            junction: pair.junction,
+        });
+    }
+    Ok((v, notes))
 }
 
 /// Summary of one contender over all seeds.
@@ -203,12 +229,6 @@ pub fn run_matrix(
     pb: &ProgressBar,
     (cells, scope): (&Cells, &str),
 ) -> Result<Vec<Vec<Outcome>>, RegistryError> {
-    // Fail on unbuildable policies (a checkpoint that does not fit this
-    // plant) before spending any time.
-    for c in contenders {
-        c.incoming.build(plant, AgentClass::Incoming)?;
-        c.junction.build(plant, AgentClass::Junction)?;
-    }
     let rows: Vec<usize> = (0..contenders.len()).collect();
     run_grid(&rows, seeds, |&c, seed| {
         let r = cells.try_cell(&format!("{scope}{c}/{seed}"), || {

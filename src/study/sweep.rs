@@ -19,7 +19,6 @@
 use crate::model::layout::{Layout, LayoutError};
 use crate::model::params::{num, paths_help, Param};
 use crate::model::plant::Plant;
-use crate::registry::PolicySpec;
 use crate::registry::RegistryError;
 use crate::resume::Cells;
 use crate::study::eval::{run_matrix, summarize, Contender, Outcome, Summary};
@@ -626,26 +625,6 @@ pub fn run_compiled(
         points,
         skipped,
     })
-}
-
-/// Contenders from policy words for the base plant (whose tuned constants
-/// every grid point shares), all with the same junction policy.
-pub fn contenders(
-    policies: &[String],
-    junction: &str,
-    base: &Plant,
-) -> Result<Vec<Contender>, RegistryError> {
-    let j = PolicySpec::parse(junction, base)?;
-    policies
-        .iter()
-        .map(|p| {
-            Ok(Contender {
-                label: p.clone(),
-                incoming: PolicySpec::parse(p, base)?,
-                junction: j.clone(),
-            })
-        })
-        .collect()
 }
 
 #[cfg(test)]

@@ -5,21 +5,63 @@
 
 use crate::decision::{AgentClass, DispatchPolicy};
 use crate::model::plant::Plant;
-use crate::policy::{Heuristic, PolicyError};
+use crate::policy::{tuned, Heuristic, PolicyError, Tunable, Tuning};
+
+#[cfg(feature = "marl")]
+mod trained;
+
+use std::sync::Arc;
 
 /// A named or stored policy, as the CLI accepts it.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone)]
 #[non_exhaustive]
 pub enum PolicySpec {
     /// A heuristic with its constants.
     Heuristic(Heuristic),
-    /// A trained MARL checkpoint (`*.safetensors`, or `marl` for the shipped one).
-    #[cfg(feature = "marl")]
-    Marl(crate::marl::serve::MarlSpec),
-    /// Rule-shaped actors made by `train`'s default recipe (a
-    /// `mhs-des-scorer/1` checkpoint, or `marl` on a plant that ships one).
-    #[cfg(feature = "marl")]
-    Scorer(std::sync::Arc<crate::marl::scorer::ScorerModel>),
+    /// A trained checkpoint: MAPPO actors (`*.safetensors`, `marl` for the
+    /// shipped one) or the search recipe's rule-shaped actors (a
+    /// `mhs-des-scorer/1` file, or `marl` on a plant that ships one).
+    Trained(Arc<dyn Trained>),
+}
+
+impl PartialEq for PolicySpec {
+    fn eq(&self, o: &PolicySpec) -> bool {
+        match (self, o) {
+            (PolicySpec::Heuristic(a), PolicySpec::Heuristic(b)) => a == b,
+            (PolicySpec::Trained(a), PolicySpec::Trained(b)) => a.same(b.as_ref()),
+            _ => false,
+        }
+    }
+}
+
+/// A trained checkpoint as the registry serves it. The `marl` feature's two
+/// kinds implement it (in `registry/trained.rs`, the one place that names
+/// them), so that nothing else here depends on the feature.
+pub trait Trained: std::fmt::Debug + Send + Sync {
+    /// A display name.
+    fn name(&self) -> String;
+    /// This checkpoint acting with `opts` (sampled, assisted, allowed on
+    /// other plants; kinds that have no such choice ignore it).
+    fn with(&self, opts: Options) -> Arc<dyn Trained>;
+    /// How it acts now.
+    fn options(&self) -> Options;
+    /// What differs when it runs on `plant` instead of its own plant
+    /// (moved with `--other-layout`); `None` otherwise.
+    fn transfer_note(&self, plant: &Plant) -> Option<String>;
+    /// Whether it also decides for junctions.
+    fn has_junction_actors(&self) -> bool;
+    /// Checks that it fits `plant` (layout and sizes).
+    fn check_plant(&self, plant: &Plant) -> Result<(), RegistryError>;
+    /// Its policy for agents of `class` on `plant` (checked first).
+    fn build(
+        &self,
+        plant: &Plant,
+        class: AgentClass,
+    ) -> Result<Box<dyn DispatchPolicy>, RegistryError>;
+    /// The concrete checkpoint, for tools that need its metadata.
+    fn as_any(&self) -> &dyn std::any::Any;
+    /// Whether `other` is the same checkpoint acting the same way.
+    fn same(&self, other: &dyn Trained) -> bool;
 }
 
 /// Why a policy could not be named or built.
@@ -39,6 +81,90 @@ pub enum RegistryError {
     /// A checkpoint file was named, but this build cannot serve checkpoints.
     #[error("{0} is a MARL checkpoint, but this build has no `marl` feature")]
     NoMarl(String),
+    /// A checkpoint trained on another plant, without
+    /// [`Options::other_layout`].
+    #[error("this checkpoint was trained on another plant (--other-layout runs a per-storage checkpoint on other plants): {0}")]
+    OtherPlant(Box<RegistryError>),
+}
+
+/// How checkpoints act, for [`resolve`] (`--sample`, `--assist`,
+/// `--other-layout`; heuristics ignore them).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Options {
+    /// Sample the actors' actions instead of argmax.
+    pub sample: bool,
+    /// Interleave each checkpoint's training assistant.
+    pub assist: bool,
+    /// Let a checkpoint run on a plant other than its own where its actors
+    /// can move.
+    pub other_layout: bool,
+}
+
+/// The incoming and the junction policy of one run, as [`resolve`] pairs
+/// them, with what the user should be told.
+#[derive(Debug, Clone)]
+pub struct PolicyPair {
+    /// Policy of the incoming agents.
+    pub incoming: PolicySpec,
+    /// Policy of the junction agents.
+    pub junction: PolicySpec,
+    /// One sentence each: a plant without tuned constants for the
+    /// heuristic named, a checkpoint moved to another plant. The command
+    /// line prints them on stderr, Python raises them as warnings.
+    pub notes: Vec<String>,
+}
+
+/// The one place that pairs policies: the words `incoming` and `junction`
+/// (as `--policy` / `--junction` take them) resolved for `plant`, checked
+/// against it (a checkpoint's plant and sizes, `--other-layout`; a
+/// heuristic's class, so that `--junction high` fails here and not in the
+/// first episode), and paired by the rule the command line and Python
+/// share: a checkpoint with junction actors also takes the junctions when
+/// the junction word is the default `rule`.
+pub fn resolve(
+    incoming: &str,
+    junction: &str,
+    plant: &Plant,
+    opts: Options,
+) -> Result<PolicyPair, RegistryError> {
+    let mut notes: Vec<String> = untuned_note(incoming, plant).into_iter().collect();
+    let word = |w: &str| Ok::<_, RegistryError>(PolicySpec::parse(w, plant)?.with(opts));
+    let inc = word(incoming)?;
+    if let Err(e) = inc.check_plant(plant) {
+        return Err(if inc.is_checkpoint() && !opts.other_layout {
+            RegistryError::OtherPlant(Box::new(e))
+        } else {
+            e
+        });
+    }
+    notes.extend(inc.transfer_note(plant));
+    let jun = if inc.takes_junctions(junction) {
+        inc.clone()
+    } else {
+        let j = word(junction)?;
+        j.check_plant(plant)?;
+        j
+    };
+    for (spec, class) in [(&inc, AgentClass::Incoming), (&jun, AgentClass::Junction)] {
+        if let PolicySpec::Heuristic(h) = spec {
+            h.build(class)?;
+        }
+    }
+    Ok(PolicyPair {
+        incoming: inc,
+        junction: jun,
+        notes,
+    })
+}
+
+/// The note for a `medium` or `high` on a plant with no tuned constants of
+/// its own (they then are three_loop's), if that is what `word` names.
+pub fn untuned_note(word: &str, plant: &Plant) -> Option<String> {
+    let which = Tunable::from_word(word.trim())?;
+    match tuned::constants(&plant.name, which) {
+        Ok((_, Tuning::Untuned)) => Some(tuned::untuned_note(&plant.name, which)),
+        _ => None,
+    }
 }
 
 #[cfg(feature = "marl")]
@@ -141,41 +267,11 @@ impl PolicySpec {
         // `--policies "high, medium"`: the space after a comma is not part of the word.
         let word = word.trim();
         #[cfg(feature = "marl")]
-        {
-            use crate::marl::scorer::{shipped_for, ScorerModel};
-            use std::sync::Arc;
-            // `marl` on a plant with its own shipped actors serves those.
-            if word.eq_ignore_ascii_case("marl") {
-                if let Some(m) = shipped_for(plant)? {
-                    return Ok(PolicySpec::Scorer(Arc::new(m)));
-                }
-            }
-            let path = std::path::Path::new(word);
-            // A missing checkpoint is a missing file, as a missing .ron is,
-            // not an I/O error from deep in the loader (`marl.safetensors`
-            // alone is the shipped checkpoint's word).
-            let lower = word.to_ascii_lowercase();
-            if lower.ends_with(".safetensors") && lower != "marl.safetensors" && !path.exists() {
-                return Err(RegistryError::Unknown(word.to_string()));
-            }
-            // A checkpoint under any name (`x.bin` too) is read as one
-            // rather than failed on as RON text; one read serves both kinds.
-            if looks_like_checkpoint(path) {
-                let origin = path.display().to_string();
-                return Ok(match ScorerModel::load_if_scorer(path)? {
-                    Ok(m) => PolicySpec::Scorer(Arc::new(m)),
-                    Err(bytes) => PolicySpec::Marl(crate::marl::serve::MarlSpec::new(Arc::new(
-                        crate::marl::serve::MarlModel::from_bytes(&bytes, &origin)?,
-                    ))),
-                });
-            }
+        if let Some(t) = trained::parse(word, plant)? {
+            return Ok(PolicySpec::Trained(t));
         }
-        #[cfg(feature = "marl")]
-        if let Some(m) = crate::marl::serve::parse_word(word)? {
-            return Ok(PolicySpec::Marl(m));
-        }
-        // A checkpoint under any name (`x.bin` too) was read above; without
-        // the feature it is an error rather than RON text.
+        // A checkpoint under any name (`x.bin` too) is an error rather than
+        // RON text in a build that cannot serve it.
         #[cfg(not(feature = "marl"))]
         if looks_like_checkpoint(std::path::Path::new(word))
             || word.to_ascii_lowercase().ends_with(".safetensors")
@@ -190,10 +286,7 @@ impl PolicySpec {
     pub fn name(&self) -> String {
         match self {
             PolicySpec::Heuristic(h) => h.name(),
-            #[cfg(feature = "marl")]
-            PolicySpec::Marl(m) => m.name(),
-            #[cfg(feature = "marl")]
-            PolicySpec::Scorer(m) => m.name(),
+            PolicySpec::Trained(t) => t.name(),
         }
     }
 
@@ -202,46 +295,57 @@ impl PolicySpec {
     pub fn identity(&self) -> String {
         match self {
             PolicySpec::Heuristic(h) => format!("{h:?}"),
-            #[cfg(feature = "marl")]
-            _ => self.name(),
+            PolicySpec::Trained(t) => t.name(),
         }
     }
 
     /// Whether this is a trained checkpoint (not a heuristic).
     pub fn is_checkpoint(&self) -> bool {
-        !matches!(self, PolicySpec::Heuristic(_))
+        matches!(self, PolicySpec::Trained(_))
     }
 
-    /// With `--sample` / `--assist` applied (they only affect checkpoints).
-    pub fn with_options(self, sample: bool, assist: bool) -> PolicySpec {
+    /// The checkpoint behind this policy as its concrete type, if it is one
+    /// of that type.
+    pub fn trained_as<T: 'static>(&self) -> Option<&T> {
         match self {
-            #[cfg(feature = "marl")]
-            PolicySpec::Marl(m) => PolicySpec::Marl(crate::marl::serve::MarlSpec {
-                sample,
-                assist,
-                ..m
-            }),
-            h => {
-                let _ = (sample, assist);
-                h
-            }
+            PolicySpec::Trained(t) => t.as_any().downcast_ref(),
+            PolicySpec::Heuristic(_) => None,
         }
+    }
+
+    /// This policy acting with `opts` (they only affect checkpoints).
+    pub fn with(self, opts: Options) -> PolicySpec {
+        match self {
+            PolicySpec::Trained(t) => PolicySpec::Trained(t.with(opts)),
+            h => h,
+        }
+    }
+
+    /// With `--sample` / `--assist` applied (its other options kept).
+    pub fn with_options(self, sample: bool, assist: bool) -> PolicySpec {
+        let opts = self.options();
+        self.with(Options {
+            sample,
+            assist,
+            ..opts
+        })
     }
 
     /// With `--other-layout`: a checkpoint may run on a plant other than
     /// its own when its actors can move (per-storage actors; see
     /// `marl::checkpoint::Meta::check_transfer`). Heuristics are unchanged.
     pub fn allow_other_layout(self, yes: bool) -> PolicySpec {
+        let opts = self.options();
+        self.with(Options {
+            other_layout: yes,
+            ..opts
+        })
+    }
+
+    fn options(&self) -> Options {
         match self {
-            #[cfg(feature = "marl")]
-            PolicySpec::Marl(m) => PolicySpec::Marl(crate::marl::serve::MarlSpec {
-                other_layout: yes,
-                ..m
-            }),
-            h => {
-                let _ = yes;
-                h
-            }
+            PolicySpec::Trained(t) => t.options(),
+            PolicySpec::Heuristic(_) => Options::default(),
         }
     }
 
@@ -249,23 +353,16 @@ impl PolicySpec {
     /// (a checkpoint moved with `--other-layout`); `None` otherwise.
     pub fn transfer_note(&self, plant: &Plant) -> Option<String> {
         match self {
-            #[cfg(feature = "marl")]
-            PolicySpec::Marl(m) if m.other_layout => m.model.meta.transfer_note(plant),
-            _ => {
-                let _ = plant;
-                None
-            }
+            PolicySpec::Trained(t) => t.transfer_note(plant),
+            PolicySpec::Heuristic(_) => None,
         }
     }
 
     /// Whether this policy also decides for junctions (a hybrid checkpoint).
     pub fn has_junction_actors(&self) -> bool {
         match self {
-            #[cfg(feature = "marl")]
-            PolicySpec::Marl(m) => m.model.has_junction_actors(),
-            #[cfg(feature = "marl")]
-            PolicySpec::Scorer(m) => m.meta.shape.junctions > 0,
-            _ => false,
+            PolicySpec::Trained(t) => t.has_junction_actors(),
+            PolicySpec::Heuristic(_) => false,
         }
     }
 
@@ -282,22 +379,15 @@ impl PolicySpec {
     pub fn decides(&self, class: AgentClass) -> bool {
         match self {
             PolicySpec::Heuristic(h) => h.build(class).is_ok(),
-            #[cfg(feature = "marl")]
-            PolicySpec::Marl(_) | PolicySpec::Scorer(_) => true,
+            PolicySpec::Trained(_) => true,
         }
     }
 
     /// Checks that the policy fits `plant` (a checkpoint's layout and sizes).
     pub fn check_plant(&self, plant: &Plant) -> Result<(), RegistryError> {
         match self {
-            PolicySpec::Heuristic(_) => {
-                let _ = plant;
-                Ok(())
-            }
-            #[cfg(feature = "marl")]
-            PolicySpec::Marl(m) => Ok(m.check_plant(plant)?),
-            #[cfg(feature = "marl")]
-            PolicySpec::Scorer(m) => Ok(m.check_plant(plant)?),
+            PolicySpec::Heuristic(_) => Ok(()),
+            PolicySpec::Trained(t) => t.check_plant(plant),
         }
     }
 
@@ -309,17 +399,8 @@ impl PolicySpec {
         class: AgentClass,
     ) -> Result<Box<dyn DispatchPolicy>, RegistryError> {
         match self {
-            PolicySpec::Heuristic(h) => {
-                let _ = plant;
-                Ok(h.build(class)?)
-            }
-            #[cfg(feature = "marl")]
-            PolicySpec::Marl(m) => Ok(m.build(plant, class)?),
-            #[cfg(feature = "marl")]
-            PolicySpec::Scorer(m) => {
-                let _ = class; // the same actors decide for both classes
-                Ok(Box::new(m.policy(plant)?))
-            }
+            PolicySpec::Heuristic(h) => Ok(h.build(class)?),
+            PolicySpec::Trained(t) => t.build(plant, class),
         }
     }
 }

@@ -1,0 +1,138 @@
+//! The `marl` feature's checkpoints as the registry serves them: MAPPO
+//! actors ([`MarlSpec`]) and the search recipe's rule-shaped actors
+//! ([`ScorerModel`]). The only file of the registry that names them.
+
+use super::{looks_like_checkpoint, Options, RegistryError, Trained};
+use crate::decision::{AgentClass, DispatchPolicy};
+use crate::marl::scorer::{shipped_for, ScorerModel};
+use crate::marl::serve::{parse_word, MarlModel, MarlSpec};
+use crate::model::plant::Plant;
+use std::sync::Arc;
+
+/// The checkpoint `word` names, if it names one: `marl` (the plant's own
+/// shipped actors, else the shipped MAPPO checkpoint), a file that starts
+/// like a safetensors file under any name (read once, whichever kind it
+/// is), or `*.safetensors`.
+pub(super) fn parse(word: &str, plant: &Plant) -> Result<Option<Arc<dyn Trained>>, RegistryError> {
+    if word.eq_ignore_ascii_case("marl") {
+        if let Some(m) = shipped_for(plant)? {
+            return Ok(Some(Arc::new(m)));
+        }
+    }
+    let path = std::path::Path::new(word);
+    // A missing checkpoint is a missing file, as a missing .ron is, not an
+    // I/O error from deep in the loader (`marl.safetensors` alone is the
+    // shipped checkpoint's word).
+    let lower = word.to_ascii_lowercase();
+    if lower.ends_with(".safetensors") && lower != "marl.safetensors" && !path.exists() {
+        return Err(RegistryError::Unknown(word.to_string()));
+    }
+    if looks_like_checkpoint(path) {
+        let origin = path.display().to_string();
+        return Ok(Some(match ScorerModel::load_if_scorer(path)? {
+            Ok(m) => Arc::new(m),
+            Err(bytes) => Arc::new(MarlSpec::new(Arc::new(MarlModel::from_bytes(
+                &bytes, &origin,
+            )?))),
+        }));
+    }
+    Ok(parse_word(word)?.map(|m| Arc::new(m) as Arc<dyn Trained>))
+}
+
+impl Trained for MarlSpec {
+    fn name(&self) -> String {
+        MarlSpec::name(self)
+    }
+
+    fn with(&self, opts: Options) -> Arc<dyn Trained> {
+        Arc::new(MarlSpec {
+            sample: opts.sample,
+            assist: opts.assist,
+            other_layout: opts.other_layout,
+            model: self.model.clone(),
+        })
+    }
+
+    fn options(&self) -> Options {
+        Options {
+            sample: self.sample,
+            assist: self.assist,
+            other_layout: self.other_layout,
+        }
+    }
+
+    fn transfer_note(&self, plant: &Plant) -> Option<String> {
+        self.other_layout
+            .then(|| self.model.meta.transfer_note(plant))
+            .flatten()
+    }
+
+    fn has_junction_actors(&self) -> bool {
+        self.model.has_junction_actors()
+    }
+
+    fn check_plant(&self, plant: &Plant) -> Result<(), RegistryError> {
+        Ok(MarlSpec::check_plant(self, plant)?)
+    }
+
+    fn build(
+        &self,
+        plant: &Plant,
+        class: AgentClass,
+    ) -> Result<Box<dyn DispatchPolicy>, RegistryError> {
+        Ok(MarlSpec::build(self, plant, class)?)
+    }
+
+    fn as_any(&self) -> &dyn std::any::Any {
+        self
+    }
+
+    fn same(&self, other: &dyn Trained) -> bool {
+        other.as_any().downcast_ref::<MarlSpec>() == Some(self)
+    }
+}
+
+/// The search recipe's actors act one way: argmax of their scores, on
+/// their own plant (the options do not apply).
+impl Trained for ScorerModel {
+    fn name(&self) -> String {
+        ScorerModel::name(self)
+    }
+
+    fn with(&self, _: Options) -> Arc<dyn Trained> {
+        Arc::new(self.clone())
+    }
+
+    fn options(&self) -> Options {
+        Options::default()
+    }
+
+    fn transfer_note(&self, _: &Plant) -> Option<String> {
+        None
+    }
+
+    fn has_junction_actors(&self) -> bool {
+        self.meta.shape.junctions > 0
+    }
+
+    fn check_plant(&self, plant: &Plant) -> Result<(), RegistryError> {
+        Ok(ScorerModel::check_plant(self, plant)?)
+    }
+
+    fn build(
+        &self,
+        plant: &Plant,
+        _class: AgentClass,
+    ) -> Result<Box<dyn DispatchPolicy>, RegistryError> {
+        // The same actors decide for both classes.
+        Ok(Box::new(self.policy(plant)?))
+    }
+
+    fn as_any(&self) -> &dyn std::any::Any {
+        self
+    }
+
+    fn same(&self, other: &dyn Trained) -> bool {
+        other.as_any().downcast_ref::<ScorerModel>() == Some(self)
+    }
+}
