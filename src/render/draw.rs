@@ -323,11 +323,91 @@ fn segment_meets_box(a: (f64, f64), b: (f64, f64), lo: (f64, f64), hi: (f64, f64
     })
 }
 
-/// Draws the plant. With `run`, storage, incoming and outgoing points are
-/// filled by their busy fraction in that run (colour ramp) and labelled
-/// with it, and connectors show their mean load.
-pub fn layout_svg(plant: &Plant, run: Option<&RunUse>) -> String {
-    let layout: &Layout = &plant.layout;
+/// How a connector is drawn.
+#[derive(Debug, Clone, Copy)]
+pub enum ConnectorPath {
+    /// Between loops side by side: a cubic curve from the junction to the
+    /// merge with control points `c0`, `c1`.
+    Curve {
+        /// The junction.
+        from: (f64, f64),
+        /// First control point.
+        c0: (f64, f64),
+        /// Second control point.
+        c1: (f64, f64),
+        /// The merge.
+        to: (f64, f64),
+    },
+    /// One that would cross other loops (a ring's closing connector, or any
+    /// between loops further apart) goes around them: out of its loop's
+    /// slot, along a lane below the rows, and back up to the merge.
+    Around {
+        /// The polyline, junction to merge.
+        pts: [(f64, f64); 8],
+        /// The lane's height.
+        lane_y: f64,
+    },
+}
+
+impl ConnectorPath {
+    /// Where its label goes.
+    fn label_at(&self) -> (f64, f64) {
+        match *self {
+            ConnectorPath::Curve { from, c0, c1, to } => (
+                0.125 * from.0 + 0.375 * c0.0 + 0.375 * c1.0 + 0.125 * to.0,
+                0.125 * from.1 + 0.375 * c0.1 + 0.375 * c1.1 + 0.125 * to.1,
+            ),
+            ConnectorPath::Around { pts, lane_y } => (0.5 * (pts[3].0 + pts[4].0), lane_y),
+        }
+    }
+
+    /// The path as a polyline (curves sampled), junction to merge.
+    pub fn polyline(&self) -> Vec<(f64, f64)> {
+        match *self {
+            ConnectorPath::Curve { from, c0, c1, to } => (0..=32)
+                .map(|i| {
+                    let t = i as f64 / 32.0;
+                    let (a, b, c, d) = (
+                        (1.0 - t).powi(3),
+                        3.0 * (1.0 - t).powi(2) * t,
+                        3.0 * (1.0 - t) * t * t,
+                        t.powi(3),
+                    );
+                    (
+                        a * from.0 + b * c0.0 + c * c1.0 + d * to.0,
+                        a * from.1 + b * c0.1 + c * c1.1 + d * to.1,
+                    )
+                })
+                .collect(),
+            ConnectorPath::Around { pts, .. } => pts.to_vec(),
+        }
+    }
+}
+
+/// The plant's drawing: where every loop, node and connector goes. One
+/// function ([`geometry`]) computes it for both the SVG drawing and the
+/// browser replay, so the two show the same plant.
+#[derive(Debug, Clone)]
+pub struct Geometry {
+    /// Canvas width before any widening for the title.
+    pub width: f64,
+    /// Canvas height.
+    pub height: f64,
+    slot_w: f64,
+    tracks: Vec<Track>,
+    /// Each node's fraction of its loop, from the layout.
+    frac: Vec<f64>,
+    /// Each loop's rotation (fraction of a lap).
+    rot: Vec<f64>,
+    /// Each node's position and outward unit normal.
+    pub nodes: Vec<((f64, f64), (f64, f64))>,
+    /// Each junction's connector.
+    pub connectors: Vec<ConnectorPath>,
+}
+
+/// Lays the plant out: racetracks in rows, rotated to keep connectors
+/// short, connectors as curves or lanes around the loops between.
+pub fn geometry(plant: &Plant) -> Geometry {
     let nl = plant.loops.len().max(1);
     let per_row = nl.min(4);
     let rows = nl.div_ceil(per_row);
@@ -338,6 +418,178 @@ pub fn layout_svg(plant: &Plant, run: Option<&RunUse>) -> String {
     let slot_w = 2.0 * radius + 230.0;
     let slot_h = (pmax - 2.0 * std::f64::consts::PI * radius) / 2.0 + 2.0 * radius + 150.0;
     let top = 96.0;
+    let width = per_row as f64 * slot_w + 40.0;
+    let height = top + rows as f64 * slot_h + 40.0;
+    let tracks: Vec<Track> = plant
+        .loops
+        .iter()
+        .enumerate()
+        .map(|(i, l)| {
+            let p = pmax * l.length / max_len;
+            let half = ((p - 2.0 * std::f64::consts::PI * radius) / 4.0).max(10.0);
+            Track {
+                cx: 20.0 + slot_w * ((i % per_row) as f64 + 0.5),
+                cy: top + slot_h * ((i / per_row) as f64 + 0.5) - 10.0,
+                half,
+                r: radius,
+            }
+        })
+        .collect();
+    let layout: &Layout = &plant.layout;
+    let mut frac = vec![0.0; plant.nodes.len()];
+    let mut idx = 0;
+    for lp in &layout.loops {
+        for n in &lp.nodes {
+            frac[idx] = n.at / lp.length;
+            idx += 1;
+        }
+    }
+    let rot = rotations(plant, &tracks, &frac);
+    let nodes = (0..plant.nodes.len())
+        .map(|n| {
+            let l = plant.nodes[n].loop_id as usize;
+            tracks[l].at(frac[n] + rot[l])
+        })
+        .collect();
+    let mut g = Geometry {
+        width,
+        height,
+        slot_w,
+        tracks,
+        frac,
+        rot,
+        nodes,
+        connectors: Vec::new(),
+    };
+    g.connectors = connector_paths(plant, &g);
+    g
+}
+
+fn connector_paths(plant: &Plant, g: &Geometry) -> Vec<ConnectorPath> {
+    let mut lanes = 0;
+    let mut out = Vec::with_capacity(plant.junctions.len());
+    for j in &plant.junctions {
+        let c = &plant.segments[j.seg_cross as usize];
+        let ((x0, y0), (n0x, n0y)) = g.nodes[c.from as usize];
+        let ((x1, y1), (n1x, n1y)) = g.nodes[c.to as usize];
+        let (la, lb) = (
+            plant.nodes[c.from as usize].loop_id as usize,
+            plant.nodes[c.to as usize].loop_id as usize,
+        );
+        let crosses = g.tracks.iter().enumerate().any(|(l, t)| {
+            l != la
+                && l != lb
+                && segment_meets_box(
+                    (x0, y0),
+                    (x1, y1),
+                    (t.cx - t.r - 16.0, t.cy - t.half - t.r - 16.0),
+                    (t.cx + t.r + 16.0, t.cy + t.half + t.r + 16.0),
+                )
+        });
+        if crosses {
+            let lane_y = g
+                .tracks
+                .iter()
+                .map(|t| t.cy + t.half + t.r)
+                .fold(f64::MIN, f64::max)
+                + 34.0
+                + 9.0 * lanes as f64;
+            lanes += 1;
+            let slot_w = g.slot_w;
+            // The gap beside each loop's slot on the side the node faces.
+            let edge = |t: &Track, x: f64| {
+                if x < t.cx {
+                    t.cx - slot_w / 2.0 + 12.0
+                } else {
+                    t.cx + slot_w / 2.0 - 12.0
+                }
+            };
+            let p1 = (x0 + n0x * 18.0, y0 + n0y * 18.0);
+            let p4 = (x1 + n1x * 18.0, y1 + n1y * 18.0);
+            let (e0, e1) = (edge(&g.tracks[la], p1.0), edge(&g.tracks[lb], p4.0));
+            let pts = [
+                (x0, y0),
+                p1,
+                (e0, p1.1),
+                (e0, lane_y),
+                (e1, lane_y),
+                (e1, p4.1),
+                p4,
+                (x1, y1),
+            ];
+            out.push(ConnectorPath::Around { pts, lane_y });
+            continue;
+        }
+        let dist = ((x1 - x0).powi(2) + (y1 - y0).powi(2)).sqrt();
+        let k = (dist * 0.45).clamp(30.0, 160.0);
+        let (c0, c1) = ((x0 + n0x * k, y0 + n0y * k), (x1 + n1x * k, y1 + n1y * k));
+        out.push(ConnectorPath::Curve {
+            from: (x0, y0),
+            c0,
+            c1,
+            to: (x1, y1),
+        });
+    }
+    out
+}
+
+impl Geometry {
+    /// Segment `s`'s path as a polyline from its start to its end: along its
+    /// loop's racetrack (clockwise), or its connector's path.
+    pub fn segment_path(&self, plant: &Plant, s: usize) -> Vec<(f64, f64)> {
+        let seg = &plant.segments[s];
+        if seg.is_connector() {
+            return self.connectors[seg.connector_of as usize].polyline();
+        }
+        let l = seg.loop_id as usize;
+        let (a, b) = (self.frac[seg.from as usize], self.frac[seg.to as usize]);
+        // The segment into a loop's first node wraps past the lap's end.
+        let b = if b <= a { b + 1.0 } else { b };
+        let t = &self.tracks[l];
+        let n = (((b - a) * t.perimeter() / 4.0).ceil() as usize).max(2);
+        (0..=n)
+            .map(|i| t.at(a + (b - a) * i as f64 / n as f64 + self.rot[l]).0)
+            .collect()
+    }
+}
+
+/// Draws the plant. With `run`, storage, incoming and outgoing points are
+/// filled by their busy fraction in that run (colour ramp) and labelled
+/// with it, and connectors show their mean load.
+pub fn layout_svg(plant: &Plant, run: Option<&RunUse>) -> String {
+    let g = geometry(plant);
+    let mut s = Svg::new(g.width, g.height);
+    draw_header(&mut s, plant, run);
+    draw_loops(&mut s, plant, &g);
+    // Connectors under the node markers.
+    let conn_use: HashMap<&str, &RunJunction> = run
+        .map(|r| r.junctions.iter().map(|j| (j.name.as_str(), j)).collect())
+        .unwrap_or_default();
+    for (j, path) in plant.junctions.iter().zip(&g.connectors) {
+        let c = &plant.segments[j.seg_cross as usize];
+        let jname = &plant.nodes[j.node as usize].name;
+        let label = match conn_use.get(jname.as_str()) {
+            Some(u) => format!("cap {}, avg {:.1}", c.cap, u.mean_connector),
+            None => format!("cap {}", c.cap),
+        };
+        draw_connector(&mut s, path, &label);
+    }
+    let busy: HashMap<&str, &RunPoint> = run
+        .map(|r| r.points.iter().map(|p| (p.name.as_str(), p)).collect())
+        .unwrap_or_default();
+    for (n, info) in plant.nodes.iter().enumerate() {
+        draw_node(
+            &mut s,
+            plant,
+            n,
+            g.nodes[n],
+            busy.get(info.name.as_str()).copied(),
+        );
+    }
+    s.finish()
+}
+
+fn draw_header(s: &mut Svg, plant: &Plant, run: Option<&RunUse>) {
     let title = format!(
         "Layout {}: {} loops, {} incoming, {} storage, {} outgoing points, {} connectors; {} pallets",
         plant.name,
@@ -355,48 +607,6 @@ pub fn layout_svg(plant: &Plant, run: Option<&RunUse>) -> String {
         ),
         None => "one-way loops, clockwise; connectors run from a junction (diamond) to a merge (ring) on another loop".to_string(),
     };
-    // A title wider than a small plant widens the canvas (`Svg::finish`).
-    let width = per_row as f64 * slot_w + 40.0;
-    let height = top + rows as f64 * slot_h + 40.0;
-    let mut s = Svg::new(width, height);
-
-    let tracks: Vec<Track> = plant
-        .loops
-        .iter()
-        .enumerate()
-        .map(|(i, l)| {
-            let p = pmax * l.length / max_len;
-            let half = ((p - 2.0 * std::f64::consts::PI * radius) / 4.0).max(10.0);
-            Track {
-                cx: 20.0 + slot_w * ((i % per_row) as f64 + 0.5),
-                cy: top + slot_h * ((i / per_row) as f64 + 0.5) - 10.0,
-                half,
-                r: radius,
-            }
-        })
-        .collect();
-    // Position of every node as a fraction of its loop, from the layout.
-    let mut frac = vec![0.0; plant.nodes.len()];
-    let mut idx = 0;
-    for lp in &layout.loops {
-        for n in &lp.nodes {
-            frac[idx] = n.at / lp.length;
-            idx += 1;
-        }
-    }
-    let rot = rotations(plant, &tracks, &frac);
-    let pos = |node: usize| {
-        let l = plant.nodes[node].loop_id as usize;
-        tracks[l].at(frac[node] + rot[l])
-    };
-
-    let busy: HashMap<&str, &RunPoint> = run
-        .map(|r| r.points.iter().map(|p| (p.name.as_str(), p)).collect())
-        .unwrap_or_default();
-    let conn_use: HashMap<&str, &RunJunction> = run
-        .map(|r| r.junctions.iter().map(|j| (j.name.as_str(), j)).collect())
-        .unwrap_or_default();
-
     s.text_attrs(
         14.0,
         24.0,
@@ -415,16 +625,17 @@ pub fn layout_svg(plant: &Plant, run: Option<&RunUse>) -> String {
         ("junction", "junction", None),
         ("merge", "merge", None),
     ] {
-        marker(&mut s, lx + 8.0, 68.0, role, kind_fill(kind), word);
+        marker(s, lx + 8.0, 68.0, role, kind_fill(kind), word);
         s.text(lx + 20.0, 72.0, 12.0, Anchor::Start, word);
         lx += 30.0 + 7.0 * word.len() as f64 + 10.0;
     }
     if run.is_some() {
-        ramp_legend(&mut s, lx + 30.0, 64.0, 200.0, "0 %", "100 %", "busy share");
+        ramp_legend(s, lx + 30.0, 64.0, 200.0, "0 %", "100 %", "busy share");
     }
+}
 
-    // Loops.
-    for (l, t) in tracks.iter().enumerate() {
+fn draw_loops(s: &mut Svg, plant: &Plant, g: &Geometry) {
+    for (l, t) in g.tracks.iter().enumerate() {
         let lp = &plant.loops[l];
         s.path(
             &t.path(),
@@ -473,70 +684,17 @@ pub fn layout_svg(plant: &Plant, run: Option<&RunUse>) -> String {
             &format!("holds {cap}"),
         );
     }
+}
 
-    // Connectors under the node markers. One between loops side by side is
-    // a curve; one that would cross other loops (a ring's closing connector,
-    // or any between loops further apart) goes around them: out of its
-    // loop's slot, along a lane below the rows, and back up to the merge.
-    let mut lanes = 0;
-    for j in &plant.junctions {
-        let c = &plant.segments[j.seg_cross as usize];
-        let ((x0, y0), (n0x, n0y)) = pos(c.from as usize);
-        let ((x1, y1), (n1x, n1y)) = pos(c.to as usize);
-        let (la, lb) = (
-            plant.nodes[c.from as usize].loop_id as usize,
-            plant.nodes[c.to as usize].loop_id as usize,
-        );
-        let crosses = tracks.iter().enumerate().any(|(l, t)| {
-            l != la
-                && l != lb
-                && segment_meets_box(
-                    (x0, y0),
-                    (x1, y1),
-                    (t.cx - t.r - 16.0, t.cy - t.half - t.r - 16.0),
-                    (t.cx + t.r + 16.0, t.cy + t.half + t.r + 16.0),
-                )
-        });
-        if crosses {
-            let lane_y = tracks
-                .iter()
-                .map(|t| t.cy + t.half + t.r)
-                .fold(f64::MIN, f64::max)
-                + 34.0
-                + 9.0 * lanes as f64;
-            lanes += 1;
-            // The gap beside each loop's slot on the side the node faces.
-            let edge = |t: &Track, x: f64| {
-                if x < t.cx {
-                    t.cx - slot_w / 2.0 + 12.0
-                } else {
-                    t.cx + slot_w / 2.0 - 12.0
-                }
-            };
-            let p1 = (x0 + n0x * 18.0, y0 + n0y * 18.0);
-            let p4 = (x1 + n1x * 18.0, y1 + n1y * 18.0);
-            let (e0, e1) = (edge(&tracks[la], p1.0), edge(&tracks[lb], p4.0));
-            let pts = [
-                (x0, y0),
-                p1,
-                (e0, p1.1),
-                (e0, lane_y),
-                (e1, lane_y),
-                (e1, p4.1),
-                p4,
-                (x1, y1),
-            ];
+fn draw_connector(s: &mut Svg, path: &ConnectorPath, label: &str) {
+    let (mx, my) = path.label_at();
+    match *path {
+        ConnectorPath::Around { pts, lane_y } => {
             s.polyline(
                 &pts,
                 "stroke=\"#7b3294\" stroke-width=\"3\" stroke-opacity=\"0.85\" stroke-linejoin=\"round\"",
             );
-            arrowhead(&mut s, p4, (x1, y1));
-            let jname = &plant.nodes[j.node as usize].name;
-            let label = match conn_use.get(jname.as_str()) {
-                Some(u) => format!("cap {}, avg {:.1}", c.cap, u.mean_connector),
-                None => format!("cap {}", c.cap),
-            };
-            let mx = 0.5 * (e0 + e1);
+            arrowhead(s, pts[6], pts[7]);
             s.rect(
                 mx - 34.0,
                 lane_y - 10.0,
@@ -549,116 +707,112 @@ pub fn layout_svg(plant: &Plant, run: Option<&RunUse>) -> String {
                 lane_y + 1.0,
                 10.0,
                 Anchor::Middle,
-                &label,
+                label,
                 "fill=\"#5e2475\"",
             );
-            continue;
         }
-        let dist = ((x1 - x0).powi(2) + (y1 - y0).powi(2)).sqrt();
-        let k = (dist * 0.45).clamp(30.0, 160.0);
-        let (c0, c1) = ((x0 + n0x * k, y0 + n0y * k), (x1 + n1x * k, y1 + n1y * k));
-        s.path(
-            &format!(
-                "M{} {} C{} {} {} {} {} {}",
-                num(x0, 1),
-                num(y0, 1),
-                num(c0.0, 1),
-                num(c0.1, 1),
-                num(c1.0, 1),
-                num(c1.1, 1),
-                num(x1, 1),
-                num(y1, 1)
-            ),
-            "fill=\"none\" stroke=\"#7b3294\" stroke-width=\"3\" stroke-opacity=\"0.85\"",
-        );
-        // Arrowhead at the merge, along the curve's end tangent.
-        arrowhead(&mut s, c1, (x1, y1));
-        // Label at the curve's midpoint.
-        let mx = 0.125 * x0 + 0.375 * c0.0 + 0.375 * c1.0 + 0.125 * x1;
-        let my = 0.125 * y0 + 0.375 * c0.1 + 0.375 * c1.1 + 0.125 * y1;
-        let jname = &plant.nodes[j.node as usize].name;
-        let mut label = format!("cap {}", c.cap);
-        if let Some(u) = conn_use.get(jname.as_str()) {
-            label = format!("cap {}, avg {:.1}", c.cap, u.mean_connector);
+        ConnectorPath::Curve { from, c0, c1, to } => {
+            s.path(
+                &format!(
+                    "M{} {} C{} {} {} {} {} {}",
+                    num(from.0, 1),
+                    num(from.1, 1),
+                    num(c0.0, 1),
+                    num(c0.1, 1),
+                    num(c1.0, 1),
+                    num(c1.1, 1),
+                    num(to.0, 1),
+                    num(to.1, 1)
+                ),
+                "fill=\"none\" stroke=\"#7b3294\" stroke-width=\"3\" stroke-opacity=\"0.85\"",
+            );
+            // Arrowhead at the merge, along the curve's end tangent.
+            arrowhead(s, c1, to);
+            s.rect(
+                mx - 34.0,
+                my - 10.0,
+                68.0,
+                14.0,
+                "fill=\"#ffffff\" fill-opacity=\"0.85\"",
+            );
+            s.text_attrs(
+                mx,
+                my + 1.0,
+                10.0,
+                Anchor::Middle,
+                label,
+                "fill=\"#5e2475\"",
+            );
         }
-        s.rect(
-            mx - 34.0,
-            my - 10.0,
-            68.0,
-            14.0,
-            "fill=\"#ffffff\" fill-opacity=\"0.85\"",
-        );
-        s.text_attrs(
-            mx,
-            my + 1.0,
-            10.0,
-            Anchor::Middle,
-            &label,
-            "fill=\"#5e2475\"",
-        );
     }
+}
 
-    // Nodes.
-    for (n, info) in plant.nodes.iter().enumerate() {
-        let ((x, y), (nx, ny)) = pos(n);
-        let (role, kind) = match info.role {
-            NodeRole::Point(p) => {
-                let k = plant.points[p as usize].kind;
-                (
-                    match k {
-                        PointKind::Incoming => "incoming",
-                        PointKind::Storage => "storage",
-                        PointKind::Outgoing => "outgoing",
-                    },
-                    Some(k),
-                )
-            }
-            NodeRole::Junction(_) => ("junction", None),
-            NodeRole::Merge(_) => ("merge", None),
-        };
-        let used = busy.get(info.name.as_str());
-        let fill = match (used, kind) {
-            (Some(u), Some(_)) => ramp(u.busy),
-            _ => kind_fill(kind).to_string(),
-        };
-        let title = match used {
-            Some(u) => format!(
-                "{} ({role}): busy {:.1} %, blocked {:.1} %, starved {:.1} %",
-                info.name,
-                u.busy * 100.0,
-                u.blocked * 100.0,
-                u.starved * 100.0
-            ),
-            None => format!("{} ({role})", info.name),
-        };
-        marker(&mut s, x, y, role, &fill, &title);
-        // Connectors leave junctions and merges outwards, so their labels
-        // go inside the loop.
-        let (nx, ny) = if kind.is_none() { (-nx, -ny) } else { (nx, ny) };
-        let (lx, ly) = (x + nx * 14.0, y + ny * 14.0 + 4.0);
-        let anchor = if nx > 0.35 {
-            Anchor::Start
-        } else if nx < -0.35 {
-            Anchor::End
-        } else {
-            Anchor::Middle
-        };
-        let text = match (used, kind) {
-            (Some(u), Some(_)) => format!("{} {:.0}%", info.name, u.busy * 100.0),
-            _ => info.name.clone(),
-        };
-        s.text_attrs(
-            lx,
-            ly,
-            11.0,
-            anchor,
-            &text,
-            if kind.is_none() {
-                "fill=\"#333\" font-style=\"italic\""
-            } else {
-                ""
-            },
-        );
+/// A node's drawing role ("incoming", "storage", "outgoing", "junction" or
+/// "merge") and its point kind.
+pub fn node_role(plant: &Plant, n: usize) -> (&'static str, Option<PointKind>) {
+    match plant.nodes[n].role {
+        NodeRole::Point(p) => {
+            let k = plant.points[p as usize].kind;
+            (
+                match k {
+                    PointKind::Incoming => "incoming",
+                    PointKind::Storage => "storage",
+                    PointKind::Outgoing => "outgoing",
+                },
+                Some(k),
+            )
+        }
+        NodeRole::Junction(_) => ("junction", None),
+        NodeRole::Merge(_) => ("merge", None),
     }
-    s.finish()
+}
+
+type Placed = ((f64, f64), (f64, f64));
+
+fn draw_node(s: &mut Svg, plant: &Plant, n: usize, at: Placed, used: Option<&RunPoint>) {
+    let info = &plant.nodes[n];
+    let ((x, y), (nx, ny)) = at;
+    let (role, kind) = node_role(plant, n);
+    let fill = match (used, kind) {
+        (Some(u), Some(_)) => ramp(u.busy),
+        _ => kind_fill(kind).to_string(),
+    };
+    let title = match used {
+        Some(u) => format!(
+            "{} ({role}): busy {:.1} %, blocked {:.1} %, starved {:.1} %",
+            info.name,
+            u.busy * 100.0,
+            u.blocked * 100.0,
+            u.starved * 100.0
+        ),
+        None => format!("{} ({role})", info.name),
+    };
+    marker(s, x, y, role, &fill, &title);
+    // Connectors leave junctions and merges outwards, so their labels
+    // go inside the loop.
+    let (nx, ny) = if kind.is_none() { (-nx, -ny) } else { (nx, ny) };
+    let (lx, ly) = (x + nx * 14.0, y + ny * 14.0 + 4.0);
+    let anchor = if nx > 0.35 {
+        Anchor::Start
+    } else if nx < -0.35 {
+        Anchor::End
+    } else {
+        Anchor::Middle
+    };
+    let text = match (used, kind) {
+        (Some(u), Some(_)) => format!("{} {:.0}%", info.name, u.busy * 100.0),
+        _ => info.name.clone(),
+    };
+    s.text_attrs(
+        lx,
+        ly,
+        11.0,
+        anchor,
+        &text,
+        if kind.is_none() {
+            "fill=\"#333\" font-style=\"italic\""
+        } else {
+            ""
+        },
+    );
 }

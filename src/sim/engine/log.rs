@@ -34,6 +34,17 @@ pub enum LogKind {
     Decide,
     /// An order was assigned (entity = storage action, info = outgoing point).
     Assign,
+    /// A point started processing its buffer's head (entity = point, info =
+    /// job: 0 load, 1 put-away, 2 retrieval, 3 unload).
+    Start,
+    /// A point's time state or buffer length changed (entity = point, info =
+    /// state + 4 * pallets in the buffer; state 0 busy, 1 blocked, 2 starved,
+    /// 3 idle).
+    Point,
+    /// An order arrived (entity = its outgoing point).
+    Order,
+    /// Goods arrived at an incoming point's dock (entity = point).
+    Goods,
 }
 
 impl Sim {
@@ -52,6 +63,21 @@ impl Sim {
     /// sampled every `Kpis::sample_every` ticks; None unless enabled.
     pub fn segment_samples(&self) -> Option<&Vec<Vec<u32>>> {
         self.seg_samples.as_ref()
+    }
+
+    /// The pallets on every segment, head first, with the tick each reaches
+    /// (or reached) the segment's end: `(segment, pallet, ready)`. At t = 0
+    /// this is the initial placement, which the event log does not record.
+    pub fn segment_contents(&self) -> Vec<(u32, u32, Tick)> {
+        let mut out = Vec::new();
+        for (s, seg) in self.segs.iter().enumerate() {
+            for i in 0..seg.len {
+                let at = (seg.head + i) % seg.cap;
+                let slot = self.slots[(seg.base + at) as usize];
+                out.push((s as u32, slot.pallet, slot.ready));
+            }
+        }
+        out
     }
 
     /// The event log so far (empty unless enabled).

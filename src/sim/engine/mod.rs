@@ -819,6 +819,7 @@ impl Sim {
             while self.goods[i].tick() == t {
                 self.dock[i] += 1;
                 self.goods_arrived += 1;
+                self.log(LogKind::Goods, self.plant.incoming[i], NONE, NONE);
                 self.goods[i].advance();
             }
             let nt = self.goods[i].tick();
@@ -832,6 +833,7 @@ impl Sim {
                 self.orders.advance();
                 let o = self.pick_outgoing(u);
                 self.orders_arrived += 1;
+                self.log(LogKind::Order, o, NONE, NONE);
                 self.waiting_orders.push_back((o, t));
                 self.assign_waiting();
             }
@@ -1166,6 +1168,7 @@ impl Sim {
         pt.job = job;
         let done = self.now + pt.process;
         self.schedule(self.src_point + p, done);
+        self.log(LogKind::Start, p, head, job as u32 - 1);
     }
 
     fn point_done(&mut self, p: u32) {
@@ -1265,10 +1268,12 @@ impl Sim {
             Server::Idle => TimeState::Idle,
         };
         let pt = &mut self.pts[p as usize];
+        let mut changed = false;
         if state != pt.state {
             pt.time_in[pt.state as usize] += t - pt.state_since;
             pt.state = state;
             pt.state_since = t;
+            changed = true;
         }
         let len = pt.buf_len;
         if len != pt.occ_len {
@@ -1276,6 +1281,12 @@ impl Sim {
             pt.occ_len = len;
             pt.occ_since = t;
             pt.occ_max = pt.occ_max.max(len);
+            changed = true;
+        }
+        if changed {
+            // What the point's time-in-state and occupancy integrals see,
+            // so that a replay can rebuild its KPIs at any tick.
+            self.log(LogKind::Point, p, NONE, state as u32 + 4 * len);
         }
     }
 
