@@ -4,6 +4,7 @@ use crate::decision::AgentClass;
 use crate::model::plant::Plant;
 use crate::policy::to_ron;
 use crate::registry::PolicySpec;
+use crate::render::replay::{self, Recording};
 use crate::render::report;
 use crate::rng::Streams;
 use crate::sim::engine::Sim;
@@ -115,6 +116,11 @@ pub struct RunArgs {
     /// Draw the incoming agents' decisions over time as SVG.
     #[arg(long)]
     pub trace_svg: Option<PathBuf>,
+    /// Write a replay of the episode: one self-contained HTML page that
+    /// plays it back on the layout drawing from the engine's event log
+    /// (docs/replay.md).
+    #[arg(long)]
+    pub replay: Option<PathBuf>,
     #[command(flatten)]
     /// How MARL checkpoints act.
     pub marl: MarlArgs,
@@ -156,6 +162,13 @@ pub struct EvalArgs {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+    /// Seed whose episode of the first policy `--replay` records.
+    #[arg(long, value_parser = common::seed_arg, requires = "replay")]
+    pub replay_seed: Option<u64>,
+    /// Write a replay (a self-contained HTML page, docs/replay.md) of the
+    /// first policy's episode on `--replay-seed`.
+    #[arg(long, requires = "replay_seed")]
+    pub replay: Option<PathBuf>,
     #[command(flatten)]
     /// How MARL checkpoints act.
     pub marl: MarlArgs,
@@ -243,7 +256,7 @@ pub fn main_with(cli: Cli) -> Result<()> {
 
 fn run(a: RunArgs) -> Result<()> {
     prepare_outputs(
-        [&a.events_out, &a.trace, &a.trace_svg]
+        [&a.events_out, &a.trace, &a.trace_svg, &a.replay]
             .into_iter()
             .flatten()
             .map(PathBuf::as_path),
@@ -257,6 +270,7 @@ fn run(a: RunArgs) -> Result<()> {
     if a.events_out.is_some() || tracing {
         sim.enable_log();
     }
+    let initial = a.replay.as_ref().map(|_| Recording::start(&mut sim));
     let mut rng = Streams::new(a.seed).policy();
     let tracer = crate::study::trace::Tracer::default();
     // Long horizons show how far the simulation has got (in simulated
@@ -295,6 +309,16 @@ fn run(a: RunArgs) -> Result<()> {
             &format!("{} seed {}", a.policy, a.seed),
         )?;
     }
+    if let (Some(path), Some(initial)) = (&a.replay, initial) {
+        let rec = Recording {
+            kpis: k.clone(),
+            log,
+            initial,
+            segments: sim.segment_samples().cloned().unwrap_or_default(),
+        };
+        let title = replay_title(&plant, &*inc, &*jun, a.seed);
+        write_replay_file(&plant, &rec, &title, path)?;
+    }
     if a.json {
         println!("{}", serde_json::to_string_pretty(&k)?);
     } else {
@@ -309,10 +333,57 @@ fn run(a: RunArgs) -> Result<()> {
     Ok(())
 }
 
+/// The name a replay page gives its run.
+fn replay_title(
+    plant: &Plant,
+    inc: &dyn crate::decision::DispatchPolicy,
+    jun: &dyn crate::decision::DispatchPolicy,
+    seed: u64,
+) -> String {
+    format!(
+        "{}, seed {}: {} / junctions {}",
+        plant.name,
+        seed,
+        inc.name(),
+        jun.name()
+    )
+}
+
+fn write_replay_file(plant: &Plant, rec: &Recording, title: &str, path: &Path) -> Result<()> {
+    replay::write_replay(plant, rec, title, path)
+        .with_context(|| format!("writing {}", path.display()))?;
+    let size = std::fs::metadata(path).map(|m| m.len()).unwrap_or(0);
+    eprintln!(
+        "wrote {} ({:.1} MB, {} log records)",
+        path.display(),
+        size as f64 / 1e6,
+        rec.log.len()
+    );
+    Ok(())
+}
+
+/// `eval --replay-seed N --replay F`: the first policy's episode on seed N
+/// again, recorded (the same episode `eval` ran: same seed, same streams).
+fn eval_replay(a: &EvalArgs, plant: &std::sync::Arc<Plant>) -> Result<()> {
+    let (Some(seed), Some(path)) = (a.replay_seed, &a.replay) else {
+        return Ok(());
+    };
+    let contenders = a.marl.contenders(&a.policies[..1], &a.junction, plant)?;
+    let c = &contenders[0];
+    let mut inc = c.incoming.build(plant, AgentClass::Incoming)?;
+    let mut jun = c.junction.build(plant, AgentClass::Junction)?;
+    let mut sim = Sim::new(plant.clone(), seed);
+    let initial = Recording::start(&mut sim);
+    let mut rng = Streams::new(seed).policy();
+    sim.run(inc.as_mut(), jun.as_mut(), &mut rng);
+    let rec = Recording::finish(&mut sim, initial);
+    write_replay_file(plant, &rec, &replay_title(plant, &*inc, &*jun, seed), path)
+}
+
 fn eval(a: EvalArgs) -> Result<()> {
     let seeds = seed_range(a.seed_base, a.seeds)?;
     prepare_outputs(
-        [&a.csv, &a.json, &a.svg]
+        [&a.csv, &a.json, &a.svg, &a.replay]
             .into_iter()
             .flatten()
             .map(PathBuf::as_path),
@@ -362,7 +433,7 @@ fn eval(a: EvalArgs) -> Result<()> {
     if let Some(p) = &a.svg {
         whatif::write_eval_svg(&ev, p)?;
     }
-    Ok(())
+    eval_replay(&a, &plant)
 }
 
 fn tune_cmd(a: TuneArgs) -> Result<()> {

@@ -8,6 +8,7 @@ pub mod curve;
 pub mod draw;
 pub mod headroom;
 pub mod plots;
+pub mod replay;
 pub mod report;
 #[cfg(feature = "marl")]
 pub mod search;
