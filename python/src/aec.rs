@@ -345,6 +345,24 @@ impl AecCore {
             .map_err(|e| PyRuntimeError::new_err(e.to_string()))
     }
 
+    /// Whether episodes from the next reset on are recorded for
+    /// `save_replay`.
+    fn set_record(&mut self, on: bool) {
+        self.ep.set_record(on);
+    }
+
+    /// Writes the episode so far as a replay page (docs/replay.md),
+    /// atomically; `title` names the run on the page.
+    fn save_replay(&self, path: std::path::PathBuf, title: &str) -> PyResult<()> {
+        let rec = mhs_des::render::replay::Recording::from_env(&self.ep).ok_or_else(|| {
+            PyRuntimeError::new_err(
+                "this episode is not recorded: reset with options={\"record_replay\": True} first",
+            )
+        })?;
+        mhs_des::render::replay::write_replay(self.ep.plant(), &rec, title, &path)
+            .map_err(|e| pyo3::exceptions::PyOSError::new_err(format!("{}: {e}", path.display())))
+    }
+
     /// A text summary of the plant state.
     fn render_text(&self) -> String {
         let ep = &self.ep;

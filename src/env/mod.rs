@@ -182,6 +182,12 @@ pub struct Env {
     /// `next_turn` has observed the pending decision already.
     turn_seen: bool,
     phase: Phase,
+    /// Record the episodes from the next reset on (event log and segment
+    /// samples, for a replay).
+    record: bool,
+    /// The recorded episode's initial placement (`Sim::segment_contents`
+    /// at t = 0); None when it is not recorded.
+    initial: Option<Vec<(u32, u32, Tick)>>,
 }
 
 impl Env {
@@ -202,6 +208,8 @@ impl Env {
             cur: 0,
             turn_seen: false,
             phase: Phase::Running,
+            record: false,
+            initial: None,
         };
         env.start();
         env
@@ -211,6 +219,12 @@ impl Env {
     /// decision.
     pub fn reset(&mut self, seed: u64) {
         self.sim = Sim::new(self.plant.clone(), seed);
+        self.initial = None;
+        if self.record {
+            self.sim.enable_log();
+            self.sim.enable_segment_samples();
+            self.initial = Some(self.sim.segment_contents());
+        }
         self.rng = Streams::new(seed).policy();
         self.seed = seed;
         self.decided_at.iter_mut().for_each(|x| *x = u64::MAX);
@@ -222,6 +236,19 @@ impl Env {
         self.mark = self.sim.throughput();
         self.turn_seen = false;
         self.phase = Phase::Running;
+    }
+
+    /// Whether episodes from the next [`Env::reset`] on keep the event log
+    /// and segment samples a replay is made of (off by default: an hour of
+    /// three_loop logs about 180 000 records).
+    pub fn set_record(&mut self, on: bool) {
+        self.record = on;
+    }
+
+    /// The current episode's pallets at t = 0 (`(segment, pallet, ready)`),
+    /// if it is being recorded; its log is `self.sim().log_records()`.
+    pub fn initial_placement(&self) -> Option<&[(u32, u32, Tick)]> {
+        self.initial.as_deref()
     }
 
     /// The plant.

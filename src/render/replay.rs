@@ -67,6 +67,20 @@ impl Recording {
     }
 }
 
+impl Recording {
+    /// The episode `env` is running, up to its current tick, if it is being
+    /// recorded ([`crate::env::Env::set_record`] before its reset).
+    pub fn from_env(env: &crate::env::Env) -> Option<Recording> {
+        let sim = env.sim();
+        Some(Recording {
+            initial: env.initial_placement()?.to_vec(),
+            kpis: sim.kpis(),
+            log: sim.log_records().to_vec(),
+            segments: sim.segment_samples().cloned().unwrap_or_default(),
+        })
+    }
+}
+
 /// Kind codes in the page's `k` column.
 fn kind_code(k: LogKind) -> i64 {
     match k {
@@ -385,4 +399,78 @@ pub fn replay_html(plant: &Plant, rec: &Recording, title: &str, max: usize) -> S
 /// Writes [`replay_html`] to `path` atomically (whole or not at all).
 pub fn write_replay(plant: &Plant, rec: &Recording, title: &str, path: &Path) -> std::io::Result<()> {
     crate::atomic::write(path, replay_html(plant, rec, title, MAX_RECORDS).as_bytes())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::decision::AgentClass;
+    use crate::registry::PolicySpec;
+    use crate::rng::Streams;
+    use std::sync::Arc;
+
+    fn record(plant: &Arc<Plant>, seed: u64) -> Recording {
+        let mut inc = PolicySpec::parse("high", plant)
+            .and_then(|s| s.build(plant, AgentClass::Incoming))
+            .expect("high");
+        let mut jun = PolicySpec::junction_rule()
+            .build(plant, AgentClass::Junction)
+            .expect("rule");
+        let mut sim = Sim::new(plant.clone(), seed);
+        let initial = Recording::start(&mut sim);
+        sim.run(inc.as_mut(), jun.as_mut(), &mut Streams::new(seed).policy());
+        Recording::finish(&mut sim, initial)
+    }
+
+    fn embedded(html: &str) -> serde_json::Value {
+        let start = html.find("id=\"replay-data\">").expect("data") + 17;
+        let end = start + html[start..].find("</script>").expect("end");
+        serde_json::from_str(&html[start..end]).expect("JSON")
+    }
+
+    #[test]
+    fn the_page_is_self_contained_and_holds_the_log() {
+        let plant = Arc::new(Plant::tiny());
+        let rec = record(&plant, 2);
+        let html = replay_html(&plant, &rec, "tiny <test>", MAX_RECORDS);
+        assert!(!html.contains(" src="), "nothing loaded from elsewhere");
+        assert!(!html.contains("https://"));
+        assert!(!html.contains("href=\"http"));
+        assert!(html.contains("tiny &lt;test&gt;"));
+        let svg = layout_svg(&plant, None);
+        assert!(html.contains(&svg[svg.find("<svg").expect("svg")..]), "the layout drawing as it is");
+        let d = embedded(&html);
+        assert_eq!(d["log"]["k"].as_array().expect("k").len(), rec.log.len());
+        assert_eq!(d["ticks"], rec.kpis.ticks);
+        assert_eq!(d["note"], "");
+        let init = d["init"].as_array().expect("init").len();
+        assert_eq!(init, 3 * plant.pallets as usize);
+    }
+
+    #[test]
+    fn series_count_what_the_engine_counted() {
+        let plant = Arc::new(Plant::tiny());
+        let rec = record(&plant, 5);
+        let every = rec.kpis.sample_every;
+        let n = (rec.kpis.ticks / every) as usize + 2;
+        let [tp, backlog] = count_series(&plant, &rec.log, every, n);
+        assert_eq!(*tp.last().expect("samples"), rec.kpis.throughput);
+        assert_eq!(*backlog.last().expect("samples"), rec.kpis.order_backlog);
+        assert!(tp.windows(2).all(|w| w[0] <= w[1]));
+    }
+
+    #[test]
+    fn a_long_log_is_cut_at_a_tick_boundary_with_a_note() {
+        let plant = Arc::new(Plant::tiny());
+        let rec = record(&plant, 1);
+        let max = rec.log.len() / 3;
+        let (c, until) = columns(&rec.log, max, rec.kpis.ticks);
+        assert!(c.k.len() <= max && c.k.len() > max / 2);
+        let last: Tick = c.dt.iter().sum();
+        assert!(last < until, "the whole of the last tick or none of it");
+        assert!(rec.log.iter().filter(|r| r.tick < until).count() == c.k.len());
+        let d = embedded(&replay_html(&plant, &rec, "t", max));
+        assert!(d["note"].as_str().expect("note").starts_with("Sampled"));
+        assert_eq!(d["detail_until"], until);
+    }
 }

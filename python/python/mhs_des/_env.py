@@ -171,6 +171,15 @@ class _Common:
         print(text, end="")
         return None
 
+    def save_replay(self, path: str | os.PathLike, title: str | None = None) -> None:
+        """Writes the episode so far as a replay: one self-contained HTML
+        page that plays it back on the layout drawing from the engine's event
+        log (docs/replay.md). The episode must have been reset with
+        ``options={"record_replay": True}``."""
+        if title is None:
+            title = f"{self.plant.name}, seed {self._core.seed}: stepped from Python"
+        self._core.save_replay(os.fspath(path), title)
+
     def close(self):
         """Nothing to release."""
 
@@ -211,6 +220,7 @@ class MhsAecEnv(_Common, AECEnv):
         self.truncations = dict.fromkeys(self.agents, False)
         self.infos = {a: {} for a in self.agents}
         self._skip_agent_selection = None
+        self._core.set_record(bool((options or {}).get("record_replay", False)))
         first = self._core.reset(s, self.rewards, self._cumulative_rewards)
         if first is None:
             self.agent_selection = self.agents[0]
@@ -279,6 +289,7 @@ class MhsParallelEnv(_Common, ParallelEnv):
 
     def reset(self, seed: int | None = None, options: dict | None = None):
         s = self._seeds.take(seed)
+        self._core.set_record(bool((options or {}).get("record_replay", False)))
         first = self._core.reset(s)
         self.agents = self.possible_agents[:] if first is not None else []
         return self._core.parallel_obs_infos()

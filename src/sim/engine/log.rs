@@ -80,6 +80,11 @@ impl Sim {
         out
     }
 
+    /// The event log so far, left in place (empty unless enabled).
+    pub fn log_records(&self) -> &[LogRecord] {
+        self.log.as_deref().unwrap_or_default()
+    }
+
     /// The event log so far (empty unless enabled).
     pub fn take_log(&mut self) -> Vec<LogRecord> {
         self.log.as_mut().map(std::mem::take).unwrap_or_default()
