@@ -137,9 +137,14 @@ fn check_screenshot(png_path: &Path) {
     let ch = info.color_type.samples();
     assert!(ch >= 3, "colour screenshot");
     let px: Vec<&[u8]> = buf[..info.buffer_size()].chunks(ch).collect();
-    let colours: std::collections::HashSet<[u8; 3]> =
-        px.iter().map(|p| [p[0] & 0xf0, p[1] & 0xf0, p[2] & 0xf0]).collect();
-    let inked = px.iter().filter(|p| p[0] < 200 || p[1] < 200 || p[2] < 200).count();
+    let colours: std::collections::HashSet<[u8; 3]> = px
+        .iter()
+        .map(|p| [p[0] & 0xf0, p[1] & 0xf0, p[2] & 0xf0])
+        .collect();
+    let inked = px
+        .iter()
+        .filter(|p| p[0] < 200 || p[1] < 200 || p[2] < 200)
+        .count();
     let blue = px.iter().filter(|p| p[..3] == [0x1f, 0x5f, 0xbf]).count();
     eprintln!(
         "screenshot {}x{}: {} colours, {:.1} % inked, {blue} pallet-blue pixels",

@@ -343,7 +343,12 @@ fn data(plant: &Plant, rec: &Recording, title: &str, max: usize) -> Data {
     let connectors = plant
         .junctions
         .iter()
-        .map(|j| rec.segments.get(j.seg_cross as usize).cloned().unwrap_or_default())
+        .map(|j| {
+            rec.segments
+                .get(j.seg_cross as usize)
+                .cloned()
+                .unwrap_or_default()
+        })
         .collect();
     let (segments, points, junctions) = plant_parts(plant);
     Data {
@@ -397,7 +402,12 @@ pub fn replay_html(plant: &Plant, rec: &Recording, title: &str, max: usize) -> S
 }
 
 /// Writes [`replay_html`] to `path` atomically (whole or not at all).
-pub fn write_replay(plant: &Plant, rec: &Recording, title: &str, path: &Path) -> std::io::Result<()> {
+pub fn write_replay(
+    plant: &Plant,
+    rec: &Recording,
+    title: &str,
+    path: &Path,
+) -> std::io::Result<()> {
     crate::atomic::write(path, replay_html(plant, rec, title, MAX_RECORDS).as_bytes())
 }
 
@@ -438,7 +448,10 @@ mod tests {
         assert!(!html.contains("href=\"http"));
         assert!(html.contains("tiny &lt;test&gt;"));
         let svg = layout_svg(&plant, None);
-        assert!(html.contains(&svg[svg.find("<svg").expect("svg")..]), "the layout drawing as it is");
+        assert!(
+            html.contains(&svg[svg.find("<svg").expect("svg")..]),
+            "the layout drawing as it is"
+        );
         let d = embedded(&html);
         assert_eq!(d["log"]["k"].as_array().expect("k").len(), rec.log.len());
         assert_eq!(d["ticks"], rec.kpis.ticks);
