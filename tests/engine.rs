@@ -72,7 +72,14 @@ fn single_pallet_timeline_is_exact() {
     let log = sim.take_log();
     let moves: Vec<(i64, LogKind, u32)> = log
         .iter()
-        .filter(|r| r.kind != LogKind::Assign)
+        // The pallet's moves and decisions (not the point-state, job-start
+        // and arrival records around them).
+        .filter(|r| {
+            matches!(
+                r.kind,
+                LogKind::Admit | LogKind::Enter | LogKind::Done | LogKind::Serve | LogKind::Decide
+            )
+        })
         .map(|r| (r.tick, r.kind, r.entity))
         .take(12)
         .collect();
