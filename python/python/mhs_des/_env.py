@@ -178,7 +178,9 @@ class _Common:
         ``options={"record_replay": True}``."""
         if title is None:
             title = f"{self.plant.name}, seed {self._core.seed}: stepped from Python"
-        self._core.save_replay(os.fspath(path), title)
+        path = os.fspath(path)
+        os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
+        self._core.save_replay(path, title)
 
     def close(self):
         """Nothing to release."""
