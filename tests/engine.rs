@@ -252,34 +252,15 @@ fn thread_count_does_not_change_results() {
     ];
     let seeds: Vec<u64> = (0..6).collect();
     let pb = indicatif::ProgressBar::hidden();
-    let one = rayon::ThreadPoolBuilder::new()
-        .num_threads(1)
-        .build()
-        .unwrap()
-        .install(|| {
-            run_matrix(
-                &plant,
-                &cs,
-                &seeds,
-                &pb,
-                (&mhs_des::resume::Cells::none(), ""),
-            )
+    let on = |threads| {
+        let log = mhs_des::resume::Cells::none();
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
             .unwrap()
-        });
-    let two = rayon::ThreadPoolBuilder::new()
-        .num_threads(2)
-        .build()
-        .unwrap()
-        .install(|| {
-            run_matrix(
-                &plant,
-                &cs,
-                &seeds,
-                &pb,
-                (&mhs_des::resume::Cells::none(), ""),
-            )
-            .unwrap()
-        });
+            .install(|| run_matrix(&plant, &cs, &seeds, &pb, (&log, "")).unwrap())
+    };
+    let (one, two) = (on(1), on(2));
     assert_eq!(one, two);
 }
 

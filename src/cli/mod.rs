@@ -454,17 +454,15 @@ fn eval(a: EvalArgs) -> Result<()> {
             .with_context(|| format!("--baseline {b} is not one of --policies"))?,
         None => 0,
     };
-    let settings = json!({
-        "contenders": resume::contender_settings(&contenders),
-        "seeds": [a.seed_base, seeds.len()],
-        "marl": [a.marl.assist, a.marl.sample, a.marl.other_layout],
-    });
+    let settings = resume::study_settings(
+        &plant,
+        &contenders,
+        (a.seed_base, seeds.len()),
+        &a.marl,
+        json!({}),
+    );
     let outputs = [a.csv.as_deref(), a.json.as_deref(), a.svg.as_deref()];
-    let cells = a.resume.cells(
-        "eval",
-        resume::merged(resume::plant_settings(&plant), settings),
-        &outputs,
-    )?;
+    let cells = a.resume.cells("eval", settings, &outputs)?;
     let show = !a.quiet && std::io::stderr().is_terminal();
     let pb = progress_bar((contenders.len() * seeds.len()) as u64, show, "episodes");
     let t0 = std::time::Instant::now();

@@ -91,6 +91,24 @@ pub fn contender_settings(contenders: &[Contender]) -> Value {
         .collect()
 }
 
+/// The settings of a study that runs `contenders` on `plant` on the seeds
+/// `seed_base..` (`count` of them), with `marl`'s options and `extra`
+/// (e.g. the grid of `--set`).
+pub fn study_settings(
+    plant: &Plant,
+    contenders: &[Contender],
+    (seed_base, count): (u64, usize),
+    marl: &super::common::MarlArgs,
+    extra: Value,
+) -> Value {
+    let study = json!({
+        "contenders": contender_settings(contenders),
+        "seeds": [seed_base, count],
+        "marl": [marl.assist, marl.sample, marl.other_layout],
+    });
+    merged(merged(plant_settings(plant), study), extra)
+}
+
 /// `a` with the fields of `b` added (both JSON objects).
 pub fn merged(mut a: Value, b: Value) -> Value {
     if let (Some(ao), Value::Object(bo)) = (a.as_object_mut(), b) {

@@ -215,17 +215,15 @@ pub fn sweep_cmd(a: SweepArgs) -> Result<()> {
             sk.reason
         );
     }
-    let settings = serde_json::json!({
-        "set": a.set,
-        "contenders": resume::contender_settings(&contenders),
-        "seeds": [a.seed_base, seeds.len()],
-        "marl": [a.marl.assist, a.marl.sample, a.marl.other_layout],
-    });
-    let log = a.resume.cells(
-        "sweep",
-        resume::merged(resume::plant_settings(&base_plant), settings),
-        &[a.csv.as_deref(), a.json.as_deref(), a.svg.as_deref()],
-    )?;
+    let settings = resume::study_settings(
+        &base_plant,
+        &contenders,
+        (a.seed_base, seeds.len()),
+        &a.marl,
+        serde_json::json!({ "set": a.set }),
+    );
+    let outputs = [a.csv.as_deref(), a.json.as_deref(), a.svg.as_deref()];
+    let log = a.resume.cells("sweep", settings, &outputs)?;
     let total = ok.len() * contenders.len() * seeds.len();
     let show = !a.quiet && std::io::stderr().is_terminal();
     let pb = progress_bar(total as u64, show, "episodes");
@@ -295,17 +293,15 @@ pub fn analyze_cmd(a: AnalyzeArgs) -> Result<()> {
     let c = a
         .marl
         .contenders(std::slice::from_ref(&a.policy), &a.junction, &plant)?;
-    let settings = serde_json::json!({
-        "set": a.set,
-        "contenders": resume::contender_settings(&c),
-        "seeds": [a.seed_base, seeds.len()],
-        "marl": [a.marl.assist, a.marl.sample, a.marl.other_layout],
-    });
-    let cells = a.resume.cells(
-        "analyze",
-        resume::merged(resume::plant_settings(&plant), settings),
-        &[a.json.as_deref(), a.csv.as_deref(), a.svg.as_deref()],
-    )?;
+    let settings = resume::study_settings(
+        &plant,
+        &c,
+        (a.seed_base, seeds.len()),
+        &a.marl,
+        serde_json::json!({ "set": a.set }),
+    );
+    let outputs = [a.json.as_deref(), a.csv.as_deref(), a.svg.as_deref()];
+    let cells = a.resume.cells("analyze", settings, &outputs)?;
     let show = !a.quiet && std::io::stderr().is_terminal();
     let pb = progress_bar(seeds.len() as u64, show, "episodes");
     let an = with_threads(a.threads, || analyze(&plant, &c[0], &seeds, &pb, &cells))??;

@@ -83,19 +83,7 @@ pub fn eval_table(ev: &Evaluation) -> String {
 /// One row per (policy, seed) episode.
 pub fn write_episodes_csv(ev: &Evaluation, path: &Path) -> std::io::Result<()> {
     let mut w = crate::atomic::csv_writer(path)?;
-    w.write_record([
-        "policy",
-        "seed",
-        "throughput",
-        "putaways",
-        "shipped",
-        "recirculations",
-        "overrides",
-        "detours",
-        "order_backlog",
-        "mean_lead_time_s",
-        "gridlock_tick",
-    ])?;
+    w.write_record(std::iter::once("policy").chain(crate::study::eval::OUTCOME_COLUMNS))?;
     for (s, eps) in ev.summaries.iter().zip(&ev.episodes) {
         for k in eps {
             w.write_record([

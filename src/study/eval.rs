@@ -133,7 +133,8 @@ pub struct Outcome {
     pub gridlock: Option<Tick>,
 }
 
-/// The names of an [`Outcome`]'s fields, in the order a progress log holds them.
+/// The names of an [`Outcome`]'s fields, in the order a progress log holds
+/// them and `eval --csv` writes them (after the policy).
 pub const OUTCOME_COLUMNS: [&str; 10] = [
     "seed",
     "throughput",
@@ -144,7 +145,7 @@ pub const OUTCOME_COLUMNS: [&str; 10] = [
     "detours",
     "order_backlog",
     "mean_lead_time_s",
-    "gridlock",
+    "gridlock_tick",
 ];
 
 type OutcomeRow = (u64, u64, u64, u64, u64, u64, u64, u64, f64, Option<Tick>);
