@@ -134,10 +134,15 @@ pub fn read_for_resume(path: &Path, header: &Value) -> Result<Vec<Value>, Resume
             what: diff.join(", "),
         });
     }
-    let records: Vec<Value> = lines.map_while(|l| serde_json::from_str(l).ok()).collect();
-    let mut kept = format!("{first}\n");
-    for r in &records {
-        kept.push_str(&r.to_string());
+    // The kept lines as they were written (a `Value` would reorder keys).
+    let mut kept = format!("{}\n", text.lines().next().unwrap_or_default());
+    let mut records = Vec::new();
+    for l in lines {
+        let Ok(r) = serde_json::from_str::<Value>(l) else {
+            break;
+        };
+        records.push(r);
+        kept.push_str(l);
         kept.push('\n');
     }
     crate::atomic::write(path, kept.as_bytes()).map_err(io)?;
