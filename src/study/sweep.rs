@@ -536,84 +536,46 @@ pub fn run_compiled(
             reason: first.map(|s| s.reason.clone()).unwrap_or_default(),
         });
     }
-    let reference = match reference {
-        Some(r) => {
-            if !ok.iter().any(|p| p.index == r) {
-                return Err(SweepError::BadReference {
-                    text: grid.label(&grid.point(r.min(grid.len().saturating_sub(1)))),
-                    reason: "that grid point is an invalid layout".into(),
-                });
-            }
-            r
-        }
-        None => grid
-            .base_point(base)
-            .filter(|b| ok.iter().any(|p| p.index == *b))
-            .unwrap_or(ok[0].index),
-    };
-    // Every checkpoint must fit every grid point it will run on.
-    for p in &ok {
-        for c in contenders {
-            let built = c
-                .incoming
-                .build(&p.plant, crate::decision::AgentClass::Incoming)
-                .and_then(|_| {
-                    c.junction
-                        .build(&p.plant, crate::decision::AgentClass::Junction)
-                });
-            if let Err(e) = built {
-                return Err(SweepError::PointPolicy {
-                    point: grid.label(&p.values),
-                    reason: Box::new(e),
-                });
-            }
-        }
-    }
+    let reference = reference_point(base, grid, &ok, reference)?;
+    check_fits(grid, &ok, contenders)?;
     // Points run side by side and each point's episodes in parallel again;
     // rayon's work stealing keeps every core busy to the end either way.
     let runs: Vec<Vec<Vec<Outcome>>> = ok
         .par_iter()
         .map(|p| {
-            run_matrix(
-                &p.plant,
-                contenders,
-                seeds,
-                pb,
-                (log, &format!("p{}/", p.index)),
-            )
+            let scope = format!("p{}/", p.index);
+            run_matrix(&p.plant, contenders, seeds, pb, (log, &scope))
         })
         .collect::<Result<_, _>>()?;
-    let tp_of = |eps: &Vec<Vec<Outcome>>| -> Vec<Vec<f64>> {
-        eps.iter()
-            .map(|e| e.iter().map(|k| k.throughput as f64).collect())
-            .collect()
-    };
     let ref_tp = ok
         .iter()
         .zip(&runs)
         .find(|(p, _)| p.index == reference)
-        .map(|(_, e)| tp_of(e))
+        .map(|(_, e)| throughputs(e))
         .unwrap_or_default();
-    let mut points: Vec<SweepPoint> = Vec::with_capacity(ok.len());
-    for (CompiledPoint { index, values, .. }, eps) in ok.into_iter().zip(runs) {
-        let tps = tp_of(&eps);
-        let ev = summarize(&base.name, contenders, seeds, eps, baseline);
-        let results = ev
-            .summaries
-            .into_iter()
-            .enumerate()
-            .map(|(c, summary)| PolicyResult {
-                summary,
-                vs_reference: (index != reference).then(|| paired(&tps[c], &ref_tp[c])),
-                throughputs: tps[c].iter().map(|&x| x as u64).collect(),
-            })
-            .collect();
-        points.push(SweepPoint {
-            index,
-            values,
-            results,
-        });
-    }
+    let points = ok
+        .into_iter()
+        .zip(runs)
+        .map(|(CompiledPoint { index, values, .. }, eps)| {
+            let tps = throughputs(&eps);
+            let ev = summarize(&base.name, contenders, seeds, eps, baseline);
+            let results = ev
+                .summaries
+                .into_iter()
+                .enumerate()
+                .map(|(c, summary)| PolicyResult {
+                    summary,
+                    vs_reference: (index != reference).then(|| paired(&tps[c], &ref_tp[c])),
+                    throughputs: tps[c].iter().map(|&x| x as u64).collect(),
+                })
+                .collect();
+            SweepPoint {
+                index,
+                values,
+                results,
+            }
+        })
+        .collect();
     Ok(Sweep {
         layout: base.name.clone(),
         params: grid.axes.iter().map(|a| a.path.clone()).collect(),
@@ -625,6 +587,59 @@ pub fn run_compiled(
         points,
         skipped,
     })
+}
+
+/// Per contender, its throughput on each seed.
+fn throughputs(eps: &[Vec<Outcome>]) -> Vec<Vec<f64>> {
+    eps.iter()
+        .map(|e| e.iter().map(|k| k.throughput as f64).collect())
+        .collect()
+}
+
+/// The grid index others are compared with: the one asked for (which must
+/// be a valid point), else the base layout's own point if valid, else the
+/// first valid point.
+fn reference_point(
+    base: &Layout,
+    grid: &Grid,
+    ok: &[CompiledPoint],
+    asked: Option<usize>,
+) -> Result<usize, SweepError> {
+    match asked {
+        Some(r) if ok.iter().any(|p| p.index == r) => Ok(r),
+        Some(r) => Err(SweepError::BadReference {
+            text: grid.label(&grid.point(r.min(grid.len().saturating_sub(1)))),
+            reason: "that grid point is an invalid layout".into(),
+        }),
+        None => Ok(grid
+            .base_point(base)
+            .filter(|b| ok.iter().any(|p| p.index == *b))
+            .unwrap_or(ok[0].index)),
+    }
+}
+
+/// Every checkpoint must fit every grid point it will run on (its layout
+/// and sizes); heuristics fit any.
+fn check_fits(
+    grid: &Grid,
+    ok: &[CompiledPoint],
+    contenders: &[Contender],
+) -> Result<(), SweepError> {
+    for p in ok {
+        for c in contenders {
+            let fits = c
+                .incoming
+                .check_plant(&p.plant)
+                .and_then(|_| c.junction.check_plant(&p.plant));
+            if let Err(e) = fits {
+                return Err(SweepError::PointPolicy {
+                    point: grid.label(&p.values),
+                    reason: Box::new(e),
+                });
+            }
+        }
+    }
+    Ok(())
 }
 
 #[cfg(test)]
