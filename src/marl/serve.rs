@@ -1,7 +1,7 @@
 //! A trained checkpoint as a [`DispatchPolicy`].
 //!
 //! [`MarlModel`] is a checkpoint's actors, ready for single-sample inference;
-//! [`MarlSpec`] is what [`crate::registry::PolicySpec::Marl`] carries: a model,
+//! [`MarlSpec`] is what [`crate::registry::PolicySpec::Trained`] carries for a MAPPO checkpoint: a model,
 //! deterministic (argmax) or sampled actions, and the evaluation mode —
 //! non-assisted (NA: the actors decide everything) or assisted (the paper's
 //! training interleave: on each agent's even decisions the actor, on its odd
