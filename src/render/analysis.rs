@@ -9,6 +9,16 @@ use std::path::Path;
 /// The report as text.
 pub fn analysis_text(a: &Analysis) -> String {
     let mut s = String::new();
+    summary_lines(&mut s, a);
+    point_table(&mut s, a);
+    junction_table(&mut s, a);
+    segment_table(&mut s, a);
+    s
+}
+
+/// The headline: throughput, the capacity bound and its terms, the most
+/// loaded resources and the notes.
+fn summary_lines(s: &mut String, a: &Analysis) {
     let _ = writeln!(
         s,
         "{} under {} on {} seeds ({}..={}), {:.2} h each",
@@ -54,6 +64,10 @@ pub fn analysis_text(a: &Analysis) -> String {
     for n in &a.notes {
         let _ = writeln!(s, "  * {n}");
     }
+}
+
+/// A row per point: time shares, rates, buffer and recirculations.
+fn point_table(s: &mut String, a: &Analysis) {
     let _ = writeln!(
         s,
         "\n  {:<6} {:<9} {:<4} {:>6} {:>7} {:>7} {:>8} {:>7} {:>8} {:>9} {:>8}",
@@ -87,6 +101,10 @@ pub fn analysis_text(a: &Analysis) -> String {
             p.recirculations_per_hour
         );
     }
+}
+
+/// A row per junction and its connector.
+fn junction_table(s: &mut String, a: &Analysis) {
     let _ = writeln!(
         s,
         "\n  {:<10} {:>8} {:>6} {:>8} {:>8} {:>6} {:>7} {:>8} {:>10}",
@@ -116,6 +134,10 @@ pub fn analysis_text(a: &Analysis) -> String {
             j.detours_per_hour
         );
     }
+}
+
+/// A row per segment: capacity, fill and flow.
+fn segment_table(s: &mut String, a: &Analysis) {
     let _ = writeln!(
         s,
         "\n  {:<12} {:<9} {:>4} {:>6} {:>4} {:>6} {:>7} {:>7}",
@@ -135,7 +157,6 @@ pub fn analysis_text(a: &Analysis) -> String {
             g.rate_per_hour
         );
     }
-    s
 }
 
 /// One CSV row per resource: `kind,name,loop,busy,blocked,starved,full,mean,cap,per_hour,rate_per_hour,recirculations_per_hour`.
@@ -233,8 +254,58 @@ pub fn analysis_svg(a: &Analysis) -> String {
     let width = left + heat_w.max(np as f64 * bar_w) + 170.0;
     let top1 = 80.0;
     let top2 = top1 + bars_h + 90.0;
+    let g = AnalysisGeom {
+        np,
+        bar_w,
+        left,
+        bars_h,
+        n_seg,
+        row_h,
+        n_t,
+        heat_w,
+        cell_w,
+        top1,
+        top2,
+    };
     let height = top2 + n_seg as f64 * row_h + 70.0;
     let mut s = Svg::new(width, height);
+    analysis_title(&mut s, a);
+    utilisation_bars(&mut s, a, &g);
+    utilisation_legend(&mut s, &g);
+    heat_rows(&mut s, a, &g);
+    heat_time_axis(&mut s, a, &g);
+    s.finish()
+}
+
+/// Where the two panels of the analysis SVG lie, shared by their parts.
+#[derive(Clone, Copy)]
+struct AnalysisGeom {
+    /// Points (bars), at least 1.
+    np: usize,
+    bar_w: f64,
+    left: f64,
+    bars_h: f64,
+    /// Segments (heat map rows).
+    n_seg: usize,
+    row_h: f64,
+    /// Samples (heat map columns), at least 1.
+    n_t: usize,
+    heat_w: f64,
+    cell_w: f64,
+    /// Top of panel 1 (bars) and panel 2 (heat map).
+    top1: f64,
+    top2: f64,
+}
+
+/// The busy / blocked / starved colours of panel 1.
+const SHARE_COLOURS: [(&str, &str); 3] = [
+    ("busy", "#0072B2"),
+    ("blocked", "#D55E00"),
+    ("starved for empties", "#999999"),
+];
+
+/// The headline: throughput against the bound, and the most loaded resource.
+fn analysis_title(s: &mut Svg, a: &Analysis) {
     s.text_attrs(
         14.0,
         22.0,
@@ -261,6 +332,18 @@ pub fn analysis_svg(a: &Analysis) -> String {
             &format!("Most loaded: {}", b.resource),
         );
     }
+}
+
+/// Panel 1: the time shares of every point as stacked bars.
+fn utilisation_bars(s: &mut Svg, a: &Analysis, g: &AnalysisGeom) {
+    let AnalysisGeom {
+        np,
+        bar_w,
+        left,
+        bars_h,
+        top1,
+        ..
+    } = *g;
     // Panel 1: utilisation bars.
     s.text_attrs(
         left,
@@ -287,11 +370,7 @@ pub fn analysis_svg(a: &Analysis) -> String {
             &format!("{:.0} %", t * 100.0),
         );
     }
-    let cols = [
-        ("busy", "#0072B2"),
-        ("blocked", "#D55E00"),
-        ("starved for empties", "#999999"),
-    ];
+    let cols = SHARE_COLOURS;
     for (i, p) in a.points.iter().enumerate() {
         let x = left + i as f64 * bar_w;
         let mut acc = 0.0;
@@ -330,6 +409,18 @@ pub fn analysis_svg(a: &Analysis) -> String {
         bars_h,
         "fill=\"none\" stroke=\"#555\"",
     );
+}
+
+/// Panel 1's legend: the share colours and the point kinds' label colours.
+fn utilisation_legend(s: &mut Svg, g: &AnalysisGeom) {
+    let AnalysisGeom {
+        np,
+        bar_w,
+        left,
+        top1,
+        ..
+    } = *g;
+    let cols = SHARE_COLOURS;
     let lx = left + np as f64 * bar_w + 16.0;
     for (k, (name, c)) in cols.iter().enumerate() {
         s.rect(
@@ -357,7 +448,19 @@ pub fn analysis_svg(a: &Analysis) -> String {
             &format!("fill=\"{}\"", kind_colour(kind)),
         );
     }
+}
 
+/// Panel 2: every segment's fill over time, a row per segment, loops apart.
+fn heat_rows(s: &mut Svg, a: &Analysis, g: &AnalysisGeom) {
+    let AnalysisGeom {
+        left,
+        n_seg,
+        row_h,
+        heat_w,
+        cell_w,
+        top2,
+        ..
+    } = *g;
     // Panel 2: occupancy heat map.
     s.text_attrs(
         left,
@@ -413,6 +516,19 @@ pub fn analysis_svg(a: &Analysis) -> String {
         n_seg as f64 * row_h,
         "fill=\"none\" stroke=\"#555\"",
     );
+}
+
+/// Panel 2's time axis (minutes) and its colour ramp.
+fn heat_time_axis(s: &mut Svg, a: &Analysis, g: &AnalysisGeom) {
+    let AnalysisGeom {
+        left,
+        n_seg,
+        row_h,
+        n_t,
+        heat_w,
+        top2,
+        ..
+    } = *g;
     let minutes = n_t as f64 * a.sample_every_s / 60.0;
     let step = if minutes > 90.0 { 30.0 } else { 10.0 };
     let mut m = 0.0;
@@ -442,7 +558,7 @@ pub fn analysis_svg(a: &Analysis) -> String {
         "minutes into the episode",
     );
     ramp_legend(
-        &mut s,
+        s,
         left + heat_w - 200.0,
         top2 - 50.0,
         200.0,
@@ -450,7 +566,6 @@ pub fn analysis_svg(a: &Analysis) -> String {
         "full",
         "fill",
     );
-    s.finish()
 }
 
 /// Text colour for a point kind.

@@ -14,15 +14,7 @@ use crate::study::sweep::{Grid, Sweep};
 /// axis on the horizontal; grid points that were skipped leave a gap.
 pub fn sweep_svg(sw: &Sweep, grid: &Grid, x: usize) -> String {
     let others: Vec<usize> = (0..grid.axes.len()).filter(|&k| k != x).collect();
-    // Panels: the distinct combinations of the other axes, in grid order.
-    let mut panels: Vec<Vec<f64>> = Vec::new();
-    for i in 0..grid.len() {
-        let v = grid.point(i);
-        let key: Vec<f64> = others.iter().map(|&k| v[k]).collect();
-        if !panels.contains(&key) {
-            panels.push(key);
-        }
-    }
+    let panels = sweep_panels(grid, &others);
     let n = panels.len().max(1);
     let cols = match n {
         1 => 1,
@@ -39,21 +31,7 @@ pub fn sweep_svg(sw: &Sweep, grid: &Grid, x: usize) -> String {
 
     let xs = &grid.axes[x].values;
     let (xmin, xmax) = extent(xs.iter().copied());
-    let (mut ylo, mut yhi) = (f64::INFINITY, f64::NEG_INFINITY);
-    for pt in &sw.points {
-        for r in &pt.results {
-            ylo = ylo
-                .min(r.summary.throughput.q1)
-                .min(r.summary.throughput.median);
-            yhi = yhi
-                .max(r.summary.throughput.q3)
-                .max(r.summary.throughput.median);
-        }
-    }
-    if !ylo.is_finite() {
-        (ylo, yhi) = (0.0, 1.0);
-    }
-    let yr = padded_range(ylo, yhi);
+    let yr = sweep_y_range(sw);
     let xpad = if xmax > xmin {
         (xmax - xmin) * 0.04
     } else {
@@ -70,7 +48,59 @@ pub fn sweep_svg(sw: &Sweep, grid: &Grid, x: usize) -> String {
             .map(|v| (v, num(v, 4)))
             .collect()
     };
+    sweep_header(&mut s, sw, grid, x);
+    let plot = SweepPlot {
+        sw,
+        grid,
+        x,
+        others: &others,
+        sorted: &sorted,
+    };
+    for (pi, key) in panels.iter().enumerate() {
+        let (col, row) = (pi % cols, pi / cols);
+        let ox = 10.0 + col as f64 * pw;
+        let oy = header + row as f64 * ph;
+        let f = Frame::new(ox + 62.0, oy + 26.0, pw - 82.0, ph - 72.0, xr, yr);
+        f.draw_axes(&mut s, &xticks, 0);
+        plot.panel(&mut s, &f, key, (ox, oy));
+    }
+    s.finish()
+}
 
+/// The panels: the distinct combinations of the other axes, in grid order.
+fn sweep_panels(grid: &Grid, others: &[usize]) -> Vec<Vec<f64>> {
+    let mut panels: Vec<Vec<f64>> = Vec::new();
+    for i in 0..grid.len() {
+        let v = grid.point(i);
+        let key: Vec<f64> = others.iter().map(|&k| v[k]).collect();
+        if !panels.contains(&key) {
+            panels.push(key);
+        }
+    }
+    panels
+}
+
+/// The shared y range: every panel's bands fit, so panels compare at a glance.
+fn sweep_y_range(sw: &Sweep) -> (f64, f64) {
+    let (mut ylo, mut yhi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for pt in &sw.points {
+        for r in &pt.results {
+            ylo = ylo
+                .min(r.summary.throughput.q1)
+                .min(r.summary.throughput.median);
+            yhi = yhi
+                .max(r.summary.throughput.q3)
+                .max(r.summary.throughput.median);
+        }
+    }
+    if !ylo.is_finite() {
+        (ylo, yhi) = (0.0, 1.0);
+    }
+    padded_range(ylo, yhi)
+}
+
+/// Title, subtitle and the policies' legend above the panels.
+fn sweep_header(s: &mut Svg, sw: &Sweep, grid: &Grid, x: usize) {
     s.text_attrs(
         14.0,
         22.0,
@@ -114,13 +144,25 @@ pub fn sweep_svg(sw: &Sweep, grid: &Grid, x: usize) -> String {
         s.text(lx + 28.0, 63.0, 12.0, Anchor::Start, name);
         lx += 40.0 + 7.5 * name.len() as f64;
     }
+}
 
-    for (pi, key) in panels.iter().enumerate() {
-        let (col, row) = (pi % cols, pi / cols);
-        let ox = 10.0 + col as f64 * pw;
-        let oy = header + row as f64 * ph;
-        let f = Frame::new(ox + 62.0, oy + 26.0, pw - 82.0, ph - 72.0, xr, yr);
-        f.draw_axes(&mut s, &xticks, 0);
+/// What every panel of a sweep plot shares.
+struct SweepPlot<'a> {
+    sw: &'a Sweep,
+    grid: &'a Grid,
+    /// The axis on the horizontal.
+    x: usize,
+    /// The axes that tell panels apart.
+    others: &'a [usize],
+    /// The horizontal axis's values, ascending.
+    sorted: &'a [f64],
+}
+
+impl SweepPlot<'_> {
+    /// One panel (its frame's axes drawn): title, labels, every policy's
+    /// series and the marks of skipped points.
+    fn panel(&self, s: &mut Svg, f: &Frame, key: &[f64], (ox, oy): (f64, f64)) {
+        let (sw, grid, x, others) = (self.sw, self.grid, self.x, self.others);
         let title = others
             .iter()
             .zip(key)
@@ -152,7 +194,8 @@ pub fn sweep_svg(sw: &Sweep, grid: &Grid, x: usize) -> String {
         );
 
         // The points of this panel, by x; None where the point was skipped.
-        let mut line: Vec<(f64, Option<usize>)> = sorted
+        let mut line: Vec<(f64, Option<usize>)> = self
+            .sorted
             .iter()
             .map(|&xv| {
                 let at = sw.points.iter().position(|p| {
@@ -163,7 +206,6 @@ pub fn sweep_svg(sw: &Sweep, grid: &Grid, x: usize) -> String {
             .collect();
         line.sort_by(|a, b| a.0.total_cmp(&b.0));
         for c in 0..sw.policies.len() {
-            let colr = series_colour(c);
             // Contiguous runs of evaluated points.
             let mut runs: Vec<Vec<(f64, usize)>> = vec![Vec::new()];
             for &(xv, at) in &line {
@@ -173,83 +215,94 @@ pub fn sweep_svg(sw: &Sweep, grid: &Grid, x: usize) -> String {
                 }
             }
             for run in runs.iter().filter(|r| !r.is_empty()) {
-                let q = |i: usize| &sw.points[i].results[c].summary.throughput;
-                let mut band: Vec<(f64, f64)> = run
-                    .iter()
-                    .map(|&(xv, i)| (f.x.at(xv), f.y.at(q(i).q3)))
-                    .collect();
-                band.extend(
-                    run.iter()
-                        .rev()
-                        .map(|&(xv, i)| (f.x.at(xv), f.y.at(q(i).q1))),
-                );
-                if run.len() == 1 {
-                    let (xv, i) = run[0];
-                    s.rect(
-                        f.x.at(xv) - 4.0,
-                        f.y.at(q(i).q3),
-                        8.0,
-                        f.y.at(q(i).q1) - f.y.at(q(i).q3),
-                        &format!("fill=\"{colr}\" fill-opacity=\"0.2\""),
-                    );
-                } else {
-                    s.polygon(
-                        &band,
-                        &format!("fill=\"{colr}\" fill-opacity=\"0.18\" stroke=\"none\""),
-                    );
-                }
-                let med: Vec<(f64, f64)> = run
-                    .iter()
-                    .map(|&(xv, i)| (f.x.at(xv), f.y.at(q(i).median)))
-                    .collect();
-                s.polyline(
-                    &med,
-                    &format!("stroke=\"{colr}\" stroke-width=\"2.2\" stroke-linejoin=\"round\""),
-                );
-                for (&(xv, i), &(px, py)) in run.iter().zip(&med) {
-                    let r = &sw.points[i].results[c].summary;
-                    s.open_group(&format!(
-                        "{} at {} = {}: median {:.1}, Q1 {:.1}, Q3 {:.1}, mean {:.1} [{:.1}, {:.1}]",
-                        r.label,
-                        grid.axes[x].path,
-                        num(xv, 6),
-                        r.throughput.median,
-                        r.throughput.q1,
-                        r.throughput.q3,
-                        r.mean.mean,
-                        r.mean.lo,
-                        r.mean.hi
-                    ));
-                    s.circle(
-                        px,
-                        py,
-                        3.2,
-                        &format!("fill=\"{colr}\" stroke=\"#fff\" stroke-width=\"0.8\""),
-                    );
-                    s.close_group();
-                }
+                self.run(s, f, c, run);
             }
         }
-        // Mark skipped x values so a gap is not mistaken for missing data.
-        for &(xv, at) in &line {
-            if at.is_none() {
-                let px = f.x.at(xv);
-                s.line(
-                    px,
-                    f.top,
-                    px,
-                    f.bottom(),
-                    "stroke=\"#b00\" stroke-width=\"1\" stroke-dasharray=\"4 3\"",
-                );
-                s.raw(&format!(
-                    "<text x=\"{0:.1}\" y=\"{1:.1}\" font-size=\"10\" text-anchor=\"end\" fill=\"#b00\" transform=\"rotate(-90 {0:.1} {1:.1})\">invalid layout</text>",
-                    px - 3.0,
-                    f.top + 4.0
-                ));
-            }
+        mark_skipped(s, f, &line);
+    }
+
+    /// One contiguous run of policy `c`'s points: the Q1–Q3 band, the median
+    /// line and a dot per point whose tooltip gives its numbers.
+    fn run(&self, s: &mut Svg, f: &Frame, c: usize, run: &[(f64, usize)]) {
+        let sw = self.sw;
+        let colr = series_colour(c);
+        let q = |i: usize| &sw.points[i].results[c].summary.throughput;
+        let mut band: Vec<(f64, f64)> = run
+            .iter()
+            .map(|&(xv, i)| (f.x.at(xv), f.y.at(q(i).q3)))
+            .collect();
+        band.extend(
+            run.iter()
+                .rev()
+                .map(|&(xv, i)| (f.x.at(xv), f.y.at(q(i).q1))),
+        );
+        if run.len() == 1 {
+            let (xv, i) = run[0];
+            s.rect(
+                f.x.at(xv) - 4.0,
+                f.y.at(q(i).q3),
+                8.0,
+                f.y.at(q(i).q1) - f.y.at(q(i).q3),
+                &format!("fill=\"{colr}\" fill-opacity=\"0.2\""),
+            );
+        } else {
+            s.polygon(
+                &band,
+                &format!("fill=\"{colr}\" fill-opacity=\"0.18\" stroke=\"none\""),
+            );
+        }
+        let med: Vec<(f64, f64)> = run
+            .iter()
+            .map(|&(xv, i)| (f.x.at(xv), f.y.at(q(i).median)))
+            .collect();
+        s.polyline(
+            &med,
+            &format!("stroke=\"{colr}\" stroke-width=\"2.2\" stroke-linejoin=\"round\""),
+        );
+        for (&(xv, i), &(px, py)) in run.iter().zip(&med) {
+            let r = &sw.points[i].results[c].summary;
+            s.open_group(&format!(
+                "{} at {} = {}: median {:.1}, Q1 {:.1}, Q3 {:.1}, mean {:.1} [{:.1}, {:.1}]",
+                r.label,
+                self.grid.axes[self.x].path,
+                num(xv, 6),
+                r.throughput.median,
+                r.throughput.q1,
+                r.throughput.q3,
+                r.mean.mean,
+                r.mean.lo,
+                r.mean.hi
+            ));
+            s.circle(
+                px,
+                py,
+                3.2,
+                &format!("fill=\"{colr}\" stroke=\"#fff\" stroke-width=\"0.8\""),
+            );
+            s.close_group();
         }
     }
-    s.finish()
+}
+
+/// Marks skipped x values so a gap is not mistaken for missing data.
+fn mark_skipped(s: &mut Svg, f: &Frame, line: &[(f64, Option<usize>)]) {
+    for &(xv, at) in line {
+        if at.is_none() {
+            let px = f.x.at(xv);
+            s.line(
+                px,
+                f.top,
+                px,
+                f.bottom(),
+                "stroke=\"#b00\" stroke-width=\"1\" stroke-dasharray=\"4 3\"",
+            );
+            s.raw(&format!(
+                "<text x=\"{0:.1}\" y=\"{1:.1}\" font-size=\"10\" text-anchor=\"end\" fill=\"#b00\" transform=\"rotate(-90 {0:.1} {1:.1})\">invalid layout</text>",
+                px - 3.0,
+                f.top + 4.0
+            ));
+        }
+    }
 }
 
 /// Box plots of throughput per policy (whiskers at min and max, box from Q1

@@ -57,6 +57,59 @@ pub fn trace_summary(rows: &[TraceRow]) -> String {
 /// dots blue when the storage is on the agent's own loop and orange when it
 /// is on another loop. `window` limits the time shown (seconds).
 pub fn timeline_svg(traces: &[(String, Vec<TraceRow>)], window: Option<(f64, f64)>) -> String {
+    let (storages, agents, t0, t1) = trace_index(traces);
+    let n_st = storages.last().map_or(1, |s| s.0 as usize + 1);
+    let (t0, t1) = match window {
+        Some(w) => w,
+        None if t0.is_finite() => (0.0, t1.max(t0 + 1.0)),
+        None => (0.0, 1.0),
+    };
+    let cols = traces.len().max(1);
+    let rows = agents.len().max(1);
+    let pw = if cols == 1 { 900.0 } else { 560.0 };
+    let ph = 210.0;
+    let header = 70.0;
+    let mut s = Svg::new(cols as f64 * pw + 30.0, header + rows as f64 * ph + 30.0);
+    timeline_header(&mut s, (t0, t1));
+    let bands = loop_bands(&storages);
+    let xticks: Vec<(f64, String)> = crate::render::svg::nice_ticks(t0, t1, 6)
+        .into_iter()
+        .map(|t| (t, num(t, 0)))
+        .collect();
+    for (c, (label, trs)) in traces.iter().enumerate() {
+        for (r, (agent, aname, aloop)) in agents.iter().enumerate() {
+            let ox = 10.0 + c as f64 * pw;
+            let oy = header + r as f64 * ph;
+            let f = Frame::new(
+                ox + 60.0,
+                oy + 24.0,
+                pw - 80.0,
+                ph - 60.0,
+                (t0, t1),
+                (-0.5, n_st as f64 - 0.5),
+            );
+            f.draw_axes(&mut s, &xticks, 0);
+            storage_rows(&mut s, &f, &bands, &storages, n_st);
+            let agent = (*agent, aname.as_str(), aloop.as_str());
+            agent_decisions(&mut s, &f, (label, trs), agent, (t0, t1), oy);
+            s.text(
+                f.left + f.width / 2.0,
+                f.bottom() + 30.0,
+                11.0,
+                Anchor::Middle,
+                "time (s)",
+            );
+        }
+    }
+    s.finish()
+}
+
+/// A storage or an agent: index, name, loop.
+type Named = (u32, String, String);
+
+/// The storages and incoming agents the traces name, by index, and the
+/// span of their incoming decisions' times.
+fn trace_index(traces: &[(String, Vec<TraceRow>)]) -> (Vec<Named>, Vec<Named>, f64, f64) {
     // Storages by index, named from the traces themselves.
     let mut storages: Vec<(u32, String, String)> = Vec::new();
     let mut agents: Vec<(u32, String, String)> = Vec::new();
@@ -75,18 +128,10 @@ pub fn timeline_svg(traces: &[(String, Vec<TraceRow>)], window: Option<(f64, f64
     }
     storages.sort();
     agents.sort();
-    let n_st = storages.last().map_or(1, |s| s.0 as usize + 1);
-    let (t0, t1) = match window {
-        Some(w) => w,
-        None if t0.is_finite() => (0.0, t1.max(t0 + 1.0)),
-        None => (0.0, 1.0),
-    };
-    let cols = traces.len().max(1);
-    let rows = agents.len().max(1);
-    let pw = if cols == 1 { 900.0 } else { 560.0 };
-    let ph = 210.0;
-    let header = 70.0;
-    let mut s = Svg::new(cols as f64 * pw + 30.0, header + rows as f64 * ph + 30.0);
+    (storages, agents, t0, t1)
+}
+/// Title and legend above the panels.
+fn timeline_header(s: &mut Svg, (t0, t1): (f64, f64)) {
     s.text_attrs(
         14.0,
         22.0,
@@ -118,114 +163,112 @@ pub fn timeline_svg(traces: &[(String, Vec<TraceRow>)], window: Option<(f64, f64
             num(t1, 0)
         ),
     );
-    // Storage index ranges per loop, for the background bands.
+}
+/// Storage index ranges per loop, for the background bands.
+fn loop_bands(storages: &[Named]) -> Vec<(String, u32, u32)> {
     let mut bands: Vec<(String, u32, u32)> = Vec::new();
-    for (k, _, l) in &storages {
+    for (k, _, l) in storages {
         match bands.last_mut() {
             Some(b) if &b.0 == l && b.2 + 1 == *k => b.2 = *k,
             _ => bands.push((l.clone(), *k, *k)),
         }
     }
-    let xticks: Vec<(f64, String)> = crate::render::svg::nice_ticks(t0, t1, 6)
-        .into_iter()
-        .map(|t| (t, num(t, 0)))
-        .collect();
-    for (c, (label, trs)) in traces.iter().enumerate() {
-        for (r, (agent, aname, aloop)) in agents.iter().enumerate() {
-            let ox = 10.0 + c as f64 * pw;
-            let oy = header + r as f64 * ph;
-            let f = Frame::new(
-                ox + 60.0,
-                oy + 24.0,
-                pw - 80.0,
-                ph - 60.0,
-                (t0, t1),
-                (-0.5, n_st as f64 - 0.5),
-            );
-            f.draw_axes(&mut s, &xticks, 0);
-            for (bi, (lname, a, b)) in bands.iter().enumerate() {
-                let ya = f.y.at(*a as f64 - 0.5);
-                let yb = f.y.at(*b as f64 + 0.5);
-                if bi % 2 == 0 {
-                    s.rect(f.left, yb, f.width, ya - yb, "fill=\"#eef2f7\"");
-                }
-                s.text(
-                    f.right() + 4.0,
-                    (ya + yb) / 2.0 + 4.0,
-                    10.0,
-                    Anchor::Start,
-                    lname,
-                );
-            }
-            // Storage names instead of index numbers on the y axis.
-            s.rect(
-                f.left - 40.0,
-                f.top - 6.0,
-                39.0,
-                f.height + 12.0,
-                "fill=\"#ffffff\"",
-            );
-            let every = (n_st / 10).max(1);
-            for (k, name, _) in storages
-                .iter()
-                .filter(|(k, _, _)| (*k as usize).is_multiple_of(every))
-            {
-                s.text(
-                    f.left - 5.0,
-                    f.y.at(*k as f64) + 3.5,
-                    9.0,
-                    Anchor::End,
-                    name,
-                );
-            }
-            let mine: Vec<&TraceRow> = trs
-                .iter()
-                .filter(|x| x.agent == *agent && x.time_s >= t0 && x.time_s <= t1)
-                .collect();
-            let off = mine.iter().filter(|x| x.action_loop != x.own_loop).count();
-            s.text_attrs(
-                f.left,
-                oy + 16.0,
-                12.0,
-                Anchor::Start,
-                &format!(
-                    "{label} — {aname} (on {aloop}): {} decisions, {:.0} % to another loop",
-                    mine.len(),
-                    if mine.is_empty() {
-                        0.0
-                    } else {
-                        100.0 * off as f64 / mine.len() as f64
-                    }
-                ),
-                "font-weight=\"bold\"",
-            );
-            let mut own_d = String::new();
-            let mut other_d = String::new();
-            for x in &mine {
-                let px = f.x.at(x.time_s);
-                let py = f.y.at(x.action as f64);
-                let d = if x.action_loop == x.own_loop {
-                    &mut own_d
-                } else {
-                    &mut other_d
-                };
-                // Tiny squares as one path each: thousands of dots stay light.
-                d.push_str(&format!("M{:.1} {:.1}h2.6v2.6h-2.6z", px - 1.3, py - 1.3));
-            }
-            if !own_d.is_empty() {
-                s.path(&own_d, &format!("fill=\"{own}\""));
-            }
-            if !other_d.is_empty() {
-                s.path(&other_d, &format!("fill=\"{other}\""));
-            }
-            s.text(
-                f.left + f.width / 2.0,
-                f.bottom() + 30.0,
-                11.0,
-                Anchor::Middle,
-                "time (s)",
-            );
+    bands
+}
+/// A panel's background: a shaded band per loop, and storage names instead
+/// of index numbers on the y axis.
+fn storage_rows(
+    s: &mut Svg,
+    f: &Frame,
+    bands: &[(String, u32, u32)],
+    storages: &[Named],
+    n_st: usize,
+) {
+    for (bi, (lname, a, b)) in bands.iter().enumerate() {
+        let ya = f.y.at(*a as f64 - 0.5);
+        let yb = f.y.at(*b as f64 + 0.5);
+        if bi % 2 == 0 {
+            s.rect(f.left, yb, f.width, ya - yb, "fill=\"#eef2f7\"");
         }
+        s.text(
+            f.right() + 4.0,
+            (ya + yb) / 2.0 + 4.0,
+            10.0,
+            Anchor::Start,
+            lname,
+        );
     }
-    s.finish()
+    s.rect(
+        f.left - 40.0,
+        f.top - 6.0,
+        39.0,
+        f.height + 12.0,
+        "fill=\"#ffffff\"",
+    );
+    let every = (n_st / 10).max(1);
+    for (k, name, _) in storages
+        .iter()
+        .filter(|(k, _, _)| (*k as usize).is_multiple_of(every))
+    {
+        s.text(
+            f.left - 5.0,
+            f.y.at(*k as f64) + 3.5,
+            9.0,
+            Anchor::End,
+            name,
+        );
+    }
+}
+/// One agent's decisions in one trace: its panel's title and a dot per
+/// decision, coloured by whether the storage is on the agent's own loop.
+fn agent_decisions(
+    s: &mut Svg,
+    f: &Frame,
+    (label, trs): (&str, &[TraceRow]),
+    (agent, aname, aloop): (u32, &str, &str),
+    (t0, t1): (f64, f64),
+    oy: f64,
+) {
+    let own = series_colour(0);
+    let other = series_colour(1);
+    let mine: Vec<&TraceRow> = trs
+        .iter()
+        .filter(|x| x.agent == agent && x.time_s >= t0 && x.time_s <= t1)
+        .collect();
+    let off = mine.iter().filter(|x| x.action_loop != x.own_loop).count();
+    s.text_attrs(
+        f.left,
+        oy + 16.0,
+        12.0,
+        Anchor::Start,
+        &format!(
+            "{label} — {aname} (on {aloop}): {} decisions, {:.0} % to another loop",
+            mine.len(),
+            if mine.is_empty() {
+                0.0
+            } else {
+                100.0 * off as f64 / mine.len() as f64
+            }
+        ),
+        "font-weight=\"bold\"",
+    );
+    let mut own_d = String::new();
+    let mut other_d = String::new();
+    for x in &mine {
+        let px = f.x.at(x.time_s);
+        let py = f.y.at(x.action as f64);
+        let d = if x.action_loop == x.own_loop {
+            &mut own_d
+        } else {
+            &mut other_d
+        };
+        // Tiny squares as one path each: thousands of dots stay light.
+        d.push_str(&format!("M{:.1} {:.1}h2.6v2.6h-2.6z", px - 1.3, py - 1.3));
+    }
+    if !own_d.is_empty() {
+        s.path(&own_d, &format!("fill=\"{own}\""));
+    }
+    if !other_d.is_empty() {
+        s.path(&other_d, &format!("fill=\"{other}\""));
+    }
 }
