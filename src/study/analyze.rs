@@ -309,9 +309,6 @@ pub fn summarize_episodes(
     seeds: &[u64],
     eps: &[InstrumentedEpisode],
 ) -> Analysis {
-    let hours_of = |e: &InstrumentedEpisode| (e.kpis.ticks.max(1) as f64) / 36000.0;
-    let per_h =
-        |f: &dyn Fn(&InstrumentedEpisode) -> f64| mean(eps.iter().map(|e| f(e) / hours_of(e)));
     let tp: Vec<f64> = eps.iter().map(|e| e.kpis.throughput as f64).collect();
     let tp_h: Vec<f64> = eps
         .iter()
@@ -320,13 +317,58 @@ pub fn summarize_episodes(
     let tp_per_hour = five_number(&tp_h).median;
     let horizon_h = plant.horizon as f64 / 36000.0;
 
+    let points = point_uses(plant, eps);
+    let segments = segment_uses(plant, eps);
+    let junctions = junction_uses(plant, eps);
+    let bound = capacity_bound(plant, tp_per_hour, &junctions, &segments, horizon_h);
+    let loop_pallets = loop_pallet_series(plant, eps);
+    let (binding, notes) = findings(plant, &points, &junctions, &segments);
+    Analysis {
+        layout: plant.name.clone(),
+        policy: policy.to_string(),
+        seeds: seeds.to_vec(),
+        hours: horizon_h,
+        throughput: five_number(&tp),
+        throughput_mean: mean_ci(&tp),
+        throughput_per_hour: tp_per_hour,
+        gridlocks: eps.iter().filter(|e| e.kpis.gridlock.is_some()).count(),
+        fraction_of_bound: if bound.per_hour > 0.0 {
+            tp_per_hour / bound.per_hour
+        } else {
+            f64::NAN
+        },
+        bound,
+        points,
+        junctions,
+        segments,
+        sample_every_s: eps
+            .first()
+            .map_or(60.0, |e| e.kpis.sample_every as f64 / 10.0),
+        loop_pallets,
+        binding,
+        notes,
+    }
+}
+
+/// An episode's length in hours.
+fn hours_of(e: &InstrumentedEpisode) -> f64 {
+    (e.kpis.ticks.max(1) as f64) / 36000.0
+}
+
+/// The mean over episodes of a count per hour.
+fn per_h(eps: &[InstrumentedEpisode], f: &dyn Fn(&InstrumentedEpisode) -> f64) -> f64 {
+    mean(eps.iter().map(|e| f(e) / hours_of(e)))
+}
+
+/// Every point's time shares, rates and buffer, averaged over episodes.
+fn point_uses(plant: &Plant, eps: &[InstrumentedEpisode]) -> Vec<PointUse> {
     let points: Vec<PointUse> = plant
         .points
         .iter()
         .enumerate()
         .map(|(i, p)| {
             let k = |e: &InstrumentedEpisode| e.kpis.points[i].clone();
-            let jobs = per_h(&|e| {
+            let jobs = per_h(eps, &|e| {
                 let q = &e.kpis.points[i];
                 (q.completions
                     + if p.kind == PointKind::Storage {
@@ -353,26 +395,30 @@ pub fn summarize_episodes(
                 mean_buffer: mean(eps.iter().map(|e| k(e).mean_buffer)),
                 buffer_cap: p.buffer,
                 max_buffer: eps.iter().map(|e| k(e).max_buffer).max().unwrap_or(0),
-                recirculations_per_hour: per_h(&|e| e.recirculations[i] as f64),
+                recirculations_per_hour: per_h(eps, &|e| e.recirculations[i] as f64),
             }
         })
         .collect();
-
-    let full_frac = |s: usize| {
-        let cap = plant.segments[s].cap;
-        mean(eps.iter().map(|e| {
-            let v = e
-                .segment_samples
-                .get(s)
-                .map(|v| v.as_slice())
-                .unwrap_or(&[]);
-            if v.is_empty() {
-                0.0
-            } else {
-                v.iter().filter(|&&x| x >= cap).count() as f64 / v.len() as f64
-            }
-        }))
-    };
+    points
+}
+/// The share of samples in which segment `s` was full, averaged over episodes.
+fn full_frac(plant: &Plant, eps: &[InstrumentedEpisode], s: usize) -> f64 {
+    let cap = plant.segments[s].cap;
+    mean(eps.iter().map(|e| {
+        let v = e
+            .segment_samples
+            .get(s)
+            .map(|v| v.as_slice())
+            .unwrap_or(&[]);
+        if v.is_empty() {
+            0.0
+        } else {
+            v.iter().filter(|&&x| x >= cap).count() as f64 / v.len() as f64
+        }
+    }))
+}
+/// Every segment's fill (over time and on average) and flow.
+fn segment_uses(plant: &Plant, eps: &[InstrumentedEpisode]) -> Vec<SegmentUse> {
     let n_samples = eps
         .iter()
         .map(|e| e.segment_samples.first().map_or(0, |v| v.len()))
@@ -408,14 +454,17 @@ pub fn summarize_episodes(
                     })
                     .max()
                     .unwrap_or(0),
-                full: full_frac(s),
-                flow_per_hour: per_h(&|e| e.segment_admits[s] as f64),
+                full: full_frac(plant, eps, s),
+                flow_per_hour: per_h(eps, &|e| e.segment_admits[s] as f64),
                 rate_per_hour: 36000.0 / g.headway.max(1) as f64,
                 occupancy,
             }
         })
         .collect();
-
+    segments
+}
+/// Every junction's server and connector use.
+fn junction_uses(plant: &Plant, eps: &[InstrumentedEpisode]) -> Vec<JunctionUse> {
     let junctions: Vec<JunctionUse> = plant
         .junctions
         .iter()
@@ -426,7 +475,7 @@ pub fn summarize_episodes(
             JunctionUse {
                 name: plant.nodes[jn.node as usize].name.clone(),
                 connector: seg_name(plant, jn.seg_cross as usize),
-                served_per_hour: per_h(&|e| k(e).served as f64),
+                served_per_hour: per_h(eps, &|e| k(e).served as f64),
                 service_rate_per_hour: 36000.0 / jn.process.max(1) as f64,
                 busy: mean(eps.iter().map(|e| {
                     (k(e).served as f64 * jn.process as f64 / e.kpis.ticks.max(1) as f64).min(1.0)
@@ -435,18 +484,20 @@ pub fn summarize_episodes(
                     eps.iter()
                         .map(|e| k(e).blocked_ticks as f64 / e.kpis.ticks.max(1) as f64),
                 ),
-                crossed_per_hour: per_h(&|e| k(e).crossed as f64),
+                crossed_per_hour: per_h(eps, &|e| k(e).crossed as f64),
                 connector_rate_per_hour: 36000.0 / conn.headway.max(1) as f64,
-                overrides_per_hour: per_h(&|e| k(e).overrides as f64),
-                detours_per_hour: per_h(&|e| k(e).detours as f64),
+                overrides_per_hour: per_h(eps, &|e| k(e).overrides as f64),
+                detours_per_hour: per_h(eps, &|e| k(e).detours as f64),
                 connector_cap: conn.cap,
                 connector_mean: mean(eps.iter().map(|e| k(e).mean_connector)),
-                connector_full: full_frac(jn.seg_cross as usize),
+                connector_full: full_frac(plant, eps, jn.seg_cross as usize),
             }
         })
         .collect();
-
-    let bound = capacity_bound(plant, tp_per_hour, &junctions, &segments, horizon_h);
+    junctions
+}
+/// Pallets on every loop over time, averaged over episodes.
+fn loop_pallet_series(plant: &Plant, eps: &[InstrumentedEpisode]) -> Vec<(String, Vec<f64>)> {
     let loop_pallets = plant
         .loops
         .iter()
@@ -468,32 +519,7 @@ pub fn summarize_episodes(
             (lp.name.clone(), v)
         })
         .collect();
-    let (binding, notes) = findings(plant, &points, &junctions, &segments);
-    Analysis {
-        layout: plant.name.clone(),
-        policy: policy.to_string(),
-        seeds: seeds.to_vec(),
-        hours: horizon_h,
-        throughput: five_number(&tp),
-        throughput_mean: mean_ci(&tp),
-        throughput_per_hour: tp_per_hour,
-        gridlocks: eps.iter().filter(|e| e.kpis.gridlock.is_some()).count(),
-        fraction_of_bound: if bound.per_hour > 0.0 {
-            tp_per_hour / bound.per_hour
-        } else {
-            f64::NAN
-        },
-        bound,
-        points,
-        junctions,
-        segments,
-        sample_every_s: eps
-            .first()
-            .map_or(60.0, |e| e.kpis.sample_every as f64 / 10.0),
-        loop_pallets,
-        binding,
-        notes,
-    }
+    loop_pallets
 }
 
 /// The capacity bound of [`CapacityBound`]; `achieved` is the analysed
@@ -506,6 +532,28 @@ pub fn capacity_bound(
     horizon_h: f64,
 ) -> CapacityBound {
     let mut terms = Vec::new();
+    let mut best = station_bound(plant, horizon_h, &mut terms);
+    let stations = best.0;
+    let (conn_min, conv_min) = traffic_bounds(
+        plant,
+        achieved,
+        (junctions, segments),
+        &mut terms,
+        &mut best,
+    );
+    CapacityBound {
+        per_hour: best.0,
+        limiting: best.1,
+        stations_per_hour: stations,
+        connectors_per_hour: conn_min,
+        conveyors_per_hour: conv_min,
+        terms,
+        definition: "least of: the station bound min(a + min(b, a + s0), c) with a = sum over incoming points of min(goods rate, loading rate), b = sum over outgoing points of min(order rate, unloading rate), c = sum of storage rates, s0 = initial stock per hour; and, for every junction server, connector and loop's busiest segment, achieved throughput x rate / pallets handled per hour (the throughput at which it would saturate at the analysed traffic mix)".into(),
+    }
+}
+
+/// The station bound and its terms; the bound with the stations that set it.
+fn station_bound(plant: &Plant, horizon_h: f64, terms: &mut Vec<BoundTerm>) -> (f64, String) {
     let rate = |p: &crate::model::plant::Point| 36000.0 / p.process.max(1) as f64;
     let (mut goods, mut load_cap, mut a) = (0.0, 0.0, 0.0);
     let (mut orders, mut unload_cap, mut b) = (0.0, 0.0, 0.0);
@@ -557,10 +605,27 @@ pub fn capacity_bound(
     push("initial stock per hour of horizon".into(), s0);
     push("station bound".into(), stations);
 
-    let mut best = (
+    (
         stations,
         station_limit(a, b, c, s0, goods, load_cap, orders, unload_cap),
-    );
+    )
+}
+/// The junction, connector and conveyor terms at the analysed traffic mix;
+/// `best` becomes the least bound so far. Returns the least connector and
+/// conveyor terms.
+fn traffic_bounds(
+    plant: &Plant,
+    achieved: f64,
+    (junctions, segments): (&[JunctionUse], &[SegmentUse]),
+    terms: &mut Vec<BoundTerm>,
+    best: &mut (f64, String),
+) -> (Option<f64>, Option<f64>) {
+    let mut push = |n: String, v: f64| {
+        terms.push(BoundTerm {
+            name: n,
+            per_hour: v,
+        })
+    };
     let mut conn_min: Option<f64> = None;
     for j in junctions {
         for (what, x, mu) in [
@@ -580,7 +645,7 @@ pub fn capacity_bound(
                 push(format!("{what} (at this traffic mix)"), v);
                 conn_min = Some(conn_min.map_or(v, |m: f64| m.min(v)));
                 if v < best.0 {
-                    best = (v, what);
+                    *best = (v, what);
                 }
             }
         }
@@ -602,19 +667,11 @@ pub fn capacity_bound(
             push(format!("{what} (at this traffic mix)"), v);
             conv_min = Some(conv_min.map_or(v, |m: f64| m.min(v)));
             if v < best.0 {
-                best = (v, what);
+                *best = (v, what);
             }
         }
     }
-    CapacityBound {
-        per_hour: best.0,
-        limiting: best.1,
-        stations_per_hour: stations,
-        connectors_per_hour: conn_min,
-        conveyors_per_hour: conv_min,
-        terms,
-        definition: "least of: the station bound min(a + min(b, a + s0), c) with a = sum over incoming points of min(goods rate, loading rate), b = sum over outgoing points of min(order rate, unloading rate), c = sum of storage rates, s0 = initial stock per hour; and, for every junction server, connector and loop's busiest segment, achieved throughput x rate / pallets handled per hour (the throughput at which it would saturate at the analysed traffic mix)".into(),
-    }
+    (conn_min, conv_min)
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -667,6 +724,19 @@ fn findings(
     segments: &[SegmentUse],
 ) -> (Vec<Binding>, Vec<String>) {
     let mut b: Vec<Binding> = Vec::new();
+    point_bindings(points, &mut b);
+    junction_bindings(junctions, &mut b);
+    conveyor_bindings(plant, segments, &mut b);
+    b.sort_by(|x, y| {
+        y.score
+            .total_cmp(&x.score)
+            .then(x.resource.cmp(&y.resource))
+    });
+    b.truncate(6);
+    (b, findings_notes(points))
+}
+/// How occupied every point is, and what it handles against its rate.
+fn point_bindings(points: &[PointUse], b: &mut Vec<Binding>) {
     for p in points {
         let occ = p.busy + p.blocked;
         let offered = match (p.kind.as_str(), p.offered_per_hour) {
@@ -701,6 +771,9 @@ fn findings(
             ),
         });
     }
+}
+/// Every junction's server and its connector.
+fn junction_bindings(junctions: &[JunctionUse], b: &mut Vec<Binding>) {
     for j in junctions {
         let occ = j.busy + j.blocked;
         b.push(Binding {
@@ -734,6 +807,9 @@ fn findings(
             ),
         });
     }
+}
+/// Every loop's busiest conveyor segment: the one that would saturate first.
+fn conveyor_bindings(plant: &Plant, segments: &[SegmentUse], b: &mut Vec<Binding>) {
     for lp in &plant.loops {
         let top = lp
             .segments
@@ -764,13 +840,10 @@ fn findings(
             });
         }
     }
-    b.sort_by(|x, y| {
-        y.score
-            .total_cmp(&x.score)
-            .then(x.resource.cmp(&y.resource))
-    });
-    b.truncate(6);
-
+}
+/// What the bindings do not say: points starved for empty pallets, and
+/// recirculation.
+fn findings_notes(points: &[PointUse]) -> Vec<String> {
     let mut notes = Vec::new();
     let starved: Vec<&PointUse> = {
         let mut v: Vec<&PointUse> = points.iter().filter(|p| p.starved >= 0.1).collect();
@@ -808,5 +881,5 @@ fn findings(
                 .join(", ")
         ));
     }
-    (b, notes)
+    notes
 }
