@@ -376,6 +376,65 @@ impl Layout {
 
     fn check(&self, v: &mut Validator<'_>) {
         use limits::*;
+        self.check_fields(v);
+        // Pitch out of range would make capacities meaningless (and huge):
+        // its own problem is reported above, so skip those checks then.
+        let pitch_ok = in_range(self.conveyor.pitch, PITCH_M);
+        let LoopTally {
+            buffers,
+            names,
+            loop_capacity,
+            demand_sum,
+            counts,
+        } = self.check_loops(v, pitch_ok);
+        for (kind, what) in [
+            (NodeKind::Incoming, "an incoming point"),
+            (NodeKind::Storage, "a storage point"),
+            (NodeKind::Outgoing, "an outgoing point"),
+        ] {
+            if counts.get(&kind).copied().unwrap_or(0) == 0 {
+                v.push(
+                    "loops",
+                    &format!("the plant needs at least {what}"),
+                    "loops:",
+                );
+            }
+        }
+        if counts.get(&NodeKind::Outgoing).copied().unwrap_or(0) > 0 && demand_sum <= 0.0 {
+            v.push(
+                "loops",
+                "the outgoing points' demand_weight must add up to more than 0",
+                "demand_weight",
+            );
+        }
+        if pitch_ok && loop_capacity > 0 && u64::from(self.pallets) > loop_capacity {
+            v.push(
+                "pallets",
+                &format!(
+                    "{} pallets do not fit: the loop segments hold at most {loop_capacity} (pallets start on the loops)",
+                    self.pallets
+                ),
+                "pallets:",
+            );
+        }
+        let connectors = self.check_connectors(v, &names, pitch_ok);
+        let places = loop_capacity + connectors + buffers;
+        // Only the sum is news: a single field out of range already says so.
+        if pitch_ok && !v.out_of_range && places > MAX_PLACES {
+            v.push(
+                "loops",
+                &format!(
+                    "the plant has {places} pallet places (loop segments {loop_capacity}, connectors {connectors}, point buffers {buffers}); the engine allocates every place and takes at most {MAX_PLACES}"
+                ),
+                "loops:",
+            );
+        }
+    }
+
+    /// The plant-wide fields: name, horizon, conveyor, the kinds' defaults,
+    /// pallets and the number of loops and nodes.
+    fn check_fields(&self, v: &mut Validator<'_>) {
+        use limits::*;
         if let Some(m) = name_problem(&self.name) {
             v.push("name", &m, "name:");
         }
@@ -439,16 +498,14 @@ impl Layout {
                 "loops:",
             );
         }
-        // Pitch out of range would make capacities meaningless (and huge):
-        // its own problem is reported above, so skip those checks then.
-        let pitch_ok = in_range(self.conveyor.pitch, PITCH_M);
-        let mut buffers: u64 = 0;
-        let mut names: HashMap<&str, (usize, usize, NodeKind)> = HashMap::new();
+    }
+
+    /// Every loop and its nodes; what the plant-wide checks need from them.
+    fn check_loops(&self, v: &mut Validator<'_>, pitch_ok: bool) -> LoopTally<'_> {
+        use limits::*;
+        let mut t = LoopTally::default();
         let mut loop_names: HashMap<&str, usize> = HashMap::new();
         let pitch = self.conveyor.pitch;
-        let mut loop_capacity: u64 = 0;
-        let mut demand_sum = 0.0;
-        let mut counts: HashMap<NodeKind, usize> = HashMap::new();
         for (li, lp) in self.loops.iter().enumerate() {
             let lpath = format!("loops[{li}]");
             let lneedle = quoted(&lp.name);
@@ -480,25 +537,39 @@ impl Layout {
                 );
                 continue;
             }
-            for (ni, n) in lp.nodes.iter().enumerate() {
-                let npath = format!("{lpath}.nodes[{ni}]");
-                let nneedle = quoted(&n.name);
-                *counts.entry(n.kind).or_default() += 1;
-                if let Some(m) = name_problem(&n.name) {
-                    v.push(&format!("{npath}.name"), &m, &nneedle);
-                }
-                if let Some((pl, pn, _)) = names.insert(n.name.as_str(), (li, ni, n.kind)) {
-                    v.push(
-                        &format!("{npath}.name"),
-                        &format!(
-                            "node name \"{}\" is already used by loops[{pl}].nodes[{pn}]",
-                            n.name
-                        ),
-                        &nneedle,
-                    );
-                }
-                if !(n.at >= 0.0 && n.at < lp.length) {
-                    v.push(
+            self.check_nodes(v, (li, lp), &lpath, &mut t);
+            t.loop_capacity += Self::segment_capacities(v, lp, &lpath, pitch, pitch_ok);
+        }
+        t
+    }
+
+    /// A loop's nodes: names, positions in travel order, overrides.
+    fn check_nodes<'a>(
+        &self,
+        v: &mut Validator<'_>,
+        (li, lp): (usize, &'a Loop),
+        lpath: &str,
+        t: &mut LoopTally<'a>,
+    ) {
+        for (ni, n) in lp.nodes.iter().enumerate() {
+            let npath = format!("{lpath}.nodes[{ni}]");
+            let nneedle = quoted(&n.name);
+            *t.counts.entry(n.kind).or_default() += 1;
+            if let Some(m) = name_problem(&n.name) {
+                v.push(&format!("{npath}.name"), &m, &nneedle);
+            }
+            if let Some((pl, pn, _)) = t.names.insert(n.name.as_str(), (li, ni, n.kind)) {
+                v.push(
+                    &format!("{npath}.name"),
+                    &format!(
+                        "node name \"{}\" is already used by loops[{pl}].nodes[{pn}]",
+                        n.name
+                    ),
+                    &nneedle,
+                );
+            }
+            if !(n.at >= 0.0 && n.at < lp.length) {
+                v.push(
                         &format!("{npath}.at"),
                         &format!(
                             "position {} m is outside the loop [0, {}) m: the loop is not a closed cycle",
@@ -506,11 +577,11 @@ impl Layout {
                         ),
                         &nneedle,
                     );
-                }
-                if ni > 0 {
-                    let prev = &lp.nodes[ni - 1];
-                    if n.at <= prev.at {
-                        v.push(
+            }
+            if ni > 0 {
+                let prev = &lp.nodes[ni - 1];
+                if n.at <= prev.at {
+                    v.push(
                             &format!("{npath}.at"),
                             &format!(
                                 "position {} m is not after {} at {} m: nodes must be listed in travel order, or the loop is not a cycle",
@@ -518,25 +589,36 @@ impl Layout {
                             ),
                             &nneedle,
                         );
-                    }
                 }
-                self.check_node(v, &npath, &nneedle, n, &mut demand_sum);
-                buffers += u64::from(self.buffer_of(n));
             }
-            // Segment capacities, once positions are sane.
-            let k = lp.nodes.len();
-            for ni in 0..k {
-                let a = &lp.nodes[ni];
-                let b = &lp.nodes[(ni + 1) % k];
-                let len = if ni + 1 < k {
-                    b.at - a.at
-                } else {
-                    lp.length - a.at + b.at
-                };
-                if len > 0.0 && pitch_ok {
-                    let cap = capacity(len, pitch);
-                    if cap == 0 {
-                        v.push(
+            self.check_node(v, &npath, &nneedle, n, &mut t.demand_sum);
+            t.buffers += u64::from(self.buffer_of(n));
+        }
+    }
+
+    /// Segment capacities of one loop, once positions are sane; returns the
+    /// pallet places its segments hold.
+    fn segment_capacities(
+        v: &mut Validator<'_>,
+        lp: &Loop,
+        lpath: &str,
+        pitch: f64,
+        pitch_ok: bool,
+    ) -> u64 {
+        let mut loop_capacity: u64 = 0;
+        let k = lp.nodes.len();
+        for ni in 0..k {
+            let a = &lp.nodes[ni];
+            let b = &lp.nodes[(ni + 1) % k];
+            let len = if ni + 1 < k {
+                b.at - a.at
+            } else {
+                lp.length - a.at + b.at
+            };
+            if len > 0.0 && pitch_ok {
+                let cap = capacity(len, pitch);
+                if cap == 0 {
+                    v.push(
                             &format!("{lpath}.nodes[{ni}].at"),
                             &format!(
                                 "segment {} -> {} is {len} m, shorter than one pallet pitch ({pitch} m): its capacity would be 0",
@@ -544,53 +626,11 @@ impl Layout {
                             ),
                             &quoted(&a.name),
                         );
-                    }
-                    loop_capacity += cap as u64;
                 }
+                loop_capacity += cap as u64;
             }
         }
-        for (kind, what) in [
-            (NodeKind::Incoming, "an incoming point"),
-            (NodeKind::Storage, "a storage point"),
-            (NodeKind::Outgoing, "an outgoing point"),
-        ] {
-            if counts.get(&kind).copied().unwrap_or(0) == 0 {
-                v.push(
-                    "loops",
-                    &format!("the plant needs at least {what}"),
-                    "loops:",
-                );
-            }
-        }
-        if counts.get(&NodeKind::Outgoing).copied().unwrap_or(0) > 0 && demand_sum <= 0.0 {
-            v.push(
-                "loops",
-                "the outgoing points' demand_weight must add up to more than 0",
-                "demand_weight",
-            );
-        }
-        if pitch_ok && loop_capacity > 0 && u64::from(self.pallets) > loop_capacity {
-            v.push(
-                "pallets",
-                &format!(
-                    "{} pallets do not fit: the loop segments hold at most {loop_capacity} (pallets start on the loops)",
-                    self.pallets
-                ),
-                "pallets:",
-            );
-        }
-        let connectors = self.check_connectors(v, &names, pitch_ok);
-        let places = loop_capacity + connectors + buffers;
-        // Only the sum is news: a single field out of range already says so.
-        if pitch_ok && !v.out_of_range && places > MAX_PLACES {
-            v.push(
-                "loops",
-                &format!(
-                    "the plant has {places} pallet places (loop segments {loop_capacity}, connectors {connectors}, point buffers {buffers}); the engine allocates every place and takes at most {MAX_PLACES}"
-                ),
-                "loops:",
-            );
-        }
+        loop_capacity
     }
 
     /// The buffer a point node has (0 for junctions and merges).
@@ -697,122 +737,176 @@ impl Layout {
         for (ci, c) in self.connectors.iter().enumerate() {
             let cpath = format!("connectors[{ci}]");
             let needle = format!("from: {}", quoted(&c.from));
-            v.upto(
-                &format!("{cpath}.length"),
-                c.length,
-                limits::MAX_LENGTH_M,
-                "m",
+            places += self.connector_fields(v, (&cpath, &needle), c, pitch_ok);
+            let used = (&mut from_used, &mut to_used);
+            connector_ends(v, (&cpath, &needle), (ci, c), names, used);
+        }
+        dangling_nodes(v, names, (&from_used, &to_used));
+        places
+    }
+
+    /// A connector's length, speed and capacity; returns the pallet places
+    /// it adds (0 when its numbers are wrong).
+    fn connector_fields(
+        &self,
+        v: &mut Validator<'_>,
+        (cpath, needle): (&str, &str),
+        c: &Connector,
+        pitch_ok: bool,
+    ) -> u64 {
+        let mut places: u64 = 0;
+        v.upto(
+            &format!("{cpath}.length"),
+            c.length,
+            limits::MAX_LENGTH_M,
+            "m",
+            &needle,
+        );
+        if let Some(s) = c.speed {
+            v.within(
+                &format!("{cpath}.speed"),
+                s,
+                limits::SPEED_M_S,
+                "m/s",
                 &needle,
             );
-            if let Some(s) = c.speed {
-                v.within(
-                    &format!("{cpath}.speed"),
-                    s,
-                    limits::SPEED_M_S,
-                    "m/s",
-                    &needle,
-                );
-            }
-            let fits = (pitch_ok && c.length > 0.0 && c.length <= limits::MAX_LENGTH_M)
-                .then(|| capacity(c.length, self.conveyor.pitch));
-            match (c.cap, fits) {
-                (Some(0), _) => v.push(&format!("{cpath}.cap"), "must be at least 1", &needle),
-                (_, Some(0)) => v.push(
-                    &format!("{cpath}.length"),
-                    &format!(
-                        "{} m is shorter than one pallet pitch ({} m): the connector holds no pallet",
-                        c.length, self.conveyor.pitch
-                    ),
-                    &needle,
-                ),
-                (Some(cap), Some(fit)) if cap > fit => v.push(
-                    &format!("{cpath}.cap"),
-                    &format!(
-                        "{cap} pallets do not fit on {} m at pitch {} m: at most {fit}",
-                        c.length, self.conveyor.pitch
-                    ),
-                    &needle,
-                ),
-                (cap, Some(fit)) => places += u64::from(cap.unwrap_or(fit)),
-                _ => {}
-            }
-            let from = names.get(c.from.as_str());
-            let to = names.get(c.to.as_str());
-            match from {
-                None => v.push(
-                    &format!("{cpath}.from"),
-                    &format!("unknown node \"{}\"", c.from),
-                    &needle,
-                ),
-                Some((_, _, k)) if *k != NodeKind::Junction => v.push(
-                    &format!("{cpath}.from"),
-                    &format!(
-                        "\"{}\" is a {k:?}, but a connector leaves from a Junction",
-                        c.from
-                    ),
-                    &needle,
-                ),
-                _ => {}
-            }
-            match to {
-                None => v.push(
-                    &format!("{cpath}.to"),
-                    &format!("unknown node \"{}\"", c.to),
-                    &needle,
-                ),
-                Some((_, _, k)) if *k != NodeKind::Merge => v.push(
-                    &format!("{cpath}.to"),
-                    &format!("\"{}\" is a {k:?}, but a connector joins a Merge", c.to),
-                    &needle,
-                ),
-                _ => {}
-            }
-            if let (Some((fl, _, _)), Some((tl, _, _))) = (from, to) {
-                if fl == tl {
-                    v.push(
-                        &cpath,
-                        &format!(
-                            "connects {} and {} on the same loop; a connector joins two loops",
-                            c.from, c.to
-                        ),
-                        &needle,
-                    );
-                }
-            }
-            if let Some(prev) = from_used.insert(c.from.as_str(), ci) {
-                v.push(
-                    &format!("{cpath}.from"),
-                    &format!("junction \"{}\" already feeds connectors[{prev}]", c.from),
-                    &needle,
-                );
-            }
-            if let Some(prev) = to_used.insert(c.to.as_str(), ci) {
-                v.push(
-                    &format!("{cpath}.to"),
-                    &format!("merge \"{}\" is already fed by connectors[{prev}]", c.to),
-                    &needle,
-                );
-            }
         }
-        let mut dangling: Vec<(&str, &(usize, usize, NodeKind))> = names
-            .iter()
-            .filter(|(name, (_, _, k))| match k {
-                NodeKind::Junction => !from_used.contains_key(*name),
-                NodeKind::Merge => !to_used.contains_key(*name),
-                _ => false,
-            })
-            .map(|(n, i)| (*n, i))
-            .collect();
-        dangling.sort_by_key(|(_, (l, n, _))| (*l, *n));
-        for (name, (li, ni, k)) in dangling {
-            v.push(
-                &format!("loops[{li}].nodes[{ni}]"),
-                &format!("{k:?} \"{name}\" has no connector"),
-                &quoted(name),
-            );
+        let fits = (pitch_ok && c.length > 0.0 && c.length <= limits::MAX_LENGTH_M)
+            .then(|| capacity(c.length, self.conveyor.pitch));
+        match (c.cap, fits) {
+            (Some(0), _) => v.push(&format!("{cpath}.cap"), "must be at least 1", &needle),
+            (_, Some(0)) => v.push(
+                &format!("{cpath}.length"),
+                &format!(
+                    "{} m is shorter than one pallet pitch ({} m): the connector holds no pallet",
+                    c.length, self.conveyor.pitch
+                ),
+                &needle,
+            ),
+            (Some(cap), Some(fit)) if cap > fit => v.push(
+                &format!("{cpath}.cap"),
+                &format!(
+                    "{cap} pallets do not fit on {} m at pitch {} m: at most {fit}",
+                    c.length, self.conveyor.pitch
+                ),
+                &needle,
+            ),
+            (cap, Some(fit)) => places += u64::from(cap.unwrap_or(fit)),
+            _ => {}
         }
         places
     }
+}
+
+/// Which junction / merge a connector uses for each end.
+type EndsUsed<'a> = HashMap<&'a str, usize>;
+
+/// A connector's ends: known nodes of the right kinds, on two loops, each
+/// used by one connector only.
+fn connector_ends<'a>(
+    v: &mut Validator<'_>,
+    (cpath, needle): (&str, &str),
+    (ci, c): (usize, &'a Connector),
+    names: &HashMap<&str, (usize, usize, NodeKind)>,
+    (from_used, to_used): (&mut EndsUsed<'a>, &mut EndsUsed<'a>),
+) {
+    let from = names.get(c.from.as_str());
+    let to = names.get(c.to.as_str());
+    match from {
+        None => v.push(
+            &format!("{cpath}.from"),
+            &format!("unknown node \"{}\"", c.from),
+            &needle,
+        ),
+        Some((_, _, k)) if *k != NodeKind::Junction => v.push(
+            &format!("{cpath}.from"),
+            &format!(
+                "\"{}\" is a {k:?}, but a connector leaves from a Junction",
+                c.from
+            ),
+            &needle,
+        ),
+        _ => {}
+    }
+    match to {
+        None => v.push(
+            &format!("{cpath}.to"),
+            &format!("unknown node \"{}\"", c.to),
+            &needle,
+        ),
+        Some((_, _, k)) if *k != NodeKind::Merge => v.push(
+            &format!("{cpath}.to"),
+            &format!("\"{}\" is a {k:?}, but a connector joins a Merge", c.to),
+            &needle,
+        ),
+        _ => {}
+    }
+    if let (Some((fl, _, _)), Some((tl, _, _))) = (from, to) {
+        if fl == tl {
+            v.push(
+                &cpath,
+                &format!(
+                    "connects {} and {} on the same loop; a connector joins two loops",
+                    c.from, c.to
+                ),
+                &needle,
+            );
+        }
+    }
+    if let Some(prev) = from_used.insert(c.from.as_str(), ci) {
+        v.push(
+            &format!("{cpath}.from"),
+            &format!("junction \"{}\" already feeds connectors[{prev}]", c.from),
+            &needle,
+        );
+    }
+    if let Some(prev) = to_used.insert(c.to.as_str(), ci) {
+        v.push(
+            &format!("{cpath}.to"),
+            &format!("merge \"{}\" is already fed by connectors[{prev}]", c.to),
+            &needle,
+        );
+    }
+}
+
+/// Junctions and merges no connector uses: a plant must not leave them dangling.
+fn dangling_nodes(
+    v: &mut Validator<'_>,
+    names: &HashMap<&str, (usize, usize, NodeKind)>,
+    (from_used, to_used): (&EndsUsed<'_>, &EndsUsed<'_>),
+) {
+    let mut dangling: Vec<(&str, &(usize, usize, NodeKind))> = names
+        .iter()
+        .filter(|(name, (_, _, k))| match k {
+            NodeKind::Junction => !from_used.contains_key(*name),
+            NodeKind::Merge => !to_used.contains_key(*name),
+            _ => false,
+        })
+        .map(|(n, i)| (*n, i))
+        .collect();
+    dangling.sort_by_key(|(_, (l, n, _))| (*l, *n));
+    for (name, (li, ni, k)) in dangling {
+        v.push(
+            &format!("loops[{li}].nodes[{ni}]"),
+            &format!("{k:?} \"{name}\" has no connector"),
+            &quoted(name),
+        );
+    }
+}
+
+/// What the walk over the loops gathers for the plant-wide checks.
+#[derive(Default)]
+struct LoopTally<'a> {
+    /// Pallet places in point buffers.
+    buffers: u64,
+    /// Every node by name: loop, index, kind.
+    names: HashMap<&'a str, (usize, usize, NodeKind)>,
+    /// Pallet places on loop segments.
+    loop_capacity: u64,
+    /// The outgoing points' valid demand weights, summed.
+    demand_sum: f64,
+    /// Nodes per kind.
+    counts: HashMap<NodeKind, usize>,
 }
 
 fn quoted(s: &str) -> String {
