@@ -185,29 +185,7 @@ impl Param {
     }
 
     fn resolve(path: &str, layout: &Layout) -> Result<Param, String> {
-        let simple = match path {
-            "pallets" => Some(Param::Pallets),
-            "horizon_s" => Some(Param::HorizonS),
-            "demand_scale" => Some(Param::DemandScale),
-            "arrival_scale" => Some(Param::ArrivalScale),
-            "orders.per_hour" => Some(Param::OrdersPerHour),
-            "conveyor.speed" => Some(Param::ConveyorSpeed),
-            "conveyor.pitch" => Some(Param::ConveyorPitch),
-            "incoming.buffer" => Some(Param::IncomingBuffer),
-            "incoming.process_s" => Some(Param::IncomingProcessS),
-            "incoming.arrivals_per_hour" => Some(Param::IncomingArrivals),
-            "storage.buffer" => Some(Param::StorageBuffer),
-            "storage.process_s" => Some(Param::StorageProcessS),
-            "storage.initial_stock" => Some(Param::StorageInitialStock),
-            "outgoing.buffer" => Some(Param::OutgoingBuffer),
-            "outgoing.process_s" => Some(Param::OutgoingProcessS),
-            "junction.process_s" => Some(Param::JunctionProcessS),
-            "connector.cap" => Some(Param::Connector(None, ConnField::Cap)),
-            "connector.speed" => Some(Param::Connector(None, ConnField::Speed)),
-            "connector.length" => Some(Param::Connector(None, ConnField::Length)),
-            _ => None,
-        };
-        if let Some(p) = simple {
+        if let Some(p) = simple_param(path) {
             return Ok(p);
         }
         let (head, field) = match path.rsplit_once("].") {
@@ -215,86 +193,13 @@ impl Param {
             None => return Err(String::new()),
         };
         if let Some(name) = head.strip_prefix("connector[") {
-            let f = match field {
-                "cap" => ConnField::Cap,
-                "speed" => ConnField::Speed,
-                "length" => ConnField::Length,
-                _ => {
-                    return Err(format!(
-                        " (a connector has cap, speed and length, not \"{field}\")"
-                    ))
-                }
-            };
-            let idx = layout
-                .connectors
-                .iter()
-                .position(|c| c.from == name)
-                .or_else(|| {
-                    name.parse::<usize>()
-                        .ok()
-                        .filter(|&i| i < layout.connectors.len())
-                });
-            return match idx {
-                Some(i) => Ok(Param::Connector(Some(i), f)),
-                None => Err(format!(
-                    " (no connector \"{name}\"; connectors leave from: {})",
-                    layout
-                        .connectors
-                        .iter()
-                        .map(|c| c.from.as_str())
-                        .collect::<Vec<_>>()
-                        .join(", ")
-                )),
-            };
+            return connector_param(name, field, layout);
         }
         if let Some(name) = head.strip_prefix("loop[") {
-            let f = match field {
-                "length" => LoopField::Length,
-                "speed" => LoopField::Speed,
-                _ => return Err(format!(" (a loop has length and speed, not \"{field}\")")),
-            };
-            let idx = layout
-                .loops
-                .iter()
-                .position(|l| l.name == name)
-                .or_else(|| {
-                    name.parse::<usize>()
-                        .ok()
-                        .filter(|&i| i < layout.loops.len())
-                });
-            return match idx {
-                Some(i) => Ok(Param::Loop(i, f)),
-                None => Err(format!(
-                    " (no loop \"{name}\"; loops: {})",
-                    layout
-                        .loops
-                        .iter()
-                        .map(|l| l.name.as_str())
-                        .collect::<Vec<_>>()
-                        .join(", ")
-                )),
-            };
+            return loop_param(name, field, layout);
         }
         if let Some(name) = head.strip_prefix("node[") {
-            let f = match field {
-                "at" => NodeField::At,
-                "buffer" => NodeField::Buffer,
-                "process_s" => NodeField::ProcessS,
-                "stock" => NodeField::Stock,
-                "arrivals_per_hour" => NodeField::ArrivalsPerHour,
-                "demand_weight" => NodeField::DemandWeight,
-                _ => {
-                    return Err(format!(
-                        " (a node has at, buffer, process_s, stock, arrivals_per_hour and demand_weight, not \"{field}\")"
-                    ))
-                }
-            };
-            for (li, lp) in layout.loops.iter().enumerate() {
-                if let Some(ni) = lp.nodes.iter().position(|n| n.name == name) {
-                    return Ok(Param::Node(li, ni, f));
-                }
-            }
-            return Err(format!(" (no node \"{name}\" in layout {})", layout.name));
+            return node_param(name, field, layout);
         }
         Err(String::new())
     }
@@ -385,26 +290,23 @@ impl Param {
     pub fn apply(&self, layout: &mut Layout, v: f64) {
         // Integral values were checked to be whole and within u32 at parse time.
         let u = v as u32;
-        let every =
-            |layout: &mut Layout, kind: NodeKind, f: &dyn Fn(&mut crate::model::layout::Node)| {
-                for lp in &mut layout.loops {
-                    for n in lp.nodes.iter_mut().filter(|n| n.kind == kind) {
-                        f(n);
-                    }
-                }
-            };
-        // A per-node override would silently shadow the plant-wide value, so
-        // plant-wide paths rewrite existing overrides too.
-        let set_buffer = |n: &mut crate::model::layout::Node| {
-            if n.buffer.is_some() {
-                n.buffer = Some(u);
-            }
-        };
-        let set_process = |n: &mut crate::model::layout::Node| {
-            if n.process_s.is_some() {
-                n.process_s = Some(v);
-            }
-        };
+        match *self {
+            Param::Connector(which, f) => apply_connector(layout, which, f, (v, u)),
+            Param::Node(li, ni, f) => apply_node(layout, (li, ni), f, (v, u)),
+            Param::Loop(li, f) => apply_loop(layout, li, f, v),
+            Param::Pallets
+            | Param::HorizonS
+            | Param::DemandScale
+            | Param::ArrivalScale
+            | Param::OrdersPerHour
+            | Param::ConveyorSpeed
+            | Param::ConveyorPitch => self.apply_plant(layout, v, u),
+            _ => self.apply_default(layout, v, u),
+        }
+    }
+
+    /// Writes a plant-wide number (pallets, horizon, rates, conveyor).
+    fn apply_plant(&self, layout: &mut Layout, v: f64, u: u32) {
         match *self {
             Param::Pallets => layout.pallets = u,
             Param::HorizonS => layout.horizon_s = v,
@@ -427,6 +329,26 @@ impl Param {
                 }
             }
             Param::ConveyorPitch => layout.conveyor.pitch = v,
+            // The kinds' defaults and single items have their own writers.
+            _ => {}
+        }
+    }
+
+    /// Writes a kind's default (buffer, process time, rate, stock).
+    fn apply_default(&self, layout: &mut Layout, v: f64, u: u32) {
+        // A per-node override would silently shadow the plant-wide value, so
+        // plant-wide paths rewrite existing overrides too.
+        let set_buffer = |n: &mut crate::model::layout::Node| {
+            if n.buffer.is_some() {
+                n.buffer = Some(u);
+            }
+        };
+        let set_process = |n: &mut crate::model::layout::Node| {
+            if n.process_s.is_some() {
+                n.process_s = Some(v);
+            }
+        };
+        match *self {
             Param::IncomingBuffer => {
                 layout.incoming.buffer = u;
                 every(layout, NodeKind::Incoming, &set_buffer);
@@ -471,51 +393,184 @@ impl Param {
                 layout.junction.process_s = v;
                 every(layout, NodeKind::Junction, &set_process);
             }
-            Param::Connector(which, f) => {
-                for (i, c) in layout.connectors.iter_mut().enumerate() {
-                    if which.is_some_and(|w| w != i) {
-                        continue;
-                    }
-                    match f {
-                        ConnField::Cap => c.cap = Some(u),
-                        ConnField::Speed => c.speed = Some(v),
-                        ConnField::Length => c.length = v,
-                    }
-                }
-            }
-            Param::Node(li, ni, f) => {
-                if let Some(n) = layout.loops.get_mut(li).and_then(|l| l.nodes.get_mut(ni)) {
-                    match f {
-                        NodeField::At => n.at = v,
-                        NodeField::Buffer => n.buffer = Some(u),
-                        NodeField::ProcessS => n.process_s = Some(v),
-                        NodeField::Stock => n.stock = Some(u),
-                        NodeField::ArrivalsPerHour => n.arrivals_per_hour = Some(v),
-                        NodeField::DemandWeight => n.demand_weight = Some(v),
-                    }
-                }
-            }
-            Param::Loop(li, f) => {
-                if let Some(l) = layout.loops.get_mut(li) {
-                    match f {
-                        LoopField::Length => {
-                            // Points keep their place relative to the loop, so a
-                            // longer loop means longer segments between them.
-                            if l.length > 0.0 && l.length.is_finite() {
-                                let k = v / l.length;
-                                for n in &mut l.nodes {
-                                    n.at *= k;
-                                }
-                            }
-                            l.length = v;
-                        }
-                        LoopField::Speed => l.speed = Some(v),
-                    }
-                }
-            }
+            // Plant-wide numbers and single items have their own writers.
+            _ => {}
         }
     }
+}
 
+/// The plant-wide paths, which need no layout to resolve.
+fn simple_param(path: &str) -> Option<Param> {
+    match path {
+        "pallets" => Some(Param::Pallets),
+        "horizon_s" => Some(Param::HorizonS),
+        "demand_scale" => Some(Param::DemandScale),
+        "arrival_scale" => Some(Param::ArrivalScale),
+        "orders.per_hour" => Some(Param::OrdersPerHour),
+        "conveyor.speed" => Some(Param::ConveyorSpeed),
+        "conveyor.pitch" => Some(Param::ConveyorPitch),
+        "incoming.buffer" => Some(Param::IncomingBuffer),
+        "incoming.process_s" => Some(Param::IncomingProcessS),
+        "incoming.arrivals_per_hour" => Some(Param::IncomingArrivals),
+        "storage.buffer" => Some(Param::StorageBuffer),
+        "storage.process_s" => Some(Param::StorageProcessS),
+        "storage.initial_stock" => Some(Param::StorageInitialStock),
+        "outgoing.buffer" => Some(Param::OutgoingBuffer),
+        "outgoing.process_s" => Some(Param::OutgoingProcessS),
+        "junction.process_s" => Some(Param::JunctionProcessS),
+        "connector.cap" => Some(Param::Connector(None, ConnField::Cap)),
+        "connector.speed" => Some(Param::Connector(None, ConnField::Speed)),
+        "connector.length" => Some(Param::Connector(None, ConnField::Length)),
+        _ => None,
+    }
+}
+
+/// `connector[J].field`: by the junction it leaves from, or by index.
+fn connector_param(name: &str, field: &str, layout: &Layout) -> Result<Param, String> {
+    let f = match field {
+        "cap" => ConnField::Cap,
+        "speed" => ConnField::Speed,
+        "length" => ConnField::Length,
+        _ => {
+            return Err(format!(
+                " (a connector has cap, speed and length, not \"{field}\")"
+            ))
+        }
+    };
+    let idx = layout
+        .connectors
+        .iter()
+        .position(|c| c.from == name)
+        .or_else(|| {
+            name.parse::<usize>()
+                .ok()
+                .filter(|&i| i < layout.connectors.len())
+        });
+    match idx {
+        Some(i) => Ok(Param::Connector(Some(i), f)),
+        None => Err(format!(
+            " (no connector \"{name}\"; connectors leave from: {})",
+            layout
+                .connectors
+                .iter()
+                .map(|c| c.from.as_str())
+                .collect::<Vec<_>>()
+                .join(", ")
+        )),
+    }
+}
+
+/// `loop[L].field`: by name or by index.
+fn loop_param(name: &str, field: &str, layout: &Layout) -> Result<Param, String> {
+    let f = match field {
+        "length" => LoopField::Length,
+        "speed" => LoopField::Speed,
+        _ => return Err(format!(" (a loop has length and speed, not \"{field}\")")),
+    };
+    let idx = layout
+        .loops
+        .iter()
+        .position(|l| l.name == name)
+        .or_else(|| {
+            name.parse::<usize>()
+                .ok()
+                .filter(|&i| i < layout.loops.len())
+        });
+    match idx {
+        Some(i) => Ok(Param::Loop(i, f)),
+        None => Err(format!(
+            " (no loop \"{name}\"; loops: {})",
+            layout
+                .loops
+                .iter()
+                .map(|l| l.name.as_str())
+                .collect::<Vec<_>>()
+                .join(", ")
+        )),
+    }
+}
+
+/// `node[N].field`: by name.
+fn node_param(name: &str, field: &str, layout: &Layout) -> Result<Param, String> {
+    let f = match field {
+                "at" => NodeField::At,
+                "buffer" => NodeField::Buffer,
+                "process_s" => NodeField::ProcessS,
+                "stock" => NodeField::Stock,
+                "arrivals_per_hour" => NodeField::ArrivalsPerHour,
+                "demand_weight" => NodeField::DemandWeight,
+                _ => {
+                    return Err(format!(
+                        " (a node has at, buffer, process_s, stock, arrivals_per_hour and demand_weight, not \"{field}\")"
+                    ))
+                }
+            };
+    for (li, lp) in layout.loops.iter().enumerate() {
+        if let Some(ni) = lp.nodes.iter().position(|n| n.name == name) {
+            return Ok(Param::Node(li, ni, f));
+        }
+    }
+    Err(format!(" (no node \"{name}\" in layout {})", layout.name))
+}
+
+/// Runs `f` on every node of `kind`.
+fn every(layout: &mut Layout, kind: NodeKind, f: &dyn Fn(&mut crate::model::layout::Node)) {
+    for lp in &mut layout.loops {
+        for n in lp.nodes.iter_mut().filter(|n| n.kind == kind) {
+            f(n);
+        }
+    }
+}
+
+/// Writes a field of one connector (`which`) or of every one (None).
+fn apply_connector(layout: &mut Layout, which: Option<usize>, f: ConnField, (v, u): (f64, u32)) {
+    for (i, c) in layout.connectors.iter_mut().enumerate() {
+        if which.is_some_and(|w| w != i) {
+            continue;
+        }
+        match f {
+            ConnField::Cap => c.cap = Some(u),
+            ConnField::Speed => c.speed = Some(v),
+            ConnField::Length => c.length = v,
+        }
+    }
+}
+
+/// Writes a field of one node (loop index, node index); absent: nothing.
+fn apply_node(layout: &mut Layout, (li, ni): (usize, usize), f: NodeField, (v, u): (f64, u32)) {
+    if let Some(n) = layout.loops.get_mut(li).and_then(|l| l.nodes.get_mut(ni)) {
+        match f {
+            NodeField::At => n.at = v,
+            NodeField::Buffer => n.buffer = Some(u),
+            NodeField::ProcessS => n.process_s = Some(v),
+            NodeField::Stock => n.stock = Some(u),
+            NodeField::ArrivalsPerHour => n.arrivals_per_hour = Some(v),
+            NodeField::DemandWeight => n.demand_weight = Some(v),
+        }
+    }
+}
+
+/// Writes a field of one loop; absent: nothing.
+fn apply_loop(layout: &mut Layout, li: usize, f: LoopField, v: f64) {
+    if let Some(l) = layout.loops.get_mut(li) {
+        match f {
+            LoopField::Length => {
+                // Points keep their place relative to the loop, so a
+                // longer loop means longer segments between them.
+                if l.length > 0.0 && l.length.is_finite() {
+                    let k = v / l.length;
+                    for n in &mut l.nodes {
+                        n.at *= k;
+                    }
+                }
+                l.length = v;
+            }
+            LoopField::Speed => l.speed = Some(v),
+        }
+    }
+}
+
+impl Param {
     /// Checks that `v` suits this parameter: whole and within `u32` for
     /// counts, not negative for the rest. Layout validation judges the rest
     /// (ranges, capacities) once the value is applied.
