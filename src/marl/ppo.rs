@@ -213,7 +213,6 @@ impl Trainer {
     /// the advantages and the collecting policy's log-probabilities.
     pub fn prepare(&self, episodes: &[TrainingEpisode]) -> Result<Batch> {
         let spec: &NetSpec = &self.nets.spec;
-        let dev = Device::Cpu;
         let critics = spec
             .critic_names()
             .iter()
@@ -227,110 +226,15 @@ impl Trainer {
                 AgentClass::Incoming => (0, spec.n_incoming),
                 AgentClass::Junction => (spec.n_incoming, spec.n_junction),
             };
-            let na = spec.n_actions(class);
             for g in 0..spec.n_actors(class) {
                 let agents: Vec<usize> = (first..first + count)
                     .filter(|a| spec.actor_index(a - first) == g)
                     .collect();
-                let mut obs = Vec::new();
-                let mut actions = Vec::new();
-                let mut returns = Vec::new();
-                let mut mask_rows = Vec::new();
-                let mut assisted = Vec::new();
-                let mut locals = Vec::new();
-                let mut masked = false;
-                for ep in episodes {
-                    for &a in &agents {
-                        let t = &ep.traces[a];
-                        if t.rewards.len() != t.actions.len() {
-                            return Err(MarlError::Internal(format!(
-                                "agent {a}: {} rewards for {} actions",
-                                t.rewards.len(),
-                                t.actions.len()
-                            )));
-                        }
-                        match self.cfg.time_horizon_s {
-                            Some(h) => time_discounted_returns(
-                                &t.rewards,
-                                &t.ticks,
-                                h * TICKS_PER_SECOND,
-                                &mut ret,
-                            ),
-                            None => discounted_returns(&t.rewards, self.cfg.gamma, &mut ret),
-                        }
-                        obs.extend_from_slice(&t.obs);
-                        actions.extend_from_slice(&t.actions);
-                        returns.extend_from_slice(&ret);
-                        assisted.extend(t.by_actor.iter().map(|&b| if b { 0.0f32 } else { 1.0 }));
-                        locals.extend(std::iter::repeat_n(a - first, t.len()));
-                        let m = &self.masks[a];
-                        masked |= m.iter().any(|&x| !x);
-                        for _ in 0..t.len() {
-                            mask_rows.extend(m.iter().map(|&x| if x { 0.0f32 } else { -1e9 }));
-                        }
-                    }
+                let rows = self.gather(episodes, (&agents, first), &mut ret)?;
+                let sums = (&mut all_returns, &mut all_values);
+                if let Some(group) = self.group((class, g), rows, &critics, sums)? {
+                    groups.push(group);
                 }
-                let n = actions.len();
-                if n == 0 {
-                    continue;
-                }
-                let actor_in = if spec.is_per_storage(class) {
-                    let f = self.features.as_ref().ok_or_else(|| {
-                        MarlError::Internal(
-                            "per-storage actors without the plant's features".into(),
-                        )
-                    })?;
-                    let (rows, width) = (f.storages(), f.len());
-                    let mut x = vec![0.0f32; n * rows * width];
-                    for (i, &local) in locals.iter().enumerate() {
-                        f.write(
-                            local,
-                            &obs[i * spec.obs_len..(i + 1) * spec.obs_len],
-                            &mut x[i * rows * width..(i + 1) * rows * width],
-                        );
-                    }
-                    Some(Tensor::from_vec(x, (n, rows, width), &dev)?)
-                } else {
-                    None
-                };
-                let obs = Tensor::from_vec(obs, (n, spec.obs_len), &dev)?;
-                let actor_in = actor_in.unwrap_or_else(|| obs.clone());
-                let actions = Tensor::from_vec(actions, n, &dev)?;
-                all_returns.extend_from_slice(&returns);
-                let returns = Tensor::from_vec(returns, n, &dev)?;
-                let mask = if masked {
-                    Some(Tensor::from_vec(mask_rows, (n, na), &dev)?)
-                } else {
-                    None
-                };
-                let mlp = self.nets.mlp(&NetSpec::actor_name(class, g))?;
-                let critic = spec.critic_index(class);
-                let logp_old = log_probs(&mlp, &actor_in, mask.as_ref())?
-                    .gather(&actions.unsqueeze(1)?, 1)?
-                    .squeeze(1)?
-                    .detach();
-                let v = critics[critic].forward(&obs)?.squeeze(1)?.detach();
-                all_values.extend(v.to_vec1::<f32>()?);
-                let mut adv = (&returns - &v)?;
-                if self.cfg.adv_norm && n > 1 {
-                    let mean = adv.mean_all()?;
-                    let c = adv.broadcast_sub(&mean)?;
-                    let std = c.sqr()?.mean_all()?.sqrt()?;
-                    adv = c.broadcast_div(&(std + 1e-8)?)?;
-                }
-                groups.push(Group {
-                    assisted: Tensor::from_vec(assisted, n, &dev)?,
-                    mlp,
-                    critic,
-                    obs,
-                    actor_in,
-                    actions,
-                    returns,
-                    mask,
-                    logp_old,
-                    adv: adv.detach(),
-                    n,
-                });
             }
         }
         let transitions = groups.iter().map(|g| g.n).sum();
@@ -344,6 +248,156 @@ impl Trainer {
             transitions,
             actor_share: own as f32 / transitions.max(1) as f32,
             explained_variance: explained_variance(&all_returns, &all_values),
+        })
+    }
+
+    /// The transitions of `agents` (the first of their class is `first`) in
+    /// every episode, with their returns; `ret` is scratch.
+    fn gather(
+        &self,
+        episodes: &[TrainingEpisode],
+        (agents, first): (&[usize], usize),
+        ret: &mut Vec<f32>,
+    ) -> Result<Rows> {
+        let mut obs = Vec::new();
+        let mut actions = Vec::new();
+        let mut returns = Vec::new();
+        let mut mask_rows = Vec::new();
+        let mut assisted = Vec::new();
+        let mut locals = Vec::new();
+        let mut masked = false;
+        for ep in episodes {
+            for &a in agents {
+                let t = &ep.traces[a];
+                if t.rewards.len() != t.actions.len() {
+                    return Err(MarlError::Internal(format!(
+                        "agent {a}: {} rewards for {} actions",
+                        t.rewards.len(),
+                        t.actions.len()
+                    )));
+                }
+                match self.cfg.time_horizon_s {
+                    Some(h) => {
+                        time_discounted_returns(&t.rewards, &t.ticks, h * TICKS_PER_SECOND, ret)
+                    }
+                    None => discounted_returns(&t.rewards, self.cfg.gamma, ret),
+                }
+                obs.extend_from_slice(&t.obs);
+                actions.extend_from_slice(&t.actions);
+                returns.extend_from_slice(ret);
+                assisted.extend(t.by_actor.iter().map(|&b| if b { 0.0f32 } else { 1.0 }));
+                locals.extend(std::iter::repeat_n(a - first, t.len()));
+                let m = &self.masks[a];
+                masked |= m.iter().any(|&x| !x);
+                for _ in 0..t.len() {
+                    mask_rows.extend(m.iter().map(|&x| if x { 0.0f32 } else { -1e9 }));
+                }
+            }
+        }
+        Ok(Rows {
+            obs,
+            actions,
+            returns,
+            mask_rows,
+            assisted,
+            locals,
+            masked,
+        })
+    }
+
+    /// Actor `g` of `class`'s training group from its rows: tensors, old log
+    /// probabilities, values and advantages. None when it has no rows.
+    fn group(
+        &self,
+        (class, g): (AgentClass, usize),
+        rows: Rows,
+        critics: &[Mlp],
+        (all_returns, all_values): (&mut Vec<f32>, &mut Vec<f32>),
+    ) -> Result<Option<Group>> {
+        let Rows {
+            obs,
+            actions,
+            returns,
+            mask_rows,
+            assisted,
+            locals,
+            masked,
+        } = rows;
+        let spec: &NetSpec = &self.nets.spec;
+        let dev = Device::Cpu;
+        let na = spec.n_actions(class);
+        let n = actions.len();
+        if n == 0 {
+            return Ok(None);
+        }
+        let actor_in = self.actor_input(class, &obs, &locals)?;
+        let obs = Tensor::from_vec(obs, (n, spec.obs_len), &dev)?;
+        let actor_in = actor_in.unwrap_or_else(|| obs.clone());
+        let actions = Tensor::from_vec(actions, n, &dev)?;
+        all_returns.extend_from_slice(&returns);
+        let returns = Tensor::from_vec(returns, n, &dev)?;
+        let mask = if masked {
+            Some(Tensor::from_vec(mask_rows, (n, na), &dev)?)
+        } else {
+            None
+        };
+        let mlp = self.nets.mlp(&NetSpec::actor_name(class, g))?;
+        let critic = spec.critic_index(class);
+        let logp_old = log_probs(&mlp, &actor_in, mask.as_ref())?
+            .gather(&actions.unsqueeze(1)?, 1)?
+            .squeeze(1)?
+            .detach();
+        let v = critics[critic].forward(&obs)?.squeeze(1)?.detach();
+        all_values.extend(v.to_vec1::<f32>()?);
+        let mut adv = (&returns - &v)?;
+        if self.cfg.adv_norm && n > 1 {
+            let mean = adv.mean_all()?;
+            let c = adv.broadcast_sub(&mean)?;
+            let std = c.sqr()?.mean_all()?.sqrt()?;
+            adv = c.broadcast_div(&(std + 1e-8)?)?;
+        }
+        Ok(Some(Group {
+            assisted: Tensor::from_vec(assisted, n, &dev)?,
+            mlp,
+            critic,
+            obs,
+            actor_in,
+            actions,
+            returns,
+            mask,
+            logp_old,
+            adv: adv.detach(),
+            n,
+        }))
+    }
+
+    /// A per-storage actor's input (a row per storage, from the plant's
+    /// features); None for actors that read the observation itself.
+    fn actor_input(
+        &self,
+        class: AgentClass,
+        obs: &[f32],
+        locals: &[usize],
+    ) -> Result<Option<Tensor>> {
+        let spec: &NetSpec = &self.nets.spec;
+        let dev = Device::Cpu;
+        let n = locals.len();
+        Ok(if spec.is_per_storage(class) {
+            let f = self.features.as_ref().ok_or_else(|| {
+                MarlError::Internal("per-storage actors without the plant's features".into())
+            })?;
+            let (rows, width) = (f.storages(), f.len());
+            let mut x = vec![0.0f32; n * rows * width];
+            for (i, &local) in locals.iter().enumerate() {
+                f.write(
+                    local,
+                    &obs[i * spec.obs_len..(i + 1) * spec.obs_len],
+                    &mut x[i * rows * width..(i + 1) * rows * width],
+                );
+            }
+            Some(Tensor::from_vec(x, (n, rows, width), &dev)?)
+        } else {
+            None
         })
     }
 
@@ -367,21 +421,10 @@ impl Trainer {
             .map(|c| self.nets.mlp(c))
             .collect::<Result<Vec<_>>>()?;
         let vars = self.nets.vars();
-        // Entropy before the update (diagnostic).
-        let mut ent_sum = 0.0f32;
-        for g in groups {
-            let lp = log_probs(&g.mlp, &g.actor_in, g.mask.as_ref())?;
-            let e = (lp.exp()? * &lp)?
-                .sum(1)?
-                .neg()?
-                .mean_all()?
-                .to_scalar::<f32>()?;
-            ent_sum += e * g.n as f32;
-        }
-        stats.entropy = ent_sum / stats.transitions as f32;
+        stats.entropy = entropy_of(groups)? / stats.transitions as f32;
         let mb = self.cfg.minibatches;
         let eps = self.cfg.clip as f64;
-        let (mut kl_sum, mut clipped, mut last_n) = (0.0f64, 0.0f64, 0usize);
+        let mut sums = LastEpoch::default();
         let (mut norm_sum, mut steps) = (0.0f64, 0usize);
         for epoch in 0..self.cfg.epochs {
             let last = epoch + 1 == self.cfg.epochs;
@@ -393,114 +436,198 @@ impl Trainer {
                     p
                 })
                 .collect();
-            let mut pl_sum = 0.0f32;
-            let mut vl_sum = 0.0f32;
             for k in 0..mb {
-                let mut loss: Option<Tensor> = None;
-                let mut pl_parts = Vec::new();
-                let mut vl_parts = Vec::new();
-                let mut ratios = Vec::new();
-                // Critic sample counts in this minibatch, for the MSE mean.
-                let mut critic_n = vec![0usize; critics.len()];
-                let mut slices = Vec::with_capacity(groups.len());
-                for g in groups {
-                    let lo = k * g.n / mb;
-                    let hi = (k + 1) * g.n / mb;
-                    slices.push((lo, hi));
-                    critic_n[g.critic] += hi - lo;
-                }
-                for ((g, p), &(lo, hi)) in groups.iter().zip(&perms).zip(&slices) {
-                    if hi <= lo {
-                        continue;
-                    }
-                    let idx = Tensor::from_slice(&p[lo..hi], hi - lo, &Device::Cpu)?;
-                    let obs = g.obs.index_select(&idx, 0)?;
-                    let x = g.actor_in.index_select(&idx, 0)?;
-                    let act = g.actions.index_select(&idx, 0)?;
-                    let old = g.logp_old.index_select(&idx, 0)?;
-                    let adv = g.adv.index_select(&idx, 0)?;
-                    let ret = g.returns.index_select(&idx, 0)?;
-                    let mask = match &g.mask {
-                        Some(m) => Some(m.index_select(&idx, 0)?),
-                        None => None,
-                    };
-                    let lp_all = log_probs(&g.mlp, &x, mask.as_ref())?;
-                    let lp = lp_all.gather(&act.unsqueeze(1)?, 1)?.squeeze(1)?;
-                    let log_ratio = (&lp - old)?;
-                    let ratio = log_ratio.exp()?;
-                    if last {
-                        ratios.push((ratio.detach(), log_ratio.detach()));
-                    }
-                    let s1 = (&ratio * &adv)?;
-                    let s2 = (ratio.clamp(1.0 - eps, 1.0 + eps)? * &adv)?;
-                    let mut pl = s1.minimum(&s2)?.mean_all()?.neg()?;
-                    if self.cfg.imitation > 0.0 {
-                        let w = g.assisted.index_select(&idx, 0)?;
-                        let bc = (&lp * &w)?.mean_all()?.neg()?;
-                        pl = (pl + (bc * self.cfg.imitation as f64)?)?;
-                    }
-                    if self.cfg.entropy > 0.0 {
-                        let ent = (lp_all.exp()? * &lp_all)?.sum(1)?.neg()?.mean_all()?;
-                        pl = (pl - (ent * self.cfg.entropy as f64)?)?;
-                    }
-                    let v = critics[g.critic].forward(&obs)?.squeeze(1)?;
-                    let w = (hi - lo) as f64 / critic_n[g.critic] as f64;
-                    let vl = ((v - ret)?.sqr()?.mean_all()? * w)?;
-                    pl_parts.push(pl.clone());
-                    vl_parts.push(vl.clone());
-                    let term = (pl + (vl * self.cfg.value_coef as f64)?)?;
-                    loss = Some(match loss {
-                        None => term,
-                        Some(l) => (l + term)?,
-                    });
-                }
-                let Some(loss) = loss else { continue };
-                let mut grads = loss.backward()?;
-                let norm = grad_norm(&grads, &vars)?;
+                let m = self.minibatch(groups, (&perms, k), &critics, last)?;
+                let Some(loss) = &m.loss else { continue };
+                let norm = self.step(loss, &vars)?;
                 norm_sum += norm as f64;
                 steps += 1;
-                if let Some(max) = self.cfg.max_grad_norm {
-                    if norm > max {
-                        let scale = (max / (norm + 1e-6)) as f64;
-                        for v in &vars {
-                            if let Some(g) = grads.remove(v) {
-                                grads.insert(v, (g * scale)?);
-                            }
-                        }
-                    }
-                }
-                self.opt.step(&grads)?;
                 if last {
-                    for t in &pl_parts {
-                        pl_sum += t.to_scalar::<f32>()?;
-                    }
-                    for t in &vl_parts {
-                        vl_sum += t.to_scalar::<f32>()?;
-                    }
-                    for (ratio, log_ratio) in &ratios {
-                        let kl = ((ratio - 1.0)? - log_ratio)?
-                            .sum_all()?
-                            .to_scalar::<f32>()?;
-                        kl_sum += kl as f64;
-                        let out = ((ratio - 1.0)?.abs()?.gt(eps)?)
-                            .to_dtype(candle_core::DType::F32)?
-                            .sum_all()?
-                            .to_scalar::<f32>()?;
-                        clipped += out as f64;
-                        last_n += ratio.dims1()?;
-                    }
+                    m.add_to(&mut sums, eps)?;
                 }
             }
             if last {
-                stats.policy_loss = pl_sum / mb as f32;
-                stats.value_loss = vl_sum / mb as f32;
+                stats.policy_loss = sums.pl_sum / mb as f32;
+                stats.value_loss = sums.vl_sum / mb as f32;
             }
         }
-        stats.approx_kl = (kl_sum / last_n.max(1) as f64) as f32;
-        stats.clip_frac = (clipped / last_n.max(1) as f64) as f32;
+        stats.approx_kl = (sums.kl_sum / sums.last_n.max(1) as f64) as f32;
+        stats.clip_frac = (sums.clipped / sums.last_n.max(1) as f64) as f32;
         stats.grad_norm = (norm_sum / steps.max(1) as f64) as f32;
         Ok(stats)
     }
+
+    /// Minibatch `k` of every group (slices of their permutations `perms`):
+    /// the summed loss and, in the last epoch, its parts for the statistics.
+    fn minibatch(
+        &self,
+        groups: &[Group],
+        (perms, k): (&[Vec<u32>], usize),
+        critics: &[Mlp],
+        last: bool,
+    ) -> Result<Minibatch> {
+        let mb = self.cfg.minibatches;
+        let eps = self.cfg.clip as f64;
+        let mut loss: Option<Tensor> = None;
+        let mut pl_parts = Vec::new();
+        let mut vl_parts = Vec::new();
+        let mut ratios = Vec::new();
+        // Critic sample counts in this minibatch, for the MSE mean.
+        let mut critic_n = vec![0usize; critics.len()];
+        let mut slices = Vec::with_capacity(groups.len());
+        for g in groups {
+            let lo = k * g.n / mb;
+            let hi = (k + 1) * g.n / mb;
+            slices.push((lo, hi));
+            critic_n[g.critic] += hi - lo;
+        }
+        for ((g, p), &(lo, hi)) in groups.iter().zip(perms).zip(&slices) {
+            if hi <= lo {
+                continue;
+            }
+            let idx = Tensor::from_slice(&p[lo..hi], hi - lo, &Device::Cpu)?;
+            let obs = g.obs.index_select(&idx, 0)?;
+            let x = g.actor_in.index_select(&idx, 0)?;
+            let act = g.actions.index_select(&idx, 0)?;
+            let old = g.logp_old.index_select(&idx, 0)?;
+            let adv = g.adv.index_select(&idx, 0)?;
+            let ret = g.returns.index_select(&idx, 0)?;
+            let mask = match &g.mask {
+                Some(m) => Some(m.index_select(&idx, 0)?),
+                None => None,
+            };
+            let lp_all = log_probs(&g.mlp, &x, mask.as_ref())?;
+            let lp = lp_all.gather(&act.unsqueeze(1)?, 1)?.squeeze(1)?;
+            let log_ratio = (&lp - old)?;
+            let ratio = log_ratio.exp()?;
+            if last {
+                ratios.push((ratio.detach(), log_ratio.detach()));
+            }
+            let s1 = (&ratio * &adv)?;
+            let s2 = (ratio.clamp(1.0 - eps, 1.0 + eps)? * &adv)?;
+            let mut pl = s1.minimum(&s2)?.mean_all()?.neg()?;
+            if self.cfg.imitation > 0.0 {
+                let w = g.assisted.index_select(&idx, 0)?;
+                let bc = (&lp * &w)?.mean_all()?.neg()?;
+                pl = (pl + (bc * self.cfg.imitation as f64)?)?;
+            }
+            if self.cfg.entropy > 0.0 {
+                let ent = (lp_all.exp()? * &lp_all)?.sum(1)?.neg()?.mean_all()?;
+                pl = (pl - (ent * self.cfg.entropy as f64)?)?;
+            }
+            let v = critics[g.critic].forward(&obs)?.squeeze(1)?;
+            let w = (hi - lo) as f64 / critic_n[g.critic] as f64;
+            let vl = ((v - ret)?.sqr()?.mean_all()? * w)?;
+            pl_parts.push(pl.clone());
+            vl_parts.push(vl.clone());
+            let term = (pl + (vl * self.cfg.value_coef as f64)?)?;
+            loss = Some(match loss {
+                None => term,
+                Some(l) => (l + term)?,
+            });
+        }
+        Ok(Minibatch {
+            loss,
+            pl_parts,
+            vl_parts,
+            ratios,
+        })
+    }
+
+    /// One optimiser step on `loss`, its gradient clipped to the configured
+    /// norm; returns the norm before clipping.
+    fn step(&mut self, loss: &Tensor, vars: &[candle_core::Var]) -> Result<f32> {
+        let mut grads = loss.backward()?;
+        let norm = grad_norm(&grads, &vars)?;
+        if let Some(max) = self.cfg.max_grad_norm {
+            if norm > max {
+                let scale = (max / (norm + 1e-6)) as f64;
+                for v in vars {
+                    if let Some(g) = grads.remove(v) {
+                        grads.insert(v, (g * scale)?);
+                    }
+                }
+            }
+        }
+        self.opt.step(&grads)?;
+        Ok(norm)
+    }
+}
+
+/// The entropy of every group's policy before the update (a diagnostic),
+/// summed over transitions.
+fn entropy_of(groups: &[Group]) -> Result<f32> {
+    let mut ent_sum = 0.0f32;
+    for g in groups {
+        let lp = log_probs(&g.mlp, &g.actor_in, g.mask.as_ref())?;
+        let e = (lp.exp()? * &lp)?
+            .sum(1)?
+            .neg()?
+            .mean_all()?
+            .to_scalar::<f32>()?;
+        ent_sum += e * g.n as f32;
+    }
+    Ok(ent_sum)
+}
+
+/// One minibatch's loss and, for the statistics, its parts.
+struct Minibatch {
+    /// None when every group's slice is empty.
+    loss: Option<Tensor>,
+    pl_parts: Vec<Tensor>,
+    vl_parts: Vec<Tensor>,
+    /// Ratio and log ratio per group (last epoch only).
+    ratios: Vec<(Tensor, Tensor)>,
+}
+
+/// Sums over the last epoch's minibatches, for the update's statistics.
+#[derive(Default)]
+struct LastEpoch {
+    pl_sum: f32,
+    vl_sum: f32,
+    kl_sum: f64,
+    clipped: f64,
+    last_n: usize,
+}
+
+impl Minibatch {
+    /// Adds this minibatch's losses, KL and clipped share to `s`.
+    fn add_to(&self, s: &mut LastEpoch, eps: f64) -> Result<()> {
+        for t in &self.pl_parts {
+            s.pl_sum += t.to_scalar::<f32>()?;
+        }
+        for t in &self.vl_parts {
+            s.vl_sum += t.to_scalar::<f32>()?;
+        }
+        for (ratio, log_ratio) in &self.ratios {
+            let kl = ((ratio - 1.0)? - log_ratio)?
+                .sum_all()?
+                .to_scalar::<f32>()?;
+            s.kl_sum += kl as f64;
+            let out = ((ratio - 1.0)?.abs()?.gt(eps)?)
+                .to_dtype(candle_core::DType::F32)?
+                .sum_all()?
+                .to_scalar::<f32>()?;
+            s.clipped += out as f64;
+            s.last_n += ratio.dims1()?;
+        }
+        Ok(())
+    }
+}
+
+/// One actor group's transitions, gathered from the episodes.
+struct Rows {
+    obs: Vec<f32>,
+    actions: Vec<u32>,
+    returns: Vec<f32>,
+    /// Additive action masks (0 or -1e9), a row per transition.
+    mask_rows: Vec<f32>,
+    /// 1 where the assistant chose (imitation weight), else 0.
+    assisted: Vec<f32>,
+    /// Each transition's agent, within its class.
+    locals: Vec<usize>,
+    /// Whether any action is masked.
+    masked: bool,
 }
 
 /// Global L2 norm of the gradients of `vars` (in their name order, so the
