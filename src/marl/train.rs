@@ -109,66 +109,28 @@ pub fn train(
     out: Option<&Path>,
     progress: bool,
 ) -> Result<TrainReport> {
-    if cfg.episodes == 0 || cfg.batch == 0 {
-        return Err(MarlError::Config("episodes and batch must be at least 1"));
-    }
-    if cfg.hidden == 0 || cfg.per_storage_hidden == 0 {
-        return Err(MarlError::Config("network widths must be at least 1"));
-    }
-    if plant.incoming.is_empty() {
-        return Err(MarlError::Config("the plant has no incoming agents"));
-    }
+    check_config(plant, cfg)?;
     let t0 = Instant::now();
 
     // --- Setup: assistant, networks, learner, seeds.
-    let assist = if cfg.assist.eq_ignore_ascii_case("none") {
-        None
-    } else {
-        // Resolve it once up front, so a bad word fails before any episode.
-        super::serve::assistant_for(&cfg.assist, plant, AgentClass::Incoming)?;
-        Some(cfg.assist.as_str())
-    };
-    let spec = net_spec(plant, cfg, assist.is_some())?;
-    let mut meta = Meta::new(plant, &spec);
-    meta.assist = cfg.assist.clone();
-    meta.seed = cfg.seed;
-    meta.eval_seeds = cfg.eval_seeds;
-    meta.config = Some(cfg.clone());
-    meta.version = Some(env!("CARGO_PKG_VERSION").to_string());
-    let nets = match &cfg.init {
-        None => Nets::new(spec, cfg.seed)?,
-        Some(path) => init_nets(spec, cfg.seed, Path::new(path), plant)?,
-    };
-    let masks = (0..plant.n_agents())
-        .map(|a| action_mask(plant, a))
-        .collect();
-    let mut trainer = Trainer::new(nets, cfg.ppo.clone(), masks)?;
-    trainer.set_features(StorageFeatures::new(plant));
+    let assist = assist_word(plant, cfg)?;
+    let (meta, mut trainer) = learner(plant, cfg, assist.is_some())?;
     let mut rng = Stream::seed_from_u64(cfg.seed ^ 0x7070_6f5f_7368_7566);
-    let eval_seeds: Vec<u64> = (0..cfg.eval_seeds as u64)
-        .map(|j| TRAIN_EVAL_SEED_BASE + j)
-        .collect();
+    let run = Run {
+        plant,
+        cfg,
+        assist,
+        eval_seeds: (0..cfg.eval_seeds as u64)
+            .map(|j| TRAIN_EVAL_SEED_BASE + j)
+            .collect(),
+    };
     let pb = progress_bar(cfg.episodes, progress);
     let mut split = [0.0f64; 3];
     let mut curve = Vec::new();
     let mut best: Option<(f64, Nets, usize)> = None;
-    let eval_now = |nets: &Nets, split: &mut [f64; 3]| -> Result<Option<f64>> {
-        if eval_seeds.is_empty() {
-            return Ok(None);
-        }
-        let t = Instant::now();
-        let model = model_of(nets, &meta)?;
-        let spec = MarlSpec {
-            sample: cfg.eval_sample,
-            ..MarlSpec::new(model)
-        };
-        let tps = evaluate(plant, &spec, &eval_seeds)?;
-        split[2] += t.elapsed().as_secs_f64();
-        Ok(Some(tps.iter().sum::<u64>() as f64 / tps.len() as f64))
-    };
     // Episode 0: the untrained (or initial) actors.
     if cfg.eval_every > 0 {
-        let e = eval_now(&trainer.nets, &mut split)?;
+        let e = run.evaluate(&trainer.nets, &meta, &mut split)?;
         if let Some(score) = e {
             best = Some((score, snapshot(&trainer.nets)?, 0));
         }
@@ -185,40 +147,17 @@ pub fn train(
 
     let mut done = 0;
     while done < cfg.episodes {
-        // --- Collect: `b` episodes in parallel with the current actors.
         let b = cfg.batch.min(cfg.episodes - done);
-        let t = Instant::now();
-        let model = model_of(&trainer.nets, &meta)?;
-        let eps: Vec<TrainingEpisode> = (done..done + b)
-            .into_par_iter()
-            .map(|i| collect(plant, &model, assist, train_seed(cfg.seed, i)))
-            .collect::<Result<_>>()?;
-        let collect_s = t.elapsed().as_secs_f64();
-        split[0] += collect_s;
-
-        // --- Returns and advantages, then the clipped PPO update.
-        let t = Instant::now();
-        let batch = trainer.prepare(&eps)?;
-        let stats = trainer.update(&batch, &mut rng)?;
-        split[1] += t.elapsed().as_secs_f64();
-
-        // --- Diagnostics.
+        let (train_tp, stats, decisions_per_s) =
+            run.learn_batch(&mut trainer, &meta, (done, b), &mut rng, &mut split)?;
         let before = done;
         done += b;
-        let train_tp = eps.iter().map(|e| e.throughput as f64).sum::<f64>() / b as f64;
-        let decisions_per_s = stats.transitions as f64 / collect_s.max(1e-9);
 
         // --- Evaluate when due; keep and save the best.
-        let due = match (
-            done.checked_div(cfg.eval_every),
-            before.checked_div(cfg.eval_every),
-        ) {
-            (Some(now), Some(then)) => now > then || done == cfg.episodes,
-            _ => done == cfg.episodes,
-        };
+        let due = eval_due(cfg, done, before);
         let mut e = None;
         if due {
-            e = eval_now(&trainer.nets, &mut split)?;
+            e = run.evaluate(&trainer.nets, &meta, &mut split)?;
             let score = e.unwrap_or(train_tp);
             if best.as_ref().is_none_or(|(s, _, _)| score > *s) {
                 best = Some((score, snapshot(&trainer.nets)?, done));
@@ -242,7 +181,80 @@ pub fn train(
     }
     pb.finish_and_clear();
 
-    // --- The best checkpoint.
+    let best = best_checkpoint(best, meta, out)?;
+    Ok(TrainReport {
+        best,
+        curve,
+        seconds: t0.elapsed().as_secs_f64(),
+        split,
+    })
+}
+
+/// Refuses settings that could not train.
+fn check_config(plant: &Plant, cfg: &TrainConfig) -> Result<()> {
+    if cfg.episodes == 0 || cfg.batch == 0 {
+        return Err(MarlError::Config("episodes and batch must be at least 1"));
+    }
+    if cfg.hidden == 0 || cfg.per_storage_hidden == 0 {
+        return Err(MarlError::Config("network widths must be at least 1"));
+    }
+    if plant.incoming.is_empty() {
+        return Err(MarlError::Config("the plant has no incoming agents"));
+    }
+    Ok(())
+}
+
+/// The assistant's word (None for `none`), checked against the plant.
+fn assist_word<'a>(plant: &Plant, cfg: &'a TrainConfig) -> Result<Option<&'a str>> {
+    Ok(if cfg.assist.eq_ignore_ascii_case("none") {
+        None
+    } else {
+        // Resolve it once up front, so a bad word fails before any episode.
+        super::serve::assistant_for(&cfg.assist, plant, AgentClass::Incoming)?;
+        Some(cfg.assist.as_str())
+    })
+}
+
+/// The checkpoint's metadata and the learner with fresh (or initial)
+/// networks, action masks and the plant's storage features.
+fn learner(plant: &Plant, cfg: &TrainConfig, assisted: bool) -> Result<(Meta, Trainer)> {
+    let spec = net_spec(plant, cfg, assisted)?;
+    let mut meta = Meta::new(plant, &spec);
+    meta.assist = cfg.assist.clone();
+    meta.seed = cfg.seed;
+    meta.eval_seeds = cfg.eval_seeds;
+    meta.config = Some(cfg.clone());
+    meta.version = Some(env!("CARGO_PKG_VERSION").to_string());
+    let nets = match &cfg.init {
+        None => Nets::new(spec, cfg.seed)?,
+        Some(path) => init_nets(spec, cfg.seed, Path::new(path), plant)?,
+    };
+    let masks = (0..plant.n_agents())
+        .map(|a| action_mask(plant, a))
+        .collect();
+    let mut trainer = Trainer::new(nets, cfg.ppo.clone(), masks)?;
+    trainer.set_features(StorageFeatures::new(plant));
+    Ok((meta, trainer))
+}
+
+/// Whether an evaluation is due after episodes `before..done`: at every
+/// multiple of `eval_every` passed, and at the end.
+fn eval_due(cfg: &TrainConfig, done: usize, before: usize) -> bool {
+    match (
+        done.checked_div(cfg.eval_every),
+        before.checked_div(cfg.eval_every),
+    ) {
+        (Some(now), Some(then)) => now > then || done == cfg.episodes,
+        _ => done == cfg.episodes,
+    }
+}
+
+/// The best networks as a checkpoint, saved to `out` if given.
+fn best_checkpoint(
+    best: Option<(f64, Nets, usize)>,
+    mut meta: Meta,
+    out: Option<&Path>,
+) -> Result<Checkpoint> {
     let (score, nets, at) = best.ok_or(MarlError::NoCheckpoint)?;
     meta.episodes = at;
     meta.eval_score = score;
@@ -250,12 +262,67 @@ pub fn train(
     if let Some(out) = out {
         best.save(out)?;
     }
-    Ok(TrainReport {
-        best,
-        curve,
-        seconds: t0.elapsed().as_secs_f64(),
-        split,
-    })
+    Ok(best)
+}
+
+/// What every step of a training run reads.
+struct Run<'a> {
+    plant: &'a Arc<Plant>,
+    cfg: &'a TrainConfig,
+    assist: Option<&'a str>,
+    eval_seeds: Vec<u64>,
+}
+
+impl Run<'_> {
+    /// Mean evaluation throughput of `nets` (None without evaluation seeds);
+    /// its time goes to `split[2]`.
+    fn evaluate(&self, nets: &Nets, meta: &Meta, split: &mut [f64; 3]) -> Result<Option<f64>> {
+        let (plant, cfg, eval_seeds) = (self.plant, self.cfg, &self.eval_seeds);
+        if eval_seeds.is_empty() {
+            return Ok(None);
+        }
+        let t = Instant::now();
+        let model = model_of(nets, &meta)?;
+        let spec = MarlSpec {
+            sample: cfg.eval_sample,
+            ..MarlSpec::new(model)
+        };
+        let tps = evaluate(plant, &spec, &eval_seeds)?;
+        split[2] += t.elapsed().as_secs_f64();
+        Ok(Some(tps.iter().sum::<u64>() as f64 / tps.len() as f64))
+    }
+
+    /// Collects episodes `done..done + b` in parallel with the current actors
+    /// and runs the PPO update on them; returns the mean training throughput,
+    /// the update's statistics and decisions collected per second.
+    fn learn_batch(
+        &self,
+        trainer: &mut Trainer,
+        meta: &Meta,
+        (done, b): (usize, usize),
+        rng: &mut Stream,
+        split: &mut [f64; 3],
+    ) -> Result<(f64, UpdateStats, f64)> {
+        let (plant, cfg, assist) = (self.plant, self.cfg, self.assist);
+        // --- Collect: `b` episodes in parallel with the current actors.
+        let t = Instant::now();
+        let model = model_of(&trainer.nets, meta)?;
+        let eps: Vec<TrainingEpisode> = (done..done + b)
+            .into_par_iter()
+            .map(|i| collect(plant, &model, assist, train_seed(cfg.seed, i)))
+            .collect::<Result<_>>()?;
+        let collect_s = t.elapsed().as_secs_f64();
+        split[0] += collect_s;
+
+        // --- Returns and advantages, then the clipped PPO update.
+        let t = Instant::now();
+        let batch = trainer.prepare(&eps)?;
+        let stats = trainer.update(&batch, rng)?;
+        split[1] += t.elapsed().as_secs_f64();
+        let train_tp = eps.iter().map(|e| e.throughput as f64).sum::<f64>() / b as f64;
+        let decisions_per_s = stats.transitions as f64 / collect_s.max(1e-9);
+        Ok((train_tp, stats, decisions_per_s))
+    }
 }
 
 /// The networks `cfg` asks for on `plant`.
