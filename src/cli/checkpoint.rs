@@ -183,12 +183,20 @@ fn actors(spec: &NetSpec, class: AgentClass) -> String {
 
 /// The text `checkpoint info` prints.
 pub fn info_text(origin: &str, m: &Meta, spec: &NetSpec) -> String {
+    let mut s = String::new();
+    summary_rows(&mut s, origin, m, spec);
+    config_lines(&mut s, m);
+    s
+}
+
+/// The rows above the configuration: checksum, origin, sizes, networks,
+/// selection and where the checkpoint moves.
+fn summary_rows(s: &mut String, origin: &str, m: &Meta, spec: &NetSpec) {
     let params: usize = spec
         .var_shapes()
         .values()
         .map(|s| s.iter().product::<usize>())
         .sum();
-    let mut s = String::new();
     let checksum = match &m.checksum {
         Some(c) => format!("{c}, verified"),
         None => "none recorded (an older file; loaded unverified)".into(),
@@ -245,9 +253,12 @@ pub fn info_text(origin: &str, m: &Meta, spec: &NetSpec) -> String {
             m.episodes, m.eval_score, m.eval_seeds
         ),
     );
-    row(
-        "moves",
-        match m.per_storage {
+    row("moves", moves(m));
+}
+
+/// Which plants the checkpoint can be served on.
+fn moves(m: &Meta) -> String {
+    match m.per_storage {
             Some(_) if !m.hybrid && (m.share || m.n_incoming == 1) => {
                 "to other plants with the same number of junctions (--other-layout)".into()
             }
@@ -256,8 +267,11 @@ pub fn info_text(origin: &str, m: &Meta, spec: &NetSpec) -> String {
                 m.n_incoming
             ),
             _ => "to plants of the same sizes, e.g. sweep points of its own (--other-layout)".into(),
-        },
-    );
+        }
+}
+
+/// The recorded training configuration and the command that reproduces it.
+fn config_lines(s: &mut String, m: &Meta) {
     match &m.config {
         None => {
             let _ = writeln!(
@@ -287,7 +301,6 @@ pub fn info_text(origin: &str, m: &Meta, spec: &NetSpec) -> String {
             );
         }
     }
-    s
 }
 
 /// `a.b`, value pairs of a JSON object, keys in name order.
