@@ -5,21 +5,22 @@
 use super::common::{prepare_outputs, with_threads, write_file};
 use crate::model::layout::Layout;
 use crate::model::plant::Plant;
-use crate::policy::{to_ron, tuned, Tunable};
-use crate::registry::PolicySpec;
+use crate::policy::{to_ron, tuned};
 use crate::render::calibration::{
-    compare_box_svg, five_of, report_markdown, search_svg, write_search_csv, Row,
+    compare_box_svg, fitted_layout_ron, observed_boxes, report_markdown, report_rows, search_svg,
+    tuned_comment, write_search_csv, FitSource,
 };
-use crate::resume::Cells;
-use crate::study::calibrate::{calibrate, layout_at, Free, Kpi, SearchConfig, Stat, Target};
+use crate::study::calibrate::{
+    calibrate, holdout_throughputs, layout_at, tune_final, FinalTuned, Fit, Free, SearchConfig,
+    Target,
+};
 use crate::study::cem::CemConfig;
-use crate::study::eval::{progress_bar, run_matrix, seeds, Contender};
-use crate::study::stats::five_number;
-use crate::study::tune::{self, TRAIN_SEED_BASE};
+use crate::study::eval::{progress_bar, seeds};
+use crate::study::tune::TRAIN_SEED_BASE;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use std::io::IsTerminal;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 /// `calibrate` arguments.
@@ -78,7 +79,8 @@ pub struct CalibrateArgs {
     pub threads: Option<usize>,
 }
 
-/// Runs `mhs-des calibrate`.
+/// Runs `mhs-des calibrate`: check everything, search, tune the fitted
+/// plant's constants, evaluate on held-out seeds, write the results.
 pub fn calibrate_cmd(a: CalibrateArgs) -> Result<()> {
     let base = Layout::load(&a.layout)?;
     let target = Target::load(&a.target)?;
@@ -104,6 +106,40 @@ pub fn calibrate_cmd(a: CalibrateArgs) -> Result<()> {
     // The base must run, and every output place must be writable, before
     // any time is spent.
     Plant::compile(base.clone(), &a.layout.display().to_string())?;
+    let (log, report_dir) = prepare_places(&a)?;
+    let show = std::io::stderr().is_terminal();
+    let fit = search(&a, (&base, &free, &target), &log, show)?;
+
+    let mut fitted = layout_at(&base, &free, &fit.best.x);
+    fitted.name = name.clone();
+    let plant = Arc::new(Plant::compile(fitted.clone(), &name)?);
+    let finals = final_constants(&a, &plant, &target, show)?;
+    let held = held_out(&a, &plant, &target, &finals, show)?;
+
+    let src = FitSource {
+        layout: &a.layout,
+        target: &a.target,
+        population: a.population,
+        seed: a.seed,
+        holdout: a.holdout,
+    };
+    let ron = fitted_layout_ron(&fitted, &src, (&free, &fit), &target, &held);
+    write_file(&a.out, &ron)?;
+    println!("wrote {}", a.out.display());
+    let title = format!("Calibration of {name} to {}", a.target.display());
+    write_report(
+        &report_dir,
+        (&title, &name),
+        (&free, &fit, a.elite),
+        &target,
+        &held,
+    )
+}
+
+/// The log and report folder (defaults beside --out), their folders made and
+/// every output checked writable; --restart removes the old log. Returns
+/// (log, report folder).
+fn prepare_places(a: &CalibrateArgs) -> Result<(PathBuf, PathBuf)> {
     let stem = a.out.with_extension("");
     let report_dir = a
         .report_dir
@@ -128,6 +164,16 @@ pub fn calibrate_cmd(a: CalibrateArgs) -> Result<()> {
     if a.restart && log.exists() {
         std::fs::remove_file(&log).with_context(|| format!("removing {}", log.display()))?;
     }
+    Ok((log, report_dir))
+}
+
+/// The CEM search, logged to `log`.
+fn search(
+    a: &CalibrateArgs,
+    (base, free, target): (&Layout, &[Free], &Target),
+    log: &Path,
+    show: bool,
+) -> Result<Fit> {
     let cfg = SearchConfig {
         iterations: a.iters,
         cem: CemConfig {
@@ -137,10 +183,9 @@ pub fn calibrate_cmd(a: CalibrateArgs) -> Result<()> {
             ..CemConfig::default()
         },
     };
-    let show = std::io::stderr().is_terminal();
     let pb = progress_bar(0, show, "calibrate");
     let fit = with_threads(a.threads, || {
-        calibrate(&base, &free, &target, cfg, Some(&log), &pb)
+        calibrate(base, free, target, cfg, Some(log), &pb)
     })??;
     pb.finish_and_clear();
     eprintln!(
@@ -149,161 +194,79 @@ pub fn calibrate_cmd(a: CalibrateArgs) -> Result<()> {
         fit.iterations.len(),
         log.display()
     );
+    Ok(fit)
+}
 
-    let mut fitted = layout_at(&base, &free, &fit.best.x);
-    fitted.name = name.clone();
-    let plant = Arc::new(Plant::compile(fitted.clone(), &name)?);
+/// The fitted plant's constants on the full grids, written where `--policy
+/// high` on it finds them.
+fn final_constants(
+    a: &CalibrateArgs,
+    plant: &Arc<Plant>,
+    target: &Target,
+    show: bool,
+) -> Result<Vec<FinalTuned>> {
+    let train = seeds(TRAIN_SEED_BASE, a.final_tune_seeds.max(1));
+    let bar = |len: u64, label: &str| progress_bar(len, show, label);
+    let finals = with_threads(a.threads, || tune_final(plant, target, &train, &bar))??;
+    for f in &finals {
+        let path = tuned::file(&plant.name, f.which);
+        let comment = tuned_comment(&plant.name, f, train.len());
+        write_file(&path, &to_ron(&f.heuristic, &comment))?;
+        println!("wrote {}", path.display());
+    }
+    Ok(finals)
+}
 
-    // Final constants: the full grids on training seeds, as `tune` does.
-    let mut finals = Vec::new();
-    if let Some(t) = &target.tune {
-        let train = seeds(TRAIN_SEED_BASE, a.final_tune_seeds.max(1));
-        for w in &t.heuristics {
-            let Some(which) = Tunable::from_word(w) else {
-                continue;
-            };
-            let grid = match which {
-                Tunable::High => tune::high_grid(),
-                Tunable::Medium => tune::medium_grid(),
-            };
-            let pb = progress_bar((grid.len() * train.len()) as u64, show, which.word());
-            let scored = with_threads(a.threads, || {
-                tune::grid_search(
-                    &plant,
-                    &grid,
-                    &crate::registry::PolicySpec::junction_rule(),
-                    &train,
-                    &pb,
-                    (&Cells::none(), ""),
-                )
-            })??;
-            pb.finish_and_clear();
-            let best = scored.first().context("empty tuning grid")?;
-            let path = tuned::file(&name, which);
-            let comment = format!(
-                "{} constants for {name}, tuned by `mhs-des calibrate` ({} grid points, {} training seeds from {}: median {:.1})",
-                which.word(),
-                grid.len(),
-                train.len(),
-                TRAIN_SEED_BASE,
-                best.median
-            );
-            write_file(&path, &to_ron(&best.heuristic, &comment))?;
-            println!("wrote {}", path.display());
-            finals.push((which, best.heuristic));
-        }
+/// Held-out throughputs of every target policy (none with --holdout 0).
+fn held_out(
+    a: &CalibrateArgs,
+    plant: &Arc<Plant>,
+    target: &Target,
+    finals: &[FinalTuned],
+    show: bool,
+) -> Result<Vec<Vec<f64>>> {
+    if a.holdout == 0 {
+        return Ok(Vec::new());
     }
+    let hs = seeds(0, a.holdout);
+    let pb = progress_bar((target.policies.len() * hs.len()) as u64, show, "held out");
+    let held = with_threads(a.threads, || {
+        holdout_throughputs(plant, target, finals, &hs, &pb)
+    })??;
+    pb.finish_and_clear();
+    Ok(held)
+}
 
-    // Held-out evaluation of every target policy with the final constants.
-    let mut held: Vec<Vec<f64>> = Vec::new();
-    if a.holdout > 0 {
-        let junction = PolicySpec::parse(&target.junction, &plant)?;
-        let contenders: Vec<Contender> = target
-            .policies
-            .iter()
-            .map(|p| {
-                let incoming = match finals
-                    .iter()
-                    .find(|(w, _)| Some(*w) == Tunable::from_word(&p.policy))
-                {
-                    Some((_, h)) => PolicySpec::Heuristic(*h),
-                    None => PolicySpec::parse(&p.policy, &plant)?,
-                };
-                Ok(Contender {
-                    label: p.policy.clone(),
-                    incoming,
-                    junction: junction.clone(),
-                })
-            })
-            .collect::<Result<_>>()?;
-        let hs = seeds(0, a.holdout);
-        let pb = progress_bar((contenders.len() * hs.len()) as u64, show, "held out");
-        let eps = with_threads(a.threads, || {
-            run_matrix(&plant, &contenders, &hs, &pb, (&Cells::none(), ""))
-        })??;
-        pb.finish_and_clear();
-        held = eps
-            .iter()
-            .map(|ks| ks.iter().map(|k| k.throughput as f64).collect())
-            .collect();
-    }
-
-    // The fitted layout, commented with the fit.
-    let mut head = format!(
-        "// {name}: fitted by `mhs-des calibrate` from {} to {}\n// (CEM, {} iterations x {} candidates, seed {}; loss {:.3}, weighted squared % residuals).\n// Fitted parameters:\n",
-        a.layout.display(),
-        a.target.display(),
-        fit.iterations.len(),
-        a.population,
-        a.seed,
-        fit.best.loss
-    );
-    for (f, x) in free.iter().zip(&fit.best.x) {
-        head.push_str(&format!(
-            "//   {} = {}  (range {} .. {})\n",
-            f.path, x, f.lo, f.hi
-        ));
-    }
-    if !held.is_empty() {
-        head.push_str(&format!("// Held-out medians ({} seeds):", a.holdout));
-        for (p, xs) in target.policies.iter().zip(&held) {
-            head.push_str(&format!(" {} {:.1};", p.policy, five_number(xs).median));
-        }
-        head.push('\n');
-    }
-    write_file(&a.out, &(head + &fitted.to_ron() + "\n"))?;
-    println!("wrote {}", a.out.display());
-
-    // The report.
-    let mut rows = Vec::new();
-    for f in &fit.best.stats {
-        let pi = target.policies.iter().position(|p| p.policy == f.policy);
-        let held_out = pi.and_then(|i| held.get(i)).and_then(|xs| {
-            (f.kpi == Kpi::Throughput).then(|| crate::study::calibrate::stat_of(xs, f.stat))
-        });
-        rows.push(Row { fit: f, held_out });
-    }
-    let title = format!("Calibration of {name} to {}", a.target.display());
+/// The report folder: report.md (also printed), search.csv, search.svg and
+/// boxes.svg.
+fn write_report(
+    dir: &Path,
+    (title, name): (&str, &str),
+    (free, fit, elite): (&[Free], &Fit, usize),
+    target: &Target,
+    held: &[Vec<f64>],
+) -> Result<()> {
+    let rows = report_rows(fit, target, held);
     write_file(
-        &report_dir.join("report.md"),
-        &report_markdown(&title, &free, &fit, &rows),
+        &dir.join("report.md"),
+        &report_markdown(title, free, fit, &rows),
     )?;
-    write_search_csv(&free, &fit, &report_dir.join("search.csv"))
-        .with_context(|| format!("writing {}", report_dir.join("search.csv").display()))?;
+    write_search_csv(free, fit, &dir.join("search.csv"))
+        .with_context(|| format!("writing {}", dir.join("search.csv").display()))?;
+    write_file(&dir.join("search.svg"), &search_svg(title, fit, elite))?;
+    let boxes = observed_boxes(target, held);
     write_file(
-        &report_dir.join("search.svg"),
-        &search_svg(&title, &fit, a.elite),
-    )?;
-    let boxes: Vec<_> = target
-        .policies
-        .iter()
-        .enumerate()
-        .map(|(i, p)| {
-            let obs: Vec<(Stat, f64)> = p
-                .stats
-                .iter()
-                .filter(|o| o.kpi == Kpi::Throughput)
-                .map(|o| (o.stat, o.value))
-                .collect();
-            (
-                p.policy.clone(),
-                five_of(&obs),
-                held.get(i).map(|xs| five_number(xs)),
-            )
-        })
-        .collect();
-    write_file(
-        &report_dir.join("boxes.svg"),
+        &dir.join("boxes.svg"),
         &compare_box_svg(
             &format!("{name}: observed against simulated (held out)"),
             ("observed", "simulated"),
             &boxes,
         ),
     )?;
-    print!("{}", report_markdown(&title, &free, &fit, &rows));
+    print!("{}", report_markdown(title, free, fit, &rows));
     println!(
         "wrote {}/{{report.md,search.csv,search.svg,boxes.svg}}",
-        report_dir.display()
+        dir.display()
     );
     Ok(())
 }

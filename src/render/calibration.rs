@@ -2,10 +2,13 @@
 //! statistic (Markdown), the path of the search (CSV and SVG), and box plots
 //! of the observed and the simulated five numbers side by side.
 
+use crate::model::layout::Layout;
 use crate::render::plots::box_glyph;
 use crate::render::svg::{data_range, extent, nice_ticks, num, series_colour, Anchor, Frame, Svg};
-use crate::study::calibrate::{Fit, Fitted, Free, Stat};
+use crate::study::calibrate::{stat_of, FinalTuned, Fit, Fitted, Free, Kpi, Stat, Target};
+use crate::study::stats::five_number;
 use crate::study::stats::FiveNumber;
+use crate::study::tune::TRAIN_SEED_BASE;
 use std::fmt::Write as _;
 use std::path::Path;
 
@@ -286,4 +289,106 @@ pub fn five_of(stats: &[(Stat, f64)]) -> Option<FiveNumber> {
         q3: get(Stat::Q3)?,
         max: get(Stat::Max)?,
     })
+}
+
+/// The comparison's rows: every fitted statistic with, for throughput and
+/// where it was evaluated, the same statistic on held-out seeds (`held`: a
+/// row of throughputs per target policy, or empty).
+pub fn report_rows<'a>(fit: &'a Fit, target: &Target, held: &[Vec<f64>]) -> Vec<Row<'a>> {
+    let mut rows = Vec::new();
+    for f in &fit.best.stats {
+        let pi = target.policies.iter().position(|p| p.policy == f.policy);
+        let held_out = pi
+            .and_then(|i| held.get(i))
+            .and_then(|xs| (f.kpi == Kpi::Throughput).then(|| stat_of(xs, f.stat)));
+        rows.push(Row { fit: f, held_out });
+    }
+    rows
+}
+
+/// The box plot's rows: per target policy, the observed throughput's five
+/// numbers (if the target gives all five) and the held-out ones.
+pub fn observed_boxes(
+    target: &Target,
+    held: &[Vec<f64>],
+) -> Vec<(String, Option<FiveNumber>, Option<FiveNumber>)> {
+    target
+        .policies
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let obs: Vec<(Stat, f64)> = p
+                .stats
+                .iter()
+                .filter(|o| o.kpi == Kpi::Throughput)
+                .map(|o| (o.stat, o.value))
+                .collect();
+            (
+                p.policy.clone(),
+                five_of(&obs),
+                held.get(i).map(|xs| five_number(xs)),
+            )
+        })
+        .collect()
+}
+
+/// The comment heading a tuned-constants file written by `calibrate`.
+pub fn tuned_comment(name: &str, f: &FinalTuned, train_seeds: usize) -> String {
+    format!(
+        "{} constants for {name}, tuned by `mhs-des calibrate` ({} grid points, {} training seeds from {}: median {:.1})",
+        f.which.word(),
+        f.grid_points,
+        train_seeds,
+        TRAIN_SEED_BASE,
+        f.median
+    )
+}
+
+/// Where a fit came from, for the fitted layout's head comment.
+pub struct FitSource<'a> {
+    /// The base layout file.
+    pub layout: &'a Path,
+    /// The target file.
+    pub target: &'a Path,
+    /// Candidates per iteration.
+    pub population: usize,
+    /// Seed of the search.
+    pub seed: u64,
+    /// Held-out seeds evaluated.
+    pub holdout: usize,
+}
+
+/// The fitted layout as RON, headed by a comment on the fit: search, loss,
+/// fitted values and (if evaluated) the held-out medians.
+pub fn fitted_layout_ron(
+    fitted: &Layout,
+    src: &FitSource<'_>,
+    (free, fit): (&[Free], &Fit),
+    target: &Target,
+    held: &[Vec<f64>],
+) -> String {
+    let name = &fitted.name;
+    let mut head = format!(
+        "// {name}: fitted by `mhs-des calibrate` from {} to {}\n// (CEM, {} iterations x {} candidates, seed {}; loss {:.3}, weighted squared % residuals).\n// Fitted parameters:\n",
+        src.layout.display(),
+        src.target.display(),
+        fit.iterations.len(),
+        src.population,
+        src.seed,
+        fit.best.loss
+    );
+    for (f, x) in free.iter().zip(&fit.best.x) {
+        head.push_str(&format!(
+            "//   {} = {}  (range {} .. {})\n",
+            f.path, x, f.lo, f.hi
+        ));
+    }
+    if !held.is_empty() {
+        head.push_str(&format!("// Held-out medians ({} seeds):", src.holdout));
+        for (p, xs) in target.policies.iter().zip(held) {
+            head.push_str(&format!(" {} {:.1};", p.policy, five_number(xs).median));
+        }
+        head.push('\n');
+    }
+    head + &fitted.to_ron() + "\n"
 }

@@ -513,25 +513,8 @@ pub fn score_layout(
             }
         }
     }
-    let junction =
-        PolicySpec::parse(&target.junction, &plant).map_err(|e| Reject::Invalid(e.to_string()))?;
-    let mut contenders = Vec::new();
-    for p in &target.policies {
-        let incoming = match tuned
-            .iter()
-            .find(|(w, _)| Some(*w) == Tunable::from_word(&p.policy))
-        {
-            Some((_, h)) => PolicySpec::Heuristic(*h),
-            None => {
-                PolicySpec::parse(&p.policy, &plant).map_err(|e| Reject::Invalid(e.to_string()))?
-            }
-        };
-        contenders.push(Contender {
-            label: p.policy.clone(),
-            incoming,
-            junction: junction.clone(),
-        });
-    }
+    let contenders =
+        contenders_for(target, &plant, &tuned).map_err(|e| Reject::Invalid(e.to_string()))?;
     let eps = run_matrix(
         &plant,
         &contenders,
@@ -648,17 +631,7 @@ pub fn calibrate(
         seed: cfg.cem.seed,
         target: target.clone(),
     };
-    let mut done = match log {
-        Some(p) if p.exists() => read_log(p, &header)?,
-        _ => Vec::new(),
-    };
-    if let Some(p) = log {
-        // Rewritten whole, so a line cut by an interruption is dropped.
-        write_line(p, &header, false)?;
-        for it in &done {
-            write_line(p, it, true)?;
-        }
-    }
+    let mut done = open_log(log, &header)?;
     let mut cem = match done.last() {
         Some(it) => Cem::resume(lo.clone(), hi.clone(), it.state.clone(), cfg.cem),
         None => Cem::new(lo.clone(), hi.clone(), start, cfg.cem),
@@ -670,23 +643,7 @@ pub fn calibrate(
         let candidates: Vec<Scored> = xs
             .par_iter()
             .map(|x| {
-                let x = as_applied(free, x);
-                let s = match score_layout(layout_at(base, free, &x), target) {
-                    Ok((loss, stats, tuned)) => Scored {
-                        x,
-                        loss,
-                        reject: None,
-                        stats,
-                        tuned,
-                    },
-                    Err(r) => Scored {
-                        x,
-                        loss: f64::INFINITY,
-                        reject: Some(r),
-                        stats: Vec::new(),
-                        tuned: Vec::new(),
-                    },
-                };
+                let s = score_candidate(base, free, target, x);
                 pb.inc(1);
                 s
             })
@@ -702,6 +659,55 @@ pub fn calibrate(
         }
         done.push(it);
     }
+    let rejected = rejected_counts(&done);
+    let best = best_of(&done, &rejected)?;
+    Ok(Fit {
+        iterations: done,
+        best,
+        rejected,
+    })
+}
+
+/// The iterations `log` already holds of this search (none without a log),
+/// the log rewritten with them.
+fn open_log(log: Option<&Path>, header: &Header) -> Result<Vec<Iteration>, CalibrateError> {
+    let done = match log {
+        Some(p) if p.exists() => read_log(p, header)?,
+        _ => Vec::new(),
+    };
+    if let Some(p) = log {
+        // Rewritten whole, so a line cut by an interruption is dropped.
+        write_line(p, header, false)?;
+        for it in &done {
+            write_line(p, it, true)?;
+        }
+    }
+    Ok(done)
+}
+
+/// Candidate `x` scored, or rejected with its reason.
+fn score_candidate(base: &Layout, free: &[Free], target: &Target, x: &[f64]) -> Scored {
+    let x = as_applied(free, x);
+    match score_layout(layout_at(base, free, &x), target) {
+        Ok((loss, stats, tuned)) => Scored {
+            x,
+            loss,
+            reject: None,
+            stats,
+            tuned,
+        },
+        Err(r) => Scored {
+            x,
+            loss: f64::INFINITY,
+            reject: Some(r),
+            stats: Vec::new(),
+            tuned: Vec::new(),
+        },
+    }
+}
+
+/// Rejected candidates counted by reason, in the order reasons first occur.
+fn rejected_counts(done: &[Iteration]) -> Vec<(String, usize)> {
     let mut rejected: Vec<(String, usize)> = Vec::new();
     for c in done.iter().flat_map(|i| &i.candidates) {
         if let Some(r) = &c.reject {
@@ -711,8 +717,12 @@ pub fn calibrate(
             }
         }
     }
-    let best = done
-        .iter()
+    rejected
+}
+
+/// The best scored candidate of all iterations.
+fn best_of(done: &[Iteration], rejected: &[(String, usize)]) -> Result<Scored, CalibrateError> {
+    done.iter()
         .flat_map(|i| &i.candidates)
         .filter(|c| c.loss.is_finite())
         .min_by(|a, b| a.loss.total_cmp(&b.loss))
@@ -725,12 +735,7 @@ pub fn calibrate(
                     .collect::<Vec<_>>()
                     .join(", "),
             )
-        })?;
-    Ok(Fit {
-        iterations: done,
-        best,
-        rejected,
-    })
+        })
 }
 
 /// `f64` with infinity written as `null` (JSON has no infinity).
@@ -797,4 +802,106 @@ fn read_log(p: &Path, header: &Header) -> Result<Vec<Iteration>, CalibrateError>
         }
     }
     Ok(out)
+}
+
+/// Every target policy as a contender on `plant`: the tuned constants where
+/// the policy is a tuned heuristic, the word itself otherwise.
+fn contenders_for(
+    target: &Target,
+    plant: &Plant,
+    tuned: &[(Tunable, Heuristic)],
+) -> Result<Vec<Contender>, RegistryError> {
+    let junction = PolicySpec::parse(&target.junction, plant)?;
+    target
+        .policies
+        .iter()
+        .map(|p| {
+            let incoming = match tuned
+                .iter()
+                .find(|(w, _)| Some(*w) == Tunable::from_word(&p.policy))
+            {
+                Some((_, h)) => PolicySpec::Heuristic(*h),
+                None => PolicySpec::parse(&p.policy, plant)?,
+            };
+            Ok(Contender {
+                label: p.policy.clone(),
+                incoming,
+                junction: junction.clone(),
+            })
+        })
+        .collect()
+}
+
+/// Constants tuned for the fitted plant after the search.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FinalTuned {
+    /// Which heuristic.
+    pub which: Tunable,
+    /// Its best constants.
+    pub heuristic: Heuristic,
+    /// Grid points searched.
+    pub grid_points: usize,
+    /// The best point's median throughput on the training seeds.
+    pub median: f64,
+}
+
+/// Tunes the target's heuristics for the fitted `plant` on `mhs-des tune`'s
+/// full grids over the training seeds `train`, as `tune` does (the coarse
+/// grids inside the search only rank candidates). `progress(length, label)`
+/// makes each grid's bar.
+pub fn tune_final(
+    plant: &Arc<Plant>,
+    target: &Target,
+    train: &[u64],
+    progress: &(dyn Fn(u64, &str) -> ProgressBar + Sync),
+) -> Result<Vec<FinalTuned>, CalibrateError> {
+    let mut finals = Vec::new();
+    let Some(t) = &target.tune else {
+        return Ok(finals);
+    };
+    for w in &t.heuristics {
+        let Some(which) = Tunable::from_word(w) else {
+            continue;
+        };
+        let grid = grid_of(which, Grid::Full);
+        let pb = progress((grid.len() * train.len()) as u64, which.word());
+        let scored = tune::grid_search(
+            plant,
+            &grid,
+            &PolicySpec::junction_rule(),
+            train,
+            &pb,
+            (&Cells::none(), ""),
+        )?;
+        pb.finish_and_clear();
+        // The full grids are never empty; a word for the impossible case.
+        let best = scored
+            .first()
+            .ok_or_else(|| CalibrateError::NoValidCandidate("empty tuning grid".into()))?;
+        finals.push(FinalTuned {
+            which,
+            heuristic: best.heuristic,
+            grid_points: grid.len(),
+            median: best.median,
+        });
+    }
+    Ok(finals)
+}
+
+/// Every target policy's throughput on the held-out `seeds` with the final
+/// constants: a row per policy (in the target's order), a value per seed.
+pub fn holdout_throughputs(
+    plant: &Arc<Plant>,
+    target: &Target,
+    finals: &[FinalTuned],
+    seeds: &[u64],
+    pb: &ProgressBar,
+) -> Result<Vec<Vec<f64>>, CalibrateError> {
+    let tuned: Vec<(Tunable, Heuristic)> = finals.iter().map(|f| (f.which, f.heuristic)).collect();
+    let contenders = contenders_for(target, plant, &tuned)?;
+    let eps = run_matrix(plant, &contenders, seeds, pb, (&Cells::none(), ""))?;
+    Ok(eps
+        .iter()
+        .map(|ks| ks.iter().map(|k| k.throughput as f64).collect())
+        .collect())
 }
