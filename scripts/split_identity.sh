@@ -16,6 +16,11 @@ step() { local name=$1; shift; "$BIN" "$@" >"$name.out" 2>"$name.err"; echo $? >
 
 step sweep sweep --hours 0.2 --seeds 4 --set pallets=300..500:100 --set connector.cap=2,6 \
   --svg sweep.svg --csv sweep.csv --json sweep.json --threads 1
+# Skipped (invalid) grid points: gaps, single-point runs, several panels, --x.
+step sweep_gap sweep --hours 0.1 --seeds 3 --layout "$L/tiny.ron" --set 'node[S2].at=25,30,60,75' \
+  --svg sweep_gap.svg --csv sweep_gap.csv --threads 1
+step sweep_panels sweep --hours 0.1 --seeds 3 --layout "$L/tiny.ron" --set 'node[S2].at=25,30,75' \
+  --set storage.buffer=2,3,4 --set pallets=6,8 --x storage.buffer --svg sweep_panels.svg --threads 1
 step analyze3 analyze --seeds 6 --hours 0.5 --json analyze3.json --csv analyze3.csv --svg analyze3.svg --threads 1
 step analyze4 analyze --seeds 6 --hours 0.5 --layout "$L/ring4.ron" --json analyze4.json --csv analyze4.csv --svg analyze4.svg --threads 1
 step runa run --trace a.csv --policy high
@@ -82,7 +87,7 @@ cat >target.ron <<'T'
 Target(
     seeds: (base: 0, count: 3),
     hours: Some(0.3),
-    tune: Some((heuristics: ["medium"], seeds: (base: 2000000, count: 2), grid: Coarse)),
+    tune: Some((heuristics: ["medium", "high"], seeds: (base: 2000000, count: 2), grid: Coarse)),
     policies: [
         (policy: "random", stats: [(stat: Median, value: 60.0), (stat: Q1, value: 55.0, weight: 0.5)]),
         (policy: "medium", stats: [(stat: Median, value: 70.0), (stat: Mean, kpi: Shipped, value: 30.0)]),
