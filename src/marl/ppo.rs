@@ -538,7 +538,7 @@ impl Trainer {
     /// norm; returns the norm before clipping.
     fn step(&mut self, loss: &Tensor, vars: &[candle_core::Var]) -> Result<f32> {
         let mut grads = loss.backward()?;
-        let norm = grad_norm(&grads, &vars)?;
+        let norm = grad_norm(&grads, vars)?;
         if let Some(max) = self.cfg.max_grad_norm {
             if norm > max {
                 let scale = (max / (norm + 1e-6)) as f64;

@@ -282,12 +282,12 @@ impl Run<'_> {
             return Ok(None);
         }
         let t = Instant::now();
-        let model = model_of(nets, &meta)?;
+        let model = model_of(nets, meta)?;
         let spec = MarlSpec {
             sample: cfg.eval_sample,
             ..MarlSpec::new(model)
         };
-        let tps = evaluate(plant, &spec, &eval_seeds)?;
+        let tps = evaluate(plant, &spec, eval_seeds)?;
         split[2] += t.elapsed().as_secs_f64();
         Ok(Some(tps.iter().sum::<u64>() as f64 / tps.len() as f64))
     }

@@ -760,7 +760,7 @@ impl Layout {
             c.length,
             limits::MAX_LENGTH_M,
             "m",
-            &needle,
+            needle,
         );
         if let Some(s) = c.speed {
             v.within(
@@ -768,20 +768,20 @@ impl Layout {
                 s,
                 limits::SPEED_M_S,
                 "m/s",
-                &needle,
+                needle,
             );
         }
         let fits = (pitch_ok && c.length > 0.0 && c.length <= limits::MAX_LENGTH_M)
             .then(|| capacity(c.length, self.conveyor.pitch));
         match (c.cap, fits) {
-            (Some(0), _) => v.push(&format!("{cpath}.cap"), "must be at least 1", &needle),
+            (Some(0), _) => v.push(&format!("{cpath}.cap"), "must be at least 1", needle),
             (_, Some(0)) => v.push(
                 &format!("{cpath}.length"),
                 &format!(
                     "{} m is shorter than one pallet pitch ({} m): the connector holds no pallet",
                     c.length, self.conveyor.pitch
                 ),
-                &needle,
+                needle,
             ),
             (Some(cap), Some(fit)) if cap > fit => v.push(
                 &format!("{cpath}.cap"),
@@ -789,7 +789,7 @@ impl Layout {
                     "{cap} pallets do not fit on {} m at pitch {} m: at most {fit}",
                     c.length, self.conveyor.pitch
                 ),
-                &needle,
+                needle,
             ),
             (cap, Some(fit)) => places += u64::from(cap.unwrap_or(fit)),
             _ => {}
@@ -816,7 +816,7 @@ fn connector_ends<'a>(
         None => v.push(
             &format!("{cpath}.from"),
             &format!("unknown node \"{}\"", c.from),
-            &needle,
+            needle,
         ),
         Some((_, _, k)) if *k != NodeKind::Junction => v.push(
             &format!("{cpath}.from"),
@@ -824,7 +824,7 @@ fn connector_ends<'a>(
                 "\"{}\" is a {k:?}, but a connector leaves from a Junction",
                 c.from
             ),
-            &needle,
+            needle,
         ),
         _ => {}
     }
@@ -832,24 +832,24 @@ fn connector_ends<'a>(
         None => v.push(
             &format!("{cpath}.to"),
             &format!("unknown node \"{}\"", c.to),
-            &needle,
+            needle,
         ),
         Some((_, _, k)) if *k != NodeKind::Merge => v.push(
             &format!("{cpath}.to"),
             &format!("\"{}\" is a {k:?}, but a connector joins a Merge", c.to),
-            &needle,
+            needle,
         ),
         _ => {}
     }
     if let (Some((fl, _, _)), Some((tl, _, _))) = (from, to) {
         if fl == tl {
             v.push(
-                &cpath,
+                cpath,
                 &format!(
                     "connects {} and {} on the same loop; a connector joins two loops",
                     c.from, c.to
                 ),
-                &needle,
+                needle,
             );
         }
     }
@@ -857,14 +857,14 @@ fn connector_ends<'a>(
         v.push(
             &format!("{cpath}.from"),
             &format!("junction \"{}\" already feeds connectors[{prev}]", c.from),
-            &needle,
+            needle,
         );
     }
     if let Some(prev) = to_used.insert(c.to.as_str(), ci) {
         v.push(
             &format!("{cpath}.to"),
             &format!("merge \"{}\" is already fed by connectors[{prev}]", c.to),
-            &needle,
+            needle,
         );
     }
 }
