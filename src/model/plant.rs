@@ -21,6 +21,76 @@ pub const TICKS_PER_SECOND: f64 = 10.0;
 /// Sentinel for "no index".
 pub const NONE: u32 = u32::MAX;
 
+/// The layout of an agent's observation (docs/semantics.md): the agent id,
+/// then In(s) per storage, the connector load per junction and Out(s) - In(s)
+/// per storage, each scaled into [0, 1]. Every reader and writer of
+/// observations indexes them through this, so the order is written once.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ObsLayout {
+    /// Storages of the plant.
+    pub storages: usize,
+    /// Junctions of the plant.
+    pub junctions: usize,
+}
+
+impl ObsLayout {
+    /// Index of the agent id.
+    pub const AGENT: usize = 0;
+
+    /// Numbers in an observation.
+    #[inline]
+    pub fn len(&self) -> usize {
+        1 + 2 * self.storages + self.junctions
+    }
+
+    /// Never empty (the agent id is always there).
+    pub fn is_empty(&self) -> bool {
+        false
+    }
+
+    /// Index of In(s) of storage `k`.
+    #[inline]
+    pub fn in_s(&self, k: usize) -> usize {
+        1 + k
+    }
+
+    /// Indices of In(s), storage by storage.
+    #[inline]
+    pub fn in_range(&self) -> std::ops::Range<usize> {
+        1..1 + self.storages
+    }
+
+    /// Index of the load of junction `j`'s connector.
+    #[inline]
+    pub fn connector(&self, j: usize) -> usize {
+        1 + self.storages + j
+    }
+
+    /// Indices of the connector loads, junction by junction.
+    #[inline]
+    pub fn connectors(&self) -> std::ops::Range<usize> {
+        1 + self.storages..1 + self.storages + self.junctions
+    }
+
+    /// Index of Out(s) - In(s) of storage `k`.
+    #[inline]
+    pub fn out_in(&self, k: usize) -> usize {
+        1 + self.storages + self.junctions + k
+    }
+
+    /// Indices of Out(s) - In(s), storage by storage.
+    #[inline]
+    pub fn out_in_range(&self) -> std::ops::Range<usize> {
+        self.out_in(0)..self.len()
+    }
+
+    /// The global state's part of an observation: everything but the agent id.
+    #[inline]
+    pub fn state_range(&self) -> std::ops::Range<usize> {
+        1..self.len()
+    }
+}
+
 /// Kind of a point (a node that holds pallets in a buffer).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
 pub enum PointKind {
@@ -276,9 +346,17 @@ impl Plant {
     }
 
     /// Length of an observation: id, In per storage, connector load per
-    /// junction, Out - In per storage.
+    /// junction, Out - In per storage (see [`ObsLayout`]).
     pub fn obs_len(&self) -> usize {
-        1 + 2 * self.storages.len() + self.junctions.len()
+        self.obs_layout().len()
+    }
+
+    /// Where each part of this plant's observations lies.
+    pub fn obs_layout(&self) -> ObsLayout {
+        ObsLayout {
+            storages: self.storages.len(),
+            junctions: self.junctions.len(),
+        }
     }
 
     /// Static travel ticks from node a to node b.

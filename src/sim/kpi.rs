@@ -3,8 +3,11 @@
 //! The engine fills plain counters and time-in-state integrals while it runs;
 //! [`Kpis`] is the finished, serialisable summary of one episode.
 
-use crate::model::plant::{PointKind, Tick};
+use crate::model::plant::{PointKind, Tick, TICKS_PER_SECOND};
 use serde::Serialize;
+
+/// Ticks between two occupancy samples ([`Kpis::loops`]): one a minute.
+pub const SAMPLE_EVERY: Tick = 60 * TICKS_PER_SECOND as Tick;
 
 /// Per-point figures.
 #[derive(Debug, Clone, Default, Serialize, PartialEq)]

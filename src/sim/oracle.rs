@@ -18,13 +18,10 @@ use crate::decision::{AgentClass, Pending, View};
 use crate::decision::{Decision, DispatchPolicy};
 use crate::model::plant::{NodeRole, Plant, PointKind, Tick};
 use crate::rng::{Stream, Streams};
-use crate::sim::kpi::{kind_word, JunctionKpi, Kpis, LoopSeries, PointKpi};
+use crate::sim::kpi::{kind_word, JunctionKpi, Kpis, LoopSeries, PointKpi, SAMPLE_EVERY};
 use rand::Rng;
 use std::collections::VecDeque;
 use std::sync::Arc;
-
-/// Ticks between two loop-pallet samples (samples at 0, 600, ... < horizon).
-pub const SAMPLE_EVERY: Tick = 600;
 
 /// "Long ago": the initial last entry and last departure of every segment.
 const LONG_AGO: Tick = Tick::MIN / 4;

@@ -5,22 +5,29 @@
 
 use super::*;
 
+/// Whether checks are on, and the first violation they found.
+#[derive(Clone, Default)]
+pub(super) struct Checks {
+    pub(super) on: bool,
+    pub(super) violation: Option<String>,
+}
+
 impl Sim {
     /// Checks [`Sim::check_invariants`] after every event and every admission
     /// phase (slow; for tests). The first violation is kept in [`Sim::violation`].
     pub fn enable_checks(&mut self) {
-        self.check = true;
+        self.checks.on = true;
     }
 
     /// The first invariant violation seen with checks on.
     pub fn violation(&self) -> Option<&str> {
-        self.violation.as_deref()
+        self.checks.violation.as_deref()
     }
 
     pub(super) fn record_violation(&mut self, after: &str) {
-        if self.violation.is_none() {
+        if self.checks.violation.is_none() {
             if let Err(e) = self.check_invariants() {
-                self.violation = Some(format!("t={} after {after}: {e}", self.now));
+                self.checks.violation = Some(format!("t={} after {after}: {e}", self.now));
             }
         }
     }
@@ -31,7 +38,7 @@ impl Sim {
     pub fn check_invariants(&self) -> Result<(), String> {
         let p = &*self.plant;
         let mut seen = 0usize;
-        let mut where_: Vec<u8> = vec![0; self.pallets.len()];
+        let mut where_: Vec<u8> = vec![0; self.st.pallets.len()];
         let mut mark = |id: u32, what: &str| -> Result<(), String> {
             let w = &mut where_[id as usize];
             if *w != 0 {
@@ -40,30 +47,30 @@ impl Sim {
             *w = 1;
             Ok(())
         };
-        for (s, seg) in self.segs.iter().enumerate() {
-            if seg.len > seg.cap {
-                return Err(format!("segment {s} holds {} > cap {}", seg.len, seg.cap));
+        for (s, seg) in self.st.segs.iter().enumerate() {
+            if seg.ring.len > seg.ring.cap {
+                return Err(format!("segment {s} holds {} > cap {}", seg.ring.len, seg.ring.cap));
             }
-            for id in self.seg_pallets(s as u32) {
+            for id in seg.ring.iter(&self.st.slots).map(|x| x.pallet) {
                 mark(id, "segment")?;
                 seen += 1;
             }
         }
-        for (i, pt) in self.pts.iter().enumerate() {
-            if pt.buf_len > pt.cap {
+        for (i, pt) in self.st.pts.iter().enumerate() {
+            if pt.buf.len > pt.buf.cap {
                 return Err(format!(
                     "point {} holds {} > buffer {}",
                     p.point_name(i as u32),
-                    pt.buf_len,
-                    pt.cap
+                    pt.buf.len,
+                    pt.buf.cap
                 ));
             }
-            for id in self.buf_pallets(i as u32) {
+            for id in pt.buf.iter(&self.st.pbuf) {
                 mark(id, "buffer")?;
                 seen += 1;
             }
         }
-        for jn in self.jns.iter() {
+        for jn in self.st.jns.iter() {
             if jn.holding != NONE {
                 mark(jn.holding, "junction")?;
                 seen += 1;
@@ -73,46 +80,47 @@ impl Sim {
             return Err(format!("{seen} pallets found, {} expected", p.pallets));
         }
         let mut per_loop = vec![0u32; p.loops.len()];
-        for (s, seg) in self.segs.iter().enumerate() {
+        for (s, seg) in self.st.segs.iter().enumerate() {
             let l = p.segments[s].loop_id;
             if l != NONE {
-                per_loop[l as usize] += seg.len;
+                per_loop[l as usize] += seg.ring.len;
             }
         }
-        for (i, pt) in self.pts.iter().enumerate() {
-            per_loop[p.points[i].loop_id as usize] += pt.buf_len;
+        for (i, pt) in self.st.pts.iter().enumerate() {
+            per_loop[p.points[i].loop_id as usize] += pt.buf.len;
         }
-        for jn in self.jns.iter() {
+        for jn in self.st.jns.iter() {
             if jn.holding != NONE {
                 per_loop[jn.loop_id as usize] += 1;
             }
         }
-        if *per_loop != *self.loop_pallets {
+        if *per_loop != *self.st.loop_pallets {
             return Err(format!(
                 "loop counts {:?} but counted {:?}",
-                self.loop_pallets, per_loop
+                self.st.loop_pallets, per_loop
             ));
         }
         let completions: u64 = self
+            .st
             .pts
             .iter()
             .filter(|pt| pt.kind != PointKind::Incoming)
-            .map(|pt| pt.completions)
+            .map(|pt| pt.acc.completions)
             .sum();
-        if completions != self.throughput {
+        if completions != self.kpi.throughput {
             return Err(format!(
                 "throughput {} but points completed {completions}",
-                self.throughput
+                self.kpi.throughput
             ));
         }
         for k in 0..p.storages.len() {
-            if self.stock[k] < 0 {
-                return Err(format!("storage {k} stock {} < 0", self.stock[k]));
+            if self.st.stock[k] < 0 {
+                return Err(format!("storage {k} stock {} < 0", self.st.stock[k]));
             }
-            if (self.committed[k] as i64) > self.stock[k] {
+            if (self.st.committed[k] as i64) > self.st.stock[k] {
                 return Err(format!(
                     "storage {k} committed {} > stock {}",
-                    self.committed[k], self.stock[k]
+                    self.st.committed[k], self.st.stock[k]
                 ));
             }
         }

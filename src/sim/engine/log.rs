@@ -1,8 +1,11 @@
 //! What the engine can record besides its KPIs: the optional event log
-//! ([`LogRecord`]) and occupancy samples of loops and segments. Off by
-//! default; when on, a log record costs one push.
+//! ([`LogRecord`]) and occupancy samples of loops and segments
+//! ([`Recorder`]). The log is off by default; when on, a record costs one
+//! push.
 
-use super::*;
+use super::Sim;
+use crate::model::plant::{Plant, Tick};
+use crate::sim::kpi::SAMPLE_EVERY;
 
 /// One line of the optional event log.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
@@ -13,7 +16,7 @@ pub struct LogRecord {
     pub kind: LogKind,
     /// Segment, point, junction or agent index, by kind.
     pub entity: u32,
-    /// Pallet id (or [`NONE`]).
+    /// Pallet id (or [`NONE`](crate::model::plant::NONE)).
     pub pallet: u32,
     /// Extra: destination point, action, or source.
     pub info: u32,
@@ -36,31 +39,59 @@ pub enum LogKind {
     Assign,
 }
 
+/// The log and the samples.
+#[derive(Clone)]
+pub(super) struct Recorder {
+    pub(super) sample_every: Tick,
+    pub(super) next_sample: Tick,
+    /// `[loop][sample]` pallets on each loop.
+    pub(super) loop_samples: Vec<Vec<u32>>,
+    /// `[segment][sample]` pallets on each segment, when enabled.
+    pub(super) seg_samples: Option<Vec<Vec<u32>>>,
+    pub(super) log: Option<Vec<LogRecord>>,
+}
+
+impl Recorder {
+    /// Loop samples only, no log.
+    pub(super) fn new(p: &Plant) -> Recorder {
+        Recorder {
+            sample_every: SAMPLE_EVERY,
+            next_sample: 0,
+            loop_samples: vec![
+                Vec::with_capacity((p.horizon / SAMPLE_EVERY + 2) as usize);
+                p.loops.len()
+            ],
+            seg_samples: None,
+            log: None,
+        }
+    }
+}
+
 impl Sim {
     /// Turns on the event log (see [`Sim::take_log`]).
     pub fn enable_log(&mut self) {
-        self.log = Some(Vec::with_capacity(1 << 16));
+        self.rec.log = Some(Vec::with_capacity(1 << 16));
     }
 
     /// Also sample every segment's and connector's occupancy (pallets on it)
     /// with the loop samples; see [`Sim::segment_samples`].
     pub fn enable_segment_samples(&mut self) {
-        self.seg_samples = Some(vec![Vec::new(); self.segs.len()]);
+        self.rec.seg_samples = Some(vec![Vec::new(); self.st.segs.len()]);
     }
 
     /// `[segment][sample]` pallets on each segment (plant segment order),
     /// sampled every `Kpis::sample_every` ticks; None unless enabled.
     pub fn segment_samples(&self) -> Option<&Vec<Vec<u32>>> {
-        self.seg_samples.as_ref()
+        self.rec.seg_samples.as_ref()
     }
 
     /// The event log so far (empty unless enabled).
     pub fn take_log(&mut self) -> Vec<LogRecord> {
-        self.log.as_mut().map(std::mem::take).unwrap_or_default()
+        self.rec.log.as_mut().map(std::mem::take).unwrap_or_default()
     }
 
     pub(super) fn log(&mut self, kind: LogKind, entity: u32, pallet: u32, info: u32) {
-        if let Some(l) = self.log.as_mut() {
+        if let Some(l) = self.rec.log.as_mut() {
             l.push(LogRecord {
                 tick: self.now,
                 kind,
@@ -72,16 +103,17 @@ impl Sim {
     }
 
     pub(super) fn sample_until(&mut self, t: Tick) {
-        while self.next_sample <= t && self.next_sample < self.plant.horizon {
-            for (l, v) in self.loop_samples.iter_mut().enumerate() {
-                v.push(self.loop_pallets[l]);
+        let r = &mut self.rec;
+        while r.next_sample <= t && r.next_sample < self.plant.horizon {
+            for (l, v) in r.loop_samples.iter_mut().enumerate() {
+                v.push(self.st.loop_pallets[l]);
             }
-            if let Some(ss) = self.seg_samples.as_mut() {
+            if let Some(ss) = r.seg_samples.as_mut() {
                 for (s, v) in ss.iter_mut().enumerate() {
-                    v.push(self.segs[s].len);
+                    v.push(self.st.segs[s].ring.len);
                 }
             }
-            self.next_sample += self.sample_every;
+            r.next_sample += r.sample_every;
         }
     }
 }

@@ -2,6 +2,7 @@
 //! time-in-state integrals. O(plant); call once at the end.
 
 use super::*;
+use crate::sim::kpi::{kind_word, JunctionKpi, Kpis, LoopSeries, PointKpi};
 
 impl Sim {
     /// The episode's KPIs (call once the episode is done; before that they
@@ -10,22 +11,23 @@ impl Sim {
         let p = &*self.plant;
         let end = self.now.max(1);
         let points = self
+            .st
             .pts
             .iter()
             .enumerate()
             .map(|(i, pt)| {
-                let mut time_in = pt.time_in;
-                time_in[pt.state as usize] += end - pt.state_since;
-                let occ = pt.occ_area + pt.occ_len as i64 * (end - pt.occ_since);
+                let mut time_in = pt.acc.time_in;
+                time_in[pt.acc.state as usize] += end - pt.acc.state_since;
+                let occ = pt.acc.occ_area + pt.acc.occ_len as i64 * (end - pt.acc.occ_since);
                 let f = |x: i64| x as f64 / end as f64;
                 PointKpi {
                     name: p.point_name(i as u32).to_string(),
                     kind: kind_word(pt.kind),
-                    completions: pt.completions,
-                    retrievals: pt.retrievals,
+                    completions: pt.acc.completions,
+                    retrievals: pt.acc.retrievals,
                     mean_buffer: f(occ),
-                    max_buffer: pt.occ_max,
-                    buffer_cap: pt.cap,
+                    max_buffer: pt.acc.occ_max,
+                    buffer_cap: pt.buf.cap,
                     busy: f(time_in[TimeState::Busy as usize]),
                     blocked: f(time_in[TimeState::Blocked as usize]),
                     starved: f(time_in[TimeState::Starved as usize]),
@@ -33,11 +35,12 @@ impl Sim {
             })
             .collect();
         let junctions: Vec<JunctionKpi> = self
+            .st
             .jns
             .iter()
             .map(|jn| {
-                let c = &self.segs[jn.out[1] as usize];
-                let occ = c.dep_sum - c.entry_sum + c.len as i64 * end;
+                let c = &self.st.segs[jn.out[1] as usize];
+                let occ = c.dep_sum - c.entry_sum + c.ring.len as i64 * end;
                 let mut k = jn.kpi.clone();
                 if jn.state == JState::Waiting {
                     k.blocked_ticks += (end - jn.req_tick).max(0) as u64;
@@ -46,43 +49,43 @@ impl Sim {
                 k
             })
             .collect();
-        let unassigned = self.waiting_orders.len() as u64;
+        let unassigned = self.st.waiting_orders.len() as u64;
         Kpis {
             layout: p.name.clone(),
             seed: self.seed,
             ticks: self.now,
-            throughput: self.throughput,
-            putaways: self.putaways,
-            shipped: self.shipped,
-            goods_arrived: self.goods_arrived,
-            goods_waiting: self.dock.iter().map(|&d| d as u64).sum(),
-            orders_arrived: self.orders_arrived,
-            orders_completed: self.orders_completed,
+            throughput: self.kpi.throughput,
+            putaways: self.kpi.putaways,
+            shipped: self.kpi.shipped,
+            goods_arrived: self.kpi.goods_arrived,
+            goods_waiting: self.st.dock.iter().map(|&d| d as u64).sum(),
+            orders_arrived: self.kpi.orders_arrived,
+            orders_completed: self.kpi.orders_completed,
             orders_unassigned: unassigned,
-            order_backlog: self.orders_arrived - self.orders_completed,
-            mean_lead_time_s: if self.orders_completed > 0 {
-                self.lead_sum as f64 / self.orders_completed as f64 / 10.0
+            order_backlog: self.kpi.orders_arrived - self.kpi.orders_completed,
+            mean_lead_time_s: if self.kpi.orders_completed > 0 {
+                self.kpi.lead_sum as f64 / self.kpi.orders_completed as f64 / 10.0
             } else {
                 0.0
             },
-            recirculations: self.recirculations,
+            recirculations: self.kpi.recirculations,
             overrides: junctions.iter().map(|j| j.overrides).sum(),
             detours: junctions.iter().map(|j| j.detours).sum(),
-            decisions: self.decisions.clone(),
+            decisions: self.kpi.decisions.clone(),
             points,
             junctions,
-            sample_every: self.sample_every,
+            sample_every: self.rec.sample_every,
             loops: p
                 .loops
                 .iter()
-                .zip(&self.loop_samples)
+                .zip(&self.rec.loop_samples)
                 .map(|(l, s)| LoopSeries {
                     name: l.name.clone(),
                     samples: s.clone(),
                 })
                 .collect(),
-            gridlock: self.gridlock,
-            events: self.events,
+            gridlock: self.kpi.gridlock,
+            events: self.kpi.events,
         }
     }
 }

@@ -1,0 +1,134 @@
+//! Event sources. Each source has at most one pending event; the queue knows
+//! a source by an integer key, and [`Sources`] maps between keys and
+//! [`Source`]s: one range of keys per kind, in the order that makes a tick's
+//! events canonical (goods, orders, points, junctions, segment heads, retries;
+//! each by index).
+
+use crate::model::plant::Plant;
+
+/// What an event is about.
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+pub(super) enum Source {
+    /// Goods arrive at the i-th incoming point.
+    Goods(u32),
+    /// Orders arrive.
+    Orders,
+    /// A point's server finishes.
+    Point(u32),
+    /// A junction finishes serving.
+    Junction(u32),
+    /// A segment's head reaches the segment's end.
+    Arrive(u32),
+    /// A segment's headway has passed: phase 2 looks at it again.
+    Wake(u32),
+}
+
+impl Source {
+    /// Whether the event moves a pallet (everything but goods and orders).
+    #[inline(always)]
+    pub(super) fn is_pallet(self) -> bool {
+        !matches!(self, Source::Goods(_) | Source::Orders)
+    }
+}
+
+/// The first key of each kind of [`Source`].
+#[derive(Clone, Copy, Debug)]
+pub(super) struct Sources {
+    orders: u32,
+    point: u32,
+    junction: u32,
+    arrive: u32,
+    wake: u32,
+    end: u32,
+}
+
+impl Sources {
+    /// The key ranges of `p`'s sources.
+    pub(super) fn new(p: &Plant) -> Sources {
+        let orders = p.incoming.len() as u32;
+        let point = orders + 1;
+        let junction = point + p.points.len() as u32;
+        let arrive = junction + p.junctions.len() as u32;
+        let wake = arrive + p.segments.len() as u32;
+        let end = wake + p.segments.len() as u32;
+        Sources {
+            orders,
+            point,
+            junction,
+            arrive,
+            wake,
+            end,
+        }
+    }
+
+    /// Number of keys.
+    pub(super) fn len(&self) -> usize {
+        self.end as usize
+    }
+
+    /// Keys below this are goods and orders, which move no pallet.
+    pub(super) fn first_pallet_key(&self) -> u32 {
+        self.point
+    }
+
+    /// The queue's key of `s`.
+    #[inline(always)]
+    pub(super) fn key(&self, s: Source) -> u32 {
+        match s {
+            Source::Goods(i) => i,
+            Source::Orders => self.orders,
+            Source::Point(p) => self.point + p,
+            Source::Junction(j) => self.junction + j,
+            Source::Arrive(s) => self.arrive + s,
+            Source::Wake(s) => self.wake + s,
+        }
+    }
+
+    /// The source of queue key `k`. Segment heads are most events, so they
+    /// are told apart first.
+    #[inline(always)]
+    pub(super) fn source(&self, k: u32) -> Source {
+        if k >= self.arrive {
+            if k < self.wake {
+                Source::Arrive(k - self.arrive)
+            } else {
+                Source::Wake(k - self.wake)
+            }
+        } else if k < self.orders {
+            Source::Goods(k)
+        } else if k == self.orders {
+            Source::Orders
+        } else if k < self.junction {
+            Source::Point(k - self.point)
+        } else {
+            Source::Junction(k - self.junction)
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn keys_and_sources_round_trip() {
+        let p = Plant::three_loop();
+        let src = Sources::new(&p);
+        let mut seen = vec![false; src.len()];
+        let all = (0..p.incoming.len() as u32)
+            .map(Source::Goods)
+            .chain([Source::Orders])
+            .chain((0..p.points.len() as u32).map(Source::Point))
+            .chain((0..p.junctions.len() as u32).map(Source::Junction))
+            .chain((0..p.segments.len() as u32).map(Source::Arrive))
+            .chain((0..p.segments.len() as u32).map(Source::Wake));
+        for s in all {
+            let k = src.key(s);
+            assert!(!seen[k as usize], "{s:?} shares key {k}");
+            seen[k as usize] = true;
+            assert_eq!(src.source(k), s);
+            assert_eq!(s.is_pallet(), k >= src.first_pallet_key());
+        }
+        assert!(seen.iter().all(|&x| x));
+    }
+}
