@@ -29,4 +29,10 @@ for l in three_loop ring4; do
 done
 "$BIN" run --layout layouts/ring4.ron --policy marl --seed 2 --json >"$OUT/run_ring4_marl.json"
 "$BIN" run --layout layouts/ring4.ron --policy marl --seed 2 --trace "$OUT/trace_ring4_marl.csv" >/dev/null
+# The summary's first line says how long it took: left out.
+"$BIN" run --layout layouts/three_loop.ron --seed 1 | sed 1d >"$OUT/run_three_loop.txt"
+for l in three_loop ring4; do
+  "$BIN" analyze --layout "layouts/$l.ron" --seeds 4 --threads "$T" --quiet --json "$OUT/analyze_$l.json" \
+    --csv "$OUT/analyze_$l.csv" --svg "$OUT/analyze_$l.svg" | grep -v '^wrote' >"$OUT/analyze_$l.txt"
+done
 (cd "$OUT" && sha256sum -- *)

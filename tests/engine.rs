@@ -4,7 +4,7 @@
 use mhs_des::decision::AgentClass;
 use mhs_des::decision::{Decision, DispatchPolicy};
 use mhs_des::model::layout::Layout;
-use mhs_des::model::plant::Plant;
+use mhs_des::model::plant::{Plant, PointKind};
 use mhs_des::policy::Heuristic;
 use mhs_des::rng::{Stream, Streams};
 use mhs_des::sim::engine::{LogKind, Sim};
@@ -133,7 +133,7 @@ fn invariants_hold_at_every_event() {
         let by_points: u64 = k
             .points
             .iter()
-            .filter(|p| p.kind != "incoming")
+            .filter(|p| p.kind != PointKind::Incoming)
             .map(|p| p.completions)
             .sum();
         assert_eq!(k.throughput, by_points);

@@ -1,7 +1,7 @@
 //! Command-line interface: clap definitions and glue only.
 
 use crate::decision::AgentClass;
-use crate::model::plant::Plant;
+use crate::model::plant::{Plant, TICKS_PER_HOUR, TICKS_PER_SECOND};
 use crate::policy::to_ron;
 use crate::registry::PolicySpec;
 use crate::render::report;
@@ -84,7 +84,7 @@ pub enum LayoutCommand {
 
 /// `run` shows a progress bar from this horizon on (10 simulated hours,
 /// about a tenth of a second of work on three_loop).
-pub const RUN_PROGRESS_FROM: crate::model::plant::Tick = 10 * 36_000;
+pub const RUN_PROGRESS_FROM: crate::model::plant::Tick = (10.0 * TICKS_PER_HOUR) as _;
 
 /// `run` arguments.
 #[derive(Args, Debug)]
@@ -262,8 +262,8 @@ fn run(a: RunArgs) -> Result<()> {
     // Long horizons show how far the simulation has got (in simulated
     // seconds); short ones finish before a bar would be seen.
     let show = plant.horizon >= RUN_PROGRESS_FROM && std::io::stderr().is_terminal();
-    let pb = progress_bar((plant.horizon / 10) as u64, show, "simulated s");
-    let mut progress = |now: crate::model::plant::Tick| pb.set_position((now / 10) as u64);
+    let pb = progress_bar((plant.horizon as f64 / TICKS_PER_SECOND) as u64, show, "simulated s");
+    let mut progress = |now: crate::model::plant::Tick| pb.set_position((now as f64 / TICKS_PER_SECOND) as u64);
     let t0 = std::time::Instant::now();
     if tracing {
         let (mut ti, mut tj) = (tracer.wrap(inc.as_mut()), tracer.wrap(jun.as_mut()));

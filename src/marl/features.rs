@@ -18,7 +18,7 @@
 //! k's, over the most hops; travel time from i's point to k, over the
 //! longest such; then the connector loads of the observation.
 
-use crate::model::plant::Plant;
+use crate::model::plant::{ObsLayout, Plant};
 
 /// Static features per (agent, storage) row.
 const N_STATIC: usize = 3;
@@ -101,16 +101,21 @@ impl StorageFeatures {
     /// Writes the `storages() x len()` rows of incoming agent `local` with
     /// observation `obs` into `out`.
     pub fn write(&self, local: usize, obs: &[f32], out: &mut [f32]) {
-        let (ns, nj, f) = (self.ns, self.nj, self.len());
-        let conn = &obs[1 + ns..1 + ns + nj];
+        let (ns, f) = (self.ns, self.len());
+        let l = ObsLayout {
+            storages: ns,
+            junctions: self.nj,
+        };
+        let conn = &obs[l.connectors()];
         let stat = &self.stat[local * ns * N_STATIC..(local + 1) * ns * N_STATIC];
         // Loop by loop, so each loop's mean In is summed once.
         for members in &self.loop_members {
-            let loop_in = members.iter().map(|&m| obs[1 + m]).sum::<f32>() / members.len() as f32;
+            let loop_in =
+                members.iter().map(|&m| obs[l.in_s(m)]).sum::<f32>() / members.len() as f32;
             for &k in members {
                 let row = &mut out[k * f..(k + 1) * f];
-                row[0] = obs[1 + k];
-                row[1] = obs[1 + ns + nj + k];
+                row[0] = obs[l.in_s(k)];
+                row[1] = obs[l.out_in(k)];
                 row[2] = loop_in;
                 row[N_DYNAMIC..N_DYNAMIC + N_STATIC]
                     .copy_from_slice(&stat[k * N_STATIC..(k + 1) * N_STATIC]);
@@ -130,9 +135,11 @@ mod tests {
         let f = StorageFeatures::new(&plant);
         assert_eq!(f.len(), 10);
         let mut obs = vec![0.0f32; plant.obs_len()];
-        obs[1] = 0.5; // In(S1)
-        obs[1 + 20 + 4] = 0.75; // Out - In of S1
-        obs[1 + 20] = 0.25; // connector J12
+        let l = plant.obs_layout();
+        obs[l.in_s(0)] = 0.5; // In(S1)
+        obs[l.out_in(0)] = 0.75; // Out - In of S1
+        obs[l.connector(0)] = 0.25; // connector J12
+        assert_eq!((l.in_s(0), l.out_in(0), l.connector(0)), (1, 25, 21));
         let mut out = vec![0.0; 20 * f.len()];
         f.write(0, &obs, &mut out);
         // S1 is on I1's loop L1, nearest of its loop after I2.

@@ -250,9 +250,15 @@ pub struct Connector {
     pub speed: Option<f64>,
 }
 
+/// Ticks per simulated second (a tick is 0.1 s).
+pub const TICKS_PER_SECOND: f64 = 10.0;
+
+/// Ticks per simulated hour.
+pub const TICKS_PER_HOUR: f64 = 3600.0 * TICKS_PER_SECOND;
+
 /// Seconds to integer ticks of 0.1 s.
 pub fn ticks(seconds: f64) -> i64 {
-    (seconds * 10.0).round() as i64
+    (seconds * TICKS_PER_SECOND).round() as i64
 }
 
 /// Pallets a conveyor piece of `length` holds at `pitch`.
@@ -283,7 +289,7 @@ pub mod limits {
     pub const MAX_PLACES: u64 = 1_000_000;
     /// Fastest Poisson rate of goods at one incoming point, or of orders for
     /// the plant: one per tick on average, the engine's time resolution.
-    pub const MAX_RATE_PER_HOUR: f64 = 36_000.0;
+    pub const MAX_RATE_PER_HOUR: f64 = crate::model::layout::TICKS_PER_HOUR;
     /// Largest demand weight of an outgoing point.
     pub const MAX_DEMAND_WEIGHT: f64 = 1_000_000.0;
     /// Most initial stock units at one storage point.

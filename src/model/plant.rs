@@ -15,8 +15,7 @@ use std::path::Path;
 /// Simulation time in ticks of 0.1 s.
 pub type Tick = i64;
 
-/// Ticks per simulated second.
-pub const TICKS_PER_SECOND: f64 = 10.0;
+pub use crate::model::layout::{TICKS_PER_HOUR, TICKS_PER_SECOND};
 
 /// Sentinel for "no index".
 pub const NONE: u32 = u32::MAX;
@@ -91,8 +90,10 @@ impl ObsLayout {
     }
 }
 
-/// Kind of a point (a node that holds pallets in a buffer).
+/// Kind of a point (a node that holds pallets in a buffer). Serialised and
+/// displayed as its lower-case word (`incoming`, `storage`, `outgoing`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
 pub enum PointKind {
     /// Goods are loaded onto empties here.
     Incoming,
@@ -100,6 +101,26 @@ pub enum PointKind {
     Storage,
     /// Orders are shipped here.
     Outgoing,
+}
+
+impl PointKind {
+    /// Every kind, in layout order.
+    pub const ALL: [PointKind; 3] = [PointKind::Incoming, PointKind::Storage, PointKind::Outgoing];
+
+    /// The lower-case word.
+    pub fn word(self) -> &'static str {
+        match self {
+            PointKind::Incoming => "incoming",
+            PointKind::Storage => "storage",
+            PointKind::Outgoing => "outgoing",
+        }
+    }
+}
+
+impl std::fmt::Display for PointKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.pad(self.word())
+    }
 }
 
 /// What sits at a node.
@@ -478,7 +499,7 @@ impl Plant {
                             arrival_rate_per_tick: n
                                 .arrivals_per_hour
                                 .unwrap_or(layout.incoming.arrivals_per_hour)
-                                / 36000.0,
+                                / TICKS_PER_HOUR,
                             initial_stock: n.stock.unwrap_or(layout.storage.initial_stock),
                             demand_weight: if demand_total > 0.0 {
                                 n.demand_weight.unwrap_or(0.0) / demand_total
@@ -708,7 +729,7 @@ impl Plant {
             layout_hash: fnv1a(&canonical),
             horizon: ticks(layout.horizon_s),
             pallets: layout.pallets,
-            order_rate_per_tick: layout.orders.per_hour / 36000.0,
+            order_rate_per_tick: layout.orders.per_hour / TICKS_PER_HOUR,
             layout,
             nodes,
             segments,
@@ -787,7 +808,7 @@ impl Plant {
                 l.name,
                 l.length,
                 l.segments.len(),
-                lap as f64 / 10.0,
+                lap as f64 / TICKS_PER_SECOND,
                 l.storages.len()
             );
         }
@@ -800,7 +821,7 @@ impl Plant {
                 self.nodes[c.to as usize].name,
                 c.length,
                 c.cap,
-                c.travel as f64 / 10.0
+                c.travel as f64 / TICKS_PER_SECOND
             );
         }
         let mut min_in_st = Tick::MAX;
@@ -815,8 +836,8 @@ impl Plant {
         let _ = writeln!(
             s,
             "  travel incoming -> storage: min {:.1} s, max {:.1} s",
-            min_in_st as f64 / 10.0,
-            max_in_st as f64 / 10.0
+            min_in_st as f64 / TICKS_PER_SECOND,
+            max_in_st as f64 / TICKS_PER_SECOND
         );
         for (k, &o) in self.outgoing.iter().enumerate() {
             let _ = writeln!(
@@ -825,7 +846,7 @@ impl Plant {
                 self.point_name(o),
                 self.points[o as usize].demand_weight * 100.0,
                 self.point_name(self.storages[self.order_pref[k][0] as usize]),
-                self.order_dist[k][0] as f64 / 10.0
+                self.order_dist[k][0] as f64 / TICKS_PER_SECOND
             );
         }
         s
@@ -860,4 +881,26 @@ fn spread_pallets(pallets: u32, segments: &[Segment]) -> Vec<u32> {
         out[i] += 1;
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_observation_parts_tile_the_observation_in_order() {
+        let p = Plant::three_loop();
+        let l = p.obs_layout();
+        let mut seen = vec![0u8; l.len()];
+        seen[ObsLayout::AGENT] += 1;
+        for i in l.in_range().chain(l.connectors()).chain(l.out_in_range()) {
+            seen[i] += 1;
+        }
+        assert!(seen.iter().all(|&n| n == 1));
+        assert_eq!(l.in_range().start, l.in_s(0));
+        assert_eq!(l.connectors().start, l.in_range().end);
+        assert_eq!(l.out_in_range().start, l.connectors().end);
+        assert_eq!(l.state_range(), 1..p.obs_len());
+        assert_eq!(l.len(), 1 + 2 * p.storages.len() + p.junctions.len());
+    }
 }

@@ -1,6 +1,7 @@
 //! The bottleneck analysis for people: a text report, a CSV of every
 //! point, junction and segment, and an SVG of the plant coloured by use.
 
+use crate::model::plant::PointKind;
 use crate::render::svg::{num, ramp, ramp_legend, Anchor, Svg};
 use crate::study::analyze::*;
 use std::fmt::Write as _;
@@ -158,7 +159,7 @@ pub fn write_analysis_csv(a: &Analysis, path: &Path) -> std::io::Result<()> {
     let f = |x: f64| format!("{x:.4}");
     for p in &a.points {
         w.write_record([
-            p.kind.clone(),
+            p.kind.to_string(),
             p.name.clone(),
             p.loop_name.clone(),
             f(p.busy),
@@ -320,7 +321,7 @@ pub fn analysis_svg(a: &Analysis) -> String {
             10.0,
             Anchor::Middle,
             &p.name,
-            &format!("fill=\"{}\"", kind_colour(&p.kind)),
+            &format!("fill=\"{}\"", kind_colour(p.kind)),
         );
     }
     s.rect(
@@ -347,7 +348,7 @@ pub fn analysis_svg(a: &Analysis) -> String {
             name,
         );
     }
-    for (k, kind) in ["incoming", "storage", "outgoing"].iter().enumerate() {
+    for (k, &kind) in PointKind::ALL.iter().enumerate() {
         s.text_attrs(
             lx,
             top1 + 90.0 + 15.0 * k as f64,
@@ -454,12 +455,11 @@ pub fn analysis_svg(a: &Analysis) -> String {
 }
 
 /// Text colour for a point kind.
-pub fn kind_colour(kind: &str) -> &'static str {
+pub fn kind_colour(kind: PointKind) -> &'static str {
     match kind {
-        "incoming" => "#1b7837",
-        "storage" => "#2166ac",
-        "outgoing" => "#b2182b",
-        _ => "#333333",
+        PointKind::Incoming => "#1b7837",
+        PointKind::Storage => "#2166ac",
+        PointKind::Outgoing => "#b2182b",
     }
 }
 

@@ -3,19 +3,19 @@
 //! The engine fills plain counters and time-in-state integrals while it runs;
 //! [`Kpis`] is the finished, serialisable summary of one episode.
 
-use crate::model::plant::{PointKind, Tick, TICKS_PER_SECOND};
+use crate::model::plant::{PointKind, Tick, TICKS_PER_HOUR, TICKS_PER_SECOND};
 use serde::Serialize;
 
 /// Ticks between two occupancy samples ([`Kpis::loops`]): one a minute.
 pub const SAMPLE_EVERY: Tick = 60 * TICKS_PER_SECOND as Tick;
 
 /// Per-point figures.
-#[derive(Debug, Clone, Default, Serialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct PointKpi {
     /// Point name.
     pub name: String,
-    /// Kind, as a word.
-    pub kind: String,
+    /// Kind (serialised as its word).
+    pub kind: PointKind,
     /// Completions counted in throughput: put-aways (storage), shipments
     /// (outgoing); loadings for incoming points (not part of throughput).
     pub completions: u64,
@@ -123,14 +123,14 @@ impl Kpis {
     pub fn summary(&self) -> String {
         use std::fmt::Write;
         let mut s = String::new();
-        let hours = self.ticks as f64 / 36000.0;
+        let hours = self.ticks as f64 / TICKS_PER_HOUR;
         let _ = writeln!(
             s,
             "{} seed {}: {:.2} h simulated, {} events",
             self.layout, self.seed, hours, self.events
         );
         if let Some(t) = self.gridlock {
-            let _ = writeln!(s, "  GRIDLOCK at t = {:.1} s", t as f64 / 10.0);
+            let _ = writeln!(s, "  GRIDLOCK at t = {:.1} s", t as f64 / TICKS_PER_SECOND);
         }
         let _ = writeln!(
             s,
@@ -194,7 +194,7 @@ impl Kpis {
                 j.crossed,
                 j.overrides,
                 j.detours,
-                j.blocked_ticks as f64 / 10.0,
+                j.blocked_ticks as f64 / TICKS_PER_SECOND,
                 j.mean_connector
             );
         }
@@ -216,14 +216,4 @@ impl Kpis {
         let _ = writeln!(s, "  decisions per agent {:?}", self.decisions);
         s
     }
-}
-
-/// Lower-case word for a point kind.
-pub fn kind_word(kind: PointKind) -> String {
-    match kind {
-        PointKind::Incoming => "incoming",
-        PointKind::Storage => "storage",
-        PointKind::Outgoing => "outgoing",
-    }
-    .to_string()
 }

@@ -16,9 +16,9 @@
 
 use crate::decision::{AgentClass, Pending, View};
 use crate::decision::{Decision, DispatchPolicy};
-use crate::model::plant::{NodeRole, Plant, PointKind, Tick};
+use crate::model::plant::{NodeRole, Plant, PointKind, Tick, TICKS_PER_SECOND};
 use crate::rng::{Stream, Streams};
-use crate::sim::kpi::{kind_word, JunctionKpi, Kpis, LoopSeries, PointKpi, SAMPLE_EVERY};
+use crate::sim::kpi::{JunctionKpi, Kpis, LoopSeries, PointKpi, SAMPLE_EVERY};
 use rand::Rng;
 use std::collections::VecDeque;
 use std::sync::Arc;
@@ -981,7 +981,7 @@ impl<'a> Oracle<'a> {
                 let ps = &self.points[p];
                 PointKpi {
                     name: plant.point_name(p as u32).to_string(),
-                    kind: kind_word(pt.kind),
+                    kind: pt.kind,
                     completions: ps.completions,
                     retrievals: ps.retrievals,
                     mean_buffer: ps.sum_buffer as f64 / tk,
@@ -1035,7 +1035,7 @@ impl<'a> Oracle<'a> {
             orders_unassigned: self.waiting.len() as u64,
             order_backlog: orders_arrived - self.orders_completed,
             mean_lead_time_s: if self.orders_completed > 0 {
-                self.lead_sum as f64 / self.orders_completed as f64 / 10.0
+                self.lead_sum as f64 / self.orders_completed as f64 / TICKS_PER_SECOND
             } else {
                 0.0
             },

@@ -10,7 +10,7 @@
 //! fraction of it. It then names the most loaded resources in plain words.
 
 use crate::decision::AgentClass;
-use crate::model::plant::{Plant, PointKind, NONE};
+use crate::model::plant::{Plant, PointKind, NONE, TICKS_PER_HOUR, TICKS_PER_SECOND};
 use crate::registry::RegistryError;
 use crate::rng::Streams;
 use crate::sim::engine::{LogKind, Sim};
@@ -82,8 +82,8 @@ pub fn run_instrumented(
 pub struct PointUse {
     /// Name.
     pub name: String,
-    /// incoming, storage or outgoing.
-    pub kind: String,
+    /// Its kind (serialised as its word).
+    pub kind: PointKind,
     /// Its loop.
     pub loop_name: String,
     /// Fraction of time processing.
@@ -305,7 +305,7 @@ pub fn summarize_episodes(
     seeds: &[u64],
     eps: &[InstrumentedEpisode],
 ) -> Analysis {
-    let hours_of = |e: &InstrumentedEpisode| (e.kpis.ticks.max(1) as f64) / 36000.0;
+    let hours_of = |e: &InstrumentedEpisode| (e.kpis.ticks.max(1) as f64) / TICKS_PER_HOUR;
     let per_h =
         |f: &dyn Fn(&InstrumentedEpisode) -> f64| mean(eps.iter().map(|e| f(e) / hours_of(e)));
     let tp: Vec<f64> = eps.iter().map(|e| e.kpis.throughput as f64).collect();
@@ -314,7 +314,7 @@ pub fn summarize_episodes(
         .map(|e| e.kpis.throughput as f64 / hours_of(e))
         .collect();
     let tp_per_hour = five_number(&tp_h).median;
-    let horizon_h = plant.horizon as f64 / 36000.0;
+    let horizon_h = plant.horizon as f64 / TICKS_PER_HOUR;
 
     let points: Vec<PointUse> = plant
         .points
@@ -332,19 +332,19 @@ pub fn summarize_episodes(
                     }) as f64
             });
             let offered = match p.kind {
-                PointKind::Incoming => Some(p.arrival_rate_per_tick * 36000.0),
-                PointKind::Outgoing => Some(plant.order_rate_per_tick * 36000.0 * p.demand_weight),
+                PointKind::Incoming => Some(p.arrival_rate_per_tick * TICKS_PER_HOUR),
+                PointKind::Outgoing => Some(plant.order_rate_per_tick * TICKS_PER_HOUR * p.demand_weight),
                 PointKind::Storage => None,
             };
             PointUse {
                 name: plant.point_name(i as u32).to_string(),
-                kind: crate::sim::kpi::kind_word(p.kind),
+                kind: p.kind,
                 loop_name: plant.loops[p.loop_id as usize].name.clone(),
                 busy: mean(eps.iter().map(|e| k(e).busy)),
                 blocked: mean(eps.iter().map(|e| k(e).blocked)),
                 starved: mean(eps.iter().map(|e| k(e).starved)),
                 jobs_per_hour: jobs,
-                rate_per_hour: 36000.0 / p.process.max(1) as f64,
+                rate_per_hour: TICKS_PER_HOUR / p.process.max(1) as f64,
                 offered_per_hour: offered,
                 mean_buffer: mean(eps.iter().map(|e| k(e).mean_buffer)),
                 buffer_cap: p.buffer,
@@ -406,7 +406,7 @@ pub fn summarize_episodes(
                     .unwrap_or(0),
                 full: full_frac(s),
                 flow_per_hour: per_h(&|e| e.segment_admits[s] as f64),
-                rate_per_hour: 36000.0 / g.headway.max(1) as f64,
+                rate_per_hour: TICKS_PER_HOUR / g.headway.max(1) as f64,
                 occupancy,
             }
         })
@@ -423,7 +423,7 @@ pub fn summarize_episodes(
                 name: plant.nodes[jn.node as usize].name.clone(),
                 connector: seg_name(plant, jn.seg_cross as usize),
                 served_per_hour: per_h(&|e| k(e).served as f64),
-                service_rate_per_hour: 36000.0 / jn.process.max(1) as f64,
+                service_rate_per_hour: TICKS_PER_HOUR / jn.process.max(1) as f64,
                 busy: mean(eps.iter().map(|e| {
                     (k(e).served as f64 * jn.process as f64 / e.kpis.ticks.max(1) as f64).min(1.0)
                 })),
@@ -432,7 +432,7 @@ pub fn summarize_episodes(
                         .map(|e| k(e).blocked_ticks as f64 / e.kpis.ticks.max(1) as f64),
                 ),
                 crossed_per_hour: per_h(&|e| k(e).crossed as f64),
-                connector_rate_per_hour: 36000.0 / conn.headway.max(1) as f64,
+                connector_rate_per_hour: TICKS_PER_HOUR / conn.headway.max(1) as f64,
                 overrides_per_hour: per_h(&|e| k(e).overrides as f64),
                 detours_per_hour: per_h(&|e| k(e).detours as f64),
                 connector_cap: conn.cap,
@@ -485,7 +485,7 @@ pub fn summarize_episodes(
         segments,
         sample_every_s: eps
             .first()
-            .map_or(60.0, |e| e.kpis.sample_every as f64 / 10.0),
+            .map_or(60.0, |e| e.kpis.sample_every as f64 / TICKS_PER_SECOND),
         loop_pallets,
         binding,
         notes,
@@ -502,20 +502,20 @@ pub fn capacity_bound(
     horizon_h: f64,
 ) -> CapacityBound {
     let mut terms = Vec::new();
-    let rate = |p: &crate::model::plant::Point| 36000.0 / p.process.max(1) as f64;
+    let rate = |p: &crate::model::plant::Point| TICKS_PER_HOUR / p.process.max(1) as f64;
     let (mut goods, mut load_cap, mut a) = (0.0, 0.0, 0.0);
     let (mut orders, mut unload_cap, mut b) = (0.0, 0.0, 0.0);
     let (mut c, mut stock) = (0.0, 0.0);
     for p in &plant.points {
         match p.kind {
             PointKind::Incoming => {
-                let l = p.arrival_rate_per_tick * 36000.0;
+                let l = p.arrival_rate_per_tick * TICKS_PER_HOUR;
                 goods += l;
                 load_cap += rate(p);
                 a += l.min(rate(p));
             }
             PointKind::Outgoing => {
-                let d = plant.order_rate_per_tick * 36000.0 * p.demand_weight;
+                let d = plant.order_rate_per_tick * TICKS_PER_HOUR * p.demand_weight;
                 orders += d;
                 unload_cap += rate(p);
                 b += d.min(rate(p));
@@ -665,15 +665,15 @@ fn findings(
     let mut b: Vec<Binding> = Vec::new();
     for p in points {
         let occ = p.busy + p.blocked;
-        let offered = match (p.kind.as_str(), p.offered_per_hour) {
-            ("incoming", Some(o)) => format!(", {o:.0} /h of goods arrive"),
-            ("outgoing", Some(o)) => format!(", {o:.0} /h of orders are for it"),
+        let offered = match (p.kind, p.offered_per_hour) {
+            (PointKind::Incoming, Some(o)) => format!(", {o:.0} /h of goods arrive"),
+            (PointKind::Outgoing, Some(o)) => format!(", {o:.0} /h of orders are for it"),
             _ => String::new(),
         };
-        let what = match p.kind.as_str() {
-            "incoming" => "loads",
-            "storage" => "does (put-aways + retrievals)",
-            _ => "ships",
+        let what = match p.kind {
+            PointKind::Incoming => "loads",
+            PointKind::Storage => "does (put-aways + retrievals)",
+            PointKind::Outgoing => "ships",
         };
         b.push(Binding {
             resource: p.name.clone(),

@@ -10,7 +10,7 @@
 
 use crate::decision::AgentClass;
 use crate::decision::{Decision, DispatchPolicy};
-use crate::model::plant::{Plant, Tick};
+use crate::model::plant::{Plant, Tick, TICKS_PER_SECOND};
 use crate::rng::Stream;
 use crate::sim::engine::{LogKind, LogRecord};
 use serde::{Deserialize, Serialize};
@@ -95,7 +95,7 @@ fn describe(d: &Decision<'_>, action: u32) -> TraceRow {
     let ns = p.storages.len();
     let nj = p.junctions.len();
     let conn = if nj > 0 {
-        d.obs.get(1 + ns..1 + ns + nj).map_or(0.0, |x| {
+        d.obs.get(p.obs_layout().connectors()).map_or(0.0, |x| {
             x.iter().map(|&f| f as f64).sum::<f64>() / nj as f64
         })
     } else {
@@ -112,7 +112,7 @@ fn describe(d: &Decision<'_>, action: u32) -> TraceRow {
             let st = &p.points[p.storages[k] as usize];
             TraceRow {
                 tick: pd.tick,
-                time_s: pd.tick as f64 / 10.0,
+                time_s: pd.tick as f64 / TICKS_PER_SECOND,
                 agent: pd.agent,
                 agent_name: p.agent_name(pd.agent as usize).to_string(),
                 class: AgentClass::Incoming.word().into(),
@@ -137,7 +137,7 @@ fn describe(d: &Decision<'_>, action: u32) -> TraceRow {
             let (l, o) = (jn.loop_id as usize, jn.other_loop as usize);
             TraceRow {
                 tick: pd.tick,
-                time_s: pd.tick as f64 / 10.0,
+                time_s: pd.tick as f64 / TICKS_PER_SECOND,
                 agent: pd.agent,
                 agent_name: p.agent_name(pd.agent as usize).to_string(),
                 class: AgentClass::Junction.word().into(),

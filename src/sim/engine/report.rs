@@ -2,7 +2,8 @@
 //! time-in-state integrals. O(plant); call once at the end.
 
 use super::*;
-use crate::sim::kpi::{kind_word, JunctionKpi, Kpis, LoopSeries, PointKpi};
+use crate::model::plant::TICKS_PER_SECOND;
+use crate::sim::kpi::{JunctionKpi, Kpis, LoopSeries, PointKpi};
 
 impl Sim {
     /// The episode's KPIs (call once the episode is done; before that they
@@ -22,7 +23,7 @@ impl Sim {
                 let f = |x: i64| x as f64 / end as f64;
                 PointKpi {
                     name: p.point_name(i as u32).to_string(),
-                    kind: kind_word(pt.kind),
+                    kind: pt.kind,
                     completions: pt.acc.completions,
                     retrievals: pt.acc.retrievals,
                     mean_buffer: f(occ),
@@ -64,7 +65,7 @@ impl Sim {
             orders_unassigned: unassigned,
             order_backlog: self.kpi.orders_arrived - self.kpi.orders_completed,
             mean_lead_time_s: if self.kpi.orders_completed > 0 {
-                self.kpi.lead_sum as f64 / self.kpi.orders_completed as f64 / 10.0
+                self.kpi.lead_sum as f64 / self.kpi.orders_completed as f64 / TICKS_PER_SECOND
             } else {
                 0.0
             },
