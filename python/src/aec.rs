@@ -4,6 +4,7 @@
 
 use crate::plantspec::PlantHandle;
 use mhs_des::env::{reward, Env, Status};
+use mhs_des::model::plant::TICKS_PER_SECOND;
 use numpy::{PyArray1, PyArrayMethods};
 use pyo3::exceptions::{PyKeyError, PyRuntimeError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
@@ -293,10 +294,10 @@ impl AecCore {
     /// The global state: the observation without the agent id
     /// (`obs_len - 1` numbers in [0, 1]).
     fn state<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f32>> {
-        let l = self.ep.plant().obs_len();
-        let mut buf = vec![0.0; l];
+        let l = self.ep.plant().obs_layout();
+        let mut buf = vec![0.0; l.len()];
         self.ep.observe(0, &mut buf);
-        PyArray1::from_slice(py, &buf[1..])
+        PyArray1::from_slice(py, &buf[l.state_range()])
     }
 
     /// Index of the agent whose decision is pending (None once over).
@@ -361,8 +362,8 @@ impl AecCore {
             "{} seed {}  t = {:.1} s / {:.1} s  throughput {}  [{status}]",
             p.name,
             ep.seed(),
-            ep.sim().now() as f64 / 10.0,
-            p.horizon as f64 / 10.0,
+            ep.sim().now() as f64 / TICKS_PER_SECOND,
+            p.horizon as f64 / TICKS_PER_SECOND,
             ep.throughput()
         );
         match ep.pending() {
@@ -387,20 +388,20 @@ impl AecCore {
         let _ = writeln!(s, "  pallets per loop: {}", loops.join(", "));
         let mut obs = vec![0.0; p.obs_len()];
         ep.observe(0, &mut obs);
-        let ns = p.storages.len();
+        let l = p.obs_layout();
         let conns: Vec<String> = (0..p.junctions.len())
             .map(|j| {
                 format!(
                     "{} {:.0}%",
                     p.agent_name(p.incoming.len() + j),
-                    100.0 * obs[1 + ns + j]
+                    100.0 * obs[l.connector(j)]
                 )
             })
             .collect();
         if !conns.is_empty() {
             let _ = writeln!(s, "  connector load: {}", conns.join(", "));
         }
-        let st: Vec<String> = (0..ns)
+        let st: Vec<String> = (0..l.storages)
             .map(|k| {
                 format!(
                     "{} {}/{}",

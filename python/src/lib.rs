@@ -13,6 +13,7 @@
 
 pub mod aec;
 pub mod eval;
+mod gang;
 pub mod plantspec;
 pub mod policy;
 pub mod vecenv;

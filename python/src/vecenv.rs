@@ -8,8 +8,8 @@
 //! chunks of another's run. No thread wake-up while steps keep coming, and
 //! no waiting for a worker the OS has not scheduled.
 
+use crate::gang::Gang;
 use crate::plantspec::PlantHandle;
-use mhs_des::env::gang::Gang;
 use mhs_des::env::{Env, Status};
 use mhs_des::model::plant::Plant;
 use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyUntypedArrayMethods};

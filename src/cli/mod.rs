@@ -262,8 +262,13 @@ fn run(a: RunArgs) -> Result<()> {
     // Long horizons show how far the simulation has got (in simulated
     // seconds); short ones finish before a bar would be seen.
     let show = plant.horizon >= RUN_PROGRESS_FROM && std::io::stderr().is_terminal();
-    let pb = progress_bar((plant.horizon as f64 / TICKS_PER_SECOND) as u64, show, "simulated s");
-    let mut progress = |now: crate::model::plant::Tick| pb.set_position((now as f64 / TICKS_PER_SECOND) as u64);
+    let pb = progress_bar(
+        (plant.horizon as f64 / TICKS_PER_SECOND) as u64,
+        show,
+        "simulated s",
+    );
+    let mut progress =
+        |now: crate::model::plant::Tick| pb.set_position((now as f64 / TICKS_PER_SECOND) as u64);
     let t0 = std::time::Instant::now();
     if tracing {
         let (mut ti, mut tj) = (tracer.wrap(inc.as_mut()), tracer.wrap(jun.as_mut()));

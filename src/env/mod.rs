@@ -48,8 +48,6 @@
 //! (allocates). [`Env`] is `Send`, so one per worker thread runs episodes in
 //! parallel.
 
-pub mod gang;
-
 use crate::decision::{AgentClass, Decision, DispatchPolicy, Pending, View};
 use crate::model::plant::{Plant, Tick};
 use crate::rng::{Stream, Streams};
@@ -302,7 +300,7 @@ impl Env {
     }
 
     /// Completions since agent `a`'s last decision (None before its first).
-    pub fn completions_since_decision(&self, a: usize) -> Option<u64> {
+    pub(crate) fn completions_since_decision(&self, a: usize) -> Option<u64> {
         match self.decided_at[a] {
             u64::MAX => None,
             t => Some(self.mark - t),

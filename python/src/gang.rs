@@ -1,4 +1,4 @@
-//! A small gang of worker threads for stepping many [`super::Env`]s at once
+//! A small gang of worker threads for stepping many [`mhs_des::env::Env`]s at once
 //! (the Python `VecEnv`): each thread (the caller is thread 0) has a home
 //! range of a job's chunks, which it claims from the front; a thread out of
 //! work steals the others' chunks from the back. Idle workers wait actively
