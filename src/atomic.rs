@@ -30,7 +30,7 @@ pub struct AtomicFile {
 
 impl AtomicFile {
     /// Starts writing `path` (its folder must exist).
-    pub fn create(path: &Path) -> io::Result<AtomicFile> {
+    pub(crate) fn create(path: &Path) -> io::Result<AtomicFile> {
         if std::fs::metadata(path).is_ok_and(|m| !m.is_file() && !m.is_dir()) {
             let file = std::fs::OpenOptions::new().write(true).open(path)?;
             return Ok(AtomicFile {
@@ -97,12 +97,12 @@ pub fn write(path: &Path, bytes: &[u8]) -> io::Result<()> {
 }
 
 /// A CSV writer onto an [`AtomicFile`] for `path`.
-pub fn csv_writer(path: &Path) -> io::Result<csv::Writer<AtomicFile>> {
+pub(crate) fn csv_writer(path: &Path) -> io::Result<csv::Writer<AtomicFile>> {
     Ok(csv::Writer::from_writer(AtomicFile::create(path)?))
 }
 
 /// Finishes a [`csv_writer`]: flushes it and puts the file in place.
-pub fn finish_csv(w: csv::Writer<AtomicFile>) -> io::Result<()> {
+pub(crate) fn finish_csv(w: csv::Writer<AtomicFile>) -> io::Result<()> {
     w.into_inner().map_err(|e| e.into_error())?.commit()
 }
 

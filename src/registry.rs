@@ -113,7 +113,7 @@ fn unknown_message(word: &str) -> String {
 
 /// Whether `path` is a file that starts like a safetensors file: an 8-byte
 /// little-endian header length no longer than the file, then `{`.
-pub fn looks_like_checkpoint(path: &std::path::Path) -> bool {
+pub(crate) fn looks_like_checkpoint(path: &std::path::Path) -> bool {
     use std::io::Read;
     let Ok(mut f) = std::fs::File::open(path) else {
         return false;
@@ -131,7 +131,7 @@ pub fn looks_like_checkpoint(path: &std::path::Path) -> bool {
 
 impl PolicySpec {
     /// The junction rule, the default junction policy everywhere.
-    pub fn junction_rule() -> PolicySpec {
+    pub(crate) fn junction_rule() -> PolicySpec {
         PolicySpec::Heuristic(Heuristic::JunctionRule)
     }
 

@@ -26,10 +26,10 @@ use std::path::Path;
 pub const FORMAT: &str = "mhs-des-marl/1";
 
 /// Largest checkpoint file read (the shipped one is well under 1 MiB).
-pub const MAX_CHECKPOINT_BYTES: u64 = 256 << 20;
+pub(crate) const MAX_CHECKPOINT_BYTES: u64 = 256 << 20;
 
 /// The metadata key holding [`Meta`].
-pub const META_KEY: &str = "mhs_des";
+pub(crate) const META_KEY: &str = "mhs_des";
 
 /// What a checkpoint records besides its weights.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -270,7 +270,12 @@ impl Meta {
     /// Checks that the checkpoint serves `plant`: its own plant
     /// ([`Meta::check_plant`]), or with `other_layout` one its actors can
     /// move to ([`Meta::check_transfer`]).
-    pub fn check_serves(&self, plant: &Plant, origin: &str, other_layout: bool) -> Result<()> {
+    pub(crate) fn check_serves(
+        &self,
+        plant: &Plant,
+        origin: &str,
+        other_layout: bool,
+    ) -> Result<()> {
         match self.check_plant(plant, origin) {
             Err(MarlError::Mismatch { .. }) if other_layout => self.check_transfer(plant, origin),
             r => r,

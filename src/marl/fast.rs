@@ -44,7 +44,7 @@ impl FastMlp {
     }
 
     /// Number of outputs.
-    pub fn out_len(&self) -> usize {
+    pub(crate) fn out_len(&self) -> usize {
         self.dims[LAYERS - 1].1
     }
 
@@ -170,7 +170,7 @@ pub fn masked_softmax(logits: &mut [f32], mask: &[bool]) -> bool {
 }
 
 /// The allowed action of largest logit (ties to the lower index).
-pub fn masked_argmax(logits: &[f32], mask: &[bool]) -> u32 {
+pub(crate) fn masked_argmax(logits: &[f32], mask: &[bool]) -> u32 {
     let mut best = (f32::NEG_INFINITY, None);
     for (k, (&l, &m)) in logits.iter().zip(mask).enumerate() {
         if m && (best.1.is_none() || l > best.0) {

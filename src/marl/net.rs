@@ -29,10 +29,10 @@ use rand::{Rng, SeedableRng};
 use std::collections::BTreeMap;
 
 /// Hidden width of every network (the paper's table).
-pub const HIDDEN: usize = 64;
+pub(crate) const HIDDEN: usize = 64;
 
 /// Number of dense layers of every network (the paper's table).
-pub const LAYERS: usize = 3;
+pub(crate) const LAYERS: usize = 3;
 
 /// Scale of the actors' last-layer initial weights, so that the initial
 /// policy is close to uniform.
@@ -72,7 +72,7 @@ impl CriticDesign {
 /// Hidden width of the per-storage incoming actor ([`PerStorage`]): it runs
 /// once per storage, so it is narrower than the paper's 64 to cost about as
 /// much per decision as the paper's actor.
-pub const PER_STORAGE_HIDDEN: usize = 16;
+pub(crate) const PER_STORAGE_HIDDEN: usize = 16;
 
 /// Shape of the per-storage incoming actor (ours, see
 /// [`super::features`]): one MLP scores every storage from that storage's
@@ -151,7 +151,7 @@ impl NetSpec {
     }
 
     /// Number of actors of `class`.
-    pub fn n_actors(&self, class: AgentClass) -> usize {
+    pub(crate) fn n_actors(&self, class: AgentClass) -> usize {
         let n = match class {
             AgentClass::Incoming => self.n_incoming,
             AgentClass::Junction => self.n_junction,
@@ -174,7 +174,7 @@ impl NetSpec {
     }
 
     /// The actor (index within its class) of the agent `local` of `class`.
-    pub fn actor_index(&self, local: usize) -> usize {
+    pub(crate) fn actor_index(&self, local: usize) -> usize {
         if self.share {
             0
         } else {
@@ -183,12 +183,12 @@ impl NetSpec {
     }
 
     /// Name prefix of actor `i` of `class`.
-    pub fn actor_name(class: AgentClass, i: usize) -> String {
+    pub(crate) fn actor_name(class: AgentClass, i: usize) -> String {
         format!("actor.{}.{i}", class.word())
     }
 
     /// The critics, by name prefix, in order.
-    pub fn critic_names(&self) -> Vec<String> {
+    pub(crate) fn critic_names(&self) -> Vec<String> {
         match self.critic {
             CriticDesign::Joint => vec!["critic.joint".into()],
             CriticDesign::Separate => {
@@ -205,7 +205,7 @@ impl NetSpec {
     }
 
     /// Index (into [`NetSpec::critic_names`]) of the critic of `class`.
-    pub fn critic_index(&self, class: AgentClass) -> usize {
+    pub(crate) fn critic_index(&self, class: AgentClass) -> usize {
         match (self.critic, class) {
             (CriticDesign::Separate, AgentClass::Junction) => {
                 usize::from(self.learns(AgentClass::Incoming))
@@ -215,7 +215,7 @@ impl NetSpec {
     }
 
     /// Whether the actors of `class` are per-storage.
-    pub fn is_per_storage(&self, class: AgentClass) -> bool {
+    pub(crate) fn is_per_storage(&self, class: AgentClass) -> bool {
         class == AgentClass::Incoming && self.per_storage.is_some()
     }
 
@@ -239,7 +239,7 @@ impl NetSpec {
     }
 
     /// Every variable's name and shape, sorted by name.
-    pub fn var_shapes(&self) -> BTreeMap<String, Vec<usize>> {
+    pub(crate) fn var_shapes(&self) -> BTreeMap<String, Vec<usize>> {
         let mut m = BTreeMap::new();
         for (prefix, d) in self.networks() {
             for (l, (i, o)) in d.into_iter().enumerate() {
@@ -251,7 +251,7 @@ impl NetSpec {
     }
 
     /// (in, out) of each layer of network `prefix`.
-    pub fn layer_dims(&self, prefix: &str) -> Result<[(usize, usize); LAYERS]> {
+    pub(crate) fn layer_dims(&self, prefix: &str) -> Result<[(usize, usize); LAYERS]> {
         self.networks()
             .into_iter()
             .find(|(n, _)| n == prefix)
@@ -324,7 +324,7 @@ impl Nets {
     /// Fresh networks of `spec` (seeded as [`Nets::new`]) that take every
     /// variable of `from` with the same name and shape (a fine-tune, possibly
     /// on another plant); returns them with the names taken.
-    pub fn new_from(spec: NetSpec, seed: u64, from: &Nets) -> Result<(Nets, Vec<String>)> {
+    pub(crate) fn new_from(spec: NetSpec, seed: u64, from: &Nets) -> Result<(Nets, Vec<String>)> {
         let mut nets = Nets::new(spec, seed)?;
         let mut taken = Vec::new();
         for (name, var) in nets.vars.iter_mut() {
@@ -366,7 +366,7 @@ impl Nets {
     }
 
     /// The variables, sorted by name.
-    pub fn vars(&self) -> Vec<Var> {
+    pub(crate) fn vars(&self) -> Vec<Var> {
         self.vars.values().cloned().collect()
     }
 

@@ -199,7 +199,7 @@ impl Trainer {
 
     /// Gives the per-storage feature rows of the plant (needed when the
     /// incoming actors are per-storage).
-    pub fn set_features(&mut self, features: StorageFeatures) {
+    pub(crate) fn set_features(&mut self, features: StorageFeatures) {
         self.features = Some(features);
     }
 

@@ -31,7 +31,7 @@ use std::path::Path;
 pub const FORMAT: &str = "mhs-des-scorer/1";
 
 /// Prefix of every tensor name in the file.
-pub const PREFIX: &str = "scorer.";
+pub(crate) const PREFIX: &str = "scorer.";
 
 /// What the actors read beyond the paper's 45-number observation, in words
 /// (stored in every checkpoint).
@@ -123,7 +123,7 @@ pub struct ScorerModel {
 }
 
 /// Whether `bytes` are a safetensors file whose metadata says [`FORMAT`].
-pub fn is_scorer(bytes: &[u8]) -> bool {
+pub(crate) fn is_scorer(bytes: &[u8]) -> bool {
     let Ok((_, json)) = read_header(bytes) else {
         return false;
     };
@@ -194,7 +194,7 @@ impl ScorerModel {
     /// Reads the file at `path` once: its actors if it is a scorer
     /// checkpoint, else `None` (and the bytes, for the caller to read as
     /// another kind of checkpoint).
-    pub fn load_if_scorer(path: &Path) -> Result<std::result::Result<ScorerModel, Vec<u8>>> {
+    pub(crate) fn load_if_scorer(path: &Path) -> Result<std::result::Result<ScorerModel, Vec<u8>>> {
         let bytes = read_bytes(path)?;
         if is_scorer(&bytes) {
             return ScorerModel::from_bytes(&bytes, &path.display().to_string()).map(Ok);
@@ -388,7 +388,7 @@ pub const SHIPPED: &[(&str, &[u8])] = &[
 
 /// The shipped scorer checkpoint of `plant`, if one was built in for a
 /// plant of its name and layout (never read from the working folder).
-pub fn shipped_for(plant: &Plant) -> Result<Option<ScorerModel>> {
+pub(crate) fn shipped_for(plant: &Plant) -> Result<Option<ScorerModel>> {
     let Some((_, bytes)) = SHIPPED.iter().find(|(n, _)| *n == plant.name) else {
         return Ok(None);
     };

@@ -66,7 +66,7 @@ impl MarlModel {
     }
 
     /// A short name: the file stem.
-    pub fn short_name(&self) -> String {
+    pub(crate) fn short_name(&self) -> String {
         std::path::Path::new(&self.origin)
             .file_stem()
             .map(|s| s.to_string_lossy().into_owned())
@@ -176,7 +176,7 @@ fn check_serves(model: &MarlModel, plant: &Plant, other_layout: bool) -> Result<
 /// The assistant named `word` (as recorded in a checkpoint) for `class`:
 /// `None` for `none`; for junctions, a policy that only decides incoming
 /// agents (a heuristic, an incoming-only checkpoint) means the junction rule.
-pub fn assistant_for(
+pub(crate) fn assistant_for(
     word: &str,
     plant: &Plant,
     class: AgentClass,
@@ -313,12 +313,12 @@ impl DispatchPolicy for MarlPolicy {
 pub const EMBEDDED: &[u8] = include_bytes!("../../policies/marl.safetensors");
 
 /// Where `marl` and `marl.safetensors` point to on disk.
-pub const SHIPPED_PATH: &str = "policies/marl.safetensors";
+pub(crate) const SHIPPED_PATH: &str = "policies/marl.safetensors";
 
 /// Resolves a policy word to a checkpoint, if it names one: `marl` or
 /// `marl.safetensors` (the shipped checkpoint: `policies/marl.safetensors`
 /// if present, else the embedded copy), or any `*.safetensors` file.
-pub fn parse_word(word: &str) -> Result<Option<MarlSpec>> {
+pub(crate) fn parse_word(word: &str) -> Result<Option<MarlSpec>> {
     let lower = word.to_ascii_lowercase();
     let load =
         |path: &std::path::Path| MarlModel::load(path).map(|m| Some(MarlSpec::new(Arc::new(m))));

@@ -37,12 +37,12 @@ use std::sync::Arc;
 use std::time::Instant;
 
 /// First training seed (run seed 0).
-pub const TRAIN_SEED_BASE: u64 = 1 << 40;
+pub(crate) const TRAIN_SEED_BASE: u64 = 1 << 40;
 /// First seed of the in-training evaluation.
-pub const TRAIN_EVAL_SEED_BASE: u64 = 1 << 39;
+pub(crate) const TRAIN_EVAL_SEED_BASE: u64 = 1 << 39;
 
 /// Seed of training episode `i` of a run with seed `seed`.
-pub fn train_seed(seed: u64, i: usize) -> u64 {
+pub(crate) fn train_seed(seed: u64, i: usize) -> u64 {
     TRAIN_SEED_BASE
         .wrapping_add(seed.wrapping_mul(1 << 20))
         .wrapping_add(i as u64)

@@ -302,7 +302,7 @@ pub mod limits {
 
 /// Why a name cannot be used, if it cannot: names appear in reports, CSV
 /// files and drawings, and a blank or invisible one cannot be told apart.
-pub fn name_problem(name: &str) -> Option<String> {
+pub(crate) fn name_problem(name: &str) -> Option<String> {
     if name.is_empty() {
         Some("a name must not be empty".into())
     } else if name.chars().any(char::is_control) {

@@ -43,7 +43,7 @@ pub fn num(x: f64, digits: usize) -> String {
 
 /// Every parameter path, with what it changes. Paths with `[NAME]` take a
 /// connector's junction name (or its 0-based index) or a node name.
-pub const PATHS: &[(&str, &str)] = &[
+pub(crate) const PATHS: &[(&str, &str)] = &[
     ("pallets", "pallets in the plant (whole number)"),
     ("horizon_s", "episode length, seconds"),
     ("demand_scale", "multiplies orders.per_hour"),
@@ -300,7 +300,7 @@ impl Param {
     }
 
     /// Whether the parameter takes whole numbers only.
-    pub fn integral(&self) -> bool {
+    pub(crate) fn integral(&self) -> bool {
         matches!(
             self,
             Param::Pallets

@@ -39,7 +39,7 @@ pub enum RonFileError {
 
 /// Reads at most `limit` bytes of `path`; a longer file (or an endless
 /// one, like `/dev/zero`) is an error naming the limit, not a memory blow-up.
-pub fn read_bounded(path: &Path, limit: u64) -> std::io::Result<Vec<u8>> {
+pub(crate) fn read_bounded(path: &Path, limit: u64) -> std::io::Result<Vec<u8>> {
     use std::io::Read;
     let file = std::fs::File::open(path)?;
     let mut bytes = Vec::new();

@@ -319,7 +319,7 @@ impl Heuristic {
 }
 
 /// Parses a heuristic description in RON.
-pub fn parse_ron(text: &str, file: &str) -> Result<Heuristic, PolicyError> {
+pub(crate) fn parse_ron(text: &str, file: &str) -> Result<Heuristic, PolicyError> {
     Ok(crate::model::ronfile::parse(text, file)?)
 }
 

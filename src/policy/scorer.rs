@@ -39,7 +39,7 @@ pub const INCOMING_FEATURES: [&str; 6] = [
 
 /// Scale of each incoming feature at the residual network's input, so that
 /// every input is of order one on the shipped plants.
-pub const INCOMING_SCALE: [f64; 6] = [0.25, 0.25, 0.1, 0.1, 1.0, 1.0];
+pub(crate) const INCOMING_SCALE: [f64; 6] = [0.25, 0.25, 0.1, 0.1, 1.0, 1.0];
 
 /// Features of a junction's score, in order. The first has the fixed weight
 /// 1 (the junction rule is "cross when own - other > 0").
@@ -51,12 +51,12 @@ pub const JUNCTION_FEATURES: [&str; 4] = [
 ];
 
 /// Scale of each junction feature at the residual network's input.
-pub const JUNCTION_SCALE: [f64; 4] = [0.05, 0.1, 0.1, 0.1];
+pub(crate) const JUNCTION_SCALE: [f64; 4] = [0.05, 0.1, 0.1, 0.1];
 
 /// Incoming features per storage.
-pub const NI: usize = INCOMING_FEATURES.len();
+pub(crate) const NI: usize = INCOMING_FEATURES.len();
 /// Junction features.
-pub const NJ: usize = JUNCTION_FEATURES.len();
+pub(crate) const NJ: usize = JUNCTION_FEATURES.len();
 
 /// Sizes of a [`ScorerWeights`]: the plant's storages and junctions and the
 /// residual networks' hidden width.
@@ -108,7 +108,7 @@ impl ScorerShape {
     }
 
     /// Whether `name` belongs to a residual network.
-    pub fn is_residual(name: &str) -> bool {
+    pub(crate) fn is_residual(name: &str) -> bool {
         name.contains(".l0.") || name.contains(".l1.")
     }
 }
@@ -125,16 +125,16 @@ pub struct ScorerWeights {
 
 /// Indices of the tensors in [`ScorerWeights::tensors`].
 mod t {
-    pub const IN_LINEAR: usize = 0;
-    pub const IN_BIAS: usize = 1;
-    pub const IN_W0: usize = 2;
-    pub const IN_B0: usize = 3;
-    pub const IN_W1: usize = 4;
-    pub const JN_LINEAR: usize = 5;
-    pub const JN_THETA: usize = 6;
-    pub const JN_W0: usize = 7;
-    pub const JN_B0: usize = 8;
-    pub const JN_W1: usize = 9;
+    pub(crate) const IN_LINEAR: usize = 0;
+    pub(crate) const IN_BIAS: usize = 1;
+    pub(crate) const IN_W0: usize = 2;
+    pub(crate) const IN_B0: usize = 3;
+    pub(crate) const IN_W1: usize = 4;
+    pub(crate) const JN_LINEAR: usize = 5;
+    pub(crate) const JN_THETA: usize = 6;
+    pub(crate) const JN_W0: usize = 7;
+    pub(crate) const JN_B0: usize = 8;
+    pub(crate) const JN_W1: usize = 9;
 }
 
 /// A flat vector or tensor of the wrong length.
@@ -165,7 +165,7 @@ impl ScorerWeights {
     /// Where the default recipe starts, in High's spirit (the start of
     /// `headroom`'s linear search): argmin Out(s) - In(s) with a penalty of
     /// 2 for another loop; the junction rule at the junctions; no residual.
-    pub fn high_spirit(shape: ScorerShape) -> ScorerWeights {
+    pub(crate) fn high_spirit(shape: ScorerShape) -> ScorerWeights {
         let mut w = ScorerWeights::zeros(shape);
         w.tensors[t::IN_LINEAR] = vec![-1.0, 1.0, 0.0, 0.0, 2.0, 0.0];
         w
@@ -222,7 +222,7 @@ impl ScorerWeights {
 
     /// Whether either residual network can change a score (some output
     /// weight is not zero).
-    pub fn has_residual(&self) -> bool {
+    pub(crate) fn has_residual(&self) -> bool {
         self.tensors[t::IN_W1]
             .iter()
             .chain(&self.tensors[t::JN_W1])
@@ -251,7 +251,7 @@ fn residual(w0: &[f32], c: &[f32], v: &[f32], x: &[f64]) -> f64 {
 /// The incoming features of storage `k` seen from an incoming point:
 /// In(k), Out(k), `travel` ticks in units of 10 s, In of k's loop, 1 if k is
 /// on another loop, pallets on k's loop / 100.
-pub fn incoming_row(
+pub(crate) fn incoming_row(
     v: &crate::decision::View<'_>,
     k: usize,
     loop_in: f64,
@@ -273,7 +273,7 @@ pub fn incoming_row(
 /// the other, the other loop's demand for empties less its own (retrievals
 /// waiting for a pallet less the loaded pallets that will free one), X of
 /// the other loop and of its own.
-pub fn junction_row(v: &crate::decision::View<'_>, local: usize) -> [f64; NJ] {
+pub(crate) fn junction_row(v: &crate::decision::View<'_>, local: usize) -> [f64; NJ] {
     let p = v.plant;
     let jn = &p.junctions[local];
     let (own, other) = (jn.loop_id as usize, jn.other_loop as usize);

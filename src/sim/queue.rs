@@ -177,7 +177,7 @@ impl EventQueue {
 
     /// Removes `src`'s pending event, if any. Returns whether it had one.
     /// Cost: two bit clears on the wheel, O(log n) in the heap.
-    pub fn cancel(&mut self, src: u32) -> bool {
+    pub(crate) fn cancel(&mut self, src: u32) -> bool {
         let old = self.sched[src as usize];
         if old == NOT_SCHEDULED {
             return false;

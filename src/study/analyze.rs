@@ -333,7 +333,9 @@ pub fn summarize_episodes(
             });
             let offered = match p.kind {
                 PointKind::Incoming => Some(p.arrival_rate_per_tick * TICKS_PER_HOUR),
-                PointKind::Outgoing => Some(plant.order_rate_per_tick * TICKS_PER_HOUR * p.demand_weight),
+                PointKind::Outgoing => {
+                    Some(plant.order_rate_per_tick * TICKS_PER_HOUR * p.demand_weight)
+                }
                 PointKind::Storage => None,
             };
             PointUse {

@@ -358,7 +358,7 @@ impl Free {
 }
 
 /// Candidate `x` as it is applied: counts rounded to whole numbers.
-pub fn as_applied(free: &[Free], x: &[f64]) -> Vec<f64> {
+pub(crate) fn as_applied(free: &[Free], x: &[f64]) -> Vec<f64> {
     x.iter()
         .zip(free)
         .map(|(&v, f)| if f.param.integral() { v.round() } else { v })
@@ -430,7 +430,7 @@ pub struct Scored {
 }
 
 /// Statistic `s` of `xs`.
-pub fn stat_of(xs: &[f64], s: Stat) -> f64 {
+pub(crate) fn stat_of(xs: &[f64], s: Stat) -> f64 {
     let f = five_number(xs);
     match s {
         Stat::Min => f.min,
@@ -471,7 +471,7 @@ fn grid_of(which: Tunable, g: Grid) -> Vec<Heuristic> {
 }
 
 /// Tunes `which` on `plant` over `tuning` and returns the best constants.
-pub fn tune_for(
+pub(crate) fn tune_for(
     plant: &Arc<Plant>,
     which: Tunable,
     seeds: &[u64],
@@ -735,7 +735,7 @@ pub fn calibrate(
 mod inf_as_null {
     use serde::{Deserialize, Deserializer, Serializer};
 
-    pub fn serialize<S: Serializer>(x: &f64, s: S) -> Result<S::Ok, S::Error> {
+    pub(crate) fn serialize<S: Serializer>(x: &f64, s: S) -> Result<S::Ok, S::Error> {
         if x.is_finite() {
             s.serialize_f64(*x)
         } else {

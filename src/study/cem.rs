@@ -14,7 +14,7 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 use serde::{Deserialize, Serialize};
 
 /// How far each refit moves the standard deviation towards the elite's.
-pub const SD_SMOOTHING: f64 = 0.7;
+pub(crate) const SD_SMOOTHING: f64 = 0.7;
 
 /// How a search draws and refits.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -106,7 +106,7 @@ impl Cem {
     }
 
     /// Puts the search back at a logged state (of the same box and config).
-    pub fn restore(&mut self, state: CemState) {
+    pub(crate) fn restore(&mut self, state: CemState) {
         self.state = state;
     }
 
@@ -141,7 +141,7 @@ impl Cem {
     /// rank last. The standard deviation moves only part of the way to the
     /// elite's ([`SD_SMOOTHING`]), so it does not collapse on a noisy
     /// landscape before the mean has settled.
-    pub fn tell(&mut self, candidates: &[Vec<f64>], loss: &[f64]) {
+    pub(crate) fn tell(&mut self, candidates: &[Vec<f64>], loss: &[f64]) {
         let mut candidates = candidates[..candidates.len().min(loss.len())].to_vec();
         let mut loss = loss[..candidates.len()].to_vec();
         if let Some((x, l)) = self.state.best.clone() {
@@ -183,7 +183,7 @@ impl Cem {
 }
 
 /// A standard normal draw (Box-Muller), to keep `rand_distr` out of the tree.
-pub fn gauss(rng: &mut impl Rng) -> f64 {
+pub(crate) fn gauss(rng: &mut impl Rng) -> f64 {
     let u: f64 = rng.gen::<f64>().max(1e-300);
     let v: f64 = rng.gen();
     (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()

@@ -38,7 +38,7 @@ pub struct MeanCi {
 }
 
 /// p-quantile (0 <= p <= 1) of already sorted data; NaN for no data.
-pub fn quantile_sorted(sorted: &[f64], p: f64) -> f64 {
+pub(crate) fn quantile_sorted(sorted: &[f64], p: f64) -> f64 {
     match sorted.len() {
         0 => f64::NAN,
         1 => sorted[0],

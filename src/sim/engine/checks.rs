@@ -49,7 +49,10 @@ impl Sim {
         };
         for (s, seg) in self.st.segs.iter().enumerate() {
             if seg.ring.len > seg.ring.cap {
-                return Err(format!("segment {s} holds {} > cap {}", seg.ring.len, seg.ring.cap));
+                return Err(format!(
+                    "segment {s} holds {} > cap {}",
+                    seg.ring.len, seg.ring.cap
+                ));
             }
             for id in seg.ring.iter(&self.st.slots).map(|x| x.pallet) {
                 mark(id, "segment")?;

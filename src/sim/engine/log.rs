@@ -87,7 +87,11 @@ impl Sim {
 
     /// The event log so far (empty unless enabled).
     pub fn take_log(&mut self) -> Vec<LogRecord> {
-        self.rec.log.as_mut().map(std::mem::take).unwrap_or_default()
+        self.rec
+            .log
+            .as_mut()
+            .map(std::mem::take)
+            .unwrap_or_default()
     }
 
     pub(super) fn log(&mut self, kind: LogKind, entity: u32, pallet: u32, info: u32) {

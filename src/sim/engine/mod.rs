@@ -82,10 +82,10 @@ pub use obs::{IN_SCALE, OUT_IN_SCALE};
 /// counterfactual and lookahead studies need (try an action on a copy, keep
 /// the original); see `study::headroom`.
 ///
-/// Its parts: the state tables ([`state`]), the KPI accumulators
-/// ([`counters`]), the log and samples ([`log`]), the invariant checks
-/// ([`checks`]) and the observation ([`obs`]); the rest is the clock, the
-/// event queue and the decision in progress.
+/// Its parts, each in a module of its own: the state tables (`state`), the
+/// KPI accumulators (`counters`), the log and samples (`log`), the invariant
+/// checks (`checks`) and the observation (`obs`); the rest is the clock, the
+/// event queue (keys from `source`) and the decision in progress.
 #[derive(Clone)]
 pub struct Sim {
     plant: Arc<Plant>,
@@ -561,7 +561,10 @@ impl Sim {
             let at = ready.max(seg.last_dep + seg.headway);
             // The previous head's arrival has fired (it departed from the
             // end), so nothing is scheduled for this source.
-            debug_assert!(self.queue.scheduled(self.src.key(Source::Arrive(s))).is_none());
+            debug_assert!(self
+                .queue
+                .scheduled(self.src.key(Source::Arrive(s)))
+                .is_none());
             self.schedule(Source::Arrive(s), at);
         }
     }
@@ -1022,7 +1025,8 @@ impl Sim {
                 PointKind::Incoming if p.points[pi].arrival_rate_per_tick > 0.0 => return true,
                 PointKind::Storage => {
                     let l = pt.local as usize;
-                    if self.st.stock[l] - (self.st.committed[l] as i64) > 0 && p.order_rate_per_tick > 0.0
+                    if self.st.stock[l] - (self.st.committed[l] as i64) > 0
+                        && p.order_rate_per_tick > 0.0
                     {
                         return true;
                     }
