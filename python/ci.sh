@@ -25,6 +25,8 @@ rm -rf wheels
 "$VENV/bin/maturin" build --release --manifest-path Cargo.toml --interpreter "$VENV/bin/python" --out wheels
 "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check --force-reinstall --no-deps wheels/mhs_des-*.whl
 echo "python/ci.sh: wheel built and installed in $((SECONDS - t1)) s"
+# The crate's own Rust unit tests (the gang; no Python needed).
+cargo test --release --quiet --manifest-path Cargo.toml --lib
 echo "python/ci.sh: $((SECONDS - t0)) s so far; pytest:"
 # The installed wheel is what gets tested (the sources live in python/python/,
 # which is not on sys.path).

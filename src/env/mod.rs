@@ -48,7 +48,7 @@
 //! (allocates). [`Env`] is `Send`, so one per worker thread runs episodes in
 //! parallel.
 
-use crate::decision::{AgentClass, Decision, DispatchPolicy, Pending, View};
+use crate::decision::{AgentClass, DispatchPolicy, Pending, View};
 use crate::model::plant::{Plant, Tick};
 use crate::rng::{Stream, Streams};
 use crate::sim::engine::Sim;
@@ -329,15 +329,7 @@ impl Env {
     /// stream). None once the episode is over.
     pub fn decide(&mut self, policy: &mut dyn DispatchPolicy) -> Option<u32> {
         let pd = self.pending?;
-        if policy.needs_observation() {
-            self.sim.observe(pd.agent as usize, &mut self.obs);
-        }
-        let d = Decision {
-            pending: pd,
-            obs: &self.obs,
-            view: self.sim.view(),
-        };
-        Some(policy.decide(&d, &mut self.rng))
+        Some(self.sim.ask(policy, pd, &mut self.obs, &mut self.rng))
     }
 
     /// Typed plant state, for heuristics answering a decision.

@@ -9,3 +9,5 @@ pub mod kpi;
 #[doc(hidden)]
 pub mod oracle;
 pub mod queue;
+
+pub use engine::{drive, Hooks, Progress};

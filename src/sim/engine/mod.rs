@@ -47,9 +47,9 @@
 //! once when the [`Sim`] is built, or from the engine's own rings. Dropping
 //! the checks saved about 15 % of an hour's instructions.
 
-use crate::decision::{AgentClass, Decision, DispatchPolicy, Pending, View};
+use crate::decision::{AgentClass, Pending, View};
 use crate::model::plant::{Plant, PointKind, Tick, NONE};
-use crate::rng::{Stream, Streams};
+use crate::rng::Streams;
 use crate::sim::queue::{EventQueue, QueueKind};
 use arrivals::Arrivals;
 use checks::Checks;
@@ -64,6 +64,7 @@ use std::sync::Arc;
 mod arrivals;
 mod checks;
 mod counters;
+mod drive;
 mod log;
 mod obs;
 mod report;
@@ -72,6 +73,7 @@ mod source;
 mod state;
 mod table;
 
+pub use drive::{drive, Hooks, Progress};
 pub use log::{LogKind, LogRecord};
 pub use obs::{IN_SCALE, OUT_IN_SCALE};
 
@@ -349,35 +351,6 @@ impl Sim {
             }
         }
         self.pending_pallet = NONE;
-    }
-
-    /// Runs the episode to its end with the given policies.
-    pub fn run(
-        &mut self,
-        incoming: &mut dyn DispatchPolicy,
-        junction: &mut dyn DispatchPolicy,
-        rng: &mut Stream,
-    ) {
-        let needs = [incoming.needs_observation(), junction.needs_observation()];
-        while let Some(pd) = self.next_decision() {
-            let mut obs = std::mem::take(&mut self.obs.buf);
-            if needs[(pd.class == AgentClass::Junction) as usize] {
-                self.observe(pd.agent as usize, &mut obs);
-            }
-            let a = {
-                let d = Decision {
-                    pending: pd,
-                    obs: &obs,
-                    view: self.view(),
-                };
-                match pd.class {
-                    AgentClass::Incoming => incoming.decide(&d, rng),
-                    AgentClass::Junction => junction.decide(&d, rng),
-                }
-            };
-            self.obs.buf = obs;
-            self.act(a);
-        }
     }
 
     /// Handles the event of queue key `key`.
