@@ -8,7 +8,7 @@
 //! - [`model`]: `layout` (RON, validated) -> `plant` (compiled network);
 //! - [`rng`]: the seeded random streams;
 //! - [`decision`]: what a policy sees and the [`decision::DispatchPolicy`] trait;
-//! - [`sim`]: the event engine (events -> KPIs) and its oracle;
+//! - [`sim`]: the event engine (events -> KPIs) and the decision loop ([`sim::drive`]);
 //! - [`mod@env`]: the reinforcement-learning environment over the engine (turns,
 //!   rewards, action masks), shared by the trainer and the Python package;
 //! - [`policy`]: the paper's heuristics;

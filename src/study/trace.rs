@@ -93,15 +93,6 @@ fn describe(d: &Decision<'_>, action: u32) -> TraceRow {
     let v = &d.view;
     let p = v.plant;
     let ns = p.storages.len();
-    let nj = p.junctions.len();
-    let conn = if nj > 0 {
-        d.obs.get(p.obs_layout().connectors()).map_or(0.0, |x| {
-            x.iter().map(|&f| f as f64).sum::<f64>() / nj as f64
-        })
-    } else {
-        0.0
-    };
-    let in_total: u32 = v.in_s.iter().sum();
     let pd = d.pending;
     match pd.class {
         AgentClass::Incoming => {
@@ -111,24 +102,12 @@ fn describe(d: &Decision<'_>, action: u32) -> TraceRow {
             let k = (action as usize).min(ns.saturating_sub(1));
             let st = &p.points[p.storages[k] as usize];
             TraceRow {
-                tick: pd.tick,
-                time_s: pd.tick as f64 / TICKS_PER_SECOND,
-                agent: pd.agent,
-                agent_name: p.agent_name(pd.agent as usize).to_string(),
-                class: AgentClass::Incoming.word().into(),
-                own_loop: p.loops[l].name.clone(),
-                pallet: None,
                 action: k as u32,
                 action_name: p.point_name(p.storages[k]).to_string(),
                 action_loop: p.loops[st.loop_id as usize].name.clone(),
-                overridden: None,
-                in_total,
-                in_own_loop: v.loop_in(l),
                 in_chosen: Some(v.in_s[k]),
                 out_minus_in_chosen: Some(v.out_s[k] as i64 - v.in_s[k] as i64),
-                connector_fill: conn,
-                own_loop_pallets: v.loop_pallets[l],
-                other_loop_pallets: None,
+                ..common(d, l)
             }
         }
         AgentClass::Junction => {
@@ -136,26 +115,49 @@ fn describe(d: &Decision<'_>, action: u32) -> TraceRow {
             let c = action.min(1);
             let (l, o) = (jn.loop_id as usize, jn.other_loop as usize);
             TraceRow {
-                tick: pd.tick,
-                time_s: pd.tick as f64 / TICKS_PER_SECOND,
-                agent: pd.agent,
-                agent_name: p.agent_name(pd.agent as usize).to_string(),
-                class: AgentClass::Junction.word().into(),
-                own_loop: p.loops[l].name.clone(),
-                pallet: None,
                 action: c,
                 action_name: if c == 1 { "cross" } else { "stay" }.into(),
                 action_loop: p.loops[if c == 1 { o } else { l }].name.clone(),
-                overridden: None,
-                in_total,
-                in_own_loop: v.loop_in(l),
-                in_chosen: None,
-                out_minus_in_chosen: None,
-                connector_fill: conn,
-                own_loop_pallets: v.loop_pallets[l],
                 other_loop_pallets: Some(v.loop_pallets[o]),
+                ..common(d, l)
             }
         }
+    }
+}
+
+/// The fields of a decision's row that do not depend on its class (`l`:
+/// the deciding agent's loop); the class-specific ones are left empty.
+fn common(d: &Decision<'_>, l: usize) -> TraceRow {
+    let v = &d.view;
+    let p = v.plant;
+    let pd = d.pending;
+    let nj = p.junctions.len();
+    let conn = if nj > 0 {
+        d.obs.get(p.obs_layout().connectors()).map_or(0.0, |x| {
+            x.iter().map(|&f| f as f64).sum::<f64>() / nj as f64
+        })
+    } else {
+        0.0
+    };
+    TraceRow {
+        tick: pd.tick,
+        time_s: pd.tick as f64 / TICKS_PER_SECOND,
+        agent: pd.agent,
+        agent_name: p.agent_name(pd.agent as usize).to_string(),
+        class: pd.class.word().into(),
+        own_loop: p.loops[l].name.clone(),
+        pallet: None,
+        action: 0,
+        action_name: String::new(),
+        action_loop: String::new(),
+        overridden: None,
+        in_total: v.in_s.iter().sum(),
+        in_own_loop: v.loop_in(l),
+        in_chosen: None,
+        out_minus_in_chosen: None,
+        connector_fill: conn,
+        own_loop_pallets: v.loop_pallets[l],
+        other_loop_pallets: None,
     }
 }
 

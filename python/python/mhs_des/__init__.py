@@ -35,7 +35,7 @@ def env(
     served). ``agent_selection`` is the decision point whose event has just
     fired; one agent may get several turns in a row. Observations are
     ``{"observation": float32[obs_len] (45 on three_loop), "action_mask":
-    int8[n]}``; the selected agent's mask is all ones. Rewards: MODEL.md
+    int8[n]}``; the selected agent's mask is all ones. Rewards: docs/semantics.md
     (module `mhs_des._env`). The horizon truncates every agent (a gridlock
     terminates them). ``render()`` gives a text summary (``render_mode``
     ``"human"`` prints it, ``"ansi"`` returns it).
@@ -66,7 +66,7 @@ def parallel_env(
     is ignored (it may be anything, or absent). ``rewards[agent]`` is
     ``0.01 *`` the throughput completed during the step for every agent that
     has decided before, so summing an agent's rewards between two of its
-    events gives MODEL.md's reward. Arguments as for `env`."""
+    events gives docs/semantics.md's reward. Arguments as for `env`."""
     return MhsParallelEnv(layout=layout, seed=seed, hours=hours, overrides=overrides, render_mode=render_mode)
 
 

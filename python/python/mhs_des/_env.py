@@ -6,7 +6,7 @@ agent may get several turns in a row. `MhsParallelEnv`
 (``mhs_des.parallel_env()``) is the paper's form: every step lists all
 agents, exactly one of which has an event.
 
-Rewards follow MODEL.md: an agent's reward for a decision is the plant
+Rewards follow docs/semantics.md: an agent's reward for a decision is the plant
 throughput completed between that decision and its next one (the last one:
 until the episode ends), times 0.01. In PettingZoo terms every agent that has
 decided at least once gets ``0.01 * (throughput completed during the step)``

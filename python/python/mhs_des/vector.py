@@ -21,7 +21,7 @@ class VecEnv:
     decision is pending in plant ``i``, ``obs["observation"][i]`` its
     observation, ``obs["action_mask"][i]`` ones for its legal actions (the
     first ``n_actions[agent]`` columns). ``reward[i]`` is that agent's
-    MODEL.md reward for its previous decision (0 at its first). A plant whose
+    docs/semantics.md reward for its previous decision (0 at its first). A plant whose
     episode ends (``terminated``: gridlock, ``truncated``: horizon) starts its
     next episode at once; ``info["final_reward"][i]`` then holds each agent's
     reward since its last decision until the end, and

@@ -110,25 +110,22 @@ impl Sources {
 mod tests {
     use super::*;
 
+    /// Every source has its own key, in canonical order, decoded back to it.
     #[test]
     fn keys_and_sources_round_trip() {
-        let p = Plant::three_loop();
-        let src = Sources::new(&p);
-        let mut seen = vec![false; src.len()];
-        let all = (0..p.incoming.len() as u32)
-            .map(Source::Goods)
-            .chain([Source::Orders])
-            .chain((0..p.points.len() as u32).map(Source::Point))
-            .chain((0..p.junctions.len() as u32).map(Source::Junction))
-            .chain((0..p.segments.len() as u32).map(Source::Arrive))
-            .chain((0..p.segments.len() as u32).map(Source::Wake));
-        for s in all {
-            let k = src.key(s);
-            assert!(!seen[k as usize], "{s:?} shares key {k}");
-            seen[k as usize] = true;
-            assert_eq!(src.source(k), s);
-            assert_eq!(s.is_pallet(), k >= src.first_pallet_key());
-        }
-        assert!(seen.iter().all(|&x| x));
+        let p = &Plant::three_loop();
+        let src = Sources::new(p);
+        let segs = p.segments.len() as u32;
+        let mut all: Vec<Source> = (0..p.incoming.len() as u32).map(Source::Goods).collect();
+        all.push(Source::Orders);
+        all.extend((0..p.points.len() as u32).map(Source::Point));
+        all.extend((0..p.junctions.len() as u32).map(Source::Junction));
+        all.extend((0..segs).map(Source::Arrive));
+        all.extend((0..segs).map(Source::Wake));
+        let keys: Vec<u32> = all.iter().map(|&s| src.key(s)).collect();
+        assert_eq!(keys, (0..src.len() as u32).collect::<Vec<_>>());
+        assert!(all.iter().all(|&s| src.source(src.key(s)) == s));
+        let pallet_keys = all.iter().filter(|s| s.is_pallet()).count();
+        assert_eq!(pallet_keys, src.len() - src.first_pallet_key() as usize);
     }
 }
