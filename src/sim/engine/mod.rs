@@ -185,7 +185,7 @@ impl Sim {
             }
             let l = plant.segments[s].loop_id;
             if l != NONE {
-                self.st.loop_pallets[l as usize] += n;
+                self.st.loop_pallets[l] += n;
             }
             if n > 0 {
                 self.promote(s as u32);
@@ -340,13 +340,13 @@ impl Sim {
                 let k = action.min(self.plant.storages.len() as u32 - 1);
                 let p = self.plant.incoming[pd.local as usize];
                 let pallet = self.pending_pallet;
-                self.st.pallets[pallet as usize].dest = self.plant.storages[k as usize];
-                self.st.in_s[k as usize] += 1;
+                self.st.pallets[pallet].dest = self.plant.storages[k as usize];
+                self.st.in_s[k] += 1;
                 self.point_finished(p);
             }
             AgentClass::Junction => {
                 let c = action.min(1) as u8;
-                self.st.jns[pd.local as usize].kpi.decisions += 1;
+                self.st.jns[pd.local].kpi.decisions += 1;
                 self.junction_request(pd.local, c);
             }
         }
@@ -370,7 +370,7 @@ impl Sim {
         let t = self.now;
         let g = &mut self.goods[i as usize];
         while g.tick() == t {
-            self.st.dock[i as usize] += 1;
+            self.st.dock[i] += 1;
             self.kpi.goods_arrived += 1;
             g.advance();
         }
@@ -417,9 +417,9 @@ impl Sim {
                 break;
             };
             self.st.waiting_orders.pop_front();
-            self.st.unreserved[k as usize].push_back((o, tick));
-            self.st.committed[k as usize] += 1;
-            self.st.out_s[k as usize] += 1;
+            self.st.unreserved[k].push_back((o, tick));
+            self.st.committed[k] += 1;
+            self.st.out_s[k] += 1;
             self.log(LogKind::Assign, k, NONE, o);
             let sp = self.plant.storages[k as usize];
             self.touch(sp);
@@ -437,7 +437,7 @@ impl Sim {
                     break;
                 }
             }
-            let free = self.st.stock[k as usize] - self.st.committed[k as usize] as i64;
+            let free = self.st.stock[k] - self.st.committed[k] as i64;
             if free > 0 {
                 match best {
                     Some((_, bf, bk)) if free < bf || (free == bf && k > bk) => {}
@@ -450,45 +450,41 @@ impl Sim {
 
     #[inline(always)]
     fn wants_empty(&self, p: u32) -> bool {
-        let pt = &self.st.pts[p as usize];
+        let pt = &self.st.pts[p];
         match pt.kind {
-            PointKind::Incoming => {
-                self.st.dock[pt.local as usize] > self.st.queued_empties[pt.local as usize]
-            }
-            PointKind::Storage => !self.st.unreserved[pt.local as usize].is_empty(),
+            PointKind::Incoming => self.st.dock[pt.local] > self.st.queued_empties[pt.local],
+            PointKind::Storage => !self.st.unreserved[pt.local].is_empty(),
             PointKind::Outgoing => false,
         }
     }
 
     #[inline(always)]
     fn can_enter(&self, p: u32, pallet: u32) -> bool {
-        let pt = &self.st.pts[p as usize];
+        let pt = &self.st.pts[p];
         if !pt.buf.has_room() {
             return false;
         }
-        let dest = self.st.pallets[pallet as usize].dest;
+        let dest = self.st.pallets[pallet].dest;
         dest == p || (dest == NONE && self.wants_empty(p))
     }
 
     /// The head of segment s: (pallet, ready tick). O(1); s must be non-empty.
     #[inline(always)]
     fn seg_front(&self, s: u32) -> Slot {
-        self.st.segs[s as usize].ring.front(&self.st.slots)
+        self.st.segs[s].ring.front(&self.st.slots)
     }
 
     /// Appends a pallet to segment s's FIFO (no bookkeeping). O(1).
     #[inline(always)]
     fn seg_push(&mut self, s: u32, pallet: u32, ready: Tick) {
         let st = &mut self.st;
-        st.segs[s as usize]
-            .ring
-            .push(&mut st.slots, Slot { ready, pallet });
+        st.segs[s].ring.push(&mut st.slots, Slot { ready, pallet });
     }
 
     /// The head of point p's buffer. O(1); the buffer must be non-empty.
     #[inline]
     fn buf_front(&self, p: u32) -> u32 {
-        self.st.pts[p as usize].buf.front(&self.st.pbuf)
+        self.st.pts[p].buf.front(&self.st.pbuf)
     }
 
     /// Removes the head of segment s (it has just left at `now`). O(1): the
@@ -497,7 +493,7 @@ impl Sim {
     #[inline(always)]
     fn depart(&mut self, s: u32) -> u32 {
         let t = self.now;
-        let seg = &mut self.st.segs[s as usize];
+        let seg = &mut self.st.segs[s];
         let pallet = seg.ring.pop(&self.st.slots).pallet;
         seg.dep_sum += t;
         seg.last_dep = t;
@@ -508,7 +504,7 @@ impl Sim {
             if !self.in_phase2 {
                 self.mark_dirty(s);
             } else {
-                let seg = &self.st.segs[s as usize];
+                let seg = &self.st.segs[s];
                 let w = (t + 1).max(seg.last_entry + seg.headway);
                 self.schedule(Source::Wake(s), w);
             }
@@ -518,9 +514,9 @@ impl Sim {
 
     #[inline(always)]
     fn has_request(&self, s: u32) -> bool {
-        let seg = &self.st.segs[s as usize];
+        let seg = &self.st.segs[s];
         match seg.feed {
-            Feed::Junction(j) => self.st.jns[j as usize].state == JState::Waiting,
+            Feed::Junction(j) => self.st.jns[j].state == JState::Waiting,
             _ => seg.req[0] != NO_REQ || seg.req[1] != NO_REQ,
         }
     }
@@ -528,7 +524,7 @@ impl Sim {
     /// Schedules the arrival of s's new head, if any. O(1).
     #[inline(always)]
     fn promote(&mut self, s: u32) {
-        let seg = &self.st.segs[s as usize];
+        let seg = &self.st.segs[s];
         if seg.ring.len > 0 {
             let ready = seg.ring.front(&self.st.slots).ready;
             let at = ready.max(seg.last_dep + seg.headway);
@@ -552,16 +548,16 @@ impl Sim {
     #[inline(always)]
     fn push_into(&mut self, s: u32, pallet: u32) {
         let t = self.now;
-        let seg = &mut self.st.segs[s as usize];
+        let seg = &mut self.st.segs[s];
         seg.entry_sum += t;
         seg.last_entry = t;
         let ready = t + seg.travel;
         self.seg_push(s, pallet, ready);
-        if self.st.segs[s as usize].ring.len == 1 {
+        if self.st.segs[s].ring.len == 1 {
             self.promote(s);
         }
         if self.rec.log.is_some() {
-            let dest = self.st.pallets[pallet as usize].dest;
+            let dest = self.st.pallets[pallet].dest;
             self.log(LogKind::Admit, s, pallet, dest);
         }
     }
@@ -569,29 +565,29 @@ impl Sim {
     #[inline(always)]
     fn head_arrives(&mut self, s: u32) {
         let t = self.now;
-        self.st.segs[s as usize].head_at_end = true;
+        self.st.segs[s].head_at_end = true;
         let pallet = self.seg_front(s).pallet;
-        match self.st.segs[s as usize].end {
+        match self.st.segs[s].end {
             End::Point(p) => {
                 if self.can_enter(p, pallet) {
                     self.enter_point(p);
                 } else {
-                    let d = self.st.pts[p as usize].seg_out;
-                    self.st.segs[d as usize].req[0] = t;
+                    let d = self.st.pts[p].seg_out;
+                    self.st.segs[d].req[0] = t;
                     self.mark_dirty(d);
                 }
             }
             End::Junction(j) => {
-                if self.st.jns[j as usize].state == JState::Idle {
+                if self.st.jns[j].state == JState::Idle {
                     self.start_service(j);
                 }
             }
             End::MergeLoop(d) => {
-                self.st.segs[d as usize].req[0] = t;
+                self.st.segs[d].req[0] = t;
                 self.mark_dirty(d);
             }
             End::MergeConn(d) => {
-                self.st.segs[d as usize].req[1] = t;
+                self.st.segs[d].req[1] = t;
                 self.mark_dirty(d);
             }
         }
@@ -599,21 +595,21 @@ impl Sim {
 
     /// The head of p's input segment enters p's buffer.
     fn enter_point(&mut self, p: u32) {
-        let s = self.st.pts[p as usize].seg_in;
+        let s = self.st.pts[p].seg_in;
         let pallet = self.depart(s);
         let st = &mut self.st;
-        st.pts[p as usize].buf.push(&mut st.pbuf, pallet);
-        let pt = &self.st.pts[p as usize];
+        st.pts[p].buf.push(&mut st.pbuf, pallet);
+        let pt = &self.st.pts[p];
         let kind = pt.kind;
         let local = pt.local as usize;
-        if self.st.pallets[pallet as usize].dest == NONE {
+        if self.st.pallets[pallet].dest == NONE {
             match kind {
                 PointKind::Incoming => self.st.queued_empties[local] += 1,
                 PointKind::Storage => {
                     let (o, tick) = self.st.unreserved[local]
                         .pop_front()
                         .expect("an empty enters a storage only for a retrieval");
-                    let pl = &mut self.st.pallets[pallet as usize];
+                    let pl = &mut self.st.pallets[pallet];
                     pl.order_out = o;
                     pl.order_tick = tick;
                 }
@@ -627,7 +623,7 @@ impl Sim {
 
     /// Starts processing the buffer's head if the server is free.
     fn start_job(&mut self, p: u32) {
-        let pt = &self.st.pts[p as usize];
+        let pt = &self.st.pts[p];
         if pt.server != Server::Idle {
             return;
         }
@@ -646,7 +642,7 @@ impl Sim {
                 Job::Load
             }
             PointKind::Storage => {
-                if self.st.pallets[head as usize].dest == p {
+                if self.st.pallets[head].dest == p {
                     Job::PutAway
                 } else {
                     self.st.stock[local] -= 1;
@@ -656,7 +652,7 @@ impl Sim {
             }
             PointKind::Outgoing => Job::Unload,
         };
-        let pt = &mut self.st.pts[p as usize];
+        let pt = &mut self.st.pts[p];
         if job == Job::Retrieve {
             pt.acc.retrievals += 1;
         }
@@ -670,10 +666,10 @@ impl Sim {
         let t = self.now;
         let pallet = self.buf_front(p);
         self.log(LogKind::Done, p, pallet, NONE);
-        let local = self.st.pts[p as usize].local as usize;
-        match self.st.pts[p as usize].job {
+        let local = self.st.pts[p].local as usize;
+        match self.st.pts[p].job {
             Job::Load => {
-                self.st.pts[p as usize].acc.completions += 1;
+                self.st.pts[p].acc.completions += 1;
                 self.pending = Some(Pending {
                     agent: local as u32,
                     class: AgentClass::Incoming,
@@ -684,21 +680,21 @@ impl Sim {
                 // `act` finishes this event.
             }
             Job::PutAway => {
-                self.st.pts[p as usize].acc.completions += 1;
+                self.st.pts[p].acc.completions += 1;
                 self.st.stock[local] += 1;
                 self.st.in_s[local] -= 1;
                 self.kpi.throughput += 1;
                 self.kpi.putaways += 1;
-                self.st.pallets[pallet as usize].dest = NONE;
+                self.st.pallets[pallet].dest = NONE;
                 // Rule 5: assignment, then the reuse test, then re-tests.
                 self.suppress_touch = p;
                 self.assign_waiting();
                 self.suppress_touch = NONE;
                 if let Some((o, tick)) = self.st.unreserved[local].pop_front() {
-                    let pl = &mut self.st.pallets[pallet as usize];
+                    let pl = &mut self.st.pallets[pallet];
                     pl.order_out = o;
                     pl.order_tick = tick;
-                    let pt = &mut self.st.pts[p as usize];
+                    let pt = &mut self.st.pts[p];
                     pt.server = Server::Idle;
                     self.start_job(p);
                 } else {
@@ -707,16 +703,16 @@ impl Sim {
                 self.touch(p);
             }
             Job::Retrieve => {
-                let pl = &mut self.st.pallets[pallet as usize];
+                let pl = &mut self.st.pallets[pallet];
                 pl.dest = pl.order_out;
                 self.point_finished(p);
             }
             Job::Unload => {
-                self.st.pts[p as usize].acc.completions += 1;
+                self.st.pts[p].acc.completions += 1;
                 self.kpi.throughput += 1;
                 self.kpi.shipped += 1;
                 self.kpi.orders_completed += 1;
-                let pl = &mut self.st.pallets[pallet as usize];
+                let pl = &mut self.st.pallets[pallet];
                 self.kpi.lead_sum += t - pl.order_tick;
                 *pl = Pallet::EMPTY;
                 self.point_finished(p);
@@ -728,10 +724,10 @@ impl Sim {
     /// The head of p is finished and asks for the exit.
     fn point_finished(&mut self, p: u32) {
         let t = self.now;
-        let pt = &mut self.st.pts[p as usize];
+        let pt = &mut self.st.pts[p];
         pt.server = Server::Done;
         let d = pt.seg_out;
-        self.st.segs[d as usize].req[1] = t;
+        self.st.segs[d].req[1] = t;
         self.mark_dirty(d);
         self.touch(p);
     }
@@ -743,26 +739,26 @@ impl Sim {
             return;
         }
         let t = self.now;
-        let s = self.st.pts[p as usize].seg_in;
-        let seg = &self.st.segs[s as usize];
+        let s = self.st.pts[p].seg_in;
+        let seg = &self.st.segs[s];
         if seg.head_at_end {
             let head = self.seg_front(s).pallet;
             if self.can_enter(p, head) {
-                let d = self.st.pts[p as usize].seg_out;
-                self.st.segs[d as usize].req[0] = NO_REQ;
+                let d = self.st.pts[p].seg_out;
+                self.st.segs[d].req[0] = NO_REQ;
                 self.enter_point(p);
                 return; // enter_point touched p again
             }
         }
         // Starvation is asked only of an idle server (the usual case is busy
         // or blocked).
-        let state = match self.st.pts[p as usize].server {
+        let state = match self.st.pts[p].server {
             Server::Busy => TimeState::Busy,
             Server::Done => TimeState::Blocked,
             Server::Idle if self.wants_empty(p) => TimeState::Starved,
             Server::Idle => TimeState::Idle,
         };
-        let pt = &mut self.st.pts[p as usize];
+        let pt = &mut self.st.pts[p];
         if state != pt.acc.state {
             pt.acc.time_in[pt.acc.state as usize] += t - pt.acc.state_since;
             pt.acc.state = state;
@@ -778,9 +774,9 @@ impl Sim {
     }
 
     fn start_service(&mut self, j: u32) {
-        let s = self.st.jns[j as usize].seg_in;
+        let s = self.st.jns[j].seg_in;
         let pallet = self.depart(s);
-        let jn = &mut self.st.jns[j as usize];
+        let jn = &mut self.st.jns[j];
         jn.state = JState::Serving;
         jn.holding = pallet;
         jn.kpi.served += 1;
@@ -790,9 +786,9 @@ impl Sim {
     }
 
     fn junction_done(&mut self, j: u32) {
-        let jn = &self.st.jns[j as usize];
+        let jn = &self.st.jns[j];
         let pallet = jn.holding;
-        let dest = self.st.pallets[pallet as usize].dest;
+        let dest = self.st.pallets[pallet].dest;
         if dest == NONE {
             let n_in = self.plant.incoming.len() as u32;
             self.pending = Some(Pending {
@@ -811,7 +807,7 @@ impl Sim {
 
     fn junction_request(&mut self, j: u32, c: u8) {
         let t = self.now;
-        let jn = &mut self.st.jns[j as usize];
+        let jn = &mut self.st.jns[j];
         jn.state = JState::Waiting;
         jn.chosen = c;
         jn.req_tick = t;
@@ -822,14 +818,14 @@ impl Sim {
 
     #[inline(always)]
     fn can_admit(&self, s: u32) -> bool {
-        let seg = &self.st.segs[s as usize];
+        let seg = &self.st.segs[s];
         seg.ring.has_room() && self.now >= seg.last_entry + seg.headway
     }
 
     /// Ticks until s could admit, if only its headway stops it.
     #[inline(always)]
     fn headway_wake(&mut self, s: u32) {
-        let seg = &self.st.segs[s as usize];
+        let seg = &self.st.segs[s];
         if seg.ring.has_room() && self.now < seg.last_entry + seg.headway {
             let w = seg.last_entry + seg.headway;
             self.schedule(Source::Wake(s), w);
@@ -858,7 +854,7 @@ impl Sim {
             while w != 0 {
                 let s = (wi * 64) as u32 + w.trailing_zeros();
                 w &= w - 1;
-                let c = self.st.segs[s as usize].admit_class;
+                let c = self.st.segs[s].admit_class;
                 self.admit(s, c);
             }
         }
@@ -868,10 +864,10 @@ impl Sim {
     /// and class) or schedules a retry at the end of a headway. O(1).
     #[inline(always)]
     fn judge(&mut self, s: u32) {
-        match self.st.segs[s as usize].feed {
+        match self.st.segs[s].feed {
             Feed::Junction(j) => {
                 let now = self.now;
-                let jn = &mut self.st.jns[j as usize];
+                let jn = &mut self.st.jns[j];
                 // Both outputs may be dirty; judge the junction once.
                 if jn.state != JState::Waiting || jn.judged == now {
                     return;
@@ -889,7 +885,7 @@ impl Sim {
                 }
             }
             _ => {
-                let seg = &self.st.segs[s as usize];
+                let seg = &self.st.segs[s];
                 if seg.req[0].min(seg.req[1]) == NO_REQ {
                     return;
                 }
@@ -906,51 +902,51 @@ impl Sim {
     #[inline(always)]
     fn record_admit(&mut self, s: u32, c: u8) {
         self.st.admit_bits[s as usize / 64] |= 1 << (s % 64);
-        self.st.segs[s as usize].admit_class = c;
+        self.st.segs[s].admit_class = c;
     }
 
     fn admit(&mut self, s: u32, c: u8) {
         let t = self.now;
-        match self.st.segs[s as usize].feed {
+        match self.st.segs[s].feed {
             Feed::Point(p) if c == 0 => {
-                self.st.segs[s as usize].req[0] = NO_REQ;
-                let u = self.st.pts[p as usize].seg_in;
+                self.st.segs[s].req[0] = NO_REQ;
+                let u = self.st.pts[p].seg_in;
                 let pallet = self.depart(u);
-                if self.st.pallets[pallet as usize].dest == p {
+                if self.st.pallets[pallet].dest == p {
                     self.kpi.recirculations += 1;
                 }
                 self.push_into(s, pallet);
             }
             Feed::Point(p) => {
-                self.st.segs[s as usize].req[1] = NO_REQ;
+                self.st.segs[s].req[1] = NO_REQ;
                 let st = &mut self.st;
-                let pallet = st.pts[p as usize].buf.pop(&st.pbuf);
-                let pt = &mut self.st.pts[p as usize];
+                let pallet = st.pts[p].buf.pop(&st.pbuf);
+                let pt = &mut self.st.pts[p];
                 pt.server = Server::Idle;
                 pt.job = Job::Idle;
-                if pt.kind == PointKind::Storage && self.st.pallets[pallet as usize].dest != NONE {
-                    self.st.out_s[pt.local as usize] -= 1;
+                if pt.kind == PointKind::Storage && self.st.pallets[pallet].dest != NONE {
+                    self.st.out_s[pt.local] -= 1;
                 }
                 self.push_into(s, pallet);
                 self.start_job(p);
                 self.touch(p);
             }
             Feed::Merge(_) => {
-                self.st.segs[s as usize].req[c as usize] = NO_REQ;
-                let u = self.st.segs[s as usize].up[c as usize];
+                self.st.segs[s].req[c as usize] = NO_REQ;
+                let u = self.st.segs[s].up[c as usize];
                 let pallet = self.depart(u);
                 if c == 1 {
-                    let l = self.st.segs[s as usize].loop_id;
-                    self.st.loop_pallets[l as usize] += 1;
+                    let l = self.st.segs[s].loop_id;
+                    self.st.loop_pallets[l] += 1;
                 }
                 self.push_into(s, pallet);
             }
             Feed::Junction(j) => {
-                let jn = &mut self.st.jns[j as usize];
+                let jn = &mut self.st.jns[j];
                 let pallet = jn.holding;
                 let took = u8::from(jn.out[1] == s);
                 if took != jn.chosen {
-                    if self.st.pallets[pallet as usize].dest == NONE {
+                    if self.st.pallets[pallet].dest == NONE {
                         jn.kpi.overrides += 1;
                     } else {
                         jn.kpi.detours += 1;
@@ -960,21 +956,21 @@ impl Sim {
                 if took == 1 {
                     jn.kpi.crossed += 1;
                     let l = jn.loop_id;
-                    self.st.loop_pallets[l as usize] -= 1;
+                    self.st.loop_pallets[l] -= 1;
                 }
                 jn.state = JState::Idle;
                 jn.holding = NONE;
                 let u = jn.seg_in;
                 self.push_into(s, pallet);
-                if self.st.segs[u as usize].head_at_end {
+                if self.st.segs[u].head_at_end {
                     self.start_service(j);
                 }
             }
         }
         // A loser may still wait for this segment: retry after the headway,
         // unless the segment is now full (its next departure wakes it).
-        if self.has_request(s) && self.st.segs[s as usize].ring.has_room() {
-            let seg = &self.st.segs[s as usize];
+        if self.has_request(s) && self.st.segs[s].ring.has_room() {
+            let seg = &self.st.segs[s];
             let w = t + seg.headway;
             self.schedule(Source::Wake(s), w);
         }
@@ -986,12 +982,12 @@ impl Sim {
     fn can_ever_move(&self) -> bool {
         let p = &*self.plant;
         for (pi, pt) in self.st.pts.iter().enumerate() {
-            let seg = &self.st.segs[pt.seg_in as usize];
+            let seg = &self.st.segs[pt.seg_in];
             if !seg.head_at_end || !pt.buf.has_room() || seg.ring.len == 0 {
                 continue;
             }
             let head = self.seg_front(pt.seg_in).pallet;
-            if self.st.pallets[head as usize].dest != NONE {
+            if self.st.pallets[head].dest != NONE {
                 continue;
             }
             match pt.kind {

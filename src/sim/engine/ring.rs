@@ -49,7 +49,7 @@ impl Ring {
     #[inline(always)]
     pub(super) fn front<T: Copy>(&self, table: &Table<T>) -> T {
         debug_assert!(self.len > 0, "an empty ring has no head");
-        table[(self.base + self.head) as usize]
+        table[self.base + self.head]
     }
 
     /// Appends `x`. O(1); the ring must have room.
@@ -61,7 +61,7 @@ impl Ring {
             at -= self.cap;
         }
         self.len += 1;
-        table[(self.base + at) as usize] = x;
+        table[self.base + at] = x;
     }
 
     /// Removes and returns the head. O(1); the ring must be non-empty.
@@ -78,6 +78,6 @@ impl Ring {
 
     /// The items, head first (for checks; O(len)).
     pub(super) fn iter<'a, T: Copy>(&'a self, table: &'a Table<T>) -> impl Iterator<Item = T> + 'a {
-        (0..self.len).map(move |i| table[(self.base + (self.head + i) % self.cap) as usize])
+        (0..self.len).map(move |i| table[self.base + (self.head + i) % self.cap])
     }
 }

@@ -36,6 +36,23 @@ impl<T> Table<T> {
     }
 }
 
+/// Ids are `u32` (the plant's and the engine's): a table takes them as they
+/// are, so the engine's code reads `segs[s]`, not `segs[s as usize]`.
+impl<T> Index<u32> for Table<T> {
+    type Output = T;
+    #[inline(always)]
+    fn index(&self, i: u32) -> &T {
+        &self[i as usize]
+    }
+}
+
+impl<T> IndexMut<u32> for Table<T> {
+    #[inline(always)]
+    fn index_mut(&mut self, i: u32) -> &mut T {
+        &mut self[i as usize]
+    }
+}
+
 impl<T> From<Vec<T>> for Table<T> {
     fn from(v: Vec<T>) -> Table<T> {
         Table(v.into_boxed_slice())
