@@ -15,14 +15,85 @@ use std::path::Path;
 /// Simulation time in ticks of 0.1 s.
 pub type Tick = i64;
 
-/// Ticks per simulated second.
-pub const TICKS_PER_SECOND: f64 = 10.0;
+pub use crate::model::layout::{TICKS_PER_HOUR, TICKS_PER_SECOND};
 
 /// Sentinel for "no index".
 pub const NONE: u32 = u32::MAX;
 
-/// Kind of a point (a node that holds pallets in a buffer).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+/// The layout of an agent's observation (docs/semantics.md): the agent id,
+/// then In(s) per storage, the connector load per junction and Out(s) - In(s)
+/// per storage, each scaled into [0, 1]. Every reader and writer of
+/// observations indexes them through this, so the order is written once.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ObsLayout {
+    /// Storages of the plant.
+    pub storages: usize,
+    /// Junctions of the plant.
+    pub junctions: usize,
+}
+
+impl ObsLayout {
+    /// Index of the agent id.
+    pub const AGENT: usize = 0;
+
+    /// Numbers in an observation.
+    #[inline]
+    pub fn len(&self) -> usize {
+        1 + 2 * self.storages + self.junctions
+    }
+
+    /// Never empty (the agent id is always there).
+    pub fn is_empty(&self) -> bool {
+        false
+    }
+
+    /// Index of In(s) of storage `k`.
+    #[inline]
+    pub fn in_s(&self, k: usize) -> usize {
+        1 + k
+    }
+
+    /// Indices of In(s), storage by storage.
+    #[inline]
+    pub fn in_range(&self) -> std::ops::Range<usize> {
+        1..1 + self.storages
+    }
+
+    /// Index of the load of junction `j`'s connector.
+    #[inline]
+    pub fn connector(&self, j: usize) -> usize {
+        1 + self.storages + j
+    }
+
+    /// Indices of the connector loads, junction by junction.
+    #[inline]
+    pub fn connectors(&self) -> std::ops::Range<usize> {
+        1 + self.storages..1 + self.storages + self.junctions
+    }
+
+    /// Index of Out(s) - In(s) of storage `k`.
+    #[inline]
+    pub fn out_in(&self, k: usize) -> usize {
+        1 + self.storages + self.junctions + k
+    }
+
+    /// Indices of Out(s) - In(s), storage by storage.
+    #[inline]
+    pub fn out_in_range(&self) -> std::ops::Range<usize> {
+        self.out_in(0)..self.len()
+    }
+
+    /// The global state's part of an observation: everything but the agent id.
+    #[inline]
+    pub fn state_range(&self) -> std::ops::Range<usize> {
+        1..self.len()
+    }
+}
+
+/// Kind of a point (a node that holds pallets in a buffer). Serialised and
+/// displayed as its lower-case word (`incoming`, `storage`, `outgoing`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum PointKind {
     /// Goods are loaded onto empties here.
     Incoming,
@@ -30,6 +101,26 @@ pub enum PointKind {
     Storage,
     /// Orders are shipped here.
     Outgoing,
+}
+
+impl PointKind {
+    /// Every kind, in layout order.
+    pub const ALL: [PointKind; 3] = [PointKind::Incoming, PointKind::Storage, PointKind::Outgoing];
+
+    /// The lower-case word.
+    pub fn word(self) -> &'static str {
+        match self {
+            PointKind::Incoming => "incoming",
+            PointKind::Storage => "storage",
+            PointKind::Outgoing => "outgoing",
+        }
+    }
+}
+
+impl std::fmt::Display for PointKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.pad(self.word())
+    }
 }
 
 /// What sits at a node.
@@ -276,9 +367,17 @@ impl Plant {
     }
 
     /// Length of an observation: id, In per storage, connector load per
-    /// junction, Out - In per storage.
+    /// junction, Out - In per storage (see [`ObsLayout`]).
     pub fn obs_len(&self) -> usize {
-        1 + 2 * self.storages.len() + self.junctions.len()
+        self.obs_layout().len()
+    }
+
+    /// Where each part of this plant's observations lies.
+    pub fn obs_layout(&self) -> ObsLayout {
+        ObsLayout {
+            storages: self.storages.len(),
+            junctions: self.junctions.len(),
+        }
     }
 
     /// Static travel ticks from node a to node b.
@@ -400,7 +499,7 @@ impl Plant {
                             arrival_rate_per_tick: n
                                 .arrivals_per_hour
                                 .unwrap_or(layout.incoming.arrivals_per_hour)
-                                / 36000.0,
+                                / TICKS_PER_HOUR,
                             initial_stock: n.stock.unwrap_or(layout.storage.initial_stock),
                             demand_weight: if demand_total > 0.0 {
                                 n.demand_weight.unwrap_or(0.0) / demand_total
@@ -630,7 +729,7 @@ impl Plant {
             layout_hash: fnv1a(&canonical),
             horizon: ticks(layout.horizon_s),
             pallets: layout.pallets,
-            order_rate_per_tick: layout.orders.per_hour / 36000.0,
+            order_rate_per_tick: layout.orders.per_hour / TICKS_PER_HOUR,
             layout,
             nodes,
             segments,
@@ -709,7 +808,7 @@ impl Plant {
                 l.name,
                 l.length,
                 l.segments.len(),
-                lap as f64 / 10.0,
+                lap as f64 / TICKS_PER_SECOND,
                 l.storages.len()
             );
         }
@@ -722,7 +821,7 @@ impl Plant {
                 self.nodes[c.to as usize].name,
                 c.length,
                 c.cap,
-                c.travel as f64 / 10.0
+                c.travel as f64 / TICKS_PER_SECOND
             );
         }
         let mut min_in_st = Tick::MAX;
@@ -737,8 +836,8 @@ impl Plant {
         let _ = writeln!(
             s,
             "  travel incoming -> storage: min {:.1} s, max {:.1} s",
-            min_in_st as f64 / 10.0,
-            max_in_st as f64 / 10.0
+            min_in_st as f64 / TICKS_PER_SECOND,
+            max_in_st as f64 / TICKS_PER_SECOND
         );
         for (k, &o) in self.outgoing.iter().enumerate() {
             let _ = writeln!(
@@ -747,7 +846,7 @@ impl Plant {
                 self.point_name(o),
                 self.points[o as usize].demand_weight * 100.0,
                 self.point_name(self.storages[self.order_pref[k][0] as usize]),
-                self.order_dist[k][0] as f64 / 10.0
+                self.order_dist[k][0] as f64 / TICKS_PER_SECOND
             );
         }
         s
@@ -782,4 +881,26 @@ fn spread_pallets(pallets: u32, segments: &[Segment]) -> Vec<u32> {
         out[i] += 1;
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_observation_parts_tile_the_observation_in_order() {
+        let p = Plant::three_loop();
+        let l = p.obs_layout();
+        let mut seen = vec![0u8; l.len()];
+        seen[ObsLayout::AGENT] += 1;
+        for i in l.in_range().chain(l.connectors()).chain(l.out_in_range()) {
+            seen[i] += 1;
+        }
+        assert!(seen.iter().all(|&n| n == 1));
+        assert_eq!(l.in_range().start, l.in_s(0));
+        assert_eq!(l.connectors().start, l.in_range().end);
+        assert_eq!(l.out_in_range().start, l.connectors().end);
+        assert_eq!(l.state_range(), 1..p.obs_len());
+        assert_eq!(l.len(), 1 + 2 * p.storages.len() + p.junctions.len());
+    }
 }
