@@ -104,6 +104,46 @@ pub fn untuned_note(word: &str, plant: &Plant) {
     }
 }
 
+/// The seeds a command runs, `seed_base..seed_base + seeds`; each command
+/// picks its defaults (evaluation seeds start at 0, tuning and training
+/// seeds at 1 000 000).
+#[derive(Args, Debug, Clone, Copy)]
+pub struct SeedArgs<const SEEDS: usize, const BASE: u64> {
+    /// Number of seeds (1..=100000; the same seeds for every policy and
+    /// grid point).
+    #[arg(long, default_value_t = SEEDS, value_parser = seeds_arg)]
+    pub seeds: usize,
+    /// First seed (evaluation seeds start at 0; tuning uses 1000000..).
+    #[arg(long, default_value_t = BASE, value_parser = seed_arg)]
+    pub seed_base: u64,
+}
+
+impl<const SEEDS: usize, const BASE: u64> SeedArgs<SEEDS, BASE> {
+    /// The seeds, checked.
+    pub fn range(&self) -> Result<Vec<u64>> {
+        seed_range(self.seed_base, self.seeds)
+    }
+}
+
+/// How a long command runs: its worker threads and its progress bar.
+#[derive(Args, Debug, Clone, Copy, Default)]
+pub struct RunnerArgs {
+    /// Worker threads, 1..=256 (default: all cores).
+    #[arg(long, value_parser = threads_arg)]
+    pub threads: Option<usize>,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+impl RunnerArgs {
+    /// Whether to draw a progress bar: not with `--quiet`, nor when stderr
+    /// is not a terminal (a log file, CI).
+    pub fn progress(&self) -> bool {
+        !self.quiet && std::io::IsTerminal::is_terminal(&std::io::stderr())
+    }
+}
+
 /// Most seeds one command runs per policy and grid point: every episode's
 /// KPIs are kept for the paired statistics, so this bounds memory.
 pub const MAX_SEEDS: usize = 100_000;

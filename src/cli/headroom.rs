@@ -1,7 +1,9 @@
 //! `mhs-des headroom`: the clap struct and glue; the study is
 //! [`crate::study::headroom`], the table [`crate::render::headroom`].
 
-use super::common::{self, prepare_outputs, seed_range, untuned_note, with_threads, PlantArgs};
+use super::common::{
+    self, prepare_outputs, seed_range, untuned_note, with_threads, PlantArgs, RunnerArgs, SeedArgs,
+};
 use super::resume;
 use crate::render::headroom::{headroom_table, write_teacher_csv};
 use crate::render::report::write_json;
@@ -11,7 +13,6 @@ use crate::study::headroom::{
 };
 use anyhow::{Context, Result};
 use clap::{Args, ValueEnum};
-use std::io::IsTerminal;
 use std::path::PathBuf;
 
 /// Which half of the study to run.
@@ -52,12 +53,9 @@ pub struct HeadroomArgs {
     /// clairvoyant); 0..=1000, each costs as much again.
     #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u16).range(0..=1000))]
     pub futures: u16,
+    #[command(flatten)]
     /// Held-out seeds the bound, the best linear rule and the base run on.
-    #[arg(long, default_value_t = 20, value_parser = common::seeds_arg)]
-    pub seeds: usize,
-    /// First held-out seed.
-    #[arg(long, default_value_t = 0, value_parser = common::seed_arg)]
-    pub seed_base: u64,
+    pub seeds: SeedArgs<20, 0>,
     /// Linear search: training seeds each candidate is scored on.
     #[arg(long, default_value_t = 20, value_parser = common::seeds_arg)]
     pub train_seeds: usize,
@@ -94,12 +92,9 @@ pub struct HeadroomArgs {
     /// search's path) as JSON.
     #[arg(long)]
     pub json: Option<PathBuf>,
-    /// Worker threads (default: all cores).
-    #[arg(long, value_parser = common::threads_arg)]
-    pub threads: Option<usize>,
-    /// No progress bar.
-    #[arg(long)]
-    pub quiet: bool,
+    #[command(flatten)]
+    /// Threads and progress bar.
+    pub run: RunnerArgs,
     #[command(flatten)]
     /// Progress log and resuming.
     pub resume: super::resume::ResumeArgs,
@@ -127,7 +122,7 @@ pub fn headroom_cmd(a: HeadroomArgs) -> Result<()> {
     prepare_outputs(a.json.iter().chain(&a.teacher_out).map(|p| p.as_path()))?;
     seed_range(a.train_seed_base, a.train_seeds)?;
     let cfg = HeadroomConfig {
-        seeds: seed_range(a.seed_base, a.seeds)?,
+        seeds: a.seeds.range()?,
         bound: (a.only != Some(Only::Linear)).then_some(BoundConfig {
             look_s: a.look,
             k: a.k,
@@ -151,9 +146,9 @@ pub fn headroom_cmd(a: HeadroomArgs) -> Result<()> {
         resume::merged(resume::plant_settings(&plant), settings),
         &[a.json.as_deref(), a.teacher_out.as_deref()],
     )?;
-    let show = !a.quiet && std::io::stderr().is_terminal();
+    let show = a.run.progress();
     let t0 = std::time::Instant::now();
-    let h = with_threads(a.threads, || {
+    let h = with_threads(a.run.threads, || {
         let mut bar =
             |phase: crate::study::headroom::Phase, len| progress_bar(len, show, phase.label());
         headroom(&plant, &base, &cfg, &mut bar, &cells)

@@ -22,7 +22,8 @@ pub mod train;
 pub mod whatif;
 
 use common::{
-    prepare_output_dir, prepare_outputs, seed_range, with_threads, write_file, MarlArgs, PlantArgs,
+    prepare_output_dir, prepare_outputs, with_threads, write_file, MarlArgs, PlantArgs, RunnerArgs,
+    SeedArgs,
 };
 
 use anyhow::{bail, Context, Result};
@@ -176,15 +177,12 @@ pub struct EvalArgs {
     /// Junction policy for all of them.
     #[arg(long, default_value = "rule")]
     pub junction: String,
-    /// Number of seeds (1..=100000).
-    #[arg(long, default_value_t = 150, value_parser = common::seeds_arg)]
-    pub seeds: usize,
-    /// First seed (evaluation seeds start at 0; tuning uses 1000000..).
-    #[arg(long, default_value_t = 0, value_parser = common::seed_arg)]
-    pub seed_base: u64,
-    /// Worker threads, 1..=256 (default: all cores).
-    #[arg(long, value_parser = common::threads_arg)]
-    pub threads: Option<usize>,
+    #[command(flatten)]
+    /// Seeds.
+    pub seeds: SeedArgs<150, 0>,
+    #[command(flatten)]
+    /// Threads and progress bar.
+    pub run: RunnerArgs,
     /// Policy the others are compared to (default: the first).
     #[arg(long)]
     pub baseline: Option<String>,
@@ -197,9 +195,6 @@ pub struct EvalArgs {
     /// Draw box plots of throughput per policy as SVG.
     #[arg(long)]
     pub svg: Option<PathBuf>,
-    /// No progress bar.
-    #[arg(long)]
-    pub quiet: bool,
     /// Seed whose episode of the first policy `--replay` records.
     #[arg(long, value_parser = common::seed_arg, requires = "replay")]
     pub replay_seed: Option<u64>,
@@ -228,21 +223,18 @@ pub struct TuneArgs {
     /// or a checkpoint whose junction actors then decide).
     #[arg(long, default_value = "rule")]
     pub junction: String,
-    /// Training seeds per grid point (1..=100000).
-    #[arg(long, default_value_t = 30, value_parser = common::seeds_arg)]
-    pub seeds: usize,
-    /// First training seed (keep it away from evaluation seeds).
-    #[arg(long, default_value_t = tune::TRAIN_SEED_BASE, value_parser = common::seed_arg)]
-    pub seed_base: u64,
+    #[command(flatten)]
+    /// Training seeds per grid point (keep them away from evaluation seeds).
+    pub seeds: SeedArgs<30, { tune::TRAIN_SEED_BASE }>,
     /// Folder the tuned constants are written to (high.ron and/or
     /// medium.ron; existing ones are replaced); default
     /// `policies/<layout name>/`, where `--policy high` finds them for that
     /// plant.
     #[arg(long)]
     pub out_dir: Option<PathBuf>,
-    /// Worker threads, 1..=256 (default: all cores).
-    #[arg(long, value_parser = common::threads_arg)]
-    pub threads: Option<usize>,
+    #[command(flatten)]
+    /// Threads and progress bar.
+    pub run: RunnerArgs,
     /// Print the grid's best without writing files.
     #[arg(long)]
     pub dry_run: bool,
@@ -430,7 +422,7 @@ fn eval_replay(a: &EvalArgs, plant: &std::sync::Arc<Plant>) -> Result<()> {
 }
 
 fn eval(a: EvalArgs) -> Result<()> {
-    let seeds = seed_range(a.seed_base, a.seeds)?;
+    let seeds = a.seeds.range()?;
     prepare_outputs(
         [&a.csv, &a.json, &a.svg, &a.replay]
             .into_iter()
@@ -462,16 +454,16 @@ fn eval(a: EvalArgs) -> Result<()> {
     let settings = resume::study_settings(
         &plant,
         &contenders,
-        (a.seed_base, seeds.len()),
+        (a.seeds.seed_base, seeds.len()),
         &a.marl,
         json!({}),
     );
     let outputs = [a.csv.as_deref(), a.json.as_deref(), a.svg.as_deref()];
     let cells = a.resume.cells("eval", settings, &outputs)?;
-    let show = !a.quiet && std::io::stderr().is_terminal();
+    let show = a.run.progress();
     let pb = progress_bar((contenders.len() * seeds.len()) as u64, show, "episodes");
     let t0 = std::time::Instant::now();
-    let eps = with_threads(a.threads, || {
+    let eps = with_threads(a.run.threads, || {
         run_matrix(&plant, &contenders, &seeds, &pb, (&cells, ""))
     })??;
     pb.finish_and_clear();
@@ -505,7 +497,7 @@ fn tune_cmd(a: TuneArgs) -> Result<()> {
         "medium" => vec!["medium"],
         other => bail!("--heuristic must be high, medium or all (got {other})"),
     };
-    let seeds = seed_range(a.seed_base, a.seeds)?;
+    let seeds = a.seeds.range()?;
     // Built once here (which also checks a checkpoint against the plant)
     // so that a wrong word fails before any output is prepared.
     let junction = PolicySpec::parse(&a.junction, &plant)?;
@@ -522,7 +514,7 @@ fn tune_cmd(a: TuneArgs) -> Result<()> {
     let settings = json!({
         "heuristics": which,
         "junction": junction.identity(),
-        "seeds": [a.seed_base, seeds.len()],
+        "seeds": [a.seeds.seed_base, seeds.len()],
     });
     let log_at = (!a.dry_run).then(|| out_dir.join("tune.ron"));
     let cells = a.resume.cells(
@@ -536,9 +528,9 @@ fn tune_cmd(a: TuneArgs) -> Result<()> {
         } else {
             tune::medium_grid()
         };
-        let show = std::io::stderr().is_terminal();
+        let show = a.run.progress();
         let pb = progress_bar((grid.len() * seeds.len()) as u64, show, h);
-        let scored = with_threads(a.threads, || {
+        let scored = with_threads(a.run.threads, || {
             tune::grid_search(
                 &plant,
                 &grid,
@@ -554,7 +546,7 @@ fn tune_cmd(a: TuneArgs) -> Result<()> {
             "{h}: {} grid points x {} training seeds ({}..); best by median:",
             grid.len(),
             seeds.len(),
-            a.seed_base
+            a.seeds.seed_base
         );
         for s in scored.iter().take(5) {
             println!(
@@ -570,7 +562,7 @@ fn tune_cmd(a: TuneArgs) -> Result<()> {
                 plant.name,
                 grid.len(),
                 seeds.len(),
-                a.seed_base,
+                a.seeds.seed_base,
                 junction.name(),
                 best.median
             );

@@ -18,7 +18,6 @@ use crate::study::learn::{
     learn_with, total_episodes, Baselines, IterRecord, Journal, Learned, ProgressLog, Step,
 };
 use anyhow::Context;
-use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::sync::Arc;
 
@@ -173,12 +172,9 @@ pub struct TrainArgs {
     /// paper; CleanRL uses 0.5).
     #[arg(long, value_parser = common::grad_norm_arg)]
     pub max_grad_norm: Option<f32>,
-    /// Worker threads, 1..=256 (default: all cores).
-    #[arg(long, value_parser = common::threads_arg)]
-    pub threads: Option<usize>,
-    /// No progress bar.
-    #[arg(long)]
-    pub quiet: bool,
+    #[command(flatten)]
+    /// Threads and progress bar.
+    pub run: common::RunnerArgs,
     /// Where to write the best checkpoint (X.safetensors); the learning
     /// curve goes beside it as X.csv and X.svg (default:
     /// out/LAYOUT_marl.safetensors).
@@ -337,7 +333,7 @@ fn search_cmd(a: &TrainArgs) -> anyhow::Result<Learned> {
             eprintln!("{}", crate::policy::tuned::untuned_note(&plant.name, which));
         }
     }
-    let show = !a.quiet && std::io::stderr().is_terminal();
+    let show = a.run.progress();
     let pb = crate::study::eval::progress_bar(total_episodes(&cfg), show, "episodes");
     let t0 = std::time::Instant::now();
     let mut on_step = |s: &Step| {
@@ -377,7 +373,7 @@ fn search_cmd(a: &TrainArgs) -> anyhow::Result<Learned> {
     }
     let mut record = |r: &IterRecord| log.append(r);
     super::resume::stop_on_ctrl_c();
-    let learned = with_threads(a.threads, || {
+    let learned = with_threads(a.run.threads, || {
         let journal = Journal::new(done, &mut record);
         learn_with(&plant, &cfg, base, &on_episode, &mut on_step, journal)
     })?;
@@ -484,8 +480,8 @@ pub fn train_cmd(a: &TrainArgs) -> anyhow::Result<TrainReport> {
             eprintln!("{note}");
         }
     }
-    let progress = !a.quiet && std::io::stderr().is_terminal();
-    let r = with_threads(a.threads, || train(&plant, &cfg, Some(&out), progress))??;
+    let progress = a.run.progress();
+    let r = with_threads(a.run.threads, || train(&plant, &cfg, Some(&out), progress))??;
     let (csv, svg) = (out.with_extension("csv"), out.with_extension("svg"));
     write_curve_csv(&r.curve, &csv).with_context(|| format!("writing {}", csv.display()))?;
     write_file(&svg, &curve_svg(&r.curve, &plant.name))?;

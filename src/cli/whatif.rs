@@ -2,7 +2,9 @@
 //! and `layout draw`, plus the helpers `run --trace` and `eval --svg` call.
 //! The clap structs live here so that `cli.rs` only names them.
 
-use super::common::{prepare_outputs, seed_range, with_threads, write_file, MarlArgs, PlantArgs};
+use super::common::{
+    prepare_outputs, with_threads, write_file, MarlArgs, PlantArgs, RunnerArgs, SeedArgs,
+};
 use super::resume;
 use crate::model::params::paths_help;
 use crate::model::plant::Plant;
@@ -18,7 +20,6 @@ use crate::study::sweep::{compile_grid, run_compiled, Grid, Plan};
 use crate::study::trace::TraceRow;
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -41,15 +42,12 @@ pub struct SweepArgs {
     /// Junction policy for all of them.
     #[arg(long, default_value = "rule")]
     pub junction: String,
-    /// Seeds per grid point (the same seeds at every point; 1..=100000).
-    #[arg(long, default_value_t = 30, value_parser = super::common::seeds_arg)]
-    pub seeds: usize,
-    /// First seed.
-    #[arg(long, default_value_t = 0, value_parser = super::common::seed_arg)]
-    pub seed_base: u64,
-    /// Worker threads, 1..=256 (default: all cores).
-    #[arg(long, value_parser = super::common::threads_arg)]
-    pub threads: Option<usize>,
+    #[command(flatten)]
+    /// Seeds per grid point (the same at every point).
+    pub seeds: SeedArgs<30, 0>,
+    #[command(flatten)]
+    /// Threads and progress bar.
+    pub run: RunnerArgs,
     /// Policy the others are compared to at each point (default: the first).
     #[arg(long)]
     pub baseline: Option<String>,
@@ -70,9 +68,6 @@ pub struct SweepArgs {
     /// Draw throughput against the swept parameter as SVG.
     #[arg(long)]
     pub svg: Option<PathBuf>,
-    /// No progress bar.
-    #[arg(long)]
-    pub quiet: bool,
     /// List the parameter paths and exit.
     #[arg(long)]
     pub list: bool,
@@ -99,15 +94,12 @@ pub struct AnalyzeArgs {
     /// Junction policy.
     #[arg(long, default_value = "rule")]
     pub junction: String,
-    /// Seeds to average over (1..=100000).
-    #[arg(long, default_value_t = 30, value_parser = super::common::seeds_arg)]
-    pub seeds: usize,
-    /// First seed.
-    #[arg(long, default_value_t = 0, value_parser = super::common::seed_arg)]
-    pub seed_base: u64,
-    /// Worker threads, 1..=256 (default: all cores).
-    #[arg(long, value_parser = super::common::threads_arg)]
-    pub threads: Option<usize>,
+    #[command(flatten)]
+    /// Seeds to average over.
+    pub seeds: SeedArgs<30, 0>,
+    #[command(flatten)]
+    /// Threads and progress bar.
+    pub run: RunnerArgs,
     /// Write the whole analysis as JSON.
     #[arg(long)]
     pub json: Option<PathBuf>,
@@ -117,9 +109,6 @@ pub struct AnalyzeArgs {
     /// Draw utilisation bars and the segment-fill heat map as SVG.
     #[arg(long)]
     pub svg: Option<PathBuf>,
-    /// No progress bar.
-    #[arg(long)]
-    pub quiet: bool,
     #[command(flatten)]
     /// How MARL checkpoints act.
     pub marl: MarlArgs,
@@ -174,7 +163,7 @@ pub fn sweep_cmd(a: SweepArgs) -> Result<()> {
         print!("parameter paths for --set PATH=VALUES:\n{}", paths_help());
         return Ok(());
     }
-    let seeds = seed_range(a.seed_base, a.seeds)?;
+    let seeds = a.seeds.range()?;
     prepare_outputs(
         [&a.csv, &a.json, &a.svg]
             .into_iter()
@@ -218,17 +207,17 @@ pub fn sweep_cmd(a: SweepArgs) -> Result<()> {
     let settings = resume::study_settings(
         &base_plant,
         &contenders,
-        (a.seed_base, seeds.len()),
+        (a.seeds.seed_base, seeds.len()),
         &a.marl,
         serde_json::json!({ "set": a.set }),
     );
     let outputs = [a.csv.as_deref(), a.json.as_deref(), a.svg.as_deref()];
     let log = a.resume.cells("sweep", settings, &outputs)?;
     let total = ok.len() * contenders.len() * seeds.len();
-    let show = !a.quiet && std::io::stderr().is_terminal();
+    let show = a.run.progress();
     let pb = progress_bar(total as u64, show, "episodes");
     let t0 = std::time::Instant::now();
-    let sw = with_threads(a.threads, || {
+    let sw = with_threads(a.run.threads, || {
         let plan = Plan {
             contenders: &contenders,
             seeds: &seeds,
@@ -247,7 +236,7 @@ pub fn sweep_cmd(a: SweepArgs) -> Result<()> {
         sw.points.len(),
         contenders.len(),
         seeds.len(),
-        a.threads.unwrap_or_else(rayon::current_num_threads)
+        a.run.threads.unwrap_or_else(rayon::current_num_threads)
     );
     if let Some(p) = &a.csv {
         write_sweep_csv(&sw, p).with_context(|| format!("writing {}", p.display()))?;
@@ -266,7 +255,7 @@ pub fn sweep_cmd(a: SweepArgs) -> Result<()> {
 
 /// `mhs-des analyze`.
 pub fn analyze_cmd(a: AnalyzeArgs) -> Result<()> {
-    let seeds = seed_range(a.seed_base, a.seeds)?;
+    let seeds = a.seeds.range()?;
     prepare_outputs(
         [&a.json, &a.csv, &a.svg]
             .into_iter()
@@ -296,15 +285,17 @@ pub fn analyze_cmd(a: AnalyzeArgs) -> Result<()> {
     let settings = resume::study_settings(
         &plant,
         &c,
-        (a.seed_base, seeds.len()),
+        (a.seeds.seed_base, seeds.len()),
         &a.marl,
         serde_json::json!({ "set": a.set }),
     );
     let outputs = [a.json.as_deref(), a.csv.as_deref(), a.svg.as_deref()];
     let cells = a.resume.cells("analyze", settings, &outputs)?;
-    let show = !a.quiet && std::io::stderr().is_terminal();
+    let show = a.run.progress();
     let pb = progress_bar(seeds.len() as u64, show, "episodes");
-    let an = with_threads(a.threads, || analyze(&plant, &c[0], &seeds, &pb, &cells))??;
+    let an = with_threads(a.run.threads, || {
+        analyze(&plant, &c[0], &seeds, &pb, &cells)
+    })??;
     pb.finish_and_clear();
     cells.finish()?;
     print!("{}", analysis_text(&an));

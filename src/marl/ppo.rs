@@ -314,30 +314,21 @@ impl Trainer {
         critics: &[Mlp],
         (all_returns, all_values): (&mut Vec<f32>, &mut Vec<f32>),
     ) -> Result<Option<Group>> {
-        let Rows {
-            obs,
-            actions,
-            returns,
-            mask_rows,
-            assisted,
-            locals,
-            masked,
-        } = rows;
         let spec: &NetSpec = &self.nets.spec;
         let dev = Device::Cpu;
         let na = spec.n_actions(class);
-        let n = actions.len();
+        let n = rows.actions.len();
         if n == 0 {
             return Ok(None);
         }
-        let actor_in = self.actor_input(class, &obs, &locals)?;
-        let obs = Tensor::from_vec(obs, (n, spec.obs_len), &dev)?;
+        let actor_in = self.actor_input(class, &rows.obs, &rows.locals)?;
+        let obs = Tensor::from_vec(rows.obs, (n, spec.obs_len), &dev)?;
         let actor_in = actor_in.unwrap_or_else(|| obs.clone());
-        let actions = Tensor::from_vec(actions, n, &dev)?;
-        all_returns.extend_from_slice(&returns);
-        let returns = Tensor::from_vec(returns, n, &dev)?;
-        let mask = if masked {
-            Some(Tensor::from_vec(mask_rows, (n, na), &dev)?)
+        let actions = Tensor::from_vec(rows.actions, n, &dev)?;
+        all_returns.extend_from_slice(&rows.returns);
+        let returns = Tensor::from_vec(rows.returns, n, &dev)?;
+        let mask = if rows.masked {
+            Some(Tensor::from_vec(rows.mask_rows, (n, na), &dev)?)
         } else {
             None
         };
@@ -357,7 +348,7 @@ impl Trainer {
             adv = c.broadcast_div(&(std + 1e-8)?)?;
         }
         Ok(Some(Group {
-            assisted: Tensor::from_vec(assisted, n, &dev)?,
+            assisted: Tensor::from_vec(rows.assisted, n, &dev)?,
             mlp,
             critic,
             obs,
