@@ -37,6 +37,7 @@ pub mod env;
 pub mod marl;
 pub mod model;
 pub mod policy;
+pub mod progress;
 pub mod registry;
 pub mod render;
 pub mod resume;

@@ -5,6 +5,7 @@ use mhs_des::cli::{main_with, Cli};
 use mhs_des::decision::{AgentClass, Decision, DispatchPolicy};
 use mhs_des::model::layout::{Layout, Node, NodeKind};
 use mhs_des::model::plant::Plant;
+use mhs_des::progress::Meter;
 use mhs_des::registry::PolicySpec;
 use mhs_des::resume::Cells;
 use mhs_des::rng::Streams;
@@ -22,8 +23,8 @@ fn plant(mut layout: Layout, horizon_s: f64) -> Arc<Plant> {
     Arc::new(Plant::compile(layout, &name).unwrap())
 }
 
-fn hidden() -> impl FnMut(mhs_des::study::headroom::Phase, u64) -> ProgressBar {
-    |_, _| ProgressBar::hidden()
+fn hidden() -> impl FnMut(mhs_des::study::headroom::Phase, u64) -> Box<dyn Meter> {
+    |_, _| Box::new(mhs_des::progress::Silent)
 }
 
 fn small_search() -> SearchConfig {

@@ -458,7 +458,7 @@ fn training_is_deterministic() {
     let mut cfg = quick_config(4, 5);
     cfg.assist = "high".into();
     cfg.hybrid = true;
-    let a = train(&plant, &cfg, None, false)
+    let a = train(&plant, &cfg, None, &mhs_des::progress::Silent)
         .unwrap()
         .best
         .to_bytes()
@@ -468,7 +468,7 @@ fn training_is_deterministic() {
         .build()
         .unwrap();
     let b = one
-        .install(|| train(&plant, &cfg, None, false))
+        .install(|| train(&plant, &cfg, None, &mhs_des::progress::Silent))
         .unwrap()
         .best
         .to_bytes()
@@ -478,7 +478,7 @@ fn training_is_deterministic() {
         "same seed and config, different thread counts: same bytes"
     );
     cfg.seed = 6;
-    let c = train(&plant, &cfg, None, false)
+    let c = train(&plant, &cfg, None, &mhs_des::progress::Silent)
         .unwrap()
         .best
         .to_bytes()
@@ -523,7 +523,7 @@ fn learns_the_near_storage() {
         "untrained actor is near uniform: {before}"
     );
     let t0 = std::time::Instant::now();
-    let r = train(&plant, &cfg, None, false).unwrap();
+    let r = train(&plant, &cfg, None, &mhs_des::progress::Silent).unwrap();
     let secs = t0.elapsed().as_secs_f64();
     let m = MarlModel::from_checkpoint(&r.best, "learned").unwrap();
     let after = p_s1(&plant, &m, 99);
@@ -611,7 +611,7 @@ fn per_storage_actor_learns_the_near_storage() {
     let spec0 = spec_for(&plant, false, false, CriticDesign::Separate).with_per_storage(&plant);
     let before = share_s1(&model(&plant, &Nets::new(spec0, 0).unwrap(), "none"));
     assert!((before - 0.5).abs() < 0.1, "untrained: {before}");
-    let r = train(&plant, &cfg, None, false).unwrap();
+    let r = train(&plant, &cfg, None, &mhs_des::progress::Silent).unwrap();
     assert!(r.best.nets.spec.per_storage.is_some());
     let m = Arc::new(MarlModel::from_checkpoint(&r.best, "learned").unwrap());
     let after = share_s1(&m);
@@ -730,7 +730,7 @@ fn checkpoint_stores_the_config_and_the_diagnostics_are_sane() {
     let mut cfg = quick_config(4, 2);
     cfg.assist = "high".into();
     cfg.ppo.adv_norm = true;
-    let r = train(&plant, &cfg, None, false).unwrap();
+    let r = train(&plant, &cfg, None, &mhs_des::progress::Silent).unwrap();
     // The metadata carries the whole configuration, and it survives a save.
     let bytes = r.best.to_bytes().unwrap();
     let back = Checkpoint::from_bytes(&bytes, "x").unwrap();
@@ -767,11 +767,11 @@ fn gradient_clipping_changes_the_steps_only_when_on() {
     let plant = three_loop(4.0);
     let mut cfg = quick_config(2, 3);
     cfg.eval_every = 0;
-    let plain = train(&plant, &cfg, None, false).unwrap();
+    let plain = train(&plant, &cfg, None, &mhs_des::progress::Silent).unwrap();
     let norm = plain.curve.last().unwrap().stats.grad_norm;
     // A bound far above the norms seen leaves the run bit-identical...
     cfg.ppo.max_grad_norm = Some(norm * 1000.0);
-    let loose = train(&plant, &cfg, None, false).unwrap();
+    let loose = train(&plant, &cfg, None, &mhs_des::progress::Silent).unwrap();
     let same = |a: &Checkpoint, b: &Checkpoint| {
         a.nets
             .named()
@@ -793,7 +793,7 @@ fn gradient_clipping_changes_the_steps_only_when_on() {
     assert!(same(&plain.best, &loose.best));
     // ...and a tight one changes the weights.
     cfg.ppo.max_grad_norm = Some(norm * 0.01);
-    let tight = train(&plant, &cfg, None, false).unwrap();
+    let tight = train(&plant, &cfg, None, &mhs_des::progress::Silent).unwrap();
     assert!(!same(&plain.best, &tight.best));
 }
 
@@ -813,7 +813,9 @@ fn per_storage_checkpoints_move_to_other_plants_only_when_asked() {
     let mut cfg = quick_config(2, 4);
     cfg.per_storage = true;
     cfg.share = true;
-    let ck = train(&plant, &cfg, None, false).unwrap().best;
+    let ck = train(&plant, &cfg, None, &mhs_des::progress::Silent)
+        .unwrap()
+        .best;
     let m = Arc::new(MarlModel::from_checkpoint(&ck, "ps.safetensors").unwrap());
     let spec = PolicySpec::Trained(std::sync::Arc::new(MarlSpec::new(m.clone())));
     // Without the flag: refused as another plant's checkpoint.
@@ -837,7 +839,9 @@ fn per_storage_checkpoints_move_to_other_plants_only_when_asked() {
     // three_loop with more pallets (a sweep point) takes them.
     let mut c = quick_config(2, 4);
     (c.eval_every, c.hybrid) = (0, true);
-    let ck = train(&plant, &c, None, false).unwrap().best;
+    let ck = train(&plant, &c, None, &mhs_des::progress::Silent)
+        .unwrap()
+        .best;
     let m = Arc::new(MarlModel::from_checkpoint(&ck, "h.safetensors").unwrap());
     let mut l = plant.layout.clone();
     l.pallets += 40;
@@ -870,7 +874,9 @@ fn per_storage_checkpoints_move_to_other_plants_only_when_asked() {
         let mut c = quick_config(2, 4);
         c.eval_every = 0;
         (c.per_storage, c.share, c.hybrid) = (per_storage, share, hybrid);
-        let ck = train(&plant, &c, None, false).unwrap().best;
+        let ck = train(&plant, &c, None, &mhs_des::progress::Silent)
+            .unwrap()
+            .best;
         let m = Arc::new(MarlModel::from_checkpoint(&ck, "x.safetensors").unwrap());
         let e = PolicySpec::Trained(std::sync::Arc::new(MarlSpec::new(m)))
             .allow_other_layout(true)

@@ -2,6 +2,7 @@
 //! statistics, then write the fitted layout, its tuned constants and a
 //! report.
 
+use super::common::progress_bar;
 use super::common::{prepare_outputs, with_threads, write_file};
 use crate::model::layout::Layout;
 use crate::model::plant::Plant;
@@ -15,7 +16,7 @@ use crate::study::calibrate::{
     Target,
 };
 use crate::study::cem::CemConfig;
-use crate::study::eval::{progress_bar, seeds};
+use crate::study::eval::seeds;
 use crate::study::tune::TRAIN_SEED_BASE;
 use anyhow::{bail, Context, Result};
 use clap::Args;
@@ -206,7 +207,9 @@ fn final_constants(
     show: bool,
 ) -> Result<Vec<FinalTuned>> {
     let train = seeds(TRAIN_SEED_BASE, a.final_tune_seeds.max(1));
-    let bar = |len: u64, label: &str| progress_bar(len, show, label);
+    let bar = |len: u64, label: &str| -> Box<dyn crate::progress::Meter> {
+        Box::new(progress_bar(len, show, label))
+    };
     let finals = with_threads(a.threads, || tune_final(plant, target, &train, &bar))??;
     for f in &finals {
         let path = tuned::file(&plant.name, f.which);

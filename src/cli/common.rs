@@ -7,6 +7,7 @@ use crate::registry::{resolve, Options, PolicyPair};
 use crate::study::eval::{contenders, Contender};
 use anyhow::{bail, Context, Result};
 use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -337,4 +338,44 @@ pub fn write_file(path: &Path, text: &str) -> Result<()> {
     }
     crate::atomic::write(path, text.as_bytes())
         .with_context(|| format!("writing {}", path.display()))
+}
+
+/// A progress bar on stderr (hidden when `show` is false or stderr is not a terminal).
+pub fn progress_bar(len: u64, show: bool, what: &str) -> ProgressBar {
+    let pb = if show {
+        ProgressBar::new(len)
+    } else {
+        ProgressBar::hidden()
+    };
+    pb.set_style(
+        ProgressStyle::with_template(
+            "{msg:>10} [{elapsed_precise}] {wide_bar} {pos}/{len} ({per_sec}, eta {eta})",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    pb.set_message(what.to_string());
+    pb
+}
+
+/// The command line's progress bars are the library's meters.
+impl crate::progress::Meter for ProgressBar {
+    fn inc(&self, n: u64) {
+        ProgressBar::inc(self, n)
+    }
+
+    fn set_length(&self, len: u64) {
+        ProgressBar::set_length(self, len)
+    }
+
+    fn set_position(&self, pos: u64) {
+        ProgressBar::set_position(self, pos)
+    }
+
+    fn set_message(&self, msg: String) {
+        ProgressBar::set_message(self, msg)
+    }
+
+    fn finish_and_clear(&self) {
+        ProgressBar::finish_and_clear(self)
+    }
 }

@@ -1,13 +1,13 @@
 //! `mhs-des headroom`: the clap struct and glue; the study is
 //! [`crate::study::headroom`], the table [`crate::render::headroom`].
 
+use super::common::progress_bar;
 use super::common::{
     self, prepare_outputs, seed_range, untuned_note, with_threads, PlantArgs, RunnerArgs, SeedArgs,
 };
 use super::resume;
 use crate::render::headroom::{headroom_table, write_teacher_csv};
 use crate::render::report::write_json;
-use crate::study::eval::progress_bar;
 use crate::study::headroom::{
     headroom, Base, BoundConfig, HeadroomConfig, SearchConfig, TRAIN_SEED_BASE,
 };
@@ -150,7 +150,9 @@ pub fn headroom_cmd(a: HeadroomArgs) -> Result<()> {
     let t0 = std::time::Instant::now();
     let h = with_threads(a.run.threads, || {
         let mut bar =
-            |phase: crate::study::headroom::Phase, len| progress_bar(len, show, phase.label());
+            |phase: crate::study::headroom::Phase, len| -> Box<dyn crate::progress::Meter> {
+                Box::new(progress_bar(len, show, phase.label()))
+            };
         headroom(&plant, &base, &cfg, &mut bar, &cells)
     })??;
     cells.finish()?;

@@ -9,8 +9,9 @@ use crate::render::report;
 use crate::rng::Streams;
 use crate::sim::engine::Sim;
 use crate::sim::episode::run_with_progress;
-use crate::study::eval::{progress_bar, run_matrix, summarize};
+use crate::study::eval::{run_matrix, summarize};
 use crate::study::tune;
+use common::progress_bar;
 pub mod calibrate;
 #[cfg(feature = "marl")]
 pub mod checkpoint;

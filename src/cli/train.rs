@@ -334,7 +334,7 @@ fn search_cmd(a: &TrainArgs) -> anyhow::Result<Learned> {
         }
     }
     let show = a.run.progress();
-    let pb = crate::study::eval::progress_bar(total_episodes(&cfg), show, "episodes");
+    let pb = super::common::progress_bar(total_episodes(&cfg), show, "episodes");
     let t0 = std::time::Instant::now();
     let mut on_step = |s: &Step| {
         pb.set_message(format!(
@@ -480,8 +480,8 @@ pub fn train_cmd(a: &TrainArgs) -> anyhow::Result<TrainReport> {
             eprintln!("{note}");
         }
     }
-    let progress = a.run.progress();
-    let r = with_threads(a.run.threads, || train(&plant, &cfg, Some(&out), progress))??;
+    let pb = train_bar(a.run.progress());
+    let r = with_threads(a.run.threads, || train(&plant, &cfg, Some(&out), &pb))??;
     let (csv, svg) = (out.with_extension("csv"), out.with_extension("svg"));
     write_curve_csv(&r.curve, &csv).with_context(|| format!("writing {}", csv.display()))?;
     write_file(&svg, &curve_svg(&r.curve, &plant.name))?;
@@ -498,4 +498,20 @@ pub fn train_cmd(a: &TrainArgs) -> anyhow::Result<TrainReport> {
         out.display()
     );
     Ok(r)
+}
+
+/// The paper recipe's bar: episodes, with the last update's diagnostics.
+fn train_bar(show: bool) -> indicatif::ProgressBar {
+    if !show {
+        return indicatif::ProgressBar::hidden();
+    }
+    let pb = indicatif::ProgressBar::new(0);
+    pb.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{spinner} train [{bar:30}] {pos}/{len} ep {elapsed_precise} {msg}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+        .progress_chars("=> "),
+    );
+    pb
 }

@@ -2,6 +2,7 @@
 //! and `layout draw`, plus the helpers `run --trace` and `eval --svg` call.
 //! The clap structs live here so that `cli.rs` only names them.
 
+use super::common::progress_bar;
 use super::common::{
     prepare_outputs, with_threads, write_file, MarlArgs, PlantArgs, RunnerArgs, SeedArgs,
 };
@@ -15,7 +16,7 @@ use crate::render::report::write_json;
 use crate::render::sweep::{sweep_table, write_sweep_csv};
 use crate::render::timeline::{read_trace_csv, timeline_svg, trace_summary, write_trace_csv};
 use crate::study::analyze::analyze;
-use crate::study::eval::{progress_bar, Evaluation};
+use crate::study::eval::Evaluation;
 use crate::study::sweep::{compile_grid, run_compiled, Grid, Plan};
 use crate::study::trace::TraceRow;
 use anyhow::{bail, Context, Result};

@@ -28,8 +28,8 @@ use super::{MarlError, Result};
 use crate::decision::AgentClass;
 use crate::env::action_mask;
 use crate::model::plant::Plant;
+use crate::progress::Meter;
 use crate::rng::Stream;
-use indicatif::{ProgressBar, ProgressStyle};
 use rand::SeedableRng;
 use rayon::prelude::*;
 use std::path::Path;
@@ -98,8 +98,8 @@ fn snapshot(nets: &Nets) -> Result<Nets> {
 }
 
 /// Trains on `plant` as `cfg` says, writing the best checkpoint to `out`
-/// (if given) each time it improves; `progress` shows a bar with the
-/// per-update diagnostics. The loop, top to bottom: collect `batch`
+/// (if given) each time it improves; `meter` counts the episodes and gets
+/// the per-update diagnostics as its message. The loop, top to bottom: collect `batch`
 /// episodes with the current actors, compute returns and advantages, run
 /// the PPO update, record the diagnostics, evaluate when due, keep and save
 /// the best.
@@ -107,7 +107,7 @@ pub fn train(
     plant: &Arc<Plant>,
     cfg: &TrainConfig,
     out: Option<&Path>,
-    progress: bool,
+    meter: &dyn Meter,
 ) -> Result<TrainReport> {
     check_config(plant, cfg)?;
     let t0 = Instant::now();
@@ -124,7 +124,8 @@ pub fn train(
             .map(|j| TRAIN_EVAL_SEED_BASE + j)
             .collect(),
     };
-    let pb = progress_bar(cfg.episodes, progress);
+    let pb = meter;
+    pb.set_length(cfg.episodes as u64);
     let mut split = [0.0f64; 3];
     let mut curve = Vec::new();
     let mut best: Option<(f64, Nets, usize)> = None;
@@ -369,21 +370,6 @@ fn init_nets(spec: NetSpec, seed: u64, path: &Path, plant: &Plant) -> Result<Net
         });
     }
     Ok(nets)
-}
-
-fn progress_bar(episodes: usize, show: bool) -> ProgressBar {
-    if !show {
-        return ProgressBar::hidden();
-    }
-    let pb = ProgressBar::new(episodes as u64);
-    pb.set_style(
-        ProgressStyle::with_template(
-            "{spinner} train [{bar:30}] {pos}/{len} ep {elapsed_precise} {msg}",
-        )
-        .unwrap_or_else(|_| ProgressStyle::default_bar())
-        .progress_chars("=> "),
-    );
-    pb
 }
 
 /// The progress bar's message: the last update's throughput and learner

@@ -11,6 +11,7 @@
 
 use crate::decision::AgentClass;
 use crate::model::plant::{Plant, PointKind, NONE, TICKS_PER_HOUR, TICKS_PER_SECOND};
+use crate::progress::Meter;
 use crate::registry::RegistryError;
 use crate::resume::Cells;
 use crate::rng::Streams;
@@ -18,7 +19,6 @@ use crate::sim::engine::{LogKind, Sim};
 use crate::sim::kpi::Kpis;
 use crate::study::eval::Contender;
 use crate::study::stats::{five_number, mean_ci, FiveNumber, MeanCi};
-use indicatif::ProgressBar;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
@@ -286,7 +286,7 @@ pub fn analyze(
     plant: &Arc<Plant>,
     contender: &Contender,
     seeds: &[u64],
-    pb: &ProgressBar,
+    pb: &dyn Meter,
     cells: &Cells,
 ) -> Result<Analysis, RegistryError> {
     let eps: Vec<InstrumentedEpisode> = seeds

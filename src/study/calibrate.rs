@@ -25,9 +25,9 @@ use crate::model::layout::{Layout, LayoutError};
 use crate::model::params::{num, Param};
 use crate::model::plant::Plant;
 use crate::policy::{Heuristic, Tunable};
+use crate::progress::Meter;
 use crate::registry::{PolicySpec, RegistryError};
 use crate::resume::Cells;
-use indicatif::ProgressBar;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::io::{BufRead, Write as _};
@@ -483,7 +483,7 @@ pub(crate) fn tune_for(
         &g,
         &PolicySpec::junction_rule(),
         seeds,
-        &ProgressBar::hidden(),
+        &crate::progress::Silent,
         (&Cells::none(), ""),
     )?;
     Ok(scored.first().map(|s| s.heuristic).unwrap_or(g[0]))
@@ -519,7 +519,7 @@ pub fn score_layout(
         &plant,
         &contenders,
         &target.seeds.seeds(),
-        &ProgressBar::hidden(),
+        &crate::progress::Silent,
         (&Cells::none(), ""),
     )
     .map_err(|e| Reject::Invalid(e.to_string()))?;
@@ -616,7 +616,7 @@ pub fn calibrate(
     target: &Target,
     cfg: SearchConfig,
     log: Option<&Path>,
-    pb: &ProgressBar,
+    pb: &dyn Meter,
 ) -> Result<Fit, CalibrateError> {
     let lo: Vec<f64> = free.iter().map(|f| f.lo).collect();
     let hi: Vec<f64> = free.iter().map(|f| f.hi).collect();
@@ -853,7 +853,7 @@ pub fn tune_final(
     plant: &Arc<Plant>,
     target: &Target,
     train: &[u64],
-    progress: &(dyn Fn(u64, &str) -> ProgressBar + Sync),
+    progress: &(dyn Fn(u64, &str) -> Box<dyn Meter> + Sync),
 ) -> Result<Vec<FinalTuned>, CalibrateError> {
     let mut finals = Vec::new();
     let Some(t) = &target.tune else {
@@ -895,7 +895,7 @@ pub fn holdout_throughputs(
     target: &Target,
     finals: &[FinalTuned],
     seeds: &[u64],
-    pb: &ProgressBar,
+    pb: &dyn Meter,
 ) -> Result<Vec<Vec<f64>>, CalibrateError> {
     let tuned: Vec<(Tunable, Heuristic)> = finals.iter().map(|f| (f.which, f.heuristic)).collect();
     let contenders = contenders_for(target, plant, &tuned)?;

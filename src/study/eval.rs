@@ -9,12 +9,12 @@
 use crate::decision::AgentClass;
 use crate::model::plant::Plant;
 use crate::model::plant::Tick;
+use crate::progress::Meter;
 use crate::registry::{resolve, Options, PolicySpec, RegistryError};
 use crate::resume::Cells;
 use crate::sim::episode::run_episode;
 use crate::sim::kpi::Kpis;
 use crate::study::stats::{five_number, mean_ci, paired, FiveNumber, MeanCi, Paired};
-use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
@@ -203,23 +203,6 @@ impl From<&Kpis> for Outcome {
     }
 }
 
-/// A progress bar on stderr (hidden when `show` is false or stderr is not a terminal).
-pub fn progress_bar(len: u64, show: bool, what: &str) -> ProgressBar {
-    let pb = if show {
-        ProgressBar::new(len)
-    } else {
-        ProgressBar::hidden()
-    };
-    pb.set_style(
-        ProgressStyle::with_template(
-            "{msg:>10} [{elapsed_precise}] {wide_bar} {pos}/{len} ({per_sec}, eta {eta})",
-        )
-        .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
-    pb.set_message(what.to_string());
-    pb
-}
-
 /// Runs every contender on every seed. Each episode is a unit of `cells`
 /// keyed `{scope}{contender}/{seed}`: one already in its log is not run
 /// again. Call `cells.finish()` before using the results.
@@ -227,7 +210,7 @@ pub fn run_matrix(
     plant: &Arc<Plant>,
     contenders: &[Contender],
     seeds: &[u64],
-    pb: &ProgressBar,
+    pb: &dyn Meter,
     (cells, scope): (&Cells, &str),
 ) -> Result<Vec<Vec<Outcome>>, RegistryError> {
     let rows: Vec<usize> = (0..contenders.len()).collect();

@@ -19,11 +19,11 @@
 use crate::model::layout::{Layout, LayoutError};
 use crate::model::params::{num, paths_help, Param};
 use crate::model::plant::Plant;
+use crate::progress::Meter;
 use crate::registry::RegistryError;
 use crate::resume::Cells;
 use crate::study::eval::{run_matrix, summarize, Contender, Outcome, Summary};
 use crate::study::stats::{paired, Paired};
-use indicatif::ProgressBar;
 use rayon::prelude::*;
 use serde::Serialize;
 use std::sync::Arc;
@@ -506,7 +506,7 @@ pub fn run_sweep(
     file: &str,
     grid: &Grid,
     plan: Plan<'_>,
-    pb: &ProgressBar,
+    pb: &dyn Meter,
 ) -> Result<Sweep, SweepError> {
     let (ok, skipped) = compile_grid(base, file, grid);
     run_compiled(base, grid, ok, skipped, plan, pb)
@@ -520,7 +520,7 @@ pub fn run_compiled(
     ok: Vec<CompiledPoint>,
     skipped: Vec<SkippedPoint>,
     plan: Plan<'_>,
-    pb: &ProgressBar,
+    pb: &dyn Meter,
 ) -> Result<Sweep, SweepError> {
     let Plan {
         contenders,

@@ -5,11 +5,11 @@
 
 use crate::model::plant::Plant;
 use crate::policy::Heuristic;
+use crate::progress::Meter;
 use crate::registry::PolicySpec;
 use crate::registry::RegistryError;
 use crate::resume::Cells;
 use crate::study::eval::{run_matrix, Contender};
-use indicatif::ProgressBar;
 use std::sync::Arc;
 
 /// Default first training seed.
@@ -60,7 +60,7 @@ pub fn grid_search(
     grid: &[Heuristic],
     junction: &PolicySpec,
     seeds: &[u64],
-    pb: &ProgressBar,
+    pb: &dyn Meter,
     cells: (&Cells, &str),
 ) -> Result<Vec<Scored>, RegistryError> {
     let contenders: Vec<Contender> = grid

@@ -8,9 +8,9 @@ use super::Base;
 use crate::decision::AgentClass;
 use crate::model::layout::ticks;
 use crate::model::plant::{Plant, Tick};
+use crate::progress::Meter;
 use crate::rng::{Stream, Streams};
 use crate::sim::engine::Sim;
-use indicatif::ProgressBar;
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
@@ -75,7 +75,7 @@ pub fn bound_episode(
     seed: u64,
     base: &Base,
     cfg: &BoundConfig,
-    pb: &ProgressBar,
+    pb: &dyn Meter,
     mut rows: Option<&mut Vec<TeacherRow>>,
 ) -> (u64, bool) {
     let look = ticks(cfg.look_s).max(1);

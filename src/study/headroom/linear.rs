@@ -7,13 +7,13 @@ use super::{Base, HeadroomError, TRAIN_SEED_BASE};
 use crate::decision::{AgentClass, Decision, DispatchPolicy};
 use crate::model::plant::{Plant, Tick};
 use crate::policy::scorer::junction_row;
+use crate::progress::Meter;
 use crate::resume::Cells;
 use crate::rng::Stream;
 use crate::sim::episode::run_episode;
 use crate::sim::kpi::Kpis;
 use crate::study::cem::{Cem, CemConfig};
 use crate::study::eval::run_grid;
-use indicatif::ProgressBar;
 use rayon::prelude::*;
 use serde::Serialize;
 use std::sync::Arc;
@@ -316,7 +316,7 @@ pub(super) fn rule_episodes(
     base: &Base,
     incoming_only: bool,
     seeds: &[u64],
-    pb: &ProgressBar,
+    pb: &dyn Meter,
     cells: &Cells,
 ) -> Vec<(u64, bool)> {
     seeds
@@ -342,7 +342,7 @@ pub fn search_linear(
     plant: &Arc<Plant>,
     base: &Base,
     cfg: &SearchConfig,
-    pb: &ProgressBar,
+    pb: &dyn Meter,
     cells: &Cells,
 ) -> Result<SearchResult, HeadroomError> {
     check_search(cfg)?;

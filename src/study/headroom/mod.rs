@@ -36,13 +36,13 @@
 use crate::decision::{AgentClass, Decision, DispatchPolicy, Pending};
 use crate::model::plant::Plant;
 use crate::policy::{Heuristic, PolicyError};
+use crate::progress::Meter;
 use crate::registry::{PolicySpec, RegistryError};
 use crate::resume::Cells;
 use crate::rng::Stream;
 use crate::sim::engine::Sim;
 use crate::sim::episode::run_episode;
 use crate::study::stats::{paired, quantile, Paired};
-use indicatif::ProgressBar;
 use linear::{check_search, rule_episodes};
 use rayon::prelude::*;
 use serde::Serialize;
@@ -297,7 +297,7 @@ pub fn headroom(
     plant: &Arc<Plant>,
     base: &Base,
     cfg: &HeadroomConfig,
-    bar: &mut dyn FnMut(Phase, u64) -> ProgressBar,
+    bar: &mut dyn FnMut(Phase, u64) -> Box<dyn Meter>,
     cells: &Cells,
 ) -> Result<Headroom, HeadroomError> {
     if cfg.seeds.is_empty() {
