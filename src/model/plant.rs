@@ -7,7 +7,7 @@
 //! pre-sorted list. Everything is indexed by `u32`; a [`Plant`] is built once
 //! and shared (`Arc<Plant>`) by every episode and thread.
 
-use crate::model::layout::{capacity, ticks, Layout, LayoutError, NodeKind, Problem};
+use crate::model::layout::{capacity, ticks, Layout, LayoutError, Loop, Node, NodeKind, Problem};
 use petgraph::algo::dijkstra;
 use petgraph::graph::{DiGraph, NodeIndex};
 use std::path::Path;
@@ -409,321 +409,37 @@ impl Plant {
                 problems,
             });
         }
-        let pitch = layout.conveyor.pitch;
-        let mut nodes: Vec<NodeInfo> = Vec::new();
-        let mut segments: Vec<Segment> = Vec::new();
-        let mut points: Vec<Point> = Vec::new();
-        let mut loops: Vec<LoopInfo> = Vec::new();
-        let (mut incoming, mut storages, mut outgoing) = (Vec::new(), Vec::new(), Vec::new());
-        let demand_total: f64 = layout
-            .loops
-            .iter()
-            .flat_map(|l| l.nodes.iter())
-            .filter_map(|n| n.demand_weight)
-            .sum();
-        let mut junction_nodes: Vec<(String, u32)> = Vec::new();
-        let mut merge_nodes: Vec<(String, u32)> = Vec::new();
-
-        for (li, lp) in layout.loops.iter().enumerate() {
-            let speed = lp.speed.unwrap_or(layout.conveyor.speed);
-            let first = nodes.len() as u32;
-            let k = lp.nodes.len();
-            let mut info = LoopInfo {
-                name: lp.name.clone(),
-                length: lp.length,
-                segments: Vec::new(),
-                storages: Vec::new(),
-            };
-            for (ni, n) in lp.nodes.iter().enumerate() {
-                let id = first + ni as u32;
-                let next = first + ((ni + 1) % k) as u32;
-                let len = if ni + 1 < k {
-                    lp.nodes[ni + 1].at - n.at
-                } else {
-                    lp.length - n.at + lp.nodes[0].at
-                };
-                let seg = segments.len() as u32;
-                segments.push(Segment {
-                    from: id,
-                    to: next,
-                    cap: capacity(len, pitch),
-                    travel: ticks(len / speed).max(1),
-                    headway: ticks(pitch / speed).max(1),
-                    length: len,
-                    loop_id: li as u32,
-                    connector_of: NONE,
-                });
-                info.segments.push(seg);
-                let role = match n.kind {
-                    NodeKind::Incoming | NodeKind::Storage | NodeKind::Outgoing => {
-                        let p = points.len() as u32;
-                        let (kind, process, buffer, local) = match n.kind {
-                            NodeKind::Incoming => {
-                                incoming.push(p);
-                                (
-                                    PointKind::Incoming,
-                                    n.process_s.unwrap_or(layout.incoming.process_s),
-                                    n.buffer.unwrap_or(layout.incoming.buffer),
-                                    incoming.len() - 1,
-                                )
-                            }
-                            NodeKind::Storage => {
-                                storages.push(p);
-                                info.storages.push(storages.len() as u32 - 1);
-                                (
-                                    PointKind::Storage,
-                                    n.process_s.unwrap_or(layout.storage.process_s),
-                                    n.buffer.unwrap_or(layout.storage.buffer),
-                                    storages.len() - 1,
-                                )
-                            }
-                            _ => {
-                                outgoing.push(p);
-                                (
-                                    PointKind::Outgoing,
-                                    n.process_s.unwrap_or(layout.outgoing.process_s),
-                                    n.buffer.unwrap_or(layout.outgoing.buffer),
-                                    outgoing.len() - 1,
-                                )
-                            }
-                        };
-                        points.push(Point {
-                            node: id,
-                            kind,
-                            process: ticks(process),
-                            buffer,
-                            seg_in: NONE,
-                            seg_out: seg,
-                            loop_id: li as u32,
-                            local: local as u32,
-                            arrival_rate_per_tick: n
-                                .arrivals_per_hour
-                                .unwrap_or(layout.incoming.arrivals_per_hour)
-                                / TICKS_PER_HOUR,
-                            initial_stock: n.stock.unwrap_or(layout.storage.initial_stock),
-                            demand_weight: if demand_total > 0.0 {
-                                n.demand_weight.unwrap_or(0.0) / demand_total
-                            } else {
-                                0.0
-                            },
-                        });
-                        NodeRole::Point(p)
-                    }
-                    NodeKind::Junction => {
-                        junction_nodes.push((n.name.clone(), id));
-                        NodeRole::Junction(NONE)
-                    }
-                    NodeKind::Merge => {
-                        merge_nodes.push((n.name.clone(), id));
-                        NodeRole::Merge(NONE)
-                    }
-                };
-                nodes.push(NodeInfo {
-                    name: n.name.clone(),
-                    loop_id: li as u32,
-                    role,
-                    seg_in: NONE,
-                    seg_out: seg,
-                });
-            }
-            loops.push(info);
-        }
-        for (s, seg) in segments.iter().enumerate() {
-            nodes[seg.to as usize].seg_in = s as u32;
-        }
-        for p in points.iter_mut() {
-            p.seg_in = nodes[p.node as usize].seg_in;
-        }
-        let node_by_name = |nodes: &[NodeInfo], name: &str| -> u32 {
-            nodes
-                .iter()
-                .position(|n| n.name == name)
-                .map(|i| i as u32)
-                .unwrap_or(NONE)
-        };
-        let mut junctions = Vec::new();
-        let mut merges = Vec::new();
-        for (ci, c) in layout.connectors.iter().enumerate() {
-            let jn = node_by_name(&nodes, &c.from);
-            let mn = node_by_name(&nodes, &c.to);
-            let speed = c.speed.unwrap_or(layout.conveyor.speed);
-            let seg = segments.len() as u32;
-            segments.push(Segment {
-                from: jn,
-                to: mn,
-                cap: c.cap.unwrap_or_else(|| capacity(c.length, pitch)),
-                travel: ticks(c.length / speed).max(1),
-                headway: ticks(pitch / speed).max(1),
-                length: c.length,
-                loop_id: NONE,
-                connector_of: ci as u32,
-            });
-            let jl = nodes[jn as usize].loop_id;
-            let ml = nodes[mn as usize].loop_id;
-            let jdef = layout
-                .loops
-                .iter()
-                .flat_map(|l| l.nodes.iter())
-                .find(|n| n.name == c.from)
-                .and_then(|n| n.process_s)
-                .unwrap_or(layout.junction.process_s);
-            junctions.push(Junction {
-                node: jn,
-                process: ticks(jdef),
-                seg_in: nodes[jn as usize].seg_in,
-                seg_stay: nodes[jn as usize].seg_out,
-                seg_cross: seg,
-                loop_id: jl,
-                other_loop: ml,
-            });
-            merges.push(Merge {
-                node: mn,
-                seg_loop: nodes[mn as usize].seg_in,
-                seg_conn: seg,
-                seg_out: nodes[mn as usize].seg_out,
-            });
-            nodes[jn as usize].role = NodeRole::Junction(ci as u32);
-            nodes[mn as usize].role = NodeRole::Merge(ci as u32);
-        }
-        debug_assert!(junction_nodes.len() == junctions.len() && merge_nodes.len() == merges.len());
-
-        // The network, and all-pairs static travel times.
-        let mut graph: DiGraph<u32, u32> = DiGraph::new();
-        let idx: Vec<NodeIndex> = (0..nodes.len()).map(|i| graph.add_node(i as u32)).collect();
-        for (s, seg) in segments.iter().enumerate() {
-            graph.add_edge(idx[seg.from as usize], idx[seg.to as usize], s as u32);
-        }
-        let n = nodes.len();
-        let edge_cost = |s: u32| -> Tick {
-            let seg = &segments[s as usize];
-            let from = &nodes[seg.from as usize];
-            let service = match from.role {
-                NodeRole::Junction(j) => junctions[j as usize].process,
-                _ => 0,
-            };
-            seg.travel + service
-        };
-        let mut dist = vec![Tick::MAX; n * n];
-        for a in 0..n {
-            let d = dijkstra(&graph, idx[a], None, |e| edge_cost(*e.weight()));
-            for (node, cost) in d {
-                dist[a * n + node.index()] = cost;
-            }
-        }
-
-        // Reachability: every point must reach every other point. On one
-        // loop that always holds (validation bounds travel times, so no sum
-        // overflows), so a miss means no chain of connectors between loops.
-        let mut problems = Vec::new();
-        for a in &points {
-            let missing: Vec<&NodeInfo> = points
-                .iter()
-                .filter(|b| dist[a.node as usize * n + b.node as usize] == Tick::MAX)
-                .map(|b| &nodes[b.node as usize])
-                .collect();
-            if missing.is_empty() {
-                continue;
-            }
-            let first = nodes
-                .iter()
-                .position(|x| x.loop_id == a.loop_id)
-                .unwrap_or(0);
-            let own = &loops[a.loop_id as usize].name;
-            let names: Vec<&str> = missing.iter().map(|b| b.name.as_str()).collect();
-            let mut other: Vec<&str> = missing
-                .iter()
-                .filter(|b| b.loop_id != a.loop_id)
-                .map(|b| loops[b.loop_id as usize].name.as_str())
-                .collect();
-            other.sort_unstable();
-            other.dedup();
-            let message = if other.is_empty() {
-                format!(
-                    "{} cannot reach {} on its own loop {own}: travel times too long to represent",
-                    nodes[a.node as usize].name,
-                    names.join(", ")
-                )
-            } else {
-                format!(
-                    "{} cannot reach {}: no chain of connectors leads from loop {own} to loop {}; add a connector between their loops",
-                    nodes[a.node as usize].name,
-                    names.join(", "),
-                    other.join(", ")
-                )
-            };
-            problems.push(Problem {
-                path: format!("loops[{}].nodes[{}]", a.loop_id, a.node as usize - first),
-                line: None,
-                message,
-            });
-        }
+        let mut parts = Parts::from_loops(&layout);
+        let (junctions, merges) = parts.add_connectors(&layout);
+        debug_assert!(parts.junction_nodes == junctions.len() && parts.merge_nodes == merges.len());
+        let (graph, dist) = parts.travel_times(&junctions);
+        let problems = parts.reachability_problems(&dist);
         if !problems.is_empty() {
             return Err(LayoutError::Invalid {
                 file: file.to_string(),
                 problems,
             });
         }
-
-        let np = points.len();
-        let mut route = vec![0u8; junctions.len() * np];
-        for (j, jn) in junctions.iter().enumerate() {
-            for (p, pt) in points.iter().enumerate() {
-                let stay_to = segments[jn.seg_stay as usize].to as usize;
-                let cross_to = segments[jn.seg_cross as usize].to as usize;
-                let tgt = pt.node as usize;
-                let via = |first: Tick, from: usize| {
-                    let rest = dist[from * n + tgt];
-                    if rest == Tick::MAX {
-                        Tick::MAX
-                    } else {
-                        first + rest
-                    }
-                };
-                let d_stay = via(segments[jn.seg_stay as usize].travel, stay_to);
-                let d_cross = via(segments[jn.seg_cross as usize].travel, cross_to);
-                route[j * np + p] = u8::from(d_cross < d_stay);
-            }
-        }
-        let mut order_pref = Vec::new();
-        let mut order_dist = Vec::new();
-        for &o in &outgoing {
-            let on = points[o as usize].node as usize;
-            let mut v: Vec<(Tick, u32)> = storages
-                .iter()
-                .enumerate()
-                .map(|(k, &s)| (dist[points[s as usize].node as usize * n + on], k as u32))
-                .collect();
-            v.sort();
-            order_dist.push(v.iter().map(|x| x.0).collect());
-            order_pref.push(v.iter().map(|x| x.1).collect());
-        }
-        let nl = loops.len();
-        let mut loop_hops = vec![u32::MAX; nl * nl];
-        for a in 0..nl {
-            loop_hops[a * nl + a] = 0;
-            let mut frontier = vec![a];
-            let mut hops = 0;
-            while !frontier.is_empty() {
-                hops += 1;
-                let mut next = Vec::new();
-                for &l in &frontier {
-                    for j in junctions.iter().filter(|j| j.loop_id as usize == l) {
-                        let b = j.other_loop as usize;
-                        if loop_hops[a * nl + b] == u32::MAX {
-                            loop_hops[a * nl + b] = hops;
-                            next.push(b);
-                        }
-                    }
-                }
-                frontier = next;
-            }
-        }
-        let initial = spread_pallets(layout.pallets, &segments);
+        let route = parts.routes(&junctions, &dist);
+        let (order_pref, order_dist) = parts.order_preferences(&dist);
+        let loop_hops = loop_hops(parts.loops.len(), &junctions);
+        let initial = spread_pallets(layout.pallets, &parts.segments);
         let canonical = ron::to_string(&layout).unwrap_or_default();
-        let storage_loop = storages
+        let storage_loop = parts
+            .storages
             .iter()
-            .map(|&p| points[p as usize].loop_id)
+            .map(|&p| parts.points[p as usize].loop_id)
             .collect();
+        let Parts {
+            nodes,
+            segments,
+            points,
+            loops,
+            incoming,
+            storages,
+            outgoing,
+            ..
+        } = parts;
         Ok(Plant {
             name: layout.name.clone(),
             layout_hash: fnv1a(&canonical),
@@ -851,6 +567,405 @@ impl Plant {
         }
         s
     }
+}
+
+/// What [`Plant::compile`] builds from the loops and connectors before the
+/// travel-time tables: the fields of [`Plant`] of the same names.
+struct Parts {
+    nodes: Vec<NodeInfo>,
+    segments: Vec<Segment>,
+    points: Vec<Point>,
+    loops: Vec<LoopInfo>,
+    incoming: Vec<u32>,
+    storages: Vec<u32>,
+    outgoing: Vec<u32>,
+    /// Junction and merge nodes met on the loops, to check that every one
+    /// got its connector.
+    junction_nodes: usize,
+    merge_nodes: usize,
+}
+
+impl Parts {
+    /// Nodes, loop segments, points and loops, loop by loop, with each
+    /// node's and point's incoming segment filled in.
+    fn from_loops(layout: &Layout) -> Parts {
+        let mut parts = Parts {
+            nodes: Vec::new(),
+            segments: Vec::new(),
+            points: Vec::new(),
+            loops: Vec::new(),
+            incoming: Vec::new(),
+            storages: Vec::new(),
+            outgoing: Vec::new(),
+            junction_nodes: 0,
+            merge_nodes: 0,
+        };
+        let demand_total: f64 = layout
+            .loops
+            .iter()
+            .flat_map(|l| l.nodes.iter())
+            .filter_map(|n| n.demand_weight)
+            .sum();
+        for (li, lp) in layout.loops.iter().enumerate() {
+            parts.add_loop(layout, li, lp, demand_total);
+        }
+        // A node's incoming segment is only known once its predecessor's
+        // segment exists (the first node's: once the loop closes).
+        for (s, seg) in parts.segments.iter().enumerate() {
+            parts.nodes[seg.to as usize].seg_in = s as u32;
+        }
+        for p in parts.points.iter_mut() {
+            p.seg_in = parts.nodes[p.node as usize].seg_in;
+        }
+        parts
+    }
+
+    /// One loop: a node and the segment leaving it per layout node.
+    fn add_loop(&mut self, layout: &Layout, li: usize, lp: &Loop, demand_total: f64) {
+        let pitch = layout.conveyor.pitch;
+        let speed = lp.speed.unwrap_or(layout.conveyor.speed);
+        let first = self.nodes.len() as u32;
+        let k = lp.nodes.len();
+        let mut info = LoopInfo {
+            name: lp.name.clone(),
+            length: lp.length,
+            segments: Vec::new(),
+            storages: Vec::new(),
+        };
+        for (ni, n) in lp.nodes.iter().enumerate() {
+            let id = first + ni as u32;
+            let next = first + ((ni + 1) % k) as u32;
+            let len = if ni + 1 < k {
+                lp.nodes[ni + 1].at - n.at
+            } else {
+                lp.length - n.at + lp.nodes[0].at
+            };
+            let seg = self.segments.len() as u32;
+            self.segments.push(Segment {
+                from: id,
+                to: next,
+                cap: capacity(len, pitch),
+                travel: ticks(len / speed).max(1),
+                headway: ticks(pitch / speed).max(1),
+                length: len,
+                loop_id: li as u32,
+                connector_of: NONE,
+            });
+            info.segments.push(seg);
+            // Junctions and merges get their indices from their connectors.
+            let role = match n.kind {
+                NodeKind::Incoming | NodeKind::Storage | NodeKind::Outgoing => {
+                    let p = self.add_point(layout, n, li, id, seg, demand_total);
+                    if n.kind == NodeKind::Storage {
+                        info.storages.push(self.storages.len() as u32 - 1);
+                    }
+                    NodeRole::Point(p)
+                }
+                NodeKind::Junction => {
+                    self.junction_nodes += 1;
+                    NodeRole::Junction(NONE)
+                }
+                NodeKind::Merge => {
+                    self.merge_nodes += 1;
+                    NodeRole::Merge(NONE)
+                }
+            };
+            self.nodes.push(NodeInfo {
+                name: n.name.clone(),
+                loop_id: li as u32,
+                role,
+                seg_in: NONE,
+                seg_out: seg,
+            });
+        }
+        self.loops.push(info);
+    }
+
+    /// The point at node `id` (releasing onto segment `seg`), its defaults
+    /// filled in from the layout; returns its index.
+    fn add_point(
+        &mut self,
+        layout: &Layout,
+        n: &Node,
+        li: usize,
+        id: u32,
+        seg: u32,
+        demand_total: f64,
+    ) -> u32 {
+        let p = self.points.len() as u32;
+        let (kind, process, buffer, local) = match n.kind {
+            NodeKind::Incoming => {
+                self.incoming.push(p);
+                (
+                    PointKind::Incoming,
+                    n.process_s.unwrap_or(layout.incoming.process_s),
+                    n.buffer.unwrap_or(layout.incoming.buffer),
+                    self.incoming.len() - 1,
+                )
+            }
+            NodeKind::Storage => {
+                self.storages.push(p);
+                (
+                    PointKind::Storage,
+                    n.process_s.unwrap_or(layout.storage.process_s),
+                    n.buffer.unwrap_or(layout.storage.buffer),
+                    self.storages.len() - 1,
+                )
+            }
+            _ => {
+                self.outgoing.push(p);
+                (
+                    PointKind::Outgoing,
+                    n.process_s.unwrap_or(layout.outgoing.process_s),
+                    n.buffer.unwrap_or(layout.outgoing.buffer),
+                    self.outgoing.len() - 1,
+                )
+            }
+        };
+        self.points.push(Point {
+            node: id,
+            kind,
+            process: ticks(process),
+            buffer,
+            seg_in: NONE,
+            seg_out: seg,
+            loop_id: li as u32,
+            local: local as u32,
+            arrival_rate_per_tick: n
+                .arrivals_per_hour
+                .unwrap_or(layout.incoming.arrivals_per_hour)
+                / TICKS_PER_HOUR,
+            initial_stock: n.stock.unwrap_or(layout.storage.initial_stock),
+            demand_weight: if demand_total > 0.0 {
+                n.demand_weight.unwrap_or(0.0) / demand_total
+            } else {
+                0.0
+            },
+        });
+        p
+    }
+
+    /// Index of the node named `name`, [`NONE`] if there is none.
+    fn node_by_name(&self, name: &str) -> u32 {
+        self.nodes
+            .iter()
+            .position(|n| n.name == name)
+            .map(|i| i as u32)
+            .unwrap_or(NONE)
+    }
+
+    /// The connector segments (after the loop segments), and the junction
+    /// and merge at each connector's ends, in connector order.
+    fn add_connectors(&mut self, layout: &Layout) -> (Vec<Junction>, Vec<Merge>) {
+        let pitch = layout.conveyor.pitch;
+        let mut junctions = Vec::new();
+        let mut merges = Vec::new();
+        for (ci, c) in layout.connectors.iter().enumerate() {
+            let jn = self.node_by_name(&c.from);
+            let mn = self.node_by_name(&c.to);
+            let speed = c.speed.unwrap_or(layout.conveyor.speed);
+            let seg = self.segments.len() as u32;
+            self.segments.push(Segment {
+                from: jn,
+                to: mn,
+                cap: c.cap.unwrap_or_else(|| capacity(c.length, pitch)),
+                travel: ticks(c.length / speed).max(1),
+                headway: ticks(pitch / speed).max(1),
+                length: c.length,
+                loop_id: NONE,
+                connector_of: ci as u32,
+            });
+            let jl = self.nodes[jn as usize].loop_id;
+            let ml = self.nodes[mn as usize].loop_id;
+            let jdef = layout
+                .loops
+                .iter()
+                .flat_map(|l| l.nodes.iter())
+                .find(|n| n.name == c.from)
+                .and_then(|n| n.process_s)
+                .unwrap_or(layout.junction.process_s);
+            junctions.push(Junction {
+                node: jn,
+                process: ticks(jdef),
+                seg_in: self.nodes[jn as usize].seg_in,
+                seg_stay: self.nodes[jn as usize].seg_out,
+                seg_cross: seg,
+                loop_id: jl,
+                other_loop: ml,
+            });
+            merges.push(Merge {
+                node: mn,
+                seg_loop: self.nodes[mn as usize].seg_in,
+                seg_conn: seg,
+                seg_out: self.nodes[mn as usize].seg_out,
+            });
+            self.nodes[jn as usize].role = NodeRole::Junction(ci as u32);
+            self.nodes[mn as usize].role = NodeRole::Merge(ci as u32);
+        }
+        (junctions, merges)
+    }
+
+    /// The network, and all-pairs static travel times over it (see
+    /// [`Plant::dist`]).
+    fn travel_times(&self, junctions: &[Junction]) -> (DiGraph<u32, u32>, Vec<Tick>) {
+        let (nodes, segments) = (&self.nodes, &self.segments);
+        let mut graph: DiGraph<u32, u32> = DiGraph::new();
+        let idx: Vec<NodeIndex> = (0..nodes.len()).map(|i| graph.add_node(i as u32)).collect();
+        for (s, seg) in segments.iter().enumerate() {
+            graph.add_edge(idx[seg.from as usize], idx[seg.to as usize], s as u32);
+        }
+        let n = nodes.len();
+        let edge_cost = |s: u32| -> Tick {
+            let seg = &segments[s as usize];
+            let from = &nodes[seg.from as usize];
+            let service = match from.role {
+                NodeRole::Junction(j) => junctions[j as usize].process,
+                _ => 0,
+            };
+            seg.travel + service
+        };
+        let mut dist = vec![Tick::MAX; n * n];
+        for a in 0..n {
+            let d = dijkstra(&graph, idx[a], None, |e| edge_cost(*e.weight()));
+            for (node, cost) in d {
+                dist[a * n + node.index()] = cost;
+            }
+        }
+        (graph, dist)
+    }
+
+    /// One problem per point that cannot reach every other point, in point
+    /// order.
+    fn reachability_problems(&self, dist: &[Tick]) -> Vec<Problem> {
+        let n = self.nodes.len();
+        let mut problems = Vec::new();
+        for a in &self.points {
+            let missing: Vec<&NodeInfo> = self
+                .points
+                .iter()
+                .filter(|b| dist[a.node as usize * n + b.node as usize] == Tick::MAX)
+                .map(|b| &self.nodes[b.node as usize])
+                .collect();
+            if !missing.is_empty() {
+                problems.push(self.unreachable(a, &missing));
+            }
+        }
+        problems
+    }
+
+    /// Why point `a` misses the nodes `missing`. On one loop every point
+    /// reaches every other (validation bounds travel times, so no sum
+    /// overflows), so a miss means no chain of connectors between loops.
+    fn unreachable(&self, a: &Point, missing: &[&NodeInfo]) -> Problem {
+        let (nodes, loops) = (&self.nodes, &self.loops);
+        let first = nodes
+            .iter()
+            .position(|x| x.loop_id == a.loop_id)
+            .unwrap_or(0);
+        let own = &loops[a.loop_id as usize].name;
+        let names: Vec<&str> = missing.iter().map(|b| b.name.as_str()).collect();
+        let mut other: Vec<&str> = missing
+            .iter()
+            .filter(|b| b.loop_id != a.loop_id)
+            .map(|b| loops[b.loop_id as usize].name.as_str())
+            .collect();
+        other.sort_unstable();
+        other.dedup();
+        let message = if other.is_empty() {
+            format!(
+                "{} cannot reach {} on its own loop {own}: travel times too long to represent",
+                nodes[a.node as usize].name,
+                names.join(", ")
+            )
+        } else {
+            format!(
+                "{} cannot reach {}: no chain of connectors leads from loop {own} to loop {}; add a connector between their loops",
+                nodes[a.node as usize].name,
+                names.join(", "),
+                other.join(", ")
+            )
+        };
+        Problem {
+            path: format!("loops[{}].nodes[{}]", a.loop_id, a.node as usize - first),
+            line: None,
+            message,
+        }
+    }
+
+    /// The static routing table (see [`Plant::route`]).
+    fn routes(&self, junctions: &[Junction], dist: &[Tick]) -> Vec<u8> {
+        let (points, segments) = (&self.points, &self.segments);
+        let n = self.nodes.len();
+        let np = points.len();
+        let mut route = vec![0u8; junctions.len() * np];
+        for (j, jn) in junctions.iter().enumerate() {
+            for (p, pt) in points.iter().enumerate() {
+                let stay_to = segments[jn.seg_stay as usize].to as usize;
+                let cross_to = segments[jn.seg_cross as usize].to as usize;
+                let tgt = pt.node as usize;
+                let via = |first: Tick, from: usize| {
+                    let rest = dist[from * n + tgt];
+                    if rest == Tick::MAX {
+                        Tick::MAX
+                    } else {
+                        first + rest
+                    }
+                };
+                let d_stay = via(segments[jn.seg_stay as usize].travel, stay_to);
+                let d_cross = via(segments[jn.seg_cross as usize].travel, cross_to);
+                route[j * np + p] = u8::from(d_cross < d_stay);
+            }
+        }
+        route
+    }
+
+    /// Per outgoing point, the storages nearest first and their travel
+    /// times (see [`Plant::order_pref`]).
+    fn order_preferences(&self, dist: &[Tick]) -> (Vec<Vec<u32>>, Vec<Vec<Tick>>) {
+        let n = self.nodes.len();
+        let points = &self.points;
+        let mut order_pref = Vec::new();
+        let mut order_dist = Vec::new();
+        for &o in &self.outgoing {
+            let on = points[o as usize].node as usize;
+            let mut v: Vec<(Tick, u32)> = self
+                .storages
+                .iter()
+                .enumerate()
+                .map(|(k, &s)| (dist[points[s as usize].node as usize * n + on], k as u32))
+                .collect();
+            v.sort();
+            order_dist.push(v.iter().map(|x| x.0).collect());
+            order_pref.push(v.iter().map(|x| x.1).collect());
+        }
+        (order_pref, order_dist)
+    }
+}
+
+/// Connectors to cross between each pair of loops (see [`Plant::loop_hops`]),
+/// breadth first from each loop.
+fn loop_hops(nl: usize, junctions: &[Junction]) -> Vec<u32> {
+    let mut loop_hops = vec![u32::MAX; nl * nl];
+    for a in 0..nl {
+        loop_hops[a * nl + a] = 0;
+        let mut frontier = vec![a];
+        let mut hops = 0;
+        while !frontier.is_empty() {
+            hops += 1;
+            let mut next = Vec::new();
+            for &l in &frontier {
+                for j in junctions.iter().filter(|j| j.loop_id as usize == l) {
+                    let b = j.other_loop as usize;
+                    if loop_hops[a * nl + b] == u32::MAX {
+                        loop_hops[a * nl + b] = hops;
+                        next.push(b);
+                    }
+                }
+            }
+            frontier = next;
+        }
+    }
+    loop_hops
 }
 
 /// Pallets per segment in proportion to capacity, largest remainder first
