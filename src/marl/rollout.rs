@@ -13,6 +13,7 @@
 //! [`evaluate`] plays evaluation episodes in parallel and returns their
 //! throughputs in seed order.
 
+use super::net::NetSpec;
 use super::serve::{assistant_for, MarlModel, MarlPolicy, MarlSpec};
 use super::{MarlError, Result};
 use crate::decision::AgentClass;
@@ -20,7 +21,7 @@ use crate::decision::{Decision, DispatchPolicy};
 use crate::env::Env;
 use crate::model::plant::Plant;
 use crate::policy::Heuristic;
-use crate::rng::Streams;
+use crate::rng::{Stream, Streams};
 use crate::sim::episode::run_episode;
 use rayon::prelude::*;
 use std::sync::Arc;
@@ -72,52 +73,8 @@ pub fn collect(
     seed: u64,
 ) -> Result<TrainingEpisode> {
     let spec = &model.actors.spec;
-    let n = plant.n_agents();
-    let obs_len = plant.obs_len();
-    let mut inc_marl = None;
-    let mut inc_fixed = None;
-    if spec.learns(AgentClass::Incoming) {
-        inc_marl = Some(MarlPolicy::new(
-            model.clone(),
-            plant,
-            AgentClass::Incoming,
-            true,
-            assistant(assist, plant, AgentClass::Incoming)?,
-            false,
-        )?);
-    } else {
-        inc_fixed = Some(
-            assistant(assist, plant, AgentClass::Incoming)?.ok_or_else(|| {
-                MarlError::Config("incoming agents that do not learn need an assistant")
-            })?,
-        );
-    }
-    let mut jun_marl = if spec.hybrid {
-        Some(MarlPolicy::new(
-            model.clone(),
-            plant,
-            AgentClass::Junction,
-            true,
-            assistant(assist, plant, AgentClass::Junction)?,
-            false,
-        )?)
-    } else {
-        None
-    };
-    let mut rule = Heuristic::JunctionRule;
-    let mut traces = vec![AgentTrace::default(); n];
-    for (a, t) in traces.iter_mut().enumerate() {
-        let cap = if (a < spec.n_incoming && spec.learns(AgentClass::Incoming)) || spec.hybrid {
-            4096
-        } else {
-            0
-        };
-        t.obs.reserve(cap * obs_len);
-        t.actions.reserve(cap);
-        t.rewards.reserve(cap);
-        t.by_actor.reserve(cap);
-        t.ticks.reserve(cap);
-    }
+    let mut policies = EpisodePolicies::new(plant, model, assist)?;
+    let mut traces = empty_traces(spec, plant.n_agents(), plant.obs_len());
     let mut env = Env::new(plant.clone(), seed);
     let mut rng = Streams::new(seed).policy();
     while let Some(turn) = env.next_turn() {
@@ -138,21 +95,7 @@ pub fn collect(
                 obs: env.observation(),
                 view: env.view(),
             };
-            match (turn.class, jun_marl.as_mut()) {
-                (AgentClass::Incoming, _) => match (inc_marl.as_mut(), inc_fixed.as_mut()) {
-                    (Some(p), _) => {
-                        let x = p.decide(&d, &mut rng);
-                        (x, p.last_by_actor())
-                    }
-                    (None, Some(p)) => (p.decide(&d, &mut rng), false),
-                    (None, None) => (0, false),
-                },
-                (AgentClass::Junction, Some(j)) => {
-                    let x = j.decide(&d, &mut rng);
-                    (x, j.last_by_actor())
-                }
-                (AgentClass::Junction, None) => (rule.decide(&d, &mut rng), false),
-            }
+            policies.decide(turn.class, &d, &mut rng)
         };
         if learns {
             let t = &mut traces[a];
@@ -168,6 +111,102 @@ pub fn collect(
         traces,
         throughput: env.throughput(),
     })
+}
+
+/// The policies of one training episode, per agent class.
+struct EpisodePolicies {
+    /// The incoming agents' actor, when incoming agents learn.
+    inc_marl: Option<MarlPolicy>,
+    /// What drives incoming agents that do not learn.
+    inc_fixed: Option<Box<dyn DispatchPolicy>>,
+    /// The junctions' actor (hybrid mode only).
+    jun_marl: Option<MarlPolicy>,
+    /// What drives junctions outside hybrid mode.
+    rule: Heuristic,
+}
+
+impl EpisodePolicies {
+    /// The actors of `model`'s learning classes (each interleaved with its
+    /// `assist` assistant), the assistant for incoming agents that do not
+    /// learn, the junction rule for junctions that do not.
+    fn new(plant: &Arc<Plant>, model: &Arc<MarlModel>, assist: Option<&str>) -> Result<Self> {
+        let spec = &model.actors.spec;
+        let mut inc_marl = None;
+        let mut inc_fixed = None;
+        if spec.learns(AgentClass::Incoming) {
+            inc_marl = Some(MarlPolicy::new(
+                model.clone(),
+                plant,
+                AgentClass::Incoming,
+                true,
+                assistant(assist, plant, AgentClass::Incoming)?,
+                false,
+            )?);
+        } else {
+            inc_fixed = Some(
+                assistant(assist, plant, AgentClass::Incoming)?.ok_or_else(|| {
+                    MarlError::Config("incoming agents that do not learn need an assistant")
+                })?,
+            );
+        }
+        let jun_marl = if spec.hybrid {
+            Some(MarlPolicy::new(
+                model.clone(),
+                plant,
+                AgentClass::Junction,
+                true,
+                assistant(assist, plant, AgentClass::Junction)?,
+                false,
+            )?)
+        } else {
+            None
+        };
+        Ok(EpisodePolicies {
+            inc_marl,
+            inc_fixed,
+            jun_marl,
+            rule: Heuristic::JunctionRule,
+        })
+    }
+
+    /// The action of an agent of `class`, and whether the actor chose it
+    /// (false: an assistant or the rule).
+    fn decide(&mut self, class: AgentClass, d: &Decision<'_>, rng: &mut Stream) -> (u32, bool) {
+        match (class, self.jun_marl.as_mut()) {
+            (AgentClass::Incoming, _) => match (self.inc_marl.as_mut(), self.inc_fixed.as_mut()) {
+                (Some(p), _) => {
+                    let x = p.decide(d, rng);
+                    (x, p.last_by_actor())
+                }
+                (None, Some(p)) => (p.decide(d, rng), false),
+                (None, None) => (0, false),
+            },
+            (AgentClass::Junction, Some(j)) => {
+                let x = j.decide(d, rng);
+                (x, j.last_by_actor())
+            }
+            (AgentClass::Junction, None) => (self.rule.decide(d, rng), false),
+        }
+    }
+}
+
+/// One empty trace per agent, with room reserved for a long episode's
+/// decisions where the agent learns.
+fn empty_traces(spec: &NetSpec, n: usize, obs_len: usize) -> Vec<AgentTrace> {
+    let mut traces = vec![AgentTrace::default(); n];
+    for (a, t) in traces.iter_mut().enumerate() {
+        let cap = if (a < spec.n_incoming && spec.learns(AgentClass::Incoming)) || spec.hybrid {
+            4096
+        } else {
+            0
+        };
+        t.obs.reserve(cap * obs_len);
+        t.actions.reserve(cap);
+        t.rewards.reserve(cap);
+        t.by_actor.reserve(cap);
+        t.ticks.reserve(cap);
+    }
+    traces
 }
 
 /// Throughput of `spec` (junctions: the model's actors or the rule) on each
