@@ -2,7 +2,6 @@
 //! point's time-in-state and occupancy integrals ([`PointAcc`]), which
 //! [`super::Sim::kpis`] turns into [`crate::sim::kpi::Kpis`].
 
-use super::state::TimeState;
 use crate::model::plant::{Plant, Tick};
 
 /// The episode's counters.
@@ -43,6 +42,15 @@ impl Counters {
             gridlock: None,
         }
     }
+}
+
+/// A point's state for its time-in-state KPIs.
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+pub(super) enum TimeState {
+    Busy,
+    Blocked,
+    Starved,
+    Idle,
 }
 
 /// One point's accumulators.

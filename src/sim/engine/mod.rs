@@ -54,11 +54,12 @@ use crate::sim::queue::{EventQueue, QueueKind};
 use arrivals::Arrivals;
 use checks::Checks;
 use counters::Counters;
+use counters::TimeState;
 use log::Recorder;
 use obs::Observation;
 use rand::Rng;
 use source::{Source, Sources};
-use state::{End, Feed, JState, Job, Pallet, Server, Slot, Tables, TimeState, NO_REQ};
+use state::{End, Feed, JState, Job, Pallet, Server, Slot, Tables, NO_REQ};
 use std::sync::Arc;
 
 mod arrivals;

@@ -53,15 +53,6 @@ pub(super) enum Server {
     Done,
 }
 
-/// A point's state for its time-in-state KPIs.
-#[derive(Clone, Copy, PartialEq, Eq, Debug)]
-pub(super) enum TimeState {
-    Busy,
-    Blocked,
-    Starved,
-    Idle,
-}
-
 /// A pallet's errand.
 #[derive(Clone, Copy, Debug)]
 pub(super) struct Pallet {
