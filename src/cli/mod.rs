@@ -517,6 +517,8 @@ fn tune_cmd(a: TuneArgs) -> Result<()> {
         "junction": junction.identity(),
         "seeds": [a.seeds.seed_base, seeds.len()],
     });
+    // tune writes one file per heuristic; the log is named as if for one
+    // `tune.ron` beside them (OUT_DIR/tune.progress.jsonl, as --help says).
     let log_at = (!a.dry_run).then(|| out_dir.join("tune.ron"));
     let cells = a.resume.cells(
         "tune",
