@@ -97,6 +97,235 @@ impl MarlArgs {
     }
 }
 
+/// The policy words every policy flag takes (`--policy`, `--policies`),
+/// as a literal so that each flag's help can `concat!` it.
+macro_rules! policy_words {
+    () => {
+        "random, low, medium, high, a policies/*.ron file, marl (the plant's own shipped checkpoint, policies/PLANT/marl.safetensors; policies/marl.safetensors on a plant without one) or a *.safetensors checkpoint"
+    };
+}
+pub(crate) use policy_words;
+
+/// The policies of a one-policy command (`run`, `analyze`): the incoming
+/// word and the junction word ([`crate::registry::resolve`] pairs them).
+/// `run` says more about `--junction` (`mut_arg` on its arguments).
+#[derive(Args, Debug, Clone)]
+pub struct PolicyArgs {
+    /// The incoming policy's word.
+    #[arg(long, default_value = "high", help = concat!("Incoming policy: ", policy_words!()))]
+    pub policy: String,
+    /// Junction policy.
+    #[arg(long, default_value = "rule")]
+    pub junction: String,
+}
+
+impl PolicyArgs {
+    /// The policy pair ([`MarlArgs::pair`]).
+    pub fn pair(&self, marl: &MarlArgs, plant: &Plant) -> Result<PolicyPair> {
+        marl.pair(&self.policy, &self.junction, plant)
+    }
+
+    /// The pair as the one contender of a study ([`MarlArgs::contenders`]).
+    pub fn contenders(&self, marl: &MarlArgs, plant: &Plant) -> Result<Vec<Contender>> {
+        marl.contenders(std::slice::from_ref(&self.policy), &self.junction, plant)
+    }
+}
+
+/// The policies a study compares (`eval`, `sweep`): incoming words, each
+/// paired with the one junction word. `sweep` has its own default and
+/// says more (`mut_arg` on its arguments).
+#[derive(Args, Debug, Clone)]
+pub struct PoliciesArgs {
+    /// The incoming policies' words.
+    #[arg(
+        long,
+        default_value = "random,low,medium,high",
+        value_delimiter = ',',
+        help = concat!("Comma-separated incoming policies, each ", policy_words!())
+    )]
+    pub policies: Vec<String>,
+    /// Junction policy for all of them.
+    #[arg(long, default_value = "rule")]
+    pub junction: String,
+}
+
+impl PoliciesArgs {
+    /// One contender per word ([`MarlArgs::contenders`]).
+    pub fn contenders(&self, marl: &MarlArgs, plant: &Plant) -> Result<Vec<Contender>> {
+        marl.contenders(&self.policies, &self.junction, plant)
+    }
+
+    /// Where `--baseline` stands among the words (default: the first).
+    pub fn baseline(&self, baseline: Option<&str>) -> Result<usize> {
+        match baseline {
+            Some(b) => self
+                .policies
+                .iter()
+                .position(|w| w == b)
+                .with_context(|| format!("--baseline {b} is not one of --policies")),
+            None => Ok(0),
+        }
+    }
+}
+
+/// One of the files a study writes on request.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Output {
+    /// `--csv FILE`.
+    Csv,
+    /// `--json FILE`.
+    Json,
+    /// `--svg FILE`.
+    Svg,
+}
+
+impl Output {
+    /// The flag's name (and clap id).
+    fn name(self) -> &'static str {
+        match self {
+            Output::Csv => "csv",
+            Output::Json => "json",
+            Output::Svg => "svg",
+        }
+    }
+}
+
+/// A command's output flags: which of `--csv`, `--json` and `--svg` it
+/// takes, in the order its `--help` lists them (the first one given also
+/// names the progress log), each with what its file holds.
+pub trait Outputs {
+    /// The flags and their help, in order.
+    const FILES: &'static [(Output, &'static str)];
+}
+
+/// Declares a command's [`Outputs`]: a unit type and its flags in order,
+/// `Csv: "help", Json: "help", ...` (help without a closing period, as
+/// clap shows doc comments).
+macro_rules! outputs {
+    ($(#[$doc:meta])* $name:ident { $($out:ident: $help:expr),* $(,)? }) => {
+        $(#[$doc])*
+        #[derive(Debug, Clone)]
+        pub struct $name;
+
+        impl $crate::cli::common::Outputs for $name {
+            const FILES: &'static [($crate::cli::common::Output, &'static str)] =
+                &[$(($crate::cli::common::Output::$out, $help)),*];
+        }
+    };
+}
+pub(crate) use outputs;
+
+/// The output files a study was asked for ([`Outputs`] says which flags
+/// the command has); clap arguments built from that table.
+#[derive(Debug, Clone)]
+pub struct OutputArgs<O> {
+    /// `--csv`.
+    pub csv: Option<PathBuf>,
+    /// `--json`.
+    pub json: Option<PathBuf>,
+    /// `--svg`.
+    pub svg: Option<PathBuf>,
+    files: std::marker::PhantomData<O>,
+}
+
+impl<O: Outputs> OutputArgs<O> {
+    /// The path of `out`, if given.
+    pub fn get(&self, out: Output) -> Option<&Path> {
+        match out {
+            Output::Csv => self.csv.as_deref(),
+            Output::Json => self.json.as_deref(),
+            Output::Svg => self.svg.as_deref(),
+        }
+    }
+
+    /// Every flag's path (or none) in the command's order: the progress
+    /// log goes beside the first one given.
+    pub fn listed(&self) -> Vec<Option<&Path>> {
+        O::FILES.iter().map(|&(out, _)| self.get(out)).collect()
+    }
+
+    /// Prepares the files given, in order, then `more` ([`prepare_outputs`]).
+    pub fn prepare<'a>(&'a self, more: impl IntoIterator<Item = &'a Path>) -> Result<()> {
+        prepare_outputs(self.listed().into_iter().flatten().chain(more))
+    }
+
+    /// Writes `out` with `write` if it was asked for, and says so.
+    pub fn save(
+        &self,
+        out: Output,
+        write: impl FnOnce(&Path) -> std::io::Result<()>,
+    ) -> Result<()> {
+        save(self.get(out), write)
+    }
+
+    /// Writes `out`, if it was asked for, with the text `text` makes
+    /// ([`write_file`]), and says so.
+    pub fn save_text(&self, out: Output, text: impl FnOnce() -> String) -> Result<()> {
+        if let Some(p) = self.get(out) {
+            write_file(p, &text())?;
+            eprintln!("wrote {}", p.display());
+        }
+        Ok(())
+    }
+}
+
+impl<O: Outputs> clap::FromArgMatches for OutputArgs<O> {
+    fn from_arg_matches(m: &clap::ArgMatches) -> std::result::Result<Self, clap::Error> {
+        let mut v = OutputArgs {
+            csv: None,
+            json: None,
+            svg: None,
+            files: std::marker::PhantomData,
+        };
+        v.update_from_arg_matches(m)?;
+        Ok(v)
+    }
+
+    fn update_from_arg_matches(
+        &mut self,
+        m: &clap::ArgMatches,
+    ) -> std::result::Result<(), clap::Error> {
+        for &(out, _) in O::FILES {
+            let path = m.get_one::<PathBuf>(out.name()).cloned();
+            match out {
+                Output::Csv => self.csv = path,
+                Output::Json => self.json = path,
+                Output::Svg => self.svg = path,
+            }
+        }
+        Ok(())
+    }
+}
+
+impl<O: Outputs> Args for OutputArgs<O> {
+    fn augment_args(cmd: clap::Command) -> clap::Command {
+        O::FILES.iter().fold(cmd, |cmd, &(out, help)| {
+            cmd.arg(
+                clap::Arg::new(out.name())
+                    .long(out.name())
+                    .value_name(out.name().to_ascii_uppercase())
+                    .value_parser(clap::value_parser!(PathBuf))
+                    .action(clap::ArgAction::Set)
+                    .help(help),
+            )
+        })
+    }
+
+    fn augment_args_for_update(cmd: clap::Command) -> clap::Command {
+        Self::augment_args(cmd)
+    }
+}
+
+/// Writes an output file the user asked for (none: nothing) with `write`,
+/// an error naming the file, and says on stderr that it was written.
+pub fn save(path: Option<&Path>, write: impl FnOnce(&Path) -> std::io::Result<()>) -> Result<()> {
+    if let Some(p) = path {
+        write(p).with_context(|| format!("writing {}", p.display()))?;
+        eprintln!("wrote {}", p.display());
+    }
+    Ok(())
+}
+
 /// Says on stderr when `word` is a tuned heuristic the plant has no
 /// constants for (see [`crate::registry::untuned_note`]).
 pub fn untuned_note(word: &str, plant: &Plant) {
@@ -112,10 +341,12 @@ pub fn untuned_note(word: &str, plant: &Plant) {
 pub struct SeedArgs<const SEEDS: usize, const BASE: u64> {
     /// Number of seeds (1..=100000; the same seeds for every policy and
     /// grid point).
-    #[arg(long, default_value_t = SEEDS, value_parser = seeds_arg)]
+    // `default_value_t` would keep the first command's default for all of
+    // them (clap caches it in a static its generic function shares).
+    #[arg(long, default_value = SEEDS.to_string(), value_parser = seeds_arg)]
     pub seeds: usize,
     /// First seed (evaluation seeds start at 0; tuning uses 1000000..).
-    #[arg(long, default_value_t = BASE, value_parser = seed_arg)]
+    #[arg(long, default_value = BASE.to_string(), value_parser = seed_arg)]
     pub seed_base: u64,
 }
 

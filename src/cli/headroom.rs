@@ -3,7 +3,8 @@
 
 use super::common::progress_bar;
 use super::common::{
-    self, prepare_outputs, seed_range, untuned_note, with_threads, PlantArgs, RunnerArgs, SeedArgs,
+    self, outputs, seed_range, untuned_note, with_threads, OutputArgs, PlantArgs, RunnerArgs,
+    SeedArgs,
 };
 use super::resume;
 use crate::render::headroom::{headroom_table, write_teacher_csv};
@@ -88,16 +89,22 @@ pub struct HeadroomArgs {
     /// imitation data for a student of the rollout policy.
     #[arg(long)]
     pub teacher_out: Option<PathBuf>,
-    /// Write everything (per-seed throughput, the rule's weights, the
-    /// search's path) as JSON.
-    #[arg(long)]
-    pub json: Option<PathBuf>,
+    #[command(flatten)]
+    /// Output file (`--json`).
+    pub out: OutputArgs<HeadroomFiles>,
     #[command(flatten)]
     /// Threads and progress bar.
     pub run: RunnerArgs,
     #[command(flatten)]
     /// Progress log and resuming.
     pub resume: super::resume::ResumeArgs,
+}
+
+outputs! {
+    /// `headroom`'s output file besides `--teacher-out`.
+    HeadroomFiles {
+        Json: "Write everything (per-seed throughput, the rule's weights, the search's path) as JSON",
+    }
 }
 
 /// `--k`: a count or `all`.
@@ -119,7 +126,7 @@ pub fn headroom_cmd(a: HeadroomArgs) -> Result<()> {
             "--teacher-out records the bound's decisions: it needs the bound (drop --only linear)"
         );
     }
-    prepare_outputs(a.json.iter().chain(&a.teacher_out).map(|p| p.as_path()))?;
+    a.out.prepare(a.teacher_out.as_deref())?;
     seed_range(a.train_seed_base, a.train_seeds)?;
     let cfg = HeadroomConfig {
         seeds: a.seeds.range()?,
@@ -144,7 +151,7 @@ pub fn headroom_cmd(a: HeadroomArgs) -> Result<()> {
     let cells = a.resume.cells(
         "headroom",
         resume::merged(resume::plant_settings(&plant), settings),
-        &[a.json.as_deref(), a.teacher_out.as_deref()],
+        &[a.out.json.as_deref(), a.teacher_out.as_deref()],
     )?;
     let show = a.run.progress();
     let t0 = std::time::Instant::now();
@@ -158,7 +165,7 @@ pub fn headroom_cmd(a: HeadroomArgs) -> Result<()> {
     cells.finish()?;
     print!("{}", headroom_table(&h));
     eprintln!("headroom in {:.1} s", t0.elapsed().as_secs_f64());
-    if let Some(p) = &a.json {
+    if let Some(p) = &a.out.json {
         write_json(&h, p).with_context(|| format!("writing {}", p.display()))?;
     }
     if let (Some(p), Some(b)) = (&a.teacher_out, &h.bound) {

@@ -23,8 +23,8 @@ pub mod train;
 pub mod whatif;
 
 use common::{
-    prepare_output_dir, prepare_outputs, with_threads, write_file, MarlArgs, PlantArgs, RunnerArgs,
-    SeedArgs,
+    outputs, prepare_output_dir, prepare_outputs, with_threads, write_file, MarlArgs, Output,
+    OutputArgs, PlantArgs, PoliciesArgs, PolicyArgs, RunnerArgs, SeedArgs,
 };
 
 use anyhow::{bail, Context, Result};
@@ -129,17 +129,16 @@ pub const RUN_PROGRESS_FROM: crate::model::plant::Tick = (10.0 * TICKS_PER_HOUR)
 
 /// `run` arguments.
 #[derive(Args, Debug)]
+#[command(mut_arg("junction", |a| a.help(
+    "Junction policy: rule, random (junction-random), or a policy file; a hybrid checkpoint given as --policy also takes the junctions"
+)))]
 pub struct RunArgs {
     #[command(flatten)]
     /// Plant.
     pub plant: PlantArgs,
-    /// Incoming policy: random, low, medium, high, a policies/*.ron file, marl (the plant's own shipped checkpoint, policies/PLANT/marl.safetensors; policies/marl.safetensors on a plant without one) or a *.safetensors checkpoint.
-    #[arg(long, default_value = "high")]
-    pub policy: String,
-    /// Junction policy: rule, random (junction-random), or a policy file; a
-    /// hybrid checkpoint given as --policy also takes the junctions.
-    #[arg(long, default_value = "rule")]
-    pub junction: String,
+    #[command(flatten)]
+    /// Incoming and junction policy.
+    pub pair: PolicyArgs,
     /// Seed (0..=18446744073709551615).
     #[arg(long, default_value_t = 0, value_parser = common::seed_arg)]
     pub seed: u64,
@@ -172,12 +171,9 @@ pub struct EvalArgs {
     #[command(flatten)]
     /// Plant.
     pub plant: PlantArgs,
-    /// Comma-separated incoming policies, each random, low, medium, high, a policies/*.ron file, marl (the plant's own shipped checkpoint, policies/PLANT/marl.safetensors; policies/marl.safetensors on a plant without one) or a *.safetensors checkpoint.
-    #[arg(long, default_value = "random,low,medium,high", value_delimiter = ',')]
-    pub policies: Vec<String>,
-    /// Junction policy for all of them.
-    #[arg(long, default_value = "rule")]
-    pub junction: String,
+    #[command(flatten)]
+    /// Incoming policies and their junction policy.
+    pub pairs: PoliciesArgs,
     #[command(flatten)]
     /// Seeds.
     pub seeds: SeedArgs<150, 0>,
@@ -187,15 +183,9 @@ pub struct EvalArgs {
     /// Policy the others are compared to (default: the first).
     #[arg(long)]
     pub baseline: Option<String>,
-    /// Write one row per episode as CSV.
-    #[arg(long)]
-    pub csv: Option<PathBuf>,
-    /// Write the summaries as JSON.
-    #[arg(long)]
-    pub json: Option<PathBuf>,
-    /// Draw box plots of throughput per policy as SVG.
-    #[arg(long)]
-    pub svg: Option<PathBuf>,
+    #[command(flatten)]
+    /// Output files.
+    pub out: OutputArgs<EvalFiles>,
     /// Seed whose episode of the first policy `--replay` records.
     #[arg(long, value_parser = common::seed_arg, requires = "replay")]
     pub replay_seed: Option<u64>,
@@ -209,6 +199,15 @@ pub struct EvalArgs {
     #[command(flatten)]
     /// Progress log and resuming.
     pub resume: resume::ResumeArgs,
+}
+
+outputs! {
+    /// `eval`'s output files.
+    EvalFiles {
+        Csv: "Write one row per episode as CSV",
+        Json: "Write the summaries as JSON",
+        Svg: "Draw box plots of throughput per policy as SVG",
+    }
 }
 
 /// `tune` arguments.
@@ -264,25 +263,15 @@ pub fn parse() -> Cli {
 /// Runs the parsed command line.
 pub fn main_with(cli: Cli) -> Result<()> {
     match cli.command {
-        Command::Run(a) => run(a),
-        Command::Eval(a) => eval(a),
+        Command::Run(a) => run_cmd(a),
+        Command::Eval(a) => eval_cmd(a),
         Command::Tune(a) => tune_cmd(a),
         #[cfg(feature = "marl")]
-        Command::Train(a) => {
-            // The checkpoint and the learning curve beside it (x.csv, x.svg).
-            if let Some(out) = &a.out {
-                prepare_outputs([
-                    out.as_path(),
-                    out.with_extension("csv").as_path(),
-                    out.with_extension("svg").as_path(),
-                ])?;
-            }
-            train::train_main(&a).map(|_| ())
-        }
+        Command::Train(a) => train::train_cmd(&a).map(|_| ()),
         #[cfg(feature = "marl")]
         Command::Checkpoint(c) => checkpoint::checkpoint_cmd(&c),
         Command::Calibrate(a) => calibrate::calibrate_cmd(a),
-        Command::Layout(LayoutCommand::Check { file }) => layout_check(&file),
+        Command::Layout(LayoutCommand::Check { file }) => layout_check_cmd(&file),
         Command::Layout(LayoutCommand::Draw(a)) => whatif::draw_cmd(a),
         Command::Sweep(a) => whatif::sweep_cmd(a),
         Command::Analyze(a) => whatif::analyze_cmd(a),
@@ -291,7 +280,7 @@ pub fn main_with(cli: Cli) -> Result<()> {
     }
 }
 
-fn run(a: RunArgs) -> Result<()> {
+fn run_cmd(a: RunArgs) -> Result<()> {
     prepare_outputs(
         [&a.events_out, &a.trace, &a.trace_svg, &a.replay]
             .into_iter()
@@ -299,7 +288,7 @@ fn run(a: RunArgs) -> Result<()> {
             .map(PathBuf::as_path),
     )?;
     let plant = a.plant.plant()?;
-    let pair = a.marl.pair(&a.policy, &a.junction, &plant)?;
+    let pair = a.pair.pair(&a.marl, &plant)?;
     let mut inc = pair.incoming.build(&plant, AgentClass::Incoming)?;
     let mut jun = pair.junction.build(&plant, AgentClass::Junction)?;
     let mut sim = Sim::new(plant.clone(), a.seed);
@@ -348,7 +337,7 @@ fn run(a: RunArgs) -> Result<()> {
             &rows,
             a.trace.as_deref(),
             a.trace_svg.as_deref(),
-            &format!("{} seed {}", a.policy, a.seed),
+            &format!("{} seed {}", a.pair.policy, a.seed),
         )?;
     }
     if let (Some(path), Some(initial)) = (&a.replay, initial) {
@@ -410,7 +399,8 @@ fn eval_replay(a: &EvalArgs, plant: &std::sync::Arc<Plant>) -> Result<()> {
     let (Some(seed), Some(path)) = (a.replay_seed, &a.replay) else {
         return Ok(());
     };
-    let contenders = a.marl.contenders(&a.policies[..1], &a.junction, plant)?;
+    let first = &a.pairs.policies[..1];
+    let contenders = a.marl.contenders(first, &a.pairs.junction, plant)?;
     let c = &contenders[0];
     let mut inc = c.incoming.build(plant, AgentClass::Incoming)?;
     let mut jun = c.junction.build(plant, AgentClass::Junction)?;
@@ -422,16 +412,11 @@ fn eval_replay(a: &EvalArgs, plant: &std::sync::Arc<Plant>) -> Result<()> {
     write_replay_file(plant, &rec, &replay_title(plant, &*inc, &*jun, seed), path)
 }
 
-fn eval(a: EvalArgs) -> Result<()> {
+fn eval_cmd(a: EvalArgs) -> Result<()> {
     let seeds = a.seeds.range()?;
-    prepare_outputs(
-        [&a.csv, &a.json, &a.svg, &a.replay]
-            .into_iter()
-            .flatten()
-            .map(PathBuf::as_path),
-    )?;
+    a.out.prepare(a.replay.as_deref())?;
     let plant = a.plant.plant()?;
-    let mut contenders = a.marl.contenders(&a.policies, &a.junction, &plant)?;
+    let mut contenders = a.pairs.contenders(&a.marl, &plant)?;
     // Say how a checkpoint acted; heuristics keep their word (--baseline).
     for c in &mut contenders {
         if c.incoming.is_checkpoint() {
@@ -444,14 +429,7 @@ fn eval(a: EvalArgs) -> Result<()> {
             c.label = format!("{} ({how})", c.label);
         }
     }
-    let baseline = match &a.baseline {
-        Some(b) => a
-            .policies
-            .iter()
-            .position(|w| w == b)
-            .with_context(|| format!("--baseline {b} is not one of --policies"))?,
-        None => 0,
-    };
+    let baseline = a.pairs.baseline(a.baseline.as_deref())?;
     let settings = resume::study_settings(
         &plant,
         &contenders,
@@ -459,8 +437,7 @@ fn eval(a: EvalArgs) -> Result<()> {
         &a.marl,
         json!({}),
     );
-    let outputs = [a.csv.as_deref(), a.json.as_deref(), a.svg.as_deref()];
-    let cells = a.resume.cells("eval", settings, &outputs)?;
+    let cells = a.resume.cells("eval", settings, &a.out.listed())?;
     let show = a.run.progress();
     let pb = progress_bar((contenders.len() * seeds.len()) as u64, show, "episodes");
     let t0 = std::time::Instant::now();
@@ -476,17 +453,11 @@ fn eval(a: EvalArgs) -> Result<()> {
         contenders.len() * seeds.len(),
         t0.elapsed().as_secs_f64()
     );
-    if let Some(p) = &a.csv {
-        report::write_episodes_csv(&ev, p).with_context(|| format!("writing {}", p.display()))?;
-        eprintln!("wrote {}", p.display());
-    }
-    if let Some(p) = &a.json {
-        report::write_json(&ev, p).with_context(|| format!("writing {}", p.display()))?;
-        eprintln!("wrote {}", p.display());
-    }
-    if let Some(p) = &a.svg {
-        whatif::write_eval_svg(&ev, p)?;
-    }
+    a.out
+        .save(Output::Csv, |p| report::write_episodes_csv(&ev, p))?;
+    a.out.save(Output::Json, |p| report::write_json(&ev, p))?;
+    a.out
+        .save_text(Output::Svg, || crate::render::plots::eval_box_svg(&ev))?;
     eval_replay(&a, &plant)
 }
 
@@ -576,9 +547,56 @@ fn tune_cmd(a: TuneArgs) -> Result<()> {
     Ok(())
 }
 
-fn layout_check(file: &Path) -> Result<()> {
+fn layout_check_cmd(file: &Path) -> Result<()> {
     let plant = Plant::load(file)?;
     print!("{}", plant.summary());
     println!("ok");
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(args: &[&str]) -> Command {
+        let m = command().try_get_matches_from(args).unwrap();
+        <Cli as clap::FromArgMatches>::from_arg_matches(&m)
+            .unwrap()
+            .command
+    }
+
+    /// Every command keeps its own defaults in the shared groups: with
+    /// clap's `default_value_t` on the generic `SeedArgs`, the first
+    /// command's (`eval`: 150 from 0) served them all, and `tune` trained
+    /// on evaluation seeds.
+    #[test]
+    fn each_command_keeps_its_own_defaults() {
+        let seeds = |args: &[&str]| match parse(args) {
+            Command::Eval(a) => (a.seeds.seeds, a.seeds.seed_base),
+            Command::Sweep(a) => (a.seeds.seeds, a.seeds.seed_base),
+            Command::Analyze(a) => (a.seeds.seeds, a.seeds.seed_base),
+            Command::Tune(a) => (a.seeds.seeds, a.seeds.seed_base),
+            Command::Headroom(a) => (a.seeds.seeds, a.seeds.seed_base),
+            other => panic!("{other:?}"),
+        };
+        assert_eq!(seeds(&["mhs-des", "eval"]), (150, 0));
+        assert_eq!(seeds(&["mhs-des", "sweep"]), (30, 0));
+        assert_eq!(seeds(&["mhs-des", "analyze"]), (30, 0));
+        assert_eq!(seeds(&["mhs-des", "tune"]), (30, tune::TRAIN_SEED_BASE));
+        assert_eq!(seeds(&["mhs-des", "headroom"]), (20, 0));
+        let Command::Sweep(a) = parse(&["mhs-des", "sweep"]) else {
+            unreachable!()
+        };
+        assert_eq!(a.pairs.policies, ["medium", "high"]);
+        let Command::Eval(a) = parse(&["mhs-des", "eval", "--csv", "e.csv"]) else {
+            unreachable!()
+        };
+        assert_eq!(a.pairs.policies, ["random", "low", "medium", "high"]);
+        assert_eq!(a.out.listed(), [Some(Path::new("e.csv")), None, None]);
+        let Command::Analyze(a) = parse(&["mhs-des", "analyze", "--csv", "a.csv"]) else {
+            unreachable!()
+        };
+        // analyze lists --json first: its progress log goes beside that one.
+        assert_eq!(a.out.listed(), [None, Some(Path::new("a.csv")), None]);
+    }
 }

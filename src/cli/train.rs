@@ -285,7 +285,15 @@ pub enum Trained {
 
 /// `mhs-des train`: runs the chosen recipe (refusing the other recipe's
 /// flags), writes the checkpoint and curve, prints a summary.
-pub fn train_main(a: &TrainArgs) -> anyhow::Result<Trained> {
+pub fn train_cmd(a: &TrainArgs) -> anyhow::Result<Trained> {
+    // The checkpoint and the learning curve beside it (x.csv, x.svg).
+    if let Some(out) = &a.out {
+        common::prepare_outputs([
+            out.as_path(),
+            out.with_extension("csv").as_path(),
+            out.with_extension("svg").as_path(),
+        ])?;
+    }
     let (theirs, recipe) = match a.recipe {
         Recipe::Search => (a.mappo_flags(), "paper"),
         Recipe::Paper => (a.search_flags(), "search"),
@@ -300,7 +308,7 @@ pub fn train_main(a: &TrainArgs) -> anyhow::Result<Trained> {
     }
     match a.recipe {
         Recipe::Search => search_cmd(a).map(|l| Trained::Search(Box::new(l))),
-        Recipe::Paper => train_cmd(a).map(|r| Trained::Paper(Box::new(r))),
+        Recipe::Paper => paper_cmd(a).map(|r| Trained::Paper(Box::new(r))),
     }
 }
 
@@ -453,7 +461,7 @@ fn config_of(a: &TrainArgs) -> TrainConfig {
 }
 
 /// `train --recipe paper`: trains, writes the checkpoint and curve, prints a summary.
-pub fn train_cmd(a: &TrainArgs) -> anyhow::Result<TrainReport> {
+fn paper_cmd(a: &TrainArgs) -> anyhow::Result<TrainReport> {
     // Candle's CPU backend spreads even tiny element-wise ops over a
     // spinning barrier pool; on a small machine shared with other work that
     // costs 4x (measured: 1.1 s against 4.3 s per hybrid update). The

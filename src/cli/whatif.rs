@@ -1,22 +1,22 @@
 //! Command-line glue for the what-if tools: `sweep`, `analyze`, `timeline`
-//! and `layout draw`, plus the helpers `run --trace` and `eval --svg` call.
+//! and `layout draw`, plus the helper `run --trace` calls.
 //! The clap structs live here so that `cli.rs` only names them.
 
 use super::common::progress_bar;
 use super::common::{
-    prepare_outputs, with_threads, write_file, MarlArgs, PlantArgs, RunnerArgs, SeedArgs,
+    outputs, policy_words, prepare_outputs, with_threads, write_file, MarlArgs, Output, OutputArgs,
+    PlantArgs, PoliciesArgs, PolicyArgs, RunnerArgs, SeedArgs,
 };
 use super::resume;
 use crate::model::params::paths_help;
 use crate::model::plant::Plant;
 use crate::render::analysis::{analysis_svg, analysis_text, write_analysis_csv};
 use crate::render::draw::{layout_svg, RunUse};
-use crate::render::plots::{eval_box_svg, sweep_svg};
+use crate::render::plots::sweep_svg;
 use crate::render::report::write_json;
 use crate::render::sweep::{sweep_table, write_sweep_csv};
 use crate::render::timeline::{read_trace_csv, timeline_svg, trace_summary, write_trace_csv};
 use crate::study::analyze::analyze;
-use crate::study::eval::Evaluation;
 use crate::study::sweep::{compile_grid, run_compiled, Grid, Plan};
 use crate::study::trace::TraceRow;
 use anyhow::{bail, Context, Result};
@@ -26,6 +26,11 @@ use std::sync::Arc;
 
 /// `sweep` arguments.
 #[derive(Args, Debug)]
+#[command(mut_arg("policies", |a| a.default_value("medium,high").help(concat!(
+    "Comma-separated incoming policies, each ",
+    policy_words!(),
+    " (a checkpoint must fit every grid point)"
+))))]
 pub struct SweepArgs {
     #[command(flatten)]
     /// Base plant.
@@ -36,13 +41,9 @@ pub struct SweepArgs {
     /// `--list` shows every path.
     #[arg(long = "set", value_name = "PATH=VALUES")]
     pub set: Vec<String>,
-    /// Comma-separated incoming policies, each random, low, medium, high, a policies/*.ron file, marl (the plant's own shipped checkpoint, policies/PLANT/marl.safetensors; policies/marl.safetensors on a plant without one) or a *.safetensors checkpoint
-    /// (a checkpoint must fit every grid point).
-    #[arg(long, default_value = "medium,high", value_delimiter = ',')]
-    pub policies: Vec<String>,
-    /// Junction policy for all of them.
-    #[arg(long, default_value = "rule")]
-    pub junction: String,
+    #[command(flatten)]
+    /// Incoming policies and their junction policy.
+    pub pairs: PoliciesArgs,
     #[command(flatten)]
     /// Seeds per grid point (the same at every point).
     pub seeds: SeedArgs<30, 0>,
@@ -60,15 +61,9 @@ pub struct SweepArgs {
     /// layout's own values if they are in the grid, else the first point.
     #[arg(long)]
     pub reference: Option<String>,
-    /// Write one row per grid point and policy as CSV.
-    #[arg(long)]
-    pub csv: Option<PathBuf>,
-    /// Write everything (including per-seed throughput) as JSON.
-    #[arg(long)]
-    pub json: Option<PathBuf>,
-    /// Draw throughput against the swept parameter as SVG.
-    #[arg(long)]
-    pub svg: Option<PathBuf>,
+    #[command(flatten)]
+    /// Output files.
+    pub out: OutputArgs<SweepFiles>,
     /// List the parameter paths and exit.
     #[arg(long)]
     pub list: bool,
@@ -89,33 +84,42 @@ pub struct AnalyzeArgs {
     /// Change the plant first, `PATH=VALUE` (one value; see `sweep --list`).
     #[arg(long = "set", value_name = "PATH=VALUE")]
     pub set: Vec<String>,
-    /// Incoming policy: random, low, medium, high, a policies/*.ron file, marl (the plant's own shipped checkpoint, policies/PLANT/marl.safetensors; policies/marl.safetensors on a plant without one) or a *.safetensors checkpoint.
-    #[arg(long, default_value = "high")]
-    pub policy: String,
-    /// Junction policy.
-    #[arg(long, default_value = "rule")]
-    pub junction: String,
+    #[command(flatten)]
+    /// Incoming and junction policy.
+    pub pair: PolicyArgs,
     #[command(flatten)]
     /// Seeds to average over.
     pub seeds: SeedArgs<30, 0>,
     #[command(flatten)]
     /// Threads and progress bar.
     pub run: RunnerArgs,
-    /// Write the whole analysis as JSON.
-    #[arg(long)]
-    pub json: Option<PathBuf>,
-    /// Write one row per resource as CSV.
-    #[arg(long)]
-    pub csv: Option<PathBuf>,
-    /// Draw utilisation bars and the segment-fill heat map as SVG.
-    #[arg(long)]
-    pub svg: Option<PathBuf>,
+    #[command(flatten)]
+    /// Output files.
+    pub out: OutputArgs<AnalyzeFiles>,
     #[command(flatten)]
     /// How MARL checkpoints act.
     pub marl: MarlArgs,
     #[command(flatten)]
     /// Progress log and resuming.
     pub resume: resume::ResumeArgs,
+}
+
+outputs! {
+    /// `sweep`'s output files.
+    SweepFiles {
+        Csv: "Write one row per grid point and policy as CSV",
+        Json: "Write everything (including per-seed throughput) as JSON",
+        Svg: "Draw throughput against the swept parameter as SVG",
+    }
+}
+
+outputs! {
+    /// `analyze`'s output files (JSON first: it names the progress log).
+    AnalyzeFiles {
+        Json: "Write the whole analysis as JSON",
+        Csv: "Write one row per resource as CSV",
+        Svg: "Draw utilisation bars and the segment-fill heat map as SVG",
+    }
 }
 
 /// `layout draw` arguments.
@@ -165,12 +169,7 @@ pub fn sweep_cmd(a: SweepArgs) -> Result<()> {
         return Ok(());
     }
     let seeds = a.seeds.range()?;
-    prepare_outputs(
-        [&a.csv, &a.json, &a.svg]
-            .into_iter()
-            .flatten()
-            .map(PathBuf::as_path),
-    )?;
+    a.out.prepare(None)?;
     let base_plant = a.plant.plant()?;
     let base = base_plant.layout.clone();
     let file = layout_file(&a.plant);
@@ -179,14 +178,8 @@ pub fn sweep_cmd(a: SweepArgs) -> Result<()> {
         Some(p) => grid.axis_index(p)?,
         None => 0,
     };
-    let contenders = a.marl.contenders(&a.policies, &a.junction, &base_plant)?;
-    let baseline = match &a.baseline {
-        Some(b) => contenders
-            .iter()
-            .position(|c| &c.label == b)
-            .with_context(|| format!("--baseline {b} is not one of --policies"))?,
-        None => 0,
-    };
+    let contenders = a.pairs.contenders(&a.marl, &base_plant)?;
+    let baseline = a.pairs.baseline(a.baseline.as_deref())?;
     let reference = match a.reference.as_deref() {
         None | Some("first") => None,
         Some(t) => Some(grid.parse_point(t)?),
@@ -212,8 +205,7 @@ pub fn sweep_cmd(a: SweepArgs) -> Result<()> {
         &a.marl,
         serde_json::json!({ "set": a.set }),
     );
-    let outputs = [a.csv.as_deref(), a.json.as_deref(), a.svg.as_deref()];
-    let log = a.resume.cells("sweep", settings, &outputs)?;
+    let log = a.resume.cells("sweep", settings, &a.out.listed())?;
     let total = ok.len() * contenders.len() * seeds.len();
     let show = a.run.progress();
     let pb = progress_bar(total as u64, show, "episodes");
@@ -239,30 +231,15 @@ pub fn sweep_cmd(a: SweepArgs) -> Result<()> {
         seeds.len(),
         a.run.threads.unwrap_or_else(rayon::current_num_threads)
     );
-    if let Some(p) = &a.csv {
-        write_sweep_csv(&sw, p).with_context(|| format!("writing {}", p.display()))?;
-        eprintln!("wrote {}", p.display());
-    }
-    if let Some(p) = &a.json {
-        write_json(&sw, p).with_context(|| format!("writing {}", p.display()))?;
-        eprintln!("wrote {}", p.display());
-    }
-    if let Some(p) = &a.svg {
-        write_file(p, &sweep_svg(&sw, &grid, x))?;
-        eprintln!("wrote {}", p.display());
-    }
-    Ok(())
+    a.out.save(Output::Csv, |p| write_sweep_csv(&sw, p))?;
+    a.out.save(Output::Json, |p| write_json(&sw, p))?;
+    a.out.save_text(Output::Svg, || sweep_svg(&sw, &grid, x))
 }
 
 /// `mhs-des analyze`.
 pub fn analyze_cmd(a: AnalyzeArgs) -> Result<()> {
     let seeds = a.seeds.range()?;
-    prepare_outputs(
-        [&a.json, &a.csv, &a.svg]
-            .into_iter()
-            .flatten()
-            .map(PathBuf::as_path),
-    )?;
+    a.out.prepare(None)?;
     let mut plant = a.plant.plant()?;
     if !a.set.is_empty() {
         let grid = Grid::parse(&a.set, &plant.layout)?;
@@ -280,9 +257,7 @@ pub fn analyze_cmd(a: AnalyzeArgs) -> Result<()> {
                 .with_context(|| format!("the layout with {}", grid.label(&values)))?,
         );
     }
-    let c = a
-        .marl
-        .contenders(std::slice::from_ref(&a.policy), &a.junction, &plant)?;
+    let c = a.pair.contenders(&a.marl, &plant)?;
     let settings = resume::study_settings(
         &plant,
         &c,
@@ -290,8 +265,7 @@ pub fn analyze_cmd(a: AnalyzeArgs) -> Result<()> {
         &a.marl,
         serde_json::json!({ "set": a.set }),
     );
-    let outputs = [a.json.as_deref(), a.csv.as_deref(), a.svg.as_deref()];
-    let cells = a.resume.cells("analyze", settings, &outputs)?;
+    let cells = a.resume.cells("analyze", settings, &a.out.listed())?;
     let show = a.run.progress();
     let pb = progress_bar(seeds.len() as u64, show, "episodes");
     let an = with_threads(a.run.threads, || {
@@ -300,19 +274,9 @@ pub fn analyze_cmd(a: AnalyzeArgs) -> Result<()> {
     pb.finish_and_clear();
     cells.finish()?;
     print!("{}", analysis_text(&an));
-    if let Some(p) = &a.json {
-        write_json(&an, p).with_context(|| format!("writing {}", p.display()))?;
-        eprintln!("wrote {}", p.display());
-    }
-    if let Some(p) = &a.csv {
-        write_analysis_csv(&an, p).with_context(|| format!("writing {}", p.display()))?;
-        eprintln!("wrote {}", p.display());
-    }
-    if let Some(p) = &a.svg {
-        write_file(p, &analysis_svg(&an))?;
-        eprintln!("wrote {}", p.display());
-    }
-    Ok(())
+    a.out.save(Output::Json, |p| write_json(&an, p))?;
+    a.out.save(Output::Csv, |p| write_analysis_csv(&an, p))?;
+    a.out.save_text(Output::Svg, || analysis_svg(&an))
 }
 
 /// `mhs-des layout draw`.
@@ -393,12 +357,5 @@ pub fn write_trace_outputs(
         )?;
         eprintln!("wrote {}", p.display());
     }
-    Ok(())
-}
-
-/// After `eval --svg`: the box plots.
-pub fn write_eval_svg(ev: &Evaluation, path: &Path) -> Result<()> {
-    write_file(path, &eval_box_svg(ev))?;
-    eprintln!("wrote {}", path.display());
     Ok(())
 }

@@ -287,54 +287,22 @@ impl SearchRecipe {
     /// out), for `checkpoint info`.
     pub fn command_line(&self) -> String {
         let d = SearchRecipe::default();
+        // Each flag, its value here and by default, as the command line writes them.
+        let row = |name, v: &dyn std::fmt::Display, dv: &dyn std::fmt::Display| {
+            (name, v.to_string(), dv.to_string())
+        };
         let pairs: [(&str, String, String); 11] = [
-            (
-                "scorer-hidden",
-                self.hidden.to_string(),
-                d.hidden.to_string(),
-            ),
-            (
-                "warm-iters",
-                self.warm_iters.to_string(),
-                d.warm_iters.to_string(),
-            ),
-            (
-                "fine-iters",
-                self.fine_iters.to_string(),
-                d.fine_iters.to_string(),
-            ),
-            (
-                "population",
-                self.population.to_string(),
-                d.population.to_string(),
-            ),
-            ("elite", self.elite.to_string(), d.elite.to_string()),
-            (
-                "train-seeds",
-                self.train_seeds.to_string(),
-                d.train_seeds.to_string(),
-            ),
-            (
-                "eval-seeds",
-                self.select_seeds.to_string(),
-                d.select_seeds.to_string(),
-            ),
-            (
-                "test-seeds",
-                self.test_seeds.to_string(),
-                d.test_seeds.to_string(),
-            ),
-            ("seed", self.seed.to_string(), d.seed.to_string()),
-            (
-                "fine-width",
-                self.fine_width.to_string(),
-                d.fine_width.to_string(),
-            ),
-            (
-                "residual-width",
-                self.residual_width.to_string(),
-                d.residual_width.to_string(),
-            ),
+            row("scorer-hidden", &self.hidden, &d.hidden),
+            row("warm-iters", &self.warm_iters, &d.warm_iters),
+            row("fine-iters", &self.fine_iters, &d.fine_iters),
+            row("population", &self.population, &d.population),
+            row("elite", &self.elite, &d.elite),
+            row("train-seeds", &self.train_seeds, &d.train_seeds),
+            row("eval-seeds", &self.select_seeds, &d.select_seeds),
+            row("test-seeds", &self.test_seeds, &d.test_seeds),
+            row("seed", &self.seed, &d.seed),
+            row("fine-width", &self.fine_width, &d.fine_width),
+            row("residual-width", &self.residual_width, &d.residual_width),
         ];
         let mut s = String::from("mhs-des train");
         for (name, v, dv) in pairs {

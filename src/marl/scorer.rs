@@ -414,12 +414,18 @@ mod tests {
         }
     }
 
+    /// Weights of `hidden`-wide residuals for `plant`, parameter i set to
+    /// `wave(i)`: none zero, none alike.
+    fn weights(plant: &Plant, hidden: usize, wave: fn(f64) -> f64) -> ScorerWeights {
+        let shape = ScorerShape::for_plant(plant, hidden);
+        let flat: Vec<f64> = (0..shape.dim()).map(|i| wave(i as f64)).collect();
+        ScorerWeights::from_flat(shape, &flat).unwrap()
+    }
+
     #[test]
     fn saves_loads_and_refuses_damage() {
         let plant = Plant::three_loop();
-        let shape = ScorerShape::for_plant(&plant, 4);
-        let flat: Vec<f64> = (0..shape.dim()).map(|i| (i as f64 * 0.37).sin()).collect();
-        let w = ScorerWeights::from_flat(shape, &flat).unwrap();
+        let w = weights(&plant, 4, |i| (i * 0.37).sin());
         let m = ScorerModel::new(&plant, w.clone(), SearchRecipe::default(), record());
         let bytes = m.to_bytes().unwrap();
         assert!(is_scorer(&bytes));
@@ -441,9 +447,7 @@ mod tests {
     #[test]
     fn candle_and_the_copied_out_residual_agree() {
         let plant = Plant::three_loop();
-        let shape = ScorerShape::for_plant(&plant, 8);
-        let flat: Vec<f64> = (0..shape.dim()).map(|i| (i as f64 * 0.61).cos()).collect();
-        let w = ScorerWeights::from_flat(shape, &flat).unwrap();
+        let w = weights(&plant, 8, |i| (i * 0.61).cos());
         let scorer = Scorer::new(&plant, w.clone(), "t").unwrap();
         let f = [2.0, 3.0, 7.5, 12.0, 1.0, 0.8];
         let x: Vec<f64> = f.iter().zip(INCOMING_SCALE).map(|(a, b)| a * b).collect();

@@ -482,42 +482,20 @@ pub fn learn_with(
         on_step,
         journal,
     };
-    let (lo, hi) = warm_box(shape);
-    let mut cem = Cem::new(lo, hi, start.clone(), cem_cfg(cfg.seed));
-    let (_, warm) = stage(
-        plant,
-        shape,
-        &mut cem,
-        "warm",
-        cfg.warm_iters,
-        &train,
-        cfg.unpaired.then_some(0),
-        high_train,
-        &mut run,
-    )?;
-    let warm = if cfg.warm_iters == 0 {
-        start.clone()
-    } else {
-        warm
+    // One search stage from `from` in the box `(lo, hi)`; one of no
+    // iterations keeps `from`.
+    let mut staged = |name, (lo, hi), from: &Vec<f64>, seed, iters, unpaired| {
+        let mut cem = Cem::new(lo, hi, from.clone(), cem_cfg(seed));
+        let unpaired = cfg.unpaired.then_some(unpaired);
+        let (_, best) = stage(
+            plant, shape, &mut cem, name, iters, &train, unpaired, high_train, &mut run,
+        )?;
+        Ok::<_, LearnError>(if iters == 0 { from.clone() } else { best })
     };
-    let (lo, hi) = fine_box(shape, &warm, cfg.fine_width, cfg.residual_width);
-    let mut cem = Cem::new(lo, hi, warm.clone(), cem_cfg(cfg.seed ^ 0x5eed_f1ae));
-    let (_, fine) = stage(
-        plant,
-        shape,
-        &mut cem,
-        "fine",
-        cfg.fine_iters,
-        &train,
-        cfg.unpaired.then_some(1),
-        high_train,
-        &mut run,
-    )?;
-    let fine = if cfg.fine_iters == 0 {
-        warm.clone()
-    } else {
-        fine
-    };
+    let warm = staged("warm", warm_box(shape), &start, cfg.seed, cfg.warm_iters, 0)?;
+    let fine_box = fine_box(shape, &warm, cfg.fine_width, cfg.residual_width);
+    let fine_seed = cfg.seed ^ 0x5eed_f1ae;
+    let fine = staged("fine", fine_box, &warm, fine_seed, cfg.fine_iters, 1)?;
     let (kept_w, record) = select_and_report(plant, cfg, base, [start, warm, fine], on_episode)?;
     Ok(Learned {
         model: ScorerModel::new(plant, kept_w, cfg.clone(), record),

@@ -82,33 +82,25 @@ def _constants(word: str) -> dict[str, float]:
     return next(iter(spec.values())) if isinstance(spec, dict) and spec else {}
 
 
+def _tuned(word: str, make, **given: float | None) -> Policy:
+    """The heuristic `word` with the constants `given`, the tuned ones of
+    ``policies/<word>.ron`` where a constant is None."""
+    if all(v is None for v in given.values()):
+        return parse(word)
+    d = _constants(word)
+    return Policy(make(*(float(d[k] if v is None else v) for k, v in given.items())))
+
+
 def high(c1: float | None = None, c2: float | None = None, c3: float | None = None) -> Policy:
     """High (incoming agents), with the tuned constants of
     ``policies/high.ron`` unless given."""
-    if c1 is None and c2 is None and c3 is None:
-        return parse("high")
-    d = _constants("high")
-    return Policy(
-        _core.Policy.high(
-            float(d["c1"] if c1 is None else c1),
-            float(d["c2"] if c2 is None else c2),
-            float(d["c3"] if c3 is None else c3),
-        )
-    )
+    return _tuned("high", _core.Policy.high, c1=c1, c2=c2, c3=c3)
 
 
 def medium(c1: float | None = None, c_l: float | None = None) -> Policy:
     """Medium (incoming agents), with the tuned constants of
     ``policies/medium.ron`` unless given."""
-    if c1 is None and c_l is None:
-        return parse("medium")
-    d = _constants("medium")
-    return Policy(
-        _core.Policy.medium(
-            float(d["c1"] if c1 is None else c1),
-            float(d["c_l"] if c_l is None else c_l),
-        )
-    )
+    return _tuned("medium", _core.Policy.medium, c1=c1, c_l=c_l)
 
 
 def low() -> Policy:
