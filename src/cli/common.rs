@@ -168,31 +168,41 @@ impl PoliciesArgs {
     }
 }
 
-/// One of the files a study writes on request.
+/// One of the files a command writes on request (`--NAME FILE`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Output {
-    /// `--csv FILE`.
+    /// `--csv`.
     Csv,
-    /// `--json FILE`.
+    /// `--json`.
     Json,
-    /// `--svg FILE`.
+    /// `--svg`.
     Svg,
+    /// `run --trace`.
+    Trace,
+    /// `run --trace-svg`.
+    TraceSvg,
+    /// `run --replay`.
+    Replay,
 }
 
 impl Output {
-    /// The flag's name (and clap id).
-    fn name(self) -> &'static str {
+    /// The clap id, as the derive names a field; the flag is this with
+    /// dashes, the value name in capitals.
+    fn id(self) -> &'static str {
         match self {
             Output::Csv => "csv",
             Output::Json => "json",
             Output::Svg => "svg",
+            Output::Trace => "trace",
+            Output::TraceSvg => "trace_svg",
+            Output::Replay => "replay",
         }
     }
 }
 
-/// A command's output flags: which of `--csv`, `--json` and `--svg` it
-/// takes, in the order its `--help` lists them (the first one given also
-/// names the progress log), each with what its file holds.
+/// A command's output flags: which files it writes on request, in the
+/// order its `--help` lists them (the first one given also names the
+/// progress log), each with what its file holds.
 pub trait Outputs {
     /// The flags and their help, in order.
     const FILES: &'static [(Output, &'static str)];
@@ -215,27 +225,21 @@ macro_rules! outputs {
 }
 pub(crate) use outputs;
 
-/// The output files a study was asked for ([`Outputs`] says which flags
-/// the command has); clap arguments built from that table.
+/// The output files a command was asked for ([`Outputs`] says which flags
+/// it has); clap arguments built from that table.
 #[derive(Debug, Clone)]
 pub struct OutputArgs<O> {
-    /// `--csv`.
-    pub csv: Option<PathBuf>,
-    /// `--json`.
-    pub json: Option<PathBuf>,
-    /// `--svg`.
-    pub svg: Option<PathBuf>,
+    given: Vec<(Output, PathBuf)>,
     files: std::marker::PhantomData<O>,
 }
 
 impl<O: Outputs> OutputArgs<O> {
     /// The path of `out`, if given.
     pub fn get(&self, out: Output) -> Option<&Path> {
-        match out {
-            Output::Csv => self.csv.as_deref(),
-            Output::Json => self.json.as_deref(),
-            Output::Svg => self.svg.as_deref(),
-        }
+        self.given
+            .iter()
+            .find(|(o, _)| *o == out)
+            .map(|(_, p)| p.as_path())
     }
 
     /// Every flag's path (or none) in the command's order: the progress
@@ -272,9 +276,7 @@ impl<O: Outputs> OutputArgs<O> {
 impl<O: Outputs> clap::FromArgMatches for OutputArgs<O> {
     fn from_arg_matches(m: &clap::ArgMatches) -> std::result::Result<Self, clap::Error> {
         let mut v = OutputArgs {
-            csv: None,
-            json: None,
-            svg: None,
+            given: Vec::new(),
             files: std::marker::PhantomData,
         };
         v.update_from_arg_matches(m)?;
@@ -286,11 +288,9 @@ impl<O: Outputs> clap::FromArgMatches for OutputArgs<O> {
         m: &clap::ArgMatches,
     ) -> std::result::Result<(), clap::Error> {
         for &(out, _) in O::FILES {
-            let path = m.get_one::<PathBuf>(out.name()).cloned();
-            match out {
-                Output::Csv => self.csv = path,
-                Output::Json => self.json = path,
-                Output::Svg => self.svg = path,
+            if let Some(p) = m.get_one::<PathBuf>(out.id()) {
+                self.given.retain(|(o, _)| *o != out);
+                self.given.push((out, p.clone()));
             }
         }
         Ok(())
@@ -301,9 +301,9 @@ impl<O: Outputs> Args for OutputArgs<O> {
     fn augment_args(cmd: clap::Command) -> clap::Command {
         O::FILES.iter().fold(cmd, |cmd, &(out, help)| {
             cmd.arg(
-                clap::Arg::new(out.name())
-                    .long(out.name())
-                    .value_name(out.name().to_ascii_uppercase())
+                clap::Arg::new(out.id())
+                    .long(out.id().replace('_', "-"))
+                    .value_name(out.id().to_ascii_uppercase())
                     .value_parser(clap::value_parser!(PathBuf))
                     .action(clap::ArgAction::Set)
                     .help(help),

@@ -3,8 +3,8 @@
 
 use super::common::progress_bar;
 use super::common::{
-    self, outputs, seed_range, untuned_note, with_threads, OutputArgs, PlantArgs, RunnerArgs,
-    SeedArgs,
+    self, outputs, seed_range, untuned_note, with_threads, Output, OutputArgs, PlantArgs,
+    RunnerArgs, SeedArgs,
 };
 use super::resume;
 use crate::render::headroom::{headroom_table, write_teacher_csv};
@@ -151,7 +151,7 @@ pub fn headroom_cmd(a: HeadroomArgs) -> Result<()> {
     let cells = a.resume.cells(
         "headroom",
         resume::merged(resume::plant_settings(&plant), settings),
-        &[a.out.json.as_deref(), a.teacher_out.as_deref()],
+        &[a.out.get(Output::Json), a.teacher_out.as_deref()],
     )?;
     let show = a.run.progress();
     let t0 = std::time::Instant::now();
@@ -165,7 +165,7 @@ pub fn headroom_cmd(a: HeadroomArgs) -> Result<()> {
     cells.finish()?;
     print!("{}", headroom_table(&h));
     eprintln!("headroom in {:.1} s", t0.elapsed().as_secs_f64());
-    if let Some(p) = &a.out.json {
+    if let Some(p) = a.out.get(Output::Json) {
         write_json(&h, p).with_context(|| format!("writing {}", p.display()))?;
     }
     if let (Some(p), Some(b)) = (&a.teacher_out, &h.bound) {

@@ -148,21 +148,21 @@ pub struct RunArgs {
     /// Write the event log as CSV (`--help` for its columns).
     #[arg(long, long_help = format!("Write the event log as CSV. {}", report::LOG_CSV_HELP))]
     pub events_out: Option<PathBuf>,
-    /// Write one row per decision as CSV (tick, agent, observation summary,
-    /// action, override).
-    #[arg(long)]
-    pub trace: Option<PathBuf>,
-    /// Draw the incoming agents' decisions over time as SVG.
-    #[arg(long)]
-    pub trace_svg: Option<PathBuf>,
-    /// Write a replay of the episode: one self-contained HTML page that
-    /// plays it back on the layout drawing from the engine's event log
-    /// (docs/replay.md).
-    #[arg(long)]
-    pub replay: Option<PathBuf>,
+    #[command(flatten)]
+    /// Trace and replay files.
+    pub out: OutputArgs<RunFiles>,
     #[command(flatten)]
     /// How MARL checkpoints act.
     pub marl: MarlArgs,
+}
+
+outputs! {
+    /// `run`'s output files besides `--events-out`.
+    RunFiles {
+        Trace: "Write one row per decision as CSV (tick, agent, observation summary, action, override)",
+        TraceSvg: "Draw the incoming agents' decisions over time as SVG",
+        Replay: "Write a replay of the episode: one self-contained HTML page that plays it back on the layout drawing from the engine's event log (docs/replay.md)",
+    }
 }
 
 /// `eval` arguments.
@@ -281,22 +281,24 @@ pub fn main_with(cli: Cli) -> Result<()> {
 }
 
 fn run_cmd(a: RunArgs) -> Result<()> {
+    let (trace, trace_svg) = (a.out.get(Output::Trace), a.out.get(Output::TraceSvg));
+    let replay = a.out.get(Output::Replay);
     prepare_outputs(
-        [&a.events_out, &a.trace, &a.trace_svg, &a.replay]
+        a.events_out
+            .as_deref()
             .into_iter()
-            .flatten()
-            .map(PathBuf::as_path),
+            .chain(a.out.listed().into_iter().flatten()),
     )?;
     let plant = a.plant.plant()?;
     let pair = a.pair.pair(&a.marl, &plant)?;
     let mut inc = pair.incoming.build(&plant, AgentClass::Incoming)?;
     let mut jun = pair.junction.build(&plant, AgentClass::Junction)?;
     let mut sim = Sim::new(plant.clone(), a.seed);
-    let tracing = a.trace.is_some() || a.trace_svg.is_some();
+    let tracing = trace.is_some() || trace_svg.is_some();
     if a.events_out.is_some() || tracing {
         sim.enable_log();
     }
-    let initial = a.replay.as_ref().map(|_| Recording::start(&mut sim));
+    let initial = replay.map(|_| Recording::start(&mut sim));
     let mut rng = Streams::new(a.seed).policy();
     let tracer = crate::study::trace::Tracer::default();
     // Long horizons show how far the simulation has got (in simulated
@@ -335,12 +337,12 @@ fn run_cmd(a: RunArgs) -> Result<()> {
         let rows = tracer.finish(&plant, &log);
         whatif::write_trace_outputs(
             &rows,
-            a.trace.as_deref(),
-            a.trace_svg.as_deref(),
+            trace,
+            trace_svg,
             &format!("{} seed {}", a.pair.policy, a.seed),
         )?;
     }
-    if let (Some(path), Some(initial)) = (&a.replay, initial) {
+    if let (Some(path), Some(initial)) = (replay, initial) {
         let rec = Recording {
             kpis: k.clone(),
             log,
