@@ -226,7 +226,10 @@ macro_rules! outputs {
 pub(crate) use outputs;
 
 /// The output files a command was asked for ([`Outputs`] says which flags
-/// it has); clap arguments built from that table.
+/// it has). Its clap arguments are built from that table by hand: a
+/// derived flattened struct would give every command the same flags in the
+/// same order, but `analyze` lists `--json` first (which also names its
+/// progress log) and `headroom` has only `--json`.
 #[derive(Debug, Clone)]
 pub struct OutputArgs<O> {
     given: Vec<(Output, PathBuf)>,
