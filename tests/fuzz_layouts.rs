@@ -454,7 +454,7 @@ fn run_case(case: u64) -> Outcome {
         k.ticks <= plant.horizon,
         "case {case}: ran past the horizon"
     );
-    let summary = k.summary();
+    let summary = mhs_des::render::report::kpi_summary(&k);
     assert!(
         !summary.contains("NaN") && !summary.contains("inf") && !summary.contains("-0%"),
         "case {case}: summary has a non-number:\n{summary}"

@@ -105,23 +105,35 @@ fn analysis_agrees_with_plain_episodes_and_stays_under_its_bound() {
             run_episode(&plant, seed, i.as_mut(), j.as_mut()).throughput as f64
         })
         .collect();
-    assert_eq!(a.throughput, mhs_des::study::stats::five_number(&plain));
-    assert!(
-        a.fraction_of_bound > 0.5 && a.fraction_of_bound <= 1.0,
-        "{}",
-        a.fraction_of_bound
+    assert_eq!(
+        a.measures.throughput,
+        mhs_des::study::stats::five_number(&plain)
     );
-    assert!(a.bound.per_hour <= a.bound.stations_per_hour);
-    for p in &a.points {
+    assert!(
+        a.measures.fraction_of_bound > 0.5 && a.measures.fraction_of_bound <= 1.0,
+        "{}",
+        a.measures.fraction_of_bound
+    );
+    assert!(a.measures.bound.per_hour <= a.measures.bound.stations_per_hour);
+    for p in &a.measures.points {
         let sum = p.busy + p.blocked + p.starved;
         assert!((0.0..=1.0 + 1e-9).contains(&sum), "{}: {sum}", p.name);
     }
-    assert_eq!(a.segments.len(), plant.segments.len());
-    assert!(a.segments.iter().all(|g| g.occupancy.len() == 60));
-    assert!(!a.binding.is_empty());
-    assert!(a.binding.windows(2).all(|w| w[0].score >= w[1].score));
+    assert_eq!(a.measures.segments.len(), plant.segments.len());
+    assert!(a.measures.segments.iter().all(|g| g.occupancy.len() == 60));
+    assert!(!a.findings.binding.is_empty());
+    assert!(a
+        .findings
+        .binding
+        .windows(2)
+        .all(|w| w[0].score >= w[1].score));
     // Recirculations per point add up to the engine's count.
-    let total: f64 = a.points.iter().map(|p| p.recirculations_per_hour).sum();
+    let total: f64 = a
+        .measures
+        .points
+        .iter()
+        .map(|p| p.recirculations_per_hour)
+        .sum();
     let (mut i, mut j) = high_and_rule();
     let mean_recirc: f64 = s
         .iter()

@@ -370,7 +370,7 @@ fn run(a: RunArgs) -> Result<()> {
             jun.name(),
             dt.as_secs_f64() * 1e3
         );
-        print!("{}", k.summary());
+        print!("{}", report::kpi_summary(&k));
     }
     Ok(())
 }

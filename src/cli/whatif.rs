@@ -9,7 +9,7 @@ use super::common::{
 use super::resume;
 use crate::model::params::paths_help;
 use crate::model::plant::Plant;
-use crate::render::analysis::{analysis_svg, analysis_text, write_analysis_csv};
+use crate::render::analysis::{analysis_json, analysis_svg, analysis_text, write_analysis_csv};
 use crate::render::draw::{layout_svg, RunUse};
 use crate::render::plots::{eval_box_svg, sweep_svg};
 use crate::render::report::write_json;
@@ -301,7 +301,7 @@ pub fn analyze_cmd(a: AnalyzeArgs) -> Result<()> {
     cells.finish()?;
     print!("{}", analysis_text(&an));
     if let Some(p) = &a.json {
-        write_json(&an, p).with_context(|| format!("writing {}", p.display()))?;
+        write_json(&analysis_json(&an), p).with_context(|| format!("writing {}", p.display()))?;
         eprintln!("wrote {}", p.display());
     }
     if let Some(p) = &a.csv {

@@ -1,9 +1,13 @@
 //! The bottleneck analysis for people: a text report, a CSV of every
-//! point, junction and segment, and an SVG of the plant coloured by use.
+//! point, junction and segment, an SVG of the plant coloured by use, and the
+//! JSON with every finding's sentence beside its numbers.
 
 use crate::model::plant::PointKind;
+use crate::render::report::seed_set;
 use crate::render::svg::{num, ramp, ramp_legend, Anchor, Svg};
+use crate::render::table::{percent, Table};
 use crate::study::analyze::*;
+use serde::Serialize;
 use std::fmt::Write as _;
 use std::path::Path;
 
@@ -11,37 +15,88 @@ use std::path::Path;
 pub fn analysis_text(a: &Analysis) -> String {
     let mut s = String::new();
     summary_lines(&mut s, a);
-    point_table(&mut s, a);
-    junction_table(&mut s, a);
-    segment_table(&mut s, a);
+    let m = &a.measures;
+    let tables = [
+        Table::new(POINT_COLS).rows(&m.points, point_row),
+        Table::new(JUNCTION_COLS).rows(&m.junctions, junction_row),
+        Table::new(SEGMENT_COLS).rows(&m.segments, segment_row),
+    ];
+    for t in tables {
+        s.push('\n');
+        t.write(&mut s);
+    }
     s
+}
+
+/// The columns of the report's tables (see [`Table::new`]): a row per
+/// point, per junction and connector, and per segment.
+const POINT_COLS: &str = "  {point:<6} {kind:<9} {loop:<4} {busy:>6} {blocked:>7} {starved:>7} {jobs/h:>8} {rate/h:>7} {offered:>8} {buf avg:>9} {recirc/h:>8}";
+const JUNCTION_COLS: &str = "  {connector:<10} {served/h:>8} {busy:>6} {crossed/h:>9} {rate/h:>8} {full:>6} {mean:>7} {overr/h:>8} {detours/h:>10}";
+const SEGMENT_COLS: &str =
+    "  {segment:<12} {loop:<9} {cap:>4} {mean:>6} {max:>4} {full:>6} {flow/h:>7} {rate/h:>7}";
+
+/// What `analyze --json` writes: the [`Measures`], then the findings, each
+/// with its `text` (the sentence the report prints) after its numbers.
+#[derive(Debug, Serialize)]
+pub struct AnalysisJson<'a> {
+    #[serde(flatten)]
+    measures: &'a Measures,
+    binding: Vec<Worded<'a, Binding>>,
+    notes: Vec<Worded<'a, Note>>,
+}
+
+/// A finding and its sentence.
+#[derive(Debug, Serialize)]
+struct Worded<'a, T> {
+    #[serde(flatten)]
+    finding: &'a T,
+    text: String,
+}
+
+/// The JSON form of `a` (see [`AnalysisJson`]).
+pub fn analysis_json(a: &Analysis) -> AnalysisJson<'_> {
+    let m = &a.measures;
+    AnalysisJson {
+        measures: m,
+        binding: (a.findings.binding.iter())
+            .map(|b| Worded {
+                finding: b,
+                text: binding_text(m, b),
+            })
+            .collect(),
+        notes: (a.findings.notes.iter())
+            .map(|n| Worded {
+                finding: n,
+                text: note_text(m, n),
+            })
+            .collect(),
+    }
 }
 
 /// The headline: throughput, the capacity bound and its terms, the most
 /// loaded resources and the notes.
 fn summary_lines(s: &mut String, a: &Analysis) {
+    let m = &a.measures;
     let _ = writeln!(
         s,
-        "{} under {} on {} seeds ({}..={}), {:.2} h each",
-        a.layout,
-        a.policy,
-        a.seeds.len(),
-        a.seeds.first().copied().unwrap_or(0),
-        a.seeds.last().copied().unwrap_or(0),
-        a.hours
+        "{} under {} on {}, {:.2} h each",
+        m.layout,
+        m.policy,
+        seed_set(&m.seeds, "seeds"),
+        m.hours
     );
-    let t = &a.throughput;
+    let t = &m.throughput;
     let _ = writeln!(
         s,
         "throughput per episode: median {:.1} (Q1 {:.1}, Q3 {:.1}; mean {:.1}, 95 % CI [{:.1}, {:.1}]){}",
         t.median,
         t.q1,
         t.q3,
-        a.throughput_mean.mean,
-        a.throughput_mean.lo,
-        a.throughput_mean.hi,
-        if a.gridlocks > 0 {
-            format!("; {} gridlocked", a.gridlocks)
+        m.throughput_mean.mean,
+        m.throughput_mean.lo,
+        m.throughput_mean.hi,
+        if m.gridlocks > 0 {
+            format!("; {} gridlocked", m.gridlocks)
         } else {
             String::new()
         }
@@ -49,119 +104,188 @@ fn summary_lines(s: &mut String, a: &Analysis) {
     let _ = writeln!(
         s,
         "capacity bound {:.0} /h, set by {}; achieved {:.0} /h = {} of it",
-        a.bound.per_hour,
-        a.bound.limiting,
-        a.throughput_per_hour,
-        share_of_bound(a)
+        m.bound.per_hour,
+        m.bound.limiting,
+        m.throughput_per_hour,
+        share_of_bound(m)
     );
     let _ = writeln!(s, "  bound terms (per hour):");
-    for tm in &a.bound.terms {
+    for tm in &m.bound.terms {
         let _ = writeln!(s, "    {:>8.0}  {}", tm.per_hour, tm.name);
     }
     let _ = writeln!(s, "\nmost loaded resources:");
-    for (i, x) in a.binding.iter().enumerate() {
-        let _ = writeln!(s, "  {}. {}", i + 1, x.text);
+    for (i, x) in a.findings.binding.iter().enumerate() {
+        let _ = writeln!(s, "  {}. {}", i + 1, binding_text(m, x));
     }
-    for n in &a.notes {
-        let _ = writeln!(s, "  * {n}");
-    }
-}
-
-/// A row per point: time shares, rates, buffer and recirculations.
-fn point_table(s: &mut String, a: &Analysis) {
-    let _ = writeln!(
-        s,
-        "\n  {:<6} {:<9} {:<4} {:>6} {:>7} {:>7} {:>8} {:>7} {:>8} {:>9} {:>8}",
-        "point",
-        "kind",
-        "loop",
-        "busy",
-        "blocked",
-        "starved",
-        "jobs/h",
-        "rate/h",
-        "offered",
-        "buf avg",
-        "recirc/h"
-    );
-    for p in &a.points {
-        let _ = writeln!(
-            s,
-            "  {:<6} {:<9} {:<4} {:>5.0}% {:>6.0}% {:>6.0}% {:>8.0} {:>7.0} {:>8} {:>5.2}/{:<3} {:>8.1}",
-            p.name,
-            p.kind,
-            p.loop_name,
-            p.busy * 100.0,
-            p.blocked * 100.0,
-            p.starved * 100.0,
-            p.jobs_per_hour,
-            p.rate_per_hour,
-            p.offered_per_hour.map(|o| format!("{o:.0}")).unwrap_or_else(|| "-".into()),
-            p.mean_buffer,
-            p.buffer_cap,
-            p.recirculations_per_hour
-        );
+    for n in &a.findings.notes {
+        let _ = writeln!(s, "  * {}", note_text(m, n));
     }
 }
 
-/// A row per junction and its connector.
-fn junction_table(s: &mut String, a: &Analysis) {
-    let _ = writeln!(
-        s,
-        "\n  {:<10} {:>8} {:>6} {:>8} {:>8} {:>6} {:>7} {:>8} {:>10}",
-        "connector",
-        "served/h",
-        "busy",
-        "crossed/h",
-        "rate/h",
-        "full",
-        "mean",
-        "overr/h",
-        "detours/h"
-    );
-    for j in &a.junctions {
-        let _ = writeln!(
-            s,
-            "  {:<10} {:>8.0} {:>5.0}% {:>9.0} {:>8.0} {:>5.0}% {:>3.1}/{:<3} {:>8.1} {:>10.1}",
-            j.connector,
-            j.served_per_hour,
-            j.busy * 100.0,
-            j.crossed_per_hour,
-            j.connector_rate_per_hour,
-            j.connector_full * 100.0,
-            j.connector_mean,
-            j.connector_cap,
-            j.overrides_per_hour,
-            j.detours_per_hour
-        );
+/// A share as a whole percentage, or `n/a`.
+fn pct(x: f64) -> String {
+    if x.is_finite() {
+        format!("{:.0} %", x * 100.0)
+    } else {
+        "n/a".into()
     }
 }
 
-/// A row per segment: capacity, fill and flow.
-fn segment_table(s: &mut String, a: &Analysis) {
-    let _ = writeln!(
-        s,
-        "\n  {:<12} {:<9} {:>4} {:>6} {:>4} {:>6} {:>7} {:>7}",
-        "segment", "loop", "cap", "mean", "max", "full", "flow/h", "rate/h"
-    );
-    for g in &a.segments {
-        let _ = writeln!(
-            s,
-            "  {:<12} {:<9} {:>4} {:>6.1} {:>4} {:>5.0}% {:>7.0} {:>7.0}",
-            g.name,
-            g.loop_name,
-            g.cap,
-            g.mean,
-            g.max,
-            g.full * 100.0,
-            g.flow_per_hour,
-            g.rate_per_hour
-        );
+/// One sentence on a loaded resource.
+pub fn binding_text(m: &Measures, b: &Binding) -> String {
+    match b.load {
+        Load::Point { point } => point_text(&m.points[point]),
+        Load::Junction { junction } => {
+            let j = &m.junctions[junction];
+            format!(
+                "Junction {} serves {:.0} pallets/h of its {:.0} /h (busy {}, blocked {}).",
+                j.name,
+                j.served_per_hour,
+                j.service_rate_per_hour,
+                pct(j.busy),
+                pct(j.blocked)
+            )
+        }
+        Load::Connector { junction, .. } => {
+            let j = &m.junctions[junction];
+            format!(
+                "Connector {} (cap {}) is full in {} of samples, holds {:.1} pallets on average and carries {:.0} /h of its {:.0} /h; {:.0} empty-pallet decisions per hour are overridden and {:.0} loaded pallets detoured because an output was full.",
+                j.connector,
+                j.connector_cap,
+                pct(j.connector_full),
+                j.connector_mean,
+                j.crossed_per_hour,
+                j.connector_rate_per_hour,
+                j.overrides_per_hour,
+                j.detours_per_hour
+            )
+        }
+        Load::Conveyor {
+            segment,
+            utilisation,
+        } => {
+            let g = &m.segments[segment];
+            format!(
+                "Loop {}'s busiest conveyor segment, {}, carries {:.0} pallets/h of the {:.0} /h its headway allows ({}) and is full in {} of samples ({:.1} of {} places used on average).",
+                g.loop_name,
+                g.name,
+                g.flow_per_hour,
+                g.rate_per_hour,
+                pct(utilisation),
+                pct(g.full),
+                g.mean,
+                g.cap
+            )
+        }
     }
+}
+
+/// How occupied a point is, and what it handles against its rate.
+fn point_text(p: &PointUse) -> String {
+    let occ = p.busy + p.blocked;
+    let offered = match (p.kind, p.offered_per_hour) {
+        (PointKind::Incoming, Some(o)) => format!(", {o:.0} /h of goods arrive"),
+        (PointKind::Outgoing, Some(o)) => format!(", {o:.0} /h of orders are for it"),
+        _ => String::new(),
+    };
+    let what = match p.kind {
+        PointKind::Incoming => "loads",
+        PointKind::Storage => "does (put-aways + retrievals)",
+        PointKind::Outgoing => "ships",
+    };
+    format!(
+        "{} ({} point on {}) is occupied {} of the time (busy {}, blocked {}{}): it {what} {:.0} /h against a rate of {:.0} /h{offered}.",
+        p.name,
+        p.kind,
+        p.loop_name,
+        pct(occ),
+        pct(p.busy),
+        pct(p.blocked),
+        if p.starved > 0.005 {
+            format!(", starved for empties {}", pct(p.starved))
+        } else {
+            String::new()
+        },
+        p.jobs_per_hour,
+        p.rate_per_hour
+    )
+}
+
+/// One sentence on a note.
+pub fn note_text(m: &Measures, n: &Note) -> String {
+    let list = |points: &[usize], each: &dyn Fn(&PointUse) -> String| {
+        points
+            .iter()
+            .map(|&i| each(&m.points[i]))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    match n {
+        Note::Starved { points } => format!(
+            "Waiting for empty pallets: {} — work was there but no empty pallet was; more pallets, or dispatching that returns empties sooner, would help these points.",
+            list(points, &|p| format!("{} {}", p.name, pct(p.starved)))
+        ),
+        Note::Recirculation { per_hour, points } => format!(
+            "Recirculation: {:.0} loaded pallets per hour found their destination's buffer full and went round again; most at {}.",
+            per_hour,
+            list(points, &|p| format!(
+                "{} ({:.0} /h, buffer {:.1}/{} on average)",
+                p.name, p.recirculations_per_hour, p.mean_buffer, p.buffer_cap
+            ))
+        ),
+    }
+}
+
+/// A point's row: time shares, rates, buffer and recirculations.
+fn point_row(p: &PointUse) -> Vec<String> {
+    let offered = p.offered_per_hour.map(|o| format!("{o:.0}"));
+    vec![
+        p.name.clone(),
+        p.kind.to_string(),
+        p.loop_name.clone(),
+        percent(p.busy),
+        percent(p.blocked),
+        percent(p.starved),
+        format!("{:.0}", p.jobs_per_hour),
+        format!("{:.0}", p.rate_per_hour),
+        offered.unwrap_or_else(|| "-".into()),
+        format!("{:>5.2}/{:<3}", p.mean_buffer, p.buffer_cap),
+        format!("{:.1}", p.recirculations_per_hour),
+    ]
+}
+
+/// A junction's row, with its connector's.
+fn junction_row(j: &JunctionUse) -> Vec<String> {
+    vec![
+        j.connector.clone(),
+        format!("{:.0}", j.served_per_hour),
+        percent(j.busy),
+        format!("{:.0}", j.crossed_per_hour),
+        format!("{:.0}", j.connector_rate_per_hour),
+        percent(j.connector_full),
+        format!("{:>3.1}/{:<3}", j.connector_mean, j.connector_cap),
+        format!("{:.1}", j.overrides_per_hour),
+        format!("{:.1}", j.detours_per_hour),
+    ]
+}
+
+/// A segment's row: capacity, fill and flow.
+fn segment_row(g: &SegmentUse) -> Vec<String> {
+    vec![
+        g.name.clone(),
+        g.loop_name.clone(),
+        g.cap.to_string(),
+        format!("{:.1}", g.mean),
+        g.max.to_string(),
+        percent(g.full),
+        format!("{:.0}", g.flow_per_hour),
+        format!("{:.0}", g.rate_per_hour),
+    ]
 }
 
 /// One CSV row per resource: `kind,name,loop,busy,blocked,starved,full,mean,cap,per_hour,rate_per_hour,recirculations_per_hour`.
 pub fn write_analysis_csv(a: &Analysis, path: &Path) -> std::io::Result<()> {
+    let a = &a.measures;
     let mut w = crate::atomic::csv_writer(path)?;
     w.write_record([
         "kind",
@@ -237,6 +361,7 @@ pub fn write_analysis_csv(a: &Analysis, path: &Path) -> std::io::Result<()> {
 /// heat map of every segment's and connector's fill (pallets / capacity)
 /// over time, averaged over seeds.
 pub fn analysis_svg(a: &Analysis) -> String {
+    let (a, findings) = (&a.measures, &a.findings);
     let np = a.points.len().max(1);
     let bar_w = (900.0 / np as f64).clamp(14.0, 34.0);
     let left = 110.0;
@@ -270,7 +395,7 @@ pub fn analysis_svg(a: &Analysis) -> String {
     };
     let height = top2 + n_seg as f64 * row_h + 70.0;
     let mut s = Svg::new(width, height);
-    analysis_title(&mut s, a);
+    analysis_title(&mut s, a, findings);
     utilisation_bars(&mut s, a, &g);
     utilisation_legend(&mut s, &g);
     heat_rows(&mut s, a, &g);
@@ -306,7 +431,7 @@ const SHARE_COLOURS: [(&str, &str); 3] = [
 ];
 
 /// The headline: throughput against the bound, and the most loaded resource.
-fn analysis_title(s: &mut Svg, a: &Analysis) {
+fn analysis_title(s: &mut Svg, a: &Measures, findings: &Findings) {
     s.text_attrs(
         14.0,
         22.0,
@@ -324,7 +449,7 @@ fn analysis_title(s: &mut Svg, a: &Analysis) {
         ),
         "font-weight=\"bold\"",
     );
-    if let Some(b) = a.binding.first() {
+    if let Some(b) = findings.binding.first() {
         s.text(
             14.0,
             42.0,
@@ -336,7 +461,7 @@ fn analysis_title(s: &mut Svg, a: &Analysis) {
 }
 
 /// Panel 1: the time shares of every point as stacked bars.
-fn utilisation_bars(s: &mut Svg, a: &Analysis, g: &AnalysisGeom) {
+fn utilisation_bars(s: &mut Svg, a: &Measures, g: &AnalysisGeom) {
     let AnalysisGeom {
         np,
         bar_w,
@@ -452,7 +577,7 @@ fn utilisation_legend(s: &mut Svg, g: &AnalysisGeom) {
 }
 
 /// Panel 2: every segment's fill over time, a row per segment, loops apart.
-fn heat_rows(s: &mut Svg, a: &Analysis, g: &AnalysisGeom) {
+fn heat_rows(s: &mut Svg, a: &Measures, g: &AnalysisGeom) {
     let AnalysisGeom {
         left,
         n_seg,
@@ -520,7 +645,7 @@ fn heat_rows(s: &mut Svg, a: &Analysis, g: &AnalysisGeom) {
 }
 
 /// Panel 2's time axis (minutes) and its colour ramp.
-fn heat_time_axis(s: &mut Svg, a: &Analysis, g: &AnalysisGeom) {
+fn heat_time_axis(s: &mut Svg, a: &Measures, g: &AnalysisGeom) {
     let AnalysisGeom {
         left,
         n_seg,
@@ -580,7 +705,7 @@ pub fn kind_colour(kind: PointKind) -> &'static str {
 
 /// The achieved share of the capacity bound, or why there is none (a bound
 /// of 0 /h: nothing arrives), instead of "NaN %".
-fn share_of_bound(a: &Analysis) -> String {
+fn share_of_bound(a: &Measures) -> String {
     if a.fraction_of_bound.is_finite() {
         format!("{:.1} %", a.fraction_of_bound * 100.0)
     } else {

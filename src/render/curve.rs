@@ -42,6 +42,39 @@ pub fn write_curve_csv(curve: &[CurveRow], path: &Path) -> std::io::Result<()> {
     crate::atomic::write(path, s.as_bytes())
 }
 
+/// Where a learning curve is drawn: left, top, width and height of its
+/// frame (the search's curve is drawn alike).
+pub(crate) const CURVE_BOX: (f64, f64, f64, f64) = (70.0, 56.0, 620.0, 300.0);
+
+/// Draws a curve's frame at [`CURVE_BOX`] for x from 0 to `xmax` (ticks at
+/// whole numbers only where `whole`) and y over `yr`, its title and the x
+/// axis' label; returns the frame that maps data to the page.
+pub(crate) fn curve_frame(
+    s: &mut Svg,
+    (xmax, whole): (f64, bool),
+    yr: (f64, f64),
+    title: &str,
+    x_label: &str,
+) -> Frame {
+    let (left, top, w, h) = CURVE_BOX;
+    let f = Frame::new(left, top, w, h, (0.0, xmax), yr);
+    let xt: Vec<(f64, String)> = nice_ticks(0.0, xmax, 6)
+        .into_iter()
+        .filter(|t| !whole || t.fract() == 0.0)
+        .map(|t| (t, num(t, 0)))
+        .collect();
+    f.draw_axes(s, &xt, 0);
+    s.title(15.0, title);
+    s.text(
+        left + w / 2.0,
+        top + h + 40.0,
+        12.0,
+        Anchor::Middle,
+        x_label,
+    );
+    f
+}
+
 /// The learning curve: training throughput per update (grey), evaluation
 /// throughput (blue dots), best evaluation so far (orange).
 pub fn curve_svg(curve: &[CurveRow], title: &str) -> String {
@@ -59,25 +92,15 @@ pub fn curve_svg(curve: &[CurveRow], title: &str) -> String {
             .filter(|y| y.is_finite()),
     );
     let yr = data_range(lo, hi.max(lo + 1.0));
-    let (left, top, w, h) = (70.0, 56.0, 620.0, 300.0);
+    let (left, top, w, h) = CURVE_BOX;
     let (ph, pgap) = (90.0, 44.0);
     let panels_top = top + h + 70.0;
     let mut s = Svg::new(left + w + 30.0, panels_top + 2.0 * (ph + pgap) + 10.0);
-    let f = Frame::new(left, top, w, h, (0.0, xmax), yr);
-    let xt: Vec<(f64, String)> = nice_ticks(0.0, xmax, 6)
-        .into_iter()
-        .map(|t| (t, num(t, 0)))
-        .collect();
-    f.draw_axes(&mut s, &xt, 0);
-    s.title(
-        15.0,
+    let f = curve_frame(
+        &mut s,
+        (xmax, false),
+        yr,
         &format!("{title}: learning curve (throughput per hour)"),
-    );
-    s.text(
-        left + w / 2.0,
-        top + h + 40.0,
-        12.0,
-        Anchor::Middle,
         "training episodes",
     );
     let series = |pick: &dyn Fn(&CurveRow) -> f64| -> Vec<(f64, f64)> {

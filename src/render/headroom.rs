@@ -1,6 +1,8 @@
 //! The `headroom` table: the base, the clairvoyant bound and the best linear
 //! rule on the held-out seeds.
 
+use crate::render::report::{gridlocked, seed_set, seed_span};
+use crate::render::table::Table;
 use crate::study::headroom::{Comparison, Headroom, TeacherRow};
 use std::fmt::Write as _;
 use std::path::Path;
@@ -37,71 +39,49 @@ pub fn headroom_table(h: &Headroom) -> String {
             &l.result,
         ));
     }
-    let base_label = format!("base ({})", h.base_name);
-    let w = rows
-        .iter()
-        .map(|r| r.0.len())
-        .chain([base_label.len()])
-        .max()
-        .unwrap_or(6);
     let mut s = String::new();
-    let _ = writeln!(
-        s,
-        "{} on {} held-out seeds ({}..={}), base {}",
-        h.layout,
-        h.seeds.len(),
-        h.seeds.first().copied().unwrap_or(0),
-        h.seeds.last().copied().unwrap_or(0),
-        h.base_name
-    );
-    let _ = writeln!(
-        s,
-        "{:<w$} {:>8} {:>8} {:>24} {:>7}",
-        "", "median", "median%", "paired % (95% CI)", "W/L"
-    );
-    let _ = writeln!(
-        s,
-        "{:<w$} {:>8.1} {:>8} {:>24} {:>7}{}",
-        base_label,
-        h.base_median,
-        "",
-        "",
-        "",
-        gridlocked(h.base_gridlocks)
+    let seeds = seed_set(&h.seeds, "held-out seeds");
+    let _ = writeln!(s, "{} on {seeds}, base {}", h.layout, h.base_name);
+    let mut table = Table::new(HEADROOM_COLS);
+    table.row_then(
+        vec![
+            format!("base ({})", h.base_name),
+            format!("{:.1}", h.base_median),
+            String::new(),
+            String::new(),
+            String::new(),
+        ],
+        gridlocked(h.base_gridlocks),
     );
     for (label, c) in rows {
         let p = &c.vs_base;
-        let _ = writeln!(
-            s,
-            "{:<w$} {:>8.1} {:>+8.2} {:>24} {:>7}{}",
-            label,
-            c.median,
-            p.median_pct,
-            format!("{:+.2} [{:+.2}, {:+.2}]", p.pct.mean, p.pct.lo, p.pct.hi),
-            format!("{}/{}", p.wins, p.losses),
-            gridlocked(c.gridlocks)
+        table.row_then(
+            vec![
+                label,
+                format!("{:.1}", c.median),
+                format!("{:+.2}", p.median_pct),
+                format!("{:+.2} [{:+.2}, {:+.2}]", p.pct.mean, p.pct.lo, p.pct.hi),
+                format!("{}/{}", p.wins, p.losses),
+            ],
+            gridlocked(c.gridlocks),
         );
     }
+    table.write(&mut s);
     if let Some(l) = &h.linear {
         let _ = writeln!(
             s,
-            "linear search: base {:.1}, best {:.1} mean throughput on training seeds {}..={}",
+            "linear search: base {:.1}, best {:.1} mean throughput on training seeds {}",
             l.search.base_train_mean,
             l.search.best_train_mean,
-            l.search.train_seeds.first().copied().unwrap_or(0),
-            l.search.train_seeds.last().copied().unwrap_or(0),
+            seed_span(&l.search.train_seeds),
         );
     }
     s
 }
 
-fn gridlocked(n: usize) -> String {
-    if n > 0 {
-        format!("  ({n} gridlocked)")
-    } else {
-        String::new()
-    }
-}
+/// The columns of [`headroom_table`] (see [`Table::new`]): the row's name,
+/// as wide as the longest.
+const HEADROOM_COLS: &str = "{:<0+} {median:>8} {median%:>8} {paired % (95% CI):>24} {W/L:>7}";
 
 /// `--teacher-out`: one row per judged decision, `seed, tick, class, agent,
 /// base_action, action, base_value, value, runner_up`, then the observation as

@@ -14,4 +14,5 @@ pub mod report;
 pub mod search;
 pub mod svg;
 pub mod sweep;
+pub mod table;
 pub mod timeline;

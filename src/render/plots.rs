@@ -1,6 +1,7 @@
 //! Charts for people: the sweep's throughput lines and the evaluation's box
 //! plots, as self-contained SVG (see [`crate::render::svg`]).
 
+use crate::render::report::seed_set;
 use crate::render::svg::{
     data_range, extent, num, padded_range, series_colour, Anchor, Frame, Svg,
 };
@@ -327,11 +328,9 @@ pub fn eval_box_svg(ev: &Evaluation) -> String {
     s.title(
         16.0,
         &format!(
-            "Throughput per policy — {}, {} seeds ({}..={})",
+            "Throughput per policy — {}, {}",
             ev.layout,
-            ev.seeds.len(),
-            ev.seeds.first().copied().unwrap_or(0),
-            ev.seeds.last().copied().unwrap_or(0)
+            seed_set(&ev.seeds, "seeds")
         ),
     );
     s.text(

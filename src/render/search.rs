@@ -3,7 +3,8 @@
 //! the best candidate, the elite's mean, the search mean and the best so far
 //! against tuned High on the same training seeds.
 
-use crate::render::svg::{data_range, extent, nice_ticks, num, Anchor, Frame, Svg};
+use crate::render::curve::{curve_frame, CURVE_BOX};
+use crate::render::svg::{data_range, extent, Anchor, Svg};
 use crate::study::learn::Step;
 
 /// Which value of a [`Step`] a line shows.
@@ -51,25 +52,14 @@ pub fn search_svg(history: &[Step], title: &str) -> String {
     );
     let yr = data_range(floor, hi.max(floor + 1.0));
     let lo = yr.0;
-    let (left, top, w, h) = (70.0, 56.0, 620.0, 300.0);
+    let (left, top, w, h) = CURVE_BOX;
     let mut s = Svg::new(left + w + 30.0, top + h + 60.0);
-    let f = Frame::new(left, top, w, h, (0.0, n), yr);
     // Iterations are whole: no tick between two of them.
-    let xt: Vec<(f64, String)> = nice_ticks(0.0, n, 6)
-        .into_iter()
-        .filter(|t| t.fract() == 0.0)
-        .map(|t| (t, num(t, 0)))
-        .collect();
-    f.draw_axes(&mut s, &xt, 0);
-    s.title(
-        15.0,
+    let f = curve_frame(
+        &mut s,
+        (n, true),
+        yr,
         &format!("{title}: search (mean throughput on the training seeds)"),
-    );
-    s.text(
-        left + w / 2.0,
-        top + h + 40.0,
-        12.0,
-        Anchor::Middle,
         "iteration (warm, then fine)",
     );
     if let Some(k) = history.iter().position(|r| r.stage == "fine") {

@@ -1,7 +1,9 @@
 //! A sweep's results as a text table and a CSV (its chart is in
 //! [`super::plots`]).
 
+use crate::render::report::{gridlocked, seed_set};
 use crate::render::svg::num;
+use crate::render::table::{Align, Table};
 use crate::study::stats::Paired;
 use crate::study::sweep::*;
 use std::fmt::Write as _;
@@ -12,13 +14,11 @@ pub fn sweep_table(sw: &Sweep) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "{}: {} grid points ({} skipped) x {} seeds ({}..={}) x {} policies; throughput per episode",
+        "{}: {} grid points ({} skipped) x {} x {} policies; throughput per episode",
         sw.layout,
         sw.points.len() + sw.skipped.len(),
         sw.skipped.len(),
-        sw.seeds.len(),
-        sw.seeds.first().copied().unwrap_or(0),
-        sw.seeds.last().copied().unwrap_or(0),
+        seed_set(&sw.seeds, "seeds"),
         sw.policies.len()
     );
     let _ = writeln!(
@@ -26,7 +26,6 @@ pub fn sweep_table(sw: &Sweep) -> String {
         "\"vs reference\": paired per-seed % change from the same policy at {} (mean, 95 % CI)",
         sw.reference_label
     );
-    let pw: Vec<usize> = sw.params.iter().map(|p| p.len().max(6)).collect();
     let lw = sw
         .policies
         .iter()
@@ -34,53 +33,40 @@ pub fn sweep_table(sw: &Sweep) -> String {
         .max()
         .unwrap_or(6)
         .max(6);
-    let mut head = String::new();
-    for (p, w) in sw.params.iter().zip(&pw) {
-        let _ = write!(head, "{p:>w$} ");
+    let mut table = Table::default();
+    for (i, p) in sw.params.iter().enumerate() {
+        let before = if i == 0 { "" } else { " " };
+        table = table.col(before, p, Align::Right, p.len().max(6));
     }
-    let _ = writeln!(
-        s,
-        "{head}{:<lw$} {:>7} {:>7} {:>7}  {:>22}  {:>17}",
-        "policy", "Q1", "median", "Q3", "mean [95% CI]", "vs reference %"
-    );
+    let before = if sw.params.is_empty() { "" } else { " " };
+    let mut table = table.then(&format!(
+        "{before}{{policy:<{lw}}} {{Q1:>7}} {{median:>7}} {{Q3:>7}}  {{mean [95% CI]:>22}}  {{vs reference %:>17}}"
+    ));
+    let values = |v: &[f64]| v.iter().map(|x| num(*x, 6)).collect::<Vec<_>>();
     for pt in &sw.points {
         for r in &pt.results {
-            let mut row = String::new();
-            for (v, w) in pt.values.iter().zip(&pw) {
-                let _ = write!(row, "{:>w$} ", num(*v, 6));
-            }
             let t = &r.summary.throughput;
             let m = &r.summary.mean;
             let vf = match &r.vs_reference {
                 Some(p) => format!("{:+.2} [{:+.2},{:+.2}]", p.pct.mean, p.pct.lo, p.pct.hi),
                 None => "ref".into(),
             };
-            let _ = writeln!(
-                s,
-                "{row}{:<lw$} {:>7.1} {:>7.1} {:>7.1}  {:>7.1} [{:>6.1},{:>6.1}]  {:>17}{}",
-                r.summary.label,
-                t.q1,
-                t.median,
-                t.q3,
-                m.mean,
-                m.lo,
-                m.hi,
+            let mut cells = values(&pt.values);
+            cells.extend([
+                r.summary.label.clone(),
+                format!("{:.1}", t.q1),
+                format!("{:.1}", t.median),
+                format!("{:.1}", t.q3),
+                format!("{:>7.1} [{:>6.1},{:>6.1}]", m.mean, m.lo, m.hi),
                 vf,
-                if r.summary.gridlocks > 0 {
-                    format!("  ({} gridlocked)", r.summary.gridlocks)
-                } else {
-                    String::new()
-                }
-            );
+            ]);
+            table.row_then(cells, gridlocked(r.summary.gridlocks));
         }
     }
     for sk in &sw.skipped {
-        let mut row = String::new();
-        for (v, w) in sk.values.iter().zip(&pw) {
-            let _ = write!(row, "{:>w$} ", num(*v, 6));
-        }
-        let _ = writeln!(s, "{row}skipped: {}", sk.reason);
+        table.row_then(values(&sk.values), format!("skipped: {}", sk.reason));
     }
+    table.write(&mut s);
     s
 }
 

@@ -1,9 +1,10 @@
 //! Key performance indicators of one episode.
 //!
 //! The engine fills plain counters and time-in-state integrals while it runs;
-//! [`Kpis`] is the finished, serialisable summary of one episode.
+//! [`Kpis`] is the finished, serialisable summary of one episode
+//! (`crate::render::report::kpi_summary` writes it for people).
 
-use crate::model::plant::{PointKind, Tick, TICKS_PER_HOUR, TICKS_PER_SECOND};
+use crate::model::plant::{PointKind, Tick, TICKS_PER_SECOND};
 use serde::{Deserialize, Serialize};
 
 /// Ticks between two occupancy samples ([`Kpis::loops`]): one a minute.
@@ -116,104 +117,4 @@ pub struct Kpis {
     pub gridlock: Option<Tick>,
     /// Events processed.
     pub events: u64,
-}
-
-impl Kpis {
-    /// A readable multi-line summary.
-    pub fn summary(&self) -> String {
-        use std::fmt::Write;
-        let mut s = String::new();
-        let hours = self.ticks as f64 / TICKS_PER_HOUR;
-        let _ = writeln!(
-            s,
-            "{} seed {}: {:.2} h simulated, {} events",
-            self.layout, self.seed, hours, self.events
-        );
-        if let Some(t) = self.gridlock {
-            let _ = writeln!(s, "  GRIDLOCK at t = {:.1} s", t as f64 / TICKS_PER_SECOND);
-        }
-        let _ = writeln!(
-            s,
-            "  throughput {} (put-aways {}, shipped {})",
-            self.throughput, self.putaways, self.shipped
-        );
-        let _ = writeln!(
-            s,
-            "  goods arrived {}, still at docks {}; orders arrived {}, shipped {}, backlog {} ({} unassigned)",
-            self.goods_arrived,
-            self.goods_waiting,
-            self.orders_arrived,
-            self.orders_completed,
-            self.order_backlog,
-            self.orders_unassigned
-        );
-        let _ = writeln!(
-            s,
-            "  mean order lead time {:.1} s; recirculations {}; overrides {}; detours {}",
-            self.mean_lead_time_s, self.recirculations, self.overrides, self.detours
-        );
-        let _ = writeln!(
-            s,
-            "  {:<6} {:<9} {:>6} {:>7} {:>6} {:>6} {:>7} {:>7}",
-            "point", "kind", "done", "buf avg", "max", "busy", "blocked", "starved"
-        );
-        for p in &self.points {
-            let _ = writeln!(
-                s,
-                "  {:<6} {:<9} {:>6} {:>7.2} {:>3}/{:<2} {:>5.0}% {:>6.0}% {:>6.0}%",
-                p.name,
-                p.kind,
-                p.completions,
-                p.mean_buffer,
-                p.max_buffer,
-                p.buffer_cap,
-                p.busy * 100.0,
-                p.blocked * 100.0,
-                p.starved * 100.0
-            );
-        }
-        let _ = writeln!(
-            s,
-            "  {:<6} {:>7} {:>9} {:>7} {:>9} {:>7} {:>9} {:>8}",
-            "junct",
-            "served",
-            "decisions",
-            "crossed",
-            "overrides",
-            "detours",
-            "blocked s",
-            "conn avg"
-        );
-        for j in &self.junctions {
-            let _ = writeln!(
-                s,
-                "  {:<6} {:>7} {:>9} {:>7} {:>9} {:>7} {:>9.1} {:>8.2}",
-                j.name,
-                j.served,
-                j.decisions,
-                j.crossed,
-                j.overrides,
-                j.detours,
-                j.blocked_ticks as f64 / TICKS_PER_SECOND,
-                j.mean_connector
-            );
-        }
-        for l in &self.loops {
-            let (mn, mx) = l
-                .samples
-                .iter()
-                .fold((u32::MAX, 0), |(a, b), &x| (a.min(x), b.max(x)));
-            let last = l.samples.last().copied().unwrap_or(0);
-            let _ = writeln!(
-                s,
-                "  loop {}: pallets min {} max {} at end {}",
-                l.name,
-                if mn == u32::MAX { 0 } else { mn },
-                mx,
-                last
-            );
-        }
-        let _ = writeln!(s, "  decisions per agent {:?}", self.decisions);
-        s
-    }
 }

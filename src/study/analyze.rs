@@ -7,7 +7,9 @@
 //! overrides; every segment's occupancy over time and its flow against the
 //! conveyor's pallet rate; recirculations per point; and the plant's
 //! capacity bound ([`CapacityBound`]) with the achieved throughput as a
-//! fraction of it. It then names the most loaded resources in plain words.
+//! fraction of it ([`Measures`]). It then names the most loaded resources
+//! and notes starvation and recirculation ([`Findings`]), as data:
+//! [`crate::render::analysis`] writes them in words.
 
 use crate::decision::AgentClass;
 use crate::model::plant::{Plant, PointKind, NONE, TICKS_PER_HOUR, TICKS_PER_SECOND};
@@ -209,23 +211,80 @@ pub struct CapacityBound {
     pub definition: String,
 }
 
-/// A loaded resource, in plain words.
+/// A loaded resource: which, what kind, and how close to its limit it runs.
+/// [`crate::render::analysis`] writes its sentence from the numbers of the
+/// point, junction or segment it names.
 #[derive(Debug, Clone, Serialize)]
 pub struct Binding {
-    /// Point, junction, connector or segment name.
+    /// Point, junction, connector or segment name (as in
+    /// [`CapacityBound::limiting`]).
     pub resource: String,
-    /// point, junction, connector or conveyor.
-    pub kind: String,
+    /// What it is (serialised as `kind` and its fields).
+    #[serde(flatten)]
+    pub load: Load,
     /// How close to its limit it runs, 0..1 (occupied fraction, rate
     /// utilisation or time full, whichever is largest).
     pub score: f64,
-    /// One sentence.
-    pub text: String,
 }
 
-/// Everything [`analyze`] finds.
+/// The kind of a loaded resource, with the index of the measure it speaks
+/// of (into [`Measures::points`], [`Measures::junctions`] or
+/// [`Measures::segments`]) and what its score was made of.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[serde(tag = "kind", rename_all = "lowercase")]
+pub enum Load {
+    /// A point, occupied (busy + blocked) `score` of the time.
+    Point {
+        /// Index into [`Measures::points`].
+        point: usize,
+    },
+    /// A junction's server, occupied (busy + blocked) `score` of the time.
+    Junction {
+        /// Index into [`Measures::junctions`].
+        junction: usize,
+    },
+    /// A junction's connector; the score is the larger of `utilisation` and
+    /// the share of samples it was full.
+    Connector {
+        /// Index into [`Measures::junctions`].
+        junction: usize,
+        /// Pallets crossed / the connector's rate.
+        utilisation: f64,
+    },
+    /// A loop's busiest conveyor segment; the score is the larger of
+    /// `utilisation` and the share of samples it was full.
+    Conveyor {
+        /// Index into [`Measures::segments`].
+        segment: usize,
+        /// Pallets admitted / the segment's rate.
+        utilisation: f64,
+    },
+}
+
+/// What the most loaded resources do not say.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(tag = "kind", rename_all = "lowercase")]
+pub enum Note {
+    /// Points that waited for empty pallets 10 % of the time or more, most
+    /// starved first (six at most).
+    Starved {
+        /// Indices into [`Measures::points`].
+        points: Vec<usize>,
+    },
+    /// Loaded pallets that found their destination's buffer full and went
+    /// round again.
+    Recirculation {
+        /// All points together, per hour.
+        per_hour: f64,
+        /// The points where most did, most first (five at most): indices
+        /// into [`Measures::points`].
+        points: Vec<usize>,
+    },
+}
+
+/// What [`analyze`] measures, averaged over seeds.
 #[derive(Debug, Clone, Serialize)]
-pub struct Analysis {
+pub struct Measures {
     /// Layout name.
     pub layout: String,
     /// Incoming policy.
@@ -256,10 +315,28 @@ pub struct Analysis {
     pub sample_every_s: f64,
     /// Mean pallets per loop at each sample.
     pub loop_pallets: Vec<(String, Vec<f64>)>,
-    /// The most loaded resources, most loaded first.
+}
+
+/// What the measures say, as data (the words are
+/// [`crate::render::analysis`]'s).
+#[derive(Debug, Clone, Serialize)]
+pub struct Findings {
+    /// The most loaded resources, most loaded first (six at most).
     pub binding: Vec<Binding>,
     /// Other findings (starvation, recirculation).
-    pub notes: Vec<String>,
+    pub notes: Vec<Note>,
+}
+
+/// Everything [`analyze`] finds; serialised as one object, the measures'
+/// fields then the findings'.
+#[derive(Debug, Clone, Serialize)]
+pub struct Analysis {
+    /// What was measured.
+    #[serde(flatten)]
+    pub measures: Measures,
+    /// What it says.
+    #[serde(flatten)]
+    pub findings: Findings,
 }
 
 fn mean<T: Copy + Into<f64>>(it: impl Iterator<Item = T>) -> f64 {
@@ -320,8 +397,7 @@ pub fn summarize_episodes(
     let junctions = junction_uses(plant, eps);
     let bound = capacity_bound(plant, tp_per_hour, &junctions, &segments, horizon_h);
     let loop_pallets = loop_pallet_series(plant, eps);
-    let (binding, notes) = findings(plant, &points, &junctions, &segments);
-    Analysis {
+    let measures = Measures {
         layout: plant.name.clone(),
         policy: policy.to_string(),
         seeds: seeds.to_vec(),
@@ -343,8 +419,10 @@ pub fn summarize_episodes(
             .first()
             .map_or(60.0, |e| e.kpis.sample_every as f64 / TICKS_PER_SECOND),
         loop_pallets,
-        binding,
-        notes,
+    };
+    Analysis {
+        findings: findings(plant, &measures),
+        measures,
     }
 }
 
@@ -709,102 +787,49 @@ fn station_limit(
     }
 }
 
-fn pct(x: f64) -> String {
-    if x.is_finite() {
-        format!("{:.0} %", x * 100.0)
-    } else {
-        "n/a".into()
-    }
-}
-
-fn findings(
-    plant: &Plant,
-    points: &[PointUse],
-    junctions: &[JunctionUse],
-    segments: &[SegmentUse],
-) -> (Vec<Binding>, Vec<String>) {
+/// The most loaded resources and the notes on `m`.
+fn findings(plant: &Plant, m: &Measures) -> Findings {
     let mut b: Vec<Binding> = Vec::new();
-    point_bindings(points, &mut b);
-    junction_bindings(junctions, &mut b);
-    conveyor_bindings(plant, segments, &mut b);
+    point_bindings(&m.points, &mut b);
+    junction_bindings(&m.junctions, &mut b);
+    conveyor_bindings(plant, &m.segments, &mut b);
     b.sort_by(|x, y| {
         y.score
             .total_cmp(&x.score)
             .then(x.resource.cmp(&y.resource))
     });
     b.truncate(6);
-    (b, findings_notes(points))
+    Findings {
+        binding: b,
+        notes: findings_notes(&m.points),
+    }
 }
-/// How occupied every point is, and what it handles against its rate.
+/// How occupied every point is.
 fn point_bindings(points: &[PointUse], b: &mut Vec<Binding>) {
-    for p in points {
-        let occ = p.busy + p.blocked;
-        let offered = match (p.kind, p.offered_per_hour) {
-            (PointKind::Incoming, Some(o)) => format!(", {o:.0} /h of goods arrive"),
-            (PointKind::Outgoing, Some(o)) => format!(", {o:.0} /h of orders are for it"),
-            _ => String::new(),
-        };
-        let what = match p.kind {
-            PointKind::Incoming => "loads",
-            PointKind::Storage => "does (put-aways + retrievals)",
-            PointKind::Outgoing => "ships",
-        };
+    for (i, p) in points.iter().enumerate() {
         b.push(Binding {
             resource: p.name.clone(),
-            kind: "point".into(),
-            score: occ,
-            text: format!(
-                "{} ({} point on {}) is occupied {} of the time (busy {}, blocked {}{}): it {what} {:.0} /h against a rate of {:.0} /h{offered}.",
-                p.name,
-                p.kind,
-                p.loop_name,
-                pct(occ),
-                pct(p.busy),
-                pct(p.blocked),
-                if p.starved > 0.005 {
-                    format!(", starved for empties {}", pct(p.starved))
-                } else {
-                    String::new()
-                },
-                p.jobs_per_hour,
-                p.rate_per_hour
-            ),
+            load: Load::Point { point: i },
+            score: p.busy + p.blocked,
         });
     }
 }
 /// Every junction's server and its connector.
 fn junction_bindings(junctions: &[JunctionUse], b: &mut Vec<Binding>) {
-    for j in junctions {
-        let occ = j.busy + j.blocked;
+    for (i, j) in junctions.iter().enumerate() {
         b.push(Binding {
             resource: format!("junction {}", j.name),
-            kind: "junction".into(),
-            score: occ,
-            text: format!(
-                "Junction {} serves {:.0} pallets/h of its {:.0} /h (busy {}, blocked {}).",
-                j.name,
-                j.served_per_hour,
-                j.service_rate_per_hour,
-                pct(j.busy),
-                pct(j.blocked)
-            ),
+            load: Load::Junction { junction: i },
+            score: j.busy + j.blocked,
         });
         let use_ = j.crossed_per_hour / j.connector_rate_per_hour;
         b.push(Binding {
             resource: format!("connector {}", j.connector),
-            kind: "connector".into(),
+            load: Load::Connector {
+                junction: i,
+                utilisation: use_,
+            },
             score: use_.max(j.connector_full),
-            text: format!(
-                "Connector {} (cap {}) is full in {} of samples, holds {:.1} pallets on average and carries {:.0} /h of its {:.0} /h; {:.0} empty-pallet decisions per hour are overridden and {:.0} loaded pallets detoured because an output was full.",
-                j.connector,
-                j.connector_cap,
-                pct(j.connector_full),
-                j.connector_mean,
-                j.crossed_per_hour,
-                j.connector_rate_per_hour,
-                j.overrides_per_hour,
-                j.detours_per_hour
-            ),
         });
     }
 }
@@ -814,72 +839,54 @@ fn conveyor_bindings(plant: &Plant, segments: &[SegmentUse], b: &mut Vec<Binding
         let top = lp
             .segments
             .iter()
-            .filter_map(|&s| segments.get(s as usize))
-            .max_by(|x, y| {
+            .filter(|&&s| (s as usize) < segments.len())
+            .max_by(|&&x, &&y| {
+                let (x, y) = (&segments[x as usize], &segments[y as usize]);
                 let sx = (x.flow_per_hour / x.rate_per_hour).max(x.full);
                 let sy = (y.flow_per_hour / y.rate_per_hour).max(y.full);
                 sx.total_cmp(&sy)
             });
-        if let Some(s) = top {
+        if let Some(&i) = top {
+            let s = &segments[i as usize];
             let u = s.flow_per_hour / s.rate_per_hour;
             b.push(Binding {
                 resource: format!("loop {} conveyor {}", lp.name, s.name),
-                kind: "conveyor".into(),
+                load: Load::Conveyor {
+                    segment: i as usize,
+                    utilisation: u,
+                },
                 score: u.max(s.full),
-                text: format!(
-                    "Loop {}'s busiest conveyor segment, {}, carries {:.0} pallets/h of the {:.0} /h its headway allows ({}) and is full in {} of samples ({:.1} of {} places used on average).",
-                    lp.name,
-                    s.name,
-                    s.flow_per_hour,
-                    s.rate_per_hour,
-                    pct(u),
-                    pct(s.full),
-                    s.mean,
-                    s.cap
-                ),
             });
         }
     }
 }
 /// What the bindings do not say: points starved for empty pallets, and
 /// recirculation.
-fn findings_notes(points: &[PointUse]) -> Vec<String> {
+fn findings_notes(points: &[PointUse]) -> Vec<Note> {
     let mut notes = Vec::new();
-    let starved: Vec<&PointUse> = {
-        let mut v: Vec<&PointUse> = points.iter().filter(|p| p.starved >= 0.1).collect();
-        v.sort_by(|x, y| y.starved.total_cmp(&x.starved));
-        v
-    };
+    let mut starved: Vec<usize> = (0..points.len())
+        .filter(|&i| points[i].starved >= 0.1)
+        .collect();
+    starved.sort_by(|&x, &y| points[y].starved.total_cmp(&points[x].starved));
     if !starved.is_empty() {
-        notes.push(format!(
-            "Waiting for empty pallets: {} — work was there but no empty pallet was; more pallets, or dispatching that returns empties sooner, would help these points.",
-            starved
-                .iter()
-                .take(6)
-                .map(|p| format!("{} {}", p.name, pct(p.starved)))
-                .collect::<Vec<_>>()
-                .join(", ")
-        ));
+        starved.truncate(6);
+        notes.push(Note::Starved { points: starved });
     }
     let total_recirc: f64 = points.iter().map(|p| p.recirculations_per_hour).sum();
     if total_recirc > 0.0 {
-        let mut v: Vec<&PointUse> = points
-            .iter()
-            .filter(|p| p.recirculations_per_hour > 0.0)
+        let mut v: Vec<usize> = (0..points.len())
+            .filter(|&i| points[i].recirculations_per_hour > 0.0)
             .collect();
-        v.sort_by(|x, y| {
-            y.recirculations_per_hour
-                .total_cmp(&x.recirculations_per_hour)
+        v.sort_by(|&x, &y| {
+            points[y]
+                .recirculations_per_hour
+                .total_cmp(&points[x].recirculations_per_hour)
         });
-        notes.push(format!(
-            "Recirculation: {:.0} loaded pallets per hour found their destination's buffer full and went round again; most at {}.",
-            total_recirc,
-            v.iter()
-                .take(5)
-                .map(|p| format!("{} ({:.0} /h, buffer {:.1}/{} on average)", p.name, p.recirculations_per_hour, p.mean_buffer, p.buffer_cap))
-                .collect::<Vec<_>>()
-                .join(", ")
-        ));
+        v.truncate(5);
+        notes.push(Note::Recirculation {
+            per_hour: total_recirc,
+            points: v,
+        });
     }
     notes
 }
