@@ -8,13 +8,15 @@ use mhs_des::decision::AgentClass;
 use mhs_des::decision::DispatchPolicy;
 use mhs_des::model::plant::Plant;
 use mhs_des::policy::Heuristic;
-use mhs_des::render::analysis::analysis_svg;
+use mhs_des::render::analysis::{
+    analysis_json, analysis_svg, analysis_text, binding_text, note_text,
+};
 use mhs_des::render::draw::{layout_svg, RunUse};
 use mhs_des::render::timeline::{read_trace_csv, timeline_svg, write_trace_csv};
 use mhs_des::rng::Streams;
 use mhs_des::sim::engine::Sim;
 use mhs_des::sim::episode::run_episode;
-use mhs_des::study::analyze::{analyze, capacity_bound};
+use mhs_des::study::analyze::{analyze, capacity_bound, Load, Note};
 use mhs_des::study::eval::{seeds, Contender};
 use mhs_des::study::trace::Tracer;
 use std::sync::Arc;
@@ -145,6 +147,84 @@ fn analysis_agrees_with_plain_episodes_and_stays_under_its_bound() {
         "{total} vs {mean_recirc}"
     );
     assert_well_formed(&analysis_svg(&a));
+}
+
+#[test]
+fn findings_point_at_what_they_name_and_the_report_prints_each() {
+    // ring4 under High: conveyors among the most loaded, points starved for
+    // empties and recirculation, on 2 seeds.
+    let plant = Arc::new(Plant::load(std::path::Path::new("layouts/ring4.ron")).unwrap());
+    let c = Contender::with_rule("high", &plant).unwrap();
+    let a = analyze(
+        &plant,
+        &c,
+        &seeds(0, 2),
+        &ProgressBar::hidden(),
+        &mhs_des::resume::Cells::none(),
+    )
+    .unwrap();
+    let m = &a.measures;
+    for b in &a.findings.binding {
+        let (named, score) = match b.load {
+            Load::Point { point } => {
+                let p = &m.points[point];
+                (p.name.clone(), p.busy + p.blocked)
+            }
+            Load::Junction { junction } => {
+                let j = &m.junctions[junction];
+                (format!("junction {}", j.name), j.busy + j.blocked)
+            }
+            Load::Connector {
+                junction,
+                utilisation,
+            } => {
+                let j = &m.junctions[junction];
+                (
+                    format!("connector {}", j.connector),
+                    utilisation.max(j.connector_full),
+                )
+            }
+            Load::Conveyor {
+                segment,
+                utilisation,
+            } => {
+                let g = &m.segments[segment];
+                (
+                    format!("loop {} conveyor {}", g.loop_name, g.name),
+                    utilisation.max(g.full),
+                )
+            }
+        };
+        assert_eq!(named, b.resource);
+        assert_eq!(score, b.score, "{}", b.resource);
+    }
+    assert!(
+        (a.findings.binding.iter()).any(|b| matches!(b.load, Load::Conveyor { .. })),
+        "{:?}",
+        a.findings.binding
+    );
+    let starved = a.findings.notes.iter().find_map(|n| match n {
+        Note::Starved { points } => Some(points),
+        _ => None,
+    });
+    let starved = starved.expect("ring4 starves some point for empties");
+    assert!(starved.iter().all(|&i| m.points[i].starved >= 0.1));
+    assert!(starved
+        .windows(2)
+        .all(|w| m.points[w[0]].starved >= m.points[w[1]].starved));
+    // The text and the JSON carry the same sentences, in the same order.
+    let text = analysis_text(&a);
+    let json = serde_json::to_value(analysis_json(&a)).unwrap();
+    for (i, b) in a.findings.binding.iter().enumerate() {
+        let line = format!("  {}. {}\n", i + 1, binding_text(m, b));
+        assert!(text.contains(&line), "{line}");
+        assert_eq!(json["binding"][i]["text"], binding_text(m, b));
+        assert_eq!(json["binding"][i]["resource"], b.resource.as_str());
+    }
+    for (i, n) in a.findings.notes.iter().enumerate() {
+        assert!(text.contains(&format!("  * {}\n", note_text(m, n))));
+        assert_eq!(json["notes"][i]["text"], note_text(m, n));
+    }
 }
 
 #[test]

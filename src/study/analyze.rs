@@ -328,7 +328,9 @@ pub struct Findings {
 }
 
 /// Everything [`analyze`] finds; serialised as one object, the measures'
-/// fields then the findings'.
+/// fields then the findings' (`analyze --json` writes
+/// [`crate::render::analysis::analysis_json`], which adds each finding's
+/// sentence).
 #[derive(Debug, Clone, Serialize)]
 pub struct Analysis {
     /// What was measured.
