@@ -10,7 +10,7 @@ use super::common::{
 use super::resume;
 use crate::model::params::paths_help;
 use crate::model::plant::Plant;
-use crate::render::analysis::{analysis_svg, analysis_text, write_analysis_csv};
+use crate::render::analysis::{analysis_json, analysis_svg, analysis_text, write_analysis_csv};
 use crate::render::draw::{layout_svg, RunUse};
 use crate::render::plots::sweep_svg;
 use crate::render::report::write_json;
@@ -274,7 +274,7 @@ pub fn analyze_cmd(a: AnalyzeArgs) -> Result<()> {
     pb.finish_and_clear();
     cells.finish()?;
     print!("{}", analysis_text(&an));
-    a.out.save(Output::Json, |p| write_json(&an, p))?;
+    a.out.save(Output::Json, |p| write_json(&analysis_json(&an), p))?;
     a.out.save(Output::Csv, |p| write_analysis_csv(&an, p))?;
     a.out.save_text(Output::Svg, || analysis_svg(&an))
 }
