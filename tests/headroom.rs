@@ -466,7 +466,7 @@ fn refreshed_futures_are_new_reproducible_and_at_the_rates() {
     let goods_rate: f64 = p
         .incoming
         .iter()
-        .map(|&i| p.points[i as usize].arrival_rate_per_tick)
+        .map(|&i| p.points[i].arrival_rate_per_tick)
         .sum();
     let horizon = p.horizon as f64;
     for k in [&own, &a, &c] {

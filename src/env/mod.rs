@@ -89,11 +89,11 @@ pub fn n_actions(plant: &Plant, agent: usize) -> usize {
 pub fn action_mask(plant: &Plant, agent: usize) -> Vec<bool> {
     let n_in = plant.incoming.len();
     if agent < n_in {
-        let from = plant.points[plant.incoming[agent] as usize].node;
+        let from = plant.points[plant.incoming[agent]].node;
         plant
             .storages
             .iter()
-            .map(|&s| plant.distance(from, plant.points[s as usize].node) != Tick::MAX)
+            .map(|&s| plant.distance(from, plant.points[s].node) != Tick::MAX)
             .collect()
     } else {
         vec![true; JUNCTION_ACTIONS]

@@ -43,7 +43,7 @@ impl StorageFeatures {
         let loop_of: Vec<usize> = plant
             .storages
             .iter()
-            .map(|&p| plant.points[p as usize].loop_id as usize)
+            .map(|&p| plant.points[p].loop_id.index())
             .collect();
         let mut loop_members = vec![Vec::new(); nl];
         for (k, &l) in loop_of.iter().enumerate() {
@@ -54,13 +54,13 @@ impl StorageFeatures {
         let max_hops = plant.loop_hops.iter().copied().max().unwrap_or(0).max(1) as f32;
         let mut stat = Vec::with_capacity(plant.incoming.len() * ns * N_STATIC);
         for &ip in &plant.incoming {
-            let ipt = &plant.points[ip as usize];
-            let own = ipt.loop_id as usize;
+            let ipt = &plant.points[ip];
+            let own = ipt.loop_id.index();
             let d: Vec<f32> = plant
                 .storages
                 .iter()
                 .map(|&p| {
-                    let t = plant.distance(ipt.node, plant.points[p as usize].node);
+                    let t = plant.distance(ipt.node, plant.points[p].node);
                     if t == crate::model::plant::Tick::MAX {
                         0.0
                     } else {

@@ -4,9 +4,11 @@
 //! points, junctions and merges, edges are segments and connectors weighted by
 //! their travel ticks. Shortest paths are computed here, so that at run time a
 //! routing decision is a table lookup and an order assignment a scan of a
-//! pre-sorted list. Everything is indexed by `u32`; a [`Plant`] is built once
-//! and shared (`Arc<Plant>`) by every episode and thread.
+//! pre-sorted list. Everything is indexed by a typed `u32` id
+//! ([`crate::model::ids`]); a [`Plant`] is built once and shared
+//! (`Arc<Plant>`) by every episode and thread.
 
+pub use crate::model::ids::{JunctionId, LoopId, MergeId, NodeId, PalletId, PointId, SegmentId};
 use crate::model::layout::{capacity, ticks, Layout, LayoutError, Loop, Node, NodeKind, Problem};
 use petgraph::algo::dijkstra;
 use petgraph::graph::{DiGraph, NodeIndex};
@@ -17,7 +19,8 @@ pub type Tick = i64;
 
 pub use crate::model::layout::{TICKS_PER_HOUR, TICKS_PER_SECOND};
 
-/// Sentinel for "no index".
+/// Sentinel for "no index" where an id is a bare `u32` (the event log, the
+/// Python API); typed ids have their own `NONE` of the same value.
 pub const NONE: u32 = u32::MAX;
 
 /// The layout of an agent's observation (docs/semantics.md): the agent id,
@@ -127,11 +130,11 @@ impl std::fmt::Display for PointKind {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum NodeRole {
     /// Index into [`Plant::points`].
-    Point(u32),
+    Point(PointId),
     /// Index into [`Plant::junctions`].
-    Junction(u32),
+    Junction(JunctionId),
     /// Index into [`Plant::merges`].
-    Merge(u32),
+    Merge(MergeId),
 }
 
 /// A node of the network.
@@ -140,22 +143,22 @@ pub struct NodeInfo {
     /// Name from the layout.
     pub name: String,
     /// Loop index.
-    pub loop_id: u32,
+    pub loop_id: LoopId,
     /// What it is.
     pub role: NodeRole,
     /// Segment ending at this node on its loop.
-    pub seg_in: u32,
+    pub seg_in: SegmentId,
     /// Segment leaving this node on its loop.
-    pub seg_out: u32,
+    pub seg_out: SegmentId,
 }
 
 /// An accumulating conveyor piece: a loop segment or a connector.
 #[derive(Debug, Clone)]
 pub struct Segment {
     /// Node at the start.
-    pub from: u32,
+    pub from: NodeId,
     /// Node at the end.
-    pub to: u32,
+    pub to: NodeId,
     /// Most pallets on it at once.
     pub cap: u32,
     /// Ticks from entry to the end when unobstructed.
@@ -164,16 +167,16 @@ pub struct Segment {
     pub headway: Tick,
     /// Length in metres.
     pub length: f64,
-    /// Loop it belongs to, or [`NONE`] for a connector.
-    pub loop_id: u32,
-    /// Junction index for a connector, [`NONE`] otherwise.
-    pub connector_of: u32,
+    /// Loop it belongs to, or [`LoopId::NONE`] for a connector.
+    pub loop_id: LoopId,
+    /// Junction index for a connector, [`JunctionId::NONE`] otherwise.
+    pub connector_of: JunctionId,
 }
 
 impl Segment {
     /// Whether this is a connector between loops.
     pub fn is_connector(&self) -> bool {
-        self.connector_of != NONE
+        !self.connector_of.is_none()
     }
 }
 
@@ -181,7 +184,7 @@ impl Segment {
 #[derive(Debug, Clone)]
 pub struct Point {
     /// Node index.
-    pub node: u32,
+    pub node: NodeId,
     /// Kind.
     pub kind: PointKind,
     /// Processing ticks per pallet.
@@ -189,11 +192,11 @@ pub struct Point {
     /// Buffer capacity (the pallet in process included).
     pub buffer: u32,
     /// Segment whose end is this point.
-    pub seg_in: u32,
+    pub seg_in: SegmentId,
     /// Segment this point releases onto.
-    pub seg_out: u32,
+    pub seg_out: SegmentId,
     /// Loop index.
-    pub loop_id: u32,
+    pub loop_id: LoopId,
     /// Index within its kind (incoming agent id, storage action, outgoing id).
     pub local: u32,
     /// Goods per tick (incoming).
@@ -208,32 +211,32 @@ pub struct Point {
 #[derive(Debug, Clone)]
 pub struct Junction {
     /// Node index.
-    pub node: u32,
+    pub node: NodeId,
     /// Service ticks.
     pub process: Tick,
     /// Loop segment feeding it.
-    pub seg_in: u32,
+    pub seg_in: SegmentId,
     /// Output 0: stay on the loop.
-    pub seg_stay: u32,
+    pub seg_stay: SegmentId,
     /// Output 1: the connector.
-    pub seg_cross: u32,
+    pub seg_cross: SegmentId,
     /// Its loop.
-    pub loop_id: u32,
+    pub loop_id: LoopId,
     /// The loop its connector leads to.
-    pub other_loop: u32,
+    pub other_loop: LoopId,
 }
 
 /// Where a connector joins a loop.
 #[derive(Debug, Clone)]
 pub struct Merge {
     /// Node index.
-    pub node: u32,
+    pub node: NodeId,
     /// Loop segment feeding it (priority traffic).
-    pub seg_loop: u32,
+    pub seg_loop: SegmentId,
     /// Connector feeding it.
-    pub seg_conn: u32,
+    pub seg_conn: SegmentId,
     /// Segment leaving it.
-    pub seg_out: u32,
+    pub seg_out: SegmentId,
 }
 
 /// A loop.
@@ -244,7 +247,7 @@ pub struct LoopInfo {
     /// Circumference in metres.
     pub length: f64,
     /// Its segments, in travel order.
-    pub segments: Vec<u32>,
+    pub segments: Vec<SegmentId>,
     /// Storage indices (actions) on it.
     pub storages: Vec<u32>,
 }
@@ -277,14 +280,14 @@ pub struct Plant {
     /// Loops.
     pub loops: Vec<LoopInfo>,
     /// Point index of each incoming agent.
-    pub incoming: Vec<u32>,
+    pub incoming: Vec<PointId>,
     /// Point index of each storage action.
-    pub storages: Vec<u32>,
+    pub storages: Vec<PointId>,
     /// Loop of each storage action (what heuristics ask per decision, kept
     /// flat so that they need not go through `points`).
-    pub storage_loop: Vec<u32>,
+    pub storage_loop: Vec<LoopId>,
     /// Point index of each outgoing point.
-    pub outgoing: Vec<u32>,
+    pub outgoing: Vec<PointId>,
     /// `dist[a * n + b]`: static travel ticks from node a to node b (segments'
     /// travel plus each junction's service on the way), `Tick::MAX` if none.
     pub dist: Vec<Tick>,
@@ -301,7 +304,16 @@ pub struct Plant {
     /// Initial pallets per segment.
     pub initial: Vec<u32>,
     /// The network itself (node weights = node indices, edge weights = segment indices).
-    pub graph: DiGraph<u32, u32>,
+    pub graph: DiGraph<NodeId, SegmentId>,
+}
+
+crate::model::ids::indexed_by! {
+    NodeId => NodeInfo;
+    SegmentId => Segment;
+    PointId => Point;
+    JunctionId => Junction;
+    MergeId => Merge;
+    LoopId => LoopInfo;
 }
 
 /// `loops[l].nodes[n]` -> (l, n).
@@ -381,13 +393,13 @@ impl Plant {
     }
 
     /// Static travel ticks from node a to node b.
-    pub fn distance(&self, a: u32, b: u32) -> Tick {
-        self.dist[a as usize * self.nodes.len() + b as usize]
+    pub fn distance(&self, a: NodeId, b: NodeId) -> Tick {
+        self.dist[a.index() * self.nodes.len() + b.index()]
     }
 
     /// Name of point p.
-    pub fn point_name(&self, p: u32) -> &str {
-        &self.nodes[self.points[p as usize].node as usize].name
+    pub fn point_name(&self, p: PointId) -> &str {
+        &self.nodes[self.points[p].node].name
     }
 
     /// Name of the agent with global id `a`.
@@ -396,7 +408,7 @@ impl Plant {
             self.point_name(self.incoming[a])
         } else {
             let j = &self.junctions[a - self.incoming.len()];
-            &self.nodes[j.node as usize].name
+            &self.nodes[j.node].name
         }
     }
 
@@ -428,7 +440,7 @@ impl Plant {
         let storage_loop = parts
             .storages
             .iter()
-            .map(|&p| parts.points[p as usize].loop_id)
+            .map(|&p| parts.points[p].loop_id)
             .collect();
         let Parts {
             nodes,
@@ -511,12 +523,12 @@ impl Plant {
             let cap: u64 = l
                 .segments
                 .iter()
-                .map(|&x| u64::from(self.segments[x as usize].cap))
+                .map(|&x| u64::from(self.segments[x].cap))
                 .sum();
             let lap: Tick = l
                 .segments
                 .iter()
-                .map(|&x| self.segments[x as usize].travel)
+                .map(|&x| self.segments[x].travel)
                 .sum();
             let _ = writeln!(
                 s,
@@ -529,12 +541,12 @@ impl Plant {
             );
         }
         for j in &self.junctions {
-            let c = &self.segments[j.seg_cross as usize];
+            let c = &self.segments[j.seg_cross];
             let _ = writeln!(
                 s,
                 "  connector {} -> {}: {} m, cap {}, {:.1} s",
-                self.nodes[c.from as usize].name,
-                self.nodes[c.to as usize].name,
+                self.nodes[c.from].name,
+                self.nodes[c.to].name,
                 c.length,
                 c.cap,
                 c.travel as f64 / TICKS_PER_SECOND
@@ -544,7 +556,7 @@ impl Plant {
         let mut max_in_st = 0;
         for &i in &self.incoming {
             for &st in &self.storages {
-                let d = self.distance(self.points[i as usize].node, self.points[st as usize].node);
+                let d = self.distance(self.points[i].node, self.points[st].node);
                 min_in_st = min_in_st.min(d);
                 max_in_st = max_in_st.max(d);
             }
@@ -560,7 +572,7 @@ impl Plant {
                 s,
                 "  {}: {:.0}% of orders, nearest storage {} at {:.1} s",
                 self.point_name(o),
-                self.points[o as usize].demand_weight * 100.0,
+                self.points[o].demand_weight * 100.0,
                 self.point_name(self.storages[self.order_pref[k][0] as usize]),
                 self.order_dist[k][0] as f64 / TICKS_PER_SECOND
             );
@@ -576,9 +588,9 @@ struct Parts {
     segments: Vec<Segment>,
     points: Vec<Point>,
     loops: Vec<LoopInfo>,
-    incoming: Vec<u32>,
-    storages: Vec<u32>,
-    outgoing: Vec<u32>,
+    incoming: Vec<PointId>,
+    storages: Vec<PointId>,
+    outgoing: Vec<PointId>,
     /// Junction and merge nodes met on the loops, to check that every one
     /// got its connector.
     junction_nodes: usize,
@@ -612,10 +624,10 @@ impl Parts {
         // A node's incoming segment is only known once its predecessor's
         // segment exists (the first node's: once the loop closes).
         for (s, seg) in parts.segments.iter().enumerate() {
-            parts.nodes[seg.to as usize].seg_in = s as u32;
+            parts.nodes[seg.to].seg_in = SegmentId::at(s);
         }
         for p in parts.points.iter_mut() {
-            p.seg_in = parts.nodes[p.node as usize].seg_in;
+            p.seg_in = parts.nodes[p.node].seg_in;
         }
         parts
     }
@@ -624,8 +636,9 @@ impl Parts {
     fn add_loop(&mut self, layout: &Layout, li: usize, lp: &Loop, demand_total: f64) {
         let pitch = layout.conveyor.pitch;
         let speed = lp.speed.unwrap_or(layout.conveyor.speed);
-        let first = self.nodes.len() as u32;
+        let first = self.nodes.len();
         let k = lp.nodes.len();
+        let loop_id = LoopId::at(li);
         let mut info = LoopInfo {
             name: lp.name.clone(),
             length: lp.length,
@@ -633,14 +646,14 @@ impl Parts {
             storages: Vec::new(),
         };
         for (ni, n) in lp.nodes.iter().enumerate() {
-            let id = first + ni as u32;
-            let next = first + ((ni + 1) % k) as u32;
+            let id = NodeId::at(first + ni);
+            let next = NodeId::at(first + (ni + 1) % k);
             let len = if ni + 1 < k {
                 lp.nodes[ni + 1].at - n.at
             } else {
                 lp.length - n.at + lp.nodes[0].at
             };
-            let seg = self.segments.len() as u32;
+            let seg = SegmentId::at(self.segments.len());
             self.segments.push(Segment {
                 from: id,
                 to: next,
@@ -648,14 +661,14 @@ impl Parts {
                 travel: ticks(len / speed).max(1),
                 headway: ticks(pitch / speed).max(1),
                 length: len,
-                loop_id: li as u32,
-                connector_of: NONE,
+                loop_id,
+                connector_of: JunctionId::NONE,
             });
             info.segments.push(seg);
             // Junctions and merges get their indices from their connectors.
             let role = match n.kind {
                 NodeKind::Incoming | NodeKind::Storage | NodeKind::Outgoing => {
-                    let p = self.add_point(layout, n, li, id, seg, demand_total);
+                    let p = self.add_point(layout, n, loop_id, id, seg, demand_total);
                     if n.kind == NodeKind::Storage {
                         info.storages.push(self.storages.len() as u32 - 1);
                     }
@@ -663,18 +676,18 @@ impl Parts {
                 }
                 NodeKind::Junction => {
                     self.junction_nodes += 1;
-                    NodeRole::Junction(NONE)
+                    NodeRole::Junction(JunctionId::NONE)
                 }
                 NodeKind::Merge => {
                     self.merge_nodes += 1;
-                    NodeRole::Merge(NONE)
+                    NodeRole::Merge(MergeId::NONE)
                 }
             };
             self.nodes.push(NodeInfo {
                 name: n.name.clone(),
-                loop_id: li as u32,
+                loop_id,
                 role,
-                seg_in: NONE,
+                seg_in: SegmentId::NONE,
                 seg_out: seg,
             });
         }
@@ -687,12 +700,12 @@ impl Parts {
         &mut self,
         layout: &Layout,
         n: &Node,
-        li: usize,
-        id: u32,
-        seg: u32,
+        loop_id: LoopId,
+        id: NodeId,
+        seg: SegmentId,
         demand_total: f64,
-    ) -> u32 {
-        let p = self.points.len() as u32;
+    ) -> PointId {
+        let p = PointId::at(self.points.len());
         let (kind, process, buffer, local) = match n.kind {
             NodeKind::Incoming => {
                 self.incoming.push(p);
@@ -727,9 +740,9 @@ impl Parts {
             kind,
             process: ticks(process),
             buffer,
-            seg_in: NONE,
+            seg_in: SegmentId::NONE,
             seg_out: seg,
-            loop_id: li as u32,
+            loop_id,
             local: local as u32,
             arrival_rate_per_tick: n
                 .arrivals_per_hour
@@ -745,13 +758,12 @@ impl Parts {
         p
     }
 
-    /// Index of the node named `name`, [`NONE`] if there is none.
-    fn node_by_name(&self, name: &str) -> u32 {
+    /// Index of the node named `name`, [`NodeId::NONE`] if there is none.
+    fn node_by_name(&self, name: &str) -> NodeId {
         self.nodes
             .iter()
             .position(|n| n.name == name)
-            .map(|i| i as u32)
-            .unwrap_or(NONE)
+            .map_or(NodeId::NONE, NodeId::at)
     }
 
     /// The connector segments (after the loop segments), and the junction
@@ -764,7 +776,8 @@ impl Parts {
             let jn = self.node_by_name(&c.from);
             let mn = self.node_by_name(&c.to);
             let speed = c.speed.unwrap_or(layout.conveyor.speed);
-            let seg = self.segments.len() as u32;
+            let seg = SegmentId::at(self.segments.len());
+            let ji = JunctionId::at(ci);
             self.segments.push(Segment {
                 from: jn,
                 to: mn,
@@ -772,11 +785,10 @@ impl Parts {
                 travel: ticks(c.length / speed).max(1),
                 headway: ticks(pitch / speed).max(1),
                 length: c.length,
-                loop_id: NONE,
-                connector_of: ci as u32,
+                loop_id: LoopId::NONE,
+                connector_of: ji,
             });
-            let jl = self.nodes[jn as usize].loop_id;
-            let ml = self.nodes[mn as usize].loop_id;
+            let (j_node, m_node) = (&self.nodes[jn], &self.nodes[mn]);
             let jdef = layout
                 .loops
                 .iter()
@@ -787,39 +799,39 @@ impl Parts {
             junctions.push(Junction {
                 node: jn,
                 process: ticks(jdef),
-                seg_in: self.nodes[jn as usize].seg_in,
-                seg_stay: self.nodes[jn as usize].seg_out,
+                seg_in: j_node.seg_in,
+                seg_stay: j_node.seg_out,
                 seg_cross: seg,
-                loop_id: jl,
-                other_loop: ml,
+                loop_id: j_node.loop_id,
+                other_loop: m_node.loop_id,
             });
             merges.push(Merge {
                 node: mn,
-                seg_loop: self.nodes[mn as usize].seg_in,
+                seg_loop: m_node.seg_in,
                 seg_conn: seg,
-                seg_out: self.nodes[mn as usize].seg_out,
+                seg_out: m_node.seg_out,
             });
-            self.nodes[jn as usize].role = NodeRole::Junction(ci as u32);
-            self.nodes[mn as usize].role = NodeRole::Merge(ci as u32);
+            self.nodes[jn].role = NodeRole::Junction(ji);
+            self.nodes[mn].role = NodeRole::Merge(MergeId::at(ci));
         }
         (junctions, merges)
     }
 
     /// The network, and all-pairs static travel times over it (see
     /// [`Plant::dist`]).
-    fn travel_times(&self, junctions: &[Junction]) -> (DiGraph<u32, u32>, Vec<Tick>) {
+    fn travel_times(&self, junctions: &[Junction]) -> (DiGraph<NodeId, SegmentId>, Vec<Tick>) {
         let (nodes, segments) = (&self.nodes, &self.segments);
-        let mut graph: DiGraph<u32, u32> = DiGraph::new();
-        let idx: Vec<NodeIndex> = (0..nodes.len()).map(|i| graph.add_node(i as u32)).collect();
+        let mut graph: DiGraph<NodeId, SegmentId> = DiGraph::new();
+        let idx: Vec<NodeIndex> = NodeId::all(nodes.len()).map(|i| graph.add_node(i)).collect();
         for (s, seg) in segments.iter().enumerate() {
-            graph.add_edge(idx[seg.from as usize], idx[seg.to as usize], s as u32);
+            graph.add_edge(idx[seg.from.index()], idx[seg.to.index()], SegmentId::at(s));
         }
         let n = nodes.len();
-        let edge_cost = |s: u32| -> Tick {
-            let seg = &segments[s as usize];
-            let from = &nodes[seg.from as usize];
+        let edge_cost = |s: SegmentId| -> Tick {
+            let seg = &segments[s];
+            let from = &nodes[seg.from];
             let service = match from.role {
-                NodeRole::Junction(j) => junctions[j as usize].process,
+                NodeRole::Junction(j) => junctions[j].process,
                 _ => 0,
             };
             seg.travel + service
@@ -843,8 +855,8 @@ impl Parts {
             let missing: Vec<&NodeInfo> = self
                 .points
                 .iter()
-                .filter(|b| dist[a.node as usize * n + b.node as usize] == Tick::MAX)
-                .map(|b| &self.nodes[b.node as usize])
+                .filter(|b| dist[a.node.index() * n + b.node.index()] == Tick::MAX)
+                .map(|b| &self.nodes[b.node])
                 .collect();
             if !missing.is_empty() {
                 problems.push(self.unreachable(a, &missing));
@@ -862,31 +874,31 @@ impl Parts {
             .iter()
             .position(|x| x.loop_id == a.loop_id)
             .unwrap_or(0);
-        let own = &loops[a.loop_id as usize].name;
+        let own = &loops[a.loop_id].name;
         let names: Vec<&str> = missing.iter().map(|b| b.name.as_str()).collect();
         let mut other: Vec<&str> = missing
             .iter()
             .filter(|b| b.loop_id != a.loop_id)
-            .map(|b| loops[b.loop_id as usize].name.as_str())
+            .map(|b| loops[b.loop_id].name.as_str())
             .collect();
         other.sort_unstable();
         other.dedup();
         let message = if other.is_empty() {
             format!(
                 "{} cannot reach {} on its own loop {own}: travel times too long to represent",
-                nodes[a.node as usize].name,
+                nodes[a.node].name,
                 names.join(", ")
             )
         } else {
             format!(
                 "{} cannot reach {}: no chain of connectors leads from loop {own} to loop {}; add a connector between their loops",
-                nodes[a.node as usize].name,
+                nodes[a.node].name,
                 names.join(", "),
                 other.join(", ")
             )
         };
         Problem {
-            path: format!("loops[{}].nodes[{}]", a.loop_id, a.node as usize - first),
+            path: format!("loops[{}].nodes[{}]", a.loop_id, a.node.index() - first),
             line: None,
             message,
         }
@@ -900,9 +912,8 @@ impl Parts {
         let mut route = vec![0u8; junctions.len() * np];
         for (j, jn) in junctions.iter().enumerate() {
             for (p, pt) in points.iter().enumerate() {
-                let stay_to = segments[jn.seg_stay as usize].to as usize;
-                let cross_to = segments[jn.seg_cross as usize].to as usize;
-                let tgt = pt.node as usize;
+                let (stay, cross) = (&segments[jn.seg_stay], &segments[jn.seg_cross]);
+                let tgt = pt.node.index();
                 let via = |first: Tick, from: usize| {
                     let rest = dist[from * n + tgt];
                     if rest == Tick::MAX {
@@ -911,8 +922,8 @@ impl Parts {
                         first + rest
                     }
                 };
-                let d_stay = via(segments[jn.seg_stay as usize].travel, stay_to);
-                let d_cross = via(segments[jn.seg_cross as usize].travel, cross_to);
+                let d_stay = via(stay.travel, stay.to.index());
+                let d_cross = via(cross.travel, cross.to.index());
                 route[j * np + p] = u8::from(d_cross < d_stay);
             }
         }
@@ -927,12 +938,12 @@ impl Parts {
         let mut order_pref = Vec::new();
         let mut order_dist = Vec::new();
         for &o in &self.outgoing {
-            let on = points[o as usize].node as usize;
+            let on = points[o].node.index();
             let mut v: Vec<(Tick, u32)> = self
                 .storages
                 .iter()
                 .enumerate()
-                .map(|(k, &s)| (dist[points[s as usize].node as usize * n + on], k as u32))
+                .map(|(k, &s)| (dist[points[s].node.index() * n + on], k as u32))
                 .collect();
             v.sort();
             order_dist.push(v.iter().map(|x| x.0).collect());
@@ -954,8 +965,8 @@ fn loop_hops(nl: usize, junctions: &[Junction]) -> Vec<u32> {
             hops += 1;
             let mut next = Vec::new();
             for &l in &frontier {
-                for j in junctions.iter().filter(|j| j.loop_id as usize == l) {
-                    let b = j.other_loop as usize;
+                for j in junctions.iter().filter(|j| j.loop_id.index() == l) {
+                    let b = j.other_loop.index();
                     if loop_hops[a * nl + b] == u32::MAX {
                         loop_hops[a * nl + b] = hops;
                         next.push(b);

@@ -8,7 +8,7 @@
 //! typed [`View`] of the plant; it never mutates the plant.
 
 use crate::decision::{AgentClass, Decision, DispatchPolicy, View};
-use crate::model::plant::Plant;
+use crate::model::plant::{LoopId, Plant};
 use crate::rng::Stream;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
@@ -85,14 +85,14 @@ impl DispatchPolicy for Heuristic {
                 match self {
                     Heuristic::JunctionRandom => rng.gen_range(0..2),
                     _ => {
-                        let own = v.loop_pallets[jn.loop_id as usize];
-                        let other = v.loop_pallets[jn.other_loop as usize];
+                        let own = v.loop_pallets[jn.loop_id.index()];
+                        let other = v.loop_pallets[jn.other_loop.index()];
                         u32::from(other < own)
                     }
                 }
             }
             AgentClass::Incoming => {
-                let own = plant.points[plant.incoming[d.pending.local as usize] as usize].loop_id;
+                let own = plant.points[plant.incoming[d.pending.local as usize]].loop_id;
                 match *self {
                     Heuristic::Random => rng.gen_range(0..plant.storages.len() as u32),
                     Heuristic::Low => low(plant, own, rng),
@@ -108,8 +108,8 @@ impl DispatchPolicy for Heuristic {
     }
 }
 
-fn low(plant: &Plant, own: u32, rng: &mut Stream) -> u32 {
-    let set = &plant.loops[own as usize].storages;
+fn low(plant: &Plant, own: LoopId, rng: &mut Stream) -> u32 {
+    let set = &plant.loops[own].storages;
     if set.is_empty() {
         return rng.gen_range(0..plant.storages.len() as u32);
     }
@@ -129,7 +129,7 @@ fn argmin(set: impl Iterator<Item = u32>, key: impl Fn(u32) -> i64) -> Option<u3
 }
 
 /// Medium. Cost: O(storages + loops), no allocation.
-fn medium(v: &View<'_>, own: u32, c1: f64, c_l: f64) -> u32 {
+fn medium(v: &View<'_>, own: LoopId, c1: f64, c_l: f64) -> u32 {
     let plant = v.plant;
     let ns = plant.storages.len() as u32;
     let passes = |k: u32| v.in_s[k as usize] as f64 <= c1;
@@ -156,13 +156,13 @@ fn medium(v: &View<'_>, own: u32, c1: f64, c_l: f64) -> u32 {
         } else {
             0.0
         };
-        let hops = plant.loop_hops[own as usize * nl + l];
+        let hops = plant.loop_hops[own.index() * nl + l];
         let cost = norm + c_l * hops as f64;
         if best.is_none_or(|(bc, bh, _)| cost < bc || (cost == bc && hops < bh)) {
             best = Some((cost, hops, l));
         }
     }
-    let l = best.map(|b| b.2).unwrap_or(own as usize);
+    let l = best.map(|b| b.2).unwrap_or(own.index());
     argmin(
         plant.loops[l].storages.iter().copied().filter(|&k| keep(k)),
         |k| v.in_s[k as usize] as i64,
@@ -187,9 +187,9 @@ impl Best {
 
 /// High. Cost: one pass over the storages (O(storages + loops)), no
 /// allocation.
-fn high(v: &View<'_>, own: u32, c1: f64, c2: f64, c3: f64) -> u32 {
+fn high(v: &View<'_>, own: LoopId, c1: f64, c2: f64, c3: f64) -> u32 {
     let plant = v.plant;
-    let x_same_n = v.loop_in(own as usize);
+    let x_same_n = v.loop_in(own.index());
     // Every storage is on exactly one loop, so the other loops hold the rest
     // (integer sums, exact in f64).
     let total: u32 = v.in_s.iter().sum();

@@ -258,7 +258,7 @@ pub(crate) fn incoming_row(
     travel: Tick,
     other_loop: bool,
 ) -> [f64; NI] {
-    let l = v.plant.points[v.plant.storages[k] as usize].loop_id as usize;
+    let l = v.plant.points[v.plant.storages[k]].loop_id.index();
     [
         v.in_s[k] as f64,
         v.out_s[k] as f64,
@@ -276,7 +276,7 @@ pub(crate) fn incoming_row(
 pub(crate) fn junction_row(v: &crate::decision::View<'_>, local: usize) -> [f64; NJ] {
     let p = v.plant;
     let jn = &p.junctions[local];
-    let (own, other) = (jn.loop_id as usize, jn.other_loop as usize);
+    let (own, other) = (jn.loop_id.index(), jn.other_loop.index());
     let demand = |l: usize| -> f64 {
         p.loops[l]
             .storages
@@ -320,9 +320,9 @@ impl Scorer {
         let mut travel = Vec::new();
         let mut other = Vec::new();
         for &i in &plant.incoming {
-            let ip = &plant.points[i as usize];
+            let ip = &plant.points[i];
             for &s in &plant.storages {
-                let pt = &plant.points[s as usize];
+                let pt = &plant.points[s];
                 travel.push(plant.distance(ip.node, pt.node));
                 other.push(pt.loop_id != ip.loop_id);
             }
@@ -362,7 +362,7 @@ impl Scorer {
         if travel == Tick::MAX {
             return None;
         }
-        let l = v.plant.points[v.plant.storages[k] as usize].loop_id as usize;
+        let l = v.plant.points[v.plant.storages[k]].loop_id.index();
         let f = incoming_row(v, k, self.loop_in[l], travel, self.other[local * ns + k]);
         let ts = &self.w.tensors;
         let mut s = f64::from(ts[t::IN_BIAS][k]);

@@ -8,7 +8,7 @@
 //! direction is clockwise on every loop.
 
 use crate::model::layout::Layout;
-use crate::model::plant::{NodeRole, Plant, PointKind};
+use crate::model::plant::{NodeRole, Plant, PointId, PointKind};
 use crate::render::svg::{num, ramp, ramp_legend, Anchor, Svg};
 use serde::Deserialize;
 use std::collections::HashMap;
@@ -105,7 +105,7 @@ impl RunUse {
             file: file.clone(),
             reason,
         })?;
-        let known = (0..plant.points.len() as u32)
+        let known = PointId::all(plant.points.len())
             .filter(|&p| r.points.iter().any(|x| x.name == plant.point_name(p)))
             .count();
         if known == 0 {
@@ -197,12 +197,12 @@ fn rotations(plant: &Plant, tracks: &[Track], frac: &[f64]) -> Vec<f64> {
         .junctions
         .iter()
         .map(|j| {
-            let c = &plant.segments[j.seg_cross as usize];
+            let c = &plant.segments[j.seg_cross];
             (
-                plant.nodes[c.from as usize].loop_id as usize,
-                frac[c.from as usize],
-                plant.nodes[c.to as usize].loop_id as usize,
-                frac[c.to as usize],
+                plant.nodes[c.from].loop_id.index(),
+                frac[c.from.index()],
+                plant.nodes[c.to].loop_id.index(),
+                frac[c.to.index()],
             )
         })
         .collect();
@@ -447,7 +447,7 @@ pub fn geometry(plant: &Plant) -> Geometry {
     let rot = rotations(plant, &tracks, &frac);
     let nodes = (0..plant.nodes.len())
         .map(|n| {
-            let l = plant.nodes[n].loop_id as usize;
+            let l = plant.nodes[n].loop_id.index();
             tracks[l].at(frac[n] + rot[l])
         })
         .collect();
@@ -469,12 +469,12 @@ fn connector_paths(plant: &Plant, g: &Geometry) -> Vec<ConnectorPath> {
     let mut lanes = 0;
     let mut out = Vec::with_capacity(plant.junctions.len());
     for j in &plant.junctions {
-        let c = &plant.segments[j.seg_cross as usize];
-        let ((x0, y0), (n0x, n0y)) = g.nodes[c.from as usize];
-        let ((x1, y1), (n1x, n1y)) = g.nodes[c.to as usize];
+        let c = &plant.segments[j.seg_cross];
+        let ((x0, y0), (n0x, n0y)) = g.nodes[c.from.index()];
+        let ((x1, y1), (n1x, n1y)) = g.nodes[c.to.index()];
         let (la, lb) = (
-            plant.nodes[c.from as usize].loop_id as usize,
-            plant.nodes[c.to as usize].loop_id as usize,
+            plant.nodes[c.from].loop_id.index(),
+            plant.nodes[c.to].loop_id.index(),
         );
         let crosses = g.tracks.iter().enumerate().any(|(l, t)| {
             l != la
@@ -539,10 +539,10 @@ impl Geometry {
     pub fn segment_path(&self, plant: &Plant, s: usize) -> Vec<(f64, f64)> {
         let seg = &plant.segments[s];
         if seg.is_connector() {
-            return self.connectors[seg.connector_of as usize].polyline();
+            return self.connectors[seg.connector_of.index()].polyline();
         }
-        let l = seg.loop_id as usize;
-        let (a, b) = (self.frac[seg.from as usize], self.frac[seg.to as usize]);
+        let l = seg.loop_id.index();
+        let (a, b) = (self.frac[seg.from.index()], self.frac[seg.to.index()]);
         // The segment into a loop's first node wraps past the lap's end.
         let b = if b <= a { b + 1.0 } else { b };
         let t = &self.tracks[l];
@@ -566,8 +566,8 @@ pub fn layout_svg(plant: &Plant, run: Option<&RunUse>) -> String {
         .map(|r| r.junctions.iter().map(|j| (j.name.as_str(), j)).collect())
         .unwrap_or_default();
     for (j, path) in plant.junctions.iter().zip(&g.connectors) {
-        let c = &plant.segments[j.seg_cross as usize];
-        let jname = &plant.nodes[j.node as usize].name;
+        let c = &plant.segments[j.seg_cross];
+        let jname = &plant.nodes[j.node].name;
         let label = match conn_use.get(jname.as_str()) {
             Some(u) => format!("cap {}, avg {:.1}", c.cap, u.mean_connector),
             None => format!("cap {}", c.cap),
@@ -659,7 +659,7 @@ fn draw_loops(s: &mut Svg, plant: &Plant, g: &Geometry) {
         let cap: u32 = lp
             .segments
             .iter()
-            .map(|&x| plant.segments[x as usize].cap)
+            .map(|&x| plant.segments[x].cap)
             .sum();
         s.text_attrs(
             t.cx,
@@ -752,7 +752,7 @@ fn draw_connector(s: &mut Svg, path: &ConnectorPath, label: &str) {
 pub fn node_role(plant: &Plant, n: usize) -> (&'static str, Option<PointKind>) {
     match plant.nodes[n].role {
         NodeRole::Point(p) => {
-            let k = plant.points[p as usize].kind;
+            let k = plant.points[p].kind;
             (
                 match k {
                     PointKind::Incoming => "incoming",

@@ -161,7 +161,7 @@ fn junction_decisions(plant: &Plant, log: &[LogRecord]) -> Vec<[i64; 5]> {
                     } else {
                         jn.seg_stay
                     };
-                    out[k][3] = i64::from(r.entity != chosen);
+                    out[k][3] = i64::from(r.entity != chosen.raw());
                     out[k][4] = r.tick;
                 }
             }
@@ -284,7 +284,7 @@ fn plant_parts(plant: &Plant) -> (Vec<SegOut>, Vec<PointOut>, Vec<JunctionOut>) 
                     .collect(),
                 cap: seg.cap,
                 travel: seg.travel,
-                loop_id: opt(seg.loop_id),
+                loop_id: opt(seg.loop_id.raw()),
             }
         })
         .collect();
@@ -292,10 +292,10 @@ fn plant_parts(plant: &Plant) -> (Vec<SegOut>, Vec<PointOut>, Vec<JunctionOut>) 
         .points
         .iter()
         .map(|pt| {
-            let ((x, y), (nx, ny)) = g.nodes[pt.node as usize];
+            let ((x, y), (nx, ny)) = g.nodes[pt.node.index()];
             PointOut {
-                name: plant.nodes[pt.node as usize].name.clone(),
-                kind: node_role(plant, pt.node as usize).0,
+                name: plant.nodes[pt.node].name.clone(),
+                kind: node_role(plant, pt.node.index()).0,
                 x: r1(x),
                 y: r1(y),
                 nx: r1(nx * 100.0) / 100.0,
@@ -308,13 +308,13 @@ fn plant_parts(plant: &Plant) -> (Vec<SegOut>, Vec<PointOut>, Vec<JunctionOut>) 
         .junctions
         .iter()
         .map(|j| {
-            let ((x, y), _) = g.nodes[j.node as usize];
+            let ((x, y), _) = g.nodes[j.node.index()];
             JunctionOut {
-                name: plant.nodes[j.node as usize].name.clone(),
+                name: plant.nodes[j.node].name.clone(),
                 x: r1(x),
                 y: r1(y),
-                stay: j.seg_stay,
-                cross: j.seg_cross,
+                stay: j.seg_stay.raw(),
+                cross: j.seg_cross.raw(),
             }
         })
         .collect();
@@ -345,7 +345,7 @@ fn data(plant: &Plant, rec: &Recording, title: &str, max: usize) -> Data {
         .iter()
         .map(|j| {
             rec.segments
-                .get(j.seg_cross as usize)
+                .get(j.seg_cross.index())
                 .cloned()
                 .unwrap_or_default()
         })

@@ -16,7 +16,7 @@
 
 use crate::decision::{AgentClass, Pending, View};
 use crate::decision::{Decision, DispatchPolicy};
-use crate::model::plant::{NodeRole, Plant, PointKind, Tick, TICKS_PER_SECOND};
+use crate::model::plant::{NodeRole, Plant, PointId, PointKind, Tick, TICKS_PER_SECOND};
 use crate::rng::{Stream, Streams};
 use crate::sim::kpi::{JunctionKpi, Kpis, LoopSeries, PointKpi, SAMPLE_EVERY};
 use rand::Rng;
@@ -274,7 +274,7 @@ impl<'a> Oracle<'a> {
         let mut goods_next = Vec::new();
         for (i, &p) in plant.incoming.iter().enumerate() {
             let mut r = streams.goods(i);
-            let rate = plant.points[p as usize].arrival_rate_per_tick;
+            let rate = plant.points[p].arrival_rate_per_tick;
             goods_next.push(gap(&mut r, rate));
             goods_rng.push(r);
         }
@@ -447,7 +447,7 @@ impl<'a> Oracle<'a> {
 
     /// Re-test: the pallet at the end of `p`'s input enters if it now can.
     fn retest(&mut self, p: usize, t: Tick) {
-        let s = self.plant.points[p].seg_in as usize;
+        let s = self.plant.points[p].seg_in.index();
         if let Some(pallet) = self.at_end(s) {
             if self.enters(p, pallet) {
                 let got = self.depart(s, t);
@@ -483,7 +483,7 @@ impl<'a> Oracle<'a> {
                     (action as usize) < plant.storages.len(),
                     "incoming action {action} out of range"
                 );
-                self.pallets[head].dest = Some(plant.storages[action as usize]);
+                self.pallets[head].dest = Some(plant.storages[action as usize].raw());
                 self.in_s[action as usize] += 1;
                 self.points[p].completions += 1;
                 self.points[p].server = Server::Blocked(t);
@@ -549,12 +549,12 @@ impl<'a> Oracle<'a> {
             // (distance, -free stock, storage index), smallest wins.
             let mut best: Option<(Tick, i64, usize)> = None;
             for (k, &sp) in plant.storages.iter().enumerate() {
-                let ps = &self.points[sp as usize];
+                let ps = &self.points[sp.index()];
                 let free = ps.stock - ps.committed;
                 if free <= 0 {
                     continue;
                 }
-                let d = plant.distance(plant.points[sp as usize].node, onode);
+                let d = plant.distance(plant.points[sp].node, onode);
                 let key = (d, -free, k);
                 if best.is_none_or(|b| key < b) {
                     best = Some(key);
@@ -564,7 +564,7 @@ impl<'a> Oracle<'a> {
                 break;
             };
             self.waiting.pop_front();
-            let sp = plant.storages[k] as usize;
+            let sp = plant.storages[k].index();
             self.points[sp].unreserved.push_back(o);
             self.points[sp].committed += 1;
             self.out_s[k] += 1;
@@ -583,15 +583,15 @@ impl<'a> Oracle<'a> {
         let mut v = vec![0u32; plant.loops.len()];
         for (s, seg) in plant.segments.iter().enumerate() {
             if !seg.is_connector() {
-                v[seg.loop_id as usize] += self.segs[s].queue.len() as u32;
+                v[seg.loop_id.index()] += self.segs[s].queue.len() as u32;
             }
         }
         for (p, pt) in plant.points.iter().enumerate() {
-            v[pt.loop_id as usize] += self.points[p].buffer.len() as u32;
+            v[pt.loop_id.index()] += self.points[p].buffer.len() as u32;
         }
         for (j, jn) in plant.junctions.iter().enumerate() {
             if self.junctions[j] != JState::Idle {
-                v[jn.loop_id as usize] += 1;
+                v[jn.loop_id.index()] += 1;
             }
         }
         v
@@ -612,7 +612,7 @@ impl<'a> Oracle<'a> {
             obs.push((self.in_s[k] as f32 / 16.0).min(1.0));
         }
         for jn in &plant.junctions {
-            let c = jn.seg_cross as usize;
+            let c = jn.seg_cross.index();
             obs.push(self.segs[c].queue.len() as f32 / plant.segments[c].cap as f32);
         }
         for k in 0..ns {
@@ -672,7 +672,7 @@ impl<'a> Oracle<'a> {
         let plant = self.plant;
         // 1. Goods arrivals, incoming point by index.
         for i in 0..plant.incoming.len() {
-            let p = plant.incoming[i] as usize;
+            let p = plant.incoming[i].index();
             let rate = plant.points[p].arrival_rate_per_tick;
             while tick_of(self.goods_next[i]) <= t {
                 debug_assert_eq!(tick_of(self.goods_next[i]), t);
@@ -689,7 +689,7 @@ impl<'a> Oracle<'a> {
             let mut chosen = *plant.outgoing.last().expect("an outgoing point");
             let mut acc = 0.0;
             for &o in &plant.outgoing {
-                acc += plant.points[o as usize].demand_weight;
+                acc += plant.points[o].demand_weight;
                 if acc > u {
                     chosen = o;
                     break;
@@ -697,7 +697,7 @@ impl<'a> Oracle<'a> {
             }
             self.orders.push(Order {
                 arrival: t,
-                point: chosen,
+                point: chosen.raw(),
             });
             self.waiting.push_back(self.orders.len() - 1);
             self.order_next += gap(&mut self.orders_rng, plant.order_rate_per_tick);
@@ -738,10 +738,10 @@ impl<'a> Oracle<'a> {
                 continue;
             }
             self.segs[s].at_end = true;
-            let to = plant.segments[s].to as usize;
+            let to = plant.segments[s].to.index();
             match plant.nodes[to].role {
-                NodeRole::Point(p) => self.retest(p as usize, t),
-                NodeRole::Junction(j) => self.junction_take(j as usize, t),
+                NodeRole::Point(p) => self.retest(p.index(), t),
+                NodeRole::Junction(j) => self.junction_take(j.index(), t),
                 NodeRole::Merge(_) => {}
             }
         }
@@ -753,7 +753,7 @@ impl<'a> Oracle<'a> {
             return;
         }
         let jn = &self.plant.junctions[j];
-        let s = jn.seg_in as usize;
+        let s = jn.seg_in.index();
         if self.at_end(s).is_some() {
             let pallet = self.depart(s, t);
             self.junctions[j] = JState::Busy(pallet, t + jn.process);
@@ -766,13 +766,13 @@ impl<'a> Oracle<'a> {
         let mut admit: Vec<(usize, Source)> = Vec::new();
         // Decide, on the state after phase 1.
         for (d, seg) in plant.segments.iter().enumerate() {
-            let from = seg.from as usize;
+            let from = seg.from.index();
             // (request tick, class, source)
             let mut cands: Vec<(Tick, u8, Source)> = Vec::new();
             match plant.nodes[from].role {
                 NodeRole::Point(p) => {
-                    let p = p as usize;
-                    let s_in = plant.points[p].seg_in as usize;
+                    let p = p.index();
+                    let s_in = plant.points[p].seg_in.index();
                     if self.at_end(s_in).is_some() {
                         cands.push((self.segs[s_in].head_arrival, 0, Source::SegHead(s_in)));
                     }
@@ -781,8 +781,8 @@ impl<'a> Oracle<'a> {
                     }
                 }
                 NodeRole::Merge(m) => {
-                    let mg = &plant.merges[m as usize];
-                    for (class, s) in [(0u8, mg.seg_loop as usize), (1u8, mg.seg_conn as usize)] {
+                    let mg = &plant.merges[m];
+                    for (class, s) in [(0u8, mg.seg_loop.index()), (1u8, mg.seg_conn.index())] {
                         if self.at_end(s).is_some() {
                             cands.push((self.segs[s].head_arrival, class, Source::SegHead(s)));
                         }
@@ -799,9 +799,9 @@ impl<'a> Oracle<'a> {
         for (j, jn) in plant.junctions.iter().enumerate() {
             if let JState::Done { cross, .. } = self.junctions[j] {
                 let (chosen, other) = if cross {
-                    (jn.seg_cross as usize, jn.seg_stay as usize)
+                    (jn.seg_cross.index(), jn.seg_stay.index())
                 } else {
-                    (jn.seg_stay as usize, jn.seg_cross as usize)
+                    (jn.seg_stay.index(), jn.seg_cross.index())
                 };
                 if self.can_admit(chosen, t) {
                     admit.push((chosen, Source::Junction { j, other: false }));
@@ -815,10 +815,10 @@ impl<'a> Oracle<'a> {
         for (d, src) in admit {
             match src {
                 Source::SegHead(s) => {
-                    let to = plant.segments[s].to as usize;
+                    let to = plant.segments[s].to.index();
                     let pallet = self.depart(s, t);
                     if let NodeRole::Point(p) = plant.nodes[to].role {
-                        if self.pallets[pallet].dest == Some(p) {
+                        if self.pallets[pallet].dest == Some(p.raw()) {
                             self.recirculations += 1;
                         }
                     }
@@ -839,7 +839,7 @@ impl<'a> Oracle<'a> {
                         unreachable!("a junction admission needs a served pallet")
                     };
                     let jn = &plant.junctions[j];
-                    if d == jn.seg_cross as usize {
+                    if d == jn.seg_cross.index() {
                         self.jcount[j].crossed += 1;
                     }
                     if other {
@@ -882,7 +882,7 @@ impl<'a> Oracle<'a> {
             if matches!(self.junctions[j], JState::Done { .. }) {
                 self.jcount[j].blocked_ticks += 1;
             }
-            self.conn_sum[j] += self.segs[jn.seg_cross as usize].queue.len() as u64;
+            self.conn_sum[j] += self.segs[jn.seg_cross.index()].queue.len() as u64;
         }
     }
 
@@ -918,19 +918,19 @@ impl<'a> Oracle<'a> {
         }
         // Retries: a request whose segment has room admits once its headway passes.
         for (d, seg) in plant.segments.iter().enumerate() {
-            let requested = match plant.nodes[seg.from as usize].role {
+            let requested = match plant.nodes[seg.from].role {
                 NodeRole::Point(p) => {
-                    let pp = p as usize;
-                    self.at_end(plant.points[pp].seg_in as usize).is_some()
+                    let pp = p.index();
+                    self.at_end(plant.points[pp].seg_in.index()).is_some()
                         || matches!(self.points[pp].server, Server::Blocked(_))
                 }
                 NodeRole::Merge(m) => {
-                    let mg = &plant.merges[m as usize];
-                    self.at_end(mg.seg_loop as usize).is_some()
-                        || self.at_end(mg.seg_conn as usize).is_some()
+                    let mg = &plant.merges[m];
+                    self.at_end(mg.seg_loop.index()).is_some()
+                        || self.at_end(mg.seg_conn.index()).is_some()
                 }
                 NodeRole::Junction(j) => {
-                    matches!(self.junctions[j as usize], JState::Done { .. })
+                    matches!(self.junctions[j.index()], JState::Done { .. })
                 }
             };
             if requested && (self.segs[d].queue.len() as u32) < seg.cap {
@@ -942,7 +942,7 @@ impl<'a> Oracle<'a> {
             let ps = &self.points[p];
             let room = (ps.buffer.len() as u32) < pt.buffer;
             let empty_waiting = self
-                .at_end(pt.seg_in as usize)
+                .at_end(pt.seg_in.index())
                 .is_some_and(|pal| self.pallets[pal].dest.is_none());
             match pt.kind {
                 PointKind::Incoming => {
@@ -980,7 +980,7 @@ impl<'a> Oracle<'a> {
             .map(|(p, pt)| {
                 let ps = &self.points[p];
                 PointKpi {
-                    name: plant.point_name(p as u32).to_string(),
+                    name: plant.point_name(PointId::at(p)).to_string(),
                     kind: pt.kind,
                     completions: ps.completions,
                     retrievals: ps.retrievals,
@@ -1000,7 +1000,7 @@ impl<'a> Oracle<'a> {
             .map(|(j, jn)| {
                 let c = &self.jcount[j];
                 JunctionKpi {
-                    name: plant.nodes[jn.node as usize].name.clone(),
+                    name: plant.nodes[jn.node].name.clone(),
                     served: c.served,
                     decisions: c.decisions,
                     crossed: c.crossed,

@@ -10,7 +10,7 @@
 //! fraction of it. It then names the most loaded resources in plain words.
 
 use crate::decision::AgentClass;
-use crate::model::plant::{Plant, PointKind, NONE, TICKS_PER_HOUR, TICKS_PER_SECOND};
+use crate::model::plant::{Plant, PointId, PointKind, NONE, TICKS_PER_HOUR, TICKS_PER_SECOND};
 use crate::progress::Meter;
 use crate::registry::RegistryError;
 use crate::resume::Cells;
@@ -58,7 +58,7 @@ pub fn run_instrumented(
     // The segment a point releases onto, indexed by segment.
     let mut feeder = vec![NONE; plant.segments.len()];
     for (i, p) in plant.points.iter().enumerate() {
-        feeder[p.seg_out as usize] = i as u32;
+        feeder[p.seg_out.index()] = i as u32;
     }
     for r in log.iter().filter(|r| r.kind == LogKind::Admit) {
         let s = r.entity as usize;
@@ -275,7 +275,7 @@ fn seg_name(plant: &Plant, s: usize) -> String {
     let g = &plant.segments[s];
     format!(
         "{} -> {}",
-        plant.nodes[g.from as usize].name, plant.nodes[g.to as usize].name
+        plant.nodes[g.from].name, plant.nodes[g.to].name
     )
 }
 
@@ -383,9 +383,9 @@ fn point_uses(plant: &Plant, eps: &[InstrumentedEpisode]) -> Vec<PointUse> {
                 PointKind::Storage => None,
             };
             PointUse {
-                name: plant.point_name(i as u32).to_string(),
+                name: plant.point_name(PointId::at(i)).to_string(),
                 kind: p.kind,
-                loop_name: plant.loops[p.loop_id as usize].name.clone(),
+                loop_name: plant.loops[p.loop_id].name.clone(),
                 busy: mean(eps.iter().map(|e| k(e).busy)),
                 blocked: mean(eps.iter().map(|e| k(e).blocked)),
                 starved: mean(eps.iter().map(|e| k(e).starved)),
@@ -440,7 +440,7 @@ fn segment_uses(plant: &Plant, eps: &[InstrumentedEpisode]) -> Vec<SegmentUse> {
                 loop_name: if g.is_connector() {
                     "connector".into()
                 } else {
-                    plant.loops[g.loop_id as usize].name.clone()
+                    plant.loops[g.loop_id].name.clone()
                 },
                 cap: g.cap,
                 mean: mean(occupancy.iter().copied()),
@@ -471,10 +471,10 @@ fn junction_uses(plant: &Plant, eps: &[InstrumentedEpisode]) -> Vec<JunctionUse>
         .enumerate()
         .map(|(j, jn)| {
             let k = |e: &InstrumentedEpisode| e.kpis.junctions[j].clone();
-            let conn = &plant.segments[jn.seg_cross as usize];
+            let conn = &plant.segments[jn.seg_cross];
             JunctionUse {
-                name: plant.nodes[jn.node as usize].name.clone(),
-                connector: seg_name(plant, jn.seg_cross as usize),
+                name: plant.nodes[jn.node].name.clone(),
+                connector: seg_name(plant, jn.seg_cross.index()),
                 served_per_hour: per_h(eps, &|e| k(e).served as f64),
                 service_rate_per_hour: TICKS_PER_HOUR / jn.process.max(1) as f64,
                 busy: mean(eps.iter().map(|e| {
@@ -490,7 +490,7 @@ fn junction_uses(plant: &Plant, eps: &[InstrumentedEpisode]) -> Vec<JunctionUse>
                 detours_per_hour: per_h(eps, &|e| k(e).detours as f64),
                 connector_cap: conn.cap,
                 connector_mean: mean(eps.iter().map(|e| k(e).mean_connector)),
-                connector_full: full_frac(plant, eps, jn.seg_cross as usize),
+                connector_full: full_frac(plant, eps, jn.seg_cross.index()),
             }
         })
         .collect();
@@ -656,7 +656,7 @@ fn traffic_bounds(
         let top = lp
             .segments
             .iter()
-            .filter_map(|&s| segments.get(s as usize))
+            .filter_map(|&s| segments.get(s.index()))
             .filter(|s| s.flow_per_hour > 0.0)
             .max_by(|x, y| {
                 (x.flow_per_hour / x.rate_per_hour).total_cmp(&(y.flow_per_hour / y.rate_per_hour))
@@ -814,7 +814,7 @@ fn conveyor_bindings(plant: &Plant, segments: &[SegmentUse], b: &mut Vec<Binding
         let top = lp
             .segments
             .iter()
-            .filter_map(|&s| segments.get(s as usize))
+            .filter_map(|&s| segments.get(s.index()))
             .max_by(|x, y| {
                 let sx = (x.flow_per_hour / x.rate_per_hour).max(x.full);
                 let sy = (y.flow_per_hour / y.rate_per_hour).max(y.full);

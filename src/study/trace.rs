@@ -96,15 +96,15 @@ fn describe(d: &Decision<'_>, action: u32) -> TraceRow {
     let pd = d.pending;
     match pd.class {
         AgentClass::Incoming => {
-            let point = &p.points[p.incoming[pd.local as usize] as usize];
-            let l = point.loop_id as usize;
+            let point = &p.points[p.incoming[pd.local as usize]];
+            let l = point.loop_id.index();
             // The engine clamps out-of-range actions the same way.
             let k = (action as usize).min(ns.saturating_sub(1));
-            let st = &p.points[p.storages[k] as usize];
+            let st = &p.points[p.storages[k]];
             TraceRow {
                 action: k as u32,
                 action_name: p.point_name(p.storages[k]).to_string(),
-                action_loop: p.loops[st.loop_id as usize].name.clone(),
+                action_loop: p.loops[st.loop_id].name.clone(),
                 in_chosen: Some(v.in_s[k]),
                 out_minus_in_chosen: Some(v.out_s[k] as i64 - v.in_s[k] as i64),
                 ..common(d, l)
@@ -113,7 +113,7 @@ fn describe(d: &Decision<'_>, action: u32) -> TraceRow {
         AgentClass::Junction => {
             let jn = &p.junctions[pd.local as usize];
             let c = action.min(1);
-            let (l, o) = (jn.loop_id as usize, jn.other_loop as usize);
+            let (l, o) = (jn.loop_id.index(), jn.other_loop.index());
             TraceRow {
                 action: c,
                 action_name: if c == 1 { "cross" } else { "stay" }.into(),
@@ -200,7 +200,7 @@ impl Tracer {
                         } else {
                             jn.seg_stay
                         };
-                        rows[k].overridden = Some(u8::from(r.entity != chosen));
+                        rows[k].overridden = Some(u8::from(r.entity != chosen.raw()));
                     }
                 }
                 _ => {}

@@ -39,8 +39,8 @@ impl Sim {
         let p = &*self.plant;
         let mut seen = 0usize;
         let mut where_: Vec<u8> = vec![0; self.st.pallets.len()];
-        let mut mark = |id: u32, what: &str| -> Result<(), String> {
-            let w = &mut where_[id as usize];
+        let mut mark = |id: PalletId, what: &str| -> Result<(), String> {
+            let w = &mut where_[id.index()];
             if *w != 0 {
                 return Err(format!("pallet {id} is in two places ({what})"));
             }
@@ -59,11 +59,11 @@ impl Sim {
                 seen += 1;
             }
         }
-        for (i, pt) in self.st.pts.iter().enumerate() {
+        for (i, pt) in self.st.pts.enumerate() {
             if pt.buf.len > pt.buf.cap {
                 return Err(format!(
                     "point {} holds {} > buffer {}",
-                    p.point_name(i as u32),
+                    p.point_name(i),
                     pt.buf.len,
                     pt.buf.cap
                 ));
@@ -74,7 +74,7 @@ impl Sim {
             }
         }
         for jn in self.st.jns.iter() {
-            if jn.holding != NONE {
+            if !jn.holding.is_none() {
                 mark(jn.holding, "junction")?;
                 seen += 1;
             }
@@ -83,18 +83,17 @@ impl Sim {
             return Err(format!("{seen} pallets found, {} expected", p.pallets));
         }
         let mut per_loop = vec![0u32; p.loops.len()];
-        for (s, seg) in self.st.segs.iter().enumerate() {
-            let l = p.segments[s].loop_id;
-            if l != NONE {
-                per_loop[l as usize] += seg.ring.len;
+        for (s, seg) in self.st.segs.enumerate() {
+            if let Some(l) = p.segments[s].loop_id.get() {
+                per_loop[l.index()] += seg.ring.len;
             }
         }
-        for (i, pt) in self.st.pts.iter().enumerate() {
-            per_loop[p.points[i].loop_id as usize] += pt.buf.len;
+        for (i, pt) in self.st.pts.enumerate() {
+            per_loop[p.points[i].loop_id.index()] += pt.buf.len;
         }
         for jn in self.st.jns.iter() {
-            if jn.holding != NONE {
-                per_loop[jn.loop_id as usize] += 1;
+            if !jn.holding.is_none() {
+                per_loop[jn.loop_id.index()] += 1;
             }
         }
         if *per_loop != *self.st.loop_pallets {
@@ -116,7 +115,7 @@ impl Sim {
                 self.kpi.throughput
             ));
         }
-        for k in 0..p.storages.len() {
+        for k in 0..p.storages.len() as u32 {
             if self.st.stock[k] < 0 {
                 return Err(format!("storage {k} stock {} < 0", self.st.stock[k]));
             }

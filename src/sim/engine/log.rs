@@ -4,7 +4,7 @@
 //! push.
 
 use super::Sim;
-use crate::model::plant::{Plant, Tick};
+use crate::model::plant::{PalletId, Plant, Tick};
 use crate::sim::kpi::SAMPLE_EVERY;
 
 /// One line of the optional event log.
@@ -103,7 +103,7 @@ impl Sim {
         let mut out = Vec::new();
         for (s, seg) in self.st.segs.iter().enumerate() {
             for slot in seg.ring.iter(&self.st.slots) {
-                out.push((s as u32, slot.pallet, slot.ready));
+                out.push((s as u32, slot.pallet.raw(), slot.ready));
             }
         }
         out
@@ -123,13 +123,13 @@ impl Sim {
             .unwrap_or_default()
     }
 
-    pub(super) fn log(&mut self, kind: LogKind, entity: u32, pallet: u32, info: u32) {
+    pub(super) fn log(&mut self, kind: LogKind, entity: u32, pallet: PalletId, info: u32) {
         if let Some(l) = self.rec.log.as_mut() {
             l.push(LogRecord {
                 tick: self.now,
                 kind,
                 entity,
-                pallet,
+                pallet: pallet.raw(),
                 info,
             });
         }
@@ -138,12 +138,12 @@ impl Sim {
     pub(super) fn sample_until(&mut self, t: Tick) {
         let r = &mut self.rec;
         while r.next_sample <= t && r.next_sample < self.plant.horizon {
-            for (l, v) in r.loop_samples.iter_mut().enumerate() {
-                v.push(self.st.loop_pallets[l]);
+            for (v, &n) in r.loop_samples.iter_mut().zip(self.st.loop_pallets.iter()) {
+                v.push(n);
             }
             if let Some(ss) = r.seg_samples.as_mut() {
-                for (s, v) in ss.iter_mut().enumerate() {
-                    v.push(self.st.segs[s].ring.len);
+                for (v, seg) in ss.iter_mut().zip(self.st.segs.iter()) {
+                    v.push(seg.ring.len);
                 }
             }
             r.next_sample += r.sample_every;

@@ -48,7 +48,7 @@
 //! the checks saved about 15 % of an hour's instructions.
 
 use crate::decision::{AgentClass, Pending, View};
-use crate::model::plant::{Plant, PointKind, Tick, NONE};
+use crate::model::plant::{JunctionId, PalletId, Plant, PointId, PointKind, SegmentId, Tick, NONE};
 use crate::rng::Streams;
 use crate::sim::queue::{EventQueue, QueueKind};
 use arrivals::Arrivals;
@@ -99,7 +99,7 @@ pub struct Sim {
     in_tick: bool,
     in_phase2: bool,
     /// A point whose `touch` is put off while a put-away finishes.
-    suppress_touch: u32,
+    suppress_touch: PointId,
     queue: EventQueue,
     src: Sources,
     /// Some pallet event fell beyond the horizon (so no gridlock).
@@ -108,7 +108,7 @@ pub struct Sim {
     goods: Vec<Arrivals>,
     orders: Arrivals,
     pending: Option<Pending>,
-    pending_pallet: u32,
+    pending_pallet: PalletId,
     finished: bool,
     kpi: Counters,
     rec: Recorder,
@@ -136,7 +136,7 @@ impl Sim {
             .map(|(i, &pi)| {
                 Arrivals::new(
                     streams.goods(i),
-                    p.points[pi as usize].arrival_rate_per_tick,
+                    p.points[pi].arrival_rate_per_tick,
                 )
             })
             .collect();
@@ -148,7 +148,7 @@ impl Sim {
             now: 0,
             in_tick: false,
             in_phase2: false,
-            suppress_touch: NONE,
+            suppress_touch: PointId::NONE,
             queue: EventQueue::new(src.len(), kind),
             src,
             moves_after_horizon: false,
@@ -156,7 +156,7 @@ impl Sim {
             goods,
             orders: Arrivals::new(streams.orders(), p.order_rate_per_tick),
             pending: None,
-            pending_pallet: NONE,
+            pending_pallet: PalletId::NONE,
             finished: false,
             kpi: Counters::new(p),
             rec: Recorder::new(p),
@@ -177,19 +177,18 @@ impl Sim {
     fn place_initial_pallets(&mut self) {
         let plant = self.plant.clone();
         let mut id = 0;
-        for (s, &n) in plant.initial.iter().enumerate() {
+        for (s, &n) in SegmentId::all(plant.initial.len()).zip(&plant.initial) {
             for k in 0..n as i64 {
                 // Evenly spaced, the k-th nearest the end at (k + 1/2) / n of the way.
                 let ready = self.st.segs[s].travel * (2 * k + 1) / (2 * n as i64);
-                self.seg_push(s as u32, id, ready);
+                self.seg_push(s, PalletId::new(id), ready);
                 id += 1;
             }
-            let l = plant.segments[s].loop_id;
-            if l != NONE {
+            if let Some(l) = plant.segments[s].loop_id.get() {
                 self.st.loop_pallets[l] += n;
             }
             if n > 0 {
-                self.promote(s as u32);
+                self.promote(s);
             }
         }
     }
@@ -347,11 +346,12 @@ impl Sim {
             }
             AgentClass::Junction => {
                 let c = action.min(1) as u8;
-                self.st.jns[pd.local].kpi.decisions += 1;
-                self.junction_request(pd.local, c);
+                let j = JunctionId::new(pd.local);
+                self.st.jns[j].kpi.decisions += 1;
+                self.junction_request(j, c);
             }
         }
-        self.pending_pallet = NONE;
+        self.pending_pallet = PalletId::NONE;
     }
 
     /// Handles the event of queue key `key`.
@@ -373,12 +373,12 @@ impl Sim {
         while self.goods[gi].tick() == t {
             self.st.dock[i] += 1;
             self.kpi.goods_arrived += 1;
-            self.log(LogKind::Goods, self.plant.incoming[gi], NONE, NONE);
+            self.log(LogKind::Goods, self.plant.incoming[gi].raw(), PalletId::NONE, NONE);
             self.goods[gi].advance();
         }
         let nt = self.goods[gi].tick();
         self.schedule(Source::Goods(i), nt);
-        let p = self.plant.incoming[i as usize];
+        let p = self.plant.incoming[gi];
         self.start_job(p);
         self.touch(p);
     }
@@ -391,7 +391,7 @@ impl Sim {
             self.orders.advance();
             let o = self.pick_outgoing(u);
             self.kpi.orders_arrived += 1;
-            self.log(LogKind::Order, o, NONE, NONE);
+            self.log(LogKind::Order, o.raw(), PalletId::NONE, NONE);
             self.st.waiting_orders.push_back((o, t));
             self.assign_waiting();
         }
@@ -399,11 +399,11 @@ impl Sim {
         self.schedule(Source::Orders, nt);
     }
 
-    fn pick_outgoing(&self, u: f64) -> u32 {
+    fn pick_outgoing(&self, u: f64) -> PointId {
         let p = &*self.plant;
         let mut acc = 0.0;
         for &o in &p.outgoing {
-            acc += p.points[o as usize].demand_weight;
+            acc += p.points[o].demand_weight;
             if u < acc {
                 return o;
             }
@@ -423,15 +423,15 @@ impl Sim {
             self.st.unreserved[k].push_back((o, tick));
             self.st.committed[k] += 1;
             self.st.out_s[k] += 1;
-            self.log(LogKind::Assign, k, NONE, o);
+            self.log(LogKind::Assign, k, PalletId::NONE, o.raw());
             let sp = self.plant.storages[k as usize];
             self.touch(sp);
         }
     }
 
-    fn nearest_free_stock(&self, o: u32) -> Option<u32> {
+    fn nearest_free_stock(&self, o: PointId) -> Option<u32> {
         let p = &*self.plant;
-        let ol = p.points[o as usize].local as usize;
+        let ol = p.points[o].local as usize;
         let mut best: Option<(Tick, i64, u32)> = None;
         for (idx, &k) in p.order_pref[ol].iter().enumerate() {
             let d = p.order_dist[ol][idx];
@@ -452,7 +452,7 @@ impl Sim {
     }
 
     #[inline(always)]
-    fn wants_empty(&self, p: u32) -> bool {
+    fn wants_empty(&self, p: PointId) -> bool {
         let pt = &self.st.pts[p];
         match pt.kind {
             PointKind::Incoming => self.st.dock[pt.local] > self.st.queued_empties[pt.local],
@@ -462,31 +462,31 @@ impl Sim {
     }
 
     #[inline(always)]
-    fn can_enter(&self, p: u32, pallet: u32) -> bool {
+    fn can_enter(&self, p: PointId, pallet: PalletId) -> bool {
         let pt = &self.st.pts[p];
         if !pt.buf.has_room() {
             return false;
         }
         let dest = self.st.pallets[pallet].dest;
-        dest == p || (dest == NONE && self.wants_empty(p))
+        dest == p || (dest.is_none() && self.wants_empty(p))
     }
 
     /// The head of segment s: (pallet, ready tick). O(1); s must be non-empty.
     #[inline(always)]
-    fn seg_front(&self, s: u32) -> Slot {
+    fn seg_front(&self, s: SegmentId) -> Slot {
         self.st.segs[s].ring.front(&self.st.slots)
     }
 
     /// Appends a pallet to segment s's FIFO (no bookkeeping). O(1).
     #[inline(always)]
-    fn seg_push(&mut self, s: u32, pallet: u32, ready: Tick) {
+    fn seg_push(&mut self, s: SegmentId, pallet: PalletId, ready: Tick) {
         let st = &mut self.st;
         st.segs[s].ring.push(&mut st.slots, Slot { ready, pallet });
     }
 
     /// The head of point p's buffer. O(1); the buffer must be non-empty.
     #[inline]
-    fn buf_front(&self, p: u32) -> u32 {
+    fn buf_front(&self, p: PointId) -> PalletId {
         self.st.pts[p].buf.front(&self.st.pbuf)
     }
 
@@ -494,7 +494,7 @@ impl Sim {
     /// ring pop, the occupancy integral, and at most two wheel insertions
     /// (the new head's arrival, a retry).
     #[inline(always)]
-    fn depart(&mut self, s: u32) -> u32 {
+    fn depart(&mut self, s: SegmentId) -> PalletId {
         let t = self.now;
         let seg = &mut self.st.segs[s];
         let pallet = seg.ring.pop(&self.st.slots).pallet;
@@ -516,7 +516,7 @@ impl Sim {
     }
 
     #[inline(always)]
-    fn has_request(&self, s: u32) -> bool {
+    fn has_request(&self, s: SegmentId) -> bool {
         let seg = &self.st.segs[s];
         match seg.feed {
             Feed::Junction(j) => self.st.jns[j].state == JState::Waiting,
@@ -526,7 +526,7 @@ impl Sim {
 
     /// Schedules the arrival of s's new head, if any. O(1).
     #[inline(always)]
-    fn promote(&mut self, s: u32) {
+    fn promote(&mut self, s: SegmentId) {
         let seg = &self.st.segs[s];
         if seg.ring.len > 0 {
             let ready = seg.ring.front(&self.st.slots).ready;
@@ -543,13 +543,13 @@ impl Sim {
 
     /// Asks phase 2 to look at s. O(1): one bit.
     #[inline(always)]
-    fn mark_dirty(&mut self, s: u32) {
-        self.st.dirty[s as usize / 64] |= 1 << (s % 64);
+    fn mark_dirty(&mut self, s: SegmentId) {
+        self.st.dirty[s.index() / 64] |= 1 << (s.raw() % 64);
     }
 
     /// A pallet enters segment s at `now`. O(1).
     #[inline(always)]
-    fn push_into(&mut self, s: u32, pallet: u32) {
+    fn push_into(&mut self, s: SegmentId, pallet: PalletId) {
         let t = self.now;
         let seg = &mut self.st.segs[s];
         seg.entry_sum += t;
@@ -561,12 +561,12 @@ impl Sim {
         }
         if self.rec.log.is_some() {
             let dest = self.st.pallets[pallet].dest;
-            self.log(LogKind::Admit, s, pallet, dest);
+            self.log(LogKind::Admit, s.raw(), pallet, dest.raw());
         }
     }
 
     #[inline(always)]
-    fn head_arrives(&mut self, s: u32) {
+    fn head_arrives(&mut self, s: SegmentId) {
         let t = self.now;
         self.st.segs[s].head_at_end = true;
         let pallet = self.seg_front(s).pallet;
@@ -597,15 +597,15 @@ impl Sim {
     }
 
     /// The head of p's input segment enters p's buffer.
-    fn enter_point(&mut self, p: u32) {
+    fn enter_point(&mut self, p: PointId) {
         let s = self.st.pts[p].seg_in;
         let pallet = self.depart(s);
         let st = &mut self.st;
         st.pts[p].buf.push(&mut st.pbuf, pallet);
         let pt = &self.st.pts[p];
         let kind = pt.kind;
-        let local = pt.local as usize;
-        if self.st.pallets[pallet].dest == NONE {
+        let local = pt.local;
+        if self.st.pallets[pallet].dest.is_none() {
             match kind {
                 PointKind::Incoming => self.st.queued_empties[local] += 1,
                 PointKind::Storage => {
@@ -619,13 +619,13 @@ impl Sim {
                 PointKind::Outgoing => {}
             }
         }
-        self.log(LogKind::Enter, p, pallet, NONE);
+        self.log(LogKind::Enter, p.raw(), pallet, NONE);
         self.start_job(p);
         self.touch(p);
     }
 
     /// Starts processing the buffer's head if the server is free.
-    fn start_job(&mut self, p: u32) {
+    fn start_job(&mut self, p: PointId) {
         let pt = &self.st.pts[p];
         if pt.server != Server::Idle {
             return;
@@ -634,7 +634,7 @@ impl Sim {
             return;
         }
         let head = self.buf_front(p);
-        let local = pt.local as usize;
+        let local = pt.local;
         let job = match pt.kind {
             PointKind::Incoming => {
                 if self.st.dock[local] == 0 {
@@ -663,21 +663,21 @@ impl Sim {
         pt.job = job;
         let done = self.now + pt.process;
         self.schedule(Source::Point(p), done);
-        self.log(LogKind::Start, p, head, job as u32 - 1);
+        self.log(LogKind::Start, p.raw(), head, job as u32 - 1);
     }
 
-    fn point_done(&mut self, p: u32) {
+    fn point_done(&mut self, p: PointId) {
         let t = self.now;
         let pallet = self.buf_front(p);
-        self.log(LogKind::Done, p, pallet, NONE);
-        let local = self.st.pts[p].local as usize;
+        self.log(LogKind::Done, p.raw(), pallet, NONE);
+        let local = self.st.pts[p].local;
         match self.st.pts[p].job {
             Job::Load => {
                 self.st.pts[p].acc.completions += 1;
                 self.pending = Some(Pending {
-                    agent: local as u32,
+                    agent: local,
                     class: AgentClass::Incoming,
-                    local: local as u32,
+                    local,
                     tick: t,
                 });
                 self.pending_pallet = pallet;
@@ -689,11 +689,11 @@ impl Sim {
                 self.st.in_s[local] -= 1;
                 self.kpi.throughput += 1;
                 self.kpi.putaways += 1;
-                self.st.pallets[pallet].dest = NONE;
+                self.st.pallets[pallet].dest = PointId::NONE;
                 // Rule 5: assignment, then the reuse test, then re-tests.
                 self.suppress_touch = p;
                 self.assign_waiting();
-                self.suppress_touch = NONE;
+                self.suppress_touch = PointId::NONE;
                 if let Some((o, tick)) = self.st.unreserved[local].pop_front() {
                     let pl = &mut self.st.pallets[pallet];
                     pl.order_out = o;
@@ -726,7 +726,7 @@ impl Sim {
     }
 
     /// The head of p is finished and asks for the exit.
-    fn point_finished(&mut self, p: u32) {
+    fn point_finished(&mut self, p: PointId) {
         let t = self.now;
         let pt = &mut self.st.pts[p];
         pt.server = Server::Done;
@@ -738,7 +738,7 @@ impl Sim {
 
     /// Keeps time-in-state and occupancy integrals, and re-tests the pallet
     /// waiting at p's entrance: a point's state just changed.
-    fn touch(&mut self, p: u32) {
+    fn touch(&mut self, p: PointId) {
         if p == self.suppress_touch {
             return;
         }
@@ -781,11 +781,11 @@ impl Sim {
         if changed {
             // What the point's time-in-state and occupancy integrals see,
             // so that a replay can rebuild its KPIs at any tick.
-            self.log(LogKind::Point, p, NONE, state as u32 + 4 * len);
+            self.log(LogKind::Point, p.raw(), PalletId::NONE, state as u32 + 4 * len);
         }
     }
 
-    fn start_service(&mut self, j: u32) {
+    fn start_service(&mut self, j: JunctionId) {
         let s = self.st.jns[j].seg_in;
         let pallet = self.depart(s);
         let jn = &mut self.st.jns[j];
@@ -793,31 +793,31 @@ impl Sim {
         jn.holding = pallet;
         jn.kpi.served += 1;
         let done = self.now + jn.process;
-        self.log(LogKind::Serve, j, pallet, NONE);
+        self.log(LogKind::Serve, j.raw(), pallet, NONE);
         self.schedule(Source::Junction(j), done);
     }
 
-    fn junction_done(&mut self, j: u32) {
+    fn junction_done(&mut self, j: JunctionId) {
         let jn = &self.st.jns[j];
         let pallet = jn.holding;
         let dest = self.st.pallets[pallet].dest;
-        if dest == NONE {
+        if dest.is_none() {
             let n_in = self.plant.incoming.len() as u32;
             self.pending = Some(Pending {
-                agent: n_in + j,
+                agent: n_in + j.raw(),
                 class: AgentClass::Junction,
-                local: j,
+                local: j.raw(),
                 tick: self.now,
             });
             self.pending_pallet = pallet;
         } else {
             let np = self.plant.points.len();
-            let c = self.plant.route[j as usize * np + dest as usize];
+            let c = self.plant.route[j.index() * np + dest.index()];
             self.junction_request(j, c);
         }
     }
 
-    fn junction_request(&mut self, j: u32, c: u8) {
+    fn junction_request(&mut self, j: JunctionId, c: u8) {
         let t = self.now;
         let jn = &mut self.st.jns[j];
         jn.state = JState::Waiting;
@@ -829,14 +829,14 @@ impl Sim {
     }
 
     #[inline(always)]
-    fn can_admit(&self, s: u32) -> bool {
+    fn can_admit(&self, s: SegmentId) -> bool {
         let seg = &self.st.segs[s];
         seg.ring.has_room() && self.now >= seg.last_entry + seg.headway
     }
 
     /// Ticks until s could admit, if only its headway stops it.
     #[inline(always)]
-    fn headway_wake(&mut self, s: u32) {
+    fn headway_wake(&mut self, s: SegmentId) {
         let seg = &self.st.segs[s];
         if seg.ring.has_room() && self.now < seg.last_entry + seg.headway {
             let w = seg.last_entry + seg.headway;
@@ -855,7 +855,7 @@ impl Sim {
         for wi in 0..self.st.dirty.len() {
             let mut w = std::mem::take(&mut self.st.dirty[wi]);
             while w != 0 {
-                let s = (wi * 64) as u32 + w.trailing_zeros();
+                let s = SegmentId::new((wi * 64) as u32 + w.trailing_zeros());
                 w &= w - 1;
                 self.judge(s);
             }
@@ -864,7 +864,7 @@ impl Sim {
         for wi in 0..self.st.admit_bits.len() {
             let mut w = std::mem::take(&mut self.st.admit_bits[wi]);
             while w != 0 {
-                let s = (wi * 64) as u32 + w.trailing_zeros();
+                let s = SegmentId::new((wi * 64) as u32 + w.trailing_zeros());
                 w &= w - 1;
                 let c = self.st.segs[s].admit_class;
                 self.admit(s, c);
@@ -875,7 +875,7 @@ impl Sim {
     /// Phase 2's decision for dirty segment s: records an admission (segment
     /// and class) or schedules a retry at the end of a headway. O(1).
     #[inline(always)]
-    fn judge(&mut self, s: u32) {
+    fn judge(&mut self, s: SegmentId) {
         match self.st.segs[s].feed {
             Feed::Junction(j) => {
                 let now = self.now;
@@ -912,12 +912,12 @@ impl Sim {
     }
 
     #[inline(always)]
-    fn record_admit(&mut self, s: u32, c: u8) {
-        self.st.admit_bits[s as usize / 64] |= 1 << (s % 64);
+    fn record_admit(&mut self, s: SegmentId, c: u8) {
+        self.st.admit_bits[s.index() / 64] |= 1 << (s.raw() % 64);
         self.st.segs[s].admit_class = c;
     }
 
-    fn admit(&mut self, s: u32, c: u8) {
+    fn admit(&mut self, s: SegmentId, c: u8) {
         let t = self.now;
         match self.st.segs[s].feed {
             Feed::Point(p) if c == 0 => {
@@ -936,7 +936,7 @@ impl Sim {
                 let pt = &mut self.st.pts[p];
                 pt.server = Server::Idle;
                 pt.job = Job::Idle;
-                if pt.kind == PointKind::Storage && self.st.pallets[pallet].dest != NONE {
+                if pt.kind == PointKind::Storage && !self.st.pallets[pallet].dest.is_none() {
                     self.st.out_s[pt.local] -= 1;
                 }
                 self.push_into(s, pallet);
@@ -958,7 +958,7 @@ impl Sim {
                 let pallet = jn.holding;
                 let took = u8::from(jn.out[1] == s);
                 if took != jn.chosen {
-                    if self.st.pallets[pallet].dest == NONE {
+                    if self.st.pallets[pallet].dest.is_none() {
                         jn.kpi.overrides += 1;
                     } else {
                         jn.kpi.detours += 1;
@@ -971,7 +971,7 @@ impl Sim {
                     self.st.loop_pallets[l] -= 1;
                 }
                 jn.state = JState::Idle;
-                jn.holding = NONE;
+                jn.holding = PalletId::NONE;
                 let u = jn.seg_in;
                 self.push_into(s, pallet);
                 if self.st.segs[u].head_at_end {
@@ -999,13 +999,13 @@ impl Sim {
                 continue;
             }
             let head = self.seg_front(pt.seg_in).pallet;
-            if self.st.pallets[head].dest != NONE {
+            if !self.st.pallets[head].dest.is_none() {
                 continue;
             }
             match pt.kind {
                 PointKind::Incoming if p.points[pi].arrival_rate_per_tick > 0.0 => return true,
                 PointKind::Storage => {
-                    let l = pt.local as usize;
+                    let l = pt.local;
                     if self.st.stock[l] - (self.st.committed[l] as i64) > 0
                         && p.order_rate_per_tick > 0.0
                     {

@@ -42,14 +42,14 @@ impl Sim {
         } else {
             0.0
         };
-        for k in 0..l.storages {
-            let i = self.st.in_s[k] as f32;
+        for (k, (&i, &o)) in self.st.in_s.iter().zip(self.st.out_s.iter()).enumerate() {
+            let i = i as f32;
             out[l.in_s(k)] = (i / IN_SCALE).min(1.0);
-            let d = self.st.out_s[k] as f32 - i;
+            let d = o as f32 - i;
             out[l.out_in(k)] = ((d + OUT_IN_SCALE) / (2.0 * OUT_IN_SCALE)).clamp(0.0, 1.0);
         }
         for (j, jn) in self.st.jns.iter().enumerate() {
-            let c = &self.st.segs[jn.out[1] as usize].ring;
+            let c = &self.st.segs[jn.out[1]].ring;
             out[l.connector(j)] = c.len as f32 / c.cap as f32;
         }
     }

@@ -14,7 +14,6 @@ impl Sim {
         let points = self
             .st
             .pts
-            .iter()
             .enumerate()
             .map(|(i, pt)| {
                 let mut time_in = pt.acc.time_in;
@@ -22,7 +21,7 @@ impl Sim {
                 let occ = pt.acc.occ_area + pt.acc.occ_len as i64 * (end - pt.acc.occ_since);
                 let f = |x: i64| x as f64 / end as f64;
                 PointKpi {
-                    name: p.point_name(i as u32).to_string(),
+                    name: p.point_name(i).to_string(),
                     kind: pt.kind,
                     completions: pt.acc.completions,
                     retrievals: pt.acc.retrievals,
@@ -40,7 +39,7 @@ impl Sim {
             .jns
             .iter()
             .map(|jn| {
-                let c = &self.st.segs[jn.out[1] as usize];
+                let c = &self.st.segs[jn.out[1]];
                 let occ = c.dep_sum - c.entry_sum + c.ring.len as i64 * end;
                 let mut k = jn.kpi.clone();
                 if jn.state == JState::Waiting {

@@ -4,7 +4,7 @@
 //! events canonical (goods, orders, points, junctions, segment heads, retries;
 //! each by index).
 
-use crate::model::plant::Plant;
+use crate::model::plant::{JunctionId, Plant, PointId, SegmentId};
 
 /// What an event is about.
 #[derive(Clone, Copy, PartialEq, Eq, Debug)]
@@ -14,13 +14,13 @@ pub(super) enum Source {
     /// Orders arrive.
     Orders,
     /// A point's server finishes.
-    Point(u32),
+    Point(PointId),
     /// A junction finishes serving.
-    Junction(u32),
+    Junction(JunctionId),
     /// A segment's head reaches the segment's end.
-    Arrive(u32),
+    Arrive(SegmentId),
     /// A segment's headway has passed: phase 2 looks at it again.
-    Wake(u32),
+    Wake(SegmentId),
 }
 
 impl Source {
@@ -77,10 +77,10 @@ impl Sources {
         match s {
             Source::Goods(i) => i,
             Source::Orders => self.orders,
-            Source::Point(p) => self.point + p,
-            Source::Junction(j) => self.junction + j,
-            Source::Arrive(s) => self.arrive + s,
-            Source::Wake(s) => self.wake + s,
+            Source::Point(p) => self.point + p.raw(),
+            Source::Junction(j) => self.junction + j.raw(),
+            Source::Arrive(s) => self.arrive + s.raw(),
+            Source::Wake(s) => self.wake + s.raw(),
         }
     }
 
@@ -90,18 +90,18 @@ impl Sources {
     pub(super) fn source(&self, k: u32) -> Source {
         if k >= self.arrive {
             if k < self.wake {
-                Source::Arrive(k - self.arrive)
+                Source::Arrive(SegmentId::new(k - self.arrive))
             } else {
-                Source::Wake(k - self.wake)
+                Source::Wake(SegmentId::new(k - self.wake))
             }
         } else if k < self.orders {
             Source::Goods(k)
         } else if k == self.orders {
             Source::Orders
         } else if k < self.junction {
-            Source::Point(k - self.point)
+            Source::Point(PointId::new(k - self.point))
         } else {
-            Source::Junction(k - self.junction)
+            Source::Junction(JunctionId::new(k - self.junction))
         }
     }
 }
@@ -115,13 +115,13 @@ mod tests {
     fn keys_and_sources_round_trip() {
         let p = &Plant::three_loop();
         let src = Sources::new(p);
-        let segs = p.segments.len() as u32;
+        let segs = p.segments.len();
         let mut all: Vec<Source> = (0..p.incoming.len() as u32).map(Source::Goods).collect();
         all.push(Source::Orders);
-        all.extend((0..p.points.len() as u32).map(Source::Point));
-        all.extend((0..p.junctions.len() as u32).map(Source::Junction));
-        all.extend((0..segs).map(Source::Arrive));
-        all.extend((0..segs).map(Source::Wake));
+        all.extend(PointId::all(p.points.len()).map(Source::Point));
+        all.extend(JunctionId::all(p.junctions.len()).map(Source::Junction));
+        all.extend(SegmentId::all(segs).map(Source::Arrive));
+        all.extend(SegmentId::all(segs).map(Source::Wake));
         let keys: Vec<u32> = all.iter().map(|&s| src.key(s)).collect();
         assert_eq!(keys, (0..src.len() as u32).collect::<Vec<_>>());
         assert!(all.iter().all(|&s| src.source(src.key(s)) == s));

@@ -6,7 +6,9 @@
 use super::counters::PointAcc;
 use super::ring::Ring;
 use super::table::Table;
-use crate::model::plant::{NodeRole, Plant, PointKind, Tick, NONE};
+use crate::model::plant::{
+    JunctionId, LoopId, MergeId, NodeRole, PalletId, Plant, PointId, PointKind, SegmentId, Tick,
+};
 use crate::sim::kpi::JunctionKpi;
 use std::collections::VecDeque;
 
@@ -18,20 +20,20 @@ pub(super) const FAR_PAST: Tick = Tick::MIN / 4;
 /// Where a segment ends.
 #[derive(Clone, Copy, PartialEq, Eq, Debug)]
 pub(super) enum End {
-    Point(u32),
-    Junction(u32),
+    Point(PointId),
+    Junction(JunctionId),
     /// The loop input of a merge; the merge's output segment.
-    MergeLoop(u32),
+    MergeLoop(SegmentId),
     /// The connector input of a merge; the merge's output segment.
-    MergeConn(u32),
+    MergeConn(SegmentId),
 }
 
 /// What feeds a segment.
 #[derive(Clone, Copy, PartialEq, Eq, Debug)]
 pub(super) enum Feed {
-    Point(u32),
-    Merge(u32),
-    Junction(u32),
+    Point(PointId),
+    Merge(MergeId),
+    Junction(JunctionId),
 }
 
 /// What a point's server does with its buffer's head.
@@ -57,10 +59,10 @@ pub(super) enum Server {
 #[derive(Clone, Copy, Debug)]
 pub(super) struct Pallet {
     /// Destination point, or NONE when empty.
-    pub(super) dest: u32,
+    pub(super) dest: PointId,
     /// Outgoing point of the order this pallet serves (loaded retrievals and
     /// empties that reserved a retrieval), NONE otherwise.
-    pub(super) order_out: u32,
+    pub(super) order_out: PointId,
     /// Arrival tick of that order.
     pub(super) order_tick: Tick,
 }
@@ -68,8 +70,8 @@ pub(super) struct Pallet {
 impl Pallet {
     /// An empty pallet serving no order.
     pub(super) const EMPTY: Pallet = Pallet {
-        dest: NONE,
-        order_out: NONE,
+        dest: PointId::NONE,
+        order_out: PointId::NONE,
         order_tick: 0,
     };
 }
@@ -79,7 +81,7 @@ impl Pallet {
 pub(super) struct Slot {
     /// Entry tick + travel.
     pub(super) ready: Tick,
-    pub(super) pallet: u32,
+    pub(super) pallet: PalletId,
 }
 
 /// A segment's run-time state; its FIFO is a [`Ring`] over [`Tables::slots`].
@@ -91,9 +93,9 @@ pub(super) struct Seg {
     pub(super) end: End,
     pub(super) feed: Feed,
     /// Upstream segments of a merge-fed segment: [loop input, connector].
-    pub(super) up: [u32; 2],
+    pub(super) up: [SegmentId; 2],
     /// Loop index, NONE for a connector.
-    pub(super) loop_id: u32,
+    pub(super) loop_id: LoopId,
     pub(super) last_entry: Tick,
     pub(super) last_dep: Tick,
     pub(super) head_at_end: bool,
@@ -113,8 +115,8 @@ pub(super) struct Pt {
     pub(super) kind: PointKind,
     pub(super) local: u32,
     pub(super) process: Tick,
-    pub(super) seg_in: u32,
-    pub(super) seg_out: u32,
+    pub(super) seg_in: SegmentId,
+    pub(super) seg_out: SegmentId,
     pub(super) buf: Ring,
     pub(super) server: Server,
     pub(super) job: Job,
@@ -134,11 +136,11 @@ pub(super) enum JState {
 #[derive(Clone)]
 pub(super) struct Jn {
     pub(super) process: Tick,
-    pub(super) seg_in: u32,
-    pub(super) out: [u32; 2],
-    pub(super) loop_id: u32,
+    pub(super) seg_in: SegmentId,
+    pub(super) out: [SegmentId; 2],
+    pub(super) loop_id: LoopId,
     pub(super) state: JState,
-    pub(super) holding: u32,
+    pub(super) holding: PalletId,
     pub(super) chosen: u8,
     pub(super) req_tick: Tick,
     /// Tick of the last phase 2 that judged this junction.
@@ -149,18 +151,18 @@ pub(super) struct Jn {
 /// Every table of the engine's state, each of fixed length.
 #[derive(Clone)]
 pub(super) struct Tables {
-    pub(super) segs: Table<Seg>,
+    pub(super) segs: Table<Seg, SegmentId>,
     /// Every segment's FIFO places, segment after segment.
     pub(super) slots: Table<Slot>,
-    pub(super) pts: Table<Pt>,
+    pub(super) pts: Table<Pt, PointId>,
     /// Every point's buffer places, point after point.
-    pub(super) pbuf: Table<u32>,
-    pub(super) jns: Table<Jn>,
-    pub(super) pallets: Table<Pallet>,
+    pub(super) pbuf: Table<PalletId>,
+    pub(super) jns: Table<Jn, JunctionId>,
+    pub(super) pallets: Table<Pallet, PalletId>,
     /// Bitset of segments to look at in phase 2.
-    pub(super) dirty: Table<u64>,
+    pub(super) dirty: Table<u64, usize>,
     /// Bitset of segments admitting this phase 2, and the class each admits.
-    pub(super) admit_bits: Table<u64>,
+    pub(super) admit_bits: Table<u64, usize>,
     /// Per incoming point: goods waiting at the dock.
     pub(super) dock: Table<u32>,
     /// Per incoming point: empties in its buffer.
@@ -170,13 +172,13 @@ pub(super) struct Tables {
     /// Per storage: stock promised to orders.
     pub(super) committed: Table<u32>,
     /// Per storage: orders (outgoing point, tick) no pallet has reserved yet.
-    pub(super) unreserved: Table<VecDeque<(u32, Tick)>>,
+    pub(super) unreserved: Table<VecDeque<(PointId, Tick)>>,
     /// Per storage: In(s) and Out(s) (docs/semantics.md).
     pub(super) in_s: Table<u32>,
     pub(super) out_s: Table<u32>,
     /// Orders (outgoing point, tick) not yet assigned to a storage.
-    pub(super) waiting_orders: VecDeque<(u32, Tick)>,
-    pub(super) loop_pallets: Table<u32>,
+    pub(super) waiting_orders: VecDeque<(PointId, Tick)>,
+    pub(super) loop_pallets: Table<u32, LoopId>,
 }
 
 impl Tables {
@@ -190,13 +192,13 @@ impl Tables {
             slots: vec![
                 Slot {
                     ready: 0,
-                    pallet: NONE
+                    pallet: PalletId::NONE
                 };
                 n_slots as usize
             ]
             .into(),
             pts: pts.into(),
-            pbuf: vec![NONE; n_buf as usize].into(),
+            pbuf: vec![PalletId::NONE; n_buf as usize].into(),
             jns: junctions(p).into(),
             pallets: vec![Pallet::EMPTY; p.initial.iter().map(|&n| n as usize).sum()].into(),
             dirty: vec![0; p.segments.len().div_ceil(64)].into(),
@@ -206,7 +208,7 @@ impl Tables {
             stock: p
                 .storages
                 .iter()
-                .map(|&s| p.points[s as usize].initial_stock as i64)
+                .map(|&s| p.points[s].initial_stock as i64)
                 .collect::<Vec<_>>()
                 .into(),
             committed: vec![0; ns].into(),
@@ -267,11 +269,11 @@ fn segments(p: &Plant) -> (Vec<Seg>, u32) {
         .iter()
         .zip(rings)
         .map(|(s, ring)| {
-            let end = match p.nodes[s.to as usize].role {
+            let end = match p.nodes[s.to].role {
                 NodeRole::Point(x) => End::Point(x),
                 NodeRole::Junction(j) => End::Junction(j),
                 NodeRole::Merge(m) => {
-                    let d = p.merges[m as usize].seg_out;
+                    let d = p.merges[m].seg_out;
                     if s.is_connector() {
                         End::MergeConn(d)
                     } else {
@@ -279,11 +281,11 @@ fn segments(p: &Plant) -> (Vec<Seg>, u32) {
                     }
                 }
             };
-            let (feed, up) = match p.nodes[s.from as usize].role {
-                NodeRole::Point(x) => (Feed::Point(x), [NONE; 2]),
-                NodeRole::Junction(j) => (Feed::Junction(j), [NONE; 2]),
+            let (feed, up) = match p.nodes[s.from].role {
+                NodeRole::Point(x) => (Feed::Point(x), [SegmentId::NONE; 2]),
+                NodeRole::Junction(j) => (Feed::Junction(j), [SegmentId::NONE; 2]),
                 NodeRole::Merge(m) => {
-                    let mg = &p.merges[m as usize];
+                    let mg = &p.merges[m];
                     (Feed::Merge(m), [mg.seg_loop, mg.seg_conn])
                 }
             };
@@ -340,12 +342,12 @@ fn junctions(p: &Plant) -> Vec<Jn> {
             out: [j.seg_stay, j.seg_cross],
             loop_id: j.loop_id,
             state: JState::Idle,
-            holding: NONE,
+            holding: PalletId::NONE,
             chosen: 0,
             req_tick: 0,
             judged: FAR_PAST,
             kpi: JunctionKpi {
-                name: p.nodes[j.node as usize].name.clone(),
+                name: p.nodes[j.node].name.clone(),
                 ..Default::default()
             },
         })

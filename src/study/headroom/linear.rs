@@ -170,19 +170,19 @@ impl DispatchPolicy for LinearRule {
                 u32::from(x > w.junction_theta[local])
             }
             AgentClass::Incoming => {
-                let ip = &p.points[p.incoming[d.pending.local as usize] as usize];
+                let ip = &p.points[p.incoming[d.pending.local as usize]];
                 for (l, x) in self.loop_in.iter_mut().enumerate() {
                     *x = v.loop_in(l) as f64;
                 }
                 let g = &w.global;
                 let mut best = (f64::INFINITY, 0u32);
                 for (k, &point) in p.storages.iter().enumerate() {
-                    let pt = &p.points[point as usize];
+                    let pt = &p.points[point];
                     let travel = p.distance(ip.node, pt.node);
                     if travel == Tick::MAX {
                         continue; // unreachable from here: never a choice
                     }
-                    let l = pt.loop_id as usize;
+                    let l = pt.loop_id.index();
                     let s = w.storage_bias[k]
                         + g[0] * v.in_s[k] as f64
                         + g[1] * v.out_s[k] as f64
