@@ -5,7 +5,7 @@
 use crate::model::plant::{Plant, Tick};
 
 /// The episode's counters.
-#[derive(Clone)]
+#[derive(Clone, Default)]
 pub(super) struct Counters {
     /// Decisions per agent.
     pub(super) decisions: Vec<u64>,
@@ -30,31 +30,23 @@ impl Counters {
     pub(super) fn new(p: &Plant) -> Counters {
         Counters {
             decisions: vec![0; p.n_agents()],
-            throughput: 0,
-            putaways: 0,
-            shipped: 0,
-            goods_arrived: 0,
-            orders_arrived: 0,
-            orders_completed: 0,
-            lead_sum: 0,
-            recirculations: 0,
-            events: 0,
-            gridlock: None,
+            ..Counters::default()
         }
     }
 }
 
 /// A point's state for its time-in-state KPIs.
-#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+#[derive(Clone, Copy, PartialEq, Eq, Debug, Default)]
 pub(super) enum TimeState {
     Busy,
     Blocked,
     Starved,
+    #[default]
     Idle,
 }
 
-/// One point's accumulators.
-#[derive(Clone)]
+/// One point's accumulators (all zero, idle since t = 0, by default).
+#[derive(Clone, Default)]
 pub(super) struct PointAcc {
     pub(super) completions: u64,
     pub(super) retrievals: u64,
@@ -67,20 +59,4 @@ pub(super) struct PointAcc {
     pub(super) occ_len: u32,
     pub(super) occ_since: Tick,
     pub(super) occ_max: u32,
-}
-
-impl Default for PointAcc {
-    fn default() -> PointAcc {
-        PointAcc {
-            completions: 0,
-            retrievals: 0,
-            state: TimeState::Idle,
-            state_since: 0,
-            time_in: [0; 4],
-            occ_area: 0,
-            occ_len: 0,
-            occ_since: 0,
-            occ_max: 0,
-        }
-    }
 }

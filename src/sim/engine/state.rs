@@ -88,6 +88,8 @@ pub(super) struct Slot {
 #[derive(Clone)]
 pub(super) struct Seg {
     pub(super) ring: Ring,
+    /// Ticks from entry to the end, unobstructed, and the least between two
+    /// entries (or two departures); both from the plant.
     pub(super) travel: Tick,
     pub(super) headway: Tick,
     pub(super) end: End,
@@ -96,9 +98,16 @@ pub(super) struct Seg {
     pub(super) up: [SegmentId; 2],
     /// Loop index, NONE for a connector.
     pub(super) loop_id: LoopId,
+    /// Ticks of the last entry and the last departure, which the headway
+    /// counts from.
     pub(super) last_entry: Tick,
     pub(super) last_dep: Tick,
+    /// The head has reached the end and waits there (for a point's buffer,
+    /// a junction or a merge's admission).
     pub(super) head_at_end: bool,
+    /// Tick of each class's pending request to enter, [`NO_REQ`] if none:
+    /// class 0 is loop traffic (a pallet passing the point feeding it, a
+    /// merge's loop input), class 1 the point's exit or the merge's connector.
     pub(super) req: [Tick; 2],
     /// Sums of entry and of departure ticks: the occupancy integral up to
     /// `end` is `dep_sum - entry_sum + len * end` (connector KPIs), kept as
@@ -113,6 +122,8 @@ pub(super) struct Seg {
 #[derive(Clone)]
 pub(super) struct Pt {
     pub(super) kind: PointKind,
+    /// Index within its kind: into the dock tables (incoming) or the stock
+    /// and order tables (storage).
     pub(super) local: u32,
     pub(super) process: Tick,
     pub(super) seg_in: SegmentId,
@@ -137,10 +148,13 @@ pub(super) enum JState {
 pub(super) struct Jn {
     pub(super) process: Tick,
     pub(super) seg_in: SegmentId,
+    /// Outputs: [stay on the loop, the connector].
     pub(super) out: [SegmentId; 2],
     pub(super) loop_id: LoopId,
     pub(super) state: JState,
+    /// The pallet served or waiting, [`PalletId::NONE`] when idle.
     pub(super) holding: PalletId,
+    /// The output asked for (index into `out`), and since when.
     pub(super) chosen: u8,
     pub(super) req_tick: Tick,
     /// Tick of the last phase 2 that judged this junction.
