@@ -146,6 +146,9 @@ mod tests {
         assert!(PointId::NONE.is_none() && PointId::NONE.get().is_none());
         let s = SegmentId::at(7);
         assert_eq!((s.index(), u32::from(s), s.get()), (7, 7, Some(s)));
-        assert_eq!(LoopId::all(3).map(LoopId::raw).collect::<Vec<_>>(), [0, 1, 2]);
+        assert_eq!(
+            LoopId::all(3).map(LoopId::raw).collect::<Vec<_>>(),
+            [0, 1, 2]
+        );
     }
 }

@@ -525,11 +525,7 @@ impl Plant {
                 .iter()
                 .map(|&x| u64::from(self.segments[x].cap))
                 .sum();
-            let lap: Tick = l
-                .segments
-                .iter()
-                .map(|&x| self.segments[x].travel)
-                .sum();
+            let lap: Tick = l.segments.iter().map(|&x| self.segments[x].travel).sum();
             let _ = writeln!(
                 s,
                 "  loop {}: {} m, {} segments, holds {cap}, lap {:.1} s, {} storages",
@@ -822,7 +818,9 @@ impl Parts {
     fn travel_times(&self, junctions: &[Junction]) -> (DiGraph<NodeId, SegmentId>, Vec<Tick>) {
         let (nodes, segments) = (&self.nodes, &self.segments);
         let mut graph: DiGraph<NodeId, SegmentId> = DiGraph::new();
-        let idx: Vec<NodeIndex> = NodeId::all(nodes.len()).map(|i| graph.add_node(i)).collect();
+        let idx: Vec<NodeIndex> = NodeId::all(nodes.len())
+            .map(|i| graph.add_node(i))
+            .collect();
         for (s, seg) in segments.iter().enumerate() {
             graph.add_edge(idx[seg.from.index()], idx[seg.to.index()], SegmentId::at(s));
         }

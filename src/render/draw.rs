@@ -656,11 +656,7 @@ fn draw_loops(s: &mut Svg, plant: &Plant, g: &Geometry) {
             let c = (x - tx * 3.0 - nx * 3.5, y - ty * 3.0 - ny * 3.5);
             s.polyline(&[b, a, c], "stroke=\"#666\" stroke-width=\"1.3\"");
         }
-        let cap: u32 = lp
-            .segments
-            .iter()
-            .map(|&x| plant.segments[x].cap)
-            .sum();
+        let cap: u32 = lp.segments.iter().map(|&x| plant.segments[x].cap).sum();
         s.text_attrs(
             t.cx,
             t.cy - 6.0,

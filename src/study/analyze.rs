@@ -273,10 +273,7 @@ fn mean<T: Copy + Into<f64>>(it: impl Iterator<Item = T>) -> f64 {
 
 fn seg_name(plant: &Plant, s: usize) -> String {
     let g = &plant.segments[s];
-    format!(
-        "{} -> {}",
-        plant.nodes[g.from].name, plant.nodes[g.to].name
-    )
+    format!("{} -> {}", plant.nodes[g.from].name, plant.nodes[g.to].name)
 }
 
 /// Runs `contender` on `seeds` (in parallel) and analyses the episodes,

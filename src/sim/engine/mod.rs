@@ -133,12 +133,7 @@ impl Sim {
             .incoming
             .iter()
             .enumerate()
-            .map(|(i, &pi)| {
-                Arrivals::new(
-                    streams.goods(i),
-                    p.points[pi].arrival_rate_per_tick,
-                )
-            })
+            .map(|(i, &pi)| Arrivals::new(streams.goods(i), p.points[pi].arrival_rate_per_tick))
             .collect();
         let st = Tables::new(p);
         st.check_plant_ids(p);
@@ -373,7 +368,12 @@ impl Sim {
         while self.goods[gi].tick() == t {
             self.st.dock[i] += 1;
             self.kpi.goods_arrived += 1;
-            self.log(LogKind::Goods, self.plant.incoming[gi].raw(), PalletId::NONE, NONE);
+            self.log(
+                LogKind::Goods,
+                self.plant.incoming[gi].raw(),
+                PalletId::NONE,
+                NONE,
+            );
             self.goods[gi].advance();
         }
         let nt = self.goods[gi].tick();
@@ -781,7 +781,12 @@ impl Sim {
         if changed {
             // What the point's time-in-state and occupancy integrals see,
             // so that a replay can rebuild its KPIs at any tick.
-            self.log(LogKind::Point, p.raw(), PalletId::NONE, state as u32 + 4 * len);
+            self.log(
+                LogKind::Point,
+                p.raw(),
+                PalletId::NONE,
+                state as u32 + 4 * len,
+            );
         }
     }
 
