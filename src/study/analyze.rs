@@ -12,7 +12,7 @@
 //! [`crate::render::analysis`] writes them in words.
 
 use crate::decision::AgentClass;
-use crate::model::plant::{Plant, PointKind, NONE, TICKS_PER_HOUR, TICKS_PER_SECOND};
+use crate::model::plant::{Plant, PointId, PointKind, NONE, TICKS_PER_HOUR, TICKS_PER_SECOND};
 use crate::progress::Meter;
 use crate::registry::RegistryError;
 use crate::resume::Cells;
@@ -60,7 +60,7 @@ pub fn run_instrumented(
     // The segment a point releases onto, indexed by segment.
     let mut feeder = vec![NONE; plant.segments.len()];
     for (i, p) in plant.points.iter().enumerate() {
-        feeder[p.seg_out as usize] = i as u32;
+        feeder[p.seg_out.index()] = i as u32;
     }
     for r in log.iter().filter(|r| r.kind == LogKind::Admit) {
         let s = r.entity as usize;
@@ -352,10 +352,7 @@ fn mean<T: Copy + Into<f64>>(it: impl Iterator<Item = T>) -> f64 {
 
 fn seg_name(plant: &Plant, s: usize) -> String {
     let g = &plant.segments[s];
-    format!(
-        "{} -> {}",
-        plant.nodes[g.from as usize].name, plant.nodes[g.to as usize].name
-    )
+    format!("{} -> {}", plant.nodes[g.from].name, plant.nodes[g.to].name)
 }
 
 /// Runs `contender` on `seeds` (in parallel) and analyses the episodes,
@@ -463,9 +460,9 @@ fn point_uses(plant: &Plant, eps: &[InstrumentedEpisode]) -> Vec<PointUse> {
                 PointKind::Storage => None,
             };
             PointUse {
-                name: plant.point_name(i as u32).to_string(),
+                name: plant.point_name(PointId::at(i)).to_string(),
                 kind: p.kind,
-                loop_name: plant.loops[p.loop_id as usize].name.clone(),
+                loop_name: plant.loops[p.loop_id].name.clone(),
                 busy: mean(eps.iter().map(|e| k(e).busy)),
                 blocked: mean(eps.iter().map(|e| k(e).blocked)),
                 starved: mean(eps.iter().map(|e| k(e).starved)),
@@ -520,7 +517,7 @@ fn segment_uses(plant: &Plant, eps: &[InstrumentedEpisode]) -> Vec<SegmentUse> {
                 loop_name: if g.is_connector() {
                     "connector".into()
                 } else {
-                    plant.loops[g.loop_id as usize].name.clone()
+                    plant.loops[g.loop_id].name.clone()
                 },
                 cap: g.cap,
                 mean: mean(occupancy.iter().copied()),
@@ -551,10 +548,10 @@ fn junction_uses(plant: &Plant, eps: &[InstrumentedEpisode]) -> Vec<JunctionUse>
         .enumerate()
         .map(|(j, jn)| {
             let k = |e: &InstrumentedEpisode| e.kpis.junctions[j].clone();
-            let conn = &plant.segments[jn.seg_cross as usize];
+            let conn = &plant.segments[jn.seg_cross];
             JunctionUse {
-                name: plant.nodes[jn.node as usize].name.clone(),
-                connector: seg_name(plant, jn.seg_cross as usize),
+                name: plant.nodes[jn.node].name.clone(),
+                connector: seg_name(plant, jn.seg_cross.index()),
                 served_per_hour: per_h(eps, &|e| k(e).served as f64),
                 service_rate_per_hour: TICKS_PER_HOUR / jn.process.max(1) as f64,
                 busy: mean(eps.iter().map(|e| {
@@ -570,7 +567,7 @@ fn junction_uses(plant: &Plant, eps: &[InstrumentedEpisode]) -> Vec<JunctionUse>
                 detours_per_hour: per_h(eps, &|e| k(e).detours as f64),
                 connector_cap: conn.cap,
                 connector_mean: mean(eps.iter().map(|e| k(e).mean_connector)),
-                connector_full: full_frac(plant, eps, jn.seg_cross as usize),
+                connector_full: full_frac(plant, eps, jn.seg_cross.index()),
             }
         })
         .collect();
@@ -736,7 +733,7 @@ fn traffic_bounds(
         let top = lp
             .segments
             .iter()
-            .filter_map(|&s| segments.get(s as usize))
+            .filter_map(|&s| segments.get(s.index()))
             .filter(|s| s.flow_per_hour > 0.0)
             .max_by(|x, y| {
                 (x.flow_per_hour / x.rate_per_hour).total_cmp(&(y.flow_per_hour / y.rate_per_hour))
@@ -841,20 +838,20 @@ fn conveyor_bindings(plant: &Plant, segments: &[SegmentUse], b: &mut Vec<Binding
         let top = lp
             .segments
             .iter()
-            .filter(|&&s| (s as usize) < segments.len())
+            .filter(|&&s| s.index() < segments.len())
             .max_by(|&&x, &&y| {
-                let (x, y) = (&segments[x as usize], &segments[y as usize]);
+                let (x, y) = (&segments[x.index()], &segments[y.index()]);
                 let sx = (x.flow_per_hour / x.rate_per_hour).max(x.full);
                 let sy = (y.flow_per_hour / y.rate_per_hour).max(y.full);
                 sx.total_cmp(&sy)
             });
         if let Some(&i) = top {
-            let s = &segments[i as usize];
+            let s = &segments[i.index()];
             let u = s.flow_per_hour / s.rate_per_hour;
             b.push(Binding {
                 resource: format!("loop {} conveyor {}", lp.name, s.name),
                 load: Load::Conveyor {
-                    segment: i as usize,
+                    segment: i.index(),
                     utilisation: u,
                 },
                 score: u.max(s.full),
