@@ -9,7 +9,7 @@ use mhs_des::marl::fast::{act, act_per_storage, masked_softmax, FastActors, Fast
 use mhs_des::marl::features::StorageFeatures;
 use mhs_des::marl::net::{CriticDesign, NetSpec, Nets};
 use mhs_des::marl::ppo::{discounted_returns, time_discounted_returns};
-use mhs_des::marl::rollout::collect;
+use mhs_des::marl::rollout::{collect, AgentTrace, TrainingEpisode};
 use mhs_des::marl::serve::{MarlModel, MarlPolicy, MarlSpec};
 use mhs_des::marl::train::{train, TrainConfig};
 use mhs_des::marl::MarlError;
@@ -305,6 +305,82 @@ fn assisted_interleave_alternates_per_agent() {
     };
     assert_ne!(run(&na), run(&assisted));
     assert!(assisted.name().contains("assist"));
+}
+
+/// A training episode played the way the environment's turn-by-turn
+/// interface hands out turns and rewards: the independent reference that
+/// `collect` (on `sim::drive`) must agree with bit for bit.
+fn collect_by_turns(
+    plant: &Arc<Plant>,
+    m: &Arc<MarlModel>,
+    assist: bool,
+    seed: u64,
+) -> TrainingEpisode {
+    let spec = &m.actors.spec;
+    let actor =
+        |class, helper| MarlPolicy::new(m.clone(), plant, class, true, helper, false).unwrap();
+    let high = Heuristic::parse("high", &plant.name).unwrap();
+    let mut inc = actor(
+        AgentClass::Incoming,
+        assist.then(|| high.build(AgentClass::Incoming).unwrap()),
+    );
+    let rule = || Box::new(Heuristic::JunctionRule) as Box<dyn DispatchPolicy>;
+    let mut jun = spec
+        .hybrid
+        .then(|| actor(AgentClass::Junction, assist.then(rule)));
+    let mut traces = vec![AgentTrace::default(); plant.n_agents()];
+    let mut env = Env::new(plant.clone(), seed);
+    let mut rng = Streams::new(seed).policy();
+    while let Some(turn) = env.next_turn() {
+        let learns = spec.learns(turn.class);
+        let t = &mut traces[turn.agent];
+        if learns && t.rewards.len() < t.actions.len() {
+            t.rewards.push(turn.reward);
+        }
+        if turn.done {
+            continue;
+        }
+        let d = Decision {
+            pending: env.pending().unwrap(),
+            obs: env.observation(),
+            view: env.view(),
+        };
+        let (a, by_actor) = match (turn.class, jun.as_mut()) {
+            (AgentClass::Incoming, _) => (inc.decide(&d, &mut rng), inc.last_by_actor()),
+            (AgentClass::Junction, Some(j)) => (j.decide(&d, &mut rng), j.last_by_actor()),
+            (AgentClass::Junction, None) => (Heuristic::JunctionRule.decide(&d, &mut rng), false),
+        };
+        if learns {
+            t.obs.extend_from_slice(env.observation());
+            t.actions.push(a);
+            t.by_actor.push(by_actor);
+            t.ticks.push(turn.tick);
+        }
+        env.step(a).unwrap();
+    }
+    TrainingEpisode {
+        seed,
+        traces,
+        throughput: env.throughput(),
+    }
+}
+
+#[test]
+fn collect_agrees_with_the_environments_turns() {
+    let plant = three_loop(10.0);
+    for (hybrid, assist, seed) in [(false, false, 4), (true, true, 8), (true, false, 2)] {
+        let nets = Nets::new(spec_for(&plant, hybrid, false, CriticDesign::Separate), 3).unwrap();
+        let m = model(&plant, &nets, if assist { "high" } else { "none" });
+        let got = collect(&plant, &m, assist.then_some("high"), seed).unwrap();
+        let want = collect_by_turns(&plant, &m, assist, seed);
+        let learners = got.traces.iter().filter(|t| !t.is_empty()).count();
+        assert_eq!(learners, if hybrid { 8 } else { 4 }, "hybrid {hybrid}");
+        assert!(got
+            .traces
+            .iter()
+            .all(|t| t.rewards.len() == t.actions.len()));
+        assert_eq!(got, want, "hybrid {hybrid}, assist {assist}, seed {seed}");
+    }
 }
 
 #[test]

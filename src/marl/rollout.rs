@@ -1,6 +1,6 @@
 //! Episodes for training and evaluation.
 //!
-//! [`collect`] plays one training episode through [`Env`]: each learning
+//! [`collect`] plays one training episode on [`drive`]: each learning
 //! agent's actor samples its actions (or, with an assistant, the actor takes
 //! the agent's even decisions and the frozen assistant its odd ones), and a
 //! transition is stored for an agent only on its own decision events, with
@@ -16,14 +16,16 @@
 use super::net::NetSpec;
 use super::serve::{assistant_for, MarlModel, MarlPolicy, MarlSpec};
 use super::{MarlError, Result};
-use crate::decision::AgentClass;
-use crate::decision::{Decision, DispatchPolicy};
-use crate::env::Env;
+use crate::decision::{AgentClass, Decision, DispatchPolicy, Pending};
+use crate::env::reward_f32;
 use crate::model::plant::Plant;
 use crate::policy::Heuristic;
 use crate::rng::{Stream, Streams};
+use crate::sim::engine::Sim;
 use crate::sim::episode::run_episode;
+use crate::sim::{drive, Hooks};
 use rayon::prelude::*;
+use std::mem::take;
 use std::sync::Arc;
 
 /// One agent's decisions in one episode.
@@ -73,119 +75,113 @@ pub fn collect(
     seed: u64,
 ) -> Result<TrainingEpisode> {
     let spec = &model.actors.spec;
-    let mut policies = EpisodePolicies::new(plant, model, assist)?;
     let mut traces = empty_traces(spec, plant.n_agents(), plant.obs_len());
-    let mut env = Env::new(plant.clone(), seed);
-    let mut rng = Streams::new(seed).policy();
-    while let Some(turn) = env.next_turn() {
-        let a = turn.agent;
-        let learns = spec.learns(turn.class);
-        if learns && traces[a].rewards.len() < traces[a].actions.len() {
-            traces[a].rewards.push(turn.reward);
-        }
-        if turn.done {
-            continue;
-        }
-        let Some(pending) = env.pending() else {
-            continue;
-        };
-        let (action, by_actor) = {
-            let d = Decision {
-                pending,
-                obs: env.observation(),
-                view: env.view(),
-            };
-            policies.decide(turn.class, &d, &mut rng)
-        };
-        if learns {
-            let t = &mut traces[a];
-            t.obs.extend_from_slice(env.observation());
-            t.actions.push(action);
-            t.by_actor.push(by_actor);
-            t.ticks.push(turn.tick);
-        }
-        env.step(action)?;
+    let mut credit = Credit {
+        spec,
+        decided_at: vec![u64::MAX; traces.len()],
+        // Taken out of the traces (with their reserved room) and put back.
+        rewards: traces.iter_mut().map(|t| take(&mut t.rewards)).collect(),
+    };
+    let mut sim = Sim::new(plant.clone(), seed);
+    {
+        let (inc, jun) = traces.split_at_mut(plant.incoming.len());
+        let mut inc = class_policy(plant, model, assist, AgentClass::Incoming, inc)?;
+        let mut jun = class_policy(plant, model, assist, AgentClass::Junction, jun)?;
+        let mut rng = Streams::new(seed).policy();
+        drive(&mut sim, inc.as_mut(), jun.as_mut(), &mut rng, &mut credit);
+    }
+    for (t, r) in traces.iter_mut().zip(credit.rewards) {
+        t.rewards = r;
     }
     Ok(TrainingEpisode {
         seed,
         traces,
-        throughput: env.throughput(),
+        throughput: sim.throughput(),
     })
 }
 
-/// The policies of one training episode, per agent class.
-struct EpisodePolicies {
-    /// The incoming agents' actor, when incoming agents learn.
-    inc_marl: Option<MarlPolicy>,
-    /// What drives incoming agents that do not learn.
-    inc_fixed: Option<Box<dyn DispatchPolicy>>,
-    /// The junctions' actor (hybrid mode only).
-    jun_marl: Option<MarlPolicy>,
-    /// What drives junctions outside hybrid mode.
-    rule: Heuristic,
+/// What decides for `class` in a training episode: the class's actor
+/// (interleaved with its `assist` assistant), recording into `traces` (the
+/// class's agents, by index within the class), if the class learns; else
+/// the assistant for incoming agents, the junction rule for junctions.
+fn class_policy<'t>(
+    plant: &Arc<Plant>,
+    model: &Arc<MarlModel>,
+    assist: Option<&str>,
+    class: AgentClass,
+    traces: &'t mut [AgentTrace],
+) -> Result<Box<dyn DispatchPolicy + 't>> {
+    let learns = model.actors.spec.learns(class);
+    if !learns && class == AgentClass::Junction {
+        return Ok(Box::new(Heuristic::JunctionRule));
+    }
+    let helper = assistant(assist, plant, class)?;
+    if !learns {
+        return helper.ok_or(MarlError::Config(
+            "incoming agents that do not learn need an assistant",
+        ));
+    }
+    let actor = MarlPolicy::new(model.clone(), plant, class, true, helper, false)?;
+    Ok(Box::new(Learner { actor, traces }))
 }
 
-impl EpisodePolicies {
-    /// The actors of `model`'s learning classes (each interleaved with its
-    /// `assist` assistant), the assistant for incoming agents that do not
-    /// learn, the junction rule for junctions that do not.
-    fn new(plant: &Arc<Plant>, model: &Arc<MarlModel>, assist: Option<&str>) -> Result<Self> {
-        let spec = &model.actors.spec;
-        let mut inc_marl = None;
-        let mut inc_fixed = None;
-        if spec.learns(AgentClass::Incoming) {
-            inc_marl = Some(MarlPolicy::new(
-                model.clone(),
-                plant,
-                AgentClass::Incoming,
-                true,
-                assistant(assist, plant, AgentClass::Incoming)?,
-                false,
-            )?);
-        } else {
-            inc_fixed = Some(
-                assistant(assist, plant, AgentClass::Incoming)?.ok_or_else(|| {
-                    MarlError::Config("incoming agents that do not learn need an assistant")
-                })?,
-            );
-        }
-        let jun_marl = if spec.hybrid {
-            Some(MarlPolicy::new(
-                model.clone(),
-                plant,
-                AgentClass::Junction,
-                true,
-                assistant(assist, plant, AgentClass::Junction)?,
-                false,
-            )?)
-        } else {
-            None
-        };
-        Ok(EpisodePolicies {
-            inc_marl,
-            inc_fixed,
-            jun_marl,
-            rule: Heuristic::JunctionRule,
-        })
+/// A learning class's actor that records each decision it takes: what its
+/// agent saw, did, whether the actor or the assistant chose, and when.
+struct Learner<'t> {
+    actor: MarlPolicy,
+    /// One per agent of the class.
+    traces: &'t mut [AgentTrace],
+}
+
+impl DispatchPolicy for Learner<'_> {
+    fn name(&self) -> String {
+        self.actor.name()
     }
 
-    /// The action of an agent of `class`, and whether the actor chose it
-    /// (false: an assistant or the rule).
-    fn decide(&mut self, class: AgentClass, d: &Decision<'_>, rng: &mut Stream) -> (u32, bool) {
-        match (class, self.jun_marl.as_mut()) {
-            (AgentClass::Incoming, _) => match (self.inc_marl.as_mut(), self.inc_fixed.as_mut()) {
-                (Some(p), _) => {
-                    let x = p.decide(d, rng);
-                    (x, p.last_by_actor())
-                }
-                (None, Some(p)) => (p.decide(d, rng), false),
-                (None, None) => (0, false),
-            },
-            (AgentClass::Junction, Some(j)) => {
-                let x = j.decide(d, rng);
-                (x, j.last_by_actor())
+    fn needs_observation(&self) -> bool {
+        true
+    }
+
+    fn decide(&mut self, d: &Decision<'_>, rng: &mut Stream) -> u32 {
+        let action = self.actor.decide(d, rng);
+        let t = &mut self.traces[d.pending.local as usize];
+        t.obs.extend_from_slice(d.obs);
+        t.actions.push(action);
+        t.by_actor.push(self.actor.last_by_actor());
+        t.ticks.push(d.pending.tick);
+        action
+    }
+}
+
+/// Rewards, as [`Env`](crate::env::Env)'s turns hand them out: each of a
+/// learning agent's decisions earns the plant's completions until the
+/// agent's next decision (the last: until the end), in [`reward_f32`].
+struct Credit<'a> {
+    spec: &'a NetSpec,
+    /// Throughput at each agent's last decision (`u64::MAX`: none yet).
+    decided_at: Vec<u64>,
+    /// Per agent.
+    rewards: Vec<Vec<f32>>,
+}
+
+impl Hooks for Credit<'_> {
+    fn answered(&mut self, sim: &Sim, pd: Pending, _: &[f32], action: u32, _: &Stream) -> u32 {
+        if self.spec.learns(pd.class) {
+            let (a, tp) = (pd.agent as usize, sim.throughput());
+            if self.decided_at[a] != u64::MAX {
+                self.rewards[a].push(reward_f32(tp - self.decided_at[a]));
             }
-            (AgentClass::Junction, None) => (self.rule.decide(d, rng), false),
+            self.decided_at[a] = tp;
+        }
+        action
+    }
+
+    fn finished(&mut self, sim: &Sim) {
+        let tp = sim.throughput();
+        for (r, &at) in self.rewards.iter_mut().zip(&self.decided_at) {
+            if at != u64::MAX {
+                r.push(reward_f32(tp - at));
+            }
         }
     }
 }

@@ -1,19 +1,44 @@
 //! The decision loop, written once: run to the next decision, build the
 //! observation if the deciding policy reads it, hand the policy its
-//! [`Decision`], act. [`drive`] runs it to the end of the episode with
-//! [`Hooks`] for what callers watch (progress, traces of what was decided);
-//! [`Sim::ask`] is one turn of it for callers that step decisions themselves
-//! (the reinforcement-learning environment).
+//! [`Decision`], act. [`drive`] runs it to the end of the episode (or until
+//! a hook stops it) with [`Hooks`] for what callers watch or add: progress,
+//! what was observed and decided (the MAPPO rollout's transitions), a
+//! look-ahead that overrules the policy (the headroom bound); [`Sim::ask`]
+//! is one turn of it for callers that step decisions themselves (the
+//! reinforcement-learning environment).
 
 use super::Sim;
 use crate::decision::{AgentClass, Decision, DispatchPolicy, Pending};
 use crate::rng::Stream;
 
-/// What a caller of [`drive`] may watch. Every method has an empty default.
+/// What a caller of [`drive`] may watch or add at each turn of the loop, in
+/// the order of the methods below. Every method has a default that does
+/// nothing (and costs nothing: [`drive`] is generic over its hooks).
 pub trait Hooks {
-    /// After decision `n` (counted from 1) was answered with `action`.
+    /// Before the pending decision `pd` is put to its policy: `true` ends
+    /// [`drive`] here, the decision left pending (how a fork is played
+    /// only up to a tick).
+    fn stop(&mut self, _sim: &Sim, _pd: Pending) -> bool {
+        false
+    }
+    /// The policy answered `pd` with `action`; the engine has not acted on
+    /// it yet. `obs` is the observation the policy was handed (written only
+    /// for a policy that reads it, stale otherwise) and `rng` the policy
+    /// stream as the policy left it. Returns the action the engine takes:
+    /// `action`, unless the hook overrules the policy.
+    fn answered(
+        &mut self,
+        _sim: &Sim,
+        _pd: Pending,
+        _obs: &[f32],
+        action: u32,
+        _rng: &Stream,
+    ) -> u32 {
+        action
+    }
+    /// After the engine acted on decision `n` (counted from 1) with `action`.
     fn decided(&mut self, _sim: &Sim, _pending: Pending, _action: u32, _n: u64) {}
-    /// Once, when the episode is over.
+    /// Once, when [`drive`] returns (the episode over, or a hook stopped it).
     fn finished(&mut self, _sim: &Sim) {}
 }
 
@@ -40,10 +65,10 @@ impl Hooks for Progress<'_> {
     }
 }
 
-/// Runs `sim` to the end of its episode: `incoming` answers the incoming
-/// agents, `junction` the junctions, drawing from `rng`. The observation is
-/// written (into the engine's own buffer, so nothing is allocated) only for
-/// a policy that reads it.
+/// Runs `sim` to the end of its episode, or until [`Hooks::stop`] says so:
+/// `incoming` answers the incoming agents, `junction` the junctions,
+/// drawing from `rng`. The observation is written (into the engine's own
+/// buffer, so nothing is allocated) only for a policy that reads it.
 pub fn drive<H: Hooks + ?Sized>(
     sim: &mut Sim,
     incoming: &mut dyn DispatchPolicy,
@@ -55,23 +80,17 @@ pub fn drive<H: Hooks + ?Sized>(
     let mut obs = std::mem::take(&mut sim.obs.buf);
     let mut n = 0;
     while let Some(pd) = sim.next_decision() {
-        let junction_turn = pd.class == AgentClass::Junction;
-        if needs[junction_turn as usize] {
-            sim.observe(pd.agent as usize, &mut obs);
+        if hooks.stop(sim, pd) {
+            break;
         }
+        let junction_turn = pd.class == AgentClass::Junction;
         let policy: &mut dyn DispatchPolicy = if junction_turn {
             &mut *junction
         } else {
             &mut *incoming
         };
-        let a = policy.decide(
-            &Decision {
-                pending: pd,
-                obs: &obs,
-                view: sim.view(),
-            },
-            rng,
-        );
+        let a = sim.put(policy, needs[junction_turn as usize], pd, &mut obs, rng);
+        let a = hooks.answered(sim, pd, &obs, a, rng);
         sim.act(a);
         n += 1;
         hooks.decided(sim, pd, a, n);
@@ -102,7 +121,23 @@ impl Sim {
         obs: &mut [f32],
         rng: &mut Stream,
     ) -> u32 {
-        if policy.needs_observation() {
+        let observe = policy.needs_observation();
+        self.put(policy, observe, pd, obs, rng)
+    }
+
+    /// One turn's question: `obs` written if `observe`, then `policy`
+    /// asked. [`drive`] knows `observe` per class before the loop; [`Sim::ask`]
+    /// asks the policy each time.
+    #[inline(always)]
+    fn put(
+        &self,
+        policy: &mut dyn DispatchPolicy,
+        observe: bool,
+        pd: Pending,
+        obs: &mut [f32],
+        rng: &mut Stream,
+    ) -> u32 {
+        if observe {
             self.observe(pd.agent as usize, obs);
         }
         let d = Decision {

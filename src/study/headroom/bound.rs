@@ -5,12 +5,13 @@
 //! candidate (times the futures) at every judged decision.
 
 use super::Base;
-use crate::decision::AgentClass;
+use crate::decision::{AgentClass, Pending};
 use crate::model::layout::ticks;
 use crate::model::plant::{Plant, Tick};
 use crate::progress::Meter;
 use crate::rng::{Stream, Streams};
 use crate::sim::engine::Sim;
+use crate::sim::{drive, Hooks};
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
@@ -76,76 +77,72 @@ pub fn bound_episode(
     base: &Base,
     cfg: &BoundConfig,
     pb: &dyn Meter,
-    mut rows: Option<&mut Vec<TeacherRow>>,
+    rows: Option<&mut Vec<TeacherRow>>,
 ) -> (u64, bool) {
-    let look = ticks(cfg.look_s).max(1);
     let ns = plant.storages.len();
-    let k = cfg.k.min(ns.saturating_sub(1));
+    let mut rule = RolloutRule {
+        seed,
+        base,
+        cfg,
+        look: ticks(cfg.look_s).max(1),
+        k: cfg.k.min(ns.saturating_sub(1)),
+        order: Vec::with_capacity(ns),
+        decision: 0,
+        pb,
+        shown: 0,
+        horizon: plant.horizon,
+        obs: vec![0.0f32; if rows.is_some() { plant.obs_len() } else { 0 }],
+        rows,
+    };
     let mut sim = Sim::new(plant.clone(), seed);
-    let mut rng = Streams::new(seed).policy();
-    // Reused for every decision: the candidates, lowest In first.
-    let mut order: Vec<u32> = Vec::with_capacity(ns);
-    let mut shown: Tick = 0;
-    let mut decision: u64 = 0;
-    let mut obs = vec![0.0f32; if rows.is_some() { plant.obs_len() } else { 0 }];
-    let per = cfg.futures.max(1) as f64;
-    while let Some(pd) = sim.next_decision() {
-        pb.inc((pd.tick - shown).max(0) as u64);
-        shown = shown.max(pd.tick);
-        let base_a = base.decide(&sim, pd, &mut rng);
-        let mut a = base_a;
-        // Rollout values of the base's action and of the kept one, when
-        // candidates were compared.
-        let mut judged: Option<(u64, u64, u64)> = None;
-        decision += 1;
-        let value = |action: u32| {
-            let until = pd.tick.saturating_add(look);
-            if cfg.futures == 0 {
-                return rollout(&sim, action, until, base, &rng, None);
-            }
-            (0..cfg.futures as u64)
-                .map(|j| {
-                    rollout(
-                        &sim,
-                        action,
-                        until,
-                        base,
-                        &rng,
-                        Some(future_seed(seed, decision, j)),
-                    )
-                })
-                .sum()
+    let (mut i, mut j) = (base.incoming, base.junction);
+    drive(
+        &mut sim,
+        &mut i,
+        &mut j,
+        &mut Streams::new(seed).policy(),
+        &mut rule,
+    );
+    (sim.throughput(), sim.kpis().gridlock.is_some())
+}
+
+/// The rollout rule as a hook of the base's episode: at each decision the
+/// base has answered, it plays the candidates ahead on forks and takes the
+/// best (ties: the base's).
+struct RolloutRule<'a> {
+    seed: u64,
+    base: &'a Base,
+    cfg: &'a BoundConfig,
+    /// Ticks each fork is played ahead.
+    look: Tick,
+    /// Storages tried besides the base's choice.
+    k: usize,
+    /// Reused for every decision: the candidates, lowest In first.
+    order: Vec<u32>,
+    /// Decisions so far, this one included (names its fresh futures).
+    decision: u64,
+    pb: &'a dyn Meter,
+    /// Ticks `pb` has been advanced by.
+    shown: Tick,
+    horizon: Tick,
+    /// Scratch for the teacher rows' observations.
+    obs: Vec<f32>,
+    rows: Option<&'a mut Vec<TeacherRow>>,
+}
+
+impl Hooks for RolloutRule<'_> {
+    fn answered(&mut self, sim: &Sim, pd: Pending, _: &[f32], base_a: u32, rng: &Stream) -> u32 {
+        self.pb.inc((pd.tick - self.shown).max(0) as u64);
+        self.shown = self.shown.max(pd.tick);
+        self.decision += 1;
+        let Some((a, vb, va, second)) = self.judge(sim, pd, base_a, rng) else {
+            return base_a;
         };
-        if pd.class == AgentClass::Junction && cfg.junctions {
-            let other = u32::from(base_a == 0);
-            let (vb, vo) = (value(base_a), value(other));
-            if vo > vb {
-                a = other;
-            }
-            judged = Some((vb, vb.max(vo), vb.min(vo)));
-        } else if pd.class == AgentClass::Incoming && k > 0 {
-            let vb = value(base_a);
-            let (mut best, mut second) = (vb, 0);
-            let v = sim.view();
-            order.clear();
-            order.extend((0..ns as u32).filter(|&s| s != base_a));
-            order.sort_unstable_by_key(|&s| (v.in_s[s as usize], s));
-            for &cand in &order[..k] {
-                let tp = value(cand);
-                if tp > best {
-                    second = best;
-                    best = tp;
-                    a = cand;
-                } else {
-                    second = second.max(tp);
-                }
-            }
-            judged = Some((vb, best, second));
-        }
-        if let (Some(rows), Some((vb, va, second))) = (rows.as_deref_mut(), judged) {
-            sim.observe(pd.agent as usize, &mut obs);
+        if let Some(rows) = self.rows.as_deref_mut() {
+            sim.observe(pd.agent as usize, &mut self.obs);
+            let per = self.cfg.futures.max(1) as f64;
             rows.push(TeacherRow {
-                seed,
+                seed: self.seed,
                 tick: pd.tick,
                 class: pd.class,
                 agent: pd.agent,
@@ -154,13 +151,76 @@ pub fn bound_episode(
                 base_value: vb as f64 / per,
                 value: va as f64 / per,
                 runner_up: second as f64 / per,
-                obs: obs.clone(),
+                obs: self.obs.clone(),
             });
         }
-        sim.act(a);
+        a
     }
-    pb.inc((plant.horizon - shown).max(0) as u64);
-    (sim.throughput(), sim.kpis().gridlock.is_some())
+
+    fn finished(&mut self, _: &Sim) {
+        self.pb.inc((self.horizon - self.shown).max(0) as u64);
+    }
+}
+
+impl RolloutRule<'_> {
+    /// The kept action for `pd` and the rollout values of the base's
+    /// action, of the kept one and of the best other candidate; None when
+    /// the decision has no candidates (the base's action stands).
+    fn judge(
+        &mut self,
+        sim: &Sim,
+        pd: Pending,
+        base_a: u32,
+        rng: &Stream,
+    ) -> Option<(u32, u64, u64, u64)> {
+        if pd.class == AgentClass::Junction && self.cfg.junctions {
+            let other = u32::from(base_a == 0);
+            let (vb, vo) = (
+                self.value(sim, pd, base_a, rng),
+                self.value(sim, pd, other, rng),
+            );
+            let a = if vo > vb { other } else { base_a };
+            return Some((a, vb, vb.max(vo), vb.min(vo)));
+        }
+        if pd.class != AgentClass::Incoming || self.k == 0 {
+            return None;
+        }
+        let vb = self.value(sim, pd, base_a, rng);
+        let (mut a, mut best, mut second) = (base_a, vb, 0);
+        let v = sim.view();
+        let mut order = std::mem::take(&mut self.order);
+        order.clear();
+        order.extend((0..v.in_s.len() as u32).filter(|&s| s != base_a));
+        order.sort_unstable_by_key(|&s| (v.in_s[s as usize], s));
+        for &cand in &order[..self.k] {
+            let tp = self.value(sim, pd, cand, rng);
+            if tp > best {
+                second = best;
+                best = tp;
+                a = cand;
+            } else {
+                second = second.max(tp);
+            }
+        }
+        self.order = order;
+        Some((a, vb, best, second))
+    }
+
+    /// Rollout value of answering `pd` with `action`: the fork's
+    /// completions up to `look` ahead, summed over the fresh futures when
+    /// there are any.
+    fn value(&self, sim: &Sim, pd: Pending, action: u32, rng: &Stream) -> u64 {
+        let until = pd.tick.saturating_add(self.look);
+        if self.cfg.futures == 0 {
+            return rollout(sim, action, until, self.base, rng, None);
+        }
+        (0..self.cfg.futures as u64)
+            .map(|j| {
+                let fresh = future_seed(self.seed, self.decision, j);
+                rollout(sim, action, until, self.base, rng, Some(fresh))
+            })
+            .sum()
+    }
 }
 
 /// The seed of fresh future `j` of the `decision`-th decision of the
@@ -199,12 +259,16 @@ fn rollout(
         }
     };
     c.act(action);
-    while let Some(pd) = c.next_decision() {
-        if pd.tick >= until {
-            break;
-        }
-        let a = base.decide(&c, pd, &mut r);
-        c.act(a);
-    }
+    let (mut i, mut j) = (base.incoming, base.junction);
+    drive(&mut c, &mut i, &mut j, &mut r, &mut Until(until));
     c.throughput()
+}
+
+/// Stops [`drive`] at the first decision at or after its tick.
+struct Until(Tick);
+
+impl Hooks for Until {
+    fn stop(&mut self, _: &Sim, pd: Pending) -> bool {
+        pd.tick >= self.0
+    }
 }

@@ -2,8 +2,9 @@
 //! at before investing in a learned dispatcher (`mhs-des headroom`):
 //!
 //! 1. **The clairvoyant rollout bound** ([`bound_episode`]). At every incoming
-//!    decision the plant is forked (a [`Sim`] clone carries the episode's
-//!    random streams, so every fork meets the same future goods and orders),
+//!    decision the plant is forked (a [`Sim`](crate::sim::engine::Sim)
+//!    clone carries the episode's random streams, so every fork meets the
+//!    same future goods and orders),
 //!    the base policy's own choice and the `k` other storages of lowest In(s)
 //!    are each played `look` seconds ahead under the base policy, and the
 //!    best is kept (ties: the base's). The rule sees the future. It is a
@@ -33,14 +34,12 @@
 //! seed may end below the base; the bound is then a heuristic probe, still
 //! clairvoyant over `look`. With `k = 0` the rule is the base, exactly.
 
-use crate::decision::{AgentClass, Decision, DispatchPolicy, Pending};
+use crate::decision::{AgentClass, DispatchPolicy};
 use crate::model::plant::Plant;
 use crate::policy::{Heuristic, PolicyError};
 use crate::progress::Meter;
 use crate::registry::{PolicySpec, RegistryError};
 use crate::resume::Cells;
-use crate::rng::Stream;
-use crate::sim::engine::Sim;
 use crate::sim::episode::run_episode;
 use crate::study::stats::{paired, quantile, Paired};
 use linear::{check_search, rule_episodes};
@@ -129,21 +128,6 @@ impl Base {
     /// `incoming + junction`, e.g. `high + rule`.
     pub fn name(&self) -> String {
         format!("{} + {}", self.incoming.name(), self.junction.name())
-    }
-
-    /// What the base decides for `pd` on `sim`; neither heuristic reads the
-    /// observation, so none is built.
-    pub(crate) fn decide(&self, sim: &Sim, pd: Pending, rng: &mut Stream) -> u32 {
-        let mut h = match pd.class {
-            AgentClass::Incoming => self.incoming,
-            AgentClass::Junction => self.junction,
-        };
-        let d = Decision {
-            pending: pd,
-            obs: &[],
-            view: sim.view(),
-        };
-        h.decide(&d, rng)
     }
 
     /// One plain episode of the base (what [`run_episode`] gives).
