@@ -1,4 +1,4 @@
-//! The reinforcement-learning environment over the engine (turns, docs/semantics.md's rewards, action masks), shared by the MAPPO trainer and the Python package.
+//! The reinforcement-learning environment over the engine (turns, docs/semantics.md's rewards, action masks), for the Python package; the MAPPO trainer's rollouts (on [`crate::sim::drive`]) use its rewards and masks.
 //!
 //! ```
 //! use mhs_des::env::Env;
@@ -23,7 +23,7 @@
 //!   agent's observation, [`Env::step`] answers and runs the engine to the
 //!   next decision, returning the completions meanwhile; [`Env::status`] says
 //!   whether the episode ran to its horizon or gridlocked.
-//! - **Turn by turn** (the trainer, shaped like PettingZoo's
+//! - **Turn by turn** (shaped like PettingZoo's
 //!   agent-environment cycle): [`Env::next_turn`] hands back whose turn it
 //!   is, the reward that agent earned since its previous decision and
 //!   `done = false`, with the observation and mask in [`Env::observation`]
