@@ -138,6 +138,7 @@ impl DispatchPolicy for Learner<'_> {
         self.actor.name()
     }
 
+    /// Always: the observation is recorded, whatever the actor reads.
     fn needs_observation(&self) -> bool {
         true
     }
