@@ -78,7 +78,13 @@ pub fn build_plant(
         l.horizon_s = h * 3600.0;
     }
     let l = apply_overrides(&l, overrides)?;
-    Plant::compile(l, &file).map_err(|e| e.to_string())
+    // A file's plant finds its tuned constants from where the file lies;
+    // the built-in layouts take the built-in constants.
+    let read =
+        (file == layout && !matches!(layout, "three_loop" | "tiny")).then(|| Path::new(layout));
+    Plant::compile(l, &file)
+        .map(|p| p.with_layout_file(read))
+        .map_err(|e| e.to_string())
 }
 
 /// Reads an overrides dict from Python.

@@ -108,7 +108,8 @@ impl Policy {
     /// accepts: `random`, `low`, `medium`, `high`, `rule`,
     /// `junction-random`, a `policies/*.ron` file or a MARL checkpoint.
     /// `medium` and `high` take the constants tuned for each plant they run
-    /// on (`policies/<layout>/`), as the CLI does.
+    /// on (`policies/<layout>/` beside or above its layout file, else the
+    /// built-in ones), as the CLI does.
     #[staticmethod]
     fn parse(word: &str) -> PyResult<Policy> {
         let three_loop = Plant::three_loop();

@@ -39,7 +39,9 @@ pub struct CalibrateArgs {
     #[arg(long)]
     pub target: PathBuf,
     /// Where the fitted layout is written. Also written: its tuned
-    /// constants in `policies/<name>/{high,medium}.ron`, the search log
+    /// constants in `policies/<name>/{high,medium}.ron` where `--policy
+    /// high` on the fitted layout finds them (beside it, or in the folder
+    /// above when that has a `policies/` folder), the search log
     /// (--log), and the report folder (--report-dir: report.md, search.csv,
     /// search.svg, boxes.svg).
     #[arg(long)]
@@ -113,7 +115,7 @@ pub fn calibrate_cmd(a: CalibrateArgs) -> Result<()> {
 
     let mut fitted = layout_at(&base, &free, &fit.best.x);
     fitted.name = name.clone();
-    let plant = Arc::new(Plant::compile(fitted.clone(), &name)?);
+    let plant = Arc::new(Plant::compile(fitted.clone(), &name)?.with_layout_file(Some(&a.out)));
     let finals = final_constants(&a, &plant, &target, show)?;
     let held = held_out(&a, &plant, &target, &finals, show)?;
 
@@ -211,8 +213,10 @@ fn final_constants(
         Box::new(progress_bar(len, show, label))
     };
     let finals = with_threads(a.threads, || tune_final(plant, target, &train, &bar))??;
+    // The fitted plant's layout file is --out, so there is a home.
+    let home = tuned::Search::from(&**plant).home().unwrap_or_default();
     for f in &finals {
-        let path = tuned::file(&plant.name, f.which);
+        let path = home.join(format!("{}.ron", f.which.word()));
         let comment = tuned_comment(&plant.name, f, train.len());
         write_file(&path, &to_ron(&f.heuristic, &comment))?;
         println!("wrote {}", path.display());

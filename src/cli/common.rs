@@ -35,7 +35,8 @@ impl PlantArgs {
             hours_arg(&h.to_string()).map_err(|m| anyhow::anyhow!("--hours {m} (got {h})"))?;
             layout.horizon_s = h * 3600.0;
         }
-        Ok(Arc::new(Plant::compile(layout, &file)?))
+        let plant = Plant::compile(layout, &file)?;
+        Ok(Arc::new(plant.with_layout_file(self.layout.as_deref())))
     }
 }
 
@@ -98,7 +99,8 @@ impl MarlArgs {
 }
 
 /// Says on stderr when `word` is a tuned heuristic the plant has no
-/// constants for (see [`crate::registry::untuned_note`]).
+/// constants for, or runs on a file's instead of the built-in ones (see
+/// [`crate::registry::untuned_note`]).
 pub fn untuned_note(word: &str, plant: &Plant) {
     if let Some(note) = crate::registry::untuned_note(word, plant) {
         eprintln!("{note}");

@@ -228,9 +228,11 @@ pub struct TuneArgs {
     /// Training seeds per grid point (keep them away from evaluation seeds).
     pub seeds: SeedArgs<30, { tune::TRAIN_SEED_BASE }>,
     /// Folder the tuned constants are written to (high.ron and/or
-    /// medium.ron; existing ones are replaced); default
-    /// `policies/<layout name>/`, where `--policy high` finds them for that
-    /// plant.
+    /// medium.ron; existing ones are replaced); default: where `--policy
+    /// high` on that layout looks first, `policies/<layout name>/` beside
+    /// the layout file, or in the folder above it when that has a
+    /// `policies/` folder (`layouts/ring4.ron` -> `policies/ring4/`).
+    /// Required without --layout.
     #[arg(long)]
     pub out_dir: Option<PathBuf>,
     #[command(flatten)]
@@ -505,10 +507,12 @@ fn tune_cmd(a: TuneArgs) -> Result<()> {
     junction
         .build(&plant, AgentClass::Junction)
         .with_context(|| format!("--junction {}", a.junction))?;
-    let out_dir = a
-        .out_dir
-        .clone()
-        .unwrap_or_else(|| crate::policy::tuned::folder(&plant.name));
+    let home = crate::policy::tuned::Search::from(&*plant).home();
+    let out_dir = match a.out_dir.clone().or(home) {
+        Some(d) => d,
+        None if a.dry_run => PathBuf::new(),
+        None => bail!("the embedded plant has no layout file for its constants to lie beside (it always takes the built-in ones): give --layout FILE or --out-dir DIR"),
+    };
     if !a.dry_run {
         prepare_output_dir(&out_dir)?;
     }

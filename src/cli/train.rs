@@ -11,7 +11,6 @@ use crate::marl::scorer::Comparison;
 use crate::marl::train::{train, TrainConfig, TrainReport};
 use crate::marl::MarlError;
 use crate::model::plant::Plant;
-use crate::policy::{Tunable, Tuning};
 use crate::render::curve::{curve_svg, write_curve_csv};
 use crate::render::search::{search_csv, search_svg};
 use crate::study::learn::{
@@ -328,10 +327,8 @@ fn search_cmd(a: &TrainArgs) -> anyhow::Result<Learned> {
     let out = a.out_path(&plant);
     let cfg = a.recipe_of();
     let base = Baselines::for_plant(&plant)?;
-    for which in [Tunable::High, Tunable::Medium] {
-        if let (_, Tuning::Untuned) = crate::policy::tuned::constants(&plant.name, which)? {
-            eprintln!("{}", crate::policy::tuned::untuned_note(&plant.name, which));
-        }
+    for word in ["high", "medium"] {
+        super::common::untuned_note(word, &plant);
     }
     let show = a.run.progress();
     let pb = super::common::progress_bar(total_episodes(&cfg), show, "episodes");

@@ -277,7 +277,8 @@ pub fn analyze_cmd(a: AnalyzeArgs) -> Result<()> {
         let layout = grid.layout_at(&plant.layout, &values);
         plant = Arc::new(
             Plant::compile(layout, &layout_file(&a.plant))
-                .with_context(|| format!("the layout with {}", grid.label(&values)))?,
+                .with_context(|| format!("the layout with {}", grid.label(&values)))?
+                .with_layout_file(a.plant.layout.as_deref()),
         );
     }
     let c = a

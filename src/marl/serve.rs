@@ -186,7 +186,7 @@ pub(crate) fn assistant_for(
     }
     let built = match parse_word(word)? {
         Some(m) => m.build(plant, class),
-        None => Heuristic::parse(word, &plant.name)
+        None => Heuristic::parse(word, plant)
             .and_then(|h| h.build(class))
             .map_err(MarlError::from),
     };

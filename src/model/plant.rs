@@ -10,7 +10,7 @@
 use crate::model::layout::{capacity, ticks, Layout, LayoutError, Loop, Node, NodeKind, Problem};
 use petgraph::algo::dijkstra;
 use petgraph::graph::{DiGraph, NodeIndex};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// Simulation time in ticks of 0.1 s.
 pub type Tick = i64;
@@ -302,6 +302,10 @@ pub struct Plant {
     pub initial: Vec<u32>,
     /// The network itself (node weights = node indices, edge weights = segment indices).
     pub graph: DiGraph<u32, u32>,
+    /// The layout file it was read from, if any: where its tuned constants
+    /// are looked for (see [`crate::policy::tuned`]). Not part of the
+    /// layout or its hash.
+    pub layout_file: Option<PathBuf>,
 }
 
 /// `loops[l].nodes[n]` -> (l, n).
@@ -333,7 +337,7 @@ impl Plant {
             .iter()
             .map(|l| l.nodes.iter().map(|n| format!("\"{}\"", n.name)).collect())
             .collect();
-        Plant::compile(layout, &file).map_err(|e| match e {
+        let plant = Plant::compile(layout, &file).map_err(|e| match e {
             LayoutError::Invalid { file, mut problems } => {
                 // Graph problems name a node: point at the line that defines it.
                 for p in problems.iter_mut().filter(|p| p.line.is_none()) {
@@ -348,7 +352,8 @@ impl Plant {
                 LayoutError::Invalid { file, problems }
             }
             other => other,
-        })
+        });
+        Ok(plant?.with_layout_file(Some(path)))
     }
 
     /// The embedded three-loop reference plant.
@@ -464,7 +469,15 @@ impl Plant {
             loop_hops,
             initial,
             graph,
+            layout_file: None,
         })
+    }
+
+    /// This plant as read from `file` (None: from no file), which decides
+    /// where its tuned constants are looked for.
+    pub fn with_layout_file(mut self, file: Option<&Path>) -> Plant {
+        self.layout_file = file.map(Path::to_path_buf);
+        self
     }
 
     /// Total pallets the loop segments hold (summed in `u64`; validation

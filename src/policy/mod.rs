@@ -277,12 +277,15 @@ pub enum PolicyError {
 
 impl Heuristic {
     /// Resolves a heuristic word (`random`, `low`, `medium`, `high`, `rule`,
-    /// `junction-random`) or a policy file, for the plant whose layout is
-    /// named `layout`: `medium` and `high` take that plant's tuned constants
-    /// (see [`tuned`]).
-    pub fn parse(word: &str, layout: &str) -> Result<Heuristic, PolicyError> {
+    /// `junction-random`) or a policy file, for the plant `plant` names (a
+    /// `&Plant`, or a layout name alone): `medium` and `high` take that
+    /// plant's tuned constants, found by [`tuned::Search`].
+    pub fn parse<'a>(
+        word: &str,
+        plant: impl Into<tuned::Search<'a>>,
+    ) -> Result<Heuristic, PolicyError> {
         if let Some(which) = Tunable::from_word(word) {
-            return Ok(tuned::constants(layout, which)?.0);
+            return Ok(plant.into().constants(which)?.0);
         }
         Ok(match word.to_ascii_lowercase().as_str() {
             "random" => Heuristic::Random,

@@ -1,11 +1,26 @@
-//! Tuned heuristic constants belong to a plant: `policies/<layout>/high.ron`
-//! and `medium.ron`, written by `mhs-des tune --layout F` for the layout
-//! named in F and found by that name. The shipped plants' constants are also
-//! compiled in, so `--policy high` works from any folder; a file on disk
-//! wins over the embedded copy, so a re-tune takes effect without a rebuild.
-//! A plant with neither runs on three_loop's constants, and says so.
+//! Tuned heuristic constants belong to a plant: `high.ron` and
+//! `medium.ron` in a `policies/<name>/` folder found from the plant's layout
+//! file, `<name>` being the layout's `name`. For a plant read from
+//! `DIR/F.ron` the search is, first file found wins:
+//!
+//! 1. `DIR/policies/<name>/` — beside the layout file;
+//! 2. `DIR/../policies/<name>/` — the folder above, as this repository keeps
+//!    them (`layouts/ring4.ron` -> `policies/ring4/high.ron`);
+//! 3. the constants compiled in for the shipped plants (so `--policy high`
+//!    works on a shipped layout copied anywhere);
+//! 4. three_loop's, with a note that the plant is untuned.
+//!
+//! A plant with no layout file (the embedded default plant, a layout built in
+//! memory, Python's `three_loop` and `tiny`) starts at 3. The working folder
+//! is never searched for its own sake: the paths follow the layout's path as
+//! it is written (`DIR/..` is its parent as written, `..` for a layout in the
+//! working folder), so `./policies/` is read only for a layout in `./` or in
+//! a folder just below it, such as `layouts/`. `mhs-des tune` and
+//! `calibrate` write to [`Search::home`], the place this search reads first,
+//! so a re-tune takes effect.
 
 use super::{parse_ron, Heuristic, PolicyError};
+use crate::model::plant::Plant;
 use std::path::{Path, PathBuf};
 
 /// The two heuristics whose constants are tuned per plant.
@@ -39,7 +54,7 @@ impl Tunable {
 /// Where a plant's constants came from.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum Tuning {
-    /// A file under `policies/<layout>/`.
+    /// A file the search found (see [`Search`]).
     File(PathBuf),
     /// Compiled in for a shipped plant.
     Embedded,
@@ -91,14 +106,137 @@ const EMBEDDED: &[(&str, &str, &str)] = &[
     ),
 ];
 
-/// The folder of a layout's tuned constants, relative to the working folder.
-pub fn folder(layout: &str) -> PathBuf {
-    Path::new("policies").join(layout)
+/// Whose tuned constants to look for, and where: a layout's name and the
+/// file the plant was read from, if any (see the module docs for the
+/// search). A name alone (`"three_loop".into()`) has no file to look beside.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Search<'a> {
+    /// The layout's name (the `policies/<name>/` folder, the embedded key).
+    pub name: &'a str,
+    /// The layout file the plant was read from.
+    pub layout_file: Option<&'a Path>,
 }
 
-/// The file `tune` writes and `--policy high` reads for a layout.
-pub fn file(layout: &str, which: Tunable) -> PathBuf {
-    folder(layout).join(format!("{}.ron", which.word()))
+impl<'a> From<&'a str> for Search<'a> {
+    fn from(name: &'a str) -> Search<'a> {
+        Search {
+            name,
+            layout_file: None,
+        }
+    }
+}
+
+impl<'a> From<&'a Plant> for Search<'a> {
+    fn from(plant: &'a Plant) -> Search<'a> {
+        Search {
+            name: &plant.name,
+            layout_file: plant.layout_file.as_deref(),
+        }
+    }
+}
+
+impl Search<'_> {
+    /// The folders searched, in order: beside the layout file, then in the
+    /// folder above it. None without a layout file or for a name that is
+    /// not a plain file name.
+    pub fn folders(&self) -> Vec<PathBuf> {
+        let plain =
+            !self.name.is_empty() && Path::new(self.name).file_name() == Some(self.name.as_ref());
+        let Some(file) = self.layout_file.filter(|_| plain) else {
+            return Vec::new();
+        };
+        let dir = file.parent().unwrap_or(Path::new(""));
+        // The parent as the path is written; `..` only where the path
+        // itself does not say (`ring4.ron`, `./x.ron`, `../x.ron`).
+        let above = match dir.file_name() {
+            Some(_) => dir.parent().unwrap_or(Path::new("")).to_path_buf(),
+            None => dir.join(".."),
+        };
+        [dir.to_path_buf(), above]
+            .iter()
+            .map(|d| d.join("policies").join(self.name))
+            .collect()
+    }
+
+    /// The files looked for, in order, for `which`.
+    pub fn files(&self, which: Tunable) -> Vec<PathBuf> {
+        let file = format!("{}.ron", which.word());
+        self.folders().iter().map(|d| d.join(&file)).collect()
+    }
+
+    /// Where `tune` and `calibrate` write this plant's constants: the first
+    /// searched folder whose `policies/` exists (beside the layout, else
+    /// above it), else beside the layout (created). What is written there
+    /// is what the search finds first. None for a plant with no layout
+    /// file: nothing written anywhere would be read for it.
+    pub fn home(&self) -> Option<PathBuf> {
+        let folders = self.folders();
+        let exists = |d: &&PathBuf| d.parent().is_some_and(Path::is_dir);
+        folders.iter().find(exists).or(folders.first()).cloned()
+    }
+
+    /// The tuned constants of `which`, and where they came from.
+    pub fn constants(&self, which: Tunable) -> Result<(Heuristic, Tuning), PolicyError> {
+        if let Some(path) = self.files(which).into_iter().find(|f| f.is_file()) {
+            let origin = path.display().to_string();
+            let text = crate::model::ronfile::read(&path)?;
+            let h = check(parse_ron(&text, &origin)?, which, &origin)?;
+            return Ok((h, Tuning::File(path)));
+        }
+        if let Some(text) = embedded(self.name, which) {
+            let origin = format!("policies/{}/{}.ron (embedded)", self.name, which.word());
+            return Ok((parse_ron(text, &origin)?, Tuning::Embedded));
+        }
+        let fallback = embedded("three_loop", which).unwrap_or_default();
+        let h = parse_ron(fallback, "policies/three_loop (embedded)")?;
+        Ok((h, Tuning::Untuned))
+    }
+
+    /// What a user running `which` on this plant should be told, if
+    /// anything: that it has no constants of its own (three_loop's stand
+    /// in), or that a shipped plant runs on constants from a file that
+    /// differ from the built-in ones. Errors are left to [`Search::constants`].
+    pub fn note(&self, which: Tunable) -> Option<String> {
+        let (h, tuning) = self.constants(which).ok()?;
+        let w = which.word();
+        match tuning {
+            Tuning::Untuned => Some(self.untuned_note(which)),
+            Tuning::File(path) => {
+                let shipped = embedded(self.name, which).and_then(|t| parse_ron(t, "").ok())?;
+                (shipped != h).then(|| {
+                    format!(
+                        "note: {}'s {w} constants are read from {}, not the built-in ones.",
+                        self.name,
+                        path.display()
+                    )
+                })
+            }
+            Tuning::Embedded => None,
+        }
+    }
+
+    fn untuned_note(&self, which: Tunable) -> String {
+        let w = which.word();
+        let files: Vec<String> = self
+            .files(which)
+            .iter()
+            .map(|f| f.display().to_string())
+            .collect();
+        let (looked, layout) = match (files.is_empty(), self.layout_file) {
+            (false, Some(f)) => (
+                format!("none in {}", files.join(" or ")),
+                f.display().to_string(),
+            ),
+            _ => (
+                "no layout file to look beside".to_string(),
+                "FILE".to_string(),
+            ),
+        };
+        format!(
+            "note: {} has no tuned {w} constants ({looked}, none built in); using three_loop's. Tune them with `mhs-des tune --layout {layout}`.",
+            self.name
+        )
+    }
 }
 
 fn embedded(layout: &str, which: Tunable) -> Option<&'static str> {
@@ -109,35 +247,6 @@ fn embedded(layout: &str, which: Tunable) -> Option<&'static str> {
             Tunable::High => *high,
             Tunable::Medium => *medium,
         })
-}
-
-/// The tuned constants of `which` for the layout named `layout`, and where
-/// they came from, looked up from the working folder.
-pub fn constants(layout: &str, which: Tunable) -> Result<(Heuristic, Tuning), PolicyError> {
-    constants_in(Path::new("."), layout, which)
-}
-
-/// [`constants`] with `policies/` looked up under `root`.
-pub fn constants_in(
-    root: &Path,
-    layout: &str,
-    which: Tunable,
-) -> Result<(Heuristic, Tuning), PolicyError> {
-    let path = root.join(file(layout, which));
-    // A layout name that is not a plain file name cannot have a folder.
-    let plain = !layout.is_empty() && Path::new(layout).file_name() == Some(layout.as_ref());
-    if plain && path.is_file() {
-        let text = crate::model::ronfile::read(&path)?;
-        let h = parse_ron(&text, &path.display().to_string())?;
-        return check(h, which, &path.display().to_string()).map(|h| (h, Tuning::File(path)));
-    }
-    if let Some(text) = embedded(layout, which) {
-        let origin = format!("policies/{layout}/{}.ron (embedded)", which.word());
-        return Ok((parse_ron(text, &origin)?, Tuning::Embedded));
-    }
-    let fallback = embedded("three_loop", which).unwrap_or_default();
-    let h = parse_ron(fallback, "policies/three_loop (embedded)")?;
-    Ok((h, Tuning::Untuned))
 }
 
 fn check(h: Heuristic, which: Tunable, origin: &str) -> Result<Heuristic, PolicyError> {
@@ -154,14 +263,4 @@ fn check(h: Heuristic, which: Tunable, origin: &str) -> Result<Heuristic, Policy
             got: format!("{h:?}"),
         })
     }
-}
-
-/// A sentence for `run` and `eval` when a plant has no constants of its own.
-pub fn untuned_note(layout: &str, which: Tunable) -> String {
-    format!(
-        "note: {} has no tuned {} constants ({} not found); using three_loop's. Tune them with `mhs-des tune --layout FILE`.",
-        layout,
-        which.word(),
-        file(layout, which).display()
-    )
 }

@@ -5,7 +5,7 @@
 
 use crate::decision::{AgentClass, DispatchPolicy};
 use crate::model::plant::Plant;
-use crate::policy::{tuned, Heuristic, PolicyError, Tunable, Tuning};
+use crate::policy::{tuned, Heuristic, PolicyError, Tunable};
 
 #[cfg(feature = "marl")]
 mod trained;
@@ -157,14 +157,13 @@ pub fn resolve(
     })
 }
 
-/// The note for a `medium` or `high` on a plant with no tuned constants of
-/// its own (they then are three_loop's), if that is what `word` names.
+/// The note for a `medium` or `high` on `plant`, if that is what `word`
+/// names and there is something to say ([`tuned::Search::note`]: no tuned
+/// constants of its own, so three_loop's; a shipped plant on constants from
+/// a file that differ from the built-in ones).
 pub fn untuned_note(word: &str, plant: &Plant) -> Option<String> {
     let which = Tunable::from_word(word.trim())?;
-    match tuned::constants(&plant.name, which) {
-        Ok((_, Tuning::Untuned)) => Some(tuned::untuned_note(&plant.name, which)),
-        _ => None,
-    }
+    tuned::Search::from(plant).note(which)
 }
 
 #[cfg(feature = "marl")]
@@ -279,7 +278,7 @@ impl PolicySpec {
         {
             return Err(RegistryError::NoMarl(word.to_string()));
         }
-        Ok(PolicySpec::Heuristic(Heuristic::parse(word, &plant.name)?))
+        Ok(PolicySpec::Heuristic(Heuristic::parse(word, plant)?))
     }
 
     /// A display name.

@@ -142,8 +142,8 @@ impl Baselines {
     /// The plant's tuned High and Medium (as `--policy high` finds them).
     pub fn for_plant(plant: &Plant) -> Result<Baselines, LearnError> {
         Ok(Baselines {
-            high: Heuristic::parse("high", &plant.name)?,
-            medium: Heuristic::parse("medium", &plant.name)?,
+            high: Heuristic::parse("high", plant)?,
+            medium: Heuristic::parse("medium", plant)?,
         })
     }
 }
