@@ -97,9 +97,11 @@ T
 step calib calibrate --layout "$L/tiny.ron" --target target.ron --out fit/fitted.ron \
   --free orders.per_hour=50..150 --free storage.process_s=5..15 --iters 2 --population 4 --elite 2 \
   --holdout 3 --final-tune-seeds 2 --threads 1
-# The fitted plant's constants land in ./policies/fitted/ (relative to the working folder).
-cp -r policies/fitted fit/policies 2>/dev/null
-rm -rf policies
+# The fitted plant's constants: ./policies/fitted/ (the working folder) before
+# issue 20's search, fit/policies/fitted/ (beside fit/fitted.ron) since; kept
+# as fit/tuned/ so that both compare.
+for d in policies/fitted fit/policies/fitted; do [ -d "$d" ] && mv "$d" fit/tuned; done
+rm -rf policies fit/policies
 # Wall times are the one thing allowed to differ between runs: in the
 # summary lines, the training CSV's last two columns (decisions/s, seconds)
 # and the training SVG, which plots them (left out).

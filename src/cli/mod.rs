@@ -57,6 +57,11 @@ pub enum Command {
     Eval(EvalArgs),
     /// Grid-search the heuristics' constants on training seeds.
     ///
+    /// The best go where `--policy high` on that layout looks first:
+    /// policies/<name>/ beside the layout file, or in the folder above it
+    /// when that has a policies/ folder (layouts/ring4.ron ->
+    /// policies/ring4/), whatever the working folder (docs/policies.md).
+    ///
     /// Outputs are written whole or not at all. A progress log beside the
     /// first output file (NAME.progress.jsonl, or --log FILE) lets a killed
     /// or interrupted (Ctrl-C) run continue with --resume and end with the
@@ -232,7 +237,7 @@ pub struct TuneArgs {
     /// high` on that layout looks first, `policies/<layout name>/` beside
     /// the layout file, or in the folder above it when that has a
     /// `policies/` folder (`layouts/ring4.ron` -> `policies/ring4/`).
-    /// Required without --layout.
+    /// Needed without --layout (unless --dry-run).
     #[arg(long)]
     pub out_dir: Option<PathBuf>,
     #[command(flatten)]

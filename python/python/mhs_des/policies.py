@@ -83,8 +83,9 @@ def _constants(word: str) -> dict[str, float]:
 
 
 def high(c1: float | None = None, c2: float | None = None, c3: float | None = None) -> Policy:
-    """High (incoming agents), with the tuned constants of
-    ``policies/high.ron`` unless given."""
+    """High (incoming agents), with the tuned constants of the plant it runs
+    on (found from its layout file as ``mhs-des run`` finds them) unless
+    given; a constant left out is three_loop's."""
     if c1 is None and c2 is None and c3 is None:
         return parse("high")
     d = _constants("high")
@@ -98,8 +99,9 @@ def high(c1: float | None = None, c2: float | None = None, c3: float | None = No
 
 
 def medium(c1: float | None = None, c_l: float | None = None) -> Policy:
-    """Medium (incoming agents), with the tuned constants of
-    ``policies/medium.ron`` unless given."""
+    """Medium (incoming agents), with the tuned constants of the plant it
+    runs on (found from its layout file as ``mhs-des run`` finds them)
+    unless given; a constant left out is three_loop's."""
     if c1 is None and c_l is None:
         return parse("medium")
     d = _constants("medium")
