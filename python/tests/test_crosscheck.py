@@ -84,6 +84,31 @@ def test_shipped_paper_checkpoint_matches_cli(cli):
     assert k["throughput"] != high["throughput"]
 
 
+def test_tuned_constants_are_found_beside_the_layout_file(cli, tmp_path, monkeypatch):
+    """`high` on a layout file takes the constants beside it, as the CLI
+    does, wherever Python runs; a `policies/` in the working folder is not
+    read; without constants the plant is untuned and says so."""
+    repo = pathlib.Path(__file__).resolve().parents[2]
+    layout = tmp_path / "plant" / "tiny.ron"
+    layout.parent.mkdir()
+    layout.write_text((repo / "layouts" / "tiny.ron").read_text())
+    stray = tmp_path / "work" / "policies" / "tiny" / "high.ron"
+    stray.parent.mkdir(parents=True)
+    stray.write_text("High(c1: 0.0, c2: 0.0, c3: 0.0)\n")
+    monkeypatch.chdir(tmp_path / "work")
+    with pytest.warns(UserWarning, match="no tuned high constants"):
+        untuned = mhs_des.run_episode(layout=layout, seed=1, incoming="high")
+    assert untuned["throughput"] == cli("--seed", 1, "--layout", layout)["throughput"]
+    own = layout.parent / "policies" / "tiny" / "high.ron"
+    own.parent.mkdir(parents=True)
+    own.write_text(stray.read_text())
+    k = mhs_des.run_episode(layout=layout, seed=1, incoming="high")
+    assert k["throughput"] == cli("--seed", 1, "--layout", layout)["throughput"]
+    assert k["throughput"] == cli("--seed", 1, "--layout", layout, "--policy", own)["throughput"]
+    assert k["throughput"] != untuned["throughput"]
+    assert _aec_throughput(1, "high", "rule", layout=str(layout))[0] == k["throughput"]
+
+
 def test_evaluator_overrides_match_cli(cli, tmp_path):
     plant = mhs_des.load_plant("three_loop", overrides={"pallets": 400, "connector.cap": 4})
     f = tmp_path / "l.ron"

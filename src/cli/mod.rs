@@ -58,9 +58,9 @@ pub enum Command {
     /// Grid-search the heuristics' constants on training seeds.
     ///
     /// The best go where `--policy high` on that layout looks first:
-    /// policies/<name>/ beside the layout file, or in the folder above it
-    /// when that has a policies/ folder (layouts/ring4.ron ->
-    /// policies/ring4/), whatever the working folder (docs/policies.md).
+    /// `policies/<name>/` beside the layout file, or in the folder above it
+    /// when that has a `policies/` folder (`layouts/ring4.ron` ->
+    /// `policies/ring4/`), whatever the working folder (docs/policies.md).
     ///
     /// Outputs are written whole or not at all. A progress log beside the
     /// first output file (NAME.progress.jsonl, or --log FILE) lets a killed
