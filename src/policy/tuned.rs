@@ -227,7 +227,11 @@ impl Search<'_> {
                 format!("none in {}", files.join(" or ")),
                 f.display().to_string(),
             ),
-            _ => (
+            (true, Some(f)) => (
+                "its name cannot name a folder".to_string(),
+                f.display().to_string(),
+            ),
+            (_, None) => (
                 "no layout file to look beside".to_string(),
                 "FILE".to_string(),
             ),
