@@ -8,6 +8,7 @@
 use mhs_des::model::plant::Plant;
 use mhs_des::policy::tuned::Search;
 use mhs_des::policy::{Heuristic, Tunable, Tuning};
+use mhs_des::registry::{resolve, Options};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -138,6 +139,13 @@ fn a_shipped_plant_copied_elsewhere_takes_the_built_in_constants() {
     );
     let (_, err) = run_json(t.path(), s(&layout), "high");
     assert!(err.contains("not the built-in"), "{err}");
+    // The same note comes back from the resolver as data (for Python).
+    let pair = resolve("high", "rule", &plant, Options::default()).unwrap();
+    assert_eq!(pair.notes, vec![note]);
+    assert!(resolve("low", "rule", &plant, Options::default())
+        .unwrap()
+        .notes
+        .is_empty());
 }
 
 #[test]

@@ -64,11 +64,13 @@ pub fn resolve_layout(layout: &str) -> Result<(Layout, String), String> {
     }
 }
 
-/// Loads and compiles a plant (pure Rust; errors as text).
+/// Loads and compiles a plant (pure Rust; errors as text); `packaged` as
+/// for [`load_plant`].
 pub fn build_plant(
     layout: &str,
     hours: Option<f64>,
     overrides: &[(String, f64)],
+    packaged: bool,
 ) -> Result<Plant, String> {
     let (mut l, file) = resolve_layout(layout)?;
     if let Some(h) = hours {
@@ -78,12 +80,16 @@ pub fn build_plant(
         l.horizon_s = h * 3600.0;
     }
     let l = apply_overrides(&l, overrides)?;
-    // A file's plant finds its tuned constants from where the file lies;
-    // the built-in layouts take the built-in constants.
-    let read =
-        (file == layout && !matches!(layout, "three_loop" | "tiny")).then(|| Path::new(layout));
+    // A file's plant finds its tuned constants from where the file lies
+    // (made absolute: Python may change folders before a policy is built);
+    // the built-in and packaged layouts take the built-in constants.
+    let read = match layout {
+        _ if packaged => None,
+        "three_loop" | "tiny" => None,
+        f => Some(std::path::absolute(f).map_err(|e| format!("{f}: {e}"))?),
+    };
     Plant::compile(l, &file)
-        .map(|p| p.with_layout_file(read))
+        .map(|p| p.with_layout_file(read.as_deref()))
         .map_err(|e| e.to_string())
 }
 
@@ -252,15 +258,19 @@ impl PlantHandle {
 /// replaces the episode length; `overrides` maps parameter paths, the same
 /// as `mhs-des sweep --set` takes (`pallets`, `connector.cap`,
 /// `connector[J12].cap`, `node[S1].buffer`, `loop[L1].length`), to numbers.
+/// `packaged`: the file is a layout shipped in the package, taken by name,
+/// whose tuned constants are the built-in ones (none are looked for beside
+/// it).
 #[pyfunction]
-#[pyo3(signature = (layout = "three_loop", hours = None, overrides = None))]
+#[pyo3(signature = (layout = "three_loop", hours = None, overrides = None, packaged = false))]
 pub fn load_plant(
     layout: &str,
     hours: Option<f64>,
     overrides: Option<&Bound<'_, PyDict>>,
+    packaged: bool,
 ) -> PyResult<PlantHandle> {
     let ov = overrides_from(overrides)?;
-    build_plant(layout, hours, &ov)
+    build_plant(layout, hours, &ov, packaged)
         .map(PlantHandle::new)
         .map_err(PyValueError::new_err)
 }

@@ -107,6 +107,9 @@ def test_tuned_constants_are_found_beside_the_layout_file(cli, tmp_path, monkeyp
     assert k["throughput"] == cli("--seed", 1, "--layout", layout, "--policy", own)["throughput"]
     assert k["throughput"] != untuned["throughput"]
     assert _aec_throughput(1, "high", "rule", layout=str(layout))[0] == k["throughput"]
+    # A packaged layout taken by name looks for nothing inside the package.
+    with pytest.warns(UserWarning, match="no layout file to look beside"):
+        mhs_des.run_episode(layout="mini", seed=1, incoming="high")
 
 
 def test_evaluator_overrides_match_cli(cli, tmp_path):

@@ -68,7 +68,11 @@ def load_plant(
         if hours is not None or overrides:
             raise ValueError("hours/overrides cannot be applied to a compiled PlantHandle")
         return layout
-    return _core.load_plant(_resolve_layout(layout), hours, overrides)
+    name = _resolve_layout(layout)
+    # A packaged layout taken by name takes the built-in tuned constants:
+    # nothing is looked for inside the package.
+    packaged = name != os.fspath(layout)
+    return _core.load_plant(name, hours, overrides, packaged)
 
 
 class _Seeds:
