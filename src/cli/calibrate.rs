@@ -213,8 +213,12 @@ fn final_constants(
         Box::new(progress_bar(len, show, label))
     };
     let finals = with_threads(a.threads, || tune_final(plant, target, &train, &bar))??;
-    // The fitted plant's layout file is --out, so there is a home.
-    let home = tuned::Search::from(&**plant).home().unwrap_or_default();
+    let home = tuned::Search::from(&**plant).home().with_context(|| {
+        format!(
+            "\"{}\" cannot name a folder of tuned constants (--name)",
+            plant.name
+        )
+    })?;
     for f in &finals {
         let path = home.join(format!("{}.ron", f.which.word()));
         let comment = tuned_comment(&plant.name, f, train.len());
