@@ -319,7 +319,7 @@ fn collect_by_turns(
     let spec = &m.actors.spec;
     let actor =
         |class, helper| MarlPolicy::new(m.clone(), plant, class, true, helper, false).unwrap();
-    let high = Heuristic::parse("high", &plant.name).unwrap();
+    let high = Heuristic::parse("high", plant.as_ref()).unwrap();
     let mut inc = actor(
         AgentClass::Incoming,
         assist.then(|| high.build(AgentClass::Incoming).unwrap()),

@@ -83,8 +83,8 @@ def _constants(word: str) -> dict[str, float]:
 
 
 def _tuned(word: str, make, **given: float | None) -> Policy:
-    """The heuristic `word` with the constants `given`, the tuned ones of
-    ``policies/<word>.ron`` where a constant is None."""
+    """The heuristic `word` with the constants `given`, three_loop's where a
+    constant is None; with none given, the plant's own tuned `word`."""
     if all(v is None for v in given.values()):
         return parse(word)
     d = _constants(word)
@@ -92,14 +92,16 @@ def _tuned(word: str, make, **given: float | None) -> Policy:
 
 
 def high(c1: float | None = None, c2: float | None = None, c3: float | None = None) -> Policy:
-    """High (incoming agents), with the tuned constants of
-    ``policies/high.ron`` unless given."""
+    """High (incoming agents), with the tuned constants of the plant it runs
+    on (found from its layout file as ``mhs-des run`` finds them) unless
+    given; a constant left out is three_loop's."""
     return _tuned("high", _core.Policy.high, c1=c1, c2=c2, c3=c3)
 
 
 def medium(c1: float | None = None, c_l: float | None = None) -> Policy:
-    """Medium (incoming agents), with the tuned constants of
-    ``policies/medium.ron`` unless given."""
+    """Medium (incoming agents), with the tuned constants of the plant it
+    runs on (found from its layout file as ``mhs-des run`` finds them)
+    unless given; a constant left out is three_loop's."""
     return _tuned("medium", _core.Policy.medium, c1=c1, c_l=c_l)
 
 
