@@ -275,7 +275,8 @@ pub fn analyze_cmd(a: AnalyzeArgs) -> Result<()> {
     pb.finish_and_clear();
     cells.finish()?;
     print!("{}", analysis_text(&an));
-    a.out.save(Output::Json, |p| write_json(&analysis_json(&an), p))?;
+    a.out
+        .save(Output::Json, |p| write_json(&analysis_json(&an), p))?;
     a.out.save(Output::Csv, |p| write_analysis_csv(&an, p))?;
     a.out.save_text(Output::Svg, || analysis_svg(&an))
 }
