@@ -3,7 +3,7 @@
 //! report.
 
 use super::common::progress_bar;
-use super::common::{prepare_outputs, with_threads, write_file};
+use super::common::{prepare_outputs, with_threads, write_file, RunnerArgs};
 use crate::model::layout::Layout;
 use crate::model::plant::Plant;
 use crate::policy::{to_ron, tuned};
@@ -20,7 +20,6 @@ use crate::study::eval::seeds;
 use crate::study::tune::TRAIN_SEED_BASE;
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -77,9 +76,9 @@ pub struct CalibrateArgs {
     /// Start afresh even if the log holds iterations of this search.
     #[arg(long)]
     pub restart: bool,
-    /// Worker threads (default: all cores).
-    #[arg(long)]
-    pub threads: Option<usize>,
+    #[command(flatten)]
+    /// Threads and progress bar.
+    pub run: RunnerArgs,
 }
 
 /// Runs `mhs-des calibrate`: check everything, search, tune the fitted
@@ -110,7 +109,7 @@ pub fn calibrate_cmd(a: CalibrateArgs) -> Result<()> {
     // any time is spent.
     Plant::compile(base.clone(), &a.layout.display().to_string())?;
     let (log, report_dir) = prepare_places(&a)?;
-    let show = std::io::stderr().is_terminal();
+    let show = a.run.progress();
     let fit = search(&a, (&base, &free, &target), &log, show)?;
 
     let mut fitted = layout_at(&base, &free, &fit.best.x);
@@ -187,7 +186,7 @@ fn search(
         },
     };
     let pb = progress_bar(0, show, "calibrate");
-    let fit = with_threads(a.threads, || {
+    let fit = with_threads(a.run.threads, || {
         calibrate(base, free, target, cfg, Some(log), &pb)
     })??;
     pb.finish_and_clear();
@@ -212,7 +211,7 @@ fn final_constants(
     let bar = |len: u64, label: &str| -> Box<dyn crate::progress::Meter> {
         Box::new(progress_bar(len, show, label))
     };
-    let finals = with_threads(a.threads, || tune_final(plant, target, &train, &bar))??;
+    let finals = with_threads(a.run.threads, || tune_final(plant, target, &train, &bar))??;
     let home = tuned::Search::from(&**plant).home().with_context(|| {
         format!(
             "\"{}\" cannot name a folder of tuned constants (--name)",
@@ -241,7 +240,7 @@ fn held_out(
     }
     let hs = seeds(0, a.holdout);
     let pb = progress_bar((target.policies.len() * hs.len()) as u64, show, "held out");
-    let held = with_threads(a.threads, || {
+    let held = with_threads(a.run.threads, || {
         holdout_throughputs(plant, target, finals, &hs, &pb)
     })??;
     pb.finish_and_clear();
