@@ -133,8 +133,9 @@ impl PolicyArgs {
 }
 
 /// The policies a study compares (`eval`, `sweep`): incoming words, each
-/// paired with the one junction word. `sweep` has its own default and
-/// says more (`mut_arg` on its arguments).
+/// paired with the one junction word, and the one the others are compared
+/// to. `sweep` has its own default and says more (`mut_arg` on its
+/// arguments).
 #[derive(Args, Debug, Clone)]
 pub struct PoliciesArgs {
     /// The incoming policies' words.
@@ -148,6 +149,9 @@ pub struct PoliciesArgs {
     /// Junction policy for all of them.
     #[arg(long, default_value = "rule")]
     pub junction: String,
+    /// Policy the others are compared to (default: the first).
+    #[arg(long)]
+    pub baseline: Option<String>,
 }
 
 impl PoliciesArgs {
@@ -157,8 +161,8 @@ impl PoliciesArgs {
     }
 
     /// Where `--baseline` stands among the words (default: the first).
-    pub fn baseline(&self, baseline: Option<&str>) -> Result<usize> {
-        match baseline {
+    pub fn baseline(&self) -> Result<usize> {
+        match self.baseline.as_deref() {
             Some(b) => self
                 .policies
                 .iter()

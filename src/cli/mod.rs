@@ -185,9 +185,6 @@ pub struct EvalArgs {
     #[command(flatten)]
     /// Threads and progress bar.
     pub run: RunnerArgs,
-    /// Policy the others are compared to (default: the first).
-    #[arg(long)]
-    pub baseline: Option<String>,
     #[command(flatten)]
     /// Output files.
     pub out: OutputArgs<EvalFiles>,
@@ -438,7 +435,7 @@ fn eval_cmd(a: EvalArgs) -> Result<()> {
             c.label = format!("{} ({how})", c.label);
         }
     }
-    let baseline = a.pairs.baseline(a.baseline.as_deref())?;
+    let baseline = a.pairs.baseline()?;
     let settings = resume::study_settings(
         &plant,
         &contenders,

@@ -31,6 +31,9 @@ use std::sync::Arc;
     policy_words!(),
     " (a checkpoint must fit every grid point)"
 ))))]
+#[command(mut_arg("baseline", |a| a.help(
+    "Policy the others are compared to at each point (default: the first)"
+)))]
 pub struct SweepArgs {
     #[command(flatten)]
     /// Base plant.
@@ -50,9 +53,6 @@ pub struct SweepArgs {
     #[command(flatten)]
     /// Threads and progress bar.
     pub run: RunnerArgs,
-    /// Policy the others are compared to at each point (default: the first).
-    #[arg(long)]
-    pub baseline: Option<String>,
     /// Swept parameter on the plot's x axis (default: the first --set).
     #[arg(long)]
     pub x: Option<String>,
@@ -179,7 +179,7 @@ pub fn sweep_cmd(a: SweepArgs) -> Result<()> {
         None => 0,
     };
     let contenders = a.pairs.contenders(&a.marl, &base_plant)?;
-    let baseline = a.pairs.baseline(a.baseline.as_deref())?;
+    let baseline = a.pairs.baseline()?;
     let reference = match a.reference.as_deref() {
         None | Some("first") => None,
         Some(t) => Some(grid.parse_point(t)?),
