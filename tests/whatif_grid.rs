@@ -1,6 +1,6 @@
 //! The `--set PATH=VALUES` grammar and what each path does to a layout.
 
-use mhs_des::model::layout::{Layout, NodeKind};
+use mhs_des::model::layout::{Layout, Node, NodeKind};
 use mhs_des::model::params::Param;
 use mhs_des::study::sweep::{parse_values, Axis, Grid, SweepError};
 
@@ -327,4 +327,112 @@ fn unknown_loops_and_fields_say_what_exists() {
         .unwrap()
         .check_value(-1.0)
         .is_err());
+}
+
+/// What one kind-default path names: the kind, the node field (its
+/// `node[N].` name and value) and the layout's default.
+type KindDefault = (
+    &'static str,
+    NodeKind,
+    &'static str,
+    fn(&Node) -> Option<f64>,
+    fn(&Layout) -> f64,
+);
+
+#[test]
+fn kind_defaults_read_and_write_their_field_and_only_their_kinds_overrides() {
+    let cases: [KindDefault; 9] = [
+        (
+            "incoming.buffer",
+            NodeKind::Incoming,
+            "buffer",
+            |n| n.buffer.map(f64::from),
+            |l| f64::from(l.incoming.buffer),
+        ),
+        (
+            "incoming.process_s",
+            NodeKind::Incoming,
+            "process_s",
+            |n| n.process_s,
+            |l| l.incoming.process_s,
+        ),
+        (
+            "incoming.arrivals_per_hour",
+            NodeKind::Incoming,
+            "arrivals_per_hour",
+            |n| n.arrivals_per_hour,
+            |l| l.incoming.arrivals_per_hour,
+        ),
+        (
+            "storage.buffer",
+            NodeKind::Storage,
+            "buffer",
+            |n| n.buffer.map(f64::from),
+            |l| f64::from(l.storage.buffer),
+        ),
+        (
+            "storage.process_s",
+            NodeKind::Storage,
+            "process_s",
+            |n| n.process_s,
+            |l| l.storage.process_s,
+        ),
+        (
+            "storage.initial_stock",
+            NodeKind::Storage,
+            "stock",
+            |n| n.stock.map(f64::from),
+            |l| f64::from(l.storage.initial_stock),
+        ),
+        (
+            "outgoing.buffer",
+            NodeKind::Outgoing,
+            "buffer",
+            |n| n.buffer.map(f64::from),
+            |l| f64::from(l.outgoing.buffer),
+        ),
+        (
+            "outgoing.process_s",
+            NodeKind::Outgoing,
+            "process_s",
+            |n| n.process_s,
+            |l| l.outgoing.process_s,
+        ),
+        (
+            "junction.process_s",
+            NodeKind::Junction,
+            "process_s",
+            |n| n.process_s,
+            |l| l.junction.process_s,
+        ),
+    ];
+    let b = base();
+    // Every node overrides every field with 1.
+    let mut ones = b.clone();
+    for n in ones.loops.iter_mut().flat_map(|lp| lp.nodes.iter_mut()) {
+        (n.buffer, n.stock) = (Some(1), Some(1));
+        (n.process_s, n.arrivals_per_hour) = (Some(1.0), Some(1.0));
+    }
+    for (path, kind, field, value, default) in cases {
+        let p = Param::parse(path, &b).unwrap();
+        assert_eq!(p.get(&b), Some(default(&b)), "{path}");
+        // A node of the kind without an override reads the default.
+        let n = b
+            .loops
+            .iter()
+            .flat_map(|lp| &lp.nodes)
+            .find(|n| n.kind == kind)
+            .unwrap();
+        let np = Param::parse(&format!("node[{}].{field}", n.name), &b).unwrap();
+        assert_eq!(value(n), None, "{path}");
+        assert_eq!(np.get(&b), Some(default(&b)), "{path}");
+        let mut l = ones.clone();
+        p.apply(&mut l, 7.0);
+        assert_eq!(default(&l), 7.0, "{path}");
+        assert_eq!(p.get(&l), Some(7.0), "{path}");
+        for n in l.loops.iter().flat_map(|lp| &lp.nodes) {
+            let want = if n.kind == kind { 7.0 } else { 1.0 };
+            assert_eq!(value(n), Some(want), "{path} on {}", n.name);
+        }
+    }
 }

@@ -7,7 +7,7 @@
 //! copies of it. Plant-wide paths also rewrite per-node overrides, so an
 //! override never silently shadows a swept value.
 
-use super::layout::{capacity, Layout, NodeKind};
+use super::layout::{capacity, Layout, Node, NodeKind};
 use std::fmt::Write as _;
 
 /// A path that names no parameter of a layout.
@@ -244,37 +244,10 @@ impl Param {
             Param::OrdersPerHour => layout.orders.per_hour,
             Param::ConveyorSpeed => layout.conveyor.speed,
             Param::ConveyorPitch => layout.conveyor.pitch,
-            Param::IncomingBuffer => f64::from(layout.incoming.buffer),
-            Param::IncomingProcessS => layout.incoming.process_s,
-            Param::IncomingArrivals => layout.incoming.arrivals_per_hour,
-            Param::StorageBuffer => f64::from(layout.storage.buffer),
-            Param::StorageProcessS => layout.storage.process_s,
-            Param::StorageInitialStock => f64::from(layout.storage.initial_stock),
-            Param::OutgoingBuffer => f64::from(layout.outgoing.buffer),
-            Param::OutgoingProcessS => layout.outgoing.process_s,
-            Param::JunctionProcessS => layout.junction.process_s,
             Param::Connector(which, f) => conn(which.unwrap_or(0), f)?,
             Param::Node(li, ni, f) => {
                 let n = layout.loops.get(li)?.nodes.get(ni)?;
-                match f {
-                    NodeField::At => n.at,
-                    NodeField::Buffer => f64::from(n.buffer.unwrap_or(match n.kind {
-                        NodeKind::Incoming => layout.incoming.buffer,
-                        NodeKind::Storage => layout.storage.buffer,
-                        _ => layout.outgoing.buffer,
-                    })),
-                    NodeField::ProcessS => n.process_s.unwrap_or(match n.kind {
-                        NodeKind::Incoming => layout.incoming.process_s,
-                        NodeKind::Storage => layout.storage.process_s,
-                        NodeKind::Outgoing => layout.outgoing.process_s,
-                        _ => layout.junction.process_s,
-                    }),
-                    NodeField::Stock => f64::from(n.stock.unwrap_or(layout.storage.initial_stock)),
-                    NodeField::ArrivalsPerHour => n
-                        .arrivals_per_hour
-                        .unwrap_or(layout.incoming.arrivals_per_hour),
-                    NodeField::DemandWeight => n.demand_weight.unwrap_or(0.0),
-                }
+                node_value(n, f).unwrap_or_else(|| kind_default(layout, n.kind, f))
             }
             Param::Loop(li, f) => {
                 let l = layout.loops.get(li)?;
@@ -283,6 +256,29 @@ impl Param {
                     LoopField::Speed => l.speed.unwrap_or(layout.conveyor.speed),
                 }
             }
+            _ => {
+                let (kind, f) = self.kind_field()?;
+                kind_default(layout, kind, f)
+            }
+        })
+    }
+
+    /// The node kind and field whose plant-wide default this path names
+    /// (`storage.buffer`: every storage point's buffer); None for the
+    /// other paths.
+    fn kind_field(&self) -> Option<(NodeKind, NodeField)> {
+        use {NodeField as F, NodeKind as K};
+        Some(match *self {
+            Param::IncomingBuffer => (K::Incoming, F::Buffer),
+            Param::IncomingProcessS => (K::Incoming, F::ProcessS),
+            Param::IncomingArrivals => (K::Incoming, F::ArrivalsPerHour),
+            Param::StorageBuffer => (K::Storage, F::Buffer),
+            Param::StorageProcessS => (K::Storage, F::ProcessS),
+            Param::StorageInitialStock => (K::Storage, F::Stock),
+            Param::OutgoingBuffer => (K::Outgoing, F::Buffer),
+            Param::OutgoingProcessS => (K::Outgoing, F::ProcessS),
+            Param::JunctionProcessS => (K::Junction, F::ProcessS),
+            _ => return None,
         })
     }
 
@@ -336,66 +332,30 @@ impl Param {
 
     /// Writes a kind's default (buffer, process time, rate, stock).
     fn apply_default(&self, layout: &mut Layout, v: f64, u: u32) {
-        // A per-node override would silently shadow the plant-wide value, so
-        // plant-wide paths rewrite existing overrides too.
-        let set_buffer = |n: &mut crate::model::layout::Node| {
-            if n.buffer.is_some() {
-                n.buffer = Some(u);
-            }
-        };
-        let set_process = |n: &mut crate::model::layout::Node| {
-            if n.process_s.is_some() {
-                n.process_s = Some(v);
-            }
-        };
-        match *self {
-            Param::IncomingBuffer => {
-                layout.incoming.buffer = u;
-                every(layout, NodeKind::Incoming, &set_buffer);
-            }
-            Param::IncomingProcessS => {
-                layout.incoming.process_s = v;
-                every(layout, NodeKind::Incoming, &set_process);
-            }
-            Param::IncomingArrivals => {
-                layout.incoming.arrivals_per_hour = v;
-                every(layout, NodeKind::Incoming, &|n| {
-                    if n.arrivals_per_hour.is_some() {
-                        n.arrivals_per_hour = Some(v);
-                    }
-                });
-            }
-            Param::StorageBuffer => {
-                layout.storage.buffer = u;
-                every(layout, NodeKind::Storage, &set_buffer);
-            }
-            Param::StorageProcessS => {
-                layout.storage.process_s = v;
-                every(layout, NodeKind::Storage, &set_process);
-            }
-            Param::StorageInitialStock => {
-                layout.storage.initial_stock = u;
-                every(layout, NodeKind::Storage, &|n| {
-                    if n.stock.is_some() {
-                        n.stock = Some(u);
-                    }
-                });
-            }
-            Param::OutgoingBuffer => {
-                layout.outgoing.buffer = u;
-                every(layout, NodeKind::Outgoing, &set_buffer);
-            }
-            Param::OutgoingProcessS => {
-                layout.outgoing.process_s = v;
-                every(layout, NodeKind::Outgoing, &set_process);
-            }
-            Param::JunctionProcessS => {
-                layout.junction.process_s = v;
-                every(layout, NodeKind::Junction, &set_process);
-            }
+        use {NodeField as F, NodeKind as K};
+        let Some((kind, f)) = self.kind_field() else {
             // Plant-wide numbers and single items have their own writers.
+            return;
+        };
+        match (kind, f) {
+            (K::Incoming, F::Buffer) => layout.incoming.buffer = u,
+            (K::Incoming, F::ProcessS) => layout.incoming.process_s = v,
+            (K::Incoming, F::ArrivalsPerHour) => layout.incoming.arrivals_per_hour = v,
+            (K::Storage, F::Buffer) => layout.storage.buffer = u,
+            (K::Storage, F::ProcessS) => layout.storage.process_s = v,
+            (K::Storage, F::Stock) => layout.storage.initial_stock = u,
+            (K::Outgoing, F::Buffer) => layout.outgoing.buffer = u,
+            (K::Outgoing, F::ProcessS) => layout.outgoing.process_s = v,
+            (K::Junction, F::ProcessS) => layout.junction.process_s = v,
             _ => {}
         }
+        // A per-node override would silently shadow the plant-wide value, so
+        // plant-wide paths rewrite existing overrides too.
+        every(layout, kind, &|n| {
+            if node_value(n, f).is_some() {
+                set_node_field(n, f, (v, u));
+            }
+        });
     }
 }
 
@@ -437,27 +397,9 @@ fn connector_param(name: &str, field: &str, layout: &Layout) -> Result<Param, St
             ))
         }
     };
-    let idx = layout
-        .connectors
-        .iter()
-        .position(|c| c.from == name)
-        .or_else(|| {
-            name.parse::<usize>()
-                .ok()
-                .filter(|&i| i < layout.connectors.len())
-        });
-    match idx {
-        Some(i) => Ok(Param::Connector(Some(i), f)),
-        None => Err(format!(
-            " (no connector \"{name}\"; connectors leave from: {})",
-            layout
-                .connectors
-                .iter()
-                .map(|c| c.from.as_str())
-                .collect::<Vec<_>>()
-                .join(", ")
-        )),
-    }
+    let i = by_name_or_index(name, layout.connectors.iter().map(|c| c.from.as_str()))
+        .map_err(|all| format!(" (no connector \"{name}\"; connectors leave from: {all})"))?;
+    Ok(Param::Connector(Some(i), f))
 }
 
 /// `loop[L].field`: by name or by index.
@@ -467,27 +409,20 @@ fn loop_param(name: &str, field: &str, layout: &Layout) -> Result<Param, String>
         "speed" => LoopField::Speed,
         _ => return Err(format!(" (a loop has length and speed, not \"{field}\")")),
     };
-    let idx = layout
-        .loops
+    let i = by_name_or_index(name, layout.loops.iter().map(|l| l.name.as_str()))
+        .map_err(|all| format!(" (no loop \"{name}\"; loops: {all})"))?;
+    Ok(Param::Loop(i, f))
+}
+
+/// The position of `name` among `names`, or `name` read as an index into
+/// them; otherwise every name, joined, for the message.
+fn by_name_or_index<'a>(name: &str, names: impl Iterator<Item = &'a str>) -> Result<usize, String> {
+    let names: Vec<&str> = names.collect();
+    names
         .iter()
-        .position(|l| l.name == name)
-        .or_else(|| {
-            name.parse::<usize>()
-                .ok()
-                .filter(|&i| i < layout.loops.len())
-        });
-    match idx {
-        Some(i) => Ok(Param::Loop(i, f)),
-        None => Err(format!(
-            " (no loop \"{name}\"; loops: {})",
-            layout
-                .loops
-                .iter()
-                .map(|l| l.name.as_str())
-                .collect::<Vec<_>>()
-                .join(", ")
-        )),
-    }
+        .position(|&n| n == name)
+        .or_else(|| name.parse::<usize>().ok().filter(|&i| i < names.len()))
+        .ok_or_else(|| names.join(", "))
 }
 
 /// `node[N].field`: by name.
@@ -514,7 +449,7 @@ fn node_param(name: &str, field: &str, layout: &Layout) -> Result<Param, String>
 }
 
 /// Runs `f` on every node of `kind`.
-fn every(layout: &mut Layout, kind: NodeKind, f: &dyn Fn(&mut crate::model::layout::Node)) {
+fn every(layout: &mut Layout, kind: NodeKind, f: &dyn Fn(&mut Node)) {
     for lp in &mut layout.loops {
         for n in lp.nodes.iter_mut().filter(|n| n.kind == kind) {
             f(n);
@@ -536,17 +471,58 @@ fn apply_connector(layout: &mut Layout, which: Option<usize>, f: ConnField, (v, 
     }
 }
 
+/// What node `n` itself sets for `f` (its position, or an override);
+/// None where it leaves `f` to its kind's default.
+fn node_value(n: &Node, f: NodeField) -> Option<f64> {
+    match f {
+        NodeField::At => Some(n.at),
+        NodeField::Buffer => n.buffer.map(f64::from),
+        NodeField::ProcessS => n.process_s,
+        NodeField::Stock => n.stock.map(f64::from),
+        NodeField::ArrivalsPerHour => n.arrivals_per_hour,
+        NodeField::DemandWeight => n.demand_weight,
+    }
+}
+
+/// The plant-wide default a node of `kind` has for `f` when it sets none.
+/// Kinds without such a default read the nearest one, and a demand weight
+/// left out is 0.
+fn kind_default(layout: &Layout, kind: NodeKind, f: NodeField) -> f64 {
+    match f {
+        NodeField::Buffer => f64::from(match kind {
+            NodeKind::Incoming => layout.incoming.buffer,
+            NodeKind::Storage => layout.storage.buffer,
+            _ => layout.outgoing.buffer,
+        }),
+        NodeField::ProcessS => match kind {
+            NodeKind::Incoming => layout.incoming.process_s,
+            NodeKind::Storage => layout.storage.process_s,
+            NodeKind::Outgoing => layout.outgoing.process_s,
+            _ => layout.junction.process_s,
+        },
+        NodeField::Stock => f64::from(layout.storage.initial_stock),
+        NodeField::ArrivalsPerHour => layout.incoming.arrivals_per_hour,
+        // A node always has a position, so `At` never falls back.
+        NodeField::DemandWeight | NodeField::At => 0.0,
+    }
+}
+
+/// Writes field `f` of node `n`.
+fn set_node_field(n: &mut Node, f: NodeField, (v, u): (f64, u32)) {
+    match f {
+        NodeField::At => n.at = v,
+        NodeField::Buffer => n.buffer = Some(u),
+        NodeField::ProcessS => n.process_s = Some(v),
+        NodeField::Stock => n.stock = Some(u),
+        NodeField::ArrivalsPerHour => n.arrivals_per_hour = Some(v),
+        NodeField::DemandWeight => n.demand_weight = Some(v),
+    }
+}
+
 /// Writes a field of one node (loop index, node index); absent: nothing.
 fn apply_node(layout: &mut Layout, (li, ni): (usize, usize), f: NodeField, (v, u): (f64, u32)) {
     if let Some(n) = layout.loops.get_mut(li).and_then(|l| l.nodes.get_mut(ni)) {
-        match f {
-            NodeField::At => n.at = v,
-            NodeField::Buffer => n.buffer = Some(u),
-            NodeField::ProcessS => n.process_s = Some(v),
-            NodeField::Stock => n.stock = Some(u),
-            NodeField::ArrivalsPerHour => n.arrivals_per_hour = Some(v),
-            NodeField::DemandWeight => n.demand_weight = Some(v),
-        }
+        set_node_field(n, f, (v, u));
     }
 }
 
