@@ -166,24 +166,16 @@ impl Track {
     }
 
     fn path(&self) -> String {
-        let (x0, x1) = (self.cx - self.r, self.cx + self.r);
-        let (y0, y1) = (self.cy - self.half, self.cy + self.half);
+        let [x0, x1, y0, y1, r] = [
+            self.cx - self.r,
+            self.cx + self.r,
+            self.cy - self.half,
+            self.cy + self.half,
+            self.r,
+        ]
+        .map(|x| num(x, 1));
         format!(
-            "M{} {} L{} {} A{} {} 0 0 1 {} {} L{} {} A{} {} 0 0 1 {} {} Z",
-            num(x1, 1),
-            num(y0, 1),
-            num(x1, 1),
-            num(y1, 1),
-            num(self.r, 1),
-            num(self.r, 1),
-            num(x0, 1),
-            num(y1, 1),
-            num(x0, 1),
-            num(y0, 1),
-            num(self.r, 1),
-            num(self.r, 1),
-            num(x1, 1),
-            num(y0, 1)
+            "M{x1} {y0} L{x1} {y1} A{r} {r} 0 0 1 {x0} {y1} L{x0} {y0} A{r} {r} 0 0 1 {x1} {y0} Z"
         )
     }
 }
