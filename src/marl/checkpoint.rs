@@ -18,6 +18,7 @@ use super::{MarlError, Result};
 use crate::model::plant::Plant;
 use candle_core::{Device, Tensor};
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
+use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
@@ -390,6 +391,23 @@ pub(crate) fn read_header(
     Ok((header, json))
 }
 
+/// A checkpoint's safetensors header ([`read_header`]) and its metadata
+/// parsed as `M`, whose format word (`format_of`) must be `format`; the
+/// error says what is wrong.
+pub(crate) fn read_meta<M: DeserializeOwned>(
+    bytes: &[u8],
+    format: &str,
+    format_of: impl Fn(&M) -> &str,
+) -> std::result::Result<(safetensors::tensor::Metadata, M), String> {
+    let (header, json) = read_header(bytes)?;
+    let meta: M = serde_json::from_str(&json).map_err(|e| format!("bad metadata: {e}"))?;
+    let found = format_of(&meta);
+    if found != format {
+        return Err(format!("format {found:?}, this build reads {format:?}"));
+    }
+    Ok((header, meta))
+}
+
 /// A checkpoint file's bytes (at most [`MAX_CHECKPOINT_BYTES`]).
 pub(crate) fn read_bytes(path: &Path) -> Result<Vec<u8>> {
     crate::model::ronfile::read_bounded(path, MAX_CHECKPOINT_BYTES).map_err(|reason| {
@@ -455,15 +473,7 @@ impl Checkpoint {
             path: origin.to_string(),
             why,
         };
-        let (header, meta_json) = read_header(bytes).map_err(corrupt)?;
-        let meta: Meta =
-            serde_json::from_str(&meta_json).map_err(|e| corrupt(format!("bad metadata: {e}")))?;
-        if meta.format != FORMAT {
-            return Err(corrupt(format!(
-                "format {:?}, this build reads {FORMAT:?}",
-                meta.format
-            )));
-        }
+        let (header, meta) = read_meta(bytes, FORMAT, |m: &Meta| &m.format).map_err(corrupt)?;
         let spec = meta.spec().map_err(corrupt)?;
         let want = spec.var_shapes();
         let infos = header.tensors();

@@ -14,7 +14,7 @@
 //! the same networks with `candle_nn::Linear`, which the tests compare.
 
 use super::checkpoint::{
-    checksum_of, f32_safetensors, read_bytes, read_header, save_bytes, structure_hash,
+    checksum_of, f32_safetensors, read_bytes, read_header, read_meta, save_bytes, structure_hash,
 };
 use super::config::SearchRecipe;
 use super::{MarlError, Result};
@@ -215,15 +215,8 @@ impl ScorerModel {
             path: origin.to_string(),
             why,
         };
-        let (header, json) = read_header(bytes).map_err(corrupt)?;
-        let meta: ScorerMeta =
-            serde_json::from_str(&json).map_err(|e| corrupt(format!("bad metadata: {e}")))?;
-        if meta.format != FORMAT {
-            return Err(corrupt(format!(
-                "format {:?}, expected {FORMAT:?}",
-                meta.format
-            )));
-        }
+        let (header, meta) =
+            read_meta(bytes, FORMAT, |m: &ScorerMeta| &m.format).map_err(corrupt)?;
         let want: Vec<(String, Vec<usize>)> = meta
             .shape
             .tensors()
