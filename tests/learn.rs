@@ -7,7 +7,7 @@ use mhs_des::marl::config::SearchRecipe;
 use mhs_des::marl::scorer::ScorerModel;
 use mhs_des::model::plant::Plant;
 use mhs_des::registry::PolicySpec;
-use mhs_des::study::learn::{learn, Baselines, Learned};
+use mhs_des::study::learn::{learn_with, Baselines, Journal, Learned};
 use std::sync::Arc;
 
 fn ring4() -> Arc<Plant> {
@@ -31,7 +31,7 @@ fn small() -> SearchRecipe {
 
 fn run(plant: &Arc<Plant>, cfg: &SearchRecipe) -> Learned {
     let base = Baselines::for_plant(plant).unwrap();
-    learn(plant, cfg, base, &|| {}, &mut |_| {}).unwrap()
+    learn_with(plant, cfg, base, &|| {}, &mut |_| {}, Journal::default()).unwrap()
 }
 
 #[test]

@@ -98,10 +98,12 @@ pub struct IterRecord {
 }
 
 /// Resuming and recording: iterations already done (replayed, not run) and
-/// a sink for every iteration that is run.
+/// a sink for every iteration that is run. The default journal starts from
+/// the first iteration and keeps nothing (a run without a progress log).
+#[derive(Default)]
 pub struct Journal<'a> {
     done: VecDeque<IterRecord>,
-    record: &'a mut dyn FnMut(&IterRecord) -> Result<(), LearnError>,
+    record: Option<&'a mut dyn FnMut(&IterRecord) -> Result<(), LearnError>>,
 }
 
 impl<'a> Journal<'a> {
@@ -113,7 +115,7 @@ impl<'a> Journal<'a> {
     ) -> Journal<'a> {
         Journal {
             done: done.into(),
-            record,
+            record: Some(record),
         }
     }
 }
@@ -148,7 +150,7 @@ impl Baselines {
     }
 }
 
-/// Episodes [`learn`] simulates with `cfg` (for a progress bar).
+/// Episodes [`learn_with`] simulates with `cfg` (for a progress bar).
 pub fn total_episodes(cfg: &SearchRecipe) -> u64 {
     let search = (cfg.warm_iters + cfg.fine_iters) * cfg.population * cfg.train_seeds;
     (search + cfg.train_seeds + 5 * cfg.select_seeds + 3 * cfg.test_seeds) as u64
@@ -371,7 +373,9 @@ fn stage(
             best: run.best.clone(),
             stage_best: stage_best.clone().unwrap_or_else(|| run.best.clone()),
         };
-        (run.journal.record)(&rec)?;
+        if let Some(record) = run.journal.record.as_mut() {
+            record(&rec)?;
+        }
         run.history.push(rec.step);
     }
     Ok(stage_best.unwrap_or_else(|| (f64::NAN, cem.state().mean.clone())))
@@ -434,28 +438,11 @@ fn scorer_rows(
 
 /// Runs the recipe on `plant` against `base` (normally
 /// [`Baselines::for_plant`]). `on_episode` is called once per simulated
-/// episode (from worker threads), `on_step` after every iteration.
-pub fn learn(
-    plant: &Arc<Plant>,
-    cfg: &SearchRecipe,
-    base: Baselines,
-    on_episode: &(dyn Fn() + Sync),
-    on_step: &mut dyn FnMut(&Step),
-) -> Result<Learned, LearnError> {
-    let mut nothing = |_: &IterRecord| Ok(());
-    learn_with(
-        plant,
-        cfg,
-        base,
-        on_episode,
-        on_step,
-        Journal::new(Vec::new(), &mut nothing),
-    )
-}
-
-/// [`learn`] that continues after the iterations `journal` holds (read back
-/// from a progress log of the same recipe and plant) and hands it every
-/// iteration it runs: the result is the same bits as an uninterrupted run.
+/// episode (from worker threads), `on_step` after every iteration. The run
+/// continues after the iterations `journal` holds (read back from a progress
+/// log of the same recipe and plant; [`Journal::default`]: from the start)
+/// and hands it every iteration it runs: the result is the same bits as an
+/// uninterrupted run.
 pub fn learn_with(
     plant: &Arc<Plant>,
     cfg: &SearchRecipe,
