@@ -478,6 +478,29 @@ fn checkpoint_rejects_corrupt_and_mismatched_files() {
         .err()
         .unwrap();
     assert!(e.to_string().contains("missing"), "{e}");
+    // Another format word.
+    let mut meta = c.meta.clone();
+    meta.format = "mhs-des-marl/9".into();
+    let other = Checkpoint {
+        meta,
+        nets: Nets::from_tensors(
+            c.nets.spec.clone(),
+            c.nets
+                .named()
+                .iter()
+                .map(|(k, v)| (k.clone(), v.as_tensor().clone()))
+                .collect(),
+        )
+        .unwrap(),
+    };
+    let e = Checkpoint::from_bytes(&other.to_bytes().unwrap(), "f")
+        .err()
+        .unwrap();
+    assert!(
+        e.to_string()
+            .contains("format \"mhs-des-marl/9\", this build reads \"mhs-des-marl/1\""),
+        "{e}"
+    );
     // Another layout.
     let tiny = Plant::tiny();
     let e = c.check_plant(&tiny, "x").err().unwrap();

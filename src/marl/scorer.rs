@@ -435,6 +435,22 @@ mod tests {
         bad[n - 1] ^= 1;
         let e = ScorerModel::from_bytes(&bad, "t").unwrap_err().to_string();
         assert!(e.contains("checksum"), "{e}");
+        // Another format word (same length, so the header still parses).
+        let at = bytes
+            .windows(FORMAT.len())
+            .position(|b| b == FORMAT.as_bytes())
+            .unwrap();
+        let mut other = bytes.clone();
+        other[at + FORMAT.len() - 1] = b'9';
+        let e = ScorerModel::from_bytes(&other, "t")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains(&format!(
+                "format \"mhs-des-scorer/9\", this build reads {FORMAT:?}"
+            )),
+            "{e}"
+        );
     }
 
     #[test]
