@@ -441,6 +441,57 @@ fn checkpoint_round_trip_is_bit_exact() {
 }
 
 #[test]
+fn checkpoint_metadata_keeps_its_keys_flat_and_in_order() {
+    // The sizes are one struct shared with the spec, flattened into the
+    // record: the JSON (and so the file's bytes) must read as when they
+    // were the record's own fields.
+    let plant = three_loop(5.0);
+    let spec = spec_for(&plant, true, false, CriticDesign::Joint).with_per_storage(&plant);
+    let mut meta = Meta::new(&plant, &spec);
+    meta.checksum = Some("fnv1a64:0".into());
+    let json = serde_json::to_string(&meta).unwrap();
+    let keys = [
+        "format",
+        "layout",
+        "layout_hash",
+        "structure_hash",
+        "obs_len",
+        "hidden",
+        "n_incoming",
+        "n_junction",
+        "incoming_actions",
+        "junction_actions",
+        "agent_classes",
+        "hybrid",
+        "share",
+        "fixed_incoming",
+        "critic",
+        "per_storage",
+        "assist",
+        "seed",
+        "episodes",
+        "eval_score",
+        "eval_seeds",
+        "checksum",
+    ];
+    let at: Vec<usize> = keys
+        .iter()
+        .map(|k| {
+            json.find(&format!("\"{k}\":"))
+                .unwrap_or_else(|| panic!("{k} in {json}"))
+        })
+        .collect();
+    assert!(at.windows(2).all(|w| w[0] < w[1]), "{json}");
+    assert!(
+        json.starts_with("{\"format\":") && !json.contains("\"shape\""),
+        "{json}"
+    );
+    let back: Meta = serde_json::from_str(&json).unwrap();
+    assert_eq!(back, meta);
+    assert_eq!(back.spec().unwrap(), spec);
+}
+
+#[test]
 fn checkpoint_rejects_corrupt_and_mismatched_files() {
     let plant = three_loop(5.0);
     let nets = Nets::new(spec_for(&plant, false, false, CriticDesign::Separate), 1).unwrap();

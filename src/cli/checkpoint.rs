@@ -174,9 +174,9 @@ fn actors(spec: &NetSpec, class: AgentClass) -> String {
         ),
         _ => format!(
             "{n} ({who}), {}-{h}-{h}-{}",
-            spec.obs_len,
+            spec.shape.obs_len,
             spec.n_actions(class),
-            h = spec.hidden
+            h = spec.shape.hidden
         ),
     }
 }
@@ -229,7 +229,11 @@ fn summary_rows(s: &mut String, origin: &str, m: &Meta, spec: &NetSpec) {
         "agents",
         format!(
             "{} incoming ({} actions), {} junction ({} actions); observation {} numbers",
-            m.n_incoming, m.incoming_actions, m.n_junction, m.junction_actions, m.obs_len
+            m.shape.n_incoming,
+            m.shape.incoming_actions,
+            m.shape.n_junction,
+            m.shape.junction_actions,
+            m.shape.obs_len
         ),
     );
     row("incoming", actors(spec, AgentClass::Incoming));
@@ -240,8 +244,8 @@ fn summary_rows(s: &mut String, origin: &str, m: &Meta, spec: &NetSpec) {
             "{} ({}), {}-{h}-{h}-1",
             spec.critic.word(),
             spec.critic_names().join(", "),
-            spec.obs_len,
-            h = spec.hidden
+            spec.shape.obs_len,
+            h = spec.shape.hidden
         ),
     );
     row("parameters", params.to_string());
@@ -259,12 +263,12 @@ fn summary_rows(s: &mut String, origin: &str, m: &Meta, spec: &NetSpec) {
 /// Which plants the checkpoint can be served on.
 fn moves(m: &Meta) -> String {
     match m.per_storage {
-            Some(_) if !m.hybrid && (m.share || m.n_incoming == 1) => {
+            Some(_) if !m.hybrid && (m.share || m.shape.n_incoming == 1) => {
                 "to other plants with the same number of junctions (--other-layout)".into()
             }
             Some(_) if !m.hybrid => format!(
                 "to other plants with {} incoming agents and the same number of junctions (--other-layout)",
-                m.n_incoming
+                m.shape.n_incoming
             ),
             _ => "to plants of the same sizes, e.g. sweep points of its own (--other-layout)".into(),
         }

@@ -13,7 +13,7 @@
 //! compares it with the plant.
 
 use super::config::TrainConfig;
-use super::net::{CriticDesign, NetSpec, Nets, PerStorage};
+use super::net::{CriticDesign, NetShape, NetSpec, Nets, PerStorage};
 use super::{MarlError, Result};
 use crate::model::plant::Plant;
 use candle_core::{Device, Tensor};
@@ -46,18 +46,9 @@ pub struct Meta {
     /// (`--hours`). Absent in older files.
     #[serde(default)]
     pub structure_hash: Option<String>,
-    /// Observation length.
-    pub obs_len: usize,
-    /// Hidden width.
-    pub hidden: usize,
-    /// Incoming agents.
-    pub n_incoming: usize,
-    /// Junction agents.
-    pub n_junction: usize,
-    /// Actions of an incoming agent.
-    pub incoming_actions: usize,
-    /// Actions of a junction agent.
-    pub junction_actions: usize,
+    /// The networks' sizes (their keys stand in this record itself).
+    #[serde(flatten)]
+    pub shape: NetShape,
     /// Class of each agent, by global id (`incoming` / `junction`).
     pub agent_classes: Vec<String>,
     /// Junction agents have actors.
@@ -106,15 +97,10 @@ impl Meta {
             layout: plant.name.clone(),
             layout_hash: format!("{:016x}", plant.layout_hash),
             structure_hash: Some(format!("{:016x}", structure_hash(plant))),
-            obs_len: spec.obs_len,
-            hidden: spec.hidden,
-            n_incoming: spec.n_incoming,
-            n_junction: spec.n_junction,
-            incoming_actions: spec.incoming_actions,
-            junction_actions: spec.junction_actions,
+            shape: spec.shape,
             agent_classes: (0..n)
                 .map(|a| {
-                    if a < spec.n_incoming {
+                    if a < spec.shape.n_incoming {
                         "incoming"
                     } else {
                         "junction"
@@ -142,16 +128,11 @@ impl Meta {
     pub fn spec(&self) -> std::result::Result<NetSpec, String> {
         let critic = CriticDesign::from_word(&self.critic)
             .ok_or_else(|| format!("unknown critic design {:?}", self.critic))?;
-        if self.agent_classes.len() != self.n_incoming + self.n_junction {
+        if self.agent_classes.len() != self.shape.n_incoming + self.shape.n_junction {
             return Err("agent_classes does not list every agent".into());
         }
         Ok(NetSpec {
-            obs_len: self.obs_len,
-            hidden: self.hidden,
-            n_incoming: self.n_incoming,
-            n_junction: self.n_junction,
-            incoming_actions: self.incoming_actions,
-            junction_actions: self.junction_actions,
+            shape: self.shape,
             hybrid: self.hybrid,
             share: self.share,
             fixed_incoming: self.fixed_incoming,
@@ -185,14 +166,19 @@ impl Meta {
                 "{obs} observations, {ni} incoming agents with {ia} actions, {nj} junction agents"
             )
         };
-        let want = sizes(m.obs_len, m.n_incoming, m.n_junction, m.incoming_actions);
+        let want = sizes(
+            m.shape.obs_len,
+            m.shape.n_incoming,
+            m.shape.n_junction,
+            m.shape.incoming_actions,
+        );
         let got = sizes(
             plant.obs_len(),
             plant.incoming.len(),
             plant.junctions.len(),
             plant.storages.len(),
         );
-        if want != got || m.junction_actions != super::env::JUNCTION_ACTIONS {
+        if want != got || m.shape.junction_actions != super::env::JUNCTION_ACTIONS {
             return Err(mismatch(want, got));
         }
         if let Some([f, _]) = m.per_storage {
@@ -229,18 +215,18 @@ impl Meta {
         };
         let whole_obs = self.per_storage.is_none() || self.hybrid;
         if whole_obs {
-            let same = self.obs_len == plant.obs_len()
-                && self.n_incoming == plant.incoming.len()
-                && self.n_junction == plant.junctions.len()
-                && self.incoming_actions == plant.storages.len();
+            let same = self.shape.obs_len == plant.obs_len()
+                && self.shape.n_incoming == plant.incoming.len()
+                && self.shape.n_junction == plant.junctions.len()
+                && self.shape.incoming_actions == plant.storages.len();
             if !same {
                 return Err(no(format!(
                     "its {} actors read the whole observation ({} numbers: {} incoming agents, {} storages, {} junctions) and this plant's has {} ({}, {}, {}); only per-storage incoming actors move between plants of different sizes",
                     if self.hybrid { "junction" } else { "incoming" },
-                    self.obs_len,
-                    self.n_incoming,
-                    self.incoming_actions,
-                    self.n_junction,
+                    self.shape.obs_len,
+                    self.shape.n_incoming,
+                    self.shape.incoming_actions,
+                    self.shape.n_junction,
                     plant.obs_len(),
                     plant.incoming.len(),
                     plant.storages.len(),
@@ -257,10 +243,10 @@ impl Meta {
                     plant.junctions.len()
                 )));
             }
-            if !self.share && self.n_incoming != plant.incoming.len() {
+            if !self.share && self.shape.n_incoming != plant.incoming.len() {
                 return Err(no(format!(
                     "it has one actor per incoming agent ({}) and this plant has {} incoming agents (train with --share for one actor)",
-                    self.n_incoming,
+                    self.shape.n_incoming,
                     plant.incoming.len()
                 )));
             }
@@ -292,8 +278,8 @@ impl Meta {
         Some(format!(
             "note: running a checkpoint trained on {:?} ({} incoming agents, {} storages) on {:?} ({} incoming agents, {} storages, {} junctions): {}",
             self.layout,
-            self.n_incoming,
-            self.incoming_actions,
+            self.shape.n_incoming,
+            self.shape.incoming_actions,
             plant.name,
             plant.incoming.len(),
             plant.storages.len(),

@@ -140,8 +140,11 @@ impl FastActors {
     pub fn scratch(&self) -> Scratch {
         let per_storage = self.spec.per_storage.map_or(0, |p| p.hidden);
         Scratch::new(
-            self.spec.hidden.max(per_storage),
-            self.spec.incoming_actions.max(self.spec.junction_actions),
+            self.spec.shape.hidden.max(per_storage),
+            self.spec
+                .shape
+                .incoming_actions
+                .max(self.spec.shape.junction_actions),
         )
     }
 }

@@ -85,9 +85,10 @@ pub struct PerStorage {
     pub hidden: usize,
 }
 
-/// The shape of a set of actors and critics for one plant.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct NetSpec {
+/// The sizes of a set of actors and critics: what their weights' shapes
+/// are made of (and what a checkpoint records of them).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct NetShape {
     /// Observation length.
     pub obs_len: usize,
     /// Hidden width.
@@ -100,6 +101,13 @@ pub struct NetSpec {
     pub incoming_actions: usize,
     /// Actions of a junction agent.
     pub junction_actions: usize,
+}
+
+/// The shape of a set of actors and critics for one plant.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct NetSpec {
+    /// The sizes.
+    pub shape: NetShape,
     /// Junction agents learn too (hybrid); otherwise they follow the rule.
     pub hybrid: bool,
     /// Incoming agents do not learn: they follow the assistant (only with
@@ -119,12 +127,14 @@ impl NetSpec {
     /// The spec for `plant`.
     pub fn for_plant(plant: &Plant, hybrid: bool, share: bool, critic: CriticDesign) -> NetSpec {
         NetSpec {
-            obs_len: plant.obs_len(),
-            hidden: HIDDEN,
-            n_incoming: plant.incoming.len(),
-            n_junction: plant.junctions.len(),
-            incoming_actions: plant.storages.len(),
-            junction_actions: JUNCTION_ACTIONS,
+            shape: NetShape {
+                obs_len: plant.obs_len(),
+                hidden: HIDDEN,
+                n_incoming: plant.incoming.len(),
+                n_junction: plant.junctions.len(),
+                incoming_actions: plant.storages.len(),
+                junction_actions: JUNCTION_ACTIONS,
+            },
             hybrid: hybrid && !plant.junctions.is_empty(),
             fixed_incoming: false,
             share,
@@ -145,7 +155,7 @@ impl NetSpec {
     /// Whether agents of `class` are learned (have actors).
     pub fn learns(&self, class: AgentClass) -> bool {
         match class {
-            AgentClass::Incoming => self.n_incoming > 0 && !self.fixed_incoming,
+            AgentClass::Incoming => self.shape.n_incoming > 0 && !self.fixed_incoming,
             AgentClass::Junction => self.hybrid,
         }
     }
@@ -153,8 +163,8 @@ impl NetSpec {
     /// Number of actors of `class`.
     pub(crate) fn n_actors(&self, class: AgentClass) -> usize {
         let n = match class {
-            AgentClass::Incoming => self.n_incoming,
-            AgentClass::Junction => self.n_junction,
+            AgentClass::Incoming => self.shape.n_incoming,
+            AgentClass::Junction => self.shape.n_junction,
         };
         if !self.learns(class) {
             0
@@ -168,8 +178,8 @@ impl NetSpec {
     /// Actions of an agent of `class`.
     pub fn n_actions(&self, class: AgentClass) -> usize {
         match class {
-            AgentClass::Incoming => self.incoming_actions,
-            AgentClass::Junction => self.junction_actions,
+            AgentClass::Incoming => self.shape.incoming_actions,
+            AgentClass::Junction => self.shape.junction_actions,
         }
     }
 
@@ -226,14 +236,14 @@ impl NetSpec {
         for class in [AgentClass::Incoming, AgentClass::Junction] {
             let dims = match (self.is_per_storage(class), self.per_storage) {
                 (true, Some(ps)) => dims(ps.features, ps.hidden, 1),
-                _ => dims(self.obs_len, self.hidden, self.n_actions(class)),
+                _ => dims(self.shape.obs_len, self.shape.hidden, self.n_actions(class)),
             };
             for i in 0..self.n_actors(class) {
                 v.push((NetSpec::actor_name(class, i), dims));
             }
         }
         for c in self.critic_names() {
-            v.push((c, dims(self.obs_len, self.hidden, 1)));
+            v.push((c, dims(self.shape.obs_len, self.shape.hidden, 1)));
         }
         v
     }

@@ -223,8 +223,8 @@ impl Trainer {
         let (mut all_returns, mut all_values) = (Vec::new(), Vec::new());
         for class in [AgentClass::Incoming, AgentClass::Junction] {
             let (first, count) = match class {
-                AgentClass::Incoming => (0, spec.n_incoming),
-                AgentClass::Junction => (spec.n_incoming, spec.n_junction),
+                AgentClass::Incoming => (0, spec.shape.n_incoming),
+                AgentClass::Junction => (spec.shape.n_incoming, spec.shape.n_junction),
             };
             for g in 0..spec.n_actors(class) {
                 let agents: Vec<usize> = (first..first + count)
@@ -322,7 +322,7 @@ impl Trainer {
             return Ok(None);
         }
         let actor_in = self.actor_input(class, &rows.obs, &rows.locals)?;
-        let obs = Tensor::from_vec(rows.obs, (n, spec.obs_len), &dev)?;
+        let obs = Tensor::from_vec(rows.obs, (n, spec.shape.obs_len), &dev)?;
         let actor_in = actor_in.unwrap_or_else(|| obs.clone());
         let actions = Tensor::from_vec(rows.actions, n, &dev)?;
         all_returns.extend_from_slice(&rows.returns);
@@ -382,7 +382,7 @@ impl Trainer {
             for (i, &local) in locals.iter().enumerate() {
                 f.write(
                     local,
-                    &obs[i * spec.obs_len..(i + 1) * spec.obs_len],
+                    &obs[i * spec.shape.obs_len..(i + 1) * spec.shape.obs_len],
                     &mut x[i * rows * width..(i + 1) * rows * width],
                 );
             }

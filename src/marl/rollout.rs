@@ -192,7 +192,8 @@ impl Hooks for Credit<'_> {
 fn empty_traces(spec: &NetSpec, n: usize, obs_len: usize) -> Vec<AgentTrace> {
     let mut traces = vec![AgentTrace::default(); n];
     for (a, t) in traces.iter_mut().enumerate() {
-        let cap = if (a < spec.n_incoming && spec.learns(AgentClass::Incoming)) || spec.hybrid {
+        let cap = if (a < spec.shape.n_incoming && spec.learns(AgentClass::Incoming)) || spec.hybrid
+        {
             4096
         } else {
             0

@@ -334,7 +334,7 @@ fn net_spec(plant: &Plant, cfg: &TrainConfig, assisted: bool) -> Result<NetSpec>
         cfg.share,
         cfg.critic,
     );
-    spec.hidden = cfg.hidden;
+    spec.shape.hidden = cfg.hidden;
     if cfg.per_storage && !cfg.junctions_only {
         spec = spec.with_per_storage(plant);
         if let Some(p) = spec.per_storage.as_mut() {
