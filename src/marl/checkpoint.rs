@@ -377,6 +377,14 @@ pub(crate) fn read_header(
     Ok((header, json))
 }
 
+/// Turns a reason into the [`MarlError::Corrupt`] of the checkpoint `origin` names.
+pub(crate) fn corrupt_in(origin: &str) -> impl Fn(String) -> MarlError + Copy + '_ {
+    move |why| MarlError::Corrupt {
+        path: origin.to_string(),
+        why,
+    }
+}
+
 /// A checkpoint's safetensors header ([`read_header`]) and its metadata
 /// parsed as `M`, whose format word (`format_of`) must be `format`; the
 /// error says what is wrong.
@@ -455,10 +463,7 @@ impl Checkpoint {
 
     /// Parses a checkpoint; `origin` names it in messages.
     pub fn from_bytes(bytes: &[u8], origin: &str) -> Result<Checkpoint> {
-        let corrupt = |why: String| MarlError::Corrupt {
-            path: origin.to_string(),
-            why,
-        };
+        let corrupt = corrupt_in(origin);
         let (header, meta) = read_meta(bytes, FORMAT, |m: &Meta| &m.format).map_err(corrupt)?;
         let spec = meta.spec().map_err(corrupt)?;
         let want = spec.var_shapes();

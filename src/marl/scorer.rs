@@ -14,7 +14,8 @@
 //! the same networks with `candle_nn::Linear`, which the tests compare.
 
 use super::checkpoint::{
-    checksum_of, f32_safetensors, read_bytes, read_header, read_meta, save_bytes, structure_hash,
+    checksum_of, corrupt_in, f32_safetensors, read_bytes, read_header, read_meta, save_bytes,
+    structure_hash,
 };
 use super::config::SearchRecipe;
 use super::{MarlError, Result};
@@ -211,10 +212,7 @@ impl ScorerModel {
     /// is checked (format, names, shapes, dtypes) before any tensor is read,
     /// then the checksum.
     pub fn from_bytes(bytes: &[u8], origin: &str) -> Result<ScorerModel> {
-        let corrupt = |why: String| MarlError::Corrupt {
-            path: origin.to_string(),
-            why,
-        };
+        let corrupt = corrupt_in(origin);
         let (header, meta) =
             read_meta(bytes, FORMAT, |m: &ScorerMeta| &m.format).map_err(corrupt)?;
         let want: Vec<(String, Vec<usize>)> = meta
