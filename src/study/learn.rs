@@ -103,16 +103,16 @@ pub struct IterRecord {
 #[derive(Default)]
 pub struct Journal<'a> {
     done: VecDeque<IterRecord>,
-    record: Option<&'a mut dyn FnMut(&IterRecord) -> Result<(), LearnError>>,
+    record: Option<&'a mut Sink<'a>>,
 }
+
+/// Where a [`Journal`] hands every iteration that is run.
+type Sink<'a> = dyn FnMut(&IterRecord) -> Result<(), LearnError> + 'a;
 
 impl<'a> Journal<'a> {
     /// A journal that continues after `done` (in order, from a log of the
     /// same recipe) and hands every new iteration to `record`.
-    pub fn new(
-        done: Vec<IterRecord>,
-        record: &'a mut dyn FnMut(&IterRecord) -> Result<(), LearnError>,
-    ) -> Journal<'a> {
+    pub fn new(done: Vec<IterRecord>, record: &'a mut Sink<'a>) -> Journal<'a> {
         Journal {
             done: done.into(),
             record: Some(record),
