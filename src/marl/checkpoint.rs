@@ -13,11 +13,12 @@
 //! compares it with the plant.
 
 use super::config::TrainConfig;
-use super::net::{CriticDesign, NetSpec, Nets, PerStorage};
+use super::net::{CriticDesign, NetShape, NetSpec, Nets, PerStorage};
 use super::{MarlError, Result};
 use crate::model::plant::Plant;
 use candle_core::{Device, Tensor};
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
+use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
@@ -45,18 +46,9 @@ pub struct Meta {
     /// (`--hours`). Absent in older files.
     #[serde(default)]
     pub structure_hash: Option<String>,
-    /// Observation length.
-    pub obs_len: usize,
-    /// Hidden width.
-    pub hidden: usize,
-    /// Incoming agents.
-    pub n_incoming: usize,
-    /// Junction agents.
-    pub n_junction: usize,
-    /// Actions of an incoming agent.
-    pub incoming_actions: usize,
-    /// Actions of a junction agent.
-    pub junction_actions: usize,
+    /// The networks' sizes (their keys stand in this record itself).
+    #[serde(flatten)]
+    pub shape: NetShape,
     /// Class of each agent, by global id (`incoming` / `junction`).
     pub agent_classes: Vec<String>,
     /// Junction agents have actors.
@@ -105,15 +97,10 @@ impl Meta {
             layout: plant.name.clone(),
             layout_hash: format!("{:016x}", plant.layout_hash),
             structure_hash: Some(format!("{:016x}", structure_hash(plant))),
-            obs_len: spec.obs_len,
-            hidden: spec.hidden,
-            n_incoming: spec.n_incoming,
-            n_junction: spec.n_junction,
-            incoming_actions: spec.incoming_actions,
-            junction_actions: spec.junction_actions,
+            shape: spec.shape,
             agent_classes: (0..n)
                 .map(|a| {
-                    if a < spec.n_incoming {
+                    if a < spec.shape.n_incoming {
                         "incoming"
                     } else {
                         "junction"
@@ -141,16 +128,11 @@ impl Meta {
     pub fn spec(&self) -> std::result::Result<NetSpec, String> {
         let critic = CriticDesign::from_word(&self.critic)
             .ok_or_else(|| format!("unknown critic design {:?}", self.critic))?;
-        if self.agent_classes.len() != self.n_incoming + self.n_junction {
+        if self.agent_classes.len() != self.shape.n_incoming + self.shape.n_junction {
             return Err("agent_classes does not list every agent".into());
         }
         Ok(NetSpec {
-            obs_len: self.obs_len,
-            hidden: self.hidden,
-            n_incoming: self.n_incoming,
-            n_junction: self.n_junction,
-            incoming_actions: self.incoming_actions,
-            junction_actions: self.junction_actions,
+            shape: self.shape,
             hybrid: self.hybrid,
             share: self.share,
             fixed_incoming: self.fixed_incoming,
@@ -184,14 +166,19 @@ impl Meta {
                 "{obs} observations, {ni} incoming agents with {ia} actions, {nj} junction agents"
             )
         };
-        let want = sizes(m.obs_len, m.n_incoming, m.n_junction, m.incoming_actions);
+        let want = sizes(
+            m.shape.obs_len,
+            m.shape.n_incoming,
+            m.shape.n_junction,
+            m.shape.incoming_actions,
+        );
         let got = sizes(
             plant.obs_len(),
             plant.incoming.len(),
             plant.junctions.len(),
             plant.storages.len(),
         );
-        if want != got || m.junction_actions != super::env::JUNCTION_ACTIONS {
+        if want != got || m.shape.junction_actions != super::env::JUNCTION_ACTIONS {
             return Err(mismatch(want, got));
         }
         if let Some([f, _]) = m.per_storage {
@@ -228,18 +215,18 @@ impl Meta {
         };
         let whole_obs = self.per_storage.is_none() || self.hybrid;
         if whole_obs {
-            let same = self.obs_len == plant.obs_len()
-                && self.n_incoming == plant.incoming.len()
-                && self.n_junction == plant.junctions.len()
-                && self.incoming_actions == plant.storages.len();
+            let same = self.shape.obs_len == plant.obs_len()
+                && self.shape.n_incoming == plant.incoming.len()
+                && self.shape.n_junction == plant.junctions.len()
+                && self.shape.incoming_actions == plant.storages.len();
             if !same {
                 return Err(no(format!(
                     "its {} actors read the whole observation ({} numbers: {} incoming agents, {} storages, {} junctions) and this plant's has {} ({}, {}, {}); only per-storage incoming actors move between plants of different sizes",
                     if self.hybrid { "junction" } else { "incoming" },
-                    self.obs_len,
-                    self.n_incoming,
-                    self.incoming_actions,
-                    self.n_junction,
+                    self.shape.obs_len,
+                    self.shape.n_incoming,
+                    self.shape.incoming_actions,
+                    self.shape.n_junction,
                     plant.obs_len(),
                     plant.incoming.len(),
                     plant.storages.len(),
@@ -256,10 +243,10 @@ impl Meta {
                     plant.junctions.len()
                 )));
             }
-            if !self.share && self.n_incoming != plant.incoming.len() {
+            if !self.share && self.shape.n_incoming != plant.incoming.len() {
                 return Err(no(format!(
                     "it has one actor per incoming agent ({}) and this plant has {} incoming agents (train with --share for one actor)",
-                    self.n_incoming,
+                    self.shape.n_incoming,
                     plant.incoming.len()
                 )));
             }
@@ -291,8 +278,8 @@ impl Meta {
         Some(format!(
             "note: running a checkpoint trained on {:?} ({} incoming agents, {} storages) on {:?} ({} incoming agents, {} storages, {} junctions): {}",
             self.layout,
-            self.n_incoming,
-            self.incoming_actions,
+            self.shape.n_incoming,
+            self.shape.incoming_actions,
             plant.name,
             plant.incoming.len(),
             plant.storages.len(),
@@ -390,6 +377,31 @@ pub(crate) fn read_header(
     Ok((header, json))
 }
 
+/// Turns a reason into the [`MarlError::Corrupt`] of the checkpoint `origin` names.
+pub(crate) fn corrupt_in(origin: &str) -> impl Fn(String) -> MarlError + Copy + '_ {
+    move |why| MarlError::Corrupt {
+        path: origin.to_string(),
+        why,
+    }
+}
+
+/// A checkpoint's safetensors header ([`read_header`]) and its metadata
+/// parsed as `M`, whose format word (`format_of`) must be `format`; the
+/// error says what is wrong.
+pub(crate) fn read_meta<M: DeserializeOwned>(
+    bytes: &[u8],
+    format: &str,
+    format_of: impl Fn(&M) -> &str,
+) -> std::result::Result<(safetensors::tensor::Metadata, M), String> {
+    let (header, json) = read_header(bytes)?;
+    let meta: M = serde_json::from_str(&json).map_err(|e| format!("bad metadata: {e}"))?;
+    let found = format_of(&meta);
+    if found != format {
+        return Err(format!("format {found:?}, this build reads {format:?}"));
+    }
+    Ok((header, meta))
+}
+
 /// A checkpoint file's bytes (at most [`MAX_CHECKPOINT_BYTES`]).
 pub(crate) fn read_bytes(path: &Path) -> Result<Vec<u8>> {
     crate::model::ronfile::read_bounded(path, MAX_CHECKPOINT_BYTES).map_err(|reason| {
@@ -451,19 +463,8 @@ impl Checkpoint {
 
     /// Parses a checkpoint; `origin` names it in messages.
     pub fn from_bytes(bytes: &[u8], origin: &str) -> Result<Checkpoint> {
-        let corrupt = |why: String| MarlError::Corrupt {
-            path: origin.to_string(),
-            why,
-        };
-        let (header, meta_json) = read_header(bytes).map_err(corrupt)?;
-        let meta: Meta =
-            serde_json::from_str(&meta_json).map_err(|e| corrupt(format!("bad metadata: {e}")))?;
-        if meta.format != FORMAT {
-            return Err(corrupt(format!(
-                "format {:?}, this build reads {FORMAT:?}",
-                meta.format
-            )));
-        }
+        let corrupt = corrupt_in(origin);
+        let (header, meta) = read_meta(bytes, FORMAT, |m: &Meta| &m.format).map_err(corrupt)?;
         let spec = meta.spec().map_err(corrupt)?;
         let want = spec.var_shapes();
         let infos = header.tensors();

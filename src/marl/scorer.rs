@@ -14,7 +14,8 @@
 //! the same networks with `candle_nn::Linear`, which the tests compare.
 
 use super::checkpoint::{
-    checksum_of, f32_safetensors, read_bytes, read_header, save_bytes, structure_hash,
+    checksum_of, corrupt_in, f32_safetensors, read_bytes, read_header, read_meta, save_bytes,
+    structure_hash,
 };
 use super::config::SearchRecipe;
 use super::{MarlError, Result};
@@ -211,19 +212,9 @@ impl ScorerModel {
     /// is checked (format, names, shapes, dtypes) before any tensor is read,
     /// then the checksum.
     pub fn from_bytes(bytes: &[u8], origin: &str) -> Result<ScorerModel> {
-        let corrupt = |why: String| MarlError::Corrupt {
-            path: origin.to_string(),
-            why,
-        };
-        let (header, json) = read_header(bytes).map_err(corrupt)?;
-        let meta: ScorerMeta =
-            serde_json::from_str(&json).map_err(|e| corrupt(format!("bad metadata: {e}")))?;
-        if meta.format != FORMAT {
-            return Err(corrupt(format!(
-                "format {:?}, expected {FORMAT:?}",
-                meta.format
-            )));
-        }
+        let corrupt = corrupt_in(origin);
+        let (header, meta) =
+            read_meta(bytes, FORMAT, |m: &ScorerMeta| &m.format).map_err(corrupt)?;
         let want: Vec<(String, Vec<usize>)> = meta
             .shape
             .tensors()
@@ -442,6 +433,22 @@ mod tests {
         bad[n - 1] ^= 1;
         let e = ScorerModel::from_bytes(&bad, "t").unwrap_err().to_string();
         assert!(e.contains("checksum"), "{e}");
+        // Another format word (same length, so the header still parses).
+        let at = bytes
+            .windows(FORMAT.len())
+            .position(|b| b == FORMAT.as_bytes())
+            .unwrap();
+        let mut other = bytes.clone();
+        other[at + FORMAT.len() - 1] = b'9';
+        let e = ScorerModel::from_bytes(&other, "t")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains(&format!(
+                "format \"mhs-des-scorer/9\", this build reads {FORMAT:?}"
+            )),
+            "{e}"
+        );
     }
 
     #[test]
