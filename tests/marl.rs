@@ -510,40 +510,31 @@ fn checkpoint_rejects_corrupt_and_mismatched_files() {
         .err()
         .unwrap();
     assert!(matches!(e, MarlError::Corrupt { .. }), "{e}");
-    // Metadata that promises other networks (hybrid) than the file holds.
-    let mut meta = c.meta.clone();
-    meta.hybrid = true;
-    let lying = Checkpoint {
-        meta,
-        nets: Nets::from_tensors(
-            c.nets.spec.clone(),
-            c.nets
-                .named()
-                .iter()
-                .map(|(k, v)| (k.clone(), v.as_tensor().clone()))
-                .collect(),
-        )
-        .unwrap(),
+    // `c`'s tensors under metadata changed by `edit`.
+    let with_meta = |edit: &dyn Fn(&mut Meta)| {
+        let mut meta = c.meta.clone();
+        edit(&mut meta);
+        Checkpoint {
+            meta,
+            nets: Nets::from_tensors(
+                c.nets.spec.clone(),
+                c.nets
+                    .named()
+                    .iter()
+                    .map(|(k, v)| (k.clone(), v.as_tensor().clone()))
+                    .collect(),
+            )
+            .unwrap(),
+        }
     };
+    // Metadata that promises other networks (hybrid) than the file holds.
+    let lying = with_meta(&|m| m.hybrid = true);
     let e = Checkpoint::from_bytes(&lying.to_bytes().unwrap(), "l")
         .err()
         .unwrap();
     assert!(e.to_string().contains("missing"), "{e}");
     // Another format word.
-    let mut meta = c.meta.clone();
-    meta.format = "mhs-des-marl/9".into();
-    let other = Checkpoint {
-        meta,
-        nets: Nets::from_tensors(
-            c.nets.spec.clone(),
-            c.nets
-                .named()
-                .iter()
-                .map(|(k, v)| (k.clone(), v.as_tensor().clone()))
-                .collect(),
-        )
-        .unwrap(),
-    };
+    let other = with_meta(&|m| m.format = "mhs-des-marl/9".into());
     let e = Checkpoint::from_bytes(&other.to_bytes().unwrap(), "f")
         .err()
         .unwrap();
