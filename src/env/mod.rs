@@ -73,6 +73,43 @@ pub fn reward_f32(completions: u64) -> f32 {
     completions as f32 * REWARD_SCALE as f32
 }
 
+/// Throughput at each agent's last decision: what the reward of its next
+/// one counts from. [`Env`] and the trainer's rollout both credit rewards
+/// through it, so they hand out the same rewards.
+#[derive(Debug, Clone)]
+pub(crate) struct DecisionMarks(Vec<u64>);
+
+impl DecisionMarks {
+    /// `n` agents, none decided yet.
+    pub(crate) fn new(n: usize) -> DecisionMarks {
+        DecisionMarks(vec![u64::MAX; n])
+    }
+
+    /// No agent decided yet (a new episode).
+    pub(crate) fn clear(&mut self) {
+        self.0.fill(u64::MAX);
+    }
+
+    /// Agent `a` decided when the throughput was `throughput`.
+    pub(crate) fn mark(&mut self, a: usize, throughput: u64) {
+        self.0[a] = throughput;
+    }
+
+    /// Completions since agent `a`'s last decision, now that the throughput
+    /// is `throughput` (None before its first decision).
+    pub(crate) fn since(&self, a: usize, throughput: u64) -> Option<u64> {
+        match self.0[a] {
+            u64::MAX => None,
+            t => Some(throughput - t),
+        }
+    }
+
+    /// Number of agents.
+    pub(crate) fn len(&self) -> usize {
+        self.0.len()
+    }
+}
+
 /// Number of actions of `agent` on `plant`: its storages for an incoming
 /// agent, [`JUNCTION_ACTIONS`] for a junction.
 pub fn n_actions(plant: &Plant, agent: usize) -> usize {
@@ -170,8 +207,8 @@ pub struct Env {
     pending: Option<Pending>,
     /// Throughput when the last step ended (that is, at the pending decision).
     mark: u64,
-    /// Throughput at each agent's last decision (`u64::MAX`: none yet).
-    decided_at: Vec<u64>,
+    /// Throughput at each agent's last decision.
+    decided_at: DecisionMarks,
     masks: Vec<Vec<bool>>,
     /// Observation of the current turn (filled by `next_turn` and `decide`).
     obs: Vec<f32>,
@@ -201,7 +238,7 @@ impl Env {
             plant,
             pending: None,
             mark: 0,
-            decided_at: vec![u64::MAX; n],
+            decided_at: DecisionMarks::new(n),
             masks,
             cur: 0,
             turn_seen: false,
@@ -225,7 +262,7 @@ impl Env {
         }
         self.rng = Streams::new(seed).policy();
         self.seed = seed;
-        self.decided_at.iter_mut().for_each(|x| *x = u64::MAX);
+        self.decided_at.clear();
         self.start();
     }
 
@@ -315,7 +352,7 @@ impl Env {
     pub fn step(&mut self, action: impl Into<i64>) -> Result<u64, EnvError> {
         let action = self.check(action)?;
         if let Some(pd) = self.pending {
-            self.decided_at[pd.agent as usize] = self.mark;
+            self.decided_at.mark(pd.agent as usize, self.mark);
         }
         self.sim.act(action);
         self.pending = self.sim.next_decision();
@@ -328,10 +365,7 @@ impl Env {
 
     /// Completions since agent `a`'s last decision (None before its first).
     pub(crate) fn completions_since_decision(&self, a: usize) -> Option<u64> {
-        match self.decided_at[a] {
-            u64::MAX => None,
-            t => Some(self.mark - t),
-        }
+        self.decided_at.since(a, self.mark)
     }
 
     /// docs/semantics.md's reward of agent `a` for its last decision so far (0 before
@@ -342,7 +376,7 @@ impl Env {
 
     /// Whether agent `a` has decided in this episode.
     pub fn has_decided(&self, a: usize) -> bool {
-        self.decided_at[a] != u64::MAX
+        self.decided_at.since(a, self.mark).is_some()
     }
 
     /// Writes agent `a`'s observation into `out` (`obs_len` numbers;

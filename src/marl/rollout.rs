@@ -17,7 +17,7 @@ use super::net::NetSpec;
 use super::serve::{assistant_for, MarlModel, MarlPolicy, MarlSpec};
 use super::{MarlError, Result};
 use crate::decision::{AgentClass, Decision, DispatchPolicy, Pending};
-use crate::env::reward_f32;
+use crate::env::{reward_f32, DecisionMarks};
 use crate::model::plant::Plant;
 use crate::policy::Heuristic;
 use crate::rng::{Stream, Streams};
@@ -78,7 +78,7 @@ pub fn collect(
     let mut traces = empty_traces(spec, plant.n_agents(), plant.obs_len());
     let mut credit = Credit {
         spec,
-        decided_at: vec![u64::MAX; traces.len()],
+        decided_at: DecisionMarks::new(traces.len()),
         // Taken out of the traces (with their reserved room) and put back.
         rewards: traces.iter_mut().map(|t| take(&mut t.rewards)).collect(),
     };
@@ -159,8 +159,8 @@ impl DispatchPolicy for Learner<'_> {
 /// agent's next decision (the last: until the end), in [`reward_f32`].
 struct Credit<'a> {
     spec: &'a NetSpec,
-    /// Throughput at each agent's last decision (`u64::MAX`: none yet).
-    decided_at: Vec<u64>,
+    /// Throughput at each agent's last decision.
+    decided_at: DecisionMarks,
     /// Per agent.
     rewards: Vec<Vec<f32>>,
 }
@@ -169,19 +169,19 @@ impl Hooks for Credit<'_> {
     fn answered(&mut self, sim: &Sim, pd: Pending, _: &[f32], action: u32, _: &Stream) -> u32 {
         if self.spec.learns(pd.class) {
             let (a, tp) = (pd.agent as usize, sim.throughput());
-            if self.decided_at[a] != u64::MAX {
-                self.rewards[a].push(reward_f32(tp - self.decided_at[a]));
+            if let Some(c) = self.decided_at.since(a, tp) {
+                self.rewards[a].push(reward_f32(c));
             }
-            self.decided_at[a] = tp;
+            self.decided_at.mark(a, tp);
         }
         action
     }
 
     fn finished(&mut self, sim: &Sim) {
         let tp = sim.throughput();
-        for (r, &at) in self.rewards.iter_mut().zip(&self.decided_at) {
-            if at != u64::MAX {
-                r.push(reward_f32(tp - at));
+        for a in 0..self.decided_at.len() {
+            if let Some(c) = self.decided_at.since(a, tp) {
+                self.rewards[a].push(reward_f32(c));
             }
         }
     }
