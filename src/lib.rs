@@ -35,6 +35,11 @@ pub mod decision;
 pub mod env;
 #[cfg(feature = "marl")]
 pub mod marl;
+/// Learning (the MAPPO recipe; the rest moves here).
+#[cfg(feature = "marl")]
+pub mod learn {
+    pub mod mappo;
+}
 pub mod model;
 pub mod policy;
 pub mod progress;

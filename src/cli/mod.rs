@@ -17,6 +17,8 @@ pub mod calibrate;
 pub mod checkpoint;
 pub mod common;
 pub mod headroom;
+#[cfg(feature = "marl")]
+pub mod mappo;
 pub mod resume;
 #[cfg(feature = "marl")]
 pub mod train;

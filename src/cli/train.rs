@@ -320,7 +320,7 @@ fn load_plant(a: &TrainArgs) -> anyhow::Result<Arc<Plant>> {
 
 /// One comparison as a line: `vs high: +3.52 % [+3.1, +3.9], 148/2 W/L,
 /// median ratio 1.0351 (150 seeds)`.
-fn comparison_line(c: &Comparison) -> String {
+pub(crate) fn comparison_line(c: &Comparison) -> String {
     format!(
         "vs tuned {}: {:+.2} % [{:+.2}, {:+.2}] paired, {}/{} W/L, median ratio {:.4} ({} seeds from {})",
         c.against, c.paired_pct, c.ci[0], c.ci[1], c.wins, c.losses, c.median_ratio, c.seeds, c.seed_base

@@ -139,7 +139,14 @@ pub fn curve_svg(curve: &[CurveRow], title: &str) -> String {
             &format!("fill=\"{col}\""),
         );
     }
-    diagnostics(&mut s, curve, xmax, left, panels_top, w, ph, pgap);
+    let at = PanelsAt {
+        left,
+        top: panels_top,
+        w,
+        ph,
+        pgap,
+    };
+    diagnostics(&mut s, curve, xmax, at);
     s.finish()
 }
 
@@ -148,17 +155,7 @@ type Pick = fn(&CurveRow) -> f64;
 
 /// Six small panels under the curve, one per learner diagnostic (rows
 /// after episode 0, where an update happened).
-#[allow(clippy::too_many_arguments)]
-fn diagnostics(
-    s: &mut Svg,
-    curve: &[CurveRow],
-    xmax: f64,
-    left: f64,
-    top: f64,
-    w: f64,
-    ph: f64,
-    pgap: f64,
-) {
+fn diagnostics(s: &mut Svg, curve: &[CurveRow], xmax: f64, at: PanelsAt) {
     let panels: [(&str, Pick); 6] = [
         ("approx KL", |r| r.stats.approx_kl as f64),
         ("clip fraction", |r| r.stats.clip_frac as f64),
@@ -168,16 +165,55 @@ fn diagnostics(
         ("decisions / s", |r| r.decisions_per_s),
     ];
     let rows: Vec<&CurveRow> = curve.iter().filter(|r| r.episode > 0).collect();
+    let series: Vec<(&str, Vec<Vec<(f64, f64)>>)> = panels
+        .iter()
+        .map(|(label, pick)| {
+            let pts = rows.iter().map(|r| (r.episode as f64, pick(r))).collect();
+            (*label, vec![pts])
+        })
+        .collect();
+    draw_panels(s, &series, xmax, at);
+}
+
+/// Where a grid of small panels goes: left, top, total width, panel height
+/// and the gap between rows.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct PanelsAt {
+    pub(crate) left: f64,
+    pub(crate) top: f64,
+    pub(crate) w: f64,
+    pub(crate) ph: f64,
+    pub(crate) pgap: f64,
+}
+
+/// Small panels three to a row, each a label and one or more lines of
+/// `(x, y)` points (non-finite ones skipped; the first line dark, the
+/// second orange), x from 0 to `xmax`.
+pub(crate) fn draw_panels(
+    s: &mut Svg,
+    panels: &[(&str, Vec<Vec<(f64, f64)>>)],
+    xmax: f64,
+    at: PanelsAt,
+) {
     let (cols, gap) = (3usize, 60.0);
-    let pw = (w - gap * (cols as f64 - 1.0)) / cols as f64;
-    for (i, (label, pick)) in panels.iter().enumerate() {
+    let pw = (at.w - gap * (cols as f64 - 1.0)) / cols as f64;
+    for (i, (label, lines)) in panels.iter().enumerate() {
         let (cx, cy) = (i % cols, i / cols);
-        let (px, py) = (left + cx as f64 * (pw + gap), top + cy as f64 * (ph + pgap));
-        let (lo, hi) = extent(rows.iter().map(|r| pick(r)).filter(|y| y.is_finite()));
+        let (px, py) = (
+            at.left + cx as f64 * (pw + gap),
+            at.top + cy as f64 * (at.ph + at.pgap),
+        );
+        let (lo, hi) = extent(
+            lines
+                .iter()
+                .flatten()
+                .map(|p| p.1)
+                .filter(|y| y.is_finite()),
+        );
         let (lo, hi) = if lo.is_finite() { (lo, hi) } else { (0.0, 1.0) };
         let span = (hi - lo).abs().max(hi.abs() * 1e-3).max(1e-6);
         let yr = data_range(lo, lo + span);
-        let f = Frame::new(px, py, pw, ph, (0.0, xmax), yr);
+        let f = Frame::new(px, py, pw, at.ph, (0.0, xmax), yr);
         let xt: Vec<(f64, String)> = nice_ticks(0.0, xmax, 3)
             .into_iter()
             .map(|t| (t, num(t, 0)))
@@ -191,12 +227,14 @@ fn diagnostics(
         };
         f.draw_axes(s, &xt, digits);
         s.text(px + pw / 2.0, py - 6.0, 12.0, Anchor::Middle, label);
-        let pts: Vec<(f64, f64)> = rows
-            .iter()
-            .map(|r| (r.episode as f64, pick(r)))
-            .filter(|p| p.1.is_finite())
-            .map(|(x, y)| (f.x.at(x), f.y.at(y)))
-            .collect();
-        s.polyline(&pts, "stroke=\"#444444\" stroke-width=\"1.2\"");
+        for (k, line) in lines.iter().enumerate() {
+            let pts: Vec<(f64, f64)> = line
+                .iter()
+                .filter(|p| p.1.is_finite())
+                .map(|&(x, y)| (f.x.at(x), f.y.at(y)))
+                .collect();
+            let col = if k == 0 { "#444444" } else { "#e08000" };
+            s.polyline(&pts, &format!("stroke=\"{col}\" stroke-width=\"1.2\""));
+        }
     }
 }

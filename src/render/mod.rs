@@ -7,6 +7,8 @@ pub mod calibration;
 pub mod curve;
 pub mod draw;
 pub mod headroom;
+#[cfg(feature = "marl")]
+pub mod mappo;
 pub mod plots;
 pub mod replay;
 pub mod report;

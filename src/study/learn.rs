@@ -382,7 +382,7 @@ fn stage(
 }
 
 /// The actors' throughput `xs` against a heuristic's `base` on `seeds`.
-fn compare(against: &str, seeds: &[u64], xs: &[u64], base: &[u64]) -> Comparison {
+pub(crate) fn compare(against: &str, seeds: &[u64], xs: &[u64], base: &[u64]) -> Comparison {
     let x: Vec<f64> = xs.iter().map(|&v| v as f64).collect();
     let b: Vec<f64> = base.iter().map(|&v| v as f64).collect();
     let p = paired(&x, &b);
@@ -406,7 +406,7 @@ fn compare(against: &str, seeds: &[u64], xs: &[u64], base: &[u64]) -> Comparison
 }
 
 /// Throughput of `h` on every seed, in parallel (in seed order).
-fn heuristic_row(
+pub(crate) fn heuristic_row(
     plant: &Arc<Plant>,
     h: Heuristic,
     s: &[u64],

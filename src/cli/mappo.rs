@@ -1,0 +1,272 @@
+//! `mhs-des train --recipe mappo`: its flags (declared once, here) and the
+//! glue around [`crate::learn::mappo::train::train`]: warm start, progress
+//! bar with CleanRL's diagnostics, checkpoint, learning curve, held-out
+//! report.
+
+use super::common::{self, write_file};
+use crate::learn::mappo::checkpoint::{MappoModel, MappoRecord, Serve};
+use crate::learn::mappo::state;
+use crate::learn::mappo::train::{held_out, train, CurveRow, State, Timing, Watch};
+use crate::learn::mappo::{MappoConfig, MappoError};
+use crate::model::plant::Plant;
+use std::path::Path;
+use std::sync::Arc;
+
+/// The MAPPO recipe's flags (`--recipe mappo`).
+#[derive(clap::Args, Debug, Clone)]
+#[command(next_help_heading = "MAPPO recipe (--recipe mappo)")]
+pub struct MappoArgs {
+    /// mappo: PPO updates.
+    #[arg(long, default_value_t = MappoConfig::default().updates, value_parser = common::positive_count_arg)]
+    pub updates: usize,
+    /// mappo: episodes collected in parallel per update.
+    #[arg(long, default_value_t = MappoConfig::default().episodes_per_update, value_parser = common::positive_count_arg)]
+    pub episodes_per_update: usize,
+    /// mappo: the heuristic the actors start as: best (the better of tuned
+    /// High and Medium on the selection seeds), high or medium.
+    #[arg(long, default_value = "best", value_parser = ["best", "high", "medium"])]
+    pub warm: String,
+    /// mappo: time constant of the discount, in seconds of plant time.
+    #[arg(long, default_value_t = MappoConfig::default().horizon_s, value_parser = common::positive_seconds_arg)]
+    pub horizon_s: f64,
+    /// mappo: time constant of GAE's lambda, in seconds.
+    #[arg(long, default_value_t = MappoConfig::default().lambda_s, value_parser = common::positive_seconds_arg)]
+    pub lambda_s: f64,
+    /// mappo: Adam learning rate at the start (annealed linearly to 0).
+    #[arg(long, default_value_t = MappoConfig::default().lr, value_parser = common::unit_open_arg)]
+    pub ppo_lr: f64,
+    /// mappo: entropy bonus at the start (annealed linearly to 0).
+    #[arg(long, default_value_t = MappoConfig::default().entropy as f64, value_parser = common::weight_arg)]
+    pub ppo_entropy: f64,
+    /// mappo: stop an update's epochs once the approximate KL passes this
+    /// (0: never).
+    #[arg(long, default_value_t = MappoConfig::default().target_kl.unwrap_or(0.0) as f64, value_parser = common::weight_arg)]
+    pub target_kl: f64,
+    /// mappo: hidden width of the actors.
+    #[arg(long, default_value_t = MappoConfig::default().actor_hidden, value_parser = common::width_arg)]
+    pub actor_hidden: usize,
+    /// mappo: evaluate greedy and sampled every this many updates.
+    #[arg(long, default_value_t = MappoConfig::default().select_every, value_parser = common::positive_count_arg)]
+    pub select_every: usize,
+    /// mappo: selection seeds (from 2^39).
+    #[arg(long, default_value_t = MappoConfig::default().select_seeds, value_parser = common::seeds_arg)]
+    pub select_seeds: usize,
+    /// mappo: held-out seeds of the closing report (from 0).
+    #[arg(long, default_value_t = MappoConfig::default().test_seeds, value_parser = common::seeds_arg)]
+    pub held_out_seeds: usize,
+}
+
+impl MappoArgs {
+    /// The configuration of these flags, with run seed `seed`.
+    pub fn config(&self, seed: u64) -> MappoConfig {
+        MappoConfig {
+            updates: self.updates,
+            episodes_per_update: self.episodes_per_update,
+            warm: self.warm.clone(),
+            horizon_s: self.horizon_s,
+            lambda_s: self.lambda_s,
+            lr: self.ppo_lr,
+            entropy: self.ppo_entropy as f32,
+            target_kl: (self.target_kl > 0.0).then_some(self.target_kl as f32),
+            actor_hidden: self.actor_hidden,
+            select_every: self.select_every,
+            select_seeds: self.select_seeds,
+            test_seeds: self.held_out_seeds,
+            seed,
+            ..MappoConfig::default()
+        }
+    }
+}
+
+/// The progress bar's message (the last update's diagnostics), each
+/// update's timing, and the state file rewritten after every update.
+struct Bar<'a> {
+    pb: &'a indicatif::ProgressBar,
+    timings: Vec<Option<Timing>>,
+    state_file: &'a Path,
+    plant: &'a Plant,
+    cfg: &'a MappoConfig,
+    error: Option<anyhow::Error>,
+}
+
+impl Watch for Bar<'_> {
+    fn update(&mut self, r: &CurveRow, t: &Timing, st: &State) {
+        let s = &r.stats;
+        let eval = r
+            .eval
+            .map(|e| format!(", eval greedy {:.1} sampled {:.1}", e[0], e[1]))
+            .unwrap_or_default();
+        self.pb.set_message(format!(
+            "update {}: train {:.1}, kl {:.4}/{:.4}, clip {:.3}/{:.3}, ev {:.2}/{:.2}, {:.0} dec/s{eval}",
+            r.update,
+            r.train_throughput,
+            s.approx_kl[0],
+            s.approx_kl[1],
+            s.clip_frac[0],
+            s.clip_frac[1],
+            s.explained_variance[0],
+            s.explained_variance[1],
+            t.decisions_per_s
+        ));
+        self.timings.resize(r.update - 1, None);
+        self.timings.push(Some(*t));
+        if self.error.is_none() {
+            if let Err(e) = state::save(self.state_file, st, self.plant, self.cfg) {
+                self.error = Some(e.into());
+            }
+        }
+    }
+
+    fn stop(&self) -> bool {
+        self.error.is_some() || crate::resume::stop_requested()
+    }
+}
+
+/// Episodes a run of `cfg` simulates (for the progress bar).
+fn total_episodes(cfg: &MappoConfig) -> u64 {
+    let evals = cfg.updates.div_ceil(cfg.select_every.max(1)) + 1;
+    (cfg.updates * cfg.episodes_per_update
+        + 2 * cfg.select_seeds * (evals + 1)
+        + 3 * cfg.test_seeds) as u64
+}
+
+/// `train --recipe mappo`: trains (continuing from the state file beside
+/// `out` with `resume`), writes the checkpoint and its curve (`X.csv`,
+/// `X.svg`), prints the held-out report.
+pub fn mappo_cmd(
+    plant: &Arc<Plant>,
+    cfg: &MappoConfig,
+    out: &Path,
+    resume: bool,
+    run: &common::RunnerArgs,
+) -> anyhow::Result<MappoModel> {
+    // Candle's CPU kernels get the episodes' threads: the update is most
+    // of a run's time, and its bits do not depend on the thread count
+    // (tests/cli_mappo.rs). An explicit CANDLE_NUM_THREADS wins.
+    if let (None, Some(n)) = (std::env::var_os("CANDLE_NUM_THREADS"), run.threads) {
+        std::env::set_var("CANDLE_NUM_THREADS", n.to_string());
+    }
+    for word in ["high", "medium"] {
+        common::untuned_note(word, plant);
+    }
+    let state_file = out.with_extension("progress.safetensors");
+    let start = if resume && state_file.exists() {
+        let s = state::load(&state_file, plant, cfg)?;
+        eprintln!(
+            "resuming after {} of {} updates from {}",
+            s.update,
+            cfg.updates,
+            state_file.display()
+        );
+        Some(s)
+    } else {
+        if resume {
+            eprintln!(
+                "no state file {} yet: starting from the beginning",
+                state_file.display()
+            );
+        }
+        None
+    };
+    let pb = common::progress_bar(total_episodes(cfg), run.progress(), "episodes");
+    if let Some(s) = &start {
+        pb.inc(s.episodes as u64);
+    }
+    let on_episode = || pb.inc(1);
+    crate::cli::resume::stop_on_ctrl_c();
+    let mut bar = Bar {
+        pb: &pb,
+        timings: Vec::new(),
+        state_file: &state_file,
+        plant,
+        cfg,
+        error: None,
+    };
+    let result = common::with_threads(run.threads, || -> Result<_, MappoError> {
+        let o = train(plant, cfg, start, &on_episode, &mut bar)?;
+        let report = held_out(plant, &o, cfg.test_seeds, &on_episode)?;
+        Ok((o, report))
+    })?;
+    if let Some(e) = bar.error.take() {
+        return Err(e.context(format!("writing the state file {}", state_file.display())));
+    }
+    let (o, report) = result.map_err(|e| match e {
+        MappoError::Stopped(n) => anyhow::Error::new(crate::resume::ResumeError::Interrupted {
+            done: n as u64,
+            log: state_file.display().to_string(),
+        }),
+        e => e.into(),
+    })?;
+    pb.finish_and_clear();
+    let st = &o.state;
+    let serve = if st.kept.sampled {
+        Serve::Sampled
+    } else {
+        Serve::Greedy
+    };
+    let record = MappoRecord {
+        kept: st.kept.clone(),
+        candidates: st.candidates.clone(),
+        held_out: report,
+        episodes: st.episodes,
+        value_norm: st.value_norm,
+        curve: st.curve.clone(),
+    };
+    let mut model = MappoModel::new(
+        plant,
+        o.sizes,
+        st.kept_actors.clone(),
+        st.critic.clone(),
+        (o.warm, st.warm_word.clone()),
+        serve,
+        cfg.clone(),
+        record,
+    )?;
+    model.origin = out.display().to_string();
+    model.save(out)?;
+    let (csv, svg) = (out.with_extension("csv"), out.with_extension("svg"));
+    bar.timings.resize(st.curve.len(), None);
+    write_file(
+        &csv,
+        &crate::render::mappo::curve_csv(&st.curve, &bar.timings),
+    )?;
+    write_file(
+        &svg,
+        &crate::render::mappo::curve_svg(&st.curve, &bar.timings, &plant.name),
+    )?;
+    let decisions: usize = st
+        .curve
+        .iter()
+        .map(|r| r.stats.decisions.iter().sum::<usize>())
+        .sum();
+    eprintln!(
+        "trained {} updates ({} episodes, {} training decisions) on {} in {:.1} s; warm start tuned {}; kept update {} served {} (selection mean {:.1}, warm start {:.1}) -> {}",
+        cfg.updates,
+        st.episodes,
+        decisions,
+        plant.name,
+        o.seconds,
+        st.warm_word,
+        st.kept.update,
+        if st.kept.sampled { "sampled" } else { "greedy" },
+        st.kept.mean,
+        st.candidates[0].mean,
+        out.display()
+    );
+    for c in &model.meta.record.held_out {
+        println!("held-out {}", super::train::comparison_line(c));
+    }
+    for c in model
+        .meta
+        .record
+        .held_out
+        .iter()
+        .filter(|c| c.paired_pct < 0.0)
+    {
+        eprintln!(
+            "warning: the learned actors are WORSE than tuned {} on the held-out seeds ({:+.2} %); keep using {} on this plant",
+            c.against, c.paired_pct, c.against
+        );
+    }
+    Ok(model)
+}

@@ -1,0 +1,311 @@
+//! `mhs-des-mappo/1` checkpoints: the MAPPO recipe's actors (and critic,
+//! for fine-tuning) as safetensors, with the whole configuration, the warm
+//! heuristic the actors read, how they are served (greedy or sampled), the
+//! selection and held-out record and the learning curve in the metadata.
+//! The header (format, names, shapes) is checked before any tensor is read,
+//! then a checksum of the weights.
+
+use super::features::{incoming_names, junction_names};
+use super::nets::{FastActors, Params, Sizes};
+use super::ppo::ValueNorm;
+use super::rollout::Actor;
+use super::train::{Candidate, CurveRow};
+use super::MappoConfig;
+use crate::decision::{AgentClass, DispatchPolicy};
+use crate::marl::checkpoint::{
+    checksum_of, corrupt_in, f32_safetensors, read_bytes, read_header, read_meta, save_bytes,
+    structure_hash, RawTensor,
+};
+use crate::marl::scorer::Comparison;
+use crate::marl::{MarlError, Result};
+use crate::model::plant::Plant;
+use crate::policy::Heuristic;
+use safetensors::Dtype;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+use std::sync::Arc;
+
+/// The format word of these checkpoints.
+pub const FORMAT: &str = "mhs-des-mappo/1";
+
+/// What the actors read, in words (for `checkpoint info`).
+pub const OBSERVATION: &str = "per storage: In, Out, travel from the incoming point, In of its loop, \
+another loop, pallets on its loop, and whether the warm heuristic picks it; per junction: the pallet \
+difference of its two loops, their demand difference, X of both, and the junction rule's choice";
+
+/// How the kept actors act.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Serve {
+    /// The most probable action.
+    Greedy,
+    /// A sample of the policy (from the episode's policy stream).
+    Sampled,
+}
+
+/// How the run ended.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MappoRecord {
+    /// The kept candidate.
+    pub kept: Candidate,
+    /// Every candidate evaluated on the selection seeds.
+    pub candidates: Vec<Candidate>,
+    /// The kept actors against tuned High and Medium on the held-out seeds.
+    pub held_out: Vec<Comparison>,
+    /// Episodes simulated.
+    pub episodes: usize,
+    /// The returns' normalisation at the end.
+    pub value_norm: ValueNorm,
+    /// One row per update.
+    pub curve: Vec<CurveRow>,
+}
+
+/// A checkpoint's metadata.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MappoMeta {
+    /// Always [`FORMAT`].
+    pub format: String,
+    /// `mappo`.
+    pub recipe: String,
+    /// Layout name.
+    pub layout: String,
+    /// `plant.layout_hash`, 16 hex digits.
+    pub layout_hash: String,
+    /// The plant's structure hash (the same plant run for another length).
+    pub structure_hash: String,
+    /// Network sizes.
+    pub sizes: Sizes,
+    /// Names of an incoming row's numbers.
+    pub incoming_features: Vec<String>,
+    /// Names of a junction row's numbers.
+    pub junction_features: Vec<String>,
+    /// What the actors read ([`OBSERVATION`]).
+    pub observation: String,
+    /// The warm-start heuristic, with the constants it was tuned to: its
+    /// picks are a feature, so it is served with the actors.
+    pub warm: Heuristic,
+    /// Its word.
+    pub warm_word: String,
+    /// How the actors are served.
+    pub serve: Serve,
+    /// Every setting of the run.
+    pub config: MappoConfig,
+    /// Selection, held-out report, learning curve.
+    pub record: MappoRecord,
+    /// Checksum of the tensors, verified on load.
+    pub checksum: String,
+    /// The mhs-des version that made it.
+    pub version: String,
+}
+
+/// A MAPPO checkpoint: actors, critic, metadata.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MappoModel {
+    /// Where it came from.
+    pub origin: String,
+    /// Its metadata.
+    pub meta: MappoMeta,
+    /// The actors' weights.
+    pub actors: Params,
+    /// The critic's weights.
+    pub critic: Params,
+    fast: Arc<FastActors>,
+}
+
+/// Whether `bytes` are a safetensors file whose metadata says [`FORMAT`].
+pub(crate) fn is_mappo(bytes: &[u8]) -> bool {
+    read_header(bytes)
+        .ok()
+        .and_then(|(_, json)| serde_json::from_str::<serde_json::Value>(&json).ok())
+        .and_then(|v| {
+            v.get("format")
+                .and_then(|f| f.as_str())
+                .map(|f| f == FORMAT)
+        })
+        .unwrap_or(false)
+}
+
+impl MappoModel {
+    /// A new checkpoint (not yet saved).
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        plant: &Plant,
+        sizes: Sizes,
+        actors: Params,
+        critic: Params,
+        (warm, warm_word): (Heuristic, String),
+        serve: Serve,
+        config: MappoConfig,
+        record: MappoRecord,
+    ) -> Result<MappoModel> {
+        let fast =
+            Arc::new(FastActors::new(&actors).map_err(|e| MarlError::Internal(e.to_string()))?);
+        Ok(MappoModel {
+            origin: String::new(),
+            meta: MappoMeta {
+                format: FORMAT.into(),
+                recipe: "mappo".into(),
+                layout: plant.name.clone(),
+                layout_hash: format!("{:016x}", plant.layout_hash),
+                structure_hash: format!("{:016x}", structure_hash(plant)),
+                sizes,
+                incoming_features: incoming_names(),
+                junction_features: junction_names(),
+                observation: OBSERVATION.into(),
+                warm,
+                warm_word,
+                serve,
+                config,
+                record,
+                checksum: String::new(),
+                version: env!("CARGO_PKG_VERSION").into(),
+            },
+            actors,
+            critic,
+            fast,
+        })
+    }
+
+    fn raw(&self) -> Vec<RawTensor> {
+        self.actors
+            .iter()
+            .chain(&self.critic)
+            .map(|(n, (s, v))| {
+                (
+                    n.clone(),
+                    s.clone(),
+                    v.iter().flat_map(|x| x.to_le_bytes()).collect(),
+                )
+            })
+            .collect()
+    }
+
+    /// The file's bytes (checksum filled in).
+    pub fn to_bytes(&self) -> Result<Vec<u8>> {
+        let raw = self.raw();
+        let meta = MappoMeta {
+            checksum: checksum_of(&raw),
+            ..self.meta.clone()
+        };
+        f32_safetensors(&raw, &meta)
+    }
+
+    /// Writes the checkpoint atomically.
+    pub fn save(&self, path: &Path) -> Result<()> {
+        save_bytes(path, &self.to_bytes()?)
+    }
+
+    /// Reads a checkpoint file.
+    pub fn load(path: &Path) -> Result<MappoModel> {
+        MappoModel::from_bytes(&read_bytes(path)?, &path.display().to_string())
+    }
+
+    /// Parses checkpoint bytes; `origin` names them in messages.
+    pub fn from_bytes(bytes: &[u8], origin: &str) -> Result<MappoModel> {
+        let corrupt = corrupt_in(origin);
+        let (header, meta) =
+            read_meta(bytes, FORMAT, |m: &MappoMeta| &m.format).map_err(corrupt)?;
+        let shapes = meta.sizes.actor_shapes();
+        let critic_shapes = meta.sizes.critic_shapes();
+        let infos = header.tensors();
+        if infos.len() != shapes.len() + critic_shapes.len() {
+            return Err(corrupt(format!(
+                "{} tensors, the metadata's sizes have {}",
+                infos.len(),
+                shapes.len() + critic_shapes.len()
+            )));
+        }
+        for (name, shape) in shapes.iter().chain(&critic_shapes) {
+            match infos.get(name) {
+                Some(i) if i.dtype == Dtype::F32 && &i.shape == shape => {}
+                Some(i) => {
+                    return Err(corrupt(format!(
+                        "{name}: {:?} {:?}, expected F32 {shape:?}",
+                        i.dtype, i.shape
+                    )))
+                }
+                None => return Err(corrupt(format!("no tensor {name}"))),
+            }
+        }
+        let tensors = candle_core::safetensors::load_buffer(bytes, &candle_core::Device::Cpu)
+            .map_err(|e| corrupt(format!("bad tensor data: {e}")))?;
+        let read = |list: &[(String, Vec<usize>)]| -> Result<Params> {
+            let mut p = Params::new();
+            for (name, shape) in list {
+                let v = tensors
+                    .get(name)
+                    .ok_or_else(|| corrupt(format!("no tensor {name}")))?
+                    .flatten_all()?
+                    .to_vec1::<f32>()?;
+                if v.iter().any(|x| !x.is_finite()) {
+                    return Err(corrupt(format!("{name}: non-finite weights")));
+                }
+                p.insert(name.clone(), (shape.clone(), v));
+            }
+            Ok(p)
+        };
+        let actors = read(&shapes)?;
+        let critic = read(&critic_shapes)?;
+        let mut m = MappoModel::new_loaded(meta, actors, critic)?;
+        let got = checksum_of(&m.raw());
+        if got != m.meta.checksum {
+            return Err(corrupt(format!(
+                "the weights do not match their checksum ({} recorded, {got} computed): the file was damaged or edited after it was saved",
+                m.meta.checksum
+            )));
+        }
+        m.origin = origin.to_string();
+        Ok(m)
+    }
+
+    fn new_loaded(meta: MappoMeta, actors: Params, critic: Params) -> Result<MappoModel> {
+        let fast =
+            Arc::new(FastActors::new(&actors).map_err(|e| MarlError::Internal(e.to_string()))?);
+        Ok(MappoModel {
+            origin: String::new(),
+            meta,
+            actors,
+            critic,
+            fast,
+        })
+    }
+
+    /// Checks that the actors were made for `plant` (the same layout, or
+    /// the same structure run for another length).
+    pub fn check_plant(&self, plant: &Plant) -> Result<()> {
+        let m = &self.meta;
+        let hash = format!("{:016x}", plant.layout_hash);
+        let structure = format!("{:016x}", structure_hash(plant));
+        if m.layout_hash != hash && m.structure_hash != structure {
+            return Err(MarlError::Mismatch {
+                path: self.origin.clone(),
+                want: format!("layout {:?} (hash {})", m.layout, m.layout_hash),
+                got: format!("layout {:?} (hash {hash})", plant.name),
+            });
+        }
+        Ok(())
+    }
+
+    /// The actors of `class` as a policy for `plant` (checked first),
+    /// served as the checkpoint says.
+    pub fn policy(&self, plant: &Plant, _class: AgentClass) -> Result<Box<dyn DispatchPolicy>> {
+        self.check_plant(plant)?;
+        Ok(Box::new(Actor::new(
+            plant,
+            self.fast.clone(),
+            self.meta.warm,
+            self.meta.serve == Serve::Sampled,
+            None,
+        )))
+    }
+
+    /// A display name: `mappo(<file stem>)`.
+    pub fn name(&self) -> String {
+        let stem = Path::new(&self.origin)
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| self.origin.clone());
+        format!("mappo({stem})")
+    }
+}

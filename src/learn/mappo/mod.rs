@@ -1,0 +1,130 @@
+//! `train --recipe mappo`: multi-agent PPO on the plant's events, done as
+//! CleanRL and the MAPPO paper (Yu et al. 2022) do it, warm-started *as*
+//! the plant's tuned heuristic.
+//!
+//! - [`features`]: what the actors read (the search recipe's features per
+//!   storage and junction, plus the warm heuristic's choice) and the
+//!   critic's global state;
+//! - [`nets`]: one actor per class shared by all its agents, the
+//!   centralised critic, plain weights and their candle variables;
+//! - [`rollout`]: episodes on `sim::drive`, every decision recorded in the
+//!   plant's time order;
+//! - [`ppo`]: returns discounted by elapsed time, GAE, the clipped update;
+//! - [`train`]: the loop, top to bottom (collect, update, evaluate, select,
+//!   report);
+//! - [`checkpoint`]: `mhs-des-mappo/1` files and their serving;
+//! - [`state`]: a run's state on disk after every update, for `--resume`.
+
+pub mod checkpoint;
+pub mod features;
+pub mod nets;
+pub mod ppo;
+pub mod rollout;
+pub mod state;
+pub mod train;
+
+use serde::{Deserialize, Serialize};
+
+/// Why the MAPPO recipe failed.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum MappoError {
+    /// A tensor operation failed.
+    #[error("tensor error: {0}")]
+    Candle(#[from] candle_core::Error),
+    /// The warm-start heuristic could not be had.
+    #[error(transparent)]
+    Policy(#[from] crate::policy::PolicyError),
+    /// A configuration that cannot run.
+    #[error("mappo: {0}")]
+    Config(String),
+    /// Weights that do not fit the networks.
+    #[error("mappo weights: {0}")]
+    Corrupt(String),
+    /// Stopped by a stop request (Ctrl-C) after this many updates.
+    #[error("stopped after {0} updates")]
+    Stopped(usize),
+}
+
+/// Every setting of a MAPPO run. Its [`Default`] is the recipe: CleanRL's
+/// defaults where they apply, the rest measured (`docs/results.md`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MappoConfig {
+    /// PPO updates.
+    pub updates: usize,
+    /// Episodes collected (in parallel) per update.
+    pub episodes_per_update: usize,
+    /// The warm start: `high`, `medium` (the plant's tuned constants), or
+    /// `best` (whichever of the two scores higher on the selection seeds).
+    pub warm: String,
+    /// Time constant of the discount, in seconds of plant time.
+    pub horizon_s: f64,
+    /// Time constant of GAE's lambda, in seconds.
+    pub lambda_s: f64,
+    /// Adam learning rate at the start (annealed linearly to 0).
+    pub lr: f64,
+    /// PPO clipping epsilon (also the value clip, in normalised units).
+    pub clip: f32,
+    /// Passes over each update's samples.
+    pub epochs: usize,
+    /// Minibatches per pass.
+    pub minibatches: usize,
+    /// Entropy bonus at the start (annealed linearly to 0).
+    pub entropy: f32,
+    /// Normalise advantages per minibatch and class.
+    pub adv_norm: bool,
+    /// Weight of the value loss.
+    pub value_coef: f32,
+    /// Clip each step's gradient to this global L2 norm.
+    pub max_grad_norm: Option<f32>,
+    /// Stop an update's epochs once the approximate KL passes this.
+    pub target_kl: Option<f32>,
+    /// Critic-only epochs on the first batch, before the first policy step.
+    pub critic_warmup_epochs: usize,
+    /// Hidden width of the actors.
+    pub actor_hidden: usize,
+    /// Hidden width of the critic.
+    pub critic_hidden: usize,
+    /// Evaluate (greedy and sampled) every this many updates.
+    pub select_every: usize,
+    /// Selection seeds (from 2^39, as the search recipe's).
+    pub select_seeds: usize,
+    /// Held-out seeds of the closing report (from 0).
+    pub test_seeds: usize,
+    /// Run seed (initial weights, shuffling; training seeds follow from it).
+    pub seed: u64,
+}
+
+impl Default for MappoConfig {
+    fn default() -> MappoConfig {
+        MappoConfig {
+            updates: 150,
+            episodes_per_update: 8,
+            warm: "best".into(),
+            horizon_s: 300.0,
+            lambda_s: 300.0,
+            lr: 3e-3,
+            clip: 0.2,
+            epochs: 4,
+            minibatches: 4,
+            entropy: 0.0,
+            adv_norm: true,
+            value_coef: 0.5,
+            max_grad_norm: Some(0.5),
+            target_kl: Some(0.02),
+            critic_warmup_epochs: 10,
+            actor_hidden: 16,
+            critic_hidden: 64,
+            select_every: 10,
+            select_seeds: 20,
+            test_seeds: 150,
+            seed: 0,
+        }
+    }
+}
+
+/// First training seed (as the search recipe's).
+pub const TRAIN_SEED_BASE: u64 = 1_000_000;
+/// First selection seed (as the search recipe's).
+pub const SELECT_SEED_BASE: u64 = 1 << 39;

@@ -1,0 +1,346 @@
+//! The MAPPO recipe's loop, top to bottom as CleanRL's `ppo.py`: pick the
+//! warm start, then per update collect episodes in parallel, fit (the
+//! critic alone first), update, log the diagnostics, and every few updates
+//! evaluate the actors greedy and sampled on the selection seeds; keep the
+//! best candidate (the warm start is one, so the result never ends below
+//! where it started on those seeds) and report it against the plant's tuned
+//! High and Medium on held-out seeds.
+//!
+//! Everything a later update depends on is in [`State`] (weights, Adam's
+//! moments, the value normalisation, the candidates so far; each update's
+//! seeds and shuffling follow from the run seed and the update's number),
+//! so a run continued from the state after update `k` gives the same bits
+//! as one that never stopped.
+
+use super::features::Features;
+use super::nets::{is_critic, FastActors, Params, Sizes, Trainable};
+use super::ppo::{AdamState, Learner, UpdateStats, ValueNorm};
+use super::rollout::{collect_all, evaluate};
+use super::{MappoConfig, MappoError, SELECT_SEED_BASE, TRAIN_SEED_BASE};
+use crate::model::plant::Plant;
+use crate::policy::Heuristic;
+use crate::rng::Stream;
+use crate::study::eval::seeds;
+use rand::SeedableRng;
+use serde::{Deserialize, Serialize};
+use std::sync::Arc;
+use std::time::Instant;
+
+/// One update's row of the learning curve (no wall-clock numbers: a run's
+/// record is the same bits on any machine; see [`Timing`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CurveRow {
+    /// Update, from 1.
+    pub update: usize,
+    /// Episodes simulated so far (training and evaluation).
+    pub episodes: usize,
+    /// Mean throughput of this update's (sampled) training episodes.
+    pub train_throughput: f64,
+    /// The update's diagnostics.
+    pub stats: UpdateStats,
+    /// Greedy and sampled means on the selection seeds, where evaluated.
+    pub eval: Option<[f64; 2]>,
+}
+
+/// How long one update took.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Timing {
+    /// Wall seconds collecting the training episodes.
+    pub collect_s: f64,
+    /// Wall seconds updating.
+    pub update_s: f64,
+    /// Decisions per second over both.
+    pub decisions_per_s: f64,
+}
+
+/// A candidate for the kept actors.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Candidate {
+    /// After this many updates (0: the warm start).
+    pub update: usize,
+    /// Served sampled (else greedy).
+    pub sampled: bool,
+    /// Mean throughput on the selection seeds.
+    pub mean: f64,
+}
+
+/// Everything a run carries from one update to the next.
+#[derive(Debug, Clone, PartialEq)]
+pub struct State {
+    /// Updates done.
+    pub update: usize,
+    /// The warm-start heuristic's word (`high`, `medium`).
+    pub warm_word: String,
+    /// The actors now.
+    pub actors: Params,
+    /// The critic now.
+    pub critic: Params,
+    /// Adam's moments.
+    pub adam: AdamState,
+    /// The returns' normalisation.
+    pub value_norm: ValueNorm,
+    /// Episodes simulated so far.
+    pub episodes: usize,
+    /// Every candidate evaluated so far.
+    pub candidates: Vec<Candidate>,
+    /// The best of them.
+    pub kept: Candidate,
+    /// Its actors.
+    pub kept_actors: Params,
+    /// The learning curve so far.
+    pub curve: Vec<CurveRow>,
+}
+
+/// What a run made.
+pub struct Outcome {
+    /// The state at the end.
+    pub state: State,
+    /// The warm-start heuristic (its picks are a feature: served with it).
+    pub warm: Heuristic,
+    /// The network sizes.
+    pub sizes: Sizes,
+    /// Wall seconds of this process's part of the run.
+    pub seconds: f64,
+}
+
+/// What the loop reports as it goes.
+pub trait Watch {
+    /// One update done; `state` is what a resumed run would continue from.
+    fn update(&mut self, _row: &CurveRow, _timing: &Timing, _state: &State) {}
+    /// Whether to stop now (Ctrl-C).
+    fn stop(&self) -> bool {
+        false
+    }
+}
+
+/// No watching.
+impl Watch for () {}
+
+fn mean(xs: &[u64]) -> f64 {
+    xs.iter().sum::<u64>() as f64 / xs.len().max(1) as f64
+}
+
+/// The warm start: `word`, or the better of tuned High and Medium on the
+/// selection seeds for `best`.
+fn warm_start(
+    plant: &Arc<Plant>,
+    word: &str,
+    select: &[u64],
+    tick: &(dyn Fn() + Sync),
+) -> Result<(Heuristic, String), MappoError> {
+    if word != "best" {
+        return Ok((Heuristic::parse(word, &**plant)?, word.to_string()));
+    }
+    let mut best: Option<(f64, Heuristic, &str)> = None;
+    for w in ["high", "medium"] {
+        let h = Heuristic::parse(w, &**plant)?;
+        let m = mean(&crate::study::learn::heuristic_row(plant, h, select, tick));
+        if best.is_none_or(|b| m > b.0) {
+            best = Some((m, h, w));
+        }
+    }
+    let (_, h, w) = best.ok_or_else(|| MappoError::Config("no warm start".into()))?;
+    Ok((h, w.to_string()))
+}
+
+/// The network sizes of `cfg` on `plant`.
+pub fn sizes_of(plant: &Plant, cfg: &MappoConfig) -> Sizes {
+    let feats = Features::new(plant);
+    Sizes {
+        actor_hidden: cfg.actor_hidden,
+        critic_hidden: cfg.critic_hidden,
+        global: feats.global_len(),
+        storages: feats.storages(),
+    }
+}
+
+fn check(cfg: &MappoConfig) -> Result<(), MappoError> {
+    let bad = |s: &str| Err(MappoError::Config(s.into()));
+    if cfg.updates == 0 || cfg.episodes_per_update == 0 || cfg.minibatches == 0 {
+        return bad("--updates, --episodes-per-update and --minibatches must be at least 1");
+    }
+    if cfg.select_seeds == 0 {
+        return bad("--select-seeds must be at least 1");
+    }
+    if !(cfg.horizon_s > 0.0 && cfg.lambda_s > 0.0) {
+        return bad("--horizon-s and --lambda-s must be positive");
+    }
+    Ok(())
+}
+
+/// Greedy and sampled means of `fast` on the selection seeds.
+struct Judge<'a> {
+    plant: &'a Arc<Plant>,
+    warm: Heuristic,
+    select: Vec<u64>,
+    tick: &'a (dyn Fn() + Sync),
+}
+
+impl Judge<'_> {
+    fn both(&self, fast: &Arc<FastActors>, st: &mut State, params: &Params) -> [f64; 2] {
+        st.episodes += 2 * self.select.len();
+        let e = [false, true].map(|s| {
+            mean(&evaluate(
+                self.plant,
+                fast,
+                self.warm,
+                s,
+                &self.select,
+                self.tick,
+            ))
+        });
+        for (s, &m) in [false, true].iter().zip(&e) {
+            let c = Candidate {
+                update: st.update,
+                sampled: *s,
+                mean: m,
+            };
+            if c.mean > st.kept.mean {
+                st.kept = c.clone();
+                st.kept_actors = params.clone();
+            }
+            st.candidates.push(c);
+        }
+        e
+    }
+}
+
+/// Runs the recipe on `plant`, from the start or (`resume`) from a saved
+/// [`State`] of the same plant and configuration. `on_episode` is called
+/// once per simulated episode (from worker threads), `watch` after every
+/// update.
+pub fn train(
+    plant: &Arc<Plant>,
+    cfg: &MappoConfig,
+    resume: Option<State>,
+    on_episode: &(dyn Fn() + Sync),
+    watch: &mut dyn Watch,
+) -> Result<Outcome, MappoError> {
+    check(cfg)?;
+    let t0 = Instant::now();
+    let feats = Features::new(plant);
+    let select = seeds(SELECT_SEED_BASE, cfg.select_seeds);
+    let sizes = sizes_of(plant, cfg);
+    let (warm, warm_word) = match &resume {
+        Some(s) => (
+            Heuristic::parse(&s.warm_word, &**plant)?,
+            s.warm_word.clone(),
+        ),
+        None => warm_start(plant, &cfg.warm, &select, on_episode)?,
+    };
+    let judge = Judge {
+        plant,
+        warm,
+        select,
+        tick: on_episode,
+    };
+    let mut st = match resume {
+        Some(s) => s,
+        None => {
+            let (actors, critic) = sizes.init(cfg.seed);
+            let mut st = State {
+                update: 0,
+                warm_word,
+                kept_actors: actors.clone(),
+                actors,
+                critic,
+                adam: AdamState::default(),
+                value_norm: ValueNorm::default(),
+                episodes: 0,
+                candidates: Vec::new(),
+                kept: Candidate {
+                    update: 0,
+                    sampled: false,
+                    mean: f64::NEG_INFINITY,
+                },
+                curve: Vec::new(),
+            };
+            // The warm start is a candidate: greedy, it is the heuristic.
+            let (fast, params) = (Arc::new(FastActors::new(&st.actors)?), st.actors.clone());
+            judge.both(&fast, &mut st, &params);
+            st
+        }
+    };
+    let mut learner = Learner::new(
+        Trainable::new(&st.actors, &st.critic)?,
+        &st.adam,
+        st.value_norm,
+        cfg,
+    )?;
+    let mut fast = Arc::new(FastActors::new(&st.actors)?);
+    while st.update < cfg.updates {
+        if watch.stop() {
+            return Err(MappoError::Stopped(st.update));
+        }
+        let u = st.update;
+        let t = Instant::now();
+        let base = TRAIN_SEED_BASE + cfg.seed * 1_000_003 + (u * cfg.episodes_per_update) as u64;
+        let train_seeds = seeds(base, cfg.episodes_per_update);
+        let eps = collect_all(plant, &fast, warm, &train_seeds, on_episode);
+        let collect_s = t.elapsed().as_secs_f64();
+        st.episodes += eps.len();
+        let mut rng =
+            Stream::seed_from_u64(cfg.seed ^ (u as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15));
+        if u == 0 && cfg.critic_warmup_epochs > 0 {
+            learner.update(&eps, &feats, 0.0, false, &mut rng)?;
+        }
+        let frac = u as f64 / cfg.updates as f64;
+        let stats = learner.update(&eps, &feats, frac, true, &mut rng)?;
+        st.actors = learner.nets.params(|n| !is_critic(n))?;
+        st.critic = learner.nets.params(is_critic)?;
+        st.adam = learner.adam_state()?;
+        st.value_norm = learner.value_norm;
+        st.update = u + 1;
+        fast = Arc::new(FastActors::new(&st.actors)?);
+        let decisions: usize = stats.decisions.iter().sum();
+        let secs = t.elapsed().as_secs_f64();
+        let timing = Timing {
+            collect_s,
+            update_s: secs - collect_s,
+            decisions_per_s: decisions as f64 / secs.max(1e-9),
+        };
+        let evaluate_now = st.update % cfg.select_every.max(1) == 0 || st.update == cfg.updates;
+        let eval = if evaluate_now {
+            let params = st.actors.clone();
+            Some(judge.both(&fast, &mut st, &params))
+        } else {
+            None
+        };
+        let row = CurveRow {
+            update: st.update,
+            episodes: st.episodes,
+            train_throughput: eps.iter().map(|e| e.throughput as f64).sum::<f64>()
+                / eps.len() as f64,
+            stats,
+            eval,
+        };
+        st.curve.push(row.clone());
+        watch.update(&row, &timing, &st);
+    }
+    Ok(Outcome {
+        state: st,
+        warm,
+        sizes,
+        seconds: t0.elapsed().as_secs_f64(),
+    })
+}
+
+/// The kept actors of `o` against the plant's tuned High and Medium on
+/// `test` held-out seeds from 0, paired.
+pub fn held_out(
+    plant: &Arc<Plant>,
+    o: &Outcome,
+    test: usize,
+    on_episode: &(dyn Fn() + Sync),
+) -> Result<Vec<crate::marl::scorer::Comparison>, MappoError> {
+    let s = seeds(0, test);
+    let fast = Arc::new(FastActors::new(&o.state.kept_actors)?);
+    let xs = evaluate(plant, &fast, o.warm, o.state.kept.sampled, &s, on_episode);
+    let mut out = Vec::new();
+    for w in ["high", "medium"] {
+        let h = Heuristic::parse(w, &**plant)?;
+        let base = crate::study::learn::heuristic_row(plant, h, &s, on_episode);
+        out.push(crate::study::learn::compare(w, &s, &xs, &base));
+    }
+    Ok(out)
+}
