@@ -7,6 +7,7 @@
 //!
 //! - [`model`]: `layout` (RON, validated) -> `plant` (compiled network);
 //! - [`rng`]: the seeded random streams;
+//! - [`stats`]: small exact statistics (quantiles, intervals, paired comparisons);
 //! - [`decision`]: what a policy sees and the [`decision::DispatchPolicy`] trait;
 //! - [`sim`]: the event engine (events -> KPIs) and the decision loop ([`sim::drive`]);
 //! - [`mod@env`]: the reinforcement-learning environment over the engine (turns,
@@ -48,4 +49,5 @@ pub mod render;
 pub mod resume;
 pub mod rng;
 pub mod sim;
+pub mod stats;
 pub mod study;

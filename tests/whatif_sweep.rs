@@ -6,7 +6,8 @@ use mhs_des::decision::AgentClass;
 use mhs_des::model::layout::Layout;
 use mhs_des::model::plant::Plant;
 use mhs_des::sim::episode::run_episode;
-use mhs_des::study::eval::{contenders, seeds};
+use mhs_des::sim::episode::seeds;
+use mhs_des::study::eval::contenders;
 use mhs_des::study::sweep::{run_sweep, Grid, Plan, Sweep, SweepError};
 use std::sync::Arc;
 

@@ -16,7 +16,7 @@ use crate::study::calibrate::{
     Target,
 };
 use crate::study::cem::CemConfig;
-use crate::study::eval::seeds;
+use crate::sim::episode::seeds;
 use crate::study::tune::TRAIN_SEED_BASE;
 use anyhow::{bail, Context, Result};
 use clap::Args;

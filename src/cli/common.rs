@@ -505,7 +505,7 @@ pub fn seed_range(base: u64, count: usize) -> Result<Vec<u64>> {
         bail!("--seeds must be at least 1");
     }
     match base.checked_add(count as u64 - 1) {
-        Some(_) => Ok(crate::study::eval::seeds(base, count)),
+        Some(_) => Ok(crate::sim::episode::seeds(base, count)),
         None => bail!(
             "--seed-base {base} with --seeds {count} runs past the last seed ({}): use a --seed-base of at most {}",
             u64::MAX,

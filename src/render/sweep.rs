@@ -4,7 +4,7 @@
 use crate::render::report::{gridlocked, seed_set};
 use crate::render::svg::num;
 use crate::render::table::{Align, Table};
-use crate::study::stats::Paired;
+use crate::stats::Paired;
 use crate::study::sweep::*;
 use std::fmt::Write as _;
 use std::path::Path;

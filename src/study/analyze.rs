@@ -20,7 +20,7 @@ use crate::rng::Streams;
 use crate::sim::engine::{LogKind, Sim};
 use crate::sim::kpi::Kpis;
 use crate::study::eval::Contender;
-use crate::study::stats::{five_number, mean_ci, FiveNumber, MeanCi};
+use crate::stats::{five_number, mean_ci, FiveNumber, MeanCi};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;

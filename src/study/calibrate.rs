@@ -18,8 +18,9 @@
 //!   (JSON lines) so an interrupted fit resumes exactly where it stopped.
 
 use super::cem::{Cem, CemConfig, CemState};
-use super::eval::{run_matrix, seeds, Contender, Outcome};
-use super::stats::five_number;
+use super::eval::{run_matrix, Contender, Outcome};
+use crate::sim::episode::seeds;
+use crate::stats::five_number;
 use super::tune;
 use crate::model::layout::{Layout, LayoutError};
 use crate::model::params::{num, Param};

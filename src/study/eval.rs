@@ -12,10 +12,9 @@ use crate::model::plant::Tick;
 use crate::progress::Meter;
 use crate::registry::{resolve, Options, PolicySpec, RegistryError};
 use crate::resume::Cells;
-use crate::sim::episode::run_episode;
+use crate::sim::episode::{run_episode, run_grid};
 use crate::sim::kpi::Kpis;
-use crate::study::stats::{five_number, mean_ci, paired, FiveNumber, MeanCi, Paired};
-use rayon::prelude::*;
+use crate::stats::{five_number, mean_ci, paired, FiveNumber, MeanCi, Paired};
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
@@ -231,29 +230,6 @@ pub fn run_matrix(
     })
 }
 
-/// `f(row, seed)` for every row and every seed: per row, the seeds'
-/// results in seed order. The seeds x rows parallel loop of the studies:
-/// one flat loop over (row, seed) pairs, so a slow row does not leave cores
-/// idle, gathered in order, so the results do not depend on the thread
-/// count. The first error (in that order) is returned.
-pub fn run_grid<R, T, E, F>(rows: &[R], seeds: &[u64], f: F) -> Result<Vec<Vec<T>>, E>
-where
-    R: Sync,
-    T: Send,
-    E: Send,
-    F: Fn(&R, u64) -> Result<T, E> + Sync,
-{
-    let n = seeds.len();
-    let flat: Vec<T> = (0..rows.len() * n)
-        .into_par_iter()
-        .map(|i| f(&rows[i / n], seeds[i % n]))
-        .collect::<Result<_, E>>()?;
-    let mut it = flat.into_iter();
-    Ok((0..rows.len())
-        .map(|_| it.by_ref().take(n).collect())
-        .collect())
-}
-
 /// Summarises episodes; `baseline` indexes the contender others are compared to.
 pub fn summarize(
     layout: &str,
@@ -291,7 +267,3 @@ pub fn summarize(
     }
 }
 
-/// `count` consecutive seeds from `base`.
-pub fn seeds(base: u64, count: usize) -> Vec<u64> {
-    (0..count as u64).map(|i| base + i).collect()
-}

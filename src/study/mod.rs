@@ -10,7 +10,6 @@ pub mod eval;
 pub mod headroom;
 #[cfg(feature = "marl")]
 pub mod learn;
-pub mod stats;
 pub mod sweep;
 pub mod trace;
 pub mod tune;

@@ -23,7 +23,7 @@ use crate::progress::Meter;
 use crate::registry::RegistryError;
 use crate::resume::Cells;
 use crate::study::eval::{run_matrix, summarize, Contender, Outcome, Summary};
-use crate::study::stats::{paired, Paired};
+use crate::stats::{paired, Paired};
 use rayon::prelude::*;
 use serde::Serialize;
 use std::sync::Arc;

@@ -82,7 +82,7 @@ pub fn grid_search(
                 i,
                 Scored {
                     heuristic: *h,
-                    median: crate::study::stats::quantile(&x, 0.5),
+                    median: crate::stats::quantile(&x, 0.5),
                     mean: x.iter().sum::<f64>() / x.len().max(1) as f64,
                 },
             )

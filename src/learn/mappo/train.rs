@@ -20,7 +20,7 @@ use super::{MappoConfig, MappoError, SELECT_SEED_BASE, TRAIN_SEED_BASE};
 use crate::model::plant::Plant;
 use crate::policy::Heuristic;
 use crate::rng::Stream;
-use crate::study::eval::seeds;
+use crate::sim::episode::seeds;
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;

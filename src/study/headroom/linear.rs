@@ -13,7 +13,7 @@ use crate::rng::Stream;
 use crate::sim::episode::run_episode;
 use crate::sim::kpi::Kpis;
 use crate::study::cem::{Cem, CemConfig};
-use crate::study::eval::run_grid;
+use crate::sim::episode::run_grid;
 use rayon::prelude::*;
 use serde::Serialize;
 use std::sync::Arc;

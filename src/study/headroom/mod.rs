@@ -41,7 +41,7 @@ use crate::progress::Meter;
 use crate::registry::{PolicySpec, RegistryError};
 use crate::resume::Cells;
 use crate::sim::episode::run_episode;
-use crate::study::stats::{paired, quantile, Paired};
+use crate::stats::{paired, quantile, Paired};
 use linear::{check_search, rule_episodes};
 use rayon::prelude::*;
 use serde::Serialize;
