@@ -7,7 +7,7 @@
 //! ```
 
 use anyhow::{bail, Context, Result};
-use mhs_des::marl::checkpoint::Checkpoint;
+use mhs_des::learn::checkpoint::Checkpoint;
 use safetensors::SafeTensors;
 use std::path::PathBuf;
 

@@ -13,8 +13,10 @@
 //! - [`mod@env`]: the reinforcement-learning environment over the engine (turns,
 //!   rewards, action masks), shared by the trainer and the Python package;
 //! - [`policy`]: the paper's heuristics;
-//! - `marl` (cargo feature `marl`, on by default; the only user of candle):
-//!   MAPPO training, checkpoints and their serving;
+//! - [`learn`]: the learners of `mhs-des train`, both recipes (the search
+//!   and the paper's MAPPO) and their shared parts (CEM, networks, PPO,
+//!   rollouts, checkpoints and their serving); all but the CEM need the
+//!   cargo feature `marl` (on by default; the only user of candle);
 //! - [`registry`]: policy words and files -> policies;
 //! - [`study`]: evaluation, sweeps, tuning, analysis, traces;
 //! - [`render`]: tables, CSV/JSON, SVG charts and drawings;
@@ -34,13 +36,7 @@ pub mod atomic;
 pub mod cli;
 pub mod decision;
 pub mod env;
-#[cfg(feature = "marl")]
-pub mod marl;
-/// Learning (the MAPPO recipe; the rest moves here).
-#[cfg(feature = "marl")]
-pub mod learn {
-    pub mod mappo;
-}
+pub mod learn;
 pub mod model;
 pub mod policy;
 pub mod progress;

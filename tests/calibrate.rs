@@ -7,7 +7,7 @@ use mhs_des::study::calibrate::{
     calibrate, layout_at, score_layout, CalibrateError, Free, Kpi, Observed, PolicyTarget,
     SearchConfig, SeedRange, Stat, Target,
 };
-use mhs_des::study::cem::CemConfig;
+use mhs_des::learn::cem::CemConfig;
 use std::path::{Path, PathBuf};
 
 /// Statistics of `tiny` itself under Random and Low, as a target.

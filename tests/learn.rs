@@ -1,13 +1,13 @@
-//! `train`'s default recipe (`study::learn`): it learns where a plant has
+//! `train`'s default recipe (`learn::search`): it learns where a plant has
 //! room, it is deterministic for a seed whatever the thread count, and its
 //! checkpoints serve as policies.
 
 use mhs_des::cli::{main_with, Cli};
-use mhs_des::marl::config::SearchRecipe;
-use mhs_des::marl::scorer::ScorerModel;
+use mhs_des::learn::search::config::SearchRecipe;
+use mhs_des::learn::search::model::ScorerModel;
 use mhs_des::model::plant::Plant;
 use mhs_des::registry::PolicySpec;
-use mhs_des::study::learn::{learn_with, Baselines, Journal, Learned};
+use mhs_des::learn::search::{learn_with, Baselines, Journal, Learned};
 use std::sync::Arc;
 
 fn ring4() -> Arc<Plant> {
@@ -173,7 +173,7 @@ fn marl_serves_the_plants_own_checkpoint_and_its_record_reproduces() {
         let plant =
             Arc::new(Plant::load(std::path::Path::new(&format!("layouts/{name}.ron"))).unwrap());
         let spec = PolicySpec::parse("marl", &plant).unwrap();
-        let Some(m) = spec.trained_as::<mhs_des::marl::scorer::ScorerModel>() else {
+        let Some(m) = spec.trained_as::<mhs_des::learn::search::model::ScorerModel>() else {
             panic!("{name}: `marl` is not its own checkpoint");
         };
         let rec = &m.meta.record.held_out[0];
@@ -209,7 +209,7 @@ fn marl_serves_the_plants_own_checkpoint_and_its_record_reproduces() {
     let three = Plant::three_loop();
     assert!(PolicySpec::parse("policies/marl.safetensors", &three)
         .unwrap()
-        .trained_as::<mhs_des::marl::serve::MarlSpec>()
+        .trained_as::<mhs_des::learn::serve::MarlSpec>()
         .is_some());
 }
 

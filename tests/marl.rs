@@ -4,15 +4,15 @@
 use mhs_des::decision::AgentClass;
 use mhs_des::decision::{Decision, DispatchPolicy};
 use mhs_des::env::Env;
-use mhs_des::marl::checkpoint::{Checkpoint, Meta};
-use mhs_des::marl::fast::{act, act_per_storage, masked_softmax, FastActors, FastMlp};
-use mhs_des::marl::features::StorageFeatures;
-use mhs_des::marl::net::{CriticDesign, NetSpec, Nets};
-use mhs_des::marl::ppo::{discounted_returns, time_discounted_returns};
-use mhs_des::marl::rollout::{collect, AgentTrace, TrainingEpisode};
-use mhs_des::marl::serve::{MarlModel, MarlPolicy, MarlSpec};
-use mhs_des::marl::train::{train, TrainConfig};
-use mhs_des::marl::MarlError;
+use mhs_des::learn::checkpoint::{Checkpoint, Meta};
+use mhs_des::learn::fast::{act, act_per_storage, masked_softmax, FastActors, FastMlp};
+use mhs_des::learn::features::StorageFeatures;
+use mhs_des::learn::net::{CriticDesign, NetSpec, Nets};
+use mhs_des::learn::ppo::{discounted_returns, time_discounted_returns};
+use mhs_des::learn::rollout::{collect, AgentTrace, TrainingEpisode};
+use mhs_des::learn::serve::{MarlModel, MarlPolicy, MarlSpec};
+use mhs_des::learn::paper::{config::TrainConfig, train};
+use mhs_des::learn::MarlError;
 use mhs_des::model::layout::Layout;
 use mhs_des::model::plant::Plant;
 use mhs_des::policy::Heuristic;
@@ -128,7 +128,7 @@ fn fast_inference_matches_candle() {
         let out = dims[2].1;
         let fast = FastMlp::from_nets(&nets, &name).unwrap();
         let mlp = nets.mlp(&name).unwrap();
-        let mut scratch = mhs_des::marl::fast::Scratch::new(64, 20);
+        let mut scratch = mhs_des::learn::fast::Scratch::new(64, 20);
         for s in 0..5 {
             let obs: Vec<f32> = (0..45)
                 .map(|i| ((i * 7 + s * 13) as f32 * 0.131).fract())
@@ -675,7 +675,7 @@ fn learns_the_near_storage() {
     // Non-assisted, deterministic evaluation equals the optimal "always S1".
     let spec = MarlSpec::new(Arc::new(m));
     let seeds: Vec<u64> = (0..10).collect();
-    let got = mhs_des::marl::rollout::evaluate(&plant, &spec, &seeds).unwrap();
+    let got = mhs_des::learn::rollout::evaluate(&plant, &spec, &seeds).unwrap();
     let low = PolicySpec::parse("low", &Plant::three_loop()).unwrap();
     for (i, &s) in seeds.iter().enumerate() {
         let k = mhs_des::sim::episode::run_episode(
@@ -762,7 +762,7 @@ fn per_storage_actor_learns_the_near_storage() {
     );
     let spec = MarlSpec::new(m);
     let seeds: Vec<u64> = (0..10).collect();
-    let got = mhs_des::marl::rollout::evaluate(&plant, &spec, &seeds).unwrap();
+    let got = mhs_des::learn::rollout::evaluate(&plant, &spec, &seeds).unwrap();
     let low = PolicySpec::parse("low", &Plant::three_loop()).unwrap();
     let rule = PolicySpec::parse("rule", &Plant::three_loop()).unwrap();
     for (i, &s) in seeds.iter().enumerate() {
@@ -794,7 +794,7 @@ fn shipped_checkpoint_resolves_and_fits_three_loop() {
     }
     // The copy built into the binary is the file in policies/.
     let disk = std::fs::read("policies/marl.safetensors").unwrap();
-    assert_eq!(disk, mhs_des::marl::serve::EMBEDDED);
+    assert_eq!(disk, mhs_des::learn::serve::EMBEDDED);
 }
 
 #[test]
@@ -820,7 +820,7 @@ fn checkpoint_checksum_catches_any_flipped_weight_byte() {
         );
     }
     // The shipped checkpoint carries one too (and so passes it).
-    let shipped = Checkpoint::from_bytes(mhs_des::marl::serve::EMBEDDED, "shipped").unwrap();
+    let shipped = Checkpoint::from_bytes(mhs_des::learn::serve::EMBEDDED, "shipped").unwrap();
     assert!(shipped.meta.checksum.is_some());
 }
 

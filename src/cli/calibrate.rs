@@ -15,7 +15,7 @@ use crate::study::calibrate::{
     calibrate, holdout_throughputs, layout_at, tune_final, FinalTuned, Fit, Free, SearchConfig,
     Target,
 };
-use crate::study::cem::CemConfig;
+use crate::learn::cem::CemConfig;
 use crate::sim::episode::seeds;
 use crate::study::tune::TRAIN_SEED_BASE;
 use anyhow::{bail, Context, Result};

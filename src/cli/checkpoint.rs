@@ -3,9 +3,9 @@
 //! that reproduces it.
 
 use crate::decision::AgentClass;
-use crate::marl::checkpoint::{Checkpoint, Meta};
-use crate::marl::net::NetSpec;
-use crate::marl::scorer::ScorerModel;
+use crate::learn::checkpoint::{Checkpoint, Meta};
+use crate::learn::net::NetSpec;
+use crate::learn::search::model::ScorerModel;
 use anyhow::Result;
 use std::fmt::Write as _;
 use std::path::PathBuf;

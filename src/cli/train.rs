@@ -1,19 +1,19 @@
 //! `mhs-des train`: the clap arguments and the glue around
-//! [`crate::marl::train::train`] (the trainer itself knows nothing of the
+//! [`crate::learn::paper::train`] (the trainer itself knows nothing of the
 //! command line).
 
 use super::common::{self, with_threads, write_file};
-use crate::marl::checkpoint::Checkpoint;
-use crate::marl::config::SearchRecipe;
-use crate::marl::net::{CriticDesign, HIDDEN, PER_STORAGE_HIDDEN};
-use crate::marl::ppo::PpoConfig;
-use crate::marl::scorer::Comparison;
-use crate::marl::train::{train, TrainConfig, TrainReport};
-use crate::marl::MarlError;
+use crate::learn::checkpoint::Checkpoint;
+use crate::learn::search::config::SearchRecipe;
+use crate::learn::net::{CriticDesign, HIDDEN, PER_STORAGE_HIDDEN};
+use crate::learn::paper::config::PpoConfig;
+use crate::learn::search::model::Comparison;
+use crate::learn::paper::{config::TrainConfig, train, TrainReport};
+use crate::learn::MarlError;
 use crate::model::plant::Plant;
 use crate::render::curve::{curve_svg, write_curve_csv};
 use crate::render::search::{search_csv, search_svg};
-use crate::study::learn::{
+use crate::learn::search::{
     learn_with, total_episodes, Baselines, IterRecord, Journal, Learned, ProgressLog, Step,
 };
 use anyhow::Context;
@@ -383,7 +383,7 @@ fn search_cmd(a: &TrainArgs) -> anyhow::Result<Learned> {
         learn_with(&plant, &cfg, base, &on_episode, &mut on_step, journal)
     })?;
     let mut learned = learned.map_err(|e| match e {
-        crate::study::learn::LearnError::Stopped(n) => {
+        crate::learn::search::SearchError::Stopped(n) => {
             anyhow::Error::new(crate::resume::ResumeError::Interrupted {
                 done: n as u64,
                 log: log_path.display().to_string(),

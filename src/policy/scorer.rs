@@ -1,5 +1,5 @@
 //! Rule-shaped actors: the policy that `mhs-des train`'s default recipe
-//! learns (`study::learn`), stored as candle tensors by `marl::scorer`.
+//! learns (`learn::search`), stored as candle tensors by `learn::search::model`.
 //!
 //! An incoming agent scores every storage it can reach and takes the lowest
 //! score; a junction crosses when its score is above the junction's
@@ -343,7 +343,7 @@ impl Scorer {
     }
 
     /// One residual network's output for the scaled input `x` (`junction`
-    /// picks the network): what the candle layers of `marl::scorer` compute.
+    /// picks the network): what the candle layers of `learn::search::model` compute.
     pub fn residual_of(&self, junction: bool, x: &[f64]) -> f64 {
         let ts = &self.w.tensors;
         if junction {

@@ -77,7 +77,7 @@ pub enum RegistryError {
     /// A MARL checkpoint could not be loaded or does not fit the plant.
     #[cfg(feature = "marl")]
     #[error(transparent)]
-    Marl(Box<crate::marl::MarlError>),
+    Marl(Box<crate::learn::MarlError>),
     /// A checkpoint file was named, but this build cannot serve checkpoints.
     #[error("{0} is a MARL checkpoint, but this build has no `marl` feature")]
     NoMarl(String),
@@ -181,8 +181,8 @@ impl From<PolicyError> for RegistryError {
 }
 
 #[cfg(feature = "marl")]
-impl From<crate::marl::MarlError> for RegistryError {
-    fn from(e: crate::marl::MarlError) -> RegistryError {
+impl From<crate::learn::MarlError> for RegistryError {
+    fn from(e: crate::learn::MarlError) -> RegistryError {
         RegistryError::Marl(Box::new(e))
     }
 }
@@ -332,7 +332,7 @@ impl PolicySpec {
 
     /// With `--other-layout`: a checkpoint may run on a plant other than
     /// its own when its actors can move (per-storage actors; see
-    /// `marl::checkpoint::Meta::check_transfer`). Heuristics are unchanged.
+    /// `learn::checkpoint::Meta::check_transfer`). Heuristics are unchanged.
     pub fn allow_other_layout(self, yes: bool) -> PolicySpec {
         let opts = self.options();
         self.with(Options {

@@ -4,8 +4,8 @@
 
 use super::{looks_like_checkpoint, Options, RegistryError, Trained};
 use crate::decision::{AgentClass, DispatchPolicy};
-use crate::marl::scorer::{shipped_for, ScorerModel};
-use crate::marl::serve::{parse_word, MarlModel, MarlSpec};
+use crate::learn::search::model::{shipped_for, ScorerModel};
+use crate::learn::serve::{parse_word, MarlModel, MarlSpec};
 use crate::model::plant::Plant;
 use std::sync::Arc;
 

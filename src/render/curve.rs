@@ -3,7 +3,7 @@
 //! panel per learner diagnostic: approx KL, clip fraction, explained
 //! variance, entropy, gradient norm, decisions per second).
 
-use crate::marl::train::CurveRow;
+use crate::learn::paper::CurveRow;
 use crate::render::svg::{data_range, extent, nice_ticks, num, Anchor, Frame, Svg};
 use std::path::Path;
 

@@ -5,7 +5,7 @@
 
 use crate::render::curve::{curve_frame, CURVE_BOX};
 use crate::render::svg::{data_range, extent, Anchor, Svg};
-use crate::study::learn::Step;
+use crate::learn::search::Step;
 
 /// Which value of a [`Step`] a line shows.
 type Pick = fn(&Step) -> f64;

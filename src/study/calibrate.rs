@@ -17,7 +17,7 @@
 //! - the search is deterministic for its seed, and each iteration is logged
 //!   (JSON lines) so an interrupted fit resumes exactly where it stopped.
 
-use super::cem::{Cem, CemConfig, CemState};
+use crate::learn::cem::{Cem, CemConfig, CemState};
 use super::eval::{run_matrix, Contender, Outcome};
 use crate::sim::episode::seeds;
 use crate::stats::five_number;

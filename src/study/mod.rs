@@ -5,11 +5,8 @@
 
 pub mod analyze;
 pub mod calibrate;
-pub mod cem;
 pub mod eval;
 pub mod headroom;
-#[cfg(feature = "marl")]
-pub mod learn;
 pub mod sweep;
 pub mod trace;
 pub mod tune;

@@ -12,12 +12,12 @@ use super::rollout::Actor;
 use super::train::{Candidate, CurveRow};
 use super::MappoConfig;
 use crate::decision::{AgentClass, DispatchPolicy};
-use crate::marl::checkpoint::{
+use crate::learn::checkpoint::{
     checksum_of, corrupt_in, f32_safetensors, read_bytes, read_header, read_meta, save_bytes,
     structure_hash, RawTensor,
 };
-use crate::marl::scorer::Comparison;
-use crate::marl::{MarlError, Result};
+use crate::learn::search::model::Comparison;
+use crate::learn::{MarlError, Result};
 use crate::model::plant::Plant;
 use crate::policy::Heuristic;
 use safetensors::Dtype;

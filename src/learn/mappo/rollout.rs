@@ -12,7 +12,7 @@
 use super::features::{Features, FI, FJ};
 use super::nets::FastActors;
 use crate::decision::{AgentClass, Decision, DispatchPolicy, Pending};
-use crate::marl::fast::{masked_argmax, masked_softmax, sample};
+use crate::learn::fast::{masked_argmax, masked_softmax, sample};
 use crate::model::plant::{Plant, Tick};
 use crate::policy::Heuristic;
 use crate::rng::{Stream, Streams};

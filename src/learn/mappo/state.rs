@@ -9,10 +9,10 @@ use super::nets::Params;
 use super::ppo::{AdamState, ValueNorm};
 use super::train::{Candidate, CurveRow, State};
 use super::MappoConfig;
-use crate::marl::checkpoint::{
+use crate::learn::checkpoint::{
     corrupt_in, f32_safetensors, read_bytes, read_meta, save_bytes, RawTensor,
 };
-use crate::marl::{MarlError, Result};
+use crate::learn::{MarlError, Result};
 use crate::model::plant::Plant;
 use serde::{Deserialize, Serialize};
 use std::path::Path;

@@ -134,7 +134,7 @@ fn warm_start(
     let mut best: Option<(f64, Heuristic, &str)> = None;
     for w in ["high", "medium"] {
         let h = Heuristic::parse(w, &**plant)?;
-        let m = mean(&crate::study::learn::heuristic_row(plant, h, select, tick));
+        let m = mean(&crate::learn::search::heuristic_row(plant, h, select, tick));
         if best.is_none_or(|b| m > b.0) {
             best = Some((m, h, w));
         }
@@ -332,15 +332,15 @@ pub fn held_out(
     o: &Outcome,
     test: usize,
     on_episode: &(dyn Fn() + Sync),
-) -> Result<Vec<crate::marl::scorer::Comparison>, MappoError> {
+) -> Result<Vec<crate::learn::search::model::Comparison>, MappoError> {
     let s = seeds(0, test);
     let fast = Arc::new(FastActors::new(&o.state.kept_actors)?);
     let xs = evaluate(plant, &fast, o.warm, o.state.kept.sampled, &s, on_episode);
     let mut out = Vec::new();
     for w in ["high", "medium"] {
         let h = Heuristic::parse(w, &**plant)?;
-        let base = crate::study::learn::heuristic_row(plant, h, &s, on_episode);
-        out.push(crate::study::learn::compare(w, &s, &xs, &base));
+        let base = crate::learn::search::heuristic_row(plant, h, &s, on_episode);
+        out.push(crate::learn::search::compare(w, &s, &xs, &base));
     }
     Ok(out)
 }

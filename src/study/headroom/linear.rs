@@ -12,7 +12,7 @@ use crate::resume::Cells;
 use crate::rng::Stream;
 use crate::sim::episode::run_episode;
 use crate::sim::kpi::Kpis;
-use crate::study::cem::{Cem, CemConfig};
+use crate::learn::cem::{Cem, CemConfig};
 use crate::sim::episode::run_grid;
 use rayon::prelude::*;
 use serde::Serialize;

@@ -14,7 +14,7 @@
 //!    [`BoundConfig::futures`] the forks meet fresh random futures instead:
 //!    a rule that knows the state but not what is coming.
 //! 2. **The best linear rule found by direct search** ([`search_linear`]): a
-//!    cross-entropy search ([`Cem`](crate::study::cem::Cem)) over the weights of a [`LinearRule`],
+//!    cross-entropy search ([`Cem`](crate::learn::cem::Cem)) over the weights of a [`LinearRule`],
 //!    scored on training seeds with common random numbers, then evaluated on
 //!    the held-out seeds. A realisable improvement, not a bound: if a linear
 //!    scoring rule already beats the base, the base is not the ceiling.

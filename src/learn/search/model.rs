@@ -2,7 +2,7 @@
 //! policies `mhs-des train`'s default recipe learns.
 //!
 //! The file is a safetensors file like a MAPPO checkpoint
-//! ([`super::checkpoint`]): f32 tensors named `scorer.<tensor>` as
+//! ([`crate::learn::checkpoint`]): f32 tensors named `scorer.<tensor>` as
 //! [`ScorerShape::tensors`] lists them, and one metadata entry under the
 //! same key, whose JSON ([`ScorerMeta`]) says `format: "mhs-des-scorer/1"`,
 //! the recipe and every setting, the features the actors read, the plant it
@@ -10,15 +10,15 @@
 //! and on held-out seeds. The tensors are read with candle
 //! (`candle_core::safetensors`), checked against the metadata's shape and
 //! checksum, then copied out for allocation-free inference (as
-//! [`super::fast`] does for MAPPO actors); [`candle_residual`] evaluates
+//! [`crate::learn::fast`] does for MAPPO actors); [`candle_residual`] evaluates
 //! the same networks with `candle_nn::Linear`, which the tests compare.
 
-use super::checkpoint::{
+use crate::learn::checkpoint::{
     checksum_of, corrupt_in, f32_safetensors, read_bytes, read_header, read_meta, save_bytes,
     structure_hash,
 };
 use super::config::SearchRecipe;
-use super::{MarlError, Result};
+use crate::learn::{MarlError, Result};
 use crate::model::plant::Plant;
 use crate::policy::scorer::{
     Scorer, ScorerShape, ScorerWeights, INCOMING_FEATURES, JUNCTION_FEATURES,
@@ -345,35 +345,35 @@ pub fn candle_residual(w: &ScorerWeights, junction: bool, x: &[f32]) -> Result<f
 pub const SHIPPED: &[(&str, &[u8])] = &[
     (
         "three_loop",
-        include_bytes!("../../policies/three_loop/marl.safetensors"),
+        include_bytes!("../../../policies/three_loop/marl.safetensors"),
     ),
     (
         "paper",
-        include_bytes!("../../policies/paper/marl.safetensors"),
+        include_bytes!("../../../policies/paper/marl.safetensors"),
     ),
     (
         "ring4",
-        include_bytes!("../../policies/ring4/marl.safetensors"),
+        include_bytes!("../../../policies/ring4/marl.safetensors"),
     ),
     (
         "family_ring3a",
-        include_bytes!("../../policies/family_ring3a/marl.safetensors"),
+        include_bytes!("../../../policies/family_ring3a/marl.safetensors"),
     ),
     (
         "family_ring5a",
-        include_bytes!("../../policies/family_ring5a/marl.safetensors"),
+        include_bytes!("../../../policies/family_ring5a/marl.safetensors"),
     ),
     (
         "family_chain5a",
-        include_bytes!("../../policies/family_chain5a/marl.safetensors"),
+        include_bytes!("../../../policies/family_chain5a/marl.safetensors"),
     ),
     (
         "holdout_chain4a",
-        include_bytes!("../../policies/holdout_chain4a/marl.safetensors"),
+        include_bytes!("../../../policies/holdout_chain4a/marl.safetensors"),
     ),
     (
         "holdout_ring4a",
-        include_bytes!("../../policies/holdout_ring4a/marl.safetensors"),
+        include_bytes!("../../../policies/holdout_ring4a/marl.safetensors"),
     ),
 ];
 

@@ -1,46 +1,82 @@
-//! Event-based multi-agent PPO (the paper's "Asynchronous event-based
-//! multi-agent PPO", Monte-Carlo version) for the dispatching agents.
+//! Learning dispatchers: the recipes of `mhs-des train` and the parts they
+//! share, in one tree.
 //!
-//! The environment it trains in is [`crate::env::Env`] (no candle there, so
-//! the Python package shares it): one agent turn at a time with its
-//! observation, action mask, reward since its last decision and `done`.
+//! **Recipes** (each a folder: the recipe in `mod.rs`, its configuration
+//! in `config.rs`, stored in every checkpoint it writes; its flags are
+//! declared once, in `cli::train`):
 //!
+//! - [`search`] (`--recipe search`, the default): rule-shaped actors learned
+//!   by a paired cross-entropy search over their weights, selected and
+//!   reported against the plant's tuned heuristics; [`search::model`] is
+//!   its checkpoint (`mhs-des-scorer/1`).
+//! - [`paper`] (`--recipe paper`): the paper's event-based multi-agent PPO
+//!   (Monte-Carlo version), top to bottom in one loop
+//!   (collect, returns and advantages, update, diagnostics, select, save).
+//! - [`mappo`] (new, not on the command line yet): multi-agent PPO
+//!   warm-started as the plant's tuned heuristic, with its own networks,
+//!   rollouts, update and `mhs-des-mappo/1` checkpoints inside its folder
+//!   (its configuration, `MappoConfig`, is in its `mod.rs`).
+//!
+//! **Shared parts**:
+//!
+//! - [`cem`]: the cross-entropy method (the search; also `study::calibrate`
+//!   and `study::headroom`). The one part without candle: it builds without
+//!   the `marl` feature.
 //! - [`net`]: the candle networks (decentralized actors, centralized
 //!   critics), their deterministic initialisation and the
-//!   [`net::NetSpec`] that describes a set of them.
+//!   [`net::NetSpec`] that describes a set of them; [`features`]: the
+//!   per-storage actor's rows.
 //! - [`fast`]: allocation-free single-sample inference of the same MLPs on
 //!   weights copied out of candle (rollouts and serving).
-//! - [`config`]: the one typed training configuration, stored in every
-//!   checkpoint.
+//! - [`rollout`]: episodes with the assisted interleave, stored per agent,
+//!   and evaluation episodes in parallel.
+//! - [`ppo`]: returns, advantages and the clipped PPO update with its
+//!   diagnostics (approx KL, clip fraction, explained variance, entropy,
+//!   gradient norm), and its settings ([`ppo::PpoConfig`]).
 //! - [`checkpoint`]: safetensors files with metadata, checked against the
-//!   layout before anything is loaded.
-//! - [`rollout`]: episodes with the assisted interleave, stored per agent.
-//! - [`ppo`]: Monte-Carlo returns, advantages and the clipped PPO update
-//!   with its diagnostics (approx KL, clip fraction, explained variance,
-//!   entropy, gradient norm).
-//! - [`train`]: the `mhs-des train` loop, top to bottom in one function
-//!   (collect, returns/advantages, update, diagnostics, select, save).
-//! - [`serve`]: a checkpoint as a [`crate::decision::DispatchPolicy`].
+//!   layout before anything is loaded (the MAPPO checkpoint, and the file
+//!   helpers the search's checkpoint shares); [`serve`]: a MAPPO
+//!   checkpoint as a [`crate::decision::DispatchPolicy`].
 //!
-//! See `docs/results.md` for the experiments and their numbers.
+//! The rule-shaped actors themselves are [`crate::policy::scorer`], not
+//! here: they are a [`crate::decision::DispatchPolicy`] with no candle, the
+//! registry and Python serve them beside the heuristics, and `policy` is
+//! below this module (it imports `policy` for the assistants and the tuned
+//! baselines); this tree learns and stores their weights. The environment
+//! the PPO recipes train in is [`crate::env::Env`] (no candle there, so the
+//! Python package shares it). Everything but [`cem`] needs the cargo
+//! feature `marl`, the only user of candle.
+//!
+//! See `docs/training.md` for how to train and `docs/results.md` for the
+//! experiments and their numbers.
 
+pub mod cem;
+#[cfg(feature = "marl")]
 pub mod checkpoint;
-pub mod config;
+#[cfg(feature = "marl")]
 pub mod fast;
+#[cfg(feature = "marl")]
 pub mod features;
+#[cfg(feature = "marl")]
+pub mod mappo;
+#[cfg(feature = "marl")]
 pub mod net;
+#[cfg(feature = "marl")]
+pub mod paper;
+#[cfg(feature = "marl")]
 pub mod ppo;
+#[cfg(feature = "marl")]
 pub mod rollout;
-pub mod scorer;
+#[cfg(feature = "marl")]
+pub mod search;
+#[cfg(feature = "marl")]
 pub mod serve;
-pub mod train;
 
-// Private import, visible to the child modules as `super::env` (checkpoint.rs
-// names `super::env::JUNCTION_ACTIONS`).
-use crate::env;
+#[cfg(feature = "marl")]
 use std::path::PathBuf;
 
 /// Why a MARL operation failed.
+#[cfg(feature = "marl")]
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum MarlError {
@@ -137,8 +173,9 @@ pub enum MarlError {
     NoShipped,
     /// The environment was driven out of order.
     #[error(transparent)]
-    Env(#[from] env::EnvError),
+    Env(#[from] crate::env::EnvError),
 }
 
 /// Result type of this module.
+#[cfg(feature = "marl")]
 pub type Result<T> = std::result::Result<T, MarlError>;

@@ -23,16 +23,18 @@
 //! (the variance between candidates is then the policies', not the
 //! futures'). Results are the same bits for any thread count.
 
-use crate::marl::config::SearchRecipe;
-use crate::marl::scorer::{Comparison, ScorerModel, ScorerRecord};
+pub mod config;
+pub mod model;
+
+use crate::learn::cem::{Cem, CemConfig, CemState};
 use crate::model::plant::Plant;
 use crate::policy::scorer::{Scorer, ScorerShape, ScorerWeights, ShapeError};
 use crate::policy::{Heuristic, PolicyError};
 use crate::sim::episode::run_episode;
-use crate::study::cem::CemState;
-use crate::study::cem::{Cem, CemConfig};
 use crate::sim::episode::{run_grid, seeds};
 use crate::stats::{paired, quantile};
+use config::SearchRecipe;
+use model::{Comparison, ScorerModel, ScorerRecord};
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
 use std::sync::Arc;
@@ -40,7 +42,7 @@ use std::sync::Arc;
 /// Why the recipe could not run.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
-pub enum LearnError {
+pub enum SearchError {
     /// A setting out of range.
     #[error("invalid recipe setting: {0}")]
     Config(String),
@@ -107,7 +109,7 @@ pub struct Journal<'a> {
 }
 
 /// Where a [`Journal`] hands every iteration that is run.
-type Sink<'a> = dyn FnMut(&IterRecord) -> Result<(), LearnError> + 'a;
+type Sink<'a> = dyn FnMut(&IterRecord) -> Result<(), SearchError> + 'a;
 
 impl<'a> Journal<'a> {
     /// A journal that continues after `done` (in order, from a log of the
@@ -142,7 +144,7 @@ pub struct Baselines {
 
 impl Baselines {
     /// The plant's tuned High and Medium (as `--policy high` finds them).
-    pub fn for_plant(plant: &Plant) -> Result<Baselines, LearnError> {
+    pub fn for_plant(plant: &Plant) -> Result<Baselines, SearchError> {
         Ok(Baselines {
             high: Heuristic::parse("high", plant)?,
             medium: Heuristic::parse("medium", plant)?,
@@ -156,8 +158,8 @@ pub fn total_episodes(cfg: &SearchRecipe) -> u64 {
     (search + cfg.train_seeds + 5 * cfg.select_seeds + 3 * cfg.test_seeds) as u64
 }
 
-fn check(cfg: &SearchRecipe) -> Result<(), LearnError> {
-    let bad = |s: String| Err(LearnError::Config(s));
+fn check(cfg: &SearchRecipe) -> Result<(), SearchError> {
+    let bad = |s: String| Err(SearchError::Config(s));
     if cfg.population < 2 {
         return bad(format!(
             "--population must be at least 2, not {}",
@@ -294,13 +296,13 @@ fn stage(
     unpaired: Option<u64>,
     high: f64,
     run: &mut Run<'_, '_>,
-) -> Result<(f64, Vec<f64>), LearnError> {
+) -> Result<(f64, Vec<f64>), SearchError> {
     let mut stage_best: Option<(f64, Vec<f64>)> = None;
     let n = train.len() as u64;
     for it in 0..iters {
         if let Some(r) = run.journal.done.pop_front() {
             if r.step.stage != name || r.step.iteration != it {
-                return Err(LearnError::Log(format!(
+                return Err(SearchError::Log(format!(
                     "it holds {} iteration {} where this run is at {name} iteration {it}",
                     r.step.stage, r.step.iteration
                 )));
@@ -313,7 +315,7 @@ fn stage(
             continue;
         }
         if crate::resume::stop_requested() {
-            return Err(LearnError::Stopped(run.history.len()));
+            return Err(SearchError::Stopped(run.history.len()));
         }
         let cands = cem.ask();
         let weights = cands
@@ -450,7 +452,7 @@ pub fn learn_with(
     on_episode: &(dyn Fn() + Sync),
     on_step: &mut dyn FnMut(&Step),
     journal: Journal<'_>,
-) -> Result<Learned, LearnError> {
+) -> Result<Learned, SearchError> {
     check(cfg)?;
     let shape = ScorerShape::for_plant(plant, cfg.hidden);
     let train = seeds(cfg.train_seed_base, cfg.train_seeds);
@@ -477,7 +479,7 @@ pub fn learn_with(
         let (_, best) = stage(
             plant, shape, &mut cem, name, iters, &train, unpaired, high_train, &mut run,
         )?;
-        Ok::<_, LearnError>(if iters == 0 { from.clone() } else { best })
+        Ok::<_, SearchError>(if iters == 0 { from.clone() } else { best })
     };
     let warm = staged("warm", warm_box(shape), &start, cfg.seed, cfg.warm_iters, 0)?;
     let fine_box = fine_box(shape, &warm, cfg.fine_width, cfg.residual_width);
@@ -500,7 +502,7 @@ fn select_and_report(
     base: Baselines,
     results: [Vec<f64>; 3],
     on_episode: &(dyn Fn() + Sync),
-) -> Result<(ScorerWeights, ScorerRecord), LearnError> {
+) -> Result<(ScorerWeights, ScorerRecord), SearchError> {
     let shape = ScorerShape::for_plant(plant, cfg.hidden);
     // Selection on seeds the search never saw.
     let names = ["start", "warm", "fine"];
@@ -566,7 +568,7 @@ impl ProgressLog {
         path: &std::path::Path,
         plant: &Plant,
         cfg: &SearchRecipe,
-    ) -> Result<ProgressLog, LearnError> {
+    ) -> Result<ProgressLog, SearchError> {
         let file = crate::resume::create(path, &header(plant, cfg)).map_err(log_err)?;
         Ok(ProgressLog {
             path: path.to_path_buf(),
@@ -582,7 +584,7 @@ impl ProgressLog {
         path: &std::path::Path,
         plant: &Plant,
         cfg: &SearchRecipe,
-    ) -> Result<(ProgressLog, Vec<IterRecord>), LearnError> {
+    ) -> Result<(ProgressLog, Vec<IterRecord>), SearchError> {
         let records = crate::resume::read_for_resume(path, &header(plant, cfg)).map_err(log_err)?;
         let done = records
             .into_iter()
@@ -597,21 +599,21 @@ impl ProgressLog {
     }
 
     /// Appends one iteration and flushes it to disk.
-    pub fn append(&mut self, r: &IterRecord) -> Result<(), LearnError> {
+    pub fn append(&mut self, r: &IterRecord) -> Result<(), SearchError> {
         use std::io::Write;
-        let line = serde_json::to_string(r).map_err(|e| LearnError::Log(e.to_string()))?;
+        let line = serde_json::to_string(r).map_err(|e| SearchError::Log(e.to_string()))?;
         writeln!(self.file, "{line}")
             .and_then(|_| self.file.sync_data())
             .map_err(|e| log_io(&self.path, e))
     }
 }
 
-fn log_io(path: &std::path::Path, e: std::io::Error) -> LearnError {
-    LearnError::Log(format!("{}: {e}", path.display()))
+fn log_io(path: &std::path::Path, e: std::io::Error) -> SearchError {
+    SearchError::Log(format!("{}: {e}", path.display()))
 }
 
-fn log_err(e: crate::resume::ResumeError) -> LearnError {
-    LearnError::Log(e.to_string())
+fn log_err(e: crate::resume::ResumeError) -> SearchError {
+    SearchError::Log(e.to_string())
 }
 
 #[cfg(test)]

@@ -1,7 +1,7 @@
 //! Checkpoints: safetensors files with the networks and a metadata record.
 //!
 //! The file holds every variable of a [`Nets`] (f32, named as in
-//! [`crate::marl::net`]) and one metadata entry, `mhs_des`, whose value is
+//! [`crate::learn::net`]) and one metadata entry, `mhs_des`, whose value is
 //! the JSON of [`Meta`] (one key, so the header serialises the same way every
 //! time and equal networks give equal bytes). Loading reads and checks the
 //! header first (format, the set of names, every shape and dtype against the
@@ -12,7 +12,7 @@
 //! rather than a silently different policy; [`Checkpoint::check_plant`] then
 //! compares it with the plant.
 
-use super::config::TrainConfig;
+use super::paper::config::TrainConfig;
 use super::net::{CriticDesign, NetShape, NetSpec, Nets, PerStorage};
 use super::{MarlError, Result};
 use crate::model::plant::Plant;
@@ -178,7 +178,7 @@ impl Meta {
             plant.junctions.len(),
             plant.storages.len(),
         );
-        if want != got || m.shape.junction_actions != super::env::JUNCTION_ACTIONS {
+        if want != got || m.shape.junction_actions != crate::env::JUNCTION_ACTIONS {
             return Err(mismatch(want, got));
         }
         if let Some([f, _]) = m.per_storage {

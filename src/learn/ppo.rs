@@ -27,10 +27,9 @@
 //! per minibatch over every transition, about 0.1 s per incoming-only
 //! episode of data on one core (the per-storage actor about 3x that).
 
-pub use super::config::PpoConfig;
-
 use super::features::StorageFeatures;
 use super::net::{Mlp, NetSpec, Nets};
+use super::paper::config::PpoConfig;
 use super::rollout::TrainingEpisode;
 use super::{MarlError, Result};
 use crate::decision::AgentClass;

@@ -1,8 +1,11 @@
-//! The training loop behind `mhs-des train`.
+//! The paper recipe (`mhs-des train --recipe paper`): the paper's
+//! event-based multi-agent PPO, its configuration ([`config`]) and the
+//! training loop, top to bottom in [`train`].
 //!
 //! Each iteration plays `batch` training episodes in parallel (one episode
-//! per rayon task, actors evaluated single-threaded by [`super::fast`]), then
-//! runs one PPO update on all their transitions ([`super::ppo`]). Every
+//! per rayon task, actors evaluated single-threaded by
+//! [`crate::learn::fast`]), then runs one PPO update on all their
+//! transitions ([`crate::learn::ppo`]). Every
 //! `eval_every` episodes the actors are evaluated deterministically and
 //! non-assisted on `eval_seeds` evaluation seeds, and the checkpoint with the
 //! best mean evaluation throughput is written to `out` (the paper keeps the
@@ -16,15 +19,17 @@
 //! tuning seeds (1000000..). Same configuration and seed give the same
 //! checkpoint bytes whatever the thread count.
 
-pub use super::config::TrainConfig;
+pub mod config;
 
-use super::checkpoint::{Checkpoint, Meta};
-use super::features::StorageFeatures;
-use super::net::{NetSpec, Nets};
-use super::ppo::{Trainer, UpdateStats};
-use super::rollout::{collect, evaluate, TrainingEpisode};
-use super::serve::{MarlModel, MarlSpec};
-use super::{MarlError, Result};
+use crate::learn::checkpoint::{Checkpoint, Meta};
+use crate::learn::fast::FastActors;
+use crate::learn::features::StorageFeatures;
+use crate::learn::net::{NetSpec, Nets};
+use crate::learn::ppo::{Trainer, UpdateStats};
+use crate::learn::rollout::{collect, evaluate, TrainingEpisode};
+use crate::learn::serve::{assistant_for, MarlModel, MarlSpec};
+use crate::learn::{MarlError, Result};
+use config::TrainConfig;
 use crate::decision::AgentClass;
 use crate::env::action_mask;
 use crate::model::plant::Plant;
@@ -84,7 +89,7 @@ fn model_of(nets: &Nets, meta: &Meta) -> Result<Arc<MarlModel>> {
     Ok(Arc::new(MarlModel {
         origin: "training".into(),
         meta: meta.clone(),
-        actors: super::fast::FastActors::from_nets(nets)?,
+        actors: FastActors::from_nets(nets)?,
     }))
 }
 
@@ -211,7 +216,7 @@ fn assist_word<'a>(plant: &Plant, cfg: &'a TrainConfig) -> Result<Option<&'a str
         None
     } else {
         // Resolve it once up front, so a bad word fails before any episode.
-        super::serve::assistant_for(&cfg.assist, plant, AgentClass::Incoming)?;
+        assistant_for(&cfg.assist, plant, AgentClass::Incoming)?;
         Some(cfg.assist.as_str())
     })
 }
