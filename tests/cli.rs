@@ -248,6 +248,29 @@ fn analyze_never_prints_nan() {
 
 #[cfg(feature = "marl")]
 #[test]
+fn a_flag_of_the_other_recipe_is_a_usage_error_and_help_groups_them() {
+    let out = mhs(&["train", "--recipe", "search", "--episodes", "5"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    for needle in [
+        "--episodes belongs to --recipe paper; add --recipe paper to use it",
+        "Usage: mhs-des train",
+    ] {
+        assert!(err.contains(needle), "{needle}: {err}");
+    }
+    let help = mhs(&["train", "--help"]);
+    let text = String::from_utf8_lossy(&help.stdout);
+    let search = text.find("Search recipe (--recipe search, the default):");
+    let paper = text.find("Paper recipe (--recipe paper: MAPPO):");
+    let (Some(search), Some(paper)) = (search, paper) else {
+        panic!("{text}")
+    };
+    let (warm, episodes) = (text.find("--warm-iters"), text.find("--episodes"));
+    assert!(warm.is_some_and(|w| search < w && w < paper), "{text}");
+    assert!(episodes.is_some_and(|e| paper < e), "{text}");
+}
+
+#[test]
 fn checkpoint_info_prints_the_record_and_its_training_line() {
     let out = mhs(&["checkpoint", "info", "policies/marl.safetensors"]);
     let text = String::from_utf8_lossy(&out.stdout);

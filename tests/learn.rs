@@ -5,9 +5,9 @@
 use mhs_des::cli::{main_with, Cli};
 use mhs_des::learn::search::config::SearchRecipe;
 use mhs_des::learn::search::model::ScorerModel;
+use mhs_des::learn::search::{learn_with, Baselines, Journal, Learned};
 use mhs_des::model::plant::Plant;
 use mhs_des::registry::PolicySpec;
-use mhs_des::learn::search::{learn_with, Baselines, Journal, Learned};
 use std::sync::Arc;
 
 fn ring4() -> Arc<Plant> {
@@ -93,11 +93,11 @@ fn the_same_seed_gives_the_same_checkpoint_on_any_thread_count() {
 fn train_writes_a_checkpoint_that_runs_and_tells_its_recipe() {
     let dir = tempfile::tempdir().unwrap();
     let ck = dir.path().join("r.safetensors");
-    let cli = |args: &[&str]| {
+    let cli = |args: &[&str]| -> anyhow::Result<()> {
         use clap::Parser;
         let mut v = vec!["mhs-des"];
         v.extend_from_slice(args);
-        main_with(Cli::try_parse_from(v).unwrap())
+        main_with(Cli::try_parse_from(v)?)
     };
     let cks = ck.to_str().unwrap();
     #[rustfmt::skip]
@@ -128,27 +128,21 @@ fn train_writes_a_checkpoint_that_runs_and_tells_its_recipe() {
     spec.check_plant(&plant).unwrap();
     assert!(spec.check_plant(&Plant::three_loop()).is_err());
     cli(&["run", "--layout", "layouts/ring4.ron", "--policy", cks]).unwrap();
-    // The other recipe's flags are refused, by name.
-    let e = cli(&["train", "--episodes", "5", "--out", cks]).unwrap_err();
-    assert!(
-        e.to_string()
-            .contains("--episodes belongs to --recipe paper"),
-        "{e}"
+    // The other recipe's flags are refused by clap, by name.
+    let refused = |args: &[&str], says: &str| {
+        let e = cli(args).unwrap_err();
+        let kind = e.downcast_ref::<clap::Error>().map(|c| c.kind());
+        assert_eq!(kind, Some(clap::error::ErrorKind::ArgumentConflict), "{e}");
+        assert!(e.to_string().contains(says), "{e}");
+    };
+    refused(
+        &["train", "--episodes", "5", "--out", cks],
+        "--episodes belongs to --recipe paper",
     );
-    let e = cli(&[
-        "train",
-        "--recipe",
-        "paper",
-        "--population",
-        "5",
-        "--out",
-        cks,
-    ])
-    .unwrap_err();
-    assert!(
-        e.to_string()
-            .contains("--population belongs to --recipe search"),
-        "{e}"
+    #[rustfmt::skip]
+    refused(
+        &["train", "--recipe", "paper", "--population", "5", "--out", cks],
+        "--population belongs to --recipe search",
     );
 }
 

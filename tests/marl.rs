@@ -8,10 +8,10 @@ use mhs_des::learn::checkpoint::{Checkpoint, Meta};
 use mhs_des::learn::fast::{act, act_per_storage, masked_softmax, FastActors, FastMlp};
 use mhs_des::learn::features::StorageFeatures;
 use mhs_des::learn::net::{CriticDesign, NetSpec, Nets};
+use mhs_des::learn::paper::{config::TrainConfig, train};
 use mhs_des::learn::ppo::{discounted_returns, time_discounted_returns};
 use mhs_des::learn::rollout::{collect, AgentTrace, TrainingEpisode};
 use mhs_des::learn::serve::{MarlModel, MarlPolicy, MarlSpec};
-use mhs_des::learn::paper::{config::TrainConfig, train};
 use mhs_des::learn::MarlError;
 use mhs_des::model::layout::Layout;
 use mhs_des::model::plant::Plant;
@@ -881,7 +881,7 @@ fn checkpoint_stores_the_config_and_the_diagnostics_are_sane() {
         Some(env!("CARGO_PKG_VERSION"))
     );
     assert_eq!(
-        cfg.command_line(),
+        mhs_des::cli::train::flags::command_line(&cfg),
         "mhs-des train --recipe paper --episodes 4 --seed 2 --eval-seeds 4 --adv-norm"
     );
     let updates: Vec<_> = r.curve.iter().filter(|c| c.episode > 0).collect();

@@ -2,6 +2,7 @@
 //! trained (every field of its stored configuration) and the `train` line
 //! that reproduces it.
 
+use super::train::flags::command_line;
 use crate::decision::AgentClass;
 use crate::learn::checkpoint::{Checkpoint, Meta};
 use crate::learn::net::NetSpec;
@@ -147,7 +148,7 @@ pub fn scorer_info_text(origin: &str, m: &ScorerModel) -> String {
     row("checksum", format!("{} (verified)", meta.checksum));
     row(
         "reproduce",
-        format!("{} --layout <the {} layout>", c.command_line(), meta.layout),
+        format!("{} --layout <the {} layout>", command_line(c), meta.layout),
     );
     s
 }
@@ -300,7 +301,7 @@ fn config_lines(s: &mut String, m: &Meta) {
             let _ = writeln!(
                 s,
                 "  reproduce      {} --layout <{} layout file> --out FILE",
-                c.command_line(),
+                command_line(c),
                 m.layout
             );
         }

@@ -78,7 +78,7 @@ pub enum Command {
     /// checkpoint bytes; a kill loses at most the running iteration
     /// (docs/robustness.md).
     #[cfg(feature = "marl")]
-    Train(train::TrainArgs),
+    Train(train::flags::TrainArgs),
     /// Inspect MARL checkpoints.
     #[cfg(feature = "marl")]
     #[command(subcommand)]

@@ -82,82 +82,6 @@ impl Default for TrainConfig {
     }
 }
 
-impl TrainConfig {
-    /// The `mhs-des train` arguments that give this configuration (defaults
-    /// left out), for `checkpoint info`.
-    pub fn command_line(&self) -> String {
-        let d = TrainConfig::default();
-        let p = &self.ppo;
-        let dp = &d.ppo;
-        let mut a: Vec<String> = Vec::new();
-        let mut flag = |on: bool, s: String| {
-            if on {
-                a.push(s);
-            }
-        };
-        flag(
-            self.episodes != d.episodes,
-            format!("--episodes {}", self.episodes),
-        );
-        flag(self.assist != d.assist, format!("--assist {}", self.assist));
-        flag(self.junctions_only, "--junctions-only".into());
-        flag(self.hybrid && !self.junctions_only, "--hybrid".into());
-        flag(
-            self.critic != d.critic,
-            format!("--critic {}", self.critic.word()),
-        );
-        flag(self.share, "--share".into());
-        flag(self.per_storage, "--per-storage".into());
-        flag(self.hidden != d.hidden, format!("--hidden {}", self.hidden));
-        flag(
-            self.per_storage_hidden != d.per_storage_hidden,
-            format!("--per-storage-hidden {}", self.per_storage_hidden),
-        );
-        flag(self.seed != d.seed, format!("--seed {}", self.seed));
-        if let Some(i) = &self.init {
-            flag(true, format!("--init {i}"));
-        }
-        flag(self.batch != d.batch, format!("--batch {}", self.batch));
-        flag(
-            self.eval_every != d.eval_every,
-            format!("--eval-every {}", self.eval_every),
-        );
-        flag(
-            self.eval_seeds != d.eval_seeds,
-            format!("--eval-seeds {}", self.eval_seeds),
-        );
-        flag(self.eval_sample, "--eval-sample".into());
-        flag(p.lr != dp.lr, format!("--lr {}", p.lr));
-        flag(p.gamma != dp.gamma, format!("--gamma {}", p.gamma));
-        if let Some(h) = p.time_horizon_s {
-            flag(true, format!("--time-horizon-s {h}"));
-        }
-        flag(p.clip != dp.clip, format!("--clip {}", p.clip));
-        flag(p.epochs != dp.epochs, format!("--epochs {}", p.epochs));
-        flag(
-            p.minibatches != dp.minibatches,
-            format!("--minibatches {}", p.minibatches),
-        );
-        flag(p.entropy != dp.entropy, format!("--entropy {}", p.entropy));
-        flag(
-            p.imitation != dp.imitation,
-            format!("--imitation {}", p.imitation),
-        );
-        flag(p.adv_norm, "--adv-norm".into());
-        if let Some(g) = p.max_grad_norm {
-            flag(true, format!("--max-grad-norm {g}"));
-        }
-        // weight_decay and value_coef have no flags (no result changes
-        // them); a library caller's other values show in `info`'s table.
-        let mut s = String::from("mhs-des train --recipe paper");
-        for x in a {
-            s.push(' ');
-            s.push_str(&x);
-        }
-        s
-    }
-}
-
 /// PPO hyper-parameters.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -209,27 +133,5 @@ impl Default for PpoConfig {
             imitation: 0.0,
             max_grad_norm: None,
         }
-    }
-}
-
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn default_is_the_paper_and_round_trips() {
-        let d = TrainConfig::default();
-        assert_eq!(d.command_line(), "mhs-des train --recipe paper");
-        let mut c = d.clone();
-        c.per_storage = true;
-        c.ppo.time_horizon_s = Some(120.0);
-        c.ppo.max_grad_norm = Some(0.5);
-        let json = serde_json::to_string(&c).unwrap();
-        assert_eq!(serde_json::from_str::<TrainConfig>(&json).unwrap(), c);
-        assert_eq!(
-            c.command_line(),
-            "mhs-des train --recipe paper --per-storage --time-horizon-s 120 --max-grad-norm 0.5"
-        );
     }
 }

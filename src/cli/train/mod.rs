@@ -1,0 +1,219 @@
+//! `mhs-des train`: the glue around the recipes of [`crate::learn`] (the
+//! learners know nothing of the command line); the flags are in [`flags`].
+
+pub mod flags;
+
+use super::common::{self, with_threads, write_file};
+use crate::learn::checkpoint::Checkpoint;
+use crate::learn::paper::{train, TrainReport};
+use crate::learn::search::model::Comparison;
+use crate::learn::search::{
+    learn_with, total_episodes, Baselines, IterRecord, Journal, Learned, ProgressLog, SearchError,
+    Step,
+};
+use crate::learn::MarlError;
+use crate::model::plant::Plant;
+use crate::render::curve::{curve_svg, write_curve_csv};
+use crate::render::search::{search_csv, search_svg};
+use anyhow::Context;
+use flags::{PaperArgs, RecipeArgs, SearchArgs, TrainArgs};
+use std::sync::Arc;
+
+/// What `train` made: a MAPPO run's report or the search's result.
+pub enum Trained {
+    /// `--recipe paper`.
+    Paper(Box<TrainReport>),
+    /// `--recipe search`.
+    Search(Box<Learned>),
+}
+
+/// `mhs-des train`: runs the chosen recipe (clap has refused the other
+/// recipes' flags), writes the checkpoint and curve, prints a summary.
+pub fn train_cmd(a: &TrainArgs) -> anyhow::Result<Trained> {
+    // The checkpoint and the learning curve beside it (x.csv, x.svg).
+    if let Some(out) = &a.out {
+        common::prepare_outputs([
+            out.as_path(),
+            out.with_extension("csv").as_path(),
+            out.with_extension("svg").as_path(),
+        ])?;
+    }
+    match &a.recipe {
+        RecipeArgs::Search(s) => search_cmd(a, s).map(|l| Trained::Search(Box::new(l))),
+        RecipeArgs::Paper(p) => paper_cmd(a, p).map(|r| Trained::Paper(Box::new(r))),
+    }
+}
+
+fn load_plant(a: &TrainArgs) -> anyhow::Result<Arc<Plant>> {
+    Ok(Arc::new(match &a.layout {
+        Some(p) => Plant::load(p)?,
+        None => Plant::three_loop(),
+    }))
+}
+
+/// One comparison as a line: `vs high: +3.52 % [+3.1, +3.9], 148/2 W/L,
+/// median ratio 1.0351 (150 seeds)`.
+pub(crate) fn comparison_line(c: &Comparison) -> String {
+    format!(
+        "vs tuned {}: {:+.2} % [{:+.2}, {:+.2}] paired, {}/{} W/L, median ratio {:.4} ({} seeds from {})",
+        c.against, c.paired_pct, c.ci[0], c.ci[1], c.wins, c.losses, c.median_ratio, c.seeds, c.seed_base
+    )
+}
+
+/// `train --recipe search`: the search, the checkpoint and its curve, and
+/// the held-out report with a warning when the actors lose to a tuned
+/// heuristic.
+fn search_cmd(a: &TrainArgs, s: &SearchArgs) -> anyhow::Result<Learned> {
+    let plant = load_plant(a)?;
+    let out = a.out_path(&plant);
+    let cfg = s.recipe(a);
+    let base = Baselines::for_plant(&plant)?;
+    for word in ["high", "medium"] {
+        super::common::untuned_note(word, &plant);
+    }
+    let show = a.run.progress();
+    let pb = super::common::progress_bar(total_episodes(&cfg), show, "episodes");
+    let t0 = std::time::Instant::now();
+    let mut on_step = |s: &Step| {
+        pb.set_message(format!(
+            "{} {}/{}: best {:.1}, elite {:.1}, so far {:.1} (High {:.1}), sd {:.3}",
+            s.stage,
+            s.iteration + 1,
+            s.iters,
+            s.best,
+            s.elite_mean,
+            s.best_so_far,
+            s.high,
+            s.mean_sd
+        ));
+    };
+    let on_episode = || pb.inc(1);
+    let log_path = out.with_extension("progress.jsonl");
+    let (mut log, done) = if s.resume && log_path.exists() {
+        ProgressLog::resume(&log_path, &plant, &cfg)?
+    } else {
+        if s.resume {
+            // Killed before its first line: nothing was done yet.
+            eprintln!(
+                "no progress log {} yet: starting from the beginning",
+                log_path.display()
+            );
+        }
+        (ProgressLog::create(&log_path, &plant, &cfg)?, Vec::new())
+    };
+    if !done.is_empty() {
+        eprintln!(
+            "resuming after {} finished iterations from {}",
+            done.len(),
+            log_path.display()
+        );
+        pb.inc((done.len() * cfg.population * cfg.train_seeds) as u64);
+    }
+    let mut record = |r: &IterRecord| log.append(r);
+    super::resume::stop_on_ctrl_c();
+    let learned = with_threads(a.run.threads, || {
+        let journal = Journal::new(done, &mut record);
+        learn_with(&plant, &cfg, base, &on_episode, &mut on_step, journal)
+    })?;
+    let mut learned = learned.map_err(|e| match e {
+        SearchError::Stopped(n) => anyhow::Error::new(crate::resume::ResumeError::Interrupted {
+            done: n as u64,
+            log: log_path.display().to_string(),
+        }),
+        e => e.into(),
+    })?;
+    pb.finish_and_clear();
+    learned.model.origin = out.display().to_string();
+    learned.model.save(&out)?;
+    let (csv, svg) = (out.with_extension("csv"), out.with_extension("svg"));
+    write_file(&csv, &search_csv(&learned.history))?;
+    write_file(&svg, &search_svg(&learned.history, &plant.name))?;
+    let r = &learned.model.meta.record;
+    eprintln!(
+        "searched {} episodes on {} in {:.1} s; kept the {} actors (selection means: {}) -> {}",
+        learned.episodes,
+        plant.name,
+        t0.elapsed().as_secs_f64(),
+        r.selected,
+        r.selection_means
+            .iter()
+            .map(|(n, m)| format!("{n} {m:.1}"))
+            .collect::<Vec<_>>()
+            .join(", "),
+        out.display()
+    );
+    for c in &r.held_out {
+        println!("held-out {}", comparison_line(c));
+    }
+    for c in r.held_out.iter().filter(|c| c.paired_pct < 0.0) {
+        eprintln!(
+            "warning: the learned actors are WORSE than tuned {} on the held-out seeds ({:+.2} %); keep using {} on this plant",
+            c.against, c.paired_pct, c.against
+        );
+    }
+    Ok(learned)
+}
+
+/// `train --recipe paper`: trains, writes the checkpoint and curve, prints a summary.
+fn paper_cmd(a: &TrainArgs, p: &PaperArgs) -> anyhow::Result<TrainReport> {
+    // Candle's CPU backend spreads even tiny element-wise ops over a
+    // spinning barrier pool; on a small machine shared with other work that
+    // costs 4x (measured: 1.1 s against 4.3 s per hybrid update). The
+    // networks are small, so one thread is faster. Set before candle's
+    // first op, while this process has no other threads; an explicit
+    // CANDLE_NUM_THREADS wins. Results are the same bits either way.
+    if std::env::var_os("CANDLE_NUM_THREADS").is_none() {
+        std::env::set_var("CANDLE_NUM_THREADS", "1");
+    }
+    let plant = load_plant(a)?;
+    let out = a.out_path(&plant);
+    let cfg = p.config(a);
+    if let Some(init) = &p.init {
+        let c = Checkpoint::load(init)?;
+        let origin = init.display().to_string();
+        match c.meta.check_serves(&plant, &origin, p.other_layout) {
+            Err(e @ MarlError::Mismatch { .. }) => {
+                return Err(anyhow::Error::new(e)
+                    .context("--init names a checkpoint of another plant (add --other-layout to fine-tune it here)"));
+            }
+            r => r?,
+        }
+        if let Some(note) = c.meta.transfer_note(&plant) {
+            eprintln!("{note}");
+        }
+    }
+    let pb = train_bar(a.run.progress());
+    let r = with_threads(a.run.threads, || train(&plant, &cfg, Some(&out), &pb))??;
+    let (csv, svg) = (out.with_extension("csv"), out.with_extension("svg"));
+    write_curve_csv(&r.curve, &csv).with_context(|| format!("writing {}", csv.display()))?;
+    write_file(&svg, &curve_svg(&r.curve, &plant.name))?;
+    eprintln!(
+        "trained {} episodes on {} in {:.1} s (collect {:.1} s, update {:.1} s, eval {:.1} s); best eval {:.1} at episode {} -> {}",
+        cfg.episodes,
+        plant.name,
+        r.seconds,
+        r.split[0],
+        r.split[1],
+        r.split[2],
+        r.best.meta.eval_score,
+        r.best.meta.episodes,
+        out.display()
+    );
+    Ok(r)
+}
+
+/// The paper recipe's bar: episodes, with the last update's diagnostics.
+fn train_bar(show: bool) -> indicatif::ProgressBar {
+    if !show {
+        return indicatif::ProgressBar::hidden();
+    }
+    let pb = indicatif::ProgressBar::new(0);
+    pb.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{spinner} train [{bar:30}] {pos}/{len} ep {elapsed_precise} {msg}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+        .progress_chars("=> "),
+    );
+    pb
+}
