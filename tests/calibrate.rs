@@ -2,12 +2,12 @@
 //! refused with messages that say what is wrong.
 
 use indicatif::ProgressBar;
+use mhs_des::learn::cem::CemConfig;
 use mhs_des::model::layout::Layout;
 use mhs_des::study::calibrate::{
     calibrate, layout_at, score_layout, CalibrateError, Free, Kpi, Observed, PolicyTarget,
     SearchConfig, SeedRange, Stat, Target,
 };
-use mhs_des::learn::cem::CemConfig;
 use std::path::{Path, PathBuf};
 
 /// Statistics of `tiny` itself under Random and Low, as a target.

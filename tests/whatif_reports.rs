@@ -16,8 +16,8 @@ use mhs_des::render::timeline::{read_trace_csv, timeline_svg, write_trace_csv};
 use mhs_des::rng::Streams;
 use mhs_des::sim::engine::Sim;
 use mhs_des::sim::episode::run_episode;
-use mhs_des::study::analyze::{analyze, capacity_bound, Load, Note};
 use mhs_des::sim::episode::seeds;
+use mhs_des::study::analyze::{analyze, capacity_bound, Load, Note};
 use mhs_des::study::eval::Contender;
 use mhs_des::study::trace::Tracer;
 use std::sync::Arc;
@@ -108,10 +108,7 @@ fn analysis_agrees_with_plain_episodes_and_stays_under_its_bound() {
             run_episode(&plant, seed, i.as_mut(), j.as_mut()).throughput as f64
         })
         .collect();
-    assert_eq!(
-        a.measures.throughput,
-        mhs_des::stats::five_number(&plain)
-    );
+    assert_eq!(a.measures.throughput, mhs_des::stats::five_number(&plain));
     assert!(
         a.measures.fraction_of_bound > 0.5 && a.measures.fraction_of_bound <= 1.0,
         "{}",

@@ -5,8 +5,8 @@ use indicatif::ProgressBar;
 use mhs_des::model::layout::Layout;
 use mhs_des::model::plant::Plant;
 use mhs_des::sim::episode::seeds;
-use mhs_des::study::eval::contenders;
 use mhs_des::stats::{five_number, mean_ci, paired, quantile, t975};
+use mhs_des::study::eval::contenders;
 use mhs_des::study::sweep::{run_sweep, Grid, Plan};
 
 fn close(a: f64, b: f64, tol: f64) -> bool {

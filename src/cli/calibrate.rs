@@ -4,6 +4,7 @@
 
 use super::common::progress_bar;
 use super::common::{prepare_outputs, with_threads, write_file, RunnerArgs};
+use crate::learn::cem::CemConfig;
 use crate::model::layout::Layout;
 use crate::model::plant::Plant;
 use crate::policy::{to_ron, tuned};
@@ -11,12 +12,11 @@ use crate::render::calibration::{
     compare_box_svg, fitted_layout_ron, observed_boxes, report_markdown, report_rows, search_svg,
     tuned_comment, write_search_csv, FitSource,
 };
+use crate::sim::episode::seeds;
 use crate::study::calibrate::{
     calibrate, holdout_throughputs, layout_at, tune_final, FinalTuned, Fit, Free, SearchConfig,
     Target,
 };
-use crate::learn::cem::CemConfig;
-use crate::sim::episode::seeds;
 use crate::study::tune::TRAIN_SEED_BASE;
 use anyhow::{bail, Context, Result};
 use clap::Args;

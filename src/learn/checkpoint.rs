@@ -12,8 +12,8 @@
 //! rather than a silently different policy; [`Checkpoint::check_plant`] then
 //! compares it with the plant.
 
-use super::paper::config::TrainConfig;
 use super::net::{CriticDesign, NetShape, NetSpec, Nets, PerStorage};
+use super::paper::config::TrainConfig;
 use super::{MarlError, Result};
 use crate::model::plant::Plant;
 use candle_core::{Device, Tensor};

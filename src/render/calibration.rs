@@ -5,9 +5,9 @@
 use crate::model::layout::Layout;
 use crate::render::plots::box_glyph;
 use crate::render::svg::{data_range, extent, nice_ticks, num, series_colour, Anchor, Frame, Svg};
-use crate::study::calibrate::{stat_of, FinalTuned, Fit, Fitted, Free, Kpi, Stat, Target};
 use crate::stats::five_number;
 use crate::stats::FiveNumber;
+use crate::study::calibrate::{stat_of, FinalTuned, Fit, Fitted, Free, Kpi, Stat, Target};
 use crate::study::tune::TRAIN_SEED_BASE;
 use std::fmt::Write as _;
 use std::path::Path;

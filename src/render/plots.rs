@@ -5,8 +5,8 @@ use crate::render::report::seed_set;
 use crate::render::svg::{
     data_range, extent, num, padded_range, series_colour, Anchor, Frame, Svg,
 };
-use crate::study::eval::Evaluation;
 use crate::stats::FiveNumber;
+use crate::study::eval::Evaluation;
 use crate::study::sweep::{Grid, Sweep};
 
 /// Throughput against one swept parameter: one line per policy through the

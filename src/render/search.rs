@@ -3,9 +3,9 @@
 //! the best candidate, the elite's mean, the search mean and the best so far
 //! against tuned High on the same training seeds.
 
+use crate::learn::search::Step;
 use crate::render::curve::{curve_frame, CURVE_BOX};
 use crate::render::svg::{data_range, extent, Anchor, Svg};
-use crate::learn::search::Step;
 
 /// Which value of a [`Step`] a line shows.
 type Pick = fn(&Step) -> f64;

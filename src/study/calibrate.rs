@@ -17,11 +17,9 @@
 //! - the search is deterministic for its seed, and each iteration is logged
 //!   (JSON lines) so an interrupted fit resumes exactly where it stopped.
 
-use crate::learn::cem::{Cem, CemConfig, CemState};
 use super::eval::{run_matrix, Contender, Outcome};
-use crate::sim::episode::seeds;
-use crate::stats::five_number;
 use super::tune;
+use crate::learn::cem::{Cem, CemConfig, CemState};
 use crate::model::layout::{Layout, LayoutError};
 use crate::model::params::{num, Param};
 use crate::model::plant::Plant;
@@ -29,6 +27,8 @@ use crate::policy::{Heuristic, Tunable};
 use crate::progress::Meter;
 use crate::registry::{PolicySpec, RegistryError};
 use crate::resume::Cells;
+use crate::sim::episode::seeds;
+use crate::stats::five_number;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::io::{BufRead, Write as _};

@@ -266,4 +266,3 @@ pub fn summarize(
         episodes,
     }
 }
-

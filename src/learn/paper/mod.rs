@@ -21,6 +21,8 @@
 
 pub mod config;
 
+use crate::decision::AgentClass;
+use crate::env::action_mask;
 use crate::learn::checkpoint::{Checkpoint, Meta};
 use crate::learn::fast::FastActors;
 use crate::learn::features::StorageFeatures;
@@ -29,12 +31,10 @@ use crate::learn::ppo::{Trainer, UpdateStats};
 use crate::learn::rollout::{collect, evaluate, TrainingEpisode};
 use crate::learn::serve::{assistant_for, MarlModel, MarlSpec};
 use crate::learn::{MarlError, Result};
-use config::TrainConfig;
-use crate::decision::AgentClass;
-use crate::env::action_mask;
 use crate::model::plant::Plant;
 use crate::progress::Meter;
 use crate::rng::Stream;
+use config::TrainConfig;
 use rand::SeedableRng;
 use rayon::prelude::*;
 use std::path::Path;

@@ -13,11 +13,11 @@
 //! [`crate::learn::fast`] does for MAPPO actors); [`candle_residual`] evaluates
 //! the same networks with `candle_nn::Linear`, which the tests compare.
 
+use super::config::SearchRecipe;
 use crate::learn::checkpoint::{
     checksum_of, corrupt_in, f32_safetensors, read_bytes, read_header, read_meta, save_bytes,
     structure_hash,
 };
-use super::config::SearchRecipe;
 use crate::learn::{MarlError, Result};
 use crate::model::plant::Plant;
 use crate::policy::scorer::{

@@ -5,15 +5,15 @@
 
 use super::{Base, HeadroomError, TRAIN_SEED_BASE};
 use crate::decision::{AgentClass, Decision, DispatchPolicy};
+use crate::learn::cem::{Cem, CemConfig};
 use crate::model::plant::{Plant, Tick};
 use crate::policy::scorer::junction_row;
 use crate::progress::Meter;
 use crate::resume::Cells;
 use crate::rng::Stream;
 use crate::sim::episode::run_episode;
-use crate::sim::kpi::Kpis;
-use crate::learn::cem::{Cem, CemConfig};
 use crate::sim::episode::run_grid;
+use crate::sim::kpi::Kpis;
 use rayon::prelude::*;
 use serde::Serialize;
 use std::sync::Arc;
