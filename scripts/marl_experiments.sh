@@ -175,7 +175,7 @@ if [ "$paper" = 1 ]; then
             cat "$out/transfer_$tname.zero.txt" >&2
         fi
         if [ -z "${SKIP_DONE:-}" ] || [ ! -f "$out/transfer_$tname.tuned.train.log" ]; then
-            "$bin" train --layout "$tlay" --init "$src" --other-layout --quiet \
+            "$bin" train --recipe paper --layout "$tlay" --init "$src" --other-layout --quiet \
                 --per-storage --share --time-horizon-s 120 --adv-norm --batch 16 --lr 3e-4 \
                 --max-grad-norm 0.5 --eval-sample --eval-every 32 --assist none --episodes 160 \
                 --out "$out/transfer_$tname.tuned.safetensors" 2>&1 | tee "$out/transfer_$tname.tuned.train.log" >&2
@@ -206,7 +206,7 @@ if [ "$paper" = 1 ]; then
         if [ -n "${SKIP_DONE:-}" ] && [ -f "$out/$run.json" ]; then continue; fi
         init=()
         [ "$run" = transfer_ring4.long ] && init=(--init "$out/ps_high_imitation.safetensors" --other-layout)
-        "$bin" train "${r4[@]}" "${init[@]}" --out "$out/$run.safetensors"
+        "$bin" train --recipe paper "${r4[@]}" "${init[@]}" --out "$out/$run.safetensors"
         "$bin" eval --layout layouts/ring4.ron --seeds 150 --quiet --policies "high,$out/$run.safetensors" \
             --baseline high --json "$out/$run.json" >&2
     done

@@ -3,7 +3,8 @@
 //!
 //! **Recipes** (each a folder: the recipe in `mod.rs`, its configuration
 //! in `config.rs`, stored in every checkpoint it writes; its flags are
-//! declared once, in `cli::train`):
+//! declared once, in `cli::train::flags`; another recipe is another folder
+//! beside these):
 //!
 //! - [`search`] (`--recipe search`, the default): rule-shaped actors learned
 //!   by a paired cross-entropy search over their weights, selected and
@@ -32,11 +33,17 @@
 //!   and evaluation episodes in parallel.
 //! - [`ppo`]: returns, advantages and the clipped PPO update with its
 //!   diagnostics (approx KL, clip fraction, explained variance, entropy,
-//!   gradient norm), and its settings ([`ppo::PpoConfig`]).
+//!   gradient norm); its settings are [`paper::config::PpoConfig`], plain
+//!   data beside the paper recipe's configuration that embeds them.
 //! - [`checkpoint`]: safetensors files with metadata, checked against the
 //!   layout before anything is loaded (the MAPPO checkpoint, and the file
 //!   helpers the search's checkpoint shares); [`serve`]: a MAPPO
 //!   checkpoint as a [`crate::decision::DispatchPolicy`].
+//!
+//! The shared parts import no recipe, but for two plain-data types of the
+//! paper recipe's configuration: the MAPPO checkpoint records a
+//! [`paper::config::TrainConfig`] and the update takes a
+//! [`paper::config::PpoConfig`] (that file imports only [`net`]'s sizes).
 //!
 //! The rule-shaped actors themselves are [`crate::policy::scorer`], not
 //! here: they are a [`crate::decision::DispatchPolicy`] with no candle, the

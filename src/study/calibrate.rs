@@ -7,7 +7,7 @@
 //! the fit (a plant's heuristics are tuned for that plant; comparing untuned
 //! constants would fit the wrong thing). [`calibrate`] searches the free
 //! parameters ([`Free`], parameter paths of [`crate::model::params`] with a
-//! range) with the cross-entropy method ([`super::cem`]):
+//! range) with the cross-entropy method ([`crate::learn::cem`]):
 //!
 //! - every candidate is run on the same seeds (common random numbers), so
 //!   two candidates differ by their parameters, not by their luck;
