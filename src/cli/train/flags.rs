@@ -86,21 +86,24 @@ const DEFAULT_RECIPE: Recipe = Recipe::Search;
 const RECIPE: &str = "recipe";
 
 impl Recipe {
-    /// The word `--recipe` takes.
-    pub fn word(self) -> &'static str {
-        match self {
-            Recipe::Search => "search",
-            Recipe::Paper => "paper",
-        }
+    /// The word `--recipe` takes (clap's name of the variant).
+    pub fn word(self) -> String {
+        self.to_possible_value()
+            .map(|v| v.get_name().to_string())
+            .unwrap_or_default()
     }
 
-    /// This recipe's own flags: its `Args` struct on a bare command.
-    fn flags(self) -> Command {
-        let cmd = Command::new(self.word());
+    /// `cmd` with this recipe's flags: its `Args` struct.
+    fn augment(self, cmd: Command) -> Command {
         match self {
             Recipe::Search => SearchArgs::augment_args(cmd),
             Recipe::Paper => PaperArgs::augment_args(cmd),
         }
+    }
+
+    /// This recipe's own flags, on a bare command.
+    fn flags(self) -> Command {
+        self.augment(Command::new(self.word()))
     }
 }
 
@@ -124,7 +127,9 @@ impl Args for RecipeArgs {
             .value_parser(clap::value_parser!(Recipe))
             .default_value(DEFAULT_RECIPE.word())
             .help("The learner; each has its own flags, under its heading below");
-        let cmd = PaperArgs::augment_args(SearchArgs::augment_args(cmd.arg(recipe)));
+        let cmd = Recipe::value_variants()
+            .iter()
+            .fold(cmd.arg(recipe), |cmd, r| r.augment(cmd));
         match heading {
             Some(h) => cmd.next_help_heading(h),
             None => cmd.next_help_heading(None::<&'static str>),
@@ -401,17 +406,17 @@ impl RecipeConfig for TrainConfig {
 ///
 /// Derived from the flags' definitions, not written again: for every field
 /// of `config` (in its order) that the line so far does not give, the first
-/// flag of `train` that, given that field's value, gets it right and gets
-/// no other field wrong is added (each try is parsed by clap and built into
-/// a configuration by the recipe's own `Args` struct, so another recipe's
-/// flags are refused there too); then every flag that the others already
-/// imply is dropped (`--hybrid` beside `--junctions-only`). Fields no flag
+/// flag of `train` that, given that field's value, gets it right and leaves
+/// more fields right than before is added (each try is parsed by clap and
+/// built into a configuration by the recipe's own `Args` struct, so another
+/// recipe's flags are refused there too); then every flag that the others
+/// already imply is dropped (`--hybrid` beside `--junctions-only`). Fields no flag
 /// sets (PPO's weight decay, the seed bases) stay as they are: a library
 /// caller's other values show in `checkpoint info`'s table.
 pub fn command_line<C: RecipeConfig>(config: &C) -> String {
     let mut line = vec!["mhs-des".to_string(), "train".to_string()];
     if C::RECIPE != DEFAULT_RECIPE {
-        line.extend(["--recipe".to_string(), C::RECIPE.word().to_string()]);
+        line.extend(["--recipe".to_string(), C::RECIPE.word()]);
     }
     let cmd = TrainArgs::augment_args(Command::new("train"));
     // The configuration a set of flags gives, as (field, value) pairs.
