@@ -36,16 +36,17 @@ fn tiny() -> MappoConfig {
     }
 }
 
-/// On holdout_ring4a, where the search recipe finds +19 % over tuned High,
-/// a short MAPPO run must end above its warm start (the tuned heuristic,
-/// greedy) on the selection seeds: the kept candidate is a trained one.
-/// Fails when PPO does not learn (every candidate at or below the start).
+/// On holdout_chain4a, where the search recipe finds +18 % over tuned
+/// High, a short MAPPO run (25 updates, a sixth of the recipe) must end 3 %
+/// above its warm start (the better tuned heuristic, greedy) on the
+/// selection seeds: the kept candidate is a trained one. Fails when PPO
+/// does not learn (every candidate at or below the start; measured: +11 %).
 #[test]
 fn mappo_beats_its_warm_start_on_a_plant_with_room() {
-    let p = plant("holdout_ring4a.ron");
+    let p = plant("holdout_chain4a.ron");
     let cfg = MappoConfig {
-        updates: 40,
-        select_every: 10,
+        updates: 25,
+        select_every: 25,
         select_seeds: 10,
         ..MappoConfig::default()
     };
@@ -53,7 +54,7 @@ fn mappo_beats_its_warm_start_on_a_plant_with_room() {
     let st = &o.state;
     let start = st.candidates[0].mean;
     assert!(
-        st.kept.update > 0 && st.kept.mean > start * 1.02,
+        st.kept.update > 0 && st.kept.mean > start * 1.03,
         "kept {:?}, warm start {start}: {:?}",
         st.kept,
         st.candidates
@@ -143,4 +144,97 @@ fn a_mappo_checkpoint_round_trips_and_refuses_damage() {
     let other = plant("three_loop.ron");
     let e = back.check_plant(&other).unwrap_err().to_string();
     assert!(e.contains("ring4") && e.contains("three_loop"), "{e}");
+}
+
+const EXE: &str = env!("CARGO_BIN_EXE_mhs-des");
+
+fn mhs(args: &[&str], envs: &[(&str, &str)]) -> std::process::Output {
+    let out = std::process::Command::new(EXE)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args(args)
+        .envs(envs.iter().copied())
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+/// `train --recipe mappo` writes a checkpoint that `checkpoint info`
+/// explains and reproduces, that `eval` serves, and whose bytes do not
+/// depend on how many threads candle's kernels use.
+#[test]
+fn the_mappo_recipe_from_the_command_line() {
+    let d = tempfile::tempdir().unwrap();
+    let file = |n: &str| d.path().join(n).display().to_string();
+    let train = |out: &str, candle: &str| {
+        mhs(
+            &[
+                "train",
+                "--recipe",
+                "mappo",
+                "--layout",
+                "layouts/ring4.ron",
+                "--updates",
+                "2",
+                "--episodes-per-update",
+                "2",
+                "--eval-seeds",
+                "2",
+                "--held-out-seeds",
+                "3",
+                "--quiet",
+                "--out",
+                out,
+            ],
+            &[("CANDLE_NUM_THREADS", candle)],
+        )
+    };
+    let out = train(&file("a.safetensors"), "1");
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("held-out vs tuned high"), "{text}");
+    train(&file("b.safetensors"), "2");
+    let (a, b) = (
+        std::fs::read(file("a.safetensors")).unwrap(),
+        std::fs::read(file("b.safetensors")).unwrap(),
+    );
+    assert!(a == b, "candle's thread count changed the checkpoint");
+    for f in ["a.csv", "a.svg"] {
+        assert!(d.path().join(f).exists(), "{f}");
+    }
+    let info = mhs(&["checkpoint", "info", &file("a.safetensors")], &[]);
+    let info = String::from_utf8_lossy(&info.stdout);
+    for want in [
+        "mhs-des-mappo/1",
+        "warm start",
+        "served",
+        "held-out vs high",
+        "mhs-des train --recipe mappo --updates 2 --episodes-per-update 2 --eval-seeds 2 --held-out-seeds 3",
+    ] {
+        assert!(info.contains(want), "{want}: {info}");
+    }
+    let e = mhs(
+        &[
+            "eval",
+            "--layout",
+            "layouts/ring4.ron",
+            "--policies",
+            &format!("high,{}", file("a.safetensors")),
+            "--seeds",
+            "3",
+            "--quiet",
+        ],
+        &[],
+    );
+    assert!(String::from_utf8_lossy(&e.stdout).contains("a.safetensors"));
+    // Another recipe's flag is refused by the command line itself.
+    let bad = std::process::Command::new(EXE)
+        .args(["train", "--recipe", "mappo", "--episodes", "3"])
+        .output()
+        .unwrap();
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("--episodes belongs to --recipe paper"));
 }

@@ -45,6 +45,11 @@ const ANALYZE: Case = Case {
     outputs: &["a.json", "a.csv"],
 };
 
+const MAPPO: Case = Case {
+    args: "train --recipe mappo --layout layouts/ring4.ron --updates 6 --episodes-per-update 2 --eval-seeds 2 --held-out-seeds 2 --select-every 2 --critic-warmup-epochs 2 --threads 2 --quiet --out {d}/m.safetensors",
+    outputs: &["m.safetensors"],
+};
+
 fn command(case: &Case, dir: &Path, extra: &[&str]) -> Command {
     let mut c = Command::new(EXE);
     c.current_dir(env!("CARGO_MANIFEST_DIR"));
@@ -155,6 +160,11 @@ fn headroom_killed_anywhere_resumes_to_the_same_bytes() {
 #[test]
 fn analyze_killed_anywhere_resumes_to_the_same_bytes() {
     killed_then_resumed_is_whole(&ANALYZE, 5);
+}
+
+#[test]
+fn mappo_training_killed_anywhere_resumes_to_the_same_bytes() {
+    killed_then_resumed_is_whole(&MAPPO, 6);
 }
 
 #[test]

@@ -5,6 +5,7 @@
 use super::train::flags::command_line;
 use crate::decision::AgentClass;
 use crate::learn::checkpoint::{Checkpoint, Meta};
+use crate::learn::mappo::checkpoint::{is_mappo, MappoModel};
 use crate::learn::net::NetSpec;
 use crate::learn::search::model::ScorerModel;
 use anyhow::Result;
@@ -41,6 +42,15 @@ pub fn checkpoint_cmd(c: &CheckpointCommand) -> Result<()> {
                 }
                 Err(bytes) => bytes,
             };
+            if is_mappo(&bytes) {
+                let m = MappoModel::from_bytes(&bytes, &file.display().to_string())?;
+                if *json {
+                    println!("{}", serde_json::to_string_pretty(&m.meta)?);
+                } else {
+                    print!("{}", mappo_info_text(&file.display().to_string(), &m));
+                }
+                return Ok(());
+            }
             let ck = Checkpoint::from_bytes(&bytes, &file.display().to_string())?;
             if *json {
                 println!("{}", serde_json::to_string_pretty(&ck.meta)?);
@@ -53,6 +63,137 @@ pub fn checkpoint_cmd(c: &CheckpointCommand) -> Result<()> {
             Ok(())
         }
     }
+}
+
+/// The text `checkpoint info` prints for a MAPPO recipe checkpoint: the
+/// recipe, the networks and what they read, the warm start and how the
+/// actors are served, every setting, the selection, the held-out report,
+/// the learning curve's diagnostics at its start and end.
+pub fn mappo_info_text(origin: &str, m: &MappoModel) -> String {
+    let meta = &m.meta;
+    let z = &meta.sizes;
+    let mut s = String::new();
+    let mut row = |k: &str, v: String| {
+        let _ = writeln!(s, "{k:<22} {v}");
+    };
+    row("file", origin.to_string());
+    row("format", meta.format.clone());
+    row(
+        "recipe",
+        format!(
+            "{} (multi-agent PPO warm-started as the tuned heuristic; docs/training.md)",
+            meta.recipe
+        ),
+    );
+    row(
+        "layout",
+        format!(
+            "{} (hash {}, structure {})",
+            meta.layout, meta.layout_hash, meta.structure_hash
+        ),
+    );
+    row("version", meta.version.clone());
+    row(
+        "incoming actor",
+        format!(
+            "one shared: per reachable storage, logit beta * warm_pick + MLP {}-{h}-{h}-1 (tanh) of its row; row = {}",
+            meta.incoming_features.len(),
+            meta.incoming_features.join(", "),
+            h = z.actor_hidden
+        ),
+    );
+    row(
+        "junction actor",
+        format!(
+            "one shared: logit of crossing beta * rule_sign + MLP {}-{h}-{h}-1 (tanh); row = {}",
+            meta.junction_features.len(),
+            meta.junction_features.join(", "),
+            h = z.actor_hidden
+        ),
+    );
+    row(
+        "critic",
+        format!(
+            "centralised, {}-{h}-{h}-1 (tanh) on the global state (training only)",
+            z.global,
+            h = z.critic_hidden
+        ),
+    );
+    row("reads", meta.observation.clone());
+    row(
+        "warm start",
+        format!("tuned {} ({:?})", meta.warm_word, meta.warm),
+    );
+    row("served", format!("{:?}", meta.serve).to_ascii_lowercase());
+    let v = serde_json::to_string(&meta.config)
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok());
+    if let Some(v) = v {
+        let mut lines = Vec::new();
+        flatten("", &v, &mut lines);
+        for (k, v) in lines {
+            row(&format!("config.{k}"), v);
+        }
+    }
+    let r = &meta.record;
+    let mode = |sampled: bool| if sampled { "sampled" } else { "greedy" };
+    row(
+        "kept",
+        format!(
+            "update {} {} (selection mean {:.1}; the warm start: greedy {:.1}, sampled {:.1})",
+            r.kept.update,
+            mode(r.kept.sampled),
+            r.kept.mean,
+            r.candidates.first().map_or(f64::NAN, |c| c.mean),
+            r.candidates.get(1).map_or(f64::NAN, |c| c.mean)
+        ),
+    );
+    row("episodes", r.episodes.to_string());
+    for x in &r.held_out {
+        row(
+            &format!("held-out vs {}", x.against),
+            format!(
+                "{:+.2} % [{:+.2}, {:+.2}] paired, {}/{} W/L, median ratio {:.4}, means {:.1} vs {:.1} ({} seeds from {})",
+                x.paired_pct, x.ci[0], x.ci[1], x.wins, x.losses, x.median_ratio, x.mean, x.base_mean, x.seeds, x.seed_base
+            ),
+        );
+    }
+    for (what, c) in [
+        ("first update", r.curve.first()),
+        ("last update", r.curve.last()),
+    ] {
+        let Some(c) = c else { continue };
+        let st = &c.stats;
+        row(
+            what,
+            format!(
+                "{}: train {:.1}, approx KL {:.5}/{:.5}, clip fraction {:.3}/{:.3}, entropy {:.3}/{:.3}, explained variance {:.2}/{:.2} (incoming/junction), value loss {:.4}, decisions {}/{}",
+                c.update,
+                c.train_throughput,
+                st.approx_kl[0],
+                st.approx_kl[1],
+                st.clip_frac[0],
+                st.clip_frac[1],
+                st.entropy[0],
+                st.entropy[1],
+                st.explained_variance[0],
+                st.explained_variance[1],
+                st.value_loss,
+                st.decisions[0],
+                st.decisions[1]
+            ),
+        );
+    }
+    row("checksum", format!("{} (verified)", meta.checksum));
+    row(
+        "reproduce",
+        format!(
+            "{} --layout <the {} layout>",
+            command_line(&meta.config),
+            meta.layout
+        ),
+    );
+    s
 }
 
 /// The text `checkpoint info` prints for rule-shaped actors: the recipe

@@ -1,7 +1,8 @@
-//! `mhs-des train --recipe mappo`: its flags (declared once, here) and the
-//! glue around [`crate::learn::mappo::train::train`]: warm start, progress
-//! bar with CleanRL's diagnostics, checkpoint, learning curve, held-out
-//! report.
+//! `mhs-des train --recipe mappo`: the glue around
+//! [`crate::learn::mappo::train::train`] (its flags are
+//! [`super::train::flags::MappoArgs`]): progress bar with CleanRL's
+//! diagnostics, the state file for `--resume`, checkpoint, learning curve,
+//! held-out report.
 
 use super::common::{self, write_file};
 use crate::learn::mappo::checkpoint::{MappoModel, MappoRecord, Serve};
@@ -11,72 +12,6 @@ use crate::learn::mappo::{MappoConfig, MappoError};
 use crate::model::plant::Plant;
 use std::path::Path;
 use std::sync::Arc;
-
-/// The MAPPO recipe's flags (`--recipe mappo`).
-#[derive(clap::Args, Debug, Clone)]
-#[command(next_help_heading = "MAPPO recipe (--recipe mappo)")]
-pub struct MappoArgs {
-    /// mappo: PPO updates.
-    #[arg(long, default_value_t = MappoConfig::default().updates, value_parser = common::positive_count_arg)]
-    pub updates: usize,
-    /// mappo: episodes collected in parallel per update.
-    #[arg(long, default_value_t = MappoConfig::default().episodes_per_update, value_parser = common::positive_count_arg)]
-    pub episodes_per_update: usize,
-    /// mappo: the heuristic the actors start as: best (the better of tuned
-    /// High and Medium on the selection seeds), high or medium.
-    #[arg(long, default_value = "best", value_parser = ["best", "high", "medium"])]
-    pub warm: String,
-    /// mappo: time constant of the discount, in seconds of plant time.
-    #[arg(long, default_value_t = MappoConfig::default().horizon_s, value_parser = common::positive_seconds_arg)]
-    pub horizon_s: f64,
-    /// mappo: time constant of GAE's lambda, in seconds.
-    #[arg(long, default_value_t = MappoConfig::default().lambda_s, value_parser = common::positive_seconds_arg)]
-    pub lambda_s: f64,
-    /// mappo: Adam learning rate at the start (annealed linearly to 0).
-    #[arg(long, default_value_t = MappoConfig::default().lr, value_parser = common::unit_open_arg)]
-    pub ppo_lr: f64,
-    /// mappo: entropy bonus at the start (annealed linearly to 0).
-    #[arg(long, default_value_t = MappoConfig::default().entropy as f64, value_parser = common::weight_arg)]
-    pub ppo_entropy: f64,
-    /// mappo: stop an update's epochs once the approximate KL passes this
-    /// (0: never).
-    #[arg(long, default_value_t = MappoConfig::default().target_kl.unwrap_or(0.0) as f64, value_parser = common::weight_arg)]
-    pub target_kl: f64,
-    /// mappo: hidden width of the actors.
-    #[arg(long, default_value_t = MappoConfig::default().actor_hidden, value_parser = common::width_arg)]
-    pub actor_hidden: usize,
-    /// mappo: evaluate greedy and sampled every this many updates.
-    #[arg(long, default_value_t = MappoConfig::default().select_every, value_parser = common::positive_count_arg)]
-    pub select_every: usize,
-    /// mappo: selection seeds (from 2^39).
-    #[arg(long, default_value_t = MappoConfig::default().select_seeds, value_parser = common::seeds_arg)]
-    pub select_seeds: usize,
-    /// mappo: held-out seeds of the closing report (from 0).
-    #[arg(long, default_value_t = MappoConfig::default().test_seeds, value_parser = common::seeds_arg)]
-    pub held_out_seeds: usize,
-}
-
-impl MappoArgs {
-    /// The configuration of these flags, with run seed `seed`.
-    pub fn config(&self, seed: u64) -> MappoConfig {
-        MappoConfig {
-            updates: self.updates,
-            episodes_per_update: self.episodes_per_update,
-            warm: self.warm.clone(),
-            horizon_s: self.horizon_s,
-            lambda_s: self.lambda_s,
-            lr: self.ppo_lr,
-            entropy: self.ppo_entropy as f32,
-            target_kl: (self.target_kl > 0.0).then_some(self.target_kl as f32),
-            actor_hidden: self.actor_hidden,
-            select_every: self.select_every,
-            select_seeds: self.select_seeds,
-            test_seeds: self.held_out_seeds,
-            seed,
-            ..MappoConfig::default()
-        }
-    }
-}
 
 /// The progress bar's message (the last update's diagnostics), each
 /// update's timing, and the state file rewritten after every update.
@@ -153,7 +88,7 @@ pub fn mappo_cmd(
     let start = if resume && state_file.exists() {
         let s = state::load(&state_file, plant, cfg)?;
         eprintln!(
-            "resuming after {} of {} updates from {}",
+            "resuming: {} of {} updates done, from {}",
             s.update,
             cfg.updates,
             state_file.display()

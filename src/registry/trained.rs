@@ -1,9 +1,10 @@
-//! The `marl` feature's checkpoints as the registry serves them: MAPPO
-//! actors ([`MarlSpec`]) and the search recipe's rule-shaped actors
-//! ([`ScorerModel`]). The only file of the registry that names them.
+//! The `marl` feature's checkpoints as the registry serves them: the paper
+//! recipe's MAPPO actors ([`MarlSpec`]), the search recipe's rule-shaped
+//! actors ([`ScorerModel`]) and the MAPPO recipe's ([`MappoModel`]). The only file of the registry that names them.
 
 use super::{looks_like_checkpoint, Options, RegistryError, Trained};
 use crate::decision::{AgentClass, DispatchPolicy};
+use crate::learn::mappo::checkpoint::{is_mappo, MappoModel};
 use crate::learn::search::model::{shipped_for, ScorerModel};
 use crate::learn::serve::{parse_word, MarlModel, MarlSpec};
 use crate::model::plant::Plant;
@@ -31,6 +32,7 @@ pub(super) fn parse(word: &str, plant: &Plant) -> Result<Option<Arc<dyn Trained>
         let origin = path.display().to_string();
         return Ok(Some(match ScorerModel::load_if_scorer(path)? {
             Ok(m) => Arc::new(m),
+            Err(bytes) if is_mappo(&bytes) => Arc::new(MappoModel::from_bytes(&bytes, &origin)?),
             Err(bytes) => Arc::new(MarlSpec::new(Arc::new(MarlModel::from_bytes(
                 &bytes, &origin,
             )?))),
@@ -134,5 +136,50 @@ impl Trained for ScorerModel {
 
     fn same(&self, other: &dyn Trained) -> bool {
         other.as_any().downcast_ref::<ScorerModel>() == Some(self)
+    }
+}
+
+/// The MAPPO recipe's actors act as their checkpoint says (greedy or
+/// sampled, with the warm heuristic they read), on their own plant (the
+/// options do not apply).
+impl Trained for MappoModel {
+    fn name(&self) -> String {
+        MappoModel::name(self)
+    }
+
+    fn with(&self, _: Options) -> Arc<dyn Trained> {
+        Arc::new(self.clone())
+    }
+
+    fn options(&self) -> Options {
+        Options::default()
+    }
+
+    fn transfer_note(&self, _: &Plant) -> Option<String> {
+        None
+    }
+
+    fn has_junction_actors(&self) -> bool {
+        true
+    }
+
+    fn check_plant(&self, plant: &Plant) -> Result<(), RegistryError> {
+        Ok(MappoModel::check_plant(self, plant)?)
+    }
+
+    fn build(
+        &self,
+        plant: &Plant,
+        class: AgentClass,
+    ) -> Result<Box<dyn DispatchPolicy>, RegistryError> {
+        Ok(self.policy(plant, class)?)
+    }
+
+    fn as_any(&self) -> &dyn std::any::Any {
+        self
+    }
+
+    fn same(&self, other: &dyn Trained) -> bool {
+        other.as_any().downcast_ref::<MappoModel>() == Some(self)
     }
 }

@@ -165,7 +165,7 @@ fn diagnostics(s: &mut Svg, curve: &[CurveRow], xmax: f64, at: PanelsAt) {
         ("decisions / s", |r| r.decisions_per_s),
     ];
     let rows: Vec<&CurveRow> = curve.iter().filter(|r| r.episode > 0).collect();
-    let series: Vec<(&str, Vec<Vec<(f64, f64)>>)> = panels
+    let series: Vec<Panel> = panels
         .iter()
         .map(|(label, pick)| {
             let pts = rows.iter().map(|r| (r.episode as f64, pick(r))).collect();
@@ -174,6 +174,9 @@ fn diagnostics(s: &mut Svg, curve: &[CurveRow], xmax: f64, at: PanelsAt) {
         .collect();
     draw_panels(s, &series, xmax, at);
 }
+
+/// One small panel: its label and its lines of `(x, y)` points.
+pub(crate) type Panel<'a> = (&'a str, Vec<Vec<(f64, f64)>>);
 
 /// Where a grid of small panels goes: left, top, total width, panel height
 /// and the gap between rows.
@@ -189,12 +192,7 @@ pub(crate) struct PanelsAt {
 /// Small panels three to a row, each a label and one or more lines of
 /// `(x, y)` points (non-finite ones skipped; the first line dark, the
 /// second orange), x from 0 to `xmax`.
-pub(crate) fn draw_panels(
-    s: &mut Svg,
-    panels: &[(&str, Vec<Vec<(f64, f64)>>)],
-    xmax: f64,
-    at: PanelsAt,
-) {
+pub(crate) fn draw_panels(s: &mut Svg, panels: &[Panel], xmax: f64, at: PanelsAt) {
     let (cols, gap) = (3usize, 60.0);
     let pw = (at.w - gap * (cols as f64 - 1.0)) / cols as f64;
     for (i, (label, lines)) in panels.iter().enumerate() {

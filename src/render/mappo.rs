@@ -5,7 +5,7 @@
 //! per class (incoming dark, junction orange).
 
 use crate::learn::mappo::train::{CurveRow, Timing};
-use crate::render::curve::{curve_frame, draw_panels, PanelsAt, CURVE_BOX};
+use crate::render::curve::{curve_frame, draw_panels, Panel, PanelsAt, CURVE_BOX};
 use crate::render::svg::{data_range, extent, Anchor, Svg};
 
 /// The curve as CSV, one row per update; `timings` beside it (`None` for
@@ -143,7 +143,7 @@ pub fn curve_svg(curve: &[CurveRow], timings: &[Option<Timing>], title: &str) ->
     ];
     let line =
         |p: Pick| -> Vec<(f64, f64)> { curve.iter().map(|r| (r.update as f64, p(r))).collect() };
-    let mut panels: Vec<(&str, Vec<Vec<(f64, f64)>>)> = per_class
+    let mut panels: Vec<Panel> = per_class
         .iter()
         .map(|(l, a, b)| (*l, vec![line(*a), line(*b)]))
         .collect();

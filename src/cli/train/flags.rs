@@ -14,6 +14,7 @@
 //! [`RecipeArgs`] variant, and a [`RecipeConfig`] for its configuration.
 
 use super::super::common;
+use crate::learn::mappo::MappoConfig;
 use crate::learn::paper::config::{PpoConfig, TrainConfig};
 use crate::learn::search::config::SearchRecipe;
 use clap::parser::ValueSource;
@@ -37,9 +38,16 @@ pub struct TrainArgs {
     #[arg(long, default_value_t = 0, value_parser = common::seed_arg)]
     pub seed: u64,
     /// Evaluation seeds for selecting the best checkpoint (default: 40 for
-    /// search, from 2^39; 30 for paper).
+    /// search and 20 for mappo, from 2^39; 30 for paper).
     #[arg(long, value_parser = common::seeds_arg)]
     pub eval_seeds: Option<usize>,
+    /// search and mappo: continue a killed run from its progress file
+    /// beside --out (search: X.progress.jsonl, one line per finished
+    /// iteration; mappo: X.progress.safetensors, the state after the last
+    /// update); the same arguments give the same checkpoint bytes as an
+    /// uninterrupted run, other arguments are refused, naming what differs.
+    #[arg(long)]
+    pub resume: bool,
     #[command(flatten)]
     /// Threads and progress bar.
     pub run: common::RunnerArgs,
@@ -64,6 +72,7 @@ impl TrainArgs {
         match &self.recipe {
             RecipeArgs::Search(s) => fields_of(&s.recipe(self)),
             RecipeArgs::Paper(p) => fields_of(&p.config(self)),
+            RecipeArgs::Mappo(m) => fields_of(&m.config(self)),
         }
     }
 }
@@ -77,6 +86,9 @@ pub enum Recipe {
     Search,
     /// The paper's event-based MAPPO.
     Paper,
+    /// Multi-agent PPO done as CleanRL and the MAPPO paper do it, starting
+    /// as the plant's tuned heuristic (docs/training.md).
+    Mappo,
 }
 
 /// The recipe `train` runs without `--recipe`.
@@ -98,6 +110,7 @@ impl Recipe {
         match self {
             Recipe::Search => SearchArgs::augment_args(cmd),
             Recipe::Paper => PaperArgs::augment_args(cmd),
+            Recipe::Mappo => MappoArgs::augment_args(cmd),
         }
     }
 
@@ -115,6 +128,8 @@ pub enum RecipeArgs {
     Search(SearchArgs),
     /// `--recipe paper`.
     Paper(PaperArgs),
+    /// `--recipe mappo`.
+    Mappo(MappoArgs),
 }
 
 impl Args for RecipeArgs {
@@ -151,6 +166,7 @@ impl FromArgMatches for RecipeArgs {
         Ok(match chosen {
             Recipe::Search => RecipeArgs::Search(SearchArgs::from_arg_matches(m)?),
             Recipe::Paper => RecipeArgs::Paper(PaperArgs::from_arg_matches(m)?),
+            Recipe::Mappo => RecipeArgs::Mappo(MappoArgs::from_arg_matches(m)?),
         })
     }
 
@@ -226,12 +242,6 @@ pub struct SearchArgs {
     /// weights (the first layer's is twice as wide).
     #[arg(long, default_value_t = SearchRecipe::default().residual_width, value_parser = common::weight_arg)]
     pub residual_width: f64,
-    /// Continue a killed run from its progress log (X.progress.jsonl beside
-    /// --out, one line per finished iteration); the same arguments give the
-    /// same checkpoint bytes as an uninterrupted run, other arguments are
-    /// refused, naming what differs.
-    #[arg(long)]
-    pub resume: bool,
     /// Hidden width of the residual networks (0: linear actors).
     #[arg(long, default_value_t = SearchRecipe::default().hidden, value_parser = common::count_arg)]
     pub scorer_hidden: usize,
@@ -387,6 +397,97 @@ impl PaperArgs {
     }
 }
 
+/// `--recipe mappo`'s flags (defaults: [`MappoConfig`]'s). Its PPO
+/// settings are `--ppo-*`: the paper recipe's `--lr`, `--epochs`, ... mean
+/// the same with the paper's defaults, and a flag belongs to one recipe.
+#[derive(Args, Debug, Clone)]
+#[command(next_help_heading = "MAPPO recipe (--recipe mappo)")]
+pub struct MappoArgs {
+    /// PPO updates.
+    #[arg(long, default_value_t = MappoConfig::default().updates, value_parser = common::positive_count_arg)]
+    pub updates: usize,
+    /// Episodes collected in parallel per update.
+    #[arg(long, default_value_t = MappoConfig::default().episodes_per_update, value_parser = common::positive_count_arg)]
+    pub episodes_per_update: usize,
+    /// The heuristic the actors start as: best (the better of tuned High
+    /// and tuned Medium on the selection seeds), high or medium.
+    #[arg(long, default_value_t = MappoConfig::default().warm, value_parser = ["best", "high", "medium"])]
+    pub warm: String,
+    /// Time constant of the discount, in seconds of plant time.
+    #[arg(long, default_value_t = MappoConfig::default().horizon_s, value_parser = common::positive_seconds_arg)]
+    pub horizon_s: f64,
+    /// Time constant of GAE's lambda, in seconds of plant time.
+    #[arg(long, default_value_t = MappoConfig::default().lambda_s, value_parser = common::positive_seconds_arg)]
+    pub lambda_s: f64,
+    /// Adam's learning rate at the start (annealed linearly to 0).
+    #[arg(long, default_value_t = MappoConfig::default().lr, value_parser = common::unit_open_arg)]
+    pub ppo_lr: f64,
+    /// Passes over each update's decisions.
+    #[arg(long, default_value_t = MappoConfig::default().epochs, value_parser = common::positive_count_arg)]
+    pub ppo_epochs: usize,
+    /// Minibatches per pass.
+    #[arg(long, default_value_t = MappoConfig::default().minibatches, value_parser = common::positive_count_arg)]
+    pub ppo_minibatches: usize,
+    /// Clipping epsilon of the ratio (and of the value, in normalised units).
+    #[arg(long, default_value_t = MappoConfig::default().clip, value_parser = |s: &str| common::unit_open_arg(s).map(|x| x as f32))]
+    pub ppo_clip: f32,
+    /// Entropy bonus at the start (annealed linearly to 0; 0: off).
+    #[arg(long, default_value_t = MappoConfig::default().entropy, value_parser = |s: &str| common::weight_arg(s).map(|x| x as f32))]
+    pub ppo_entropy: f32,
+    /// Clip each step's gradient to this global L2 norm.
+    #[arg(long, default_value_t = MappoConfig::default().max_grad_norm.unwrap_or(0.5), value_parser = common::grad_norm_arg)]
+    pub ppo_max_grad_norm: f32,
+    /// Stop an update's epochs once an actor's approximate KL passes this.
+    #[arg(long, default_value_t = MappoConfig::default().target_kl.unwrap_or(0.02), value_parser = |s: &str| common::weight_arg(s).map(|x| x as f32))]
+    pub target_kl: f32,
+    /// Critic-only epochs on the first batch, before the first policy step.
+    #[arg(long, default_value_t = MappoConfig::default().critic_warmup_epochs, value_parser = common::count_arg)]
+    pub critic_warmup_epochs: usize,
+    /// Hidden width of the actors (both layers).
+    #[arg(long, default_value_t = MappoConfig::default().actor_hidden, value_parser = common::width_arg)]
+    pub actor_hidden: usize,
+    /// Hidden width of the critic (both layers).
+    #[arg(long, default_value_t = MappoConfig::default().critic_hidden, value_parser = common::width_arg)]
+    pub critic_hidden: usize,
+    /// Evaluate the actors greedy and sampled on the selection seeds every
+    /// this many updates (and after the last).
+    #[arg(long, default_value_t = MappoConfig::default().select_every, value_parser = common::positive_count_arg)]
+    pub select_every: usize,
+    /// Held-out seeds of the closing report (from 0).
+    #[arg(long, default_value_t = MappoConfig::default().test_seeds, value_parser = common::seeds_arg)]
+    pub held_out_seeds: usize,
+}
+
+impl MappoArgs {
+    /// The MAPPO configuration of these flags and the shared ones of `a`
+    /// (`--eval-seeds`: the selection seeds, default 20).
+    pub fn config(&self, a: &TrainArgs) -> MappoConfig {
+        let d = MappoConfig::default();
+        MappoConfig {
+            updates: self.updates,
+            episodes_per_update: self.episodes_per_update,
+            warm: self.warm.clone(),
+            horizon_s: self.horizon_s,
+            lambda_s: self.lambda_s,
+            lr: self.ppo_lr,
+            clip: self.ppo_clip,
+            epochs: self.ppo_epochs,
+            minibatches: self.ppo_minibatches,
+            entropy: self.ppo_entropy,
+            max_grad_norm: Some(self.ppo_max_grad_norm),
+            target_kl: (self.target_kl > 0.0).then_some(self.target_kl),
+            critic_warmup_epochs: self.critic_warmup_epochs,
+            actor_hidden: self.actor_hidden,
+            critic_hidden: self.critic_hidden,
+            select_every: self.select_every,
+            select_seeds: a.eval_seeds.unwrap_or(d.select_seeds),
+            test_seeds: self.held_out_seeds,
+            seed: a.seed,
+            ..d
+        }
+    }
+}
+
 /// A recipe's configuration as its checkpoints store it.
 pub trait RecipeConfig: Serialize {
     /// The recipe whose configuration it is.
@@ -399,6 +500,10 @@ impl RecipeConfig for SearchRecipe {
 
 impl RecipeConfig for TrainConfig {
     const RECIPE: Recipe = Recipe::Paper;
+}
+
+impl RecipeConfig for MappoConfig {
+    const RECIPE: Recipe = Recipe::Mappo;
 }
 
 /// The `mhs-des train` line that gives `config` (defaults left out; no

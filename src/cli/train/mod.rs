@@ -25,6 +25,8 @@ pub enum Trained {
     Paper(Box<TrainReport>),
     /// `--recipe search`.
     Search(Box<Learned>),
+    /// `--recipe mappo`.
+    Mappo(Box<crate::learn::mappo::checkpoint::MappoModel>),
 }
 
 /// `mhs-des train`: runs the chosen recipe (clap has refused the other
@@ -41,6 +43,12 @@ pub fn train_cmd(a: &TrainArgs) -> anyhow::Result<Trained> {
     match &a.recipe {
         RecipeArgs::Search(s) => search_cmd(a, s).map(|l| Trained::Search(Box::new(l))),
         RecipeArgs::Paper(p) => paper_cmd(a, p).map(|r| Trained::Paper(Box::new(r))),
+        RecipeArgs::Mappo(m) => {
+            let plant = load_plant(a)?;
+            let out = a.out_path(&plant);
+            super::mappo::mappo_cmd(&plant, &m.config(a), &out, a.resume, &a.run)
+                .map(|m| Trained::Mappo(Box::new(m)))
+        }
     }
 }
 
@@ -89,10 +97,10 @@ fn search_cmd(a: &TrainArgs, s: &SearchArgs) -> anyhow::Result<Learned> {
     };
     let on_episode = || pb.inc(1);
     let log_path = out.with_extension("progress.jsonl");
-    let (mut log, done) = if s.resume && log_path.exists() {
+    let (mut log, done) = if a.resume && log_path.exists() {
         ProgressLog::resume(&log_path, &plant, &cfg)?
     } else {
-        if s.resume {
+        if a.resume {
             // Killed before its first line: nothing was done yet.
             eprintln!(
                 "no progress log {} yet: starting from the beginning",
@@ -164,6 +172,11 @@ fn paper_cmd(a: &TrainArgs, p: &PaperArgs) -> anyhow::Result<TrainReport> {
     // CANDLE_NUM_THREADS wins. Results are the same bits either way.
     if std::env::var_os("CANDLE_NUM_THREADS").is_none() {
         std::env::set_var("CANDLE_NUM_THREADS", "1");
+    }
+    if a.resume {
+        anyhow::bail!(
+            "--resume: --recipe paper does not resume (the search and mappo recipes do); run it again"
+        );
     }
     let plant = load_plant(a)?;
     let out = a.out_path(&plant);

@@ -114,7 +114,7 @@ pub struct MappoModel {
 }
 
 /// Whether `bytes` are a safetensors file whose metadata says [`FORMAT`].
-pub(crate) fn is_mappo(bytes: &[u8]) -> bool {
+pub fn is_mappo(bytes: &[u8]) -> bool {
     read_header(bytes)
         .ok()
         .and_then(|(_, json)| serde_json::from_str::<serde_json::Value>(&json).ok())

@@ -96,6 +96,10 @@ impl ValueNorm {
     }
 }
 
+/// Per class (incoming, junction): each decision's advantage, return and
+/// value before the update.
+type ClassTargets = [(Vec<f32>, Vec<f32>, Vec<f32>); 2];
+
 /// One class's samples of a batch as tensors, with their advantages and
 /// returns.
 struct ClassBatch {
@@ -295,12 +299,8 @@ impl Learner {
 
     /// Advantages and returns of every decision of `eps`, per class, in
     /// the order of the episodes and then of each class's samples.
-    fn advantages(
-        &self,
-        eps: &[Recording],
-        g: usize,
-    ) -> Result<[(Vec<f32>, Vec<f32>, Vec<f32>); 2], MappoError> {
-        let mut out: [(Vec<f32>, Vec<f32>, Vec<f32>); 2] = Default::default();
+    fn advantages(&self, eps: &[Recording], g: usize) -> Result<ClassTargets, MappoError> {
+        let mut out: ClassTargets = Default::default();
         let (tau, tau_l) = (self.cfg.horizon_s, self.cfg.lambda_s);
         for ep in eps {
             let vals = [

@@ -2,7 +2,7 @@
 //! every decision in time order, and evaluation episodes.
 //!
 //! Both classes decide through one [`Actor`] each; a recording actor and the
-//! [`Clock`] hook write into one [`Recording`] behind a mutex (uncontended:
+//! `Clock` hook write into one [`Recording`] behind a mutex (uncontended:
 //! one episode runs on one thread), so the decisions of every agent land in
 //! one sequence in the order the plant saw them. That sequence is what the
 //! returns run along (`ppo`): the plant's completions between one decision
