@@ -238,3 +238,67 @@ fn the_mappo_recipe_from_the_command_line() {
     assert_eq!(bad.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("--episodes belongs to --recipe paper"));
 }
+
+/// The untrained actors, greedy, are their warm start exactly: on every
+/// seed their episode has the heuristic's throughput (High or Medium at the
+/// incoming points, the junction rule at the junctions).
+#[test]
+fn the_untrained_actors_are_the_tuned_heuristic() {
+    use mhs_des::decision::AgentClass;
+    use mhs_des::learn::mappo::nets::FastActors;
+    use mhs_des::learn::mappo::rollout::evaluate;
+    use mhs_des::policy::Heuristic;
+    use mhs_des::registry::PolicySpec;
+    for (layout, word) in [("ring4.ron", "medium"), ("family_ring3a.ron", "high")] {
+        let p = plant(layout);
+        let cfg = MappoConfig::default();
+        let sizes = mhs_des::learn::mappo::train::sizes_of(&p, &cfg);
+        let (actors, _) = sizes.init(cfg.seed);
+        let fast = Arc::new(FastActors::new(&actors).unwrap());
+        let h = Heuristic::parse(word, &*p).unwrap();
+        let seeds: Vec<u64> = (0..4).collect();
+        let warm = mhs_des::learn::mappo::Warm::Heuristic(h);
+        let got = evaluate(&p, &fast, &warm, false, &seeds, &|| {}).unwrap();
+        let want: Vec<u64> = seeds
+            .iter()
+            .map(|&s| {
+                let mut i = PolicySpec::parse(word, &p)
+                    .unwrap()
+                    .build(&p, AgentClass::Incoming)
+                    .unwrap();
+                let mut j = PolicySpec::parse("rule", &p)
+                    .unwrap()
+                    .build(&p, AgentClass::Junction)
+                    .unwrap();
+                mhs_des::sim::episode::run_episode(&p, s, i.as_mut(), j.as_mut()).throughput
+            })
+            .collect();
+        assert_eq!(
+            got, want,
+            "{layout}: the untrained greedy actors are not {word}"
+        );
+    }
+    // Started from the search recipe's shipped actors (`--warm FILE`),
+    // they are those actors.
+    let p = plant("ring4.ron");
+    let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("policies/ring4/marl.safetensors");
+    let m = mhs_des::learn::search::model::ScorerModel::load(&file).unwrap();
+    let cfg = MappoConfig::default();
+    let (actors, _) = mhs_des::learn::mappo::train::sizes_of(&p, &cfg).init(cfg.seed);
+    let fast = Arc::new(FastActors::new(&actors).unwrap());
+    let warm = mhs_des::learn::mappo::Warm::Scorer(m.weights.clone());
+    let seeds: Vec<u64> = (0..4).collect();
+    let got = evaluate(&p, &fast, &warm, false, &seeds, &|| {}).unwrap();
+    let want: Vec<u64> = seeds
+        .iter()
+        .map(|&s| {
+            let mut a = m.policy(&p).unwrap();
+            let mut b = m.policy(&p).unwrap();
+            mhs_des::sim::episode::run_episode(&p, s, &mut a, &mut b).throughput
+        })
+        .collect();
+    assert_eq!(
+        got, want,
+        "the untrained actors are not the search checkpoint's"
+    );
+}

@@ -115,7 +115,7 @@ impl ScorerShape {
 
 /// The weights of both actors, one `Vec` per tensor of
 /// [`ScorerShape::tensors`], in that order.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ScorerWeights {
     /// The sizes.
     pub shape: ScorerShape,

@@ -409,9 +409,11 @@ pub struct MappoArgs {
     /// Episodes collected in parallel per update.
     #[arg(long, default_value_t = MappoConfig::default().episodes_per_update, value_parser = common::positive_count_arg)]
     pub episodes_per_update: usize,
-    /// The heuristic the actors start as: best (the better of tuned High
-    /// and tuned Medium on the selection seeds), high or medium.
-    #[arg(long, default_value_t = MappoConfig::default().warm, value_parser = ["best", "high", "medium"])]
+    /// What the actors start as: best (the better of tuned High and tuned
+    /// Medium on the selection seeds), high, medium, or a search-recipe
+    /// checkpoint of the plant (FILE.safetensors: does PPO add to the
+    /// search?).
+    #[arg(long, default_value_t = MappoConfig::default().warm)]
     pub warm: String,
     /// Time constant of the discount, in seconds of plant time.
     #[arg(long, default_value_t = MappoConfig::default().horizon_s, value_parser = common::positive_seconds_arg)]

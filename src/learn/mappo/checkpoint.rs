@@ -10,7 +10,7 @@ use super::nets::{FastActors, Params, Sizes};
 use super::ppo::ValueNorm;
 use super::rollout::Actor;
 use super::train::{Candidate, CurveRow};
-use super::MappoConfig;
+use super::{MappoConfig, Warm};
 use crate::decision::{AgentClass, DispatchPolicy};
 use crate::learn::checkpoint::{
     checksum_of, corrupt_in, f32_safetensors, read_bytes, read_header, read_meta, save_bytes,
@@ -19,7 +19,6 @@ use crate::learn::checkpoint::{
 use crate::learn::search::model::Comparison;
 use crate::learn::{MarlError, Result};
 use crate::model::plant::Plant;
-use crate::policy::Heuristic;
 use safetensors::Dtype;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -82,9 +81,10 @@ pub struct MappoMeta {
     pub junction_features: Vec<String>,
     /// What the actors read ([`OBSERVATION`]).
     pub observation: String,
-    /// The warm-start heuristic, with the constants it was tuned to: its
-    /// picks are a feature, so it is served with the actors.
-    pub warm: Heuristic,
+    /// The warm start, with the constants it was tuned to (or the search
+    /// checkpoint's weights): its choices are features, so it is served
+    /// with the actors.
+    pub warm: Warm,
     /// Its word.
     pub warm_word: String,
     /// How the actors are served.
@@ -134,7 +134,7 @@ impl MappoModel {
         sizes: Sizes,
         actors: Params,
         critic: Params,
-        (warm, warm_word): (Heuristic, String),
+        (warm, warm_word): (Warm, String),
         serve: Serve,
         config: MappoConfig,
         record: MappoRecord,
@@ -291,13 +291,15 @@ impl MappoModel {
     /// served as the checkpoint says.
     pub fn policy(&self, plant: &Plant, _class: AgentClass) -> Result<Box<dyn DispatchPolicy>> {
         self.check_plant(plant)?;
-        Ok(Box::new(Actor::new(
+        let a = Actor::new(
             plant,
             self.fast.clone(),
-            self.meta.warm,
+            &self.meta.warm,
             self.meta.serve == Serve::Sampled,
             None,
-        )))
+        )
+        .map_err(|e| MarlError::Internal(e.to_string()))?;
+        Ok(Box::new(a))
     }
 
     /// A display name: `mappo(<file stem>)`.

@@ -46,6 +46,18 @@ pub enum MappoError {
     Stopped(usize),
 }
 
+/// What the actors start as, and whose choices they read (the pick and
+/// sign columns of [`features`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum Warm {
+    /// A tuned heuristic at the incoming points, the junction rule at the
+    /// junctions.
+    Heuristic(crate::policy::Heuristic),
+    /// A search-recipe checkpoint's rule-shaped actors at both (`--warm
+    /// FILE`).
+    Scorer(crate::policy::scorer::ScorerWeights),
+}
+
 /// Every setting of a MAPPO run. Its [`Default`] is the recipe: CleanRL's
 /// defaults where they apply, the rest measured (`docs/results.md`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -55,8 +67,9 @@ pub struct MappoConfig {
     pub updates: usize,
     /// Episodes collected (in parallel) per update.
     pub episodes_per_update: usize,
-    /// The warm start: `high`, `medium` (the plant's tuned constants), or
-    /// `best` (whichever of the two scores higher on the selection seeds).
+    /// The warm start: `high`, `medium` (the plant's tuned constants),
+    /// `best` (whichever of the two scores higher on the selection seeds),
+    /// or a search-recipe checkpoint's file (its rule-shaped actors).
     pub warm: String,
     /// Time constant of the discount, in seconds of plant time.
     pub horizon_s: f64,

@@ -11,9 +11,11 @@
 
 use super::features::{Features, FI, FJ};
 use super::nets::FastActors;
+use super::{MappoError, Warm};
 use crate::decision::{AgentClass, Decision, DispatchPolicy, Pending};
 use crate::learn::fast::{masked_argmax, masked_softmax, sample};
 use crate::model::plant::{Plant, Tick};
+use crate::policy::scorer::Scorer;
 use crate::policy::Heuristic;
 use crate::rng::{Stream, Streams};
 use crate::sim::engine::Sim;
@@ -79,12 +81,46 @@ pub struct Recording {
     pub end_global: Vec<f32>,
 }
 
+/// The warm start as it decides: its incoming pick and its junction
+/// choice, which the actor reads.
+#[derive(Clone)]
+enum Decider {
+    Heuristic(Heuristic),
+    Scorer(Box<Scorer>),
+}
+
+impl Decider {
+    fn new(plant: &Plant, w: &Warm) -> Result<Decider, MappoError> {
+        Ok(match w {
+            Warm::Heuristic(h) => Decider::Heuristic(*h),
+            Warm::Scorer(s) => Decider::Scorer(Box::new(
+                Scorer::new(plant, s.clone(), "warm")
+                    .map_err(|e| MappoError::Config(format!("--init: {e}")))?,
+            )),
+        })
+    }
+
+    fn incoming(&mut self, d: &Decision<'_>, rng: &mut Stream) -> u32 {
+        match self {
+            Decider::Heuristic(h) => h.decide(d, rng),
+            Decider::Scorer(s) => s.decide(d, rng),
+        }
+    }
+
+    fn cross(&mut self, d: &Decision<'_>, rng: &mut Stream) -> bool {
+        match self {
+            Decider::Heuristic(_) => Heuristic::JunctionRule.decide(d, rng) == 1,
+            Decider::Scorer(s) => s.decide(d, rng) == 1,
+        }
+    }
+}
+
 /// The class actor of a MAPPO policy: logits from the shared network,
 /// argmax or a sample, and (training) a record of each decision.
 pub struct Actor<'a> {
     nets: Arc<FastActors>,
     feats: Features,
-    warm: Heuristic,
+    warm: Decider,
     sample: bool,
     record: Option<&'a Mutex<Recording>>,
     h: Vec<f32>,
@@ -95,20 +131,20 @@ pub struct Actor<'a> {
 }
 
 impl<'a> Actor<'a> {
-    /// An actor over `nets` for `plant`; `warm` is the incoming heuristic
-    /// the actor started as (its pick is a feature); `sample` draws actions
-    /// from the policy instead of taking the argmax; `record` stores every
-    /// decision.
+    /// An actor over `nets` for `plant`; `warm` is what the actor started
+    /// as (its choices are features); `sample` draws actions from the
+    /// policy instead of taking the argmax; `record` stores every decision.
     pub fn new(
         plant: &Plant,
         nets: Arc<FastActors>,
-        warm: Heuristic,
+        warm: &Warm,
         sample: bool,
         record: Option<&'a Mutex<Recording>>,
-    ) -> Actor<'a> {
+    ) -> Result<Actor<'a>, MappoError> {
         let feats = Features::new(plant);
         let ns = feats.storages();
-        Actor {
+        let warm = Decider::new(plant, warm)?;
+        Ok(Actor {
             h: nets.scratch(),
             nets,
             warm,
@@ -119,12 +155,12 @@ impl<'a> Actor<'a> {
             global: vec![0.0; feats.global_len()],
             feats,
             name: format!("mappo({})", if sample { "sampled" } else { "greedy" }),
-        }
+        })
     }
 
     fn incoming(&mut self, d: &Decision<'_>, rng: &mut Stream) -> u32 {
         let local = d.pending.local as usize;
-        let pick = self.warm.decide(d, rng);
+        let pick = self.warm.incoming(d, rng);
         let ns = self.feats.storages();
         self.feats
             .incoming_rows(&d.view, local, pick, &mut self.rows[..ns * FI]);
@@ -144,8 +180,7 @@ impl<'a> Actor<'a> {
 
     fn junction(&mut self, d: &Decision<'_>, rng: &mut Stream) -> u32 {
         let v = &d.view;
-        let jn = &v.plant.junctions[d.pending.local as usize];
-        let cross = v.loop_pallets[jn.other_loop.index()] < v.loop_pallets[jn.loop_id.index()];
+        let cross = self.warm.cross(d, rng);
         self.feats
             .junction_row(v, d.pending.local as usize, cross, &mut self.rows[..FJ]);
         let z = self.nets.junction_logit(&self.rows[..FJ], &mut self.h);
@@ -240,17 +275,17 @@ impl Hooks for Clock<'_> {
 pub fn collect(
     plant: &Arc<Plant>,
     nets: &Arc<FastActors>,
-    warm: Heuristic,
+    warm: &Warm,
     seed: u64,
-) -> Recording {
+) -> Result<Recording, MappoError> {
     let rec = Mutex::new(Recording {
         seed,
         ..Recording::default()
     });
     let mut sim = Sim::new(plant.clone(), seed);
     {
-        let mut inc = Actor::new(plant, nets.clone(), warm, true, Some(&rec));
-        let mut jun = Actor::new(plant, nets.clone(), warm, true, Some(&rec));
+        let mut inc = Actor::new(plant, nets.clone(), warm, true, Some(&rec))?;
+        let mut jun = Actor::new(plant, nets.clone(), warm, true, Some(&rec))?;
         let mut clock = Clock {
             rec: &rec,
             feats: Features::new(plant),
@@ -259,17 +294,17 @@ pub fn collect(
         let mut rng = Streams::new(seed).policy();
         drive(&mut sim, &mut inc, &mut jun, &mut rng, &mut clock);
     }
-    rec.into_inner().unwrap_or_else(|e| e.into_inner())
+    Ok(rec.into_inner().unwrap_or_else(|e| e.into_inner()))
 }
 
 /// Training episodes on `seeds`, in parallel, in seed order.
 pub fn collect_all(
     plant: &Arc<Plant>,
     nets: &Arc<FastActors>,
-    warm: Heuristic,
+    warm: &Warm,
     seeds: &[u64],
     tick: &(dyn Fn() + Sync),
-) -> Vec<Recording> {
+) -> Result<Vec<Recording>, MappoError> {
     seeds
         .par_iter()
         .map(|&s| {
@@ -285,19 +320,19 @@ pub fn collect_all(
 pub fn evaluate(
     plant: &Arc<Plant>,
     nets: &Arc<FastActors>,
-    warm: Heuristic,
+    warm: &Warm,
     sample: bool,
     seeds: &[u64],
     tick: &(dyn Fn() + Sync),
-) -> Vec<u64> {
+) -> Result<Vec<u64>, MappoError> {
     seeds
         .par_iter()
         .map(|&s| {
-            let mut inc = Actor::new(plant, nets.clone(), warm, sample, None);
-            let mut jun = Actor::new(plant, nets.clone(), warm, sample, None);
+            let mut inc = Actor::new(plant, nets.clone(), warm, sample, None)?;
+            let mut jun = Actor::new(plant, nets.clone(), warm, sample, None)?;
             let t = crate::sim::episode::run_episode(plant, s, &mut inc, &mut jun).throughput;
             tick();
-            t
+            Ok(t)
         })
         .collect()
 }

@@ -16,7 +16,7 @@ use super::features::Features;
 use super::nets::{is_critic, FastActors, Params, Sizes, Trainable};
 use super::ppo::{AdamState, Learner, UpdateStats, ValueNorm};
 use super::rollout::{collect_all, evaluate};
-use super::{MappoConfig, MappoError, SELECT_SEED_BASE, TRAIN_SEED_BASE};
+use super::{MappoConfig, MappoError, Warm, SELECT_SEED_BASE, TRAIN_SEED_BASE};
 use crate::model::plant::Plant;
 use crate::policy::Heuristic;
 use crate::rng::Stream;
@@ -69,7 +69,8 @@ pub struct Candidate {
 pub struct State {
     /// Updates done.
     pub update: usize,
-    /// The warm-start heuristic's word (`high`, `medium`).
+    /// The warm start's word (`high`, `medium`, or a search checkpoint's
+    /// file).
     pub warm_word: String,
     /// The actors now.
     pub actors: Params,
@@ -95,8 +96,8 @@ pub struct State {
 pub struct Outcome {
     /// The state at the end.
     pub state: State,
-    /// The warm-start heuristic (its picks are a feature: served with it).
-    pub warm: Heuristic,
+    /// The warm start (its choices are features: served with it).
+    pub warm: Warm,
     /// The network sizes.
     pub sizes: Sizes,
     /// Wall seconds of this process's part of the run.
@@ -120,16 +121,28 @@ fn mean(xs: &[u64]) -> f64 {
     xs.iter().sum::<u64>() as f64 / xs.len().max(1) as f64
 }
 
-/// The warm start: `word`, or the better of tuned High and Medium on the
-/// selection seeds for `best`.
+/// The warm start of `word`: `high` or `medium`, `best` (the better of
+/// tuned High and Medium on the selection seeds), or a search-recipe
+/// checkpoint's file. Returns it with the word it settled on.
 fn warm_start(
     plant: &Arc<Plant>,
     word: &str,
     select: &[u64],
     tick: &(dyn Fn() + Sync),
-) -> Result<(Heuristic, String), MappoError> {
+) -> Result<(Warm, String), MappoError> {
+    if !["best", "high", "medium"].contains(&word) {
+        let m = crate::learn::search::model::ScorerModel::load(std::path::Path::new(word))
+            .and_then(|m| m.check_plant(plant).map(|_| m))
+            .map_err(|e| {
+                MappoError::Config(format!(
+                    "--warm {word}: not best, high, medium or a search-recipe checkpoint of this plant: {e}"
+                ))
+            })?;
+        return Ok((Warm::Scorer(m.weights), word.to_string()));
+    }
     if word != "best" {
-        return Ok((Heuristic::parse(word, &**plant)?, word.to_string()));
+        let h = Heuristic::parse(word, &**plant)?;
+        return Ok((Warm::Heuristic(h), word.to_string()));
     }
     let mut best: Option<(f64, Heuristic, &str)> = None;
     for w in ["high", "medium"] {
@@ -140,7 +153,7 @@ fn warm_start(
         }
     }
     let (_, h, w) = best.ok_or_else(|| MappoError::Config("no warm start".into()))?;
-    Ok((h, w.to_string()))
+    Ok((Warm::Heuristic(h), w.to_string()))
 }
 
 /// The network sizes of `cfg` on `plant`.
@@ -171,24 +184,24 @@ fn check(cfg: &MappoConfig) -> Result<(), MappoError> {
 /// Greedy and sampled means of `fast` on the selection seeds.
 struct Judge<'a> {
     plant: &'a Arc<Plant>,
-    warm: Heuristic,
+    warm: Warm,
     select: Vec<u64>,
     tick: &'a (dyn Fn() + Sync),
 }
 
 impl Judge<'_> {
-    fn both(&self, fast: &Arc<FastActors>, st: &mut State, params: &Params) -> [f64; 2] {
+    fn both(
+        &self,
+        fast: &Arc<FastActors>,
+        st: &mut State,
+        params: &Params,
+    ) -> Result<[f64; 2], MappoError> {
         st.episodes += 2 * self.select.len();
-        let e = [false, true].map(|s| {
-            mean(&evaluate(
-                self.plant,
-                fast,
-                self.warm,
-                s,
-                &self.select,
-                self.tick,
-            ))
-        });
+        let mut e = [0.0; 2];
+        for (k, s) in [false, true].into_iter().enumerate() {
+            let xs = evaluate(self.plant, fast, &self.warm, s, &self.select, self.tick)?;
+            e[k] = mean(&xs);
+        }
         for (s, &m) in [false, true].iter().zip(&e) {
             let c = Candidate {
                 update: st.update,
@@ -201,7 +214,7 @@ impl Judge<'_> {
             }
             st.candidates.push(c);
         }
-        e
+        Ok(e)
     }
 }
 
@@ -221,13 +234,10 @@ pub fn train(
     let feats = Features::new(plant);
     let select = seeds(SELECT_SEED_BASE, cfg.select_seeds);
     let sizes = sizes_of(plant, cfg);
-    let (warm, warm_word) = match &resume {
-        Some(s) => (
-            Heuristic::parse(&s.warm_word, &**plant)?,
-            s.warm_word.clone(),
-        ),
-        None => warm_start(plant, &cfg.warm, &select, on_episode)?,
-    };
+    let word = resume
+        .as_ref()
+        .map_or(cfg.warm.as_str(), |s| s.warm_word.as_str());
+    let (warm, warm_word) = warm_start(plant, word, &select, on_episode)?;
     let judge = Judge {
         plant,
         warm,
@@ -257,7 +267,7 @@ pub fn train(
             };
             // The warm start is a candidate: greedy, it is the heuristic.
             let (fast, params) = (Arc::new(FastActors::new(&st.actors)?), st.actors.clone());
-            judge.both(&fast, &mut st, &params);
+            judge.both(&fast, &mut st, &params)?;
             st
         }
     };
@@ -276,7 +286,7 @@ pub fn train(
         let t = Instant::now();
         let base = TRAIN_SEED_BASE + cfg.seed * 1_000_003 + (u * cfg.episodes_per_update) as u64;
         let train_seeds = seeds(base, cfg.episodes_per_update);
-        let eps = collect_all(plant, &fast, warm, &train_seeds, on_episode);
+        let eps = collect_all(plant, &fast, &judge.warm, &train_seeds, on_episode)?;
         let collect_s = t.elapsed().as_secs_f64();
         st.episodes += eps.len();
         let mut rng =
@@ -302,7 +312,7 @@ pub fn train(
         let evaluate_now = st.update % cfg.select_every.max(1) == 0 || st.update == cfg.updates;
         let eval = if evaluate_now {
             let params = st.actors.clone();
-            Some(judge.both(&fast, &mut st, &params))
+            Some(judge.both(&fast, &mut st, &params)?)
         } else {
             None
         };
@@ -319,7 +329,7 @@ pub fn train(
     }
     Ok(Outcome {
         state: st,
-        warm,
+        warm: judge.warm,
         sizes,
         seconds: t0.elapsed().as_secs_f64(),
     })
@@ -335,7 +345,7 @@ pub fn held_out(
 ) -> Result<Vec<crate::learn::search::model::Comparison>, MappoError> {
     let s = seeds(0, test);
     let fast = Arc::new(FastActors::new(&o.state.kept_actors)?);
-    let xs = evaluate(plant, &fast, o.warm, o.state.kept.sampled, &s, on_episode);
+    let xs = evaluate(plant, &fast, &o.warm, o.state.kept.sampled, &s, on_episode)?;
     let mut out = Vec::new();
     for w in ["high", "medium"] {
         let h = Heuristic::parse(w, &**plant)?;
