@@ -48,6 +48,8 @@
 //! (allocates). [`Env`] is `Send`, so one per worker thread runs episodes in
 //! parallel.
 
+pub mod features;
+
 use crate::decision::{AgentClass, DispatchPolicy, Pending, View};
 use crate::model::plant::{Plant, Tick};
 use crate::rng::{Stream, Streams};

@@ -23,40 +23,12 @@
 //! Deciding allocates nothing and needs no observation vector.
 
 use crate::decision::{AgentClass, Decision, DispatchPolicy};
-use crate::model::plant::{Plant, Tick};
+use crate::env::features::{junction_row, Features, INCOMING_SCALE, JUNCTION_SCALE, NI, NJ};
+use crate::model::plant::Plant;
 use crate::rng::Stream;
 use serde::{Deserialize, Serialize};
 
-/// Features of an incoming agent's score of one storage, in order.
-pub const INCOMING_FEATURES: [&str; 6] = [
-    "in",
-    "out",
-    "travel_10s",
-    "loop_in",
-    "other_loop",
-    "loop_pallets_100",
-];
-
-/// Scale of each incoming feature at the residual network's input, so that
-/// every input is of order one on the shipped plants.
-pub(crate) const INCOMING_SCALE: [f64; 6] = [0.25, 0.25, 0.1, 0.1, 1.0, 1.0];
-
-/// Features of a junction's score, in order. The first has the fixed weight
-/// 1 (the junction rule is "cross when own - other > 0").
-pub const JUNCTION_FEATURES: [&str; 4] = [
-    "own_minus_other",
-    "demand_other_minus_own",
-    "x_other",
-    "x_own",
-];
-
-/// Scale of each junction feature at the residual network's input.
-pub(crate) const JUNCTION_SCALE: [f64; 4] = [0.05, 0.1, 0.1, 0.1];
-
-/// Incoming features per storage.
-pub(crate) const NI: usize = INCOMING_FEATURES.len();
-/// Junction features.
-pub(crate) const NJ: usize = JUNCTION_FEATURES.len();
+pub use crate::env::features::{INCOMING_FEATURES, JUNCTION_FEATURES};
 
 /// Sizes of a [`ScorerWeights`]: the plant's storages and junctions and the
 /// residual networks' hidden width.
@@ -248,61 +220,13 @@ fn residual(w0: &[f32], c: &[f32], v: &[f32], x: &[f64]) -> f64 {
     out
 }
 
-/// The incoming features of storage `k` seen from an incoming point:
-/// In(k), Out(k), `travel` ticks in units of 10 s, In of k's loop, 1 if k is
-/// on another loop, pallets on k's loop / 100.
-pub(crate) fn incoming_row(
-    v: &crate::decision::View<'_>,
-    k: usize,
-    loop_in: f64,
-    travel: Tick,
-    other_loop: bool,
-) -> [f64; NI] {
-    let l = v.plant.points[v.plant.storages[k]].loop_id.index();
-    [
-        v.in_s[k] as f64,
-        v.out_s[k] as f64,
-        travel as f64 / 100.0,
-        loop_in,
-        f64::from(other_loop),
-        v.loop_pallets[l] as f64 / 100.0,
-    ]
-}
-
-/// The junction features of junction `local`: pallets on its loop less on
-/// the other, the other loop's demand for empties less its own (retrievals
-/// waiting for a pallet less the loaded pallets that will free one), X of
-/// the other loop and of its own.
-pub(crate) fn junction_row(v: &crate::decision::View<'_>, local: usize) -> [f64; NJ] {
-    let p = v.plant;
-    let jn = &p.junctions[local];
-    let (own, other) = (jn.loop_id.index(), jn.other_loop.index());
-    let demand = |l: usize| -> f64 {
-        p.loops[l]
-            .storages
-            .iter()
-            .map(|&k| v.out_s[k as usize] as f64 - v.in_s[k as usize] as f64)
-            .sum()
-    };
-    [
-        v.loop_pallets[own] as f64 - v.loop_pallets[other] as f64,
-        demand(other) - demand(own),
-        v.loop_in(other) as f64,
-        v.loop_in(own) as f64,
-    ]
-}
-
 /// Rule-shaped actors for both classes as a [`DispatchPolicy`].
 #[derive(Debug, Clone)]
 pub struct Scorer {
     w: ScorerWeights,
     residual: bool,
-    /// `[incoming][storage]`: travel ticks, `Tick::MAX` when unreachable.
-    travel: Vec<Tick>,
-    /// `[incoming][storage]`: the storage is on another loop.
-    other: Vec<bool>,
-    /// Scratch: In of each loop at the current decision.
-    loop_in: Vec<f64>,
+    /// The plant's tables behind the features, and scratch.
+    feats: Features,
     name: String,
 }
 
@@ -317,22 +241,10 @@ impl Scorer {
                 got: w.shape.storages + w.shape.junctions,
             });
         }
-        let mut travel = Vec::new();
-        let mut other = Vec::new();
-        for &i in &plant.incoming {
-            let ip = &plant.points[i];
-            for &s in &plant.storages {
-                let pt = &plant.points[s];
-                travel.push(plant.distance(ip.node, pt.node));
-                other.push(pt.loop_id != ip.loop_id);
-            }
-        }
         Ok(Scorer {
             residual: w.has_residual(),
             w,
-            travel,
-            other,
-            loop_in: vec![0.0; plant.loops.len()],
+            feats: Features::new(plant),
             name: name.to_string(),
         })
     }
@@ -354,16 +266,10 @@ impl Scorer {
     }
 
     /// The score of storage `k` for incoming agent `local` (lower is
-    /// better), `None` when `k` is unreachable from it. The scratch
-    /// `loop_in` must hold the current In of each loop.
+    /// better), `None` when `k` is unreachable from it. The features'
+    /// scratch must hold the current In of each loop (`read_loops`).
     fn incoming_score(&self, v: &crate::decision::View<'_>, local: usize, k: usize) -> Option<f64> {
-        let ns = self.w.shape.storages;
-        let travel = self.travel[local * ns + k];
-        if travel == Tick::MAX {
-            return None;
-        }
-        let l = v.plant.points[v.plant.storages[k]].loop_id.index();
-        let f = incoming_row(v, k, self.loop_in[l], travel, self.other[local * ns + k]);
+        let f = self.feats.incoming_raw(v, local, k)?;
         let ts = &self.w.tensors;
         let mut s = f64::from(ts[t::IN_BIAS][k]);
         for (&w, &x) in ts[t::IN_LINEAR].iter().zip(&f) {
@@ -413,9 +319,7 @@ impl DispatchPolicy for Scorer {
         match d.pending.class {
             AgentClass::Junction => u32::from(self.junction_margin(v, local) > 0.0),
             AgentClass::Incoming => {
-                for (l, x) in self.loop_in.iter_mut().enumerate() {
-                    *x = v.loop_in(l) as f64;
-                }
+                self.feats.read_loops(v);
                 let mut best = (f64::INFINITY, 0u32);
                 for k in 0..self.w.shape.storages {
                     if let Some(s) = self.incoming_score(v, local, k) {

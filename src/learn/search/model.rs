@@ -394,7 +394,7 @@ pub(crate) fn shipped_for(plant: &Plant) -> Result<Option<ScorerModel>> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::policy::scorer::INCOMING_SCALE;
+    use crate::env::features::INCOMING_SCALE;
 
     fn record() -> ScorerRecord {
         ScorerRecord {

@@ -5,9 +5,9 @@
 
 use super::{Base, HeadroomError, TRAIN_SEED_BASE};
 use crate::decision::{AgentClass, Decision, DispatchPolicy};
+use crate::env::features::junction_row;
 use crate::learn::cem::{Cem, CemConfig};
 use crate::model::plant::{Plant, Tick};
-use crate::policy::scorer::junction_row;
 use crate::progress::Meter;
 use crate::resume::Cells;
 use crate::rng::Stream;
