@@ -282,3 +282,35 @@ impl Features {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::sync::Arc;
+
+    #[test]
+    fn rows_at_a_stride_are_the_packed_rows_and_leave_the_gaps_alone() {
+        let plant = Arc::new(Plant::three_loop());
+        let mut sim = Sim::new(plant.clone(), 3);
+        let mut f = Features::new(&plant);
+        let ns = f.storages();
+        let (mut packed, mut wide) = (vec![0.0; ns * NI], vec![7.0; ns * (NI + 2)]);
+        for _ in 0..500 {
+            let pd = sim.next_decision().unwrap();
+            if pd.class == AgentClass::Incoming {
+                let v = sim.view();
+                let local = pd.local as usize;
+                f.incoming_obs(&v, local, &mut packed);
+                f.incoming_rows(&v, local, NI + 2, &mut wide);
+                for k in 0..ns {
+                    let w = &wide[k * (NI + 2)..(k + 1) * (NI + 2)];
+                    assert_eq!(&w[..NI], &packed[k * NI..(k + 1) * NI]);
+                    assert_eq!(&w[NI..], &[7.0, 7.0]);
+                    let raw = f.incoming_raw(&v, local, k);
+                    assert_eq!(raw.is_some(), f.mask(local)[k]);
+                }
+            }
+            sim.act(0);
+        }
+    }
+}

@@ -42,9 +42,33 @@
 //! may choose every storage it can reach (all of them on a valid layout,
 //! which the plant compiler checks), a junction agent may stay or cross.
 //!
+//! **Observations.** What [`Env::observe`] and [`Env::observation`] hand
+//! out is chosen once, with [`Env::with_observation`]
+//! ([`Observation`]):
+//!
+//! - [`Observation::Paper`] (the default): the paper's vector of
+//!   docs/semantics.md, `plant.obs_len()` numbers in [0, 1] for every agent
+//!   (45 on three_loop): agent id, In per storage, connector loads, Out - In
+//!   per storage;
+//! - [`Observation::Features`]: what the rule-shaped actors and the MAPPO
+//!   recipe's actors read ([`features`]): an incoming agent gets one row of
+//!   [`features::NI`] = 6 scaled numbers per storage, flattened
+//!   (`storages * 6` numbers: storage k's row at `6k..6k + 6`; zeros for a
+//!   storage it cannot reach), a junction the [`features::NJ`] = 4 scaled
+//!   numbers of its two loops. The two classes differ in size
+//!   ([`Env::obs_len`]; 120 and 4 on three_loop), and every incoming row has
+//!   the same meaning on every plant, so one network per class serves any
+//!   plant.
+//!
+//! Either way [`Env::state`] writes the global state for a centralised
+//! critic ([`features::Features::global`]: the paper's observation without
+//! the agent id, pallets per loop, the time elapsed, who decides;
+//! [`Env::state_len`] numbers, 58 on three_loop).
+//!
 //! Cost: [`Env::step`] is one engine run to the next decision (about 1.5 µs
 //! on three_loop) and allocates nothing; [`Env::observe`] is
-//! O(storages + junctions); [`Env::reset`] builds a fresh engine
+//! O(storages + junctions) (an incoming agent's features: O(storages x
+//! storages per loop)); [`Env::reset`] builds a fresh engine
 //! (allocates). [`Env`] is `Send`, so one per worker thread runs episodes in
 //! parallel.
 
@@ -54,6 +78,7 @@ use crate::decision::{AgentClass, DispatchPolicy, Pending, View};
 use crate::model::plant::{Plant, Tick};
 use crate::rng::{Stream, Streams};
 use crate::sim::engine::Sim;
+use features::{Features, NJ};
 use std::sync::Arc;
 
 /// Rewards are completions times this factor (the paper's 0.01).
@@ -158,6 +183,60 @@ pub enum EnvError {
     },
 }
 
+/// What an [`Env`]'s agents observe (see the module docs).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub enum Observation {
+    /// The paper's vector: `plant.obs_len()` numbers for every agent.
+    #[default]
+    Paper,
+    /// The actors' features: `storages * 6` numbers for an incoming agent,
+    /// 4 for a junction.
+    Features,
+}
+
+impl Observation {
+    /// Every option, in the order [`Observation::WORDS`] names them.
+    pub const ALL: [Observation; 2] = [Observation::Paper, Observation::Features];
+
+    /// The words [`Observation::parse`] takes.
+    pub const WORDS: [&'static str; 2] = ["paper", "features"];
+
+    /// Its word (`paper`, `features`).
+    pub fn word(self) -> &'static str {
+        match self {
+            Observation::Paper => Self::WORDS[0],
+            Observation::Features => Self::WORDS[1],
+        }
+    }
+
+    /// The option named `word`.
+    pub fn parse(word: &str) -> Result<Observation, UnknownObservation> {
+        Self::ALL
+            .into_iter()
+            .find(|o| o.word() == word)
+            .ok_or_else(|| UnknownObservation(word.to_string()))
+    }
+}
+
+impl std::str::FromStr for Observation {
+    type Err = UnknownObservation;
+
+    fn from_str(s: &str) -> Result<Observation, UnknownObservation> {
+        Observation::parse(s)
+    }
+}
+
+impl std::fmt::Display for Observation {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.word())
+    }
+}
+
+/// A word that names no [`Observation`].
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown observation {0:?}: the choices are \"paper\" (the paper's vector) and \"features\" (the actors' features)")]
+pub struct UnknownObservation(pub String);
+
 /// How an episode stands.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Status {
@@ -212,8 +291,14 @@ pub struct Env {
     /// Throughput at each agent's last decision.
     decided_at: DecisionMarks,
     masks: Vec<Vec<bool>>,
-    /// Observation of the current turn (filled by `next_turn` and `decide`).
+    /// What the agents observe.
+    kind: Observation,
+    /// The tables behind the features and the global state.
+    feats: Features,
+    /// Observation of the current turn (filled by `next_turn`).
     obs: Vec<f32>,
+    /// The paper's observation `decide` hands a policy.
+    ask: Vec<f32>,
     /// The agent whose mask `action_mask` returns.
     cur: usize,
     /// `next_turn` has observed the pending decision already.
@@ -228,15 +313,30 @@ pub struct Env {
 }
 
 impl Env {
-    /// An episode of `plant` on `seed`, run to its first decision.
+    /// An episode of `plant` on `seed`, run to its first decision; the
+    /// agents observe the paper's vector.
     pub fn new(plant: Arc<Plant>, seed: u64) -> Env {
+        Env::with_observation(plant, seed, Observation::Paper)
+    }
+
+    /// An episode of `plant` on `seed`, run to its first decision; the
+    /// agents observe `kind`.
+    pub fn with_observation(plant: Arc<Plant>, seed: u64, kind: Observation) -> Env {
         let n = plant.n_agents();
         let masks = (0..n).map(|a| action_mask(&plant, a)).collect();
+        let feats = Features::new(&plant);
+        let longest = match kind {
+            Observation::Paper => plant.obs_len(),
+            Observation::Features => feats.incoming_len().max(NJ),
+        };
         let mut env = Env {
             sim: Sim::new(plant.clone(), seed),
             rng: Streams::new(seed).policy(),
             seed,
-            obs: vec![0.0; plant.obs_len()],
+            obs: vec![0.0; longest],
+            ask: vec![0.0; plant.obs_len()],
+            kind,
+            feats,
             plant,
             pending: None,
             mark: 0,
@@ -381,18 +481,67 @@ impl Env {
         self.decided_at.since(a, self.mark).is_some()
     }
 
-    /// Writes agent `a`'s observation into `out` (`obs_len` numbers;
-    /// 45 on three_loop; docs/semantics.md).
+    /// What the agents observe.
+    pub fn observation_kind(&self) -> Observation {
+        self.kind
+    }
+
+    /// Numbers in agent `a`'s observation: `plant.obs_len()` for every
+    /// agent with [`Observation::Paper`] (45 on three_loop); with
+    /// [`Observation::Features`] `storages * 6` for an incoming agent (120
+    /// on three_loop) and 4 for a junction.
+    pub fn obs_len(&self, a: usize) -> usize {
+        match self.kind {
+            Observation::Paper => self.plant.obs_len(),
+            Observation::Features if a < self.feats.incoming() => self.feats.incoming_len(),
+            Observation::Features => NJ,
+        }
+    }
+
+    /// The longest observation of any agent.
+    pub fn max_obs_len(&self) -> usize {
+        self.obs.len()
+    }
+
+    /// Writes agent `a`'s observation into `out` (its first
+    /// [`Env::obs_len`]`(a)` numbers; see the module docs).
     pub fn observe(&self, a: usize, out: &mut [f32]) {
-        self.sim.observe(a, out);
+        match self.kind {
+            Observation::Paper => self.sim.observe(a, out),
+            Observation::Features => {
+                let v = self.sim.view();
+                let n_in = self.feats.incoming();
+                if a < n_in {
+                    self.feats.incoming_obs(&v, a, out);
+                } else {
+                    Features::junction_obs(&v, a - n_in, out);
+                }
+            }
+        }
+    }
+
+    /// Numbers in the global state ([`Env::state`]; 58 on three_loop).
+    pub fn state_len(&self) -> usize {
+        self.feats.global_len()
+    }
+
+    /// Writes the global state for a centralised critic into `out`
+    /// ([`Env::state_len`] numbers, whatever the agents observe): the
+    /// paper's observation without the agent id, the pallets on each loop /
+    /// 100, the time elapsed / the horizon, and who decides, one-hot (class:
+    /// incoming, junction; then the agent), all zero once the episode is
+    /// over. It is what the MAPPO recipe's critic reads
+    /// ([`features::Features::global`]).
+    pub fn state(&self, out: &mut [f32]) {
+        self.feats.state(&self.sim, self.pending, out);
     }
 
     /// Asks `policy` for the pending decision exactly as `Sim::run` does (the
-    /// observation only if the policy reads it, the episode's policy
+    /// paper's observation only if the policy reads it, the episode's policy
     /// stream). None once the episode is over.
     pub fn decide(&mut self, policy: &mut dyn DispatchPolicy) -> Option<u32> {
         let pd = self.pending?;
-        Some(self.sim.ask(policy, pd, &mut self.obs, &mut self.rng))
+        Some(self.sim.ask(policy, pd, &mut self.ask, &mut self.rng))
     }
 
     /// Typed plant state, for heuristics answering a decision.
@@ -422,7 +571,7 @@ impl Env {
                     Some(pd) => {
                         let a = pd.agent as usize;
                         if !self.turn_seen {
-                            self.sim.observe(a, &mut self.obs);
+                            self.observe_turn(a);
                             self.cur = a;
                             self.turn_seen = true;
                         }
@@ -448,7 +597,7 @@ impl Env {
                         return None;
                     }
                     self.phase = Phase::Final { next, shown: true };
-                    self.sim.observe(next, &mut self.obs);
+                    self.observe_turn(next);
                     self.cur = next;
                     return Some(self.turn_of(next, self.sim.now(), true));
                 }
@@ -456,9 +605,18 @@ impl Env {
         }
     }
 
-    /// Observation of the current turn (after [`Env::next_turn`]).
+    /// Writes agent `a`'s observation as the current turn's.
+    fn observe_turn(&mut self, a: usize) {
+        let mut obs = std::mem::take(&mut self.obs);
+        let n = self.obs_len(a);
+        self.observe(a, &mut obs[..n]);
+        self.obs = obs;
+    }
+
+    /// Observation of the current turn (after [`Env::next_turn`];
+    /// [`Env::obs_len`] of its agent).
     pub fn observation(&self) -> &[f32] {
-        &self.obs
+        &self.obs[..self.obs_len(self.cur)]
     }
 
     /// Action mask of the current turn's agent (after [`Env::next_turn`]).
@@ -560,6 +718,171 @@ mod tests {
         for (i, &x) in acc.iter().enumerate() {
             assert_eq!(b.completions_since_decision(i).unwrap_or(0), x);
         }
+    }
+
+    #[test]
+    fn observation_words() {
+        for o in Observation::ALL {
+            assert_eq!(Observation::parse(o.word()), Ok(o));
+            assert_eq!(o.to_string().parse::<Observation>(), Ok(o));
+        }
+        assert_eq!(Observation::default(), Observation::Paper);
+        let e = Observation::parse("papers").unwrap_err().to_string();
+        assert!(e.contains("\"papers\"") && e.contains("paper") && e.contains("features"));
+    }
+
+    /// Runs `env` to its `n`-th decision with alternating actions.
+    fn run_to(env: &mut Env, n: usize) {
+        for i in 0..n {
+            let a = env.pending().unwrap().agent as usize;
+            let k = (0..env.n_actions(a))
+                .filter(|&k| env.mask_of(a)[k])
+                .nth(i % 2)
+                .unwrap_or(0);
+            env.step(k as u32).unwrap();
+        }
+    }
+
+    #[test]
+    fn features_are_the_scorer_rows_of_the_plant_at_a_decision() {
+        use features::{incoming_row, junction_row, INCOMING_SCALE, JUNCTION_SCALE, NI};
+        let plant = Arc::new(Plant::three_loop());
+        let mut env = Env::with_observation(plant.clone(), 4, Observation::Features);
+        let mut paper = Env::new(plant.clone(), 4);
+        assert_eq!(env.observation_kind(), Observation::Features);
+        let (ns, n_in) = (plant.storages.len(), plant.incoming.len());
+        assert_eq!(
+            (env.obs_len(0), env.obs_len(n_in), env.max_obs_len()),
+            (ns * NI, 4, ns * NI)
+        );
+        assert_eq!((paper.obs_len(0), paper.obs_len(n_in)), (45, 45));
+        let mut out = vec![f32::NAN; ns * NI];
+        for step in 0..40 {
+            run_to(&mut env, 25);
+            run_to(&mut paper, 25);
+            let v = env.view();
+            // Both agents of both classes, deciding or not.
+            for a in 0..env.n_agents() {
+                out.fill(f32::NAN);
+                env.observe(a, &mut out);
+                let n = env.obs_len(a);
+                assert!(out[n..].iter().all(|x| x.is_nan()), "wrote past obs_len");
+                if a >= n_in {
+                    let g = junction_row(&v, a - n_in);
+                    for i in 0..4 {
+                        assert_eq!(out[i], (g[i] * JUNCTION_SCALE[i]) as f32);
+                    }
+                    continue;
+                }
+                let from = &plant.points[plant.incoming[a]];
+                for k in 0..ns {
+                    let row = &out[k * NI..(k + 1) * NI];
+                    let to = &plant.points[plant.storages[k]];
+                    let travel = plant.distance(from.node, to.node);
+                    assert_eq!(travel != Tick::MAX, env.mask_of(a)[k]);
+                    if travel == Tick::MAX {
+                        assert!(row.iter().all(|&x| x == 0.0));
+                        continue;
+                    }
+                    let x = v.loop_in(to.loop_id.index()) as f64;
+                    let f = incoming_row(&v, k, x, travel, to.loop_id != from.loop_id);
+                    for i in 0..NI {
+                        assert_eq!(
+                            row[i],
+                            (f[i] * INCOMING_SCALE[i]) as f32,
+                            "step {step} agent {a} storage {k}"
+                        );
+                    }
+                    assert_eq!(row[0], v.in_s[k] as f32 * 0.25);
+                    assert_eq!(row[1], v.out_s[k] as f32 * 0.25);
+                }
+            }
+            // The option changes what is observed, not the episode.
+            assert_eq!(env.pending(), paper.pending());
+            assert_eq!(env.throughput(), paper.throughput());
+            let mut s = vec![0.0; env.state_len()];
+            let mut t = vec![1.0; paper.state_len()];
+            env.state(&mut s);
+            paper.state(&mut t);
+            assert_eq!(s, t);
+        }
+    }
+
+    /// A policy that reads the paper's observation and stays.
+    struct ReadsPaper;
+
+    impl DispatchPolicy for ReadsPaper {
+        fn name(&self) -> String {
+            "reads-paper".into()
+        }
+
+        fn needs_observation(&self) -> bool {
+            true
+        }
+
+        fn decide(&mut self, d: &crate::decision::Decision<'_>, _: &mut Stream) -> u32 {
+            assert_eq!(d.obs.len(), d.view.plant.obs_len());
+            0
+        }
+    }
+
+    #[test]
+    fn turns_hand_out_each_class_its_own_length() {
+        let plant = Arc::new(Plant::three_loop());
+        let mut env = Env::with_observation(plant.clone(), 2, Observation::Features);
+        let mut seen = [false; 2];
+        let mut out = vec![0.0; env.max_obs_len()];
+        for _ in 0..200 {
+            let t = env.next_turn().unwrap();
+            let n = env.obs_len(t.agent);
+            assert_eq!(env.observation().len(), n);
+            env.observe(t.agent, &mut out);
+            assert_eq!(env.observation(), &out[..n]);
+            seen[usize::from(t.class == AgentClass::Junction)] = true;
+            // Asking a heuristic leaves the turn's observation alone.
+            let a = env.decide(&mut ReadsPaper).unwrap();
+            assert_eq!(env.observation(), &out[..n]);
+            env.step(a).unwrap();
+        }
+        assert_eq!(seen, [true, true]);
+    }
+
+    #[test]
+    fn the_state_is_the_paper_observation_pallets_time_and_who() {
+        let plant = Arc::new(Plant::three_loop());
+        let mut env = Env::new(plant.clone(), 7);
+        let (na, nl) = (plant.n_agents(), plant.loops.len());
+        let len = plant.obs_len() - 1 + nl + 1 + 2 + na;
+        assert_eq!(env.state_len(), len);
+        assert_eq!(len, 58);
+        let mut obs = vec![0.0; plant.obs_len()];
+        let mut s = vec![f32::NAN; len];
+        for _ in 0..30 {
+            run_to(&mut env, 37);
+            let pd = env.pending().unwrap();
+            env.state(&mut s);
+            env.observe(pd.agent as usize, &mut obs);
+            let n = plant.obs_len() - 1;
+            assert_eq!(&s[..n], &obs[1..]);
+            let v = env.view();
+            for l in 0..nl {
+                assert_eq!(s[n + l], v.loop_pallets[l] as f32 / 100.0);
+            }
+            assert_eq!(s[n + nl], v.tick as f32 / plant.horizon as f32);
+            let who = &s[n + nl + 1..];
+            let junction = pd.class == AgentClass::Junction;
+            assert_eq!(who[..2], [f32::from(!junction), f32::from(junction)]);
+            let mut one = vec![0.0; na];
+            one[pd.agent as usize] = 1.0;
+            assert_eq!(&who[2..], &one[..]);
+        }
+        // At the end nobody decides.
+        while env.pending().is_some() {
+            env.step(0).unwrap();
+        }
+        env.state(&mut s);
+        assert!(s[len - 2 - na..].iter().all(|&x| x == 0.0));
+        assert_eq!(s[len - 3 - na], 1.0, "the whole horizon has elapsed");
     }
 
     #[test]
