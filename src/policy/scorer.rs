@@ -12,6 +12,12 @@
 //! - junction j: `g0 + w . g[1..] + v . relu(W y + c) > theta[j]` with `g` =
 //!   [`JUNCTION_FEATURES`] and `y = g * JUNCTION_SCALE`.
 //!
+//! The features and their scales are [`crate::env::features`]' (which the
+//! environment also offers as an observation).
+//!
+//! [`INCOMING_FEATURES`]: crate::env::features::INCOMING_FEATURES
+//! [`JUNCTION_FEATURES`]: crate::env::features::JUNCTION_FEATURES
+//!
 //! With the residual at zero the actor is a rule of `headroom`'s linear
 //! family, so a searched rule is a warm start that the learner leaves only
 //! for something that scores better. The features
@@ -27,8 +33,6 @@ use crate::env::features::{junction_row, Features, INCOMING_SCALE, JUNCTION_SCAL
 use crate::model::plant::Plant;
 use crate::rng::Stream;
 use serde::{Deserialize, Serialize};
-
-pub use crate::env::features::{INCOMING_FEATURES, JUNCTION_FEATURES};
 
 /// Sizes of a [`ScorerWeights`]: the plant's storages and junctions and the
 /// residual networks' hidden width.

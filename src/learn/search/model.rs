@@ -20,9 +20,8 @@ use crate::learn::checkpoint::{
 };
 use crate::learn::{MarlError, Result};
 use crate::model::plant::Plant;
-use crate::policy::scorer::{
-    Scorer, ScorerShape, ScorerWeights, INCOMING_FEATURES, JUNCTION_FEATURES,
-};
+use crate::env::features::{INCOMING_FEATURES, JUNCTION_FEATURES};
+use crate::policy::scorer::{Scorer, ScorerShape, ScorerWeights};
 use safetensors::tensor::Dtype;
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;

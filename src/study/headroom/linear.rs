@@ -19,7 +19,7 @@ use serde::Serialize;
 use std::sync::Arc;
 
 /// Names of the weights every storage's score shares, in order.
-pub const GLOBAL_FEATURES: [&str; 6] = crate::policy::scorer::INCOMING_FEATURES;
+pub const GLOBAL_FEATURES: [&str; 6] = crate::env::features::INCOMING_FEATURES;
 
 /// Names of the junction weights shared by all junctions, in order.
 pub const JUNCTION_FEATURES: [&str; 3] = ["demand_other_minus_own", "x_other", "x_own"];
