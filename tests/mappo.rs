@@ -302,3 +302,45 @@ fn the_untrained_actors_are_the_tuned_heuristic() {
         "the untrained actors are not the search checkpoint's"
     );
 }
+
+/// What `env::Env` offers under `Observation::Features` and as its state
+/// is exactly what the MAPPO actors and critic read at a decision (the
+/// actors' rows less their MAPPO column).
+#[test]
+fn the_env_features_and_state_are_what_the_mappo_actors_and_critic_read() {
+    use mhs_des::env::features::{NI, NJ};
+    use mhs_des::env::{Env, Observation};
+    use mhs_des::learn::mappo::features::{Features, FI, FJ};
+    for name in ["ring4.ron", "holdout_chain4a.ron"] {
+        let plant = plant(name);
+        let mut env = Env::with_observation(plant.clone(), 5, Observation::Features);
+        let mut feats = Features::new(&plant);
+        let ns = feats.storages();
+        let (mut rows, mut obs) = (vec![0.0; ns * FI], vec![0.0; env.max_obs_len()]);
+        let mut paper = vec![0.0; plant.obs_len()];
+        let (mut global, mut state) = (vec![0.0; feats.global_len()], vec![0.0; env.state_len()]);
+        assert_eq!(global.len(), state.len());
+        for i in 0..3000 {
+            let pd = env.pending().unwrap();
+            let (a, local) = (pd.agent as usize, pd.local as usize);
+            let v = env.view();
+            env.observe(a, &mut obs);
+            if a < plant.incoming.len() {
+                assert_eq!(env.obs_len(a), ns * NI);
+                feats.incoming_rows(&v, local, (i % ns) as u32, &mut rows);
+                for k in 0..ns {
+                    assert_eq!(rows[k * FI..k * FI + NI], obs[k * NI..(k + 1) * NI]);
+                }
+            } else {
+                assert_eq!(env.obs_len(a), NJ);
+                feats.junction_row(&v, local, i % 2 == 0, &mut rows[..FJ]);
+                assert_eq!(rows[..NJ], obs[..NJ]);
+            }
+            env.sim().observe(a, &mut paper);
+            feats.global(&v, &paper, Some(pd), &mut global);
+            env.state(&mut state);
+            assert_eq!(global, state, "{name}, decision {i}");
+            env.step((i % 2) as u32).unwrap();
+        }
+    }
+}
