@@ -3,7 +3,7 @@
 //! the AEC API updated in place.
 
 use crate::plantspec::PlantHandle;
-use mhs_des::env::{reward, Env, Status};
+use mhs_des::env::{reward, Env, Observation, Status};
 use mhs_des::model::plant::TICKS_PER_SECOND;
 use numpy::{PyArray1, PyArrayMethods};
 use pyo3::exceptions::{PyKeyError, PyRuntimeError, PyTypeError, PyValueError};
@@ -38,6 +38,35 @@ fn const_mask(py: Python<'_>, mask: &[bool], live: bool) -> PyResult<Py<PyArray1
     let a = PyArray1::<i8>::from_vec(py, v);
     a.getattr("flags")?.setattr("writeable", false)?;
     Ok(a.unbind())
+}
+
+/// The observation option named `word` (a ValueError naming the choices
+/// otherwise).
+pub fn observation_of(word: &str) -> PyResult<Observation> {
+    Observation::parse(word).map_err(|e| PyValueError::new_err(e.to_string()))
+}
+
+/// Length of the global state the Python envs hand out for `env`'s
+/// option: with `paper` the observation without the agent id (as before
+/// the option existed), with `features` [`Env::state`].
+pub fn state_len_of(env: &Env) -> usize {
+    match env.observation_kind() {
+        Observation::Paper => env.plant().obs_len() - 1,
+        Observation::Features => env.state_len(),
+    }
+}
+
+/// Writes `env`'s global state into `out` ([`state_len_of`] numbers).
+pub fn write_state(env: &Env, out: &mut [f32]) {
+    match env.observation_kind() {
+        Observation::Paper => {
+            let p = env.plant();
+            let mut buf = vec![0.0; p.obs_len()];
+            env.observe(0, &mut buf);
+            out.copy_from_slice(&buf[p.obs_layout().state_range()]);
+        }
+        Observation::Features => env.state(out),
+    }
 }
 
 /// An environment error as the Python exception the envs raise for it.
@@ -75,7 +104,7 @@ impl AecCore {
     }
 
     fn obs_array<'py>(&self, py: Python<'py>, agent: usize) -> Bound<'py, PyArray1<f32>> {
-        let n = self.ep.plant().obs_len();
+        let n = self.ep.obs_len(agent);
         let arr = PyArray1::<f32>::zeros(py, n, false);
         // SAFETY: the array was just created here and nobody else holds it.
         let out = unsafe { arr.as_slice_mut() }.expect("fresh arrays are contiguous");
@@ -95,10 +124,18 @@ impl AecCore {
 
 #[pymethods]
 impl AecCore {
-    /// An episode of `plant` on `seed`, run to its first decision.
+    /// An episode of `plant` on `seed`, run to its first decision; the
+    /// agents observe `observation` (`paper` or `features`).
     #[new]
-    fn new(py: Python<'_>, plant: &PlantHandle, seed: u64) -> PyResult<AecCore> {
-        let ep = Env::new(Arc::clone(&plant.plant), seed);
+    #[pyo3(signature = (plant, seed, observation = "paper"))]
+    fn new(
+        py: Python<'_>,
+        plant: &PlantHandle,
+        seed: u64,
+        observation: &str,
+    ) -> PyResult<AecCore> {
+        let kind = observation_of(observation)?;
+        let ep = Env::with_observation(Arc::clone(&plant.plant), seed, kind);
         let n = ep.n_agents();
         let names = plant
             .names
@@ -121,6 +158,24 @@ impl AecCore {
             cum_v: vec![0.0; n],
             dirty: false,
         })
+    }
+
+    /// What the agents observe: `paper` or `features`.
+    #[getter]
+    fn observation(&self) -> &'static str {
+        self.ep.observation_kind().word()
+    }
+
+    /// Each agent's observation length.
+    #[getter]
+    fn obs_lens(&self) -> Vec<usize> {
+        (0..self.ep.n_agents()).map(|a| self.ep.obs_len(a)).collect()
+    }
+
+    /// Length of the global state (`state`).
+    #[getter]
+    fn state_len(&self) -> usize {
+        state_len_of(&self.ep)
     }
 
     /// Agent names (the same string objects `step` returns).
@@ -279,7 +334,7 @@ impl AecCore {
         Ok((obs, infos))
     }
 
-    /// `{"observation": float32[obs_len], "action_mask": int8[n]}` of
+    /// `{"observation": float32[obs_lens[agent]], "action_mask": int8[n]}` of
     /// `agent`. The mask is all ones for the agent whose decision is
     /// pending, all zeros for every other agent (and for all once the
     /// episode is over); mask arrays are shared and read-only.
@@ -291,13 +346,17 @@ impl AecCore {
         Ok(d)
     }
 
-    /// The global state: the observation without the agent id
-    /// (`obs_len - 1` numbers in [0, 1]).
+    /// The global state (`state_len` numbers): with `paper` the
+    /// observation without the agent id (in [0, 1]), with `features` the
+    /// MAPPO critic's state (`mhs_des::env::Env::state`: that, the pallets
+    /// per loop / 100, the time elapsed / the horizon, who decides,
+    /// one-hot).
     fn state<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f32>> {
-        let l = self.ep.plant().obs_layout();
-        let mut buf = vec![0.0; l.len()];
-        self.ep.observe(0, &mut buf);
-        PyArray1::from_slice(py, &buf[l.state_range()])
+        let arr = PyArray1::<f32>::zeros(py, state_len_of(&self.ep), false);
+        // SAFETY: the array was just created here and nobody else holds it.
+        let out = unsafe { arr.as_slice_mut() }.expect("fresh arrays are contiguous");
+        write_state(&self.ep, out);
+        arr
     }
 
     /// Index of the agent whose decision is pending (None once over).

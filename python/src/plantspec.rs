@@ -183,7 +183,14 @@ impl PlantHandle {
         self.plant.storages.len()
     }
 
-    /// Length of an observation.
+    /// Number of loops.
+    #[getter]
+    fn n_loops(&self) -> usize {
+        self.plant.loops.len()
+    }
+
+    /// Length of the paper's observation (every agent's with
+    /// `observation="paper"`).
     #[getter]
     fn obs_len(&self) -> usize {
         self.plant.obs_len()

@@ -8,6 +8,7 @@
 //! chunks of another's run. No thread wake-up while steps keep coming, and
 //! no waiting for a worker the OS has not scheduled.
 
+use crate::aec::{observation_of, state_len_of, write_state};
 use crate::gang::Gang;
 use crate::plantspec::PlantHandle;
 use mhs_des::env::{Env, Status};
@@ -120,13 +121,14 @@ impl Row<'_> {
     }
 
     /// Writes what the next decision of `env` needs: seed, agent,
-    /// observation, mask and that agent's reward since its last decision.
+    /// observation (its first `obs_len(agent)` numbers: the row is zero
+    /// beyond), mask and that agent's reward since its last decision.
     fn fill(&mut self, env: &Env) {
         *self.seed = env.seed();
         match env.pending() {
             Some(pd) => {
                 let a = pd.agent as usize;
-                env.observe(a, self.obs);
+                env.observe(a, &mut self.obs[..env.obs_len(a)]);
                 *self.agent = a as i64;
                 for (m, &ok) in self.mask.iter_mut().zip(env.mask_of(a)) {
                     *m = ok as i8;
@@ -134,7 +136,7 @@ impl Row<'_> {
                 *self.reward = env.reward_since_decision(a) as f32;
             }
             None => {
-                env.observe(0, self.obs);
+                env.observe(0, &mut self.obs[..env.obs_len(0)]);
                 *self.agent = -1;
             }
         }
@@ -164,6 +166,8 @@ type Chunk<'a> = Mutex<Option<(&'a mut [Slot], Out<'a>)>>;
 pub struct VecEnv {
     plant: Arc<Plant>,
     slots: Vec<Slot>,
+    /// Width of the observation rows: the longest observation.
+    obs_width: usize,
     base: u64,
     /// The threads (None: one thread, the caller's).
     gang: Option<Gang>,
@@ -272,7 +276,7 @@ impl VecEnv {
         let n = self.slots.len();
         let na = self.plant.n_agents();
         let w = Widths {
-            obs: self.plant.obs_len(),
+            obs: self.obs_width,
             mask: self.max_actions,
             agents: na,
         };
@@ -345,10 +349,18 @@ impl VecEnv {
 impl VecEnv {
     /// `n` plants; plant `i` plays seeds `seed + i`, `seed + n + i`, ...;
     /// `threads` Rust threads step them, the caller's included (default:
-    /// all cores; 1: the caller's only).
+    /// all cores; 1: the caller's only); the agents observe `observation`
+    /// (`paper` or `features`).
     #[new]
-    #[pyo3(signature = (plant, n, seed = 0, threads = None))]
-    fn new(plant: &PlantHandle, n: usize, seed: u64, threads: Option<usize>) -> PyResult<VecEnv> {
+    #[pyo3(signature = (plant, n, seed = 0, threads = None, observation = "paper"))]
+    fn new(
+        plant: &PlantHandle,
+        n: usize,
+        seed: u64,
+        threads: Option<usize>,
+        observation: &str,
+    ) -> PyResult<VecEnv> {
+        let kind = observation_of(observation)?;
         if n == 0 {
             return Err(PyValueError::new_err("VecEnv needs at least one plant"));
         }
@@ -362,13 +374,14 @@ impl VecEnv {
         };
         let p = Arc::clone(&plant.plant);
         let nu = n as u64;
-        let slots = (0..nu)
+        let slots: Vec<Slot> = (0..nu)
             .map(|i| Slot {
-                ep: Env::new(Arc::clone(&p), seed_of(seed, nu, i, 0)),
+                ep: Env::with_observation(Arc::clone(&p), seed_of(seed, nu, i, 0), kind),
                 index: i,
                 episodes: 1,
             })
             .collect();
+        let obs_width = slots[0].ep.max_obs_len();
         let max_actions = (0..p.n_agents())
             .map(|a| plant.actions_of(a))
             .max()
@@ -390,6 +403,7 @@ impl VecEnv {
         Ok(VecEnv {
             plant: p,
             slots,
+            obs_width,
             base: seed,
             gang,
             max_actions,
@@ -420,6 +434,52 @@ impl VecEnv {
         self.gang.as_ref().map_or(1, Gang::threads)
     }
 
+    /// What the agents observe: `paper` or `features`.
+    #[getter]
+    fn observation(&self) -> &'static str {
+        self.slots[0].ep.observation_kind().word()
+    }
+
+    /// Width of the observation rows (the longest observation).
+    #[getter]
+    fn obs_width(&self) -> usize {
+        self.obs_width
+    }
+
+    /// Each agent's observation length (the first that many numbers of a
+    /// row are its observation, the rest zero).
+    #[getter]
+    fn obs_lens(&self) -> Vec<usize> {
+        let ep = &self.slots[0].ep;
+        (0..ep.n_agents()).map(|a| ep.obs_len(a)).collect()
+    }
+
+    /// Length of a plant's global state (`state`).
+    #[getter]
+    fn state_len(&self) -> usize {
+        state_len_of(&self.slots[0].ep)
+    }
+
+    /// Every plant's global state at its pending decision, (n, state_len)
+    /// float32 (as the AEC env's `state()`: with `features`, who decides is
+    /// `agent` of the last step's observation).
+    fn state<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f32>>> {
+        let w = self.state_len();
+        let arr = PyArray2::<f32>::zeros(py, [self.slots.len(), w], false);
+        {
+            // SAFETY: the array was just created here and nobody else holds it.
+            let out = unsafe { arr.as_slice_mut() }
+                .map_err(|_| PyRuntimeError::new_err("fresh arrays are contiguous"))?;
+            let slots = &self.slots;
+            py.detach(|| {
+                for (slot, row) in slots.iter().zip(out.chunks_exact_mut(w)) {
+                    write_state(&slot.ep, row);
+                }
+            });
+        }
+        Ok(arr)
+    }
+
     /// Restarts every plant: with `seed`, plant `i` plays `seed + i` (and
     /// then `seed + n + i`, ...); without, each moves on to its next seed.
     /// Returns the step tuple (see `step`), with nothing done.
@@ -447,7 +507,8 @@ impl VecEnv {
     /// decision. A plant whose episode ends starts its next one at once.
     /// Returns numpy arrays as `(obs, reward, terminated, truncated, info)`
     /// (what the Python `VecEnv.step` returns as is): `obs` a dict of
-    /// `observation` (n, obs_len), `action_mask` (n, max_actions), `agent`
+    /// `observation` (n, obs_width: plant i's pending agent's observation,
+    /// zero beyond its `obs_lens`), `action_mask` (n, max_actions), `agent`
     /// (n,): whose turn it is; `reward` (n,): that agent's reward for its
     /// previous decision (0 at its first); `terminated`/`truncated` (n,):
     /// the episode ended in this step (gridlock / horizon); `info` a dict of

@@ -5,7 +5,7 @@ import warnings
 
 import numpy as np
 import pytest
-from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test, seed_test
+from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test, seed_test, state_test
 
 import mhs_des
 
@@ -17,24 +17,48 @@ LAYOUTS = [
 ]
 
 
+OBSERVATIONS = ["paper", "features"]
+
+
+@pytest.mark.parametrize("observation", OBSERVATIONS)
 @pytest.mark.parametrize("layout,hours", LAYOUTS)
-def test_api_test(layout, hours):
-    api_test(mhs_des.env(layout=layout, hours=hours, seed=1), num_cycles=1000)
+def test_api_test(layout, hours, observation):
+    api_test(mhs_des.env(layout=layout, hours=hours, seed=1, observation=observation), num_cycles=1000)
 
 
+@pytest.mark.parametrize("observation", OBSERVATIONS)
 @pytest.mark.parametrize("layout,hours", LAYOUTS)
-def test_parallel_api_test(layout, hours):
-    parallel_api_test(mhs_des.parallel_env(layout=layout, hours=hours, seed=1), num_cycles=1000)
+def test_parallel_api_test(layout, hours, observation):
+    parallel_api_test(mhs_des.parallel_env(layout=layout, hours=hours, seed=1, observation=observation), num_cycles=1000)
 
 
+@pytest.mark.parametrize("observation", OBSERVATIONS)
 @pytest.mark.parametrize("layout,hours", [("three_loop", None), ("mini", None)])
-def test_seed_test(layout, hours):
-    seed_test(lambda: mhs_des.env(layout=layout, hours=hours), num_cycles=500)
+def test_seed_test(layout, hours, observation):
+    seed_test(lambda: mhs_des.env(layout=layout, hours=hours, observation=observation), num_cycles=500)
+
+
+@pytest.mark.parametrize("observation", OBSERVATIONS)
+@pytest.mark.parametrize("layout,hours", [("three_loop", None), ("mini", 0.05)])
+def test_parallel_seed_test(layout, hours, observation):
+    parallel_seed_test(lambda: mhs_des.parallel_env(layout=layout, hours=hours, observation=observation), num_cycles=500)
+
+
+@pytest.mark.parametrize("observation", OBSERVATIONS)
+@pytest.mark.parametrize("layout,hours", [("three_loop", None), ("mini", 0.05), ("tiny", None)])
+def test_state_test(layout, hours, observation):
+    kw = dict(layout=layout, hours=hours, seed=1, observation=observation)
+    state_test(mhs_des.env(**kw), mhs_des.parallel_env(**kw), num_cycles=300)
 
 
 @pytest.mark.parametrize("layout,hours", [("three_loop", None), ("mini", 0.05)])
-def test_parallel_seed_test(layout, hours):
-    parallel_seed_test(lambda: mhs_des.parallel_env(layout=layout, hours=hours), num_cycles=500)
+def test_api_test_with_state_in_observations(layout, hours):
+    env = mhs_des.with_state(mhs_des.env(layout=layout, hours=hours, seed=1, observation="features"))
+    api_test(env, num_cycles=300)
+    env.reset(seed=3)
+    obs, *_ = env.last()
+    assert set(obs) == {"observation", "action_mask", "state"}
+    assert np.array_equal(obs["state"], env.state()) and env.observation_space(env.agent_selection)["state"] is env.state_space
 
 
 def test_spaces_are_cached_and_shaped():
@@ -196,10 +220,11 @@ def test_parallel_missing_action():
         env.step({a: 0 for a in idle})
 
 
-def test_parallel_matches_aec():
-    # Same seed, same actions: the same turns, observations and rewards.
-    aec = mhs_des.env(layout="mini", hours=0.05)
-    par = mhs_des.parallel_env(layout="mini", hours=0.05)
+@pytest.mark.parametrize("observation", OBSERVATIONS)
+def test_parallel_matches_aec(observation):
+    # Same seed, same actions: the same turns, observations, states and rewards.
+    aec = mhs_des.env(layout="mini", hours=0.05, observation=observation)
+    par = mhs_des.parallel_env(layout="mini", hours=0.05, observation=observation)
     aec.reset(seed=9)
     obs, infos = par.reset(seed=9)
     rng = np.random.default_rng(9)
@@ -208,6 +233,7 @@ def test_parallel_matches_aec():
         sel = [a for a in par.agents if infos[a]["event"]][0]
         assert aec.agent_selection == sel
         assert np.array_equal(aec.observe(sel)["observation"], obs[sel]["observation"])
+        assert np.array_equal(aec.state(), par.state())
         act = int(rng.integers(par.action_space(sel).n))
         aec.step(act)
         obs, rew, term, trunc, infos = par.step({sel: act})
@@ -248,3 +274,69 @@ def test_overrides_and_layouts():
         mhs_des.load_plant("no_such_layout")
     with pytest.raises(ValueError):
         mhs_des.env(hours=-1)
+
+
+def test_features_observation_shapes_and_spaces():
+    env = mhs_des.env(observation="features")
+    env.reset(seed=0)
+    assert env.observation_kind == "features" and mhs_des.env().observation_kind == "paper"
+    assert mhs_des.OBSERVATIONS == ("paper", "features") and len(mhs_des.INCOMING_FEATURES) == 6
+    for a in env.possible_agents:
+        box = env.observation_space(a)["observation"]
+        n = 20 * 6 if env.agent_class(a) == "incoming" else 4
+        assert box.shape == (n,) and box.dtype == np.float32
+        assert env.observe(a)["observation"].shape == (n,)
+        assert env.observation_space(a).contains(env.observe(a))
+    # three_loop: 44 paper numbers, 3 loops, time, 2 classes, 8 agents.
+    assert env.state_space.shape == (58,) and env.state().shape == (58,)
+    assert mhs_des.env().state_space.shape == (44,)
+
+
+def test_features_and_state_agree_with_the_paper_observation():
+    # Same seed, same actions: the option changes what is observed, not the
+    # episode; the features' In and Out are the paper's, unscaled; the state
+    # is the paper's state, then pallets per loop, time and who decides.
+    paper = mhs_des.env(hours=0.1, observation="paper")
+    feats = mhs_des.env(hours=0.1, observation="features")
+    paper.reset(seed=4)
+    feats.reset(seed=4)
+    p = feats.plant
+    ns, nj, na, nl = p.n_storages, p.n_junctions, p.n_agents, p.n_loops
+    rng = np.random.default_rng(4)
+    turns = 0
+    for agent in feats.agent_iter():
+        assert paper.agent_selection == agent
+        obs, _, term, trunc, _ = feats.last()
+        pobs, *_ = paper.last()
+        assert np.array_equal(obs["action_mask"], pobs["action_mask"])
+        state, pstate = feats.state(), paper.state()
+        assert np.array_equal(state[: p.obs_len - 1], pstate)
+        i = feats.possible_agents.index(agent)
+        who = state[p.obs_len - 1 + nl + 1 :]
+        if term or trunc:
+            assert not who.any()
+            feats.step(None)
+            paper.step(None)
+            continue
+        assert state[p.obs_len - 1 + nl] == pytest.approx(feats.tick / p.horizon)
+        junction = i >= p.n_incoming
+        assert list(who[:2]) == [float(not junction), float(junction)] and list(np.flatnonzero(who[2:])) == [i]
+        if not junction:
+            rows = obs["observation"].reshape(ns, 6)
+            in_s, out_s = rows[:, 0] * 4, rows[:, 1] * 4
+            want_in = np.minimum(in_s / 16, 1)
+            want_oi = np.clip((out_s - in_s + 16) / 32, 0, 1)
+            assert np.allclose(pobs["observation"][1 : 1 + ns], want_in)
+            assert np.allclose(pobs["observation"][1 + ns + nj :], want_oi)
+            assert set(np.unique(rows[:, 4])) <= {0.0, 1.0}
+        turns += 1
+        a = int(rng.integers(feats.action_space(agent).n))
+        feats.step(a)
+        paper.step(a)
+    assert turns > 100 and feats.throughput == paper.throughput
+
+
+@pytest.mark.parametrize("make", [mhs_des.env, mhs_des.parallel_env, lambda **kw: mhs_des.VecEnv(2, **kw)])
+def test_a_bad_observation_word_names_the_choices(make):
+    with pytest.raises(ValueError, match='"paper".*"features"'):
+        make(observation="feature")

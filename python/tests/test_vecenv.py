@@ -116,3 +116,50 @@ def test_a_bad_action_steps_no_plant():
     o1, r1, *_ = v.step(a)
     o2, r2, *_ = w.step(a)
     assert np.array_equal(o1["observation"], o2["observation"]) and np.array_equal(r1, r2)
+
+
+def test_features_rows_are_padded_and_match_the_aec_env():
+    n, s = 3, 20
+    v = mhs_des.VecEnv(n, layout="mini", seed=s, hours=0.03, observation="features")
+    envs = [mhs_des.env(layout="mini", seed=s + i, hours=0.03, observation="features") for i in range(n)]
+    for e in envs:
+        e.reset()
+    p = v.plant
+    assert v.observation_kind == "features" and v.obs_width == p.n_storages * 6
+    assert list(v.obs_lens) == [p.n_storages * 6] * p.n_incoming + [4] * p.n_junctions
+    assert list(v.is_junction) == [False] * p.n_incoming + [True] * p.n_junctions
+    assert v.state_space == envs[0].state_space
+    obs, _ = v.reset()
+    assert obs["observation"].shape == (n, v.obs_width)
+    rng = np.random.default_rng(2)
+    seen = set()
+    for _ in range(300):
+        state = v.state()
+        assert state.shape == (n, v.state_space.shape[0]) and state.dtype == np.float32
+        acts = v.sample_actions(obs, rng)
+        for i, e in enumerate(envs):
+            if e.agent_selection is None or not e.agents:
+                continue
+            a = int(obs["agent"][i])
+            assert e.possible_agents[a] == e.agent_selection
+            k = v.obs_lens[a]
+            assert np.array_equal(obs["observation"][i][:k], e.observe(e.agent_selection)["observation"])
+            assert not obs["observation"][i][k:].any()
+            assert np.array_equal(state[i], e.state())
+            assert v.single_observation_space["observation"].contains(obs["observation"][i])
+            seen.add(bool(v.is_junction[a]))
+            e.step(int(acts[i]))
+        obs, rew, term, trunc, info = v.step(acts)
+        if term.any() or trunc.any():
+            break
+    assert seen == {False, True}
+
+
+def test_paper_state_is_the_observation_without_the_id():
+    v = mhs_des.VecEnv(4, seed=1)
+    obs, _ = v.reset()
+    assert v.observation_kind == "paper" and v.obs_width == v.obs_len == 45
+    assert list(v.obs_lens) == [45] * 8
+    for _ in range(20):
+        assert np.array_equal(v.state(), obs["observation"][:, 1:])
+        obs, *_ = v.step(v.sample_actions(obs))

@@ -3,6 +3,7 @@ material-handling simulator, which runs in Rust.
 
 - `env` (AEC) and `parallel_env` (the paper's all-agents-every-step shape),
 - `VecEnv`: many plants stepped per call inside Rust,
+- `with_state`: the global state in every observation (for RLlib),
 - `policies`: the paper's heuristics, deciding exactly as ``mhs-des run``,
 - `evaluate` / `run_episode`: whole episodes in Rust (for sweeps).
 """
@@ -15,8 +16,17 @@ from typing import Any, Iterable
 
 from . import _core, _resume, policies
 from ._core import REWARD_SCALE, PlantHandle
-from ._env import MhsAecEnv, MhsParallelEnv, load_plant, packaged_layouts
+from ._env import (
+    INCOMING_FEATURES,
+    JUNCTION_FEATURES,
+    OBSERVATIONS,
+    MhsAecEnv,
+    MhsParallelEnv,
+    load_plant,
+    packaged_layouts,
+)
 from .vector import VecEnv
+from .wrappers import StateInObservation, with_state
 
 __version__ = _core.__version__
 
@@ -27,6 +37,7 @@ def env(
     hours: float | None = None,
     overrides: dict[str, Any] | None = None,
     render_mode: str | None = None,
+    observation: str = "paper",
 ) -> MhsAecEnv:
     """The AEC environment (`pettingzoo.AECEnv`).
 
@@ -41,10 +52,24 @@ def env(
     terminates them). ``render()`` gives a text summary (``render_mode``
     ``"human"`` prints it, ``"ansi"`` returns it).
 
+    ``observation`` picks what ``"observation"`` holds (docs/python.md):
+    ``"paper"`` the paper's vector above, the same length for every agent;
+    ``"features"`` what the rule-shaped and MAPPO actors read, an incoming
+    agent's 6 numbers per storage flattened (``INCOMING_FEATURES``; storage
+    ``k`` at ``6k..6k+6``, zeros for one it cannot reach: 120 numbers on
+    three_loop) and a junction's 4 (``JUNCTION_FEATURES``), so the classes
+    differ in size. ``state()`` / ``state_space`` is the global state for a
+    centralised critic: with ``"paper"`` the observation without the agent
+    id, with ``"features"`` the MAPPO critic's (that, pallets per loop, time
+    elapsed, who decides). Another word is a ``ValueError`` naming the
+    choices.
+
     ``layout``, ``hours`` and ``overrides`` are as for `load_plant`. ``seed``
     starts the seed sequence: ``reset()`` without a seed plays the next one.
     """
-    return MhsAecEnv(layout=layout, seed=seed, hours=hours, overrides=overrides, render_mode=render_mode)
+    return MhsAecEnv(
+        layout=layout, seed=seed, hours=hours, overrides=overrides, render_mode=render_mode, observation=observation
+    )
 
 
 def raw_env(**kwargs) -> MhsAecEnv:
@@ -58,6 +83,7 @@ def parallel_env(
     hours: float | None = None,
     overrides: dict[str, Any] | None = None,
     render_mode: str | None = None,
+    observation: str = "paper",
 ) -> MhsParallelEnv:
     """The parallel environment (`pettingzoo.ParallelEnv`), the paper's shape:
     every step lists all agents, and exactly one of them has an event (the
@@ -67,8 +93,11 @@ def parallel_env(
     is ignored (it may be anything, or absent). ``rewards[agent]`` is
     ``0.01 *`` the throughput completed during the step for every agent that
     has decided before, so summing an agent's rewards between two of its
-    events gives docs/semantics.md's reward. Arguments as for `env`."""
-    return MhsParallelEnv(layout=layout, seed=seed, hours=hours, overrides=overrides, render_mode=render_mode)
+    events gives docs/semantics.md's reward. Arguments (``observation``
+    included) as for `env`."""
+    return MhsParallelEnv(
+        layout=layout, seed=seed, hours=hours, overrides=overrides, render_mode=render_mode, observation=observation
+    )
 
 
 def run_episode(
@@ -139,6 +168,8 @@ __all__ = [
     "raw_env",
     "parallel_env",
     "VecEnv",
+    "with_state",
+    "StateInObservation",
     "MhsAecEnv",
     "MhsParallelEnv",
     "PlantHandle",
@@ -148,4 +179,7 @@ __all__ = [
     "run_episode",
     "evaluate",
     "REWARD_SCALE",
+    "OBSERVATIONS",
+    "INCOMING_FEATURES",
+    "JUNCTION_FEATURES",
 ]

@@ -12,6 +12,14 @@ until the episode ends), times 0.01. In PettingZoo terms every agent that has
 decided at least once gets ``0.01 * (throughput completed during the step)``
 at every step, so the cumulative reward an agent sees at its next turn is
 exactly that sum. An agent's first turn carries reward 0.
+
+Observations (``observation=``, docs/python.md): ``"paper"`` (the default)
+is the paper's vector, ``obs_len`` numbers in [0, 1] for every agent, and
+``state()`` is that vector without the agent id; ``"features"`` is what the
+rule-shaped actors and the MAPPO recipe's actors read (an incoming agent:
+6 numbers per storage, flattened; a junction: 4), and ``state()`` the MAPPO
+critic's global state (the paper's vector without the id, pallets per
+loop / 100, the time elapsed / the horizon, who decides, one-hot).
 """
 
 from __future__ import annotations
@@ -30,6 +38,32 @@ from . import _core
 
 _LAYOUT_DIR = os.path.join(os.path.dirname(__file__), "layouts")
 _BUILTIN = ("three_loop", "tiny")
+
+#: The words ``observation=`` takes.
+OBSERVATIONS = ("paper", "features")
+
+#: Numbers per storage in an incoming agent's ``"features"`` observation.
+INCOMING_FEATURES = ("in", "out", "travel_10s", "loop_in", "other_loop", "loop_pallets_100")
+#: Numbers in a junction's ``"features"`` observation.
+JUNCTION_FEATURES = ("own_minus_other", "demand_other_minus_own", "x_other", "x_own")
+
+
+def observation_boxes(plant, observation: str, obs_lens, state_len: int):
+    """The observation ``Box`` of each agent and the state's ``Box`` for the
+    option ``observation`` (``obs_lens``: each agent's length)."""
+    if observation == "paper":
+        boxes = [spaces.Box(0.0, 1.0, (n,), np.float32) for n in obs_lens]
+        return boxes, spaces.Box(0.0, 1.0, (state_len,), np.float32)
+    # Incoming rows are counts, times and flags (never negative); a
+    # junction's are differences. The state: the paper's vector, pallets per
+    # loop / 100 (at most all pallets), time and one-hots in [0, 1].
+    n_in = plant.n_incoming
+    boxes = [
+        spaces.Box(0.0 if a < n_in else -np.inf, np.inf, (n,), np.float32) for a, n in enumerate(obs_lens)
+    ]
+    high = np.ones(state_len, np.float32)
+    high[plant.obs_len - 1 : plant.obs_len - 1 + plant.n_loops] = max(1.0, plant.pallets / 100.0)
+    return boxes, spaces.Box(np.zeros(state_len, np.float32), high, dtype=np.float32)
 
 
 def packaged_layouts() -> list[str]:
@@ -98,7 +132,7 @@ class _Common:
 
     metadata: dict[str, Any]
 
-    def _setup(self, layout, seed, hours, overrides, render_mode):
+    def _setup(self, layout, seed, hours, overrides, render_mode, observation):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
                 f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}"
@@ -106,24 +140,28 @@ class _Common:
         self.render_mode = render_mode
         self.plant = load_plant(layout, hours, overrides)
         self._seeds = _Seeds(seed)
-        self._core = _core.AecCore(self.plant, 0)
+        self._core = _core.AecCore(self.plant, 0, observation)
+        #: What the agents observe: ``"paper"`` or ``"features"``.
+        self.observation_kind = self._core.observation
         self.possible_agents = list(self._core.agent_names)
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
-        n_obs = self.plant.obs_len
+        boxes, state_box = observation_boxes(
+            self.plant, self.observation_kind, self._core.obs_lens, self._core.state_len
+        )
         self.observation_spaces = {
             a: spaces.Dict(
                 {
-                    "observation": spaces.Box(0.0, 1.0, (n_obs,), np.float32),
+                    "observation": box,
                     "action_mask": spaces.Box(0, 1, (n,), np.int8),
                 }
             )
-            for a, n in zip(self.possible_agents, self.plant.n_actions)
+            for a, n, box in zip(self.possible_agents, self.plant.n_actions, boxes)
         }
         self.action_spaces = {
             a: spaces.Discrete(n) for a, n in zip(self.possible_agents, self.plant.n_actions)
         }
-        #: Global state for a centralised critic: the observation without the id.
-        self.state_space = spaces.Box(0.0, 1.0, (n_obs - 1,), np.float32)
+        #: Global state for a centralised critic (see `state`).
+        self.state_space = state_box
         self.agents = []
 
     def observation_space(self, agent):
@@ -145,7 +183,13 @@ class _Common:
         return self.plant.agent_nodes[self._index[agent]]
 
     def state(self) -> np.ndarray:
-        """The global state (float32, ``obs_len - 1`` numbers in [0, 1])."""
+        """The global state for a centralised critic (float32,
+        ``state_space.shape``): with ``observation="paper"`` the observation
+        without the agent id (``obs_len - 1`` numbers in [0, 1]); with
+        ``"features"`` the MAPPO critic's state: that, the pallets on each
+        loop / 100, the time elapsed / the horizon, and who decides (class
+        incoming, junction; then the agent), one-hot, all zero once the
+        episode is over."""
         return self._core.state()
 
     @property
@@ -206,9 +250,10 @@ class MhsAecEnv(_Common, AECEnv):
         hours: float | None = None,
         overrides: dict[str, Any] | None = None,
         render_mode: str | None = None,
+        observation: str = "paper",
     ):
         AECEnv.__init__(self)
-        self._setup(layout, seed, hours, overrides, render_mode)
+        self._setup(layout, seed, hours, overrides, render_mode, observation)
         self._live = False
         self.rewards = {}
         self._cumulative_rewards = {}
@@ -290,8 +335,9 @@ class MhsParallelEnv(_Common, ParallelEnv):
         hours: float | None = None,
         overrides: dict[str, Any] | None = None,
         render_mode: str | None = None,
+        observation: str = "paper",
     ):
-        self._setup(layout, seed, hours, overrides, render_mode)
+        self._setup(layout, seed, hours, overrides, render_mode, observation)
 
     def reset(self, seed: int | None = None, options: dict | None = None):
         s = self._seeds.take(seed)

@@ -8,7 +8,7 @@ import numpy as np
 from gymnasium import spaces
 
 from . import _core
-from ._env import load_plant
+from ._env import load_plant, observation_boxes
 
 
 class VecEnv:
@@ -27,6 +27,13 @@ class VecEnv:
     reward since its last decision until the end, and
     ``info["episode_throughput"][i]`` the ended episode's throughput (-1
     elsewhere). Plant ``i`` plays seeds ``seed + i``, ``seed + n + i``, ...
+
+    ``observation`` is as for `mhs_des.env`. With ``"features"`` the two
+    classes' observations differ in length, and the rows are padded: row
+    ``i`` is ``obs_width`` wide (the longest observation), its first
+    ``obs_lens[obs["agent"][i]]`` numbers are the observation and the rest
+    zeros; ``is_junction[obs["agent"][i]]`` says the class.
+    `state` gives every plant's global state at its pending decision.
     """
 
     def __init__(
@@ -37,18 +44,33 @@ class VecEnv:
         hours: float | None = None,
         overrides: dict[str, Any] | None = None,
         threads: int | None = None,
+        observation: str = "paper",
     ):
         self.plant = load_plant(layout, hours, overrides)
-        self._core = _core.VecEnv(self.plant, int(n), int(seed), threads)
+        self._core = _core.VecEnv(self.plant, int(n), int(seed), threads, observation)
+        #: What the agents observe: ``"paper"`` or ``"features"``.
+        self.observation_kind = self._core.observation
         self.num_envs = int(n)
         self.possible_agents = list(self.plant.agent_names)
         self.n_agents = len(self.possible_agents)
         self.n_actions = np.asarray(self.plant.n_actions, dtype=np.int64)
         self.max_actions = self._core.max_actions
+        #: The paper's observation length (every agent's with ``"paper"``).
         self.obs_len = self.plant.obs_len
+        #: Width of the observation rows: the longest observation.
+        self.obs_width = self._core.obs_width
+        #: Each agent's observation length.
+        self.obs_lens = np.asarray(self._core.obs_lens, dtype=np.int64)
+        #: Each agent's class: True for a junction.
+        self.is_junction = np.arange(self.n_agents) >= self.plant.n_incoming
+        boxes, self.state_space = observation_boxes(
+            self.plant, self.observation_kind, self._core.obs_lens, self._core.state_len
+        )
+        low = np.min([np.pad(b.low, (0, self.obs_width - b.shape[0])) for b in boxes], axis=0)
+        high = np.max([np.pad(b.high, (0, self.obs_width - b.shape[0])) for b in boxes], axis=0)
         self.single_observation_space = spaces.Dict(
             {
-                "observation": spaces.Box(0.0, 1.0, (self.obs_len,), np.float32),
+                "observation": spaces.Box(low, high, dtype=np.float32),
                 "action_mask": spaces.Box(0, 1, (self.max_actions,), np.int8),
             }
         )
@@ -75,6 +97,12 @@ class VecEnv:
         self._obs = out[0]
         return out
 
+    def state(self) -> np.ndarray:
+        """Every plant's global state at its pending decision, float32
+        ``(num_envs, state_space.shape[0])``: as the AEC env's ``state()``
+        (with ``"features"``: who decides is ``obs["agent"]``)."""
+        return self._core.state()
+
     def sample_actions(self, obs=None, rng: np.random.Generator | None = None) -> np.ndarray:
         """Uniformly random legal actions for the pending agents:
         ``(u * n_actions[agent]).astype(np.int64)`` with ``u = rng.random(n)``
@@ -90,4 +118,7 @@ class VecEnv:
         """Nothing to release."""
 
     def __repr__(self) -> str:
-        return f"mhs_des.VecEnv(n={self.num_envs}, layout={self.plant.name!r}, threads={self.threads})"
+        return (
+            f"mhs_des.VecEnv(n={self.num_envs}, layout={self.plant.name!r}, threads={self.threads}, "
+            f"observation={self.observation_kind!r})"
+        )
