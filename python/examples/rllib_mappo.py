@@ -1,11 +1,20 @@
 """MAPPO-style training of the mhs-des dispatchers with RLlib (PPO, new API
-stack) on the PettingZoo AEC environment.
+stack) on the PettingZoo AEC environment, reading what the ``mhs-des train
+--recipe mappo`` actors and critic read.
+
+The env is ``mhs_des.env(observation="features")`` wrapped in
+``mhs_des.with_state``: each observation holds the agent's features
+(``"observation"``: an incoming agent's 6 numbers per storage, a junction's
+4), its ``action_mask``, and the global state (``"state"``: the paper's
+observation without the agent id, pallets per loop, time elapsed, who
+decides).
 
 Two shared policies, chosen by ``policy_mapping_fn``: ``incoming`` (all
 incoming agents: which storage) and ``junction`` (all junction agents: stay or
-cross). Each policy has its own actor (logits masked by the observation's
-``action_mask``); both share one critic on the global state (the observation
-without the agent id), as in the centralised-critic examples of RLlib's
+cross). The incoming actor scores every storage's row with one MLP (the same
+weights for every storage, so it fits any plant) and masks the logits by the
+``action_mask``; the junction actor is an MLP of its 4 numbers. Both share one
+critic on the global state, as in the centralised-critic examples of RLlib's
 multi-agent docs: the critic's weights live in the ``incoming`` module and the
 ``junction`` module holds a reference, so both value losses train the same
 network once per update.
@@ -64,17 +73,23 @@ def mlp(n_in: int, hidden: int, n_out: int) -> nn.Module:
 
 
 class MaskedActorSharedCritic(TorchRLModule, ValueFunctionAPI):
-    """Actor: MLP on the observation, masked logits. Critic: MLP on the global
-    state (observation minus the agent id), shared between the policies."""
+    """Actor: masked logits, for an incoming agent one per storage from an
+    MLP of that storage's row, for a junction from an MLP of its features.
+    Critic: MLP on the global state (``obs["state"]``), shared between the
+    policies."""
 
     def setup(self):
         n_obs = self.observation_space["observation"].shape[0]
+        n_state = self.observation_space["state"].shape[0]
         hidden = self.model_config.get("hidden", 64)
-        self.actor = mlp(n_obs, hidden, self.action_space.n)
+        n = self.action_space.n
+        # An incoming agent's observation is one row per storage (action).
+        self.rows = n_obs == n * len(mhs_des.INCOMING_FEATURES)
+        self.actor = mlp(n_obs // n, hidden, 1) if self.rows else mlp(n_obs, hidden, n)
         key = self.model_config.get("critic_key", "mhs")
         critic = _CRITICS.get(key)
         if critic is None:
-            critic = _CRITICS[key] = mlp(n_obs - 1, hidden, 1)
+            critic = _CRITICS[key] = mlp(n_state, hidden, 1)
         if self.model_config.get("owns_critic", False):
             self.critic = critic  # registered: trained by this module's optimizer
         else:
@@ -85,19 +100,27 @@ class MaskedActorSharedCritic(TorchRLModule, ValueFunctionAPI):
 
     def _forward(self, batch, **kwargs):
         obs = batch[Columns.OBS]
-        logits = self.actor(obs["observation"])
+        x = obs["observation"]
+        if self.rows:
+            n = self.action_space.n
+            logits = self.actor(x.reshape(*x.shape[:-1], n, -1)).squeeze(-1)
+        else:
+            logits = self.actor(x)
         logits = logits.masked_fill(obs["action_mask"] == 0, -1e9)
         return {Columns.ACTION_DIST_INPUTS: logits}
 
     def compute_values(self, batch, embeddings=None):
-        state = batch[Columns.OBS]["observation"][..., 1:]
-        return self._critic()(state).squeeze(-1)
+        return self._critic()(batch[Columns.OBS]["state"]).squeeze(-1)
+
+
+def features_env(layout, hours, seed):
+    """The AEC env on the actors' features, the global state in every
+    observation."""
+    return mhs_des.with_state(mhs_des.env(layout=layout, hours=hours, seed=seed, observation="features"))
 
 
 def make_env(cfg):
-    return PettingZooEnv(
-        mhs_des.env(layout=cfg.get("layout", "three_loop"), hours=cfg.get("hours"), seed=cfg.get("seed"))
-    )
+    return PettingZooEnv(features_env(cfg.get("layout", "three_loop"), cfg.get("hours"), cfg.get("seed")))
 
 
 def policy_mapping_fn(agent_id, episode=None, **kwargs):
@@ -110,7 +133,7 @@ def evaluate_modules(algo, layout, hours, seeds):
     modules = {pid: algo.get_module(pid) for pid in ("incoming", "junction")}
     out = []
     for s in seeds:
-        env = mhs_des.env(layout=layout, hours=hours, seed=s)
+        env = features_env(layout, hours, s)
         env.reset()
         for agent in env.agent_iter():
             obs, _, term, trunc, _ = env.last()
@@ -118,12 +141,7 @@ def evaluate_modules(algo, layout, hours, seeds):
                 env.step(None)
                 continue
             m = modules[policy_mapping_fn(agent)]
-            batch = {
-                Columns.OBS: {
-                    "observation": torch.from_numpy(obs["observation"][None]),
-                    "action_mask": torch.from_numpy(np.array(obs["action_mask"][None])),
-                }
-            }
+            batch = {Columns.OBS: {k: torch.from_numpy(np.array(v[None])) for k, v in obs.items()}}
             with torch.no_grad():
                 logits = m.forward_inference(batch)[Columns.ACTION_DIST_INPUTS]
             env.step(int(logits.argmax(-1)[0]))
