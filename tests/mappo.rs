@@ -320,8 +320,8 @@ fn the_env_features_and_state_are_what_the_mappo_actors_and_critic_read() {
         let mut paper = vec![0.0; plant.obs_len()];
         let (mut global, mut state) = (vec![0.0; feats.global_len()], vec![0.0; env.state_len()]);
         assert_eq!(global.len(), state.len());
-        for i in 0..3000 {
-            let pd = env.pending().unwrap();
+        let mut i = 0;
+        while let Some(pd) = env.pending() {
             let (a, local) = (pd.agent as usize, pd.local as usize);
             let v = env.view();
             env.observe(a, &mut obs);
@@ -341,6 +341,13 @@ fn the_env_features_and_state_are_what_the_mappo_actors_and_critic_read() {
             env.state(&mut state);
             assert_eq!(global, state, "{name}, decision {i}");
             env.step((i % 2) as u32).unwrap();
+            i += 1;
         }
+        assert!(i > 500, "{name}: {i} decisions");
+        // At the end nobody decides: the critic's bootstrap state.
+        env.sim().observe(0, &mut paper);
+        feats.global(&env.view(), &paper, None, &mut global);
+        env.state(&mut state);
+        assert_eq!(global, state);
     }
 }

@@ -128,12 +128,7 @@ impl AecCore {
     /// agents observe `observation` (`paper` or `features`).
     #[new]
     #[pyo3(signature = (plant, seed, observation = "paper"))]
-    fn new(
-        py: Python<'_>,
-        plant: &PlantHandle,
-        seed: u64,
-        observation: &str,
-    ) -> PyResult<AecCore> {
+    fn new(py: Python<'_>, plant: &PlantHandle, seed: u64, observation: &str) -> PyResult<AecCore> {
         let kind = observation_of(observation)?;
         let ep = Env::with_observation(Arc::clone(&plant.plant), seed, kind);
         let n = ep.n_agents();
@@ -169,7 +164,9 @@ impl AecCore {
     /// Each agent's observation length.
     #[getter]
     fn obs_lens(&self) -> Vec<usize> {
-        (0..self.ep.n_agents()).map(|a| self.ep.obs_len(a)).collect()
+        (0..self.ep.n_agents())
+            .map(|a| self.ep.obs_len(a))
+            .collect()
     }
 
     /// Length of the global state (`state`).

@@ -14,13 +14,13 @@
 //! the same networks with `candle_nn::Linear`, which the tests compare.
 
 use super::config::SearchRecipe;
+use crate::env::features::{INCOMING_FEATURES, JUNCTION_FEATURES};
 use crate::learn::checkpoint::{
     checksum_of, corrupt_in, f32_safetensors, read_bytes, read_header, read_meta, save_bytes,
     structure_hash,
 };
 use crate::learn::{MarlError, Result};
 use crate::model::plant::Plant;
-use crate::env::features::{INCOMING_FEATURES, JUNCTION_FEATURES};
 use crate::policy::scorer::{Scorer, ScorerShape, ScorerWeights};
 use safetensors::tensor::Dtype;
 use serde::{Deserialize, Serialize};
