@@ -189,7 +189,7 @@ pub fn mappo_cmd(
         out.display()
     );
     for c in &model.meta.record.held_out {
-        println!("held-out {}", super::train::comparison_line(c));
+        println!("held-out {}", crate::render::report::comparison_line(c));
     }
     for c in model
         .meta

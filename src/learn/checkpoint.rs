@@ -535,3 +535,99 @@ impl Checkpoint {
         Ok(c)
     }
 }
+
+/// The tensors `want` (name, shape) of a checkpoint whose header is
+/// `header`: refused unless the header lists exactly those, as F32 of those
+/// shapes, and every value is finite; then the raw tensors (for the
+/// checksum) and the values, both in `want`'s order. `corrupt` words the
+/// error.
+pub(crate) fn read_f32_tensors(
+    bytes: &[u8],
+    header: &safetensors::tensor::Metadata,
+    want: &[(String, Vec<usize>)],
+    corrupt: impl Fn(String) -> MarlError,
+) -> Result<(Vec<RawTensor>, Vec<Vec<f32>>)> {
+    let infos = header.tensors();
+    if infos.len() != want.len() {
+        return Err(corrupt(format!(
+            "{} tensors, the metadata's sizes have {}",
+            infos.len(),
+            want.len()
+        )));
+    }
+    for (name, shape) in want {
+        match infos.get(name) {
+            Some(i) if i.dtype == Dtype::F32 && &i.shape == shape => {}
+            Some(i) => {
+                return Err(corrupt(format!(
+                    "{name}: {:?} {:?}, expected F32 {shape:?}",
+                    i.dtype, i.shape
+                )))
+            }
+            None => return Err(corrupt(format!("no tensor {name}"))),
+        }
+    }
+    let tensors = candle_core::safetensors::load_buffer(bytes, &Device::Cpu)
+        .map_err(|e| corrupt(format!("bad tensor data: {e}")))?;
+    let (mut raw, mut vals) = (Vec::new(), Vec::new());
+    for (name, shape) in want {
+        let v = tensors
+            .get(name)
+            .ok_or_else(|| corrupt(format!("no tensor {name}")))?
+            .flatten_all()?
+            .to_vec1::<f32>()?;
+        if v.iter().any(|x| !x.is_finite()) {
+            return Err(corrupt(format!("{name}: non-finite weights")));
+        }
+        raw.push((
+            name.clone(),
+            shape.clone(),
+            v.iter().flat_map(|x| x.to_le_bytes()).collect(),
+        ));
+        vals.push(v);
+    }
+    Ok((raw, vals))
+}
+
+/// The error for weights whose checksum is not the `recorded` one.
+pub(crate) fn check_checksum(
+    raw: &[RawTensor],
+    recorded: &str,
+    corrupt: impl Fn(String) -> MarlError,
+) -> Result<()> {
+    let got = checksum_of(raw);
+    if got != recorded {
+        return Err(corrupt(format!(
+            "the weights do not match their checksum ({recorded} recorded, {got} computed): the file was damaged or edited after it was saved"
+        )));
+    }
+    Ok(())
+}
+
+/// Refuses `plant` unless it is the layout a checkpoint at `origin` was
+/// made for (`layout`, its `layout_hash`) or that layout's structure run
+/// for another length (`structure`).
+pub(crate) fn check_layout(
+    origin: &str,
+    (layout, layout_hash, structure): (&str, &str, &str),
+    plant: &Plant,
+) -> Result<()> {
+    let hash = format!("{:016x}", plant.layout_hash);
+    if layout_hash != hash && structure != format!("{:016x}", structure_hash(plant)) {
+        return Err(MarlError::Mismatch {
+            path: origin.to_string(),
+            want: format!("layout {layout:?} (hash {layout_hash})"),
+            got: format!("layout {:?} (hash {hash})", plant.name),
+        });
+    }
+    Ok(())
+}
+
+/// A checkpoint's display name, `kind(<file stem of origin>)`.
+pub(crate) fn display_name(kind: &str, origin: &str) -> String {
+    let stem = Path::new(origin)
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| origin.to_string());
+    format!("{kind}({stem})")
+}

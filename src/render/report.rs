@@ -226,3 +226,13 @@ pub fn write_log_csv(log: &[LogRecord], path: &Path) -> std::io::Result<()> {
 
 /// The event-log CSV's format, as `run --help` states it.
 pub const LOG_CSV_HELP: &str = "CSV columns tick,kind,entity,pallet,info; tick in 0.1 s. kind: Admit (pallet entered segment <entity>; info: its destination point, empty for an empty pallet), Enter (pallet entered point <entity>'s buffer), Done (point <entity> finished its pallet), Serve (junction <entity> started serving the pallet), Decide (agent <entity> chose action <info> for the pallet), Assign (an order for outgoing point <info> went to storage <entity>), Start (point <entity> started on the pallet; info: 0 load, 1 put-away, 2 retrieval, 3 unload), Point (point <entity>'s state or buffer changed; info: state + 4 x pallets in its buffer, state 0 busy, 1 blocked, 2 starved, 3 idle), Order (an order for outgoing point <entity> arrived), Goods (goods arrived at incoming point <entity>'s dock). Indices are the plant's (segments, points, junctions, agents, storages in layout order, as in docs/semantics.md); pallet and info are empty where they do not apply. The row count is not the summary's \"events\": that counts the engine's scheduled events (segment-end arrivals, completions, arrivals of goods and orders, retries), not these records.";
+
+/// One comparison as a line: `vs high: +3.52 % [+3.1, +3.9], 148/2 W/L,
+/// median ratio 1.0351 (150 seeds)`.
+#[cfg(feature = "marl")]
+pub fn comparison_line(c: &crate::learn::search::model::Comparison) -> String {
+    format!(
+        "vs tuned {}: {:+.2} % [{:+.2}, {:+.2}] paired, {}/{} W/L, median ratio {:.4} ({} seeds from {})",
+        c.against, c.paired_pct, c.ci[0], c.ci[1], c.wins, c.losses, c.median_ratio, c.seeds, c.seed_base
+    )
+}

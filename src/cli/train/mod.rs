@@ -6,7 +6,6 @@ pub mod flags;
 use super::common::{self, with_threads, write_file};
 use crate::learn::checkpoint::Checkpoint;
 use crate::learn::paper::{train, TrainReport};
-use crate::learn::search::model::Comparison;
 use crate::learn::search::{
     learn_with, total_episodes, Baselines, IterRecord, Journal, Learned, ProgressLog, SearchError,
     Step,
@@ -57,15 +56,6 @@ fn load_plant(a: &TrainArgs) -> anyhow::Result<Arc<Plant>> {
         Some(p) => Plant::load(p)?,
         None => Plant::three_loop(),
     }))
-}
-
-/// One comparison as a line: `vs high: +3.52 % [+3.1, +3.9], 148/2 W/L,
-/// median ratio 1.0351 (150 seeds)`.
-pub(crate) fn comparison_line(c: &Comparison) -> String {
-    format!(
-        "vs tuned {}: {:+.2} % [{:+.2}, {:+.2}] paired, {}/{} W/L, median ratio {:.4} ({} seeds from {})",
-        c.against, c.paired_pct, c.ci[0], c.ci[1], c.wins, c.losses, c.median_ratio, c.seeds, c.seed_base
-    )
 }
 
 /// `train --recipe search`: the search, the checkpoint and its curve, and
@@ -151,7 +141,7 @@ fn search_cmd(a: &TrainArgs, s: &SearchArgs) -> anyhow::Result<Learned> {
         out.display()
     );
     for c in &r.held_out {
-        println!("held-out {}", comparison_line(c));
+        println!("held-out {}", crate::render::report::comparison_line(c));
     }
     for c in r.held_out.iter().filter(|c| c.paired_pct < 0.0) {
         eprintln!(

@@ -13,13 +13,12 @@ use super::train::{Candidate, CurveRow};
 use super::{MappoConfig, Warm};
 use crate::decision::{AgentClass, DispatchPolicy};
 use crate::learn::checkpoint::{
-    checksum_of, corrupt_in, f32_safetensors, read_bytes, read_header, read_meta, save_bytes,
-    structure_hash, RawTensor,
+    check_checksum, check_layout, checksum_of, corrupt_in, display_name, f32_safetensors,
+    read_bytes, read_f32_tensors, read_header, read_meta, save_bytes, structure_hash, RawTensor,
 };
 use crate::learn::search::model::Comparison;
 use crate::learn::{MarlError, Result};
 use crate::model::plant::Plant;
-use safetensors::Dtype;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 use std::sync::Arc;
@@ -207,54 +206,17 @@ impl MappoModel {
         let (header, meta) =
             read_meta(bytes, FORMAT, |m: &MappoMeta| &m.format).map_err(corrupt)?;
         let shapes = meta.sizes.actor_shapes();
-        let critic_shapes = meta.sizes.critic_shapes();
-        let infos = header.tensors();
-        if infos.len() != shapes.len() + critic_shapes.len() {
-            return Err(corrupt(format!(
-                "{} tensors, the metadata's sizes have {}",
-                infos.len(),
-                shapes.len() + critic_shapes.len()
-            )));
-        }
-        for (name, shape) in shapes.iter().chain(&critic_shapes) {
-            match infos.get(name) {
-                Some(i) if i.dtype == Dtype::F32 && &i.shape == shape => {}
-                Some(i) => {
-                    return Err(corrupt(format!(
-                        "{name}: {:?} {:?}, expected F32 {shape:?}",
-                        i.dtype, i.shape
-                    )))
-                }
-                None => return Err(corrupt(format!("no tensor {name}"))),
-            }
-        }
-        let tensors = candle_core::safetensors::load_buffer(bytes, &candle_core::Device::Cpu)
-            .map_err(|e| corrupt(format!("bad tensor data: {e}")))?;
-        let read = |list: &[(String, Vec<usize>)]| -> Result<Params> {
-            let mut p = Params::new();
-            for (name, shape) in list {
-                let v = tensors
-                    .get(name)
-                    .ok_or_else(|| corrupt(format!("no tensor {name}")))?
-                    .flatten_all()?
-                    .to_vec1::<f32>()?;
-                if v.iter().any(|x| !x.is_finite()) {
-                    return Err(corrupt(format!("{name}: non-finite weights")));
-                }
-                p.insert(name.clone(), (shape.clone(), v));
-            }
-            Ok(p)
-        };
-        let actors = read(&shapes)?;
-        let critic = read(&critic_shapes)?;
+        let want: Vec<(String, Vec<usize>)> = shapes
+            .iter()
+            .chain(&meta.sizes.critic_shapes())
+            .cloned()
+            .collect();
+        let (raw, vals) = read_f32_tensors(bytes, &header, &want, corrupt)?;
+        check_checksum(&raw, &meta.checksum, corrupt)?;
+        let mut params = want.into_iter().zip(vals).map(|((n, s), v)| (n, (s, v)));
+        let actors: Params = params.by_ref().take(shapes.len()).collect();
+        let critic: Params = params.collect();
         let mut m = MappoModel::new_loaded(meta, actors, critic)?;
-        let got = checksum_of(&m.raw());
-        if got != m.meta.checksum {
-            return Err(corrupt(format!(
-                "the weights do not match their checksum ({} recorded, {got} computed): the file was damaged or edited after it was saved",
-                m.meta.checksum
-            )));
-        }
         m.origin = origin.to_string();
         Ok(m)
     }
@@ -275,16 +237,11 @@ impl MappoModel {
     /// the same structure run for another length).
     pub fn check_plant(&self, plant: &Plant) -> Result<()> {
         let m = &self.meta;
-        let hash = format!("{:016x}", plant.layout_hash);
-        let structure = format!("{:016x}", structure_hash(plant));
-        if m.layout_hash != hash && m.structure_hash != structure {
-            return Err(MarlError::Mismatch {
-                path: self.origin.clone(),
-                want: format!("layout {:?} (hash {})", m.layout, m.layout_hash),
-                got: format!("layout {:?} (hash {hash})", plant.name),
-            });
-        }
-        Ok(())
+        check_layout(
+            &self.origin,
+            (&m.layout, &m.layout_hash, &m.structure_hash),
+            plant,
+        )
     }
 
     /// The actors of `class` as a policy for `plant` (checked first),
@@ -304,10 +261,6 @@ impl MappoModel {
 
     /// A display name: `mappo(<file stem>)`.
     pub fn name(&self) -> String {
-        let stem = Path::new(&self.origin)
-            .file_stem()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_else(|| self.origin.clone());
-        format!("mappo({stem})")
+        display_name("mappo", &self.origin)
     }
 }

@@ -16,13 +16,12 @@
 use super::config::SearchRecipe;
 use crate::env::features::{INCOMING_FEATURES, JUNCTION_FEATURES};
 use crate::learn::checkpoint::{
-    checksum_of, corrupt_in, f32_safetensors, read_bytes, read_header, read_meta, save_bytes,
-    structure_hash,
+    check_checksum, check_layout, checksum_of, corrupt_in, display_name, f32_safetensors,
+    read_bytes, read_f32_tensors, read_header, read_meta, save_bytes, structure_hash,
 };
 use crate::learn::{MarlError, Result};
 use crate::model::plant::Plant;
 use crate::policy::scorer::{Scorer, ScorerShape, ScorerWeights};
-use safetensors::tensor::Dtype;
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use std::path::Path;
@@ -220,52 +219,10 @@ impl ScorerModel {
             .into_iter()
             .map(|(n, s)| (format!("{PREFIX}{n}"), s))
             .collect();
-        let infos = header.tensors();
-        if infos.len() != want.len() {
-            return Err(corrupt(format!(
-                "{} tensors, the metadata's shape has {}",
-                infos.len(),
-                want.len()
-            )));
-        }
-        for (name, shape) in &want {
-            match infos.get(name) {
-                Some(i) if i.dtype == Dtype::F32 && &i.shape == shape => {}
-                Some(i) => {
-                    return Err(corrupt(format!(
-                        "{name}: {:?} {:?}, expected F32 {shape:?}",
-                        i.dtype, i.shape
-                    )))
-                }
-                None => return Err(corrupt(format!("no tensor {name}"))),
-            }
-        }
-        let tensors = candle_core::safetensors::load_buffer(bytes, &candle_core::Device::Cpu)
-            .map_err(|e| corrupt(format!("bad tensor data: {e}")))?;
-        let mut vals: HashMap<String, Vec<f32>> = HashMap::new();
-        for (name, _) in &want {
-            let v = tensors
-                .get(name)
-                .ok_or_else(|| corrupt(format!("no tensor {name}")))?
-                .flatten_all()?
-                .to_vec1::<f32>()?;
-            if v.iter().any(|x| !x.is_finite()) {
-                return Err(corrupt(format!("{name}: non-finite weights")));
-            }
-            vals.insert(name.clone(), v);
-        }
-        let bytes_of = |v: &[f32]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
-        let raw: Vec<(String, Vec<usize>, Vec<u8>)> = want
-            .iter()
-            .map(|(n, s)| (n.clone(), s.clone(), bytes_of(&vals[n])))
-            .collect();
-        let got = checksum_of(&raw);
-        if got != meta.checksum {
-            return Err(corrupt(format!(
-                "the weights do not match their checksum ({} recorded, {got} computed): the file was damaged or edited after it was saved",
-                meta.checksum
-            )));
-        }
+        let (raw, vals) = read_f32_tensors(bytes, &header, &want, corrupt)?;
+        check_checksum(&raw, &meta.checksum, corrupt)?;
+        let mut vals: HashMap<String, Vec<f32>> =
+            want.iter().map(|(n, _)| n.clone()).zip(vals).collect();
         let weights =
             ScorerWeights::from_tensors(meta.shape, |n| vals.remove(&format!("{PREFIX}{n}")))
                 .map_err(|e| corrupt(e.to_string()))?;
@@ -280,15 +237,11 @@ impl ScorerModel {
     /// same structure run for another length, and the same sizes).
     pub fn check_plant(&self, plant: &Plant) -> Result<()> {
         let m = &self.meta;
-        let hash = format!("{:016x}", plant.layout_hash);
-        let structure = format!("{:016x}", structure_hash(plant));
-        if m.layout_hash != hash && m.structure_hash != structure {
-            return Err(MarlError::Mismatch {
-                path: self.origin.clone(),
-                want: format!("layout {:?} (hash {})", m.layout, m.layout_hash),
-                got: format!("layout {:?} (hash {hash})", plant.name),
-            });
-        }
+        check_layout(
+            &self.origin,
+            (&m.layout, &m.layout_hash, &m.structure_hash),
+            plant,
+        )?;
         let shape = ScorerShape::for_plant(plant, m.shape.hidden);
         if shape != m.shape {
             return Err(MarlError::Mismatch {
@@ -312,11 +265,7 @@ impl ScorerModel {
 
     /// A display name: `scorer(<file stem>)`.
     pub fn name(&self) -> String {
-        let stem = Path::new(&self.origin)
-            .file_stem()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_else(|| self.origin.clone());
-        format!("scorer({stem})")
+        display_name("scorer", &self.origin)
     }
 }
 
