@@ -121,6 +121,16 @@ struct ClassBatch {
     val: Vec<f32>,
 }
 
+/// One epoch's sums for the diagnostics: per class the approximate KL and
+/// the clipped ratios (with their counts), the policy and value losses.
+#[derive(Default)]
+struct EpochSums {
+    kl: [(f64, usize); 2],
+    clipped: [(f64, usize); 2],
+    pl: f32,
+    vl: f32,
+}
+
 /// What one update did, CleanRL's diagnostics.
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct UpdateStats {
@@ -496,9 +506,7 @@ impl Learner {
                     p
                 })
                 .collect();
-            let mut kl = [(0.0f64, 0usize); 2];
-            let mut clipped = [(0.0f64, 0usize); 2];
-            let (mut pl_sum, mut vl_sum) = (0.0f32, 0.0f32);
+            let mut sums = EpochSums::default();
             for k in 0..cfg.minibatches {
                 let mut loss: Option<Tensor> = None;
                 for (b, perm) in batches.iter().zip(&perms) {
@@ -507,60 +515,14 @@ impl Learner {
                         continue;
                     }
                     let idx: Vec<u32> = perm[lo..hi].to_vec();
-                    let m = idx.len();
-                    let idx_t = Tensor::from_vec(idx.clone(), m, &Device::Cpu)?;
-                    let global = b.global.index_select(&idx_t, 0)?;
-                    let v = self.nets.values(&global)?;
-                    let v_old = b.v_old.index_select(&idx_t, 0)?;
-                    let ret = b.ret_n.index_select(&idx_t, 0)?;
-                    let eps_c = cfg.clip as f64;
-                    let v_clip = (&v_old + (&v - &v_old)?.clamp(-eps_c, eps_c)?)?;
-                    let vl = (&v - &ret)?
-                        .sqr()?
-                        .maximum(&(&v_clip - &ret)?.sqr()?)?
-                        .mean_all()?
-                        .affine(0.5, 0.0)?;
-                    vl_sum += vl.to_scalar::<f32>()? / cfg.minibatches as f32;
+                    let idx_t = Tensor::from_vec(idx.clone(), idx.len(), &Device::Cpu)?;
+                    let vl = self.value_loss(b, &idx_t)?;
+                    sums.vl += vl.to_scalar::<f32>()? / cfg.minibatches as f32;
                     let mut part = vl.affine(cfg.value_coef as f64, 0.0)?;
                     if policy {
-                        let c = usize::from(b.class == AgentClass::Junction);
-                        let rows = b.rows.index_select(&idx_t, 0)?;
-                        let mask = match &b.mask_add {
-                            Some(mk) => Some(mk.index_select(&idx_t, 0)?),
-                            None => None,
-                        };
-                        let acts = b.actions.index_select(&idx_t, 0)?;
-                        let (lp, ent) = self.log_probs(b.class, &rows, mask.as_ref(), &acts)?;
-                        let lp_old = b.logp_old.index_select(&idx_t, 0)?;
-                        let mut a: Vec<f32> = idx.iter().map(|&i| b.adv[i as usize]).collect();
-                        if cfg.adv_norm && m > 1 {
-                            let mean = a.iter().sum::<f32>() / m as f32;
-                            let sd = (a.iter().map(|x| (x - mean).powi(2)).sum::<f32>()
-                                / (m - 1) as f32)
-                                .sqrt();
-                            for x in a.iter_mut() {
-                                *x = (*x - mean) / (sd + 1e-8);
-                            }
-                        }
-                        let a = t1(a)?;
-                        let logratio = (&lp - &lp_old)?;
-                        let ratio = logratio.exp()?;
-                        let pg1 = (&ratio * &a)?.neg()?;
-                        let pg2 = (ratio.clamp(1.0 - eps_c, 1.0 + eps_c)? * &a)?.neg()?;
-                        let pl = pg1.maximum(&pg2)?.mean_all()?;
-                        pl_sum += pl.to_scalar::<f32>()? / cfg.minibatches as f32;
-                        let ak = ((&ratio - 1.0)? - &logratio)?
-                            .sum_all()?
-                            .to_scalar::<f32>()?;
-                        kl[c].0 += ak as f64;
-                        kl[c].1 += m;
-                        let cf = ((&ratio - 1.0)?.abs()?.gt(eps_c)?)
-                            .to_dtype(DType::F32)?
-                            .sum_all()?
-                            .to_scalar::<f32>()?;
-                        clipped[c].0 += cf as f64;
-                        clipped[c].1 += m;
-                        part = ((part + pl)? - ent.mean_all()?.affine(ent_coef as f64, 0.0)?)?;
+                        let (pl, bonus) =
+                            self.policy_loss(b, (&idx, &idx_t), ent_coef, &mut sums)?;
+                        part = ((part + pl)? - bonus)?;
                     }
                     loss = Some(match loss {
                         Some(l) => (l + part)?,
@@ -573,11 +535,11 @@ impl Learner {
                 }
             }
             st.epochs = epoch + 1;
-            st.value_loss = vl_sum;
-            st.policy_loss = pl_sum;
+            st.value_loss = sums.vl;
+            st.policy_loss = sums.pl;
             for c in 0..2 {
-                st.approx_kl[c] = (kl[c].0 / kl[c].1.max(1) as f64) as f32;
-                st.clip_frac[c] = (clipped[c].0 / clipped[c].1.max(1) as f64) as f32;
+                st.approx_kl[c] = (sums.kl[c].0 / sums.kl[c].1.max(1) as f64) as f32;
+                st.clip_frac[c] = (sums.clipped[c].0 / sums.clipped[c].1.max(1) as f64) as f32;
             }
             if policy {
                 if let Some(t) = cfg.target_kl {
@@ -589,6 +551,71 @@ impl Learner {
         }
         st.grad_norm = (norm_sum / steps.max(1) as f64) as f32;
         Ok(st)
+    }
+
+    /// The clipped value loss of batch `b`'s samples `idx` (normalised
+    /// units).
+    fn value_loss(&self, b: &ClassBatch, idx: &Tensor) -> Result<Tensor, MappoError> {
+        let v = self.nets.values(&b.global.index_select(idx, 0)?)?;
+        let v_old = b.v_old.index_select(idx, 0)?;
+        let ret = b.ret_n.index_select(idx, 0)?;
+        let eps = self.cfg.clip as f64;
+        let v_clip = (&v_old + (&v - &v_old)?.clamp(-eps, eps)?)?;
+        Ok((&v - &ret)?
+            .sqr()?
+            .maximum(&(&v_clip - &ret)?.sqr()?)?
+            .mean_all()?
+            .affine(0.5, 0.0)?)
+    }
+
+    /// The clipped surrogate of batch `b`'s samples `idx` and the entropy
+    /// bonus (to subtract); adds the loss, approximate KL and clipped
+    /// ratios to `sums`.
+    fn policy_loss(
+        &self,
+        b: &ClassBatch,
+        (idx, idx_t): (&[u32], &Tensor),
+        ent_coef: f32,
+        sums: &mut EpochSums,
+    ) -> Result<(Tensor, Tensor), MappoError> {
+        let cfg = &self.cfg;
+        let (m, c) = (idx.len(), usize::from(b.class == AgentClass::Junction));
+        let rows = b.rows.index_select(idx_t, 0)?;
+        let mask = match &b.mask_add {
+            Some(mk) => Some(mk.index_select(idx_t, 0)?),
+            None => None,
+        };
+        let acts = b.actions.index_select(idx_t, 0)?;
+        let (lp, ent) = self.log_probs(b.class, &rows, mask.as_ref(), &acts)?;
+        let lp_old = b.logp_old.index_select(idx_t, 0)?;
+        let mut a: Vec<f32> = idx.iter().map(|&i| b.adv[i as usize]).collect();
+        if cfg.adv_norm && m > 1 {
+            let mean = a.iter().sum::<f32>() / m as f32;
+            let sd = (a.iter().map(|x| (x - mean).powi(2)).sum::<f32>() / (m - 1) as f32).sqrt();
+            for x in a.iter_mut() {
+                *x = (*x - mean) / (sd + 1e-8);
+            }
+        }
+        let a = t1(a)?;
+        let eps = cfg.clip as f64;
+        let logratio = (&lp - &lp_old)?;
+        let ratio = logratio.exp()?;
+        let pg1 = (&ratio * &a)?.neg()?;
+        let pg2 = (ratio.clamp(1.0 - eps, 1.0 + eps)? * &a)?.neg()?;
+        let pl = pg1.maximum(&pg2)?.mean_all()?;
+        sums.pl += pl.to_scalar::<f32>()? / cfg.minibatches as f32;
+        let ak = ((&ratio - 1.0)? - &logratio)?
+            .sum_all()?
+            .to_scalar::<f32>()?;
+        sums.kl[c].0 += ak as f64;
+        sums.kl[c].1 += m;
+        let cf = ((&ratio - 1.0)?.abs()?.gt(eps)?)
+            .to_dtype(DType::F32)?
+            .sum_all()?
+            .to_scalar::<f32>()?;
+        sums.clipped[c].0 += cf as f64;
+        sums.clipped[c].1 += m;
+        Ok((pl, ent.mean_all()?.affine(ent_coef as f64, 0.0)?))
     }
 
     /// One Adam step on `loss`, its gradient clipped to the global norm.
