@@ -1,7 +1,7 @@
 //! The MAPPO recipe (`train --recipe mappo`): it learns where a plant
 //! leaves room, it is deterministic, and its checkpoints round-trip.
 
-use mhs_des::learn::mappo::checkpoint::{MappoModel, MappoRecord, Serve};
+use mhs_des::learn::mappo::checkpoint::MappoModel;
 use mhs_des::learn::mappo::state;
 use mhs_des::learn::mappo::train::{train, CurveRow, Outcome, State, Timing, Watch};
 use mhs_des::learn::mappo::{MappoConfig, MappoError};
@@ -109,26 +109,7 @@ fn a_resumed_mappo_run_is_the_uninterrupted_one() {
 fn a_mappo_checkpoint_round_trips_and_refuses_damage() {
     let p = plant("ring4.ron");
     let o = run(&p, &tiny(), 2);
-    let st = &o.state;
-    let record = MappoRecord {
-        kept: st.kept.clone(),
-        candidates: st.candidates.clone(),
-        held_out: Vec::new(),
-        episodes: st.episodes,
-        value_norm: st.value_norm,
-        curve: st.curve.clone(),
-    };
-    let m = MappoModel::new(
-        &p,
-        o.sizes,
-        st.kept_actors.clone(),
-        st.critic.clone(),
-        (o.warm, st.warm_word.clone()),
-        Serve::Greedy,
-        tiny(),
-        record,
-    )
-    .unwrap();
+    let m = MappoModel::from_outcome(&p, &tiny(), &o, Vec::new()).unwrap();
     let bytes = m.to_bytes().unwrap();
     let back = MappoModel::from_bytes(&bytes, "x").unwrap();
     assert_eq!(back.actors, m.actors);

@@ -5,7 +5,7 @@
 //! held-out report.
 
 use super::common::{self, write_file};
-use crate::learn::mappo::checkpoint::{MappoModel, MappoRecord, Serve};
+use crate::learn::mappo::checkpoint::MappoModel;
 use crate::learn::mappo::state;
 use crate::learn::mappo::train::{held_out, train, CurveRow, State, Timing, Watch};
 use crate::learn::mappo::{MappoConfig, MappoError};
@@ -65,6 +65,34 @@ fn total_episodes(cfg: &MappoConfig) -> u64 {
         + 3 * cfg.test_seeds) as u64
 }
 
+/// The state to continue from with `--resume` (None: start afresh, saying
+/// so when a resume found no state file).
+fn resume_from(
+    state_file: &Path,
+    resume: bool,
+    plant: &Plant,
+    cfg: &MappoConfig,
+) -> anyhow::Result<Option<State>> {
+    if !resume {
+        return Ok(None);
+    }
+    if !state_file.exists() {
+        eprintln!(
+            "no state file {} yet: starting from the beginning",
+            state_file.display()
+        );
+        return Ok(None);
+    }
+    let s = state::load(state_file, plant, cfg)?;
+    eprintln!(
+        "resuming: {} of {} updates done, from {}",
+        s.update,
+        cfg.updates,
+        state_file.display()
+    );
+    Ok(Some(s))
+}
+
 /// `train --recipe mappo`: trains (continuing from the state file beside
 /// `out` with `resume`), writes the checkpoint and its curve (`X.csv`,
 /// `X.svg`), prints the held-out report.
@@ -85,24 +113,7 @@ pub fn mappo_cmd(
         common::untuned_note(word, plant);
     }
     let state_file = out.with_extension("progress.safetensors");
-    let start = if resume && state_file.exists() {
-        let s = state::load(&state_file, plant, cfg)?;
-        eprintln!(
-            "resuming: {} of {} updates done, from {}",
-            s.update,
-            cfg.updates,
-            state_file.display()
-        );
-        Some(s)
-    } else {
-        if resume {
-            eprintln!(
-                "no state file {} yet: starting from the beginning",
-                state_file.display()
-            );
-        }
-        None
-    };
+    let start = resume_from(&state_file, resume, plant, cfg)?;
     let pb = common::progress_bar(total_episodes(cfg), run.progress(), "episodes");
     if let Some(s) = &start {
         pb.inc(s.episodes as u64);
@@ -133,30 +144,8 @@ pub fn mappo_cmd(
         e => e.into(),
     })?;
     pb.finish_and_clear();
+    let mut model = MappoModel::from_outcome(plant, cfg, &o, report)?;
     let st = &o.state;
-    let serve = if st.kept.sampled {
-        Serve::Sampled
-    } else {
-        Serve::Greedy
-    };
-    let record = MappoRecord {
-        kept: st.kept.clone(),
-        candidates: st.candidates.clone(),
-        held_out: report,
-        episodes: st.episodes,
-        value_norm: st.value_norm,
-        curve: st.curve.clone(),
-    };
-    let mut model = MappoModel::new(
-        plant,
-        o.sizes,
-        st.kept_actors.clone(),
-        st.critic.clone(),
-        (o.warm, st.warm_word.clone()),
-        serve,
-        cfg.clone(),
-        record,
-    )?;
     model.origin = out.display().to_string();
     model.save(out)?;
     let (csv, svg) = (out.with_extension("csv"), out.with_extension("svg"));

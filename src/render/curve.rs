@@ -122,23 +122,15 @@ pub fn curve_svg(curve: &[CurveRow], title: &str) -> String {
     for (x, y) in series(&|r| r.eval_throughput.unwrap_or(f64::NAN)) {
         s.circle(x, y, 3.0, "fill=\"#1f5fbf\"");
     }
-    for (k, (label, col)) in [
-        ("training episodes", "#aaaaaa"),
-        ("evaluation (NA, argmax)", "#1f5fbf"),
-        ("best evaluation", "#e08000"),
-    ]
-    .iter()
-    .enumerate()
-    {
-        s.text_attrs(
-            left + 10.0 + 170.0 * k as f64,
-            top + 16.0,
-            12.0,
-            Anchor::Start,
-            label,
-            &format!("fill=\"{col}\""),
-        );
-    }
+    legend(
+        &mut s,
+        &[
+            ("training episodes", "#aaaaaa"),
+            ("evaluation (NA, argmax)", "#1f5fbf"),
+            ("best evaluation", "#e08000"),
+        ],
+        170.0,
+    );
     let at = PanelsAt {
         left,
         top: panels_top,
@@ -148,6 +140,22 @@ pub fn curve_svg(curve: &[CurveRow], title: &str) -> String {
     };
     diagnostics(&mut s, curve, xmax, at);
     s.finish()
+}
+
+/// A row of coloured labels along the top of the curve's frame, `step`
+/// apart.
+pub(crate) fn legend(s: &mut Svg, items: &[(&str, &str)], step: f64) {
+    let (left, top, _, _) = CURVE_BOX;
+    for (k, (label, col)) in items.iter().enumerate() {
+        s.text_attrs(
+            left + 10.0 + step * k as f64,
+            top + 16.0,
+            12.0,
+            Anchor::Start,
+            label,
+            &format!("fill=\"{col}\""),
+        );
+    }
 }
 
 /// Signature of one diagnostic panel's value.

@@ -5,8 +5,8 @@
 //! per class (incoming dark, junction orange).
 
 use crate::learn::mappo::train::{CurveRow, Timing};
-use crate::render::curve::{curve_frame, draw_panels, Panel, PanelsAt, CURVE_BOX};
-use crate::render::svg::{data_range, extent, Anchor, Svg};
+use crate::render::curve::{curve_frame, draw_panels, legend, Panel, PanelsAt, CURVE_BOX};
+use crate::render::svg::{data_range, extent, Svg};
 
 /// The curve as CSV, one row per update; `timings` beside it (`None` for
 /// updates run before a resume); empty cells where an update was not
@@ -102,23 +102,15 @@ pub fn curve_svg(curve: &[CurveRow], timings: &[Option<Timing>], title: &str) ->
             s.circle(x, y, 3.0, &format!("fill=\"{col}\""));
         }
     }
-    for (k, (label, col)) in [
-        ("training episodes (sampled)", "#aaaaaa"),
-        ("selection seeds, greedy", "#1f5fbf"),
-        ("selection seeds, sampled", "#2a9d3a"),
-    ]
-    .iter()
-    .enumerate()
-    {
-        s.text_attrs(
-            left + 10.0 + 200.0 * k as f64,
-            top + 16.0,
-            12.0,
-            Anchor::Start,
-            label,
-            &format!("fill=\"{col}\""),
-        );
-    }
+    legend(
+        &mut s,
+        &[
+            ("training episodes (sampled)", "#aaaaaa"),
+            ("selection seeds, greedy", "#1f5fbf"),
+            ("selection seeds, sampled", "#2a9d3a"),
+        ],
+        200.0,
+    );
     let per_class: [(&str, Pick, Pick); 4] = [
         (
             "approx KL",

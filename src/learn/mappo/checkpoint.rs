@@ -9,7 +9,7 @@ use super::features::{incoming_names, junction_names};
 use super::nets::{FastActors, Params, Sizes};
 use super::ppo::ValueNorm;
 use super::rollout::Actor;
-use super::train::{Candidate, CurveRow};
+use super::train::{Candidate, CurveRow, Outcome};
 use super::{MappoConfig, Warm};
 use crate::decision::{AgentClass, DispatchPolicy};
 use crate::learn::checkpoint::{
@@ -164,6 +164,41 @@ impl MappoModel {
             critic,
             fast,
         })
+    }
+
+    /// The checkpoint of a finished run `o` of `config` on `plant`: its
+    /// kept actors, served as they were selected, with `held_out`, the
+    /// closing report.
+    pub fn from_outcome(
+        plant: &Plant,
+        config: &MappoConfig,
+        o: &Outcome,
+        held_out: Vec<Comparison>,
+    ) -> Result<MappoModel> {
+        let st = &o.state;
+        let record = MappoRecord {
+            kept: st.kept.clone(),
+            candidates: st.candidates.clone(),
+            held_out,
+            episodes: st.episodes,
+            value_norm: st.value_norm,
+            curve: st.curve.clone(),
+        };
+        let serve = if st.kept.sampled {
+            Serve::Sampled
+        } else {
+            Serve::Greedy
+        };
+        MappoModel::new(
+            plant,
+            o.sizes,
+            st.kept_actors.clone(),
+            st.critic.clone(),
+            (o.warm.clone(), st.warm_word.clone()),
+            serve,
+            config.clone(),
+            record,
+        )
     }
 
     fn raw(&self) -> Vec<RawTensor> {
