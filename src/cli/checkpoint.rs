@@ -65,13 +65,76 @@ pub fn checkpoint_cmd(c: &CheckpointCommand) -> Result<()> {
     }
 }
 
+/// One comparison with a tuned heuristic, as `checkpoint info` prints it.
+fn comparison_text(x: &crate::learn::search::model::Comparison) -> String {
+    format!(
+        "{:+.2} % [{:+.2}, {:+.2}] paired, {}/{} W/L, median ratio {:.4}, means {:.1} vs {:.1} ({} seeds from {})",
+        x.paired_pct, x.ci[0], x.ci[1], x.wins, x.losses, x.median_ratio, x.mean, x.base_mean, x.seeds, x.seed_base
+    )
+}
+
+/// A MAPPO checkpoint's networks in words: both actors and the critic.
+fn mappo_networks(
+    meta: &crate::learn::mappo::checkpoint::MappoMeta,
+) -> [(&'static str, String); 3] {
+    let z = &meta.sizes;
+    [
+        (
+            "incoming actor",
+            format!(
+                "one shared: per reachable storage, logit beta * warm_pick + MLP {}-{h}-{h}-1 (tanh) of its row; row = {}",
+                meta.incoming_features.len(),
+                meta.incoming_features.join(", "),
+                h = z.actor_hidden
+            ),
+        ),
+        (
+            "junction actor",
+            format!(
+                "one shared: logit of crossing beta * rule_sign + MLP {}-{h}-{h}-1 (tanh); row = {}",
+                meta.junction_features.len(),
+                meta.junction_features.join(", "),
+                h = z.actor_hidden
+            ),
+        ),
+        (
+            "critic",
+            format!(
+                "centralised, {}-{h}-{h}-1 (tanh) on the global state (training only)",
+                z.global,
+                h = z.critic_hidden
+            ),
+        ),
+    ]
+}
+
+/// One update's diagnostics of a MAPPO curve in words.
+fn curve_row_text(c: &crate::learn::mappo::train::CurveRow) -> String {
+    let st = &c.stats;
+    format!(
+        "{}: train {:.1}, approx KL {:.5}/{:.5}, clip fraction {:.3}/{:.3}, entropy {:.3}/{:.3}, explained variance {:.2}/{:.2} (incoming/junction), value loss {:.4}, decisions {}/{}",
+        c.update,
+        c.train_throughput,
+        st.approx_kl[0],
+        st.approx_kl[1],
+        st.clip_frac[0],
+        st.clip_frac[1],
+        st.entropy[0],
+        st.entropy[1],
+        st.explained_variance[0],
+        st.explained_variance[1],
+        st.value_loss,
+        st.decisions[0],
+        st.decisions[1]
+    )
+}
+
 /// The text `checkpoint info` prints for a MAPPO recipe checkpoint: the
 /// recipe, the networks and what they read, the warm start and how the
 /// actors are served, every setting, the selection, the held-out report,
 /// the learning curve's diagnostics at its start and end.
 pub fn mappo_info_text(origin: &str, m: &MappoModel) -> String {
     let meta = &m.meta;
-    let z = &meta.sizes;
     let mut s = String::new();
     let mut row = |k: &str, v: String| {
         let _ = writeln!(s, "{k:<22} {v}");
@@ -93,32 +156,9 @@ pub fn mappo_info_text(origin: &str, m: &MappoModel) -> String {
         ),
     );
     row("version", meta.version.clone());
-    row(
-        "incoming actor",
-        format!(
-            "one shared: per reachable storage, logit beta * warm_pick + MLP {}-{h}-{h}-1 (tanh) of its row; row = {}",
-            meta.incoming_features.len(),
-            meta.incoming_features.join(", "),
-            h = z.actor_hidden
-        ),
-    );
-    row(
-        "junction actor",
-        format!(
-            "one shared: logit of crossing beta * rule_sign + MLP {}-{h}-{h}-1 (tanh); row = {}",
-            meta.junction_features.len(),
-            meta.junction_features.join(", "),
-            h = z.actor_hidden
-        ),
-    );
-    row(
-        "critic",
-        format!(
-            "centralised, {}-{h}-{h}-1 (tanh) on the global state (training only)",
-            z.global,
-            h = z.critic_hidden
-        ),
-    );
+    for (k, v) in mappo_networks(meta) {
+        row(k, v);
+    }
     row("reads", meta.observation.clone());
     row(
         "warm start",
@@ -150,39 +190,15 @@ pub fn mappo_info_text(origin: &str, m: &MappoModel) -> String {
     );
     row("episodes", r.episodes.to_string());
     for x in &r.held_out {
-        row(
-            &format!("held-out vs {}", x.against),
-            format!(
-                "{:+.2} % [{:+.2}, {:+.2}] paired, {}/{} W/L, median ratio {:.4}, means {:.1} vs {:.1} ({} seeds from {})",
-                x.paired_pct, x.ci[0], x.ci[1], x.wins, x.losses, x.median_ratio, x.mean, x.base_mean, x.seeds, x.seed_base
-            ),
-        );
+        row(&format!("held-out vs {}", x.against), comparison_text(x));
     }
     for (what, c) in [
         ("first update", r.curve.first()),
         ("last update", r.curve.last()),
     ] {
-        let Some(c) = c else { continue };
-        let st = &c.stats;
-        row(
-            what,
-            format!(
-                "{}: train {:.1}, approx KL {:.5}/{:.5}, clip fraction {:.3}/{:.3}, entropy {:.3}/{:.3}, explained variance {:.2}/{:.2} (incoming/junction), value loss {:.4}, decisions {}/{}",
-                c.update,
-                c.train_throughput,
-                st.approx_kl[0],
-                st.approx_kl[1],
-                st.clip_frac[0],
-                st.clip_frac[1],
-                st.entropy[0],
-                st.entropy[1],
-                st.explained_variance[0],
-                st.explained_variance[1],
-                st.value_loss,
-                st.decisions[0],
-                st.decisions[1]
-            ),
-        );
+        if let Some(c) = c {
+            row(what, curve_row_text(c));
+        }
     }
     row("checksum", format!("{} (verified)", meta.checksum));
     row(
@@ -277,13 +293,7 @@ pub fn scorer_info_text(origin: &str, m: &ScorerModel) -> String {
     );
     for (what, list) in [("selection", &r.selection), ("held-out", &r.held_out)] {
         for x in list.iter() {
-            row(
-                &format!("{what} vs {}", x.against),
-                format!(
-                    "{:+.2} % [{:+.2}, {:+.2}] paired, {}/{} W/L, median ratio {:.4}, means {:.1} vs {:.1} ({} seeds from {})",
-                    x.paired_pct, x.ci[0], x.ci[1], x.wins, x.losses, x.median_ratio, x.mean, x.base_mean, x.seeds, x.seed_base
-                ),
-            );
+            row(&format!("{what} vs {}", x.against), comparison_text(x));
         }
     }
     row("checksum", format!("{} (verified)", meta.checksum));

@@ -190,6 +190,33 @@ struct Judge<'a> {
 }
 
 impl Judge<'_> {
+    /// A run's state before its first update: fresh weights from `seed`,
+    /// the warm start evaluated as the first candidates (greedy, it is the
+    /// heuristic).
+    fn fresh(&self, sizes: &Sizes, seed: u64, warm_word: String) -> Result<State, MappoError> {
+        let (actors, critic) = sizes.init(seed);
+        let mut st = State {
+            update: 0,
+            warm_word,
+            kept_actors: actors.clone(),
+            actors,
+            critic,
+            adam: AdamState::default(),
+            value_norm: ValueNorm::default(),
+            episodes: 0,
+            candidates: Vec::new(),
+            kept: Candidate {
+                update: 0,
+                sampled: false,
+                mean: f64::NEG_INFINITY,
+            },
+            curve: Vec::new(),
+        };
+        let (fast, params) = (Arc::new(FastActors::new(&st.actors)?), st.actors.clone());
+        self.both(&fast, &mut st, &params)?;
+        Ok(st)
+    }
+
     fn both(
         &self,
         fast: &Arc<FastActors>,
@@ -246,30 +273,7 @@ pub fn train(
     };
     let mut st = match resume {
         Some(s) => s,
-        None => {
-            let (actors, critic) = sizes.init(cfg.seed);
-            let mut st = State {
-                update: 0,
-                warm_word,
-                kept_actors: actors.clone(),
-                actors,
-                critic,
-                adam: AdamState::default(),
-                value_norm: ValueNorm::default(),
-                episodes: 0,
-                candidates: Vec::new(),
-                kept: Candidate {
-                    update: 0,
-                    sampled: false,
-                    mean: f64::NEG_INFINITY,
-                },
-                curve: Vec::new(),
-            };
-            // The warm start is a candidate: greedy, it is the heuristic.
-            let (fast, params) = (Arc::new(FastActors::new(&st.actors)?), st.actors.clone());
-            judge.both(&fast, &mut st, &params)?;
-            st
-        }
+        None => judge.fresh(&sizes, cfg.seed, warm_word)?,
     };
     let mut learner = Learner::new(
         Trainable::new(&st.actors, &st.critic)?,
