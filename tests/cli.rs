@@ -209,18 +209,37 @@ fn a_closed_pipe_ends_quietly() {
 }
 
 #[test]
-fn a_checkpoint_that_does_not_fit_a_grid_point_is_an_error_not_a_panic() {
+fn a_checkpoint_of_another_plant_is_an_error_not_a_panic() {
+    // A what-if grid point keeps its plant's checkpoint (tests/whatif_checkpoints.rs);
+    // a checkpoint of a plant with other points is refused with both names.
+    let out = mhs(&[
+        "sweep",
+        "--set",
+        "pallets=400",
+        "--policies",
+        "marl",
+        "--seeds",
+        "2",
+        "--quiet",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     refuses(
         &[
             "sweep",
+            "--layout",
+            "layouts/ring4.ron",
             "--set",
-            "pallets=400",
+            "pallets=100",
             "--policies",
-            "marl",
+            "policies/three_loop/marl.safetensors",
             "--seeds",
             "2",
         ],
-        "grid point pallets=400",
+        "trained for layout \"three_loop\"",
     );
 }
 

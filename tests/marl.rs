@@ -567,10 +567,9 @@ fn checkpoint_rejects_corrupt_and_mismatched_files() {
     let mut other = Layout::three_loop();
     other.pallets = 400;
     let other = Plant::compile(other, "three_loop").unwrap();
-    assert!(
-        spec.check_plant(&other).is_err(),
-        "another pallet count is another plant"
-    );
+    // Another pallet count is a what-if variant of the same plant: its
+    // points and junctions are the checkpoint's.
+    spec.check_plant(&other).unwrap();
     // Incoming-only checkpoint: junctions fall back to the rule.
     assert_eq!(
         spec.build(&plant, AgentClass::Junction).unwrap().name(),
@@ -976,8 +975,8 @@ fn per_storage_checkpoints_move_to_other_plants_only_when_asked() {
     let mut jun = moved.build(&other, AgentClass::Junction).unwrap();
     let k = mhs_des::sim::episode::run_episode(&other, 1, inc.as_mut(), jun.as_mut());
     assert!(k.throughput > 0);
-    // Whole-observation actors move only between plants of the same sizes:
-    // three_loop with more pallets (a sweep point) takes them.
+    // Whole-observation actors serve a what-if variant of their plant
+    // (three_loop with more pallets, a sweep point) as they are.
     let mut c = quick_config(2, 4);
     (c.eval_every, c.hybrid) = (0, true);
     let ck = train(&plant, &c, None, &mhs_des::progress::Silent)
@@ -988,13 +987,11 @@ fn per_storage_checkpoints_move_to_other_plants_only_when_asked() {
     l.pallets += 40;
     let more = Arc::new(Plant::compile(l, "three_loop").unwrap());
     let hybrid = PolicySpec::Trained(std::sync::Arc::new(MarlSpec::new(m)));
-    assert!(hybrid.check_plant(&more).is_err());
+    hybrid.check_plant(&more).unwrap();
     let hybrid = hybrid.allow_other_layout(true);
     hybrid.check_plant(&more).unwrap();
-    assert!(hybrid
-        .transfer_note(&more)
-        .unwrap()
-        .contains("slot by slot"));
+    // Its own plant's variant needs no note.
+    assert_eq!(hybrid.transfer_note(&more), None);
     // One actor per agent does not move to a plant with fewer agents; the
     // paper's actor and junction actors never move.
     for (per_storage, share, hybrid, why) in [

@@ -4,7 +4,7 @@
 
 use super::train::flags::command_line;
 use crate::decision::AgentClass;
-use crate::learn::checkpoint::{Checkpoint, Meta};
+use crate::learn::checkpoint::{Checkpoint, Meta, Skeleton};
 use crate::learn::mappo::checkpoint::{is_mappo, MappoModel};
 use crate::learn::net::NetSpec;
 use crate::learn::search::model::ScorerModel;
@@ -66,6 +66,21 @@ pub fn checkpoint_cmd(c: &CheckpointCommand) -> Result<()> {
 }
 
 /// One comparison with a tuned heuristic, as `checkpoint info` prints it.
+/// The plants a checkpoint serves, from its [`Skeleton`] (if it has one).
+fn serves_text(layout: &str, skeleton: Option<&Skeleton>) -> String {
+    match skeleton {
+        Some(k) => format!(
+            "any plant with these {} incoming points, {} storages, {} outgoing points and {} junctions ({}...): every what-if variant of {layout}; rates, demand, pallets, buffers, speeds and caps may differ",
+            k.incoming.len(),
+            k.storages.len(),
+            k.outgoing.len(),
+            k.junctions.len(),
+            k.storages[..k.storages.len().min(3)].join(", ")
+        ),
+        None => format!("what-if variants of {layout} (same name and sizes; this file predates the recorded points list)"),
+    }
+}
+
 fn comparison_text(x: &crate::learn::search::model::Comparison) -> String {
     format!(
         "{:+.2} % [{:+.2}, {:+.2}] paired, {}/{} W/L, median ratio {:.4}, means {:.1} vs {:.1} ({} seeds from {})",
@@ -155,6 +170,7 @@ pub fn mappo_info_text(origin: &str, m: &MappoModel) -> String {
             meta.layout, meta.layout_hash, meta.structure_hash
         ),
     );
+    row("serves", serves_text(&meta.layout, meta.skeleton.as_ref()));
     row("version", meta.version.clone());
     for (k, v) in mappo_networks(meta) {
         row(k, v);
@@ -238,6 +254,7 @@ pub fn scorer_info_text(origin: &str, m: &ScorerModel) -> String {
             meta.layout, meta.layout_hash, meta.structure_hash
         ),
     );
+    row("serves", serves_text(&meta.layout, meta.skeleton.as_ref()));
     row("version", meta.version.clone());
     row(
         "parameters",
@@ -370,6 +387,7 @@ fn summary_rows(s: &mut String, origin: &str, m: &Meta, spec: &NetSpec) {
                 .unwrap_or_default()
         ),
     );
+    row("serves", serves_text(&m.layout, m.skeleton.as_ref()));
     row(
         "by",
         m.version

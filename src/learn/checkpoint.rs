@@ -86,6 +86,9 @@ pub struct Meta {
     /// The mhs-des version that trained it (absent in older files).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub version: Option<String>,
+    /// The points and junctions it serves (absent in older files).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub skeleton: Option<Skeleton>,
 }
 
 impl Meta {
@@ -121,6 +124,17 @@ impl Meta {
             checksum: None,
             config: None,
             version: None,
+            skeleton: Some(Skeleton::of(plant)),
+        }
+    }
+
+    /// What it records of the plant it was made for.
+    pub(crate) fn made_for(&self) -> MadeFor<'_> {
+        MadeFor {
+            layout: &self.layout,
+            layout_hash: &self.layout_hash,
+            structure_hash: self.structure_hash.as_deref(),
+            skeleton: self.skeleton.as_ref(),
         }
     }
 
@@ -152,15 +166,7 @@ impl Meta {
             want,
             got,
         };
-        let hash = format!("{:016x}", plant.layout_hash);
-        let same_structure =
-            m.structure_hash.as_deref() == Some(&format!("{:016x}", structure_hash(plant)));
-        if m.layout_hash != hash && !same_structure {
-            return Err(mismatch(
-                format!("layout {:?} (hash {})", m.layout, m.layout_hash),
-                format!("layout {:?} (hash {hash})", plant.name),
-            ));
-        }
+        check_layout(origin, m.made_for(), plant)?;
         let sizes = |obs: usize, ni: usize, nj: usize, ia: usize| {
             format!(
                 "{obs} observations, {ni} incoming agents with {ia} actions, {nj} junction agents"
@@ -291,6 +297,95 @@ impl Meta {
             }
         ))
     }
+}
+
+/// What a per-plant checkpoint's actors are bound to: the names of the
+/// plant's incoming, storage and outgoing points and of its junctions, in
+/// the order agents and actions are numbered. Rates, demand, pallets,
+/// buffers, positions, lengths, speeds and connector caps are not in it:
+/// the actors read those from the plant they run on, so every what-if
+/// variant of a plant (a sweep's grid point, `--set`, more orders) keeps
+/// its checkpoint, and only a plant with other points or junctions needs
+/// one of its own.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Skeleton {
+    /// Incoming points (incoming agents), in agent order.
+    pub incoming: Vec<String>,
+    /// Storages (the incoming agents' actions), in action order.
+    pub storages: Vec<String>,
+    /// Outgoing points.
+    pub outgoing: Vec<String>,
+    /// Junctions (junction agents), in agent order.
+    pub junctions: Vec<String>,
+}
+
+impl Skeleton {
+    /// The skeleton of `plant`.
+    pub fn of(plant: &Plant) -> Skeleton {
+        let names = |ids: &[crate::model::ids::PointId]| {
+            ids.iter()
+                .map(|&p| plant.nodes[plant.points[p].node.index()].name.clone())
+                .collect()
+        };
+        Skeleton {
+            incoming: names(&plant.incoming),
+            storages: names(&plant.storages),
+            outgoing: names(&plant.outgoing),
+            junctions: plant
+                .junctions
+                .iter()
+                .map(|j| plant.nodes[j.node.index()].name.clone())
+                .collect(),
+        }
+    }
+
+    /// What differs from `plant`'s skeleton, one clause per kind that
+    /// differs (`None`: the same).
+    pub fn differences(&self, plant: &Skeleton) -> Option<String> {
+        let kinds = [
+            ("incoming points", &self.incoming, &plant.incoming),
+            ("storages", &self.storages, &plant.storages),
+            ("outgoing points", &self.outgoing, &plant.outgoing),
+            ("junctions", &self.junctions, &plant.junctions),
+        ];
+        let clauses: Vec<String> = kinds
+            .into_iter()
+            .filter(|(_, want, got)| want != got)
+            .map(|(kind, want, got)| name_differences(kind, want, got))
+            .collect();
+        (!clauses.is_empty()).then(|| clauses.join("; "))
+    }
+}
+
+/// One kind's difference: the names only one side has, else the order.
+fn name_differences(kind: &str, want: &[String], got: &[String]) -> String {
+    let only = |a: &[String], b: &[String]| -> Vec<String> {
+        a.iter().filter(|n| !b.contains(n)).cloned().collect()
+    };
+    let list = |v: &[String]| {
+        const SHOWN: usize = 6;
+        let mut s = v[..v.len().min(SHOWN)].join(", ");
+        if v.len() > SHOWN {
+            s.push_str(&format!(" and {} more", v.len() - SHOWN));
+        }
+        s
+    };
+    let (missing, extra) = (only(want, got), only(got, want));
+    let mut parts = vec![format!(
+        "{kind}: the checkpoint's {}, the plant's {}",
+        want.len(),
+        got.len()
+    )];
+    if !missing.is_empty() {
+        parts.push(format!("not in the plant: {}", list(&missing)));
+    }
+    if !extra.is_empty() {
+        parts.push(format!("new in the plant: {}", list(&extra)));
+    }
+    if missing.is_empty() && extra.is_empty() {
+        parts.push("the same names in another order".into());
+    }
+    parts.join(", ")
 }
 
 /// FNV-1a hash of the plant's layout (as RON) with the horizon set to 0:
@@ -604,23 +699,50 @@ pub(crate) fn check_checksum(
     Ok(())
 }
 
-/// Refuses `plant` unless it is the layout a checkpoint at `origin` was
-/// made for (`layout`, its `layout_hash`) or that layout's structure run
-/// for another length (`structure`).
-pub(crate) fn check_layout(
-    origin: &str,
-    (layout, layout_hash, structure): (&str, &str, &str),
-    plant: &Plant,
-) -> Result<()> {
+/// What a checkpoint records of the plant it was made for.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct MadeFor<'a> {
+    /// Layout name.
+    pub layout: &'a str,
+    /// Its `layout_hash`, 16 hex digits.
+    pub layout_hash: &'a str,
+    /// Its [`structure_hash`] (absent in the oldest files).
+    pub structure_hash: Option<&'a str>,
+    /// Its [`Skeleton`] (absent in files written before it was stored).
+    pub skeleton: Option<&'a Skeleton>,
+}
+
+/// Refuses `plant` unless a checkpoint at `origin` made for `made` can
+/// serve it: the same layout, or any plant with the same [`Skeleton`] (a
+/// what-if variant). A file that records no skeleton serves what-if
+/// variants that keep its layout's name; the size checks that follow
+/// this one still compare the agents and actions.
+pub(crate) fn check_layout(origin: &str, made: MadeFor, plant: &Plant) -> Result<()> {
     let hash = format!("{:016x}", plant.layout_hash);
-    if layout_hash != hash && structure != format!("{:016x}", structure_hash(plant)) {
-        return Err(MarlError::Mismatch {
-            path: origin.to_string(),
-            want: format!("layout {layout:?} (hash {layout_hash})"),
-            got: format!("layout {:?} (hash {hash})", plant.name),
-        });
+    if made.layout_hash == hash
+        || made.structure_hash == Some(format!("{:016x}", structure_hash(plant)).as_str())
+    {
+        return Ok(());
     }
-    Ok(())
+    let mismatch = |want: String, got: String| MarlError::Mismatch {
+        path: origin.to_string(),
+        want,
+        got,
+    };
+    match made.skeleton {
+        Some(sk) => match sk.differences(&Skeleton::of(plant)) {
+            None => Ok(()),
+            Some(d) => Err(mismatch(
+                format!("the points and junctions of layout {:?}", made.layout),
+                format!("layout {:?} ({d})", plant.name),
+            )),
+        },
+        None if made.layout == plant.name => Ok(()),
+        None => Err(mismatch(
+            format!("layout {:?} (hash {})", made.layout, made.layout_hash),
+            format!("layout {:?} (hash {hash})", plant.name),
+        )),
+    }
 }
 
 /// A checkpoint's display name, `kind(<file stem of origin>)`.

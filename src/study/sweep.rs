@@ -103,7 +103,7 @@ pub enum SweepError {
     #[error(transparent)]
     Policy(#[from] RegistryError),
     /// A policy does not fit one grid point's plant.
-    #[error("grid point {point}: {reason}; a checkpoint serves only the layout it was trained on (its horizon may differ): leave it out of --policies here, or pass --other-layout to run it on plants of the same sizes")]
+    #[error("grid point {point}: {reason}; a checkpoint serves every what-if variant of its plant, but not a plant with other points or junctions: leave it out of --policies here, or train one for this plant")]
     PointPolicy {
         /// The point, as `path=value` pairs.
         point: String,

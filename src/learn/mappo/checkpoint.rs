@@ -14,7 +14,8 @@ use super::{MappoConfig, Warm};
 use crate::decision::{AgentClass, DispatchPolicy};
 use crate::learn::checkpoint::{
     check_checksum, check_layout, checksum_of, corrupt_in, display_name, f32_safetensors,
-    read_bytes, read_f32_tensors, read_header, read_meta, save_bytes, structure_hash, RawTensor,
+    read_bytes, read_f32_tensors, read_header, read_meta, save_bytes, structure_hash, MadeFor,
+    RawTensor, Skeleton,
 };
 use crate::learn::search::model::Comparison;
 use crate::learn::{MarlError, Result};
@@ -96,6 +97,22 @@ pub struct MappoMeta {
     pub checksum: String,
     /// The mhs-des version that made it.
     pub version: String,
+    /// The points and junctions it serves (absent in older files: then
+    /// what-if variants of its layout, by name).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub skeleton: Option<Skeleton>,
+}
+
+impl MappoMeta {
+    /// What it records of the plant it was made for.
+    pub(crate) fn made_for(&self) -> MadeFor<'_> {
+        MadeFor {
+            layout: &self.layout,
+            layout_hash: &self.layout_hash,
+            structure_hash: Some(&self.structure_hash),
+            skeleton: self.skeleton.as_ref(),
+        }
+    }
 }
 
 /// A MAPPO checkpoint: actors, critic, metadata.
@@ -148,6 +165,7 @@ impl MappoModel {
                 layout: plant.name.clone(),
                 layout_hash: format!("{:016x}", plant.layout_hash),
                 structure_hash: format!("{:016x}", structure_hash(plant)),
+                skeleton: Some(Skeleton::of(plant)),
                 sizes,
                 incoming_features: incoming_names(),
                 junction_features: junction_names(),
@@ -272,11 +290,7 @@ impl MappoModel {
     /// the same structure run for another length).
     pub fn check_plant(&self, plant: &Plant) -> Result<()> {
         let m = &self.meta;
-        check_layout(
-            &self.origin,
-            (&m.layout, &m.layout_hash, &m.structure_hash),
-            plant,
-        )
+        check_layout(&self.origin, m.made_for(), plant)
     }
 
     /// The actors of `class` as a policy for `plant` (checked first),

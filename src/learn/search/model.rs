@@ -17,7 +17,8 @@ use super::config::SearchRecipe;
 use crate::env::features::{INCOMING_FEATURES, JUNCTION_FEATURES};
 use crate::learn::checkpoint::{
     check_checksum, check_layout, checksum_of, corrupt_in, display_name, f32_safetensors,
-    read_bytes, read_f32_tensors, read_header, read_meta, save_bytes, structure_hash,
+    read_bytes, read_f32_tensors, read_header, read_meta, save_bytes, structure_hash, MadeFor,
+    Skeleton,
 };
 use crate::learn::{MarlError, Result};
 use crate::model::plant::Plant;
@@ -108,6 +109,22 @@ pub struct ScorerMeta {
     pub checksum: String,
     /// The mhs-des version that made it.
     pub version: String,
+    /// The points and junctions it serves (absent in older files: then
+    /// what-if variants of its layout, by name).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub skeleton: Option<Skeleton>,
+}
+
+impl ScorerMeta {
+    /// What it records of the plant it was made for.
+    pub(crate) fn made_for(&self) -> MadeFor<'_> {
+        MadeFor {
+            layout: &self.layout,
+            layout_hash: &self.layout_hash,
+            structure_hash: Some(&self.structure_hash),
+            skeleton: self.skeleton.as_ref(),
+        }
+    }
 }
 
 /// Rule-shaped actors and their record.
@@ -152,6 +169,7 @@ impl ScorerModel {
                 layout: plant.name.clone(),
                 layout_hash: format!("{:016x}", plant.layout_hash),
                 structure_hash: format!("{:016x}", structure_hash(plant)),
+                skeleton: Some(Skeleton::of(plant)),
                 shape: weights.shape,
                 incoming_features: INCOMING_FEATURES.iter().map(|s| s.to_string()).collect(),
                 junction_features: JUNCTION_FEATURES.iter().map(|s| s.to_string()).collect(),
@@ -237,11 +255,7 @@ impl ScorerModel {
     /// same structure run for another length, and the same sizes).
     pub fn check_plant(&self, plant: &Plant) -> Result<()> {
         let m = &self.meta;
-        check_layout(
-            &self.origin,
-            (&m.layout, &m.layout_hash, &m.structure_hash),
-            plant,
-        )?;
+        check_layout(&self.origin, m.made_for(), plant)?;
         let shape = ScorerShape::for_plant(plant, m.shape.hidden);
         if shape != m.shape {
             return Err(MarlError::Mismatch {
