@@ -514,3 +514,49 @@ fn every_output_file_says_wrote_once() {
         "{lines:?}"
     );
 }
+
+#[cfg(feature = "marl")]
+#[test]
+fn train_says_the_room_first_and_a_resume_counts_only_what_it_ran() {
+    let tmpd = tempfile::tempdir().unwrap();
+    let out = tmpd.path().join("r.safetensors");
+    let args = [
+        "train",
+        "--layout",
+        "layouts/ring4.ron",
+        "--out",
+        out.to_str().unwrap(),
+        "--warm-iters",
+        "2",
+        "--fine-iters",
+        "1",
+        "--population",
+        "4",
+        "--elite",
+        "2",
+        "--train-seeds",
+        "2",
+        "--test-seeds",
+        "2",
+        "--eval-seeds",
+        "2",
+    ];
+    let first = mhs(&args);
+    let err = String::from_utf8_lossy(&first.stderr);
+    assert!(first.status.success(), "{err}");
+    let room = err.lines().next().unwrap_or_default();
+    assert!(
+        room.starts_with("room: tuned High moves") && room.contains("% of its capacity bound"),
+        "{err}"
+    );
+    assert!(err.contains("searched 42 episodes on ring4"), "{err}");
+    // The log of the finished run holds its 3 iterations x 4 x 2 episodes.
+    let again = mhs(&[&args[..], &["--resume"]].concat());
+    let err = String::from_utf8_lossy(&again.stderr);
+    assert!(
+        err.contains("searched 18 episodes on ring4") && err.contains("(24 more read from the log"),
+        "{err}"
+    );
+    let quiet = mhs(&[&args[..], &["--quiet"]].concat());
+    assert!(!String::from_utf8_lossy(&quiet.stderr).contains("room:"));
+}

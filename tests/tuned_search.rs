@@ -1,5 +1,5 @@
 //! Where `--policy high` finds a plant's tuned constants (issue 20): beside
-//! the layout file or in the folder above it, then the built-in ones, then
+//! the layout file or in the folder above a `layouts/` folder, then the built-in ones, then
 //! three_loop's with a note, and never in the working folder because it is
 //! the working folder. The command-line tests run the binary from folders
 //! of their own; `MHS_DES_BIN` runs them against another binary (the base
@@ -209,18 +209,24 @@ fn the_search_order_and_where_tune_writes() {
         e.contains("expected high constants") && e.contains("high.ron"),
         "{e}"
     );
-    // A layout in the working folder: ./policies beside it, ../policies above.
+    // A layout in the working folder (not named layouts): ./policies
+    // beside it only.
     let here = Search {
         name: "tiny",
         layout_file: Some(Path::new("tiny.ron")),
     };
-    assert_eq!(
-        here.folders(),
-        vec![
-            PathBuf::from("policies/tiny"),
-            PathBuf::from("../policies/tiny")
-        ]
-    );
+    assert_eq!(here.folders(), vec![PathBuf::from("policies/tiny")]);
+    // A layout written anywhere but a layouts/ folder keeps its constants
+    // beside it, even where the folder above has a policies/ folder (the
+    // repository's, for out/my_plant.ron).
+    let out = t.path().join("proj/out/tiny.ron");
+    let elsewhere = Search {
+        name: "tiny",
+        layout_file: Some(&out),
+    };
+    let own = t.path().join("proj/out/policies/tiny");
+    assert_eq!(elsewhere.folders(), vec![own.clone()]);
+    assert_eq!(elsewhere.home(), Some(own));
     let rel = Search {
         name: "tiny",
         layout_file: Some(Path::new("layouts/tiny.ron")),

@@ -364,6 +364,11 @@ impl VecEnv {
         if n == 0 {
             return Err(PyValueError::new_err("VecEnv needs at least one plant"));
         }
+        if threads == Some(0) {
+            return Err(PyValueError::new_err(
+                "threads must be at least 1 (None: all cores), got 0",
+            ));
+        }
         let threads = threads
             .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |x| x.get()))
             .clamp(1, n);

@@ -89,6 +89,28 @@ def test_reset_seeds_and_errors():
         v.step([99, 99])
     with pytest.raises(ValueError):
         mhs_des.VecEnv(0)
+    # Fractions are refused, not truncated; whole floats are taken.
+    with pytest.raises(TypeError, match=r"whole numbers.*0\.5 at index 1"):
+        v.step(np.array([0.0, 0.5]))
+    with pytest.raises(TypeError, match="whole numbers"):
+        v.step(["a", "b"])
+    with pytest.raises(ValueError, match="threads must be at least 1"):
+        mhs_des.VecEnv(4, threads=0)
+
+
+def test_evaluate_refuses_bad_seeds_and_threads():
+    for bad in (-3, 0):
+        with pytest.raises(ValueError, match="at least 1"):
+            mhs_des.evaluate("tiny", seeds=bad)
+    with pytest.raises(ValueError, match="outside"):
+        mhs_des.evaluate("tiny", seeds=[1, -2])
+    with pytest.raises(ValueError, match="whole number"):
+        mhs_des.evaluate("tiny", seeds=[1.5])
+    with pytest.raises(ValueError, match="empty"):
+        mhs_des.evaluate("tiny", seeds=[])
+    with pytest.raises(ValueError, match="threads"):
+        mhs_des.evaluate("tiny", seeds=2, threads=0)
+    assert len(mhs_des.evaluate("tiny", seeds=[1.0, 2])) == 2
 
 
 def test_sample_actions_is_the_numpy_formula():

@@ -60,8 +60,8 @@ pub enum Command {
     /// Grid-search the heuristics' constants on training seeds.
     ///
     /// The best go where `--policy high` on that layout looks first:
-    /// `policies/<name>/` beside the layout file, or in the folder above it
-    /// when that has a `policies/` folder (`layouts/ring4.ron` ->
+    /// `policies/<name>/` beside the layout file, or, for a layout in a
+    /// `layouts/` folder, in the folder above it when that has a `policies/` folder (`layouts/ring4.ron` ->
     /// `policies/ring4/`), whatever the working folder (docs/policies.md).
     ///
     /// Outputs are written whole or not at all. A progress log beside the
@@ -233,8 +233,8 @@ pub struct TuneArgs {
     /// Folder the tuned constants are written to (high.ron and/or
     /// medium.ron; existing ones are replaced); default: where `--policy
     /// high` on that layout looks first, `policies/<layout name>/` beside
-    /// the layout file, or in the folder above it when that has a
-    /// `policies/` folder (`layouts/ring4.ron` -> `policies/ring4/`).
+    /// the layout file, or, for a layout in a `layouts/` folder, in the
+    /// folder above it when that has a `policies/` folder (`layouts/ring4.ron` -> `policies/ring4/`).
     /// Needed without --layout (unless --dry-run).
     #[arg(long)]
     pub out_dir: Option<PathBuf>,

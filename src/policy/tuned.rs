@@ -4,8 +4,10 @@
 //! `DIR/F.ron` the search is, first file found wins:
 //!
 //! 1. `DIR/policies/<name>/` — beside the layout file;
-//! 2. `DIR/../policies/<name>/` — the folder above, as this repository keeps
-//!    them (`layouts/ring4.ron` -> `policies/ring4/high.ron`);
+//! 2. `DIR/../policies/<name>/` — the folder above, where `DIR` is named
+//!    `layouts`, as this repository keeps them (`layouts/ring4.ron` ->
+//!    `policies/ring4/high.ron`); a layout elsewhere (`out/my_plant.ron`)
+//!    keeps its constants beside it, never in the repository's;
 //! 3. the constants compiled in for the shipped plants (so `--policy high`
 //!    works on a shipped layout copied anywhere);
 //! 4. three_loop's, with a note that the plant is untuned.
@@ -15,7 +17,7 @@
 //! is never searched for its own sake: the paths follow the layout's path as
 //! it is written (`DIR/..` is its parent as written, `..` for a layout in the
 //! working folder), so `./policies/` is read only for a layout in `./` or in
-//! a folder just below it, such as `layouts/`. `mhs-des tune` and
+//! `./layouts/`. `mhs-des tune` and
 //! `calibrate` write to [`Search::home`], the place this search reads first,
 //! so a re-tune takes effect.
 
@@ -136,9 +138,14 @@ impl<'a> From<&'a Plant> for Search<'a> {
 }
 
 impl Search<'_> {
-    /// The folders searched, in order: beside the layout file, then in the
+    /// The folders searched, in order: beside the layout file, then, for a
+    /// layout in a folder named `layouts` (this repository's way), in the
     /// folder above it. None without a layout file or for a name that is
     /// not a plain file name.
+    ///
+    /// Only a `layouts` folder looks above: a layout written to `out/`
+    /// would otherwise find, and have `tune` replace, the repository's own
+    /// `policies/` beside `out/`.
     pub fn folders(&self) -> Vec<PathBuf> {
         let plain =
             !self.name.is_empty() && Path::new(self.name).file_name() == Some(self.name.as_ref());
@@ -146,13 +153,28 @@ impl Search<'_> {
             return Vec::new();
         };
         let dir = file.parent().unwrap_or(Path::new(""));
-        // The parent as the path is written; `..` only where the path
-        // itself does not say (`ring4.ron`, `./x.ron`, `../x.ron`).
-        let above = match dir.file_name() {
-            Some(_) => dir.parent().unwrap_or(Path::new("")).to_path_buf(),
-            None => dir.join(".."),
+        // The folder's name as the path is written, else as it is on disk
+        // (`ring4.ron` run from inside `layouts/`).
+        let name = match dir.file_name() {
+            Some(n) => Some(n.to_os_string()),
+            None => std::fs::canonicalize(if dir.as_os_str().is_empty() {
+                Path::new(".")
+            } else {
+                dir
+            })
+            .ok()
+            .and_then(|d| d.file_name().map(|n| n.to_os_string())),
         };
-        [dir.to_path_buf(), above]
+        let mut folders = vec![dir.to_path_buf()];
+        if name.is_some_and(|n| n == "layouts") {
+            // The parent as the path is written; `..` only where the path
+            // itself does not say (`ring4.ron`, `./x.ron`).
+            folders.push(match dir.file_name() {
+                Some(_) => dir.parent().unwrap_or(Path::new("")).to_path_buf(),
+                None => dir.join(".."),
+            });
+        }
+        folders
             .iter()
             .map(|d| d.join("policies").join(self.name))
             .collect()
@@ -166,7 +188,7 @@ impl Search<'_> {
 
     /// Where `tune` and `calibrate` write this plant's constants: the first
     /// searched folder whose `policies/` exists (beside the layout, else
-    /// above it), else beside the layout (created). What is written there
+    /// above a `layouts` folder), else beside the layout (created). What is written there
     /// is what the search finds first. None for a plant with no layout
     /// file: nothing written anywhere would be read for it.
     pub fn home(&self) -> Option<PathBuf> {

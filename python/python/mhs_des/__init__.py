@@ -114,6 +114,30 @@ def run_episode(
     return json.loads(_core.run_episode(plant, int(seed), incoming, junction))
 
 
+def _seed_list(seeds) -> list[int]:
+    """``seeds`` as a list: an int ``k`` is ``0..k-1`` (``k`` at least 1),
+    an iterable its whole numbers, each in ``0..2**64``."""
+    if isinstance(seeds, bool):
+        raise TypeError("seeds: a number of seeds or a list of seeds, not a bool")
+    if isinstance(seeds, int):
+        if seeds < 1:
+            raise ValueError(
+                f"seeds={seeds}: a number of seeds must be at least 1 (or pass a list of seeds)"
+            )
+        return list(range(seeds))
+    out = []
+    for s in seeds:
+        if isinstance(s, float) and not s.is_integer():
+            raise ValueError(f"seeds: {s} is not a whole number")
+        v = int(s)
+        if not 0 <= v < 2**64:
+            raise ValueError(f"seeds: {v} is outside 0..2**64 (seeds are unsigned 64-bit)")
+        out.append(v)
+    if not out:
+        raise ValueError("seeds: the list is empty")
+    return out
+
+
 def evaluate(
     layout="three_loop",
     seeds: Iterable[int] | int = 10,
@@ -135,8 +159,10 @@ def evaluate(
     call returns. A log written with other arguments is refused with a
     ``ValueError`` naming the argument. A killed call loses at most the batch
     that was running."""
+    seeds = _seed_list(seeds)
+    if threads is not None and int(threads) < 1:
+        raise ValueError(f"threads must be at least 1 (None: all cores), got {threads}")
     plant = load_plant(layout, hours, overrides)
-    seeds = list(range(seeds)) if isinstance(seeds, int) else [int(s) for s in seeds]
     if log is None:
         if resume:
             raise ValueError("resume=True needs the progress log: pass log=PATH")

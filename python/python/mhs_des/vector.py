@@ -92,7 +92,22 @@ class VecEnv:
     def step(self, actions):
         """Answers every plant's pending decision; returns ``(obs, reward,
         terminated, truncated, info)`` as numpy arrays (see the class)."""
-        a = np.ascontiguousarray(actions, dtype=np.int64).reshape(-1)
+        a = np.asarray(actions)
+        if a.dtype.kind not in "iu":
+            # A float array would be truncated (0.5 -> 0): take whole
+            # numbers only, and say which one is not.
+            flat = a.reshape(-1)
+            if a.dtype.kind == "f":
+                bad = ~(np.isfinite(flat) & (flat == np.round(flat)))
+            else:
+                bad = np.ones(flat.shape, dtype=bool)
+            if bad.any():
+                i = int(np.argmax(bad))
+                raise TypeError(
+                    f"VecEnv.step: actions must be whole numbers (an integer array); "
+                    f"got dtype {a.dtype} with {flat[i].item()!r} at index {i}"
+                )
+        a = np.ascontiguousarray(a, dtype=np.int64).reshape(-1)
         out = self._core.step(a)
         self._obs = out[0]
         return out

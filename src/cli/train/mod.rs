@@ -39,6 +39,11 @@ pub fn train_cmd(a: &TrainArgs) -> anyhow::Result<Trained> {
             out.with_extension("svg").as_path(),
         ])?;
     }
+    if !a.run.quiet {
+        if let Some(note) = room_note(&load_plant(a)?) {
+            eprintln!("{note}");
+        }
+    }
     match &a.recipe {
         RecipeArgs::Search(s) => search_cmd(a, s).map(|l| Trained::Search(Box::new(l))),
         RecipeArgs::Paper(p) => paper_cmd(a, p).map(|r| Trained::Paper(Box::new(r))),
@@ -49,6 +54,52 @@ pub fn train_cmd(a: &TrainArgs) -> anyhow::Result<Trained> {
                 .map(|m| Trained::Mappo(Box::new(m)))
         }
     }
+}
+
+/// Seeds of the room check: enough for the median, a blink on any plant.
+const ROOM_SEEDS: u64 = 8;
+
+/// How much room the plant leaves, said before any training: tuned High's
+/// throughput against the plant's capacity bound (`mhs-des analyze`), so a
+/// plant at 96 % of its bound is no surprise when training gains 0.1 %.
+/// `None` where the bound says nothing (no bound, or High untunable).
+fn room_note(plant: &Arc<Plant>) -> Option<String> {
+    let (c, _) =
+        crate::study::eval::contenders(&["high".to_string()], "rule", plant, Default::default())
+            .ok()?;
+    let seeds: Vec<u64> = (0..ROOM_SEEDS).collect();
+    let a = crate::study::analyze::analyze(
+        plant,
+        &c[0],
+        &seeds,
+        &crate::progress::Silent,
+        &crate::resume::Cells::none(),
+    )
+    .ok()?;
+    let m = &a.measures;
+    if !(m.fraction_of_bound.is_finite() && m.bound.per_hour > 0.0) {
+        return None;
+    }
+    // The station bound holds for any dispatcher; the traffic terms are
+    // for High's traffic mix, so they are quoted, not promised.
+    let b = &m.bound;
+    let over = ((b.stations_per_hour / m.throughput_per_hour - 1.0) * 100.0).max(0.0);
+    let cap = if (b.stations_per_hour - b.per_hour).abs() < 0.5 {
+        format!("a station bound no dispatcher exceeds: at most {over:+.1} % over High")
+    } else {
+        format!(
+            "at High's traffic mix; the stations alone cap any dispatcher at {:.0}/h, {over:+.1} % over High",
+            b.stations_per_hour
+        )
+    };
+    Some(format!(
+        "room: tuned High moves {:.0}/h on {} ({ROOM_SEEDS} seeds), {:.1} % of its capacity bound {:.0}/h (set by {}; {cap}; mhs-des analyze, and mhs-des headroom for what dispatching reaches)",
+        m.throughput_per_hour,
+        plant.name,
+        m.fraction_of_bound * 100.0,
+        b.per_hour,
+        b.limiting,
+    ))
 }
 
 fn load_plant(a: &TrainArgs) -> anyhow::Result<Arc<Plant>> {
@@ -99,13 +150,15 @@ fn search_cmd(a: &TrainArgs, s: &SearchArgs) -> anyhow::Result<Learned> {
         }
         (ProgressLog::create(&log_path, &plant, &cfg)?, Vec::new())
     };
+    // Episodes the log holds: counted in the total, not in this run's time.
+    let logged = (done.len() * cfg.population * cfg.train_seeds) as u64;
     if !done.is_empty() {
         eprintln!(
             "resuming after {} finished iterations from {}",
             done.len(),
             log_path.display()
         );
-        pb.inc((done.len() * cfg.population * cfg.train_seeds) as u64);
+        pb.inc(logged);
     }
     let mut record = |r: &IterRecord| log.append(r);
     super::resume::stop_on_ctrl_c();
@@ -127,11 +180,23 @@ fn search_cmd(a: &TrainArgs, s: &SearchArgs) -> anyhow::Result<Learned> {
     write_file(&csv, &search_csv(&learned.history))?;
     write_file(&svg, &search_svg(&learned.history, &plant.name))?;
     let r = &learned.model.meta.record;
+    let this_run = if logged > 0 {
+        format!(
+            "{} episodes on {} in {:.1} s ({logged} more read from the log, run before)",
+            learned.episodes.saturating_sub(logged),
+            plant.name,
+            t0.elapsed().as_secs_f64()
+        )
+    } else {
+        format!(
+            "{} episodes on {} in {:.1} s",
+            learned.episodes,
+            plant.name,
+            t0.elapsed().as_secs_f64()
+        )
+    };
     eprintln!(
-        "searched {} episodes on {} in {:.1} s; kept the {} actors (selection means: {}) -> {}",
-        learned.episodes,
-        plant.name,
-        t0.elapsed().as_secs_f64(),
+        "searched {this_run}; kept the {} actors (selection means: {}) -> {}",
         r.selected,
         r.selection_means
             .iter()
