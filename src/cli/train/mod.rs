@@ -179,20 +179,37 @@ fn search_cmd(a: &TrainArgs, s: &SearchArgs) -> anyhow::Result<Learned> {
     let (csv, svg) = (out.with_extension("csv"), out.with_extension("svg"));
     write_file(&csv, &search_csv(&learned.history))?;
     write_file(&svg, &search_svg(&learned.history, &plant.name))?;
+    search_summary(
+        &learned,
+        &plant.name,
+        logged,
+        t0.elapsed().as_secs_f64(),
+        &out,
+    );
+    Ok(learned)
+}
+
+/// The search's closing lines: what ran (apart from the `logged` episodes
+/// a resumed run read from its log), what it kept, the held-out report.
+fn search_summary(
+    learned: &Learned,
+    plant: &str,
+    logged: u64,
+    seconds: f64,
+    out: &std::path::Path,
+) {
     let r = &learned.model.meta.record;
     let this_run = if logged > 0 {
         format!(
             "{} episodes on {} in {:.1} s ({logged} more read from the log, run before)",
             learned.episodes.saturating_sub(logged),
-            plant.name,
-            t0.elapsed().as_secs_f64()
+            plant,
+            seconds
         )
     } else {
         format!(
             "{} episodes on {} in {:.1} s",
-            learned.episodes,
-            plant.name,
-            t0.elapsed().as_secs_f64()
+            learned.episodes, plant, seconds
         )
     };
     eprintln!(
@@ -214,7 +231,6 @@ fn search_cmd(a: &TrainArgs, s: &SearchArgs) -> anyhow::Result<Learned> {
             c.against, c.paired_pct, c.against
         );
     }
-    Ok(learned)
 }
 
 /// `train --recipe paper`: trains, writes the checkpoint and curve, prints a summary.
