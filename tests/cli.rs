@@ -560,3 +560,39 @@ fn train_says_the_room_first_and_a_resume_counts_only_what_it_ran() {
     let quiet = mhs(&[&args[..], &["--quiet"]].concat());
     assert!(!String::from_utf8_lossy(&quiet.stderr).contains("room:"));
 }
+
+#[test]
+fn every_command_names_the_line_of_a_layout_problem() {
+    // One loader (Plant::load_with) serves them all: a graph problem found
+    // when compiling points at the line that defines the node.
+    let f = "tests/layouts/unreachable.ron";
+    for args in [
+        &["run", "--layout", f][..],
+        &["eval", "--layout", f, "--seeds", "2"],
+        &["analyze", "--layout", f, "--seeds", "2"],
+        &[
+            "sweep",
+            "--layout",
+            f,
+            "--set",
+            "pallets=10",
+            "--seeds",
+            "2",
+        ],
+        &["tune", "--layout", f, "--seeds", "2", "--dry-run"],
+        &["layout", "check", f],
+        &[
+            "calibrate",
+            "--layout",
+            f,
+            "--free",
+            "pallets=1..2",
+            "--target",
+            "no.ron",
+            "--out",
+            "no_out.ron",
+        ],
+    ] {
+        refuses(args, "line 21: loops[1].nodes[1]: S2 cannot reach I1");
+    }
+}

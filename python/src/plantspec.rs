@@ -2,7 +2,7 @@
 //! length, and layout overrides addressed by field paths.
 
 use mhs_des::decision::AgentClass;
-use mhs_des::model::layout::Layout;
+use mhs_des::model::layout::{Layout, LayoutError};
 use mhs_des::model::params::{paths_help, Param};
 use mhs_des::model::plant::Plant;
 use pyo3::exceptions::{PyTypeError, PyValueError};
@@ -46,51 +46,77 @@ pub fn apply_overrides(layout: &Layout, overrides: &[(String, f64)]) -> Result<L
     Ok(out)
 }
 
-/// Resolves a layout word: `three_loop`, `tiny`, or a RON file.
-pub fn resolve_layout(layout: &str) -> Result<(Layout, String), String> {
+/// A layout word that is not a file: `three_loop` or `tiny`.
+fn built_in(layout: &str) -> Option<Layout> {
     match layout {
-        "three_loop" => Ok((Layout::three_loop(), "three_loop".into())),
-        "tiny" => Ok((Layout::tiny(), "tiny".into())),
-        file => {
-            if !Path::new(file).exists() {
-                return Err(format!(
-                    "unknown layout \"{file}\": use three_loop, tiny, a packaged layout name, or a .ron file"
-                ));
-            }
-            Layout::load(Path::new(file))
-                .map(|l| (l, file.to_string()))
-                .map_err(|e| e.to_string())
-        }
+        "three_loop" => Some(Layout::three_loop()),
+        "tiny" => Some(Layout::tiny()),
+        _ => None,
     }
 }
 
-/// Loads and compiles a plant (pure Rust; errors as text); `packaged` as
-/// for [`load_plant`].
+/// Loads and compiles a plant (pure Rust; errors as text) from a layout
+/// word: `three_loop`, `tiny`, or a RON file (a packaged layout is a file
+/// the Python side found; `packaged` as for [`load_plant`]). Files go
+/// through [`Plant::load_with`], the command line's loader, so their
+/// problems name their lines here too.
 pub fn build_plant(
     layout: &str,
     hours: Option<f64>,
     overrides: &[(String, f64)],
     packaged: bool,
 ) -> Result<Plant, String> {
-    let (mut l, file) = resolve_layout(layout)?;
     if let Some(h) = hours {
         if !(h.is_finite() && h > 0.0) {
             return Err(format!("hours must be > 0 (got {h})"));
         }
-        l.horizon_s = h * 3600.0;
     }
-    let l = apply_overrides(&l, overrides)?;
+    let change = |mut l: Layout| -> Result<Layout, String> {
+        if let Some(h) = hours {
+            l.horizon_s = h * 3600.0;
+        }
+        apply_overrides(&l, overrides)
+    };
+    if let Some(l) = built_in(layout) {
+        return Plant::compile(change(l)?, layout).map_err(|e| e.to_string());
+    }
+    if !Path::new(layout).exists() {
+        return Err(format!(
+            "unknown layout \"{layout}\": use three_loop, tiny, a packaged layout name, or a .ron file"
+        ));
+    }
     // A file's plant finds its tuned constants from where the file lies
     // (made absolute: Python may change folders before a policy is built);
-    // the built-in and packaged layouts take the built-in constants.
-    let read = match layout {
-        _ if packaged => None,
-        "three_loop" | "tiny" => None,
-        f => Some(std::path::absolute(f).map_err(|e| format!("{f}: {e}"))?),
+    // the packaged layouts take the built-in constants.
+    let plant = Plant::load_with(Path::new(layout), |l| change(l).map_err(LoadError::Change))
+        .map_err(|e| e.to_string())?;
+    let read = match packaged {
+        true => None,
+        false => Some(std::path::absolute(layout).map_err(|e| format!("{layout}: {e}"))?),
     };
-    Plant::compile(l, &file)
-        .map(|p| p.with_layout_file(read.as_deref()))
-        .map_err(|e| e.to_string())
+    Ok(plant.with_layout_file(read.as_deref()))
+}
+
+/// Why [`build_plant`] could not load a file: the layout, or a change the
+/// caller asked for (its message as it is).
+enum LoadError {
+    Layout(LayoutError),
+    Change(String),
+}
+
+impl From<LayoutError> for LoadError {
+    fn from(e: LayoutError) -> LoadError {
+        LoadError::Layout(e)
+    }
+}
+
+impl std::fmt::Display for LoadError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            LoadError::Layout(e) => e.fmt(f),
+            LoadError::Change(m) => f.write_str(m),
+        }
+    }
 }
 
 /// Reads an overrides dict from Python.

@@ -340,3 +340,11 @@ def test_features_and_state_agree_with_the_paper_observation():
 def test_a_bad_observation_word_names_the_choices(make):
     with pytest.raises(ValueError, match='"paper".*"features"'):
         make(observation="feature")
+
+
+def test_a_layout_problem_names_its_line_as_the_command_line_does():
+    import os
+
+    f = os.path.join(os.path.dirname(__file__), "..", "..", "tests", "layouts", "unreachable.ron")
+    with pytest.raises(ValueError, match=r"line 21: loops\[1\]\.nodes\[1\]: S2 cannot reach I1"):
+        mhs_des.env(layout=f)

@@ -84,7 +84,8 @@ pub struct CalibrateArgs {
 /// Runs `mhs-des calibrate`: check everything, search, tune the fitted
 /// plant's constants, evaluate on held-out seeds, write the results.
 pub fn calibrate_cmd(a: CalibrateArgs) -> Result<()> {
-    let base = Layout::load(&a.layout)?;
+    // The one loader: a problem in the base names its line.
+    let base = Plant::load(&a.layout)?.layout;
     let target = Target::load(&a.target)?;
     let free: Vec<Free> = a
         .free
@@ -105,9 +106,8 @@ pub fn calibrate_cmd(a: CalibrateArgs) -> Result<()> {
             .map(|s| s.to_string_lossy().into_owned())
             .context("--out needs a file name")?,
     };
-    // The base must run, and every output place must be writable, before
-    // any time is spent.
-    Plant::compile(base.clone(), &a.layout.display().to_string())?;
+    // The base runs (it loaded), and every output place must be writable,
+    // before any time is spent.
     let (log, report_dir) = prepare_places(&a)?;
     let show = a.run.progress();
     let fit = search(&a, (&base, &free, &target), &log, show)?;

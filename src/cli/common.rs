@@ -1,7 +1,7 @@
 //! Arguments and helpers every command shares: where the plant comes from,
 //! how checkpoints act, the thread pool, and writing output files.
 
-use crate::model::layout::{limits, Layout};
+use crate::model::layout::{limits, Layout, LayoutError};
 use crate::model::plant::Plant;
 use crate::registry::{resolve, Options, PolicyPair};
 use crate::study::eval::{contenders, Contender};
@@ -26,17 +26,20 @@ pub struct PlantArgs {
 impl PlantArgs {
     /// Loads, checks and compiles the plant.
     pub fn plant(&self) -> Result<Arc<Plant>> {
-        let (mut layout, file) = match &self.layout {
-            Some(p) => (Layout::load(p)?, p.display().to_string()),
-            None => (Layout::three_loop(), "three_loop".to_string()),
-        };
         if let Some(h) = self.hours {
             // Parsed by `hours_arg`, but the struct may be built by hand.
             hours_arg(&h.to_string()).map_err(|m| anyhow::anyhow!("--hours {m} (got {h})"))?;
-            layout.horizon_s = h * 3600.0;
         }
-        let plant = Plant::compile(layout, &file)?;
-        Ok(Arc::new(plant.with_layout_file(self.layout.as_deref())))
+        let hours = |mut l: Layout| -> Result<Layout, LayoutError> {
+            if let Some(h) = self.hours {
+                l.horizon_s = h * 3600.0;
+            }
+            Ok(l)
+        };
+        Ok(Arc::new(match &self.layout {
+            Some(p) => Plant::load_with(p, hours)?,
+            None => Plant::compile(hours(Layout::three_loop())?, "three_loop")?,
+        }))
     }
 }
 

@@ -341,9 +341,21 @@ fn fnv1a(s: &str) -> u64 {
 impl Plant {
     /// Loads, validates and compiles a layout file.
     pub fn load(path: &Path) -> Result<Plant, LayoutError> {
+        Plant::load_with(path, Ok)
+    }
+
+    /// Loads a layout file, applies `change` to it (a horizon, overrides),
+    /// validates and compiles it: the one loader of every command and of
+    /// Python, so a problem in the file names its line wherever it is
+    /// loaded. The plant keeps `path` as its layout file (where its tuned
+    /// constants are looked for).
+    pub fn load_with<E: From<LayoutError>>(
+        path: &Path,
+        change: impl FnOnce(Layout) -> Result<Layout, E>,
+    ) -> Result<Plant, E> {
         let file = path.display().to_string();
-        let text = crate::model::ronfile::read(path)?;
-        let layout = Layout::from_str_checked(&text, &file)?;
+        let text = crate::model::ronfile::read(path).map_err(LayoutError::from)?;
+        let layout = change(Layout::from_str_checked(&text, &file)?)?;
         let names: Vec<Vec<String>> = layout
             .loops
             .iter()
