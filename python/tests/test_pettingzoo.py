@@ -348,3 +348,10 @@ def test_a_layout_problem_names_its_line_as_the_command_line_does():
     f = os.path.join(os.path.dirname(__file__), "..", "..", "tests", "layouts", "unreachable.ron")
     with pytest.raises(ValueError, match=r"line 21: loops\[1\]\.nodes\[1\]: S2 cannot reach I1"):
         mhs_des.env(layout=f)
+
+
+def test_the_generalist_serves_any_plant_from_python():
+    p = mhs_des.policies.parse("general")
+    assert "general" in p.name
+    ks = mhs_des.evaluate("tiny", seeds=2, incoming="general", junction="general")
+    assert len(ks) == 2 and all(k["throughput"] > 0 for k in ks)

@@ -228,6 +228,29 @@ pub fn mappo_info_text(origin: &str, m: &MappoModel) -> String {
     s
 }
 
+/// What plants a scorer checkpoint is for: a generalist's training plants,
+/// or the layout and the plants it serves.
+fn scorer_plant_rows(
+    meta: &crate::learn::search::model::ScorerMeta,
+) -> Vec<(&'static str, String)> {
+    match &meta.family {
+        Some(plants) => vec![
+            ("trained on", format!("{} plants: {}", plants.len(), plants.join(", "))),
+            ("serves", "any plant: a generalist, nothing plant-sized in its weights (one storage bias, one junction threshold for all)".into()),
+        ],
+        None => vec![
+            (
+                "layout",
+                format!(
+                    "{} (hash {}, structure {})",
+                    meta.layout, meta.layout_hash, meta.structure_hash
+                ),
+            ),
+            ("serves", serves_text(&meta.layout, meta.skeleton.as_ref())),
+        ],
+    }
+}
+
 /// The text `checkpoint info` prints for rule-shaped actors: the recipe
 /// and every setting, the features and what they read, the plant, and the
 /// record of selection and held-out comparisons.
@@ -247,14 +270,9 @@ pub fn scorer_info_text(origin: &str, m: &ScorerModel) -> String {
             meta.recipe
         ),
     );
-    row(
-        "layout",
-        format!(
-            "{} (hash {}, structure {})",
-            meta.layout, meta.layout_hash, meta.structure_hash
-        ),
-    );
-    row("serves", serves_text(&meta.layout, meta.skeleton.as_ref()));
+    for (k, v) in scorer_plant_rows(meta) {
+        row(k, v);
+    }
     row("version", meta.version.clone());
     row(
         "parameters",
@@ -314,10 +332,11 @@ pub fn scorer_info_text(origin: &str, m: &ScorerModel) -> String {
         }
     }
     row("checksum", format!("{} (verified)", meta.checksum));
-    row(
-        "reproduce",
-        format!("{} --layout <the {} layout>", command_line(c), meta.layout),
-    );
+    let plants = match &meta.family {
+        Some(p) => format!("--family <the layouts of {}>", p.join(", ")),
+        None => format!("--layout <the {} layout>", meta.layout),
+    };
+    row("reproduce", format!("{} {plants}", command_line(c)));
     s
 }
 

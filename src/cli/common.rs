@@ -105,7 +105,7 @@ impl MarlArgs {
 /// as a literal so that each flag's help can `concat!` it.
 macro_rules! policy_words {
     () => {
-        "random, low, medium, high, a policies/*.ron file, marl (the plant's own shipped checkpoint, policies/PLANT/marl.safetensors; policies/marl.safetensors on a plant without one) or a *.safetensors checkpoint"
+        "random, low, medium, high, a policies/*.ron file, general (the shipped generalist, policies/general.safetensors, on any plant), marl (the plant's own shipped checkpoint, policies/PLANT/marl.safetensors; the generalist on a plant without one), marl.safetensors (the paper recipe's MAPPO, three_loop's sizes) or a *.safetensors checkpoint"
     };
 }
 pub(crate) use policy_words;

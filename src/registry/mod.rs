@@ -167,7 +167,7 @@ pub fn untuned_note(word: &str, plant: &Plant) -> Option<String> {
 }
 
 #[cfg(feature = "marl")]
-const MARL_WORDS: &str = ", marl (the plant's shipped checkpoint) or a *.safetensors checkpoint";
+const MARL_WORDS: &str = ", general (the shipped generalist, any plant), marl (the plant's shipped checkpoint, else the generalist) or a *.safetensors checkpoint";
 #[cfg(not(feature = "marl"))]
 const MARL_WORDS: &str = " (checkpoints need the `marl` feature)";
 
@@ -188,7 +188,7 @@ impl From<crate::learn::MarlError> for RegistryError {
 }
 
 /// The words a policy can be named by (besides files).
-const WORDS: [&str; 8] = [
+const WORDS: [&str; 9] = [
     "random",
     "low",
     "medium",
@@ -197,6 +197,7 @@ const WORDS: [&str; 8] = [
     "junction-random",
     "marl",
     "marl.safetensors",
+    "general",
 ];
 
 /// Edit distance (insertions, deletions, substitutions) of two short words.
@@ -275,6 +276,7 @@ impl PolicySpec {
         if looks_like_checkpoint(std::path::Path::new(word))
             || word.to_ascii_lowercase().ends_with(".safetensors")
             || word.eq_ignore_ascii_case("marl")
+            || word.eq_ignore_ascii_case("general")
         {
             return Err(RegistryError::NoMarl(word.to_string()));
         }

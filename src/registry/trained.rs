@@ -5,20 +5,28 @@
 use super::{looks_like_checkpoint, Options, RegistryError, Trained};
 use crate::decision::{AgentClass, DispatchPolicy};
 use crate::learn::mappo::checkpoint::{is_mappo, MappoModel};
-use crate::learn::search::model::{shipped_for, ScorerModel};
+use crate::learn::search::model::{shipped_for, shipped_general, ScorerModel};
 use crate::learn::serve::{parse_word, MarlModel, MarlSpec};
 use crate::model::plant::Plant;
 use std::sync::Arc;
 
-/// The checkpoint `word` names, if it names one: `marl` (the plant's own
-/// shipped actors, else the shipped MAPPO checkpoint), a file that starts
+/// The checkpoint `word` names, if it names one: `general` (the shipped
+/// generalist), `marl` (the plant's own shipped actors, else the
+/// generalist), `marl.safetensors` (the shipped paper-recipe MAPPO checkpoint), a file that starts
 /// like a safetensors file under any name (read once, whichever kind it
 /// is), or `*.safetensors`.
 pub(super) fn parse(word: &str, plant: &Plant) -> Result<Option<Arc<dyn Trained>>, RegistryError> {
+    if word.eq_ignore_ascii_case("general") {
+        return Ok(Some(Arc::new(shipped_general()?)));
+    }
     if word.eq_ignore_ascii_case("marl") {
-        if let Some(m) = shipped_for(plant)? {
-            return Ok(Some(Arc::new(m)));
-        }
+        // The plant's own shipped actors, else the generalist, which
+        // serves any plant (the paper's MAPPO checkpoint serves only
+        // three_loop's sizes: `marl.safetensors` names it).
+        return Ok(Some(match shipped_for(plant)? {
+            Some(m) => Arc::new(m),
+            None => Arc::new(shipped_general()?),
+        }));
     }
     let path = std::path::Path::new(word);
     // A missing checkpoint is a missing file, as a missing .ron is, not an

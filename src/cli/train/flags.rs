@@ -56,6 +56,15 @@ pub struct TrainArgs {
     /// out/LAYOUT_marl.safetensors).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Start from a checkpoint: a fine-tune. Search: `general` (the shipped
+    /// generalist, broadcast to the plant) or a scorer checkpoint of this
+    /// plant's points; both stages search around it and the selection
+    /// keeps it if nothing beats it (a fine-tune: a third of the default
+    /// iterations of each stage). Paper: a paper-recipe checkpoint
+    /// (every variable with the same name and shape; the rest start
+    /// fresh; another plant's also needs --other-layout). Mappo: use --warm.
+    #[arg(long, value_name = "CKPT")]
+    pub init: Option<String>,
 }
 
 impl TrainArgs {
@@ -245,6 +254,13 @@ pub struct SearchArgs {
     /// Hidden width of the residual networks (0: linear actors).
     #[arg(long, default_value_t = SearchRecipe::default().hidden, value_parser = common::count_arg)]
     pub scorer_hidden: usize,
+    /// Learn one generalist for a family of plants: layout files and/or
+    /// folders of them, comma-separated. Its actors have nothing
+    /// plant-sized (one storage bias, one junction threshold), are scored
+    /// on every plant's seeds against that plant's best tuned heuristic,
+    /// and serve any plant (default --out: out/general.safetensors).
+    #[arg(long, value_name = "SPEC", conflicts_with = "layout")]
+    pub family: Option<String>,
 }
 
 impl SearchArgs {
@@ -264,6 +280,7 @@ impl SearchArgs {
             unpaired: self.unpaired,
             fine_width: self.fine_width,
             residual_width: self.residual_width,
+            init: a.init.clone(),
             ..d
         }
     }
@@ -306,11 +323,6 @@ pub struct PaperArgs {
     /// Hidden width of the per-storage actor.
     #[arg(long, default_value_t = TrainConfig::default().per_storage_hidden, value_parser = common::width_arg)]
     pub per_storage_hidden: usize,
-    /// Start from this checkpoint's weights (every variable with the same
-    /// name and shape; the rest start fresh): a fine-tune. A checkpoint of
-    /// another plant also needs --other-layout.
-    #[arg(long)]
-    pub init: Option<PathBuf>,
     /// Let --init name a checkpoint trained on another plant, when its
     /// actors can move (per-storage actors; see `run --help`).
     #[arg(long)]
@@ -375,7 +387,7 @@ impl PaperArgs {
             hidden: self.hidden,
             per_storage_hidden: self.per_storage_hidden,
             seed: a.seed,
-            init: self.init.as_ref().map(|p| p.display().to_string()),
+            init: a.init.clone(),
             eval_every: self.eval_every,
             eval_seeds: a.eval_seeds.unwrap_or(d.eval_seeds),
             eval_sample: self.eval_sample,

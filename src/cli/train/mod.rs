@@ -6,6 +6,8 @@ pub mod flags;
 use super::common::{self, with_threads, write_file};
 use crate::learn::checkpoint::Checkpoint;
 use crate::learn::paper::{train, TrainReport};
+use crate::learn::search::config::SearchRecipe;
+use crate::learn::search::family::{self, Member};
 use crate::learn::search::{
     learn_with, total_episodes, Baselines, IterRecord, Journal, Learned, ProgressLog, SearchError,
     Step,
@@ -40,7 +42,13 @@ pub fn train_cmd(a: &TrainArgs) -> anyhow::Result<Trained> {
         ])?;
     }
     if !a.run.quiet {
-        if let Some(note) = room_note(&load_plant(a)?) {
+        let plants = match &a.recipe {
+            RecipeArgs::Search(SearchArgs {
+                family: Some(spec), ..
+            }) => family_plants(spec)?,
+            _ => vec![load_plant(a)?],
+        };
+        for note in plants.iter().filter_map(room_note) {
             eprintln!("{note}");
         }
     }
@@ -48,6 +56,9 @@ pub fn train_cmd(a: &TrainArgs) -> anyhow::Result<Trained> {
         RecipeArgs::Search(s) => search_cmd(a, s).map(|l| Trained::Search(Box::new(l))),
         RecipeArgs::Paper(p) => paper_cmd(a, p).map(|r| Trained::Paper(Box::new(r))),
         RecipeArgs::Mappo(m) => {
+            if a.init.is_some() {
+                anyhow::bail!("--init: --recipe mappo starts from --warm (best, high, medium or a search checkpoint)");
+            }
             let plant = load_plant(a)?;
             let out = a.out_path(&plant);
             super::mappo::mappo_cmd(&plant, &m.config(a), &out, a.resume, &a.run)
@@ -109,19 +120,133 @@ fn load_plant(a: &TrainArgs) -> anyhow::Result<Arc<Plant>> {
     }))
 }
 
+/// What a search runs on: one plant, or a family (`--family`).
+enum Target {
+    /// One plant and its tuned heuristics: per-plant actors.
+    Plant(Arc<Plant>, Baselines),
+    /// A family: one generalist for all.
+    Family(Vec<Member>),
+}
+
+impl Target {
+    fn of(a: &TrainArgs, s: &SearchArgs) -> anyhow::Result<Target> {
+        let plants = match &s.family {
+            Some(spec) => family_plants(spec)?,
+            None => vec![load_plant(a)?],
+        };
+        for p in &plants {
+            for word in ["high", "medium"] {
+                super::common::untuned_note(word, p);
+            }
+        }
+        Ok(match &s.family {
+            Some(_) => Target::Family(
+                plants
+                    .into_iter()
+                    .map(Member::new)
+                    .collect::<Result<_, _>>()?,
+            ),
+            None => {
+                let base = Baselines::for_plant(&plants[0])?;
+                Target::Plant(plants.into_iter().next().context("a plant")?, base)
+            }
+        })
+    }
+
+    /// The progress log's subject, which is also the curve's title.
+    fn subject(&self) -> (String, u64) {
+        match self {
+            Target::Plant(p, _) => (p.name.clone(), p.layout_hash),
+            Target::Family(m) => family::subject(m),
+        }
+    }
+
+    fn plants(&self) -> usize {
+        match self {
+            Target::Plant(..) => 1,
+            Target::Family(m) => m.len(),
+        }
+    }
+
+    fn total_episodes(&self, cfg: &SearchRecipe) -> u64 {
+        match self {
+            Target::Plant(..) => total_episodes(cfg),
+            Target::Family(m) => family::family_episodes(cfg, m.len()),
+        }
+    }
+
+    fn default_out(&self) -> std::path::PathBuf {
+        match self {
+            Target::Plant(p, _) => {
+                std::path::PathBuf::from("out").join(format!("{}_marl.safetensors", p.name))
+            }
+            Target::Family(_) => std::path::PathBuf::from("out/general.safetensors"),
+        }
+    }
+
+    fn learn(
+        &self,
+        cfg: &SearchRecipe,
+        on_episode: &(dyn Fn() + Sync),
+        on_step: &mut dyn FnMut(&Step),
+        journal: Journal<'_>,
+    ) -> Result<Learned, SearchError> {
+        match self {
+            Target::Plant(p, base) => learn_with(p, cfg, *base, on_episode, on_step, journal),
+            Target::Family(m) => family::learn_family(m, cfg, on_episode, on_step, journal),
+        }
+    }
+}
+
+/// The plants of `--family SPEC`: comma-separated layout files and
+/// folders (every `*.ron` in a folder, in name order), no name twice.
+fn family_plants(spec: &str) -> anyhow::Result<Vec<Arc<Plant>>> {
+    let mut files = Vec::new();
+    for part in spec.split(',').map(str::trim).filter(|p| !p.is_empty()) {
+        let path = std::path::Path::new(part);
+        if path.is_dir() {
+            let mut here: Vec<_> = std::fs::read_dir(path)
+                .with_context(|| format!("--family: reading {part}"))?
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| p.extension().is_some_and(|x| x == "ron"))
+                .collect();
+            if here.is_empty() {
+                anyhow::bail!("--family: {part} has no .ron layouts");
+            }
+            here.sort();
+            files.extend(here);
+        } else {
+            files.push(path.to_path_buf());
+        }
+    }
+    if files.is_empty() {
+        anyhow::bail!("--family {spec:?}: name layout files or folders, comma-separated");
+    }
+    let mut plants: Vec<Arc<Plant>> = Vec::with_capacity(files.len());
+    for f in files {
+        let p = Arc::new(Plant::load(&f)?);
+        if let Some(q) = plants.iter().find(|q| q.name == p.name) {
+            anyhow::bail!(
+                "--family: two plants named {:?} ({} and {}); a family's plants need names of their own",
+                p.name,
+                q.layout_file.as_deref().unwrap_or(std::path::Path::new("?")).display(),
+                f.display()
+            );
+        }
+        plants.push(p);
+    }
+    Ok(plants)
+}
+
 /// `train --recipe search`: the search, the checkpoint and its curve, and
 /// the held-out report with a warning when the actors lose to a tuned
-/// heuristic.
+/// heuristic. With `--family`, one generalist over all its plants.
 fn search_cmd(a: &TrainArgs, s: &SearchArgs) -> anyhow::Result<Learned> {
-    let plant = load_plant(a)?;
-    let out = a.out_path(&plant);
+    let target = Target::of(a, s)?;
+    let out = a.out.clone().unwrap_or_else(|| target.default_out());
     let cfg = s.recipe(a);
-    let base = Baselines::for_plant(&plant)?;
-    for word in ["high", "medium"] {
-        super::common::untuned_note(word, &plant);
-    }
     let show = a.run.progress();
-    let pb = super::common::progress_bar(total_episodes(&cfg), show, "episodes");
+    let pb = super::common::progress_bar(target.total_episodes(&cfg), show, "episodes");
     let t0 = std::time::Instant::now();
     let mut on_step = |s: &Step| {
         pb.set_message(format!(
@@ -138,8 +263,9 @@ fn search_cmd(a: &TrainArgs, s: &SearchArgs) -> anyhow::Result<Learned> {
     };
     let on_episode = || pb.inc(1);
     let log_path = out.with_extension("progress.jsonl");
+    let (name, hash) = target.subject();
     let (mut log, done) = if a.resume && log_path.exists() {
-        ProgressLog::resume(&log_path, &plant, &cfg)?
+        ProgressLog::resume(&log_path, (&name, hash), &cfg)?
     } else {
         if a.resume {
             // Killed before its first line: nothing was done yet.
@@ -148,10 +274,13 @@ fn search_cmd(a: &TrainArgs, s: &SearchArgs) -> anyhow::Result<Learned> {
                 log_path.display()
             );
         }
-        (ProgressLog::create(&log_path, &plant, &cfg)?, Vec::new())
+        (
+            ProgressLog::create(&log_path, (&name, hash), &cfg)?,
+            Vec::new(),
+        )
     };
     // Episodes the log holds: counted in the total, not in this run's time.
-    let logged = (done.len() * cfg.population * cfg.train_seeds) as u64;
+    let logged = (done.len() * cfg.population * cfg.train_seeds * target.plants()) as u64;
     if !done.is_empty() {
         eprintln!(
             "resuming after {} finished iterations from {}",
@@ -164,7 +293,7 @@ fn search_cmd(a: &TrainArgs, s: &SearchArgs) -> anyhow::Result<Learned> {
     super::resume::stop_on_ctrl_c();
     let learned = with_threads(a.run.threads, || {
         let journal = Journal::new(done, &mut record);
-        learn_with(&plant, &cfg, base, &on_episode, &mut on_step, journal)
+        target.learn(&cfg, &on_episode, &mut on_step, journal)
     })?;
     let mut learned = learned.map_err(|e| match e {
         SearchError::Stopped(n) => anyhow::Error::new(crate::resume::ResumeError::Interrupted {
@@ -178,14 +307,8 @@ fn search_cmd(a: &TrainArgs, s: &SearchArgs) -> anyhow::Result<Learned> {
     learned.model.save(&out)?;
     let (csv, svg) = (out.with_extension("csv"), out.with_extension("svg"));
     write_file(&csv, &search_csv(&learned.history))?;
-    write_file(&svg, &search_svg(&learned.history, &plant.name))?;
-    search_summary(
-        &learned,
-        &plant.name,
-        logged,
-        t0.elapsed().as_secs_f64(),
-        &out,
-    );
+    write_file(&svg, &search_svg(&learned.history, &name))?;
+    search_summary(&learned, &name, logged, t0.elapsed().as_secs_f64(), &out);
     Ok(learned)
 }
 
@@ -227,8 +350,8 @@ fn search_summary(
     }
     for c in r.held_out.iter().filter(|c| c.paired_pct < 0.0) {
         eprintln!(
-            "warning: the learned actors are WORSE than tuned {} on the held-out seeds ({:+.2} %); keep using {} on this plant",
-            c.against, c.paired_pct, c.against
+            "warning: the learned actors are WORSE than tuned {} on the held-out seeds ({:+.2} %); keep using that heuristic there",
+            c.against, c.paired_pct
         );
     }
 }
@@ -252,7 +375,7 @@ fn paper_cmd(a: &TrainArgs, p: &PaperArgs) -> anyhow::Result<TrainReport> {
     let plant = load_plant(a)?;
     let out = a.out_path(&plant);
     let cfg = p.config(a);
-    if let Some(init) = &p.init {
+    if let Some(init) = a.init.as_deref().map(std::path::Path::new) {
         let c = Checkpoint::load(init)?;
         let origin = init.display().to_string();
         match c.meta.check_serves(&plant, &origin, p.other_layout) {

@@ -53,6 +53,10 @@ pub struct SearchRecipe {
     /// Half-width of the fine stage's box for the residual networks' output
     /// weights (their first layer's is twice as wide).
     pub residual_width: f64,
+    /// Where the search starts (`--init`): `general` (the shipped
+    /// generalist) or a scorer checkpoint's file; absent: High's spirit.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub init: Option<String>,
 }
 
 impl Default for SearchRecipe {
@@ -73,6 +77,7 @@ impl Default for SearchRecipe {
             unpaired: false,
             fine_width: 0.125,
             residual_width: 0.5,
+            init: None,
         }
     }
 }

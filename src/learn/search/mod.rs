@@ -24,6 +24,7 @@
 //! futures'). Results are the same bits for any thread count.
 
 pub mod config;
+pub mod family;
 pub mod model;
 
 use crate::learn::cem::{Cem, CemConfig, CemState};
@@ -55,6 +56,9 @@ pub enum SearchError {
     /// The progress log could not be written, or does not fit this run.
     #[error("progress log: {0}")]
     Log(String),
+    /// The `--init` checkpoint could not be read or does not fit.
+    #[error("--init {0}")]
+    Init(String),
     /// A stop was requested ([`crate::resume::request_stop`], Ctrl-C)
     /// after this many iterations were logged.
     #[error("interrupted after {0} iterations")]
@@ -158,7 +162,7 @@ pub fn total_episodes(cfg: &SearchRecipe) -> u64 {
     (search + cfg.train_seeds + 5 * cfg.select_seeds + 3 * cfg.test_seeds) as u64
 }
 
-fn check(cfg: &SearchRecipe) -> Result<(), SearchError> {
+pub(crate) fn check(cfg: &SearchRecipe) -> Result<(), SearchError> {
     let bad = |s: String| Err(SearchError::Config(s));
     if cfg.population < 2 {
         return bad(format!(
@@ -201,7 +205,7 @@ fn check(cfg: &SearchRecipe) -> Result<(), SearchError> {
 }
 
 /// One episode of the actors `w` deciding for every agent.
-fn scorer_episode(plant: &Arc<Plant>, w: &ScorerWeights, seed: u64) -> u64 {
+pub(crate) fn scorer_episode(plant: &Arc<Plant>, w: &ScorerWeights, seed: u64) -> u64 {
     // The weights fit: they were made for this plant's shape.
     let Ok(mut i) = Scorer::new(plant, w.clone(), "search") else {
         return 0;
@@ -216,7 +220,7 @@ fn heuristic_episode(plant: &Arc<Plant>, h: Heuristic, seed: u64) -> u64 {
     run_episode(plant, seed, &mut i, &mut j).throughput
 }
 
-fn mean(xs: &[u64]) -> f64 {
+pub(crate) fn mean(xs: &[u64]) -> f64 {
     xs.iter().sum::<u64>() as f64 / xs.len().max(1) as f64
 }
 
@@ -224,7 +228,7 @@ fn mean(xs: &[u64]) -> f64 {
 /// search box (shared incoming weights in [-3, 3], per-storage biases in
 /// [-1, 1], thresholds in [-20, 20] pallets, junction weights in [-2, 2]);
 /// the residual pinned at zero.
-fn warm_box(shape: ScorerShape) -> (Vec<f64>, Vec<f64>) {
+pub(crate) fn warm_box(shape: ScorerShape) -> (Vec<f64>, Vec<f64>) {
     let mut half = Vec::new();
     for (name, s) in shape.tensors() {
         let h = match name {
@@ -243,7 +247,7 @@ fn warm_box(shape: ScorerShape) -> (Vec<f64>, Vec<f64>) {
 /// warm box's width on either side (inside the warm box), the residual's
 /// output weights in `[-residual_width, residual_width]` and its first layer
 /// twice as wide.
-fn fine_box(
+pub(crate) fn fine_box(
     shape: ScorerShape,
     warm: &[f64],
     fine_width: f64,
@@ -275,30 +279,30 @@ fn fine_box(
 }
 
 /// The search's state across stages, and where it reports.
-struct Run<'a, 'j> {
-    best: (f64, Vec<f64>),
-    history: Vec<Step>,
-    on_episode: &'a (dyn Fn() + Sync),
-    on_step: &'a mut dyn FnMut(&Step),
-    journal: Journal<'j>,
+pub(crate) struct Run<'a, 'j> {
+    pub(crate) best: (f64, Vec<f64>),
+    pub(crate) history: Vec<Step>,
+    pub(crate) on_step: &'a mut dyn FnMut(&Step),
+    pub(crate) journal: Journal<'j>,
 }
 
+/// Scores one iteration's candidates (flat vectors), higher is better:
+/// `(candidates, iteration)`. Every candidate of an iteration is scored on
+/// the same seeds.
+pub(crate) type Evaluate<'e> = dyn Fn(&[Vec<f64>], usize) -> Result<Vec<f64>, SearchError> + 'e;
+
 /// Runs one stage of the search and returns its best candidate and score.
-/// `unpaired` (the ablation) numbers the stage for its own seeds.
-#[allow(clippy::too_many_arguments)]
-fn stage(
-    plant: &Arc<Plant>,
-    shape: ScorerShape,
+/// `evaluate` scores each iteration's candidates; `high` is tuned High's
+/// score in the same units (the learning curve's reference line).
+pub(crate) fn stage(
     cem: &mut Cem,
     name: &'static str,
     iters: usize,
-    train: &[u64],
-    unpaired: Option<u64>,
+    evaluate: &Evaluate<'_>,
     high: f64,
     run: &mut Run<'_, '_>,
 ) -> Result<(f64, Vec<f64>), SearchError> {
     let mut stage_best: Option<(f64, Vec<f64>)> = None;
-    let n = train.len() as u64;
     for it in 0..iters {
         if let Some(r) = run.journal.done.pop_front() {
             if r.step.stage != name || r.step.iteration != it {
@@ -318,31 +322,7 @@ fn stage(
             return Err(SearchError::Stopped(run.history.len()));
         }
         let cands = cem.ask();
-        let weights = cands
-            .iter()
-            .map(|c| ScorerWeights::from_flat(shape, c))
-            .collect::<Result<Vec<_>, _>>()?
-            .into_iter()
-            .enumerate()
-            .collect::<Vec<_>>();
-        let pop = weights.len() as u64;
-        let offsets: Vec<u64> = (0..n).collect();
-        let tp = run_grid(&weights, &offsets, |(c, w), k| {
-            // Unpaired (the ablation): fresh seeds past the common ones for
-            // every candidate of every iteration of both stages.
-            let seed = match unpaired {
-                None => train[k as usize],
-                Some(stage_no) => {
-                    let slot = (stage_no * 1_000_000 + it as u64 * pop + *c as u64 + 1) * n;
-                    train[0] + slot + k
-                }
-            };
-            let t = scorer_episode(plant, w, seed);
-            (run.on_episode)();
-            Ok::<u64, std::convert::Infallible>(t)
-        })
-        .unwrap_or_else(|e| match e {});
-        let score: Vec<f64> = tp.iter().map(|t| mean(t)).collect();
+        let score = evaluate(&cands, it)?;
         let best = &mut run.best;
         let mut ranked: Vec<usize> = (0..score.len()).collect();
         ranked.sort_by(|&a, &b| score[b].total_cmp(&score[a]).then(a.cmp(&b)));
@@ -381,6 +361,46 @@ fn stage(
         run.history.push(rec.step);
     }
     Ok(stage_best.unwrap_or_else(|| (f64::NAN, cem.state().mean.clone())))
+}
+
+/// The per-plant evaluator: each candidate's mean throughput on the
+/// training seeds of `plant`. `unpaired` (the ablation) numbers the stage
+/// for seeds of its own.
+fn plant_evaluator<'e>(
+    plant: &'e Arc<Plant>,
+    shape: ScorerShape,
+    train: &'e [u64],
+    unpaired: Option<u64>,
+    on_episode: &'e (dyn Fn() + Sync),
+) -> impl Fn(&[Vec<f64>], usize) -> Result<Vec<f64>, SearchError> + 'e {
+    move |cands, it| {
+        let weights = cands
+            .iter()
+            .map(|c| ScorerWeights::from_flat(shape, c))
+            .collect::<Result<Vec<_>, _>>()?
+            .into_iter()
+            .enumerate()
+            .collect::<Vec<_>>();
+        let pop = weights.len() as u64;
+        let n = train.len() as u64;
+        let offsets: Vec<u64> = (0..n).collect();
+        let tp = run_grid(&weights, &offsets, |(c, w), k| {
+            // Unpaired (the ablation): fresh seeds past the common ones for
+            // every candidate of every iteration of both stages.
+            let seed = match unpaired {
+                None => train[k as usize],
+                Some(stage_no) => {
+                    let slot = (stage_no * 1_000_000 + it as u64 * pop + *c as u64 + 1) * n;
+                    train[0] + slot + k
+                }
+            };
+            let t = scorer_episode(plant, w, seed);
+            on_episode();
+            Ok::<u64, std::convert::Infallible>(t)
+        })
+        .unwrap_or_else(|e| match e {});
+        Ok(tp.iter().map(|t| mean(t)).collect())
+    }
 }
 
 /// The actors' throughput `xs` against a heuristic's `base` on `seeds`.
@@ -463,11 +483,14 @@ pub fn learn_with(
         seed,
         ..CemConfig::default()
     };
-    let start = ScorerWeights::high_spirit(shape).to_flat();
+    let init = init_weights(cfg, plant)?;
+    let start = init
+        .as_ref()
+        .map_or_else(|| ScorerWeights::high_spirit(shape), Clone::clone)
+        .to_flat();
     let mut run = Run {
         best: (f64::NEG_INFINITY, start.clone()),
         history: Vec::new(),
-        on_episode,
         on_step,
         journal,
     };
@@ -476,12 +499,17 @@ pub fn learn_with(
     let mut staged = |name, (lo, hi), from: &Vec<f64>, seed, iters, unpaired| {
         let mut cem = Cem::new(lo, hi, from.clone(), cem_cfg(seed));
         let unpaired = cfg.unpaired.then_some(unpaired);
-        let (_, best) = stage(
-            plant, shape, &mut cem, name, iters, &train, unpaired, high_train, &mut run,
-        )?;
+        let evaluate = plant_evaluator(plant, shape, &train, unpaired, on_episode);
+        let (_, best) = stage(&mut cem, name, iters, &evaluate, high_train, &mut run)?;
         Ok::<_, SearchError>(if iters == 0 { from.clone() } else { best })
     };
-    let warm = staged("warm", warm_box(shape), &start, cfg.seed, cfg.warm_iters, 0)?;
+    // From a checkpoint, the warm stage searches the fine box around it
+    // (its residual kept and searched): it starts where the checkpoint is.
+    let warm_box = match init {
+        Some(_) => fine_box(shape, &start, cfg.fine_width, cfg.residual_width),
+        None => warm_box(shape),
+    };
+    let warm = staged("warm", warm_box, &start, cfg.seed, cfg.warm_iters, 0)?;
     let fine_box = fine_box(shape, &warm, cfg.fine_width, cfg.residual_width);
     let fine_seed = cfg.seed ^ 0x5eed_f1ae;
     let fine = staged("fine", fine_box, &warm, fine_seed, cfg.fine_iters, 1)?;
@@ -491,6 +519,35 @@ pub fn learn_with(
         history: run.history,
         episodes: total_episodes(cfg),
     })
+}
+
+/// The weights `cfg.init` names for `plant`: the shipped generalist
+/// (`general`) or a scorer checkpoint's file, generalists broadcast to the
+/// plant; `None` without `--init`.
+fn init_weights(cfg: &SearchRecipe, plant: &Plant) -> Result<Option<ScorerWeights>, SearchError> {
+    let Some(word) = &cfg.init else {
+        return Ok(None);
+    };
+    let bad = |e: String| SearchError::Init(format!("{word}: {e}"));
+    let m = if word.eq_ignore_ascii_case("general") {
+        model::shipped_general()
+    } else {
+        ScorerModel::load(std::path::Path::new(word))
+    }
+    .map_err(|e| bad(e.to_string()))?;
+    if m.meta.shape.hidden != cfg.hidden {
+        return Err(bad(format!(
+            "its residual networks are {} wide, this run's {} (--scorer-hidden {})",
+            m.meta.shape.hidden, cfg.hidden, m.meta.shape.hidden
+        )));
+    }
+    m.check_plant(plant).map_err(|e| bad(e.to_string()))?;
+    let w = if m.is_general() {
+        family::for_plant(&m.weights, plant)?
+    } else {
+        m.weights
+    };
+    Ok(Some(w))
 }
 
 /// Steps 3 and 4: keeps the best of the start, the warm and the fine result
@@ -553,11 +610,20 @@ pub struct ProgressLog {
     file: std::fs::File,
 }
 
-fn header(plant: &Plant, cfg: &SearchRecipe) -> serde_json::Value {
+/// What a progress log was written for: a plant's name and layout hash,
+/// or a family's ([`family::subject`]).
+pub type Subject<'a> = (&'a str, u64);
+
+/// A plant as a progress log's [`Subject`].
+pub fn plant_subject(plant: &Plant) -> Subject<'_> {
+    (&plant.name, plant.layout_hash)
+}
+
+fn header((name, hash): Subject<'_>, cfg: &SearchRecipe) -> serde_json::Value {
     serde_json::json!({
         "format": LOG_FORMAT,
-        "layout": plant.name,
-        "layout_hash": format!("{:016x}", plant.layout_hash),
+        "layout": name,
+        "layout_hash": format!("{hash:016x}"),
         "config": cfg,
     })
 }
@@ -566,26 +632,27 @@ impl ProgressLog {
     /// Starts a fresh log at `path` (replacing any).
     pub fn create(
         path: &std::path::Path,
-        plant: &Plant,
+        subject: Subject<'_>,
         cfg: &SearchRecipe,
     ) -> Result<ProgressLog, SearchError> {
-        let file = crate::resume::create(path, &header(plant, cfg)).map_err(log_err)?;
+        let file = crate::resume::create(path, &header(subject, cfg)).map_err(log_err)?;
         Ok(ProgressLog {
             path: path.to_path_buf(),
             file,
         })
     }
 
-    /// Reads the log at `path` for a resumed run of `cfg` on `plant`: the
+    /// Reads the log at `path` for a resumed run of `cfg` on `subject`: the
     /// iterations done, after checking that the log was written by the same
-    /// recipe on the same plant (else an error naming what differs). A torn
+    /// recipe on the same plant or family (else an error naming what differs). A torn
     /// last line (the run was killed while writing it) is dropped.
     pub fn resume(
         path: &std::path::Path,
-        plant: &Plant,
+        subject: Subject<'_>,
         cfg: &SearchRecipe,
     ) -> Result<(ProgressLog, Vec<IterRecord>), SearchError> {
-        let records = crate::resume::read_for_resume(path, &header(plant, cfg)).map_err(log_err)?;
+        let records =
+            crate::resume::read_for_resume(path, &header(subject, cfg)).map_err(log_err)?;
         let done = records
             .into_iter()
             .map_while(|r| serde_json::from_value(r).ok())

@@ -113,6 +113,11 @@ pub struct ScorerMeta {
     /// what-if variants of its layout, by name).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub skeleton: Option<Skeleton>,
+    /// A generalist's training plants (`train --family`): its weights have
+    /// one storage bias and one junction threshold for every plant
+    /// ([`crate::learn::search::family`]), and it serves any plant.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub family: Option<Vec<String>>,
 }
 
 impl ScorerMeta {
@@ -170,6 +175,7 @@ impl ScorerModel {
                 layout_hash: format!("{:016x}", plant.layout_hash),
                 structure_hash: format!("{:016x}", structure_hash(plant)),
                 skeleton: Some(Skeleton::of(plant)),
+                family: None,
                 shape: weights.shape,
                 incoming_features: INCOMING_FEATURES.iter().map(|s| s.to_string()).collect(),
                 junction_features: JUNCTION_FEATURES.iter().map(|s| s.to_string()).collect(),
@@ -181,6 +187,42 @@ impl ScorerModel {
             },
             weights,
         }
+    }
+
+    /// A generalist trained on the plants `family` (weights of
+    /// [`crate::learn::search::family::general_shape`]), not yet saved.
+    pub fn general(
+        weights: ScorerWeights,
+        family: Vec<String>,
+        config: SearchRecipe,
+        record: ScorerRecord,
+    ) -> ScorerModel {
+        ScorerModel {
+            origin: String::new(),
+            meta: ScorerMeta {
+                format: FORMAT.into(),
+                recipe: "search --family".into(),
+                layout: "any".into(),
+                layout_hash: String::new(),
+                structure_hash: String::new(),
+                shape: weights.shape,
+                incoming_features: INCOMING_FEATURES.iter().map(|s| s.to_string()).collect(),
+                junction_features: JUNCTION_FEATURES.iter().map(|s| s.to_string()).collect(),
+                observation: OBSERVATION.into(),
+                config,
+                record,
+                checksum: String::new(),
+                version: env!("CARGO_PKG_VERSION").into(),
+                skeleton: None,
+                family: Some(family),
+            },
+            weights,
+        }
+    }
+
+    /// Whether it is a generalist (serves any plant).
+    pub fn is_general(&self) -> bool {
+        self.meta.family.is_some()
     }
 
     /// The file's bytes (the checksum filled in).
@@ -255,6 +297,10 @@ impl ScorerModel {
     /// same structure run for another length, and the same sizes).
     pub fn check_plant(&self, plant: &Plant) -> Result<()> {
         let m = &self.meta;
+        if self.is_general() {
+            // Plant-agnostic actors: nothing to match.
+            return Ok(());
+        }
         check_layout(&self.origin, m.made_for(), plant)?;
         let shape = ScorerShape::for_plant(plant, m.shape.hidden);
         if shape != m.shape {
@@ -273,8 +319,13 @@ impl ScorerModel {
     /// The actors as a policy for `plant` (checked first).
     pub fn policy(&self, plant: &Plant) -> Result<Scorer> {
         self.check_plant(plant)?;
-        Scorer::new(plant, self.weights.clone(), &self.name())
-            .map_err(|e| MarlError::Internal(e.to_string()))
+        let w = if self.is_general() {
+            crate::learn::search::family::for_plant(&self.weights, plant)
+                .map_err(|e| MarlError::Internal(e.to_string()))?
+        } else {
+            self.weights.clone()
+        };
+        Scorer::new(plant, w, &self.name()).map_err(|e| MarlError::Internal(e.to_string()))
     }
 
     /// A display name: `scorer(<file stem>)`.
@@ -341,6 +392,16 @@ pub const SHIPPED: &[(&str, &[u8])] = &[
 
 /// The shipped scorer checkpoint of `plant`, if one was built in for a
 /// plant of its name and layout (never read from the working folder).
+/// The shipped generalist (`policies/general.safetensors`, made by
+/// `train --family`; `docs/results.md` says on which plants and how well):
+/// `--policy general`, and `marl` on a plant with no checkpoint of its own.
+pub const GENERAL: &[u8] = include_bytes!("../../../policies/general.safetensors");
+
+/// The shipped generalist, read from the binary.
+pub fn shipped_general() -> Result<ScorerModel> {
+    ScorerModel::from_bytes(GENERAL, "policies/general.safetensors (embedded)")
+}
+
 pub(crate) fn shipped_for(plant: &Plant) -> Result<Option<ScorerModel>> {
     let Some((_, bytes)) = SHIPPED.iter().find(|(n, _)| *n == plant.name) else {
         return Ok(None);

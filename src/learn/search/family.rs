@@ -1,0 +1,329 @@
+//! The search recipe over a family of plants (`train --family SPEC`): one
+//! set of plant-agnostic actors for every plant, a *generalist*.
+//!
+//! The actors are the search recipe's rule-shaped ones with nothing
+//! plant-sized in them: one incoming bias (a constant shift of every
+//! storage's score, so no effect on the argmin) and one junction threshold
+//! shared by all junctions, i.e. the weights of a plant with one storage
+//! and one junction ([`general_shape`]), broadcast to any plant
+//! ([`for_plant`]). What they read is plant-agnostic already (In, Out,
+//! travel, the loop's In, another loop, pallets per loop; the junction's
+//! two loops), so one checkpoint dispatches any plant.
+//!
+//! A candidate's score is its mean paired gain, in %, over each plant's
+//! best tuned heuristic (the better of tuned High and tuned Medium on the
+//! training seeds), averaged over the plants: every plant counts the same
+//! whatever its throughput, and "better than the heuristics" means better
+//! than the best one, which differs by plant. The stages, the selection and
+//! the progress log are the search recipe's ([`super::learn_with`]).
+
+use super::config::SearchRecipe;
+use super::model::{Comparison, ScorerModel, ScorerRecord};
+use super::{
+    check, compare, fine_box, heuristic_row, mean, scorer_episode, stage, warm_box, Baselines,
+    Journal, Learned, Run, SearchError, Step,
+};
+use crate::learn::cem::{Cem, CemConfig};
+use crate::model::plant::Plant;
+use crate::policy::scorer::{ScorerShape, ScorerWeights, ShapeError};
+use crate::policy::Heuristic;
+use crate::sim::episode::{run_grid, seeds};
+use std::sync::Arc;
+
+/// The shape of a generalist's weights: those of a plant with one storage
+/// and one junction.
+pub fn general_shape(hidden: usize) -> ScorerShape {
+    ScorerShape {
+        storages: 1,
+        junctions: 1,
+        hidden,
+    }
+}
+
+/// A generalist's weights (of [`general_shape`]) for `plant`: the one bias
+/// for every storage, the one threshold for every junction.
+pub fn for_plant(general: &ScorerWeights, plant: &Plant) -> Result<ScorerWeights, ShapeError> {
+    let g = general.shape;
+    if (g.storages, g.junctions) != (1, 1) {
+        return Err(ShapeError {
+            what: "a generalist's storages and junctions".into(),
+            want: 1,
+            got: g.storages.max(g.junctions),
+        });
+    }
+    let shape = ScorerShape::for_plant(plant, g.hidden);
+    let mut tensors = general.tensors.clone();
+    for ((name, dims), t) in shape.tensors().into_iter().zip(tensors.iter_mut()) {
+        if name == "incoming.bias" || name == "junction.theta" {
+            *t = vec![t[0]; dims.iter().product()];
+        }
+    }
+    Ok(ScorerWeights { shape, tensors })
+}
+
+/// One plant of the family and its tuned heuristics.
+#[derive(Debug, Clone)]
+pub struct Member {
+    /// The plant.
+    pub plant: Arc<Plant>,
+    /// Its tuned High and Medium.
+    pub base: Baselines,
+}
+
+impl Member {
+    /// `plant` with its tuned heuristics (as `--policy high` finds them).
+    pub fn new(plant: Arc<Plant>) -> Result<Member, SearchError> {
+        let base = Baselines::for_plant(&plant)?;
+        Ok(Member { plant, base })
+    }
+}
+
+/// A family as a progress log's subject: `family(a, b, ...)` and a hash
+/// of its plants' layout hashes (another plant, or another order, is
+/// another family).
+pub fn subject(members: &[Member]) -> (String, u64) {
+    let names: Vec<&str> = members.iter().map(|m| m.plant.name.as_str()).collect();
+    let mut h: u64 = 0xcbf29ce484222325;
+    for m in members {
+        for b in m.plant.layout_hash.to_le_bytes() {
+            h ^= u64::from(b);
+            h = h.wrapping_mul(0x100000001b3);
+        }
+    }
+    (format!("family({})", names.join(", ")), h)
+}
+
+/// Episodes [`learn_family`] simulates for `plants` plants.
+pub fn family_episodes(cfg: &SearchRecipe, plants: usize) -> u64 {
+    let per_plant = (cfg.warm_iters + cfg.fine_iters) * cfg.population * cfg.train_seeds
+        + 2 * cfg.train_seeds
+        + 5 * cfg.select_seeds
+        + 3 * cfg.test_seeds;
+    (per_plant * plants) as u64
+}
+
+/// A member's best tuned heuristic on `s`: its name, the heuristic and its
+/// throughput per seed (High on a tie).
+fn best_heuristic(
+    m: &Member,
+    s: &[u64],
+    tick: &(dyn Fn() + Sync),
+) -> (&'static str, Heuristic, Vec<u64>) {
+    let high = heuristic_row(&m.plant, m.base.high, s, tick);
+    let medium = heuristic_row(&m.plant, m.base.medium, s, tick);
+    if mean(&medium) > mean(&high) {
+        ("medium", m.base.medium, medium)
+    } else {
+        ("high", m.base.high, high)
+    }
+}
+
+/// Each candidate's throughput on every (member, seed), as
+/// `[candidate][member][seed]`.
+fn family_rows(
+    members: &[Member],
+    cands: &[ScorerWeights],
+    s: &[u64],
+    tick: &(dyn Fn() + Sync),
+) -> Result<Vec<Vec<Vec<u64>>>, SearchError> {
+    let per_plant: Vec<Vec<ScorerWeights>> = cands
+        .iter()
+        .map(|c| members.iter().map(|m| for_plant(c, &m.plant)).collect())
+        .collect::<Result<_, _>>()?;
+    let cells: Vec<(usize, usize)> = (0..cands.len())
+        .flat_map(|c| (0..members.len()).map(move |p| (c, p)))
+        .collect();
+    let tp = run_grid(&cells, s, |&(c, p), seed| {
+        let t = scorer_episode(&members[p].plant, &per_plant[c][p], seed);
+        tick();
+        Ok::<u64, std::convert::Infallible>(t)
+    })
+    .unwrap_or_else(|e| match e {});
+    let mut out = vec![Vec::with_capacity(members.len()); cands.len()];
+    for ((c, _), row) in cells.into_iter().zip(tp) {
+        out[c].push(row);
+    }
+    Ok(out)
+}
+
+/// The family score of one candidate's rows: the mean over members of its
+/// % gain over the member's best heuristic mean `best[p]`.
+fn family_score(rows: &[Vec<u64>], best: &[f64]) -> f64 {
+    let gains: Vec<f64> = rows
+        .iter()
+        .zip(best)
+        .map(|(r, &b)| 100.0 * (mean(r) / b.max(1.0) - 1.0))
+        .collect();
+    gains.iter().sum::<f64>() / gains.len().max(1) as f64
+}
+
+/// Runs the search recipe over `members` with plant-agnostic actors: the
+/// same stages, journal and selection as [`super::learn_with`], the score a
+/// candidate's mean % over each plant's best tuned heuristic.
+pub fn learn_family(
+    members: &[Member],
+    cfg: &SearchRecipe,
+    on_episode: &(dyn Fn() + Sync),
+    on_step: &mut dyn FnMut(&Step),
+    journal: Journal<'_>,
+) -> Result<Learned, SearchError> {
+    check(cfg)?;
+    if cfg.init.is_some() {
+        return Err(SearchError::Config(
+            "--init with --family: a family search starts from High's spirit".into(),
+        ));
+    }
+    if members.is_empty() {
+        return Err(SearchError::Config("the family has no plants".into()));
+    }
+    let shape = general_shape(cfg.hidden);
+    let train = seeds(cfg.train_seed_base, cfg.train_seeds);
+    let (high_score, best_train) = reference_scores(members, &train, on_episode);
+    let evaluate = |cands: &[Vec<f64>], _it: usize| -> Result<Vec<f64>, SearchError> {
+        let ws = cands
+            .iter()
+            .map(|c| ScorerWeights::from_flat(shape, c))
+            .collect::<Result<Vec<_>, _>>()?;
+        let rows = family_rows(members, &ws, &train, on_episode)?;
+        Ok(rows.iter().map(|r| family_score(r, &best_train)).collect())
+    };
+    let start = ScorerWeights::high_spirit(shape).to_flat();
+    let mut run = Run {
+        best: (f64::NEG_INFINITY, start.clone()),
+        history: Vec::new(),
+        on_step,
+        journal,
+    };
+    let cem_cfg = |seed: u64| CemConfig {
+        population: cfg.population,
+        elite: cfg.elite,
+        seed,
+        ..CemConfig::default()
+    };
+    let mut staged = |name, (lo, hi), from: &Vec<f64>, seed, iters| {
+        let mut cem = Cem::new(lo, hi, from.clone(), cem_cfg(seed));
+        let (_, best) = stage(&mut cem, name, iters, &evaluate, high_score, &mut run)?;
+        Ok::<_, SearchError>(if iters == 0 { from.clone() } else { best })
+    };
+    let warm = staged("warm", warm_box(shape), &start, cfg.seed, cfg.warm_iters)?;
+    let fine_box = fine_box(shape, &warm, cfg.fine_width, cfg.residual_width);
+    let fine = staged(
+        "fine",
+        fine_box,
+        &warm,
+        cfg.seed ^ 0x5eed_f1ae,
+        cfg.fine_iters,
+    )?;
+    let (kept, record) = select_and_report(members, cfg, [start, warm, fine], on_episode)?;
+    let names = members.iter().map(|m| m.plant.name.clone()).collect();
+    Ok(Learned {
+        model: ScorerModel::general(kept, names, cfg.clone(), record),
+        history: run.history,
+        episodes: family_episodes(cfg, members.len()),
+    })
+}
+
+/// Tuned High's family score on `train` (the curve's reference line) and
+/// each member's best tuned heuristic mean there.
+fn reference_scores(
+    members: &[Member],
+    train: &[u64],
+    tick: &(dyn Fn() + Sync),
+) -> (f64, Vec<f64>) {
+    let mut highs = Vec::new();
+    let mut best = Vec::new();
+    for m in members {
+        let (_, _, row) = best_heuristic(m, train, tick);
+        let b = mean(&row);
+        highs.push(heuristic_row(&m.plant, m.base.high, train, tick));
+        best.push(b);
+    }
+    (family_score(&highs, &best), best)
+}
+
+/// Keeps the best of the start, the warm and the fine result on the
+/// selection seeds (by the family score), and compares it with each
+/// plant's best tuned heuristic there and on the held-out seeds.
+fn select_and_report(
+    members: &[Member],
+    cfg: &SearchRecipe,
+    results: [Vec<f64>; 3],
+    tick: &(dyn Fn() + Sync),
+) -> Result<(ScorerWeights, ScorerRecord), SearchError> {
+    let shape = general_shape(cfg.hidden);
+    let names = ["start", "warm", "fine"];
+    let cands = results
+        .iter()
+        .map(|c| ScorerWeights::from_flat(shape, c))
+        .collect::<Result<Vec<_>, _>>()?;
+    let select = seeds(cfg.select_seed_base, cfg.select_seeds);
+    let bests: Vec<_> = members
+        .iter()
+        .map(|m| best_heuristic(m, &select, tick))
+        .collect();
+    let best_means: Vec<f64> = bests.iter().map(|(_, _, r)| mean(r)).collect();
+    let rows = family_rows(members, &cands, &select, tick)?;
+    let means: Vec<f64> = rows.iter().map(|r| family_score(r, &best_means)).collect();
+    let mut kept = 0;
+    for (i, &m) in means.iter().enumerate() {
+        if m > means[kept] {
+            kept = i;
+        }
+    }
+    let against = |s: &[u64], xs: &[Vec<u64>], base: &[Vec<u64>]| -> Vec<Comparison> {
+        members
+            .iter()
+            .zip(xs.iter().zip(base))
+            .zip(&bests)
+            .map(|((m, (x, b)), (word, _, _))| {
+                compare(&format!("{word} on {}", m.plant.name), s, x, b)
+            })
+            .collect()
+    };
+    let sel_base: Vec<Vec<u64>> = bests.iter().map(|(_, _, r)| r.clone()).collect();
+    let selection = against(&select, &rows[kept], &sel_base);
+    let test = seeds(cfg.test_seed_base, cfg.test_seeds);
+    let kept_w = cands[kept].clone();
+    let tp = family_rows(members, std::slice::from_ref(&kept_w), &test, tick)?.remove(0);
+    let test_base: Vec<Vec<u64>> = members
+        .iter()
+        .zip(&bests)
+        .map(|(m, (_, h, _))| heuristic_row(&m.plant, *h, &test, tick))
+        .collect();
+    let held_out = against(&test, &tp, &test_base);
+    let record = ScorerRecord {
+        selected: names[kept].to_string(),
+        selection_means: names.iter().map(|n| n.to_string()).zip(means).collect(),
+        selection,
+        held_out,
+    };
+    Ok((kept_w, record))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_generalist_broadcasts_its_bias_and_threshold() {
+        let plant = Plant::three_loop();
+        let shape = general_shape(2);
+        let flat: Vec<f64> = (0..shape.dim()).map(|i| i as f64 * 0.5 - 3.0).collect();
+        let g = ScorerWeights::from_flat(shape, &flat).unwrap();
+        let w = for_plant(&g, &plant).unwrap();
+        assert_eq!(w.shape, ScorerShape::for_plant(&plant, 2));
+        for ((name, _), (t, gt)) in shape
+            .tensors()
+            .into_iter()
+            .zip(w.tensors.iter().zip(&g.tensors))
+        {
+            if name == "incoming.bias" || name == "junction.theta" {
+                assert!(t.len() > 1 && t.iter().all(|&x| x == gt[0]), "{name}");
+            } else {
+                assert_eq!(t, gt, "{name}");
+            }
+        }
+        // A per-plant shape is not a generalist's.
+        assert!(for_plant(&w, &plant).is_err());
+    }
+}
