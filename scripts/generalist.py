@@ -14,7 +14,9 @@ regenerates the table of docs/results.md, "One dispatcher for any plant".
 3. `mhs-des train --family OUT/train --out OUT/general.safetensors`.
 4. The per-plant search (`mhs-des train`, no flags) on each generated
    held-out plant (the shipped plants' per-plant numbers are the shipped
-   checkpoints').
+   checkpoints'), and the fine-tune from the generalist with a third of its
+   iterations (`--init general --warm-iters 10 --fine-iters 7`); wall
+   times in OUT/times.json.
 5. On 150 held-out seeds 0..149, per plant: tuned High, tuned Medium, the
    generalist zero-shot and the per-plant search, each paired against the
    plant's best tuned heuristic (the better mean of the two); prints the
@@ -25,11 +27,13 @@ regenerates the table of docs/results.md, "One dispatcher for any plant".
 A step whose output exists is not run again. About 60 minutes on 2 cores.
 """
 import csv
+import json
 import math
 import os
 import statistics
 import subprocess
 import sys
+import time
 
 BIN = "./target/release/mhs-des"
 OUT = sys.argv[1] if len(sys.argv) > 1 else "out/general"
@@ -40,9 +44,18 @@ SHIPPED_HELDOUT = ["holdout_chain4a", "holdout_ring4a", "three_loop", "paper"]
 SEEDS = 150
 
 
-def sh(*args):
+def sh(*args, timed=None):
+    """Runs a command; with `timed`, records its wall time under that key
+    in OUT/times.json."""
     print("+", " ".join(args), file=sys.stderr, flush=True)
+    t0 = time.monotonic()
     subprocess.run(args, check=True)
+    if timed:
+        path = os.path.join(OUT, "times.json")
+        times = json.load(open(path)) if os.path.exists(path) else {}
+        times[timed] = round(time.monotonic() - t0, 1)
+        with open(path, "w") as f:
+            json.dump(times, f, indent=1, sort_keys=True)
 
 
 def generate(folder, plants):
@@ -95,19 +108,29 @@ def main():
     held = generate(os.path.join(OUT, "heldout"), HELDOUT)
     general = os.path.join(OUT, "general.safetensors")
     if not os.path.exists(general):
-        sh(BIN, "train", "--family", os.path.join(OUT, "train"), "--out", general)
+        sh(BIN, "train", "--family", os.path.join(OUT, "train"), "--out", general, timed="general")
     plants = [(f, os.path.join(OUT, "search", os.path.basename(f).replace(".ron", ".safetensors")), "held-out (generated)") for f in held]
     for f, ck, _ in plants:
+        name = os.path.basename(f).replace(".ron", "")
         if not os.path.exists(ck):
-            sh(BIN, "train", "--layout", f, "--out", ck, "--quiet")
+            sh(BIN, "train", "--layout", f, "--out", ck, "--quiet", timed=f"search {name}")
+        # The fine-tune from the generalist: a third of the default iterations.
+        ft = ck.replace(os.sep + "search" + os.sep, os.sep + "finetune" + os.sep)
+        os.makedirs(os.path.dirname(ft), exist_ok=True)
+        if not os.path.exists(ft):
+            sh(BIN, "train", "--layout", f, "--out", ft, "--init", "general", "--warm-iters", "10",
+               "--fine-iters", "7", "--quiet", timed=f"finetune {name}")
     plants += [(f"layouts/{n}.ron", "marl", "held-out (shipped)") for n in SHIPPED_HELDOUT]
     plants += [(f"layouts/{n}.ron", "marl", "training (shipped)") for n in SHIPPED_TRAIN]
-    print("| plant | role | tuned High | tuned Medium | generalist vs best tuned | median ratio | per-plant search vs best tuned | share of the search's gain |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("| plant | role | tuned High | tuned Medium | generalist vs best tuned | median ratio | per-plant search vs best tuned | share of the search's gain | fine-tune (a third) vs best tuned |")
+    print("|---|---|---|---|---|---|---|---|---|")
     shares = []
     for f, ck, role in plants:
         name = os.path.basename(f).replace(".ron", "")
-        high, medium, gen, search = evaluate(f, ["high", "medium", general, ck], name)
+        ft = ck.replace(os.sep + "search" + os.sep, os.sep + "finetune" + os.sep)
+        extra = [ft] if os.path.exists(ft) else []
+        rows = evaluate(f, ["high", "medium", general, ck] + extra, name)
+        high, medium, gen, search = rows[:4]
         best, word = (high, "high") if statistics.fmean(high) >= statistics.fmean(medium) else (medium, "medium")
         g = paired(gen, best)
         s = paired(search, best)
@@ -118,7 +141,8 @@ def main():
         fmt = lambda p: f"{p[0]:+.2f} % [{p[1]:+.2f}, {p[2]:+.2f}] {p[3]}/{p[4]}"
         print(
             f"| {name} | {role} | {statistics.median(high):g} | {statistics.median(medium):g} | "
-            f"**{fmt(g)}** ({word}) | {ratio:.4f} | {fmt(s)} | {share * 100:.0f} % |"
+            f"**{fmt(g)}** ({word}) | {ratio:.4f} | {fmt(s)} | {share * 100:.0f} % | "
+            f"{fmt(paired(rows[4], best)) if extra else ''} |"
         )
     if shares:
         print(f"\nmean share of the per-plant search's gain on the held-out plants with room: {statistics.fmean(shares) * 100:.0f} %")
