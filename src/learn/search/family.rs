@@ -20,8 +20,8 @@
 use super::config::SearchRecipe;
 use super::model::{Comparison, ScorerModel, ScorerRecord};
 use super::{
-    check, compare, fine_box, heuristic_row, mean, scorer_episode, stage, warm_box, Baselines,
-    Journal, Learned, Run, SearchError, Step,
+    check, compare, fine_box, heuristic_row, kept_of, mean, record_of, scorer_episode, stage,
+    warm_box, Baselines, Journal, Learned, Run, SearchError, Step,
 };
 use crate::learn::cem::{Cem, CemConfig};
 use crate::model::plant::Plant;
@@ -251,7 +251,6 @@ fn select_and_report(
     tick: &(dyn Fn() + Sync),
 ) -> Result<(ScorerWeights, ScorerRecord), SearchError> {
     let shape = general_shape(cfg.hidden);
-    let names = ["start", "warm", "fine"];
     let cands = results
         .iter()
         .map(|c| ScorerWeights::from_flat(shape, c))
@@ -264,12 +263,7 @@ fn select_and_report(
     let best_means: Vec<f64> = bests.iter().map(|(_, _, r)| mean(r)).collect();
     let rows = family_rows(members, &cands, &select, tick)?;
     let means: Vec<f64> = rows.iter().map(|r| family_score(r, &best_means)).collect();
-    let mut kept = 0;
-    for (i, &m) in means.iter().enumerate() {
-        if m > means[kept] {
-            kept = i;
-        }
-    }
+    let kept = kept_of(&means);
     let against = |s: &[u64], xs: &[Vec<u64>], base: &[Vec<u64>]| -> Vec<Comparison> {
         members
             .iter()
@@ -291,13 +285,7 @@ fn select_and_report(
         .map(|(m, (_, h, _))| heuristic_row(&m.plant, *h, &test, tick))
         .collect();
     let held_out = against(&test, &tp, &test_base);
-    let record = ScorerRecord {
-        selected: names[kept].to_string(),
-        selection_means: names.iter().map(|n| n.to_string()).zip(means).collect(),
-        selection,
-        held_out,
-    };
-    Ok((kept_w, record))
+    Ok((kept_w, record_of(kept, means, selection, held_out)))
 }
 
 #[cfg(test)]

@@ -562,7 +562,6 @@ fn select_and_report(
 ) -> Result<(ScorerWeights, ScorerRecord), SearchError> {
     let shape = ScorerShape::for_plant(plant, cfg.hidden);
     // Selection on seeds the search never saw.
-    let names = ["start", "warm", "fine"];
     let cands = results
         .iter()
         .map(|c| ScorerWeights::from_flat(shape, c))
@@ -570,12 +569,7 @@ fn select_and_report(
     let select = seeds(cfg.select_seed_base, cfg.select_seeds);
     let sel = scorer_rows(plant, &cands, &select, on_episode);
     let means: Vec<f64> = sel.iter().map(|r| mean(r)).collect();
-    let mut kept = 0;
-    for (i, &m) in means.iter().enumerate() {
-        if m > means[kept] {
-            kept = i;
-        }
-    }
+    let kept = kept_of(&means);
     let against = |s: &[u64], xs: &[u64]| -> Vec<Comparison> {
         [("high", base.high), ("medium", base.medium)]
             .into_iter()
@@ -588,13 +582,37 @@ fn select_and_report(
     let kept_w = cands[kept].clone();
     let tp = scorer_rows(plant, std::slice::from_ref(&kept_w), &test, on_episode).remove(0);
     let held_out = against(&test, &tp);
-    let record = ScorerRecord {
-        selected: names[kept].to_string(),
-        selection_means: names.iter().map(|n| n.to_string()).zip(means).collect(),
+    Ok((kept_w, record_of(kept, means, selection, held_out)))
+}
+
+/// The candidates the selection compares, in order.
+const STAGES: [&str; 3] = ["start", "warm", "fine"];
+
+/// The selection's winner among [`STAGES`]: the first of the highest
+/// `means`, so a tie keeps the earlier (the start before what was searched).
+pub(crate) fn kept_of(means: &[f64]) -> usize {
+    let mut kept = 0;
+    for (i, &m) in means.iter().enumerate() {
+        if m > means[kept] {
+            kept = i;
+        }
+    }
+    kept
+}
+
+/// The record of a selection that kept stage `kept`.
+pub(crate) fn record_of(
+    kept: usize,
+    means: Vec<f64>,
+    selection: Vec<Comparison>,
+    held_out: Vec<Comparison>,
+) -> ScorerRecord {
+    ScorerRecord {
+        selected: STAGES[kept].to_string(),
+        selection_means: STAGES.iter().map(|n| n.to_string()).zip(means).collect(),
         selection,
         held_out,
-    };
-    Ok((kept_w, record))
+    }
 }
 
 /// The `format` of a progress log's header line.

@@ -166,27 +166,12 @@ impl ScorerModel {
         config: SearchRecipe,
         record: ScorerRecord,
     ) -> ScorerModel {
-        ScorerModel {
-            origin: String::new(),
-            meta: ScorerMeta {
-                format: FORMAT.into(),
-                recipe: "search".into(),
-                layout: plant.name.clone(),
-                layout_hash: format!("{:016x}", plant.layout_hash),
-                structure_hash: format!("{:016x}", structure_hash(plant)),
-                skeleton: Some(Skeleton::of(plant)),
-                family: None,
-                shape: weights.shape,
-                incoming_features: INCOMING_FEATURES.iter().map(|s| s.to_string()).collect(),
-                junction_features: JUNCTION_FEATURES.iter().map(|s| s.to_string()).collect(),
-                observation: OBSERVATION.into(),
-                config,
-                record,
-                checksum: String::new(),
-                version: env!("CARGO_PKG_VERSION").into(),
-            },
-            weights,
-        }
+        let mut m = ScorerModel::unbound(weights, config, record);
+        m.meta.layout = plant.name.clone();
+        m.meta.layout_hash = format!("{:016x}", plant.layout_hash);
+        m.meta.structure_hash = format!("{:016x}", structure_hash(plant));
+        m.meta.skeleton = Some(Skeleton::of(plant));
+        m
     }
 
     /// A generalist trained on the plants `family` (weights of
@@ -197,11 +182,19 @@ impl ScorerModel {
         config: SearchRecipe,
         record: ScorerRecord,
     ) -> ScorerModel {
+        let mut m = ScorerModel::unbound(weights, config, record);
+        m.meta.recipe = "search --family".into();
+        m.meta.family = Some(family);
+        m
+    }
+
+    /// Actors bound to no plant yet (layout `any`, no hashes).
+    fn unbound(weights: ScorerWeights, config: SearchRecipe, record: ScorerRecord) -> ScorerModel {
         ScorerModel {
             origin: String::new(),
             meta: ScorerMeta {
                 format: FORMAT.into(),
-                recipe: "search --family".into(),
+                recipe: "search".into(),
                 layout: "any".into(),
                 layout_hash: String::new(),
                 structure_hash: String::new(),
@@ -214,7 +207,7 @@ impl ScorerModel {
                 checksum: String::new(),
                 version: env!("CARGO_PKG_VERSION").into(),
                 skeleton: None,
-                family: Some(family),
+                family: None,
             },
             weights,
         }
