@@ -95,26 +95,29 @@ pub fn subject(members: &[Member]) -> (String, u64) {
 
 /// Episodes [`learn_family`] simulates for `plants` plants.
 pub fn family_episodes(cfg: &SearchRecipe, plants: usize) -> u64 {
+    // Search; High and Medium on the training seeds; both and the three
+    // candidates on the selection seeds; the kept and the best heuristic
+    // on the held-out seeds.
     let per_plant = (cfg.warm_iters + cfg.fine_iters) * cfg.population * cfg.train_seeds
         + 2 * cfg.train_seeds
         + 5 * cfg.select_seeds
-        + 3 * cfg.test_seeds;
+        + 2 * cfg.test_seeds;
     (per_plant * plants) as u64
 }
 
 /// A member's best tuned heuristic on `s`: its name, the heuristic and its
-/// throughput per seed (High on a tie).
+/// throughput per seed (High on a tie); and High's throughput per seed.
 fn best_heuristic(
     m: &Member,
     s: &[u64],
     tick: &(dyn Fn() + Sync),
-) -> (&'static str, Heuristic, Vec<u64>) {
+) -> ((&'static str, Heuristic, Vec<u64>), Vec<u64>) {
     let high = heuristic_row(&m.plant, m.base.high, s, tick);
     let medium = heuristic_row(&m.plant, m.base.medium, s, tick);
     if mean(&medium) > mean(&high) {
-        ("medium", m.base.medium, medium)
+        (("medium", m.base.medium, medium), high)
     } else {
-        ("high", m.base.high, high)
+        (("high", m.base.high, high.clone()), high)
     }
 }
 
@@ -233,10 +236,9 @@ fn reference_scores(
     let mut highs = Vec::new();
     let mut best = Vec::new();
     for m in members {
-        let (_, _, row) = best_heuristic(m, train, tick);
-        let b = mean(&row);
-        highs.push(heuristic_row(&m.plant, m.base.high, train, tick));
-        best.push(b);
+        let ((_, _, row), high) = best_heuristic(m, train, tick);
+        best.push(mean(&row));
+        highs.push(high);
     }
     (family_score(&highs, &best), best)
 }
@@ -258,7 +260,7 @@ fn select_and_report(
     let select = seeds(cfg.select_seed_base, cfg.select_seeds);
     let bests: Vec<_> = members
         .iter()
-        .map(|m| best_heuristic(m, &select, tick))
+        .map(|m| best_heuristic(m, &select, tick).0)
         .collect();
     let best_means: Vec<f64> = bests.iter().map(|(_, _, r)| mean(r)).collect();
     let rows = family_rows(members, &cands, &select, tick)?;
