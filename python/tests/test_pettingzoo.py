@@ -355,3 +355,12 @@ def test_the_generalist_serves_any_plant_from_python():
     assert "general" in p.name
     ks = mhs_des.evaluate("tiny", seeds=2, incoming="general", junction="general")
     assert len(ks) == 2 and all(k["throughput"] > 0 for k in ks)
+
+
+def test_a_checkpoint_serves_what_if_variants_from_python():
+    import os
+
+    ring4 = os.path.join(os.path.dirname(__file__), "..", "..", "layouts", "ring4.ron")
+    for overrides in ({"demand_scale": 1.2}, {"pallets": 100}):
+        ks = mhs_des.evaluate(ring4, seeds=2, incoming="marl", junction="marl", overrides=overrides)
+        assert len(ks) == 2 and all(k["throughput"] > 0 for k in ks)

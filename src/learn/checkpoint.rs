@@ -753,3 +753,38 @@ pub(crate) fn display_name(kind: &str, origin: &str) -> String {
         .unwrap_or_else(|| origin.to_string());
     format!("{kind}({stem})")
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn names(v: &[&str]) -> Vec<String> {
+        v.iter().map(|s| s.to_string()).collect()
+    }
+
+    #[test]
+    fn a_skeleton_names_what_differs_kind_by_kind() {
+        let a = Skeleton {
+            incoming: names(&["I1"]),
+            storages: names(&["S1", "S2"]),
+            outgoing: names(&["O1"]),
+            junctions: names(&["J1"]),
+        };
+        assert_eq!(a.differences(&a.clone()), None);
+        let swapped = Skeleton {
+            storages: names(&["S2", "S1"]),
+            ..a.clone()
+        };
+        let d = a.differences(&swapped).unwrap();
+        assert!(d.contains("the same names in another order"), "{d}");
+        let other = Skeleton {
+            junctions: vec![],
+            ..a.clone()
+        };
+        let d = a.differences(&other).unwrap();
+        assert_eq!(
+            d,
+            "junctions: the checkpoint's 1, the plant's 0, not in the plant: J1"
+        );
+    }
+}
