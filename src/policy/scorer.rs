@@ -47,6 +47,17 @@ pub struct ScorerShape {
 }
 
 impl ScorerShape {
+    /// The shape of a generalist's weights (`train --family`): those of a
+    /// plant with one storage and one junction, so nothing plant-sized;
+    /// [`ScorerWeights::broadcast`] fits them to any plant.
+    pub fn general(hidden: usize) -> ScorerShape {
+        ScorerShape {
+            storages: 1,
+            junctions: 1,
+            hidden,
+        }
+    }
+
     /// The shape for `plant` with residual width `hidden`.
     pub fn for_plant(plant: &Plant, hidden: usize) -> ScorerShape {
         ScorerShape {
@@ -126,6 +137,28 @@ pub struct ShapeError {
 }
 
 impl ScorerWeights {
+    /// A generalist's weights (of [`ScorerShape::general`]) for `plant`:
+    /// the one storage bias for every storage (a shift of every score alike,
+    /// so no effect on the argmin), the one threshold for every junction.
+    pub fn broadcast(&self, plant: &Plant) -> Result<ScorerWeights, ShapeError> {
+        let g = self.shape;
+        if (g.storages, g.junctions) != (1, 1) {
+            return Err(ShapeError {
+                what: "a generalist's storages and junctions".into(),
+                want: 1,
+                got: g.storages.max(g.junctions),
+            });
+        }
+        let shape = ScorerShape::for_plant(plant, g.hidden);
+        let mut tensors = self.tensors.clone();
+        for ((name, dims), t) in shape.tensors().into_iter().zip(tensors.iter_mut()) {
+            if name == "incoming.bias" || name == "junction.theta" {
+                *t = vec![t[0]; dims.iter().product()];
+            }
+        }
+        Ok(ScorerWeights { shape, tensors })
+    }
+
     /// All zeros.
     pub fn zeros(shape: ScorerShape) -> ScorerWeights {
         ScorerWeights {
@@ -341,6 +374,29 @@ impl DispatchPolicy for Scorer {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_generalist_broadcasts_its_bias_and_threshold() {
+        let plant = Plant::three_loop();
+        let shape = ScorerShape::general(2);
+        let flat: Vec<f64> = (0..shape.dim()).map(|i| i as f64 * 0.5 - 3.0).collect();
+        let g = ScorerWeights::from_flat(shape, &flat).unwrap();
+        let w = g.broadcast(&plant).unwrap();
+        assert_eq!(w.shape, ScorerShape::for_plant(&plant, 2));
+        for ((name, _), (t, gt)) in shape
+            .tensors()
+            .into_iter()
+            .zip(w.tensors.iter().zip(&g.tensors))
+        {
+            if name == "incoming.bias" || name == "junction.theta" {
+                assert!(t.len() > 1 && t.iter().all(|&x| x == gt[0]), "{name}");
+            } else {
+                assert_eq!(t, gt, "{name}");
+            }
+        }
+        // A per-plant shape is not a generalist's.
+        assert!(w.broadcast(&plant).is_err());
+    }
 
     #[test]
     fn flat_round_trips_and_names_every_parameter() {

@@ -5,8 +5,8 @@
 //! plant-sized in them: one incoming bias (a constant shift of every
 //! storage's score, so no effect on the argmin) and one junction threshold
 //! shared by all junctions, i.e. the weights of a plant with one storage
-//! and one junction ([`general_shape`]), broadcast to any plant
-//! ([`for_plant`]). What they read is plant-agnostic already (In, Out,
+//! and one junction ([`ScorerShape::general`]), broadcast to any plant
+//! ([`ScorerWeights::broadcast`]). What they read is plant-agnostic already (In, Out,
 //! travel, the loop's In, another loop, pallets per loop; the junction's
 //! two loops), so one checkpoint dispatches any plant.
 //!
@@ -20,46 +20,14 @@
 use super::config::SearchRecipe;
 use super::model::{Comparison, ScorerModel, ScorerRecord};
 use super::{
-    check, compare, fine_box, heuristic_row, kept_of, mean, record_of, scorer_episode, stage,
-    warm_box, Baselines, Journal, Learned, Run, SearchError, Step,
+    check, compare, heuristic_row, kept_of, mean, record_of, scorer_episode, warm_box, Baselines,
+    Journal, Learned, SearchError, Searched, Step,
 };
-use crate::learn::cem::{Cem, CemConfig};
 use crate::model::plant::Plant;
-use crate::policy::scorer::{ScorerShape, ScorerWeights, ShapeError};
+use crate::policy::scorer::{ScorerShape, ScorerWeights};
 use crate::policy::Heuristic;
 use crate::sim::episode::{run_grid, seeds};
 use std::sync::Arc;
-
-/// The shape of a generalist's weights: those of a plant with one storage
-/// and one junction.
-pub fn general_shape(hidden: usize) -> ScorerShape {
-    ScorerShape {
-        storages: 1,
-        junctions: 1,
-        hidden,
-    }
-}
-
-/// A generalist's weights (of [`general_shape`]) for `plant`: the one bias
-/// for every storage, the one threshold for every junction.
-pub fn for_plant(general: &ScorerWeights, plant: &Plant) -> Result<ScorerWeights, ShapeError> {
-    let g = general.shape;
-    if (g.storages, g.junctions) != (1, 1) {
-        return Err(ShapeError {
-            what: "a generalist's storages and junctions".into(),
-            want: 1,
-            got: g.storages.max(g.junctions),
-        });
-    }
-    let shape = ScorerShape::for_plant(plant, g.hidden);
-    let mut tensors = general.tensors.clone();
-    for ((name, dims), t) in shape.tensors().into_iter().zip(tensors.iter_mut()) {
-        if name == "incoming.bias" || name == "junction.theta" {
-            *t = vec![t[0]; dims.iter().product()];
-        }
-    }
-    Ok(ScorerWeights { shape, tensors })
-}
 
 /// One plant of the family and its tuned heuristics.
 #[derive(Debug, Clone)]
@@ -131,7 +99,7 @@ fn family_rows(
 ) -> Result<Vec<Vec<Vec<u64>>>, SearchError> {
     let per_plant: Vec<Vec<ScorerWeights>> = cands
         .iter()
-        .map(|c| members.iter().map(|m| for_plant(c, &m.plant)).collect())
+        .map(|c| members.iter().map(|m| c.broadcast(&m.plant)).collect())
         .collect::<Result<_, _>>()?;
     let cells: Vec<(usize, usize)> = (0..cands.len())
         .flat_map(|c| (0..members.len()).map(move |p| (c, p)))
@@ -179,10 +147,10 @@ pub fn learn_family(
     if members.is_empty() {
         return Err(SearchError::Config("the family has no plants".into()));
     }
-    let shape = general_shape(cfg.hidden);
+    let shape = ScorerShape::general(cfg.hidden);
     let train = seeds(cfg.train_seed_base, cfg.train_seeds);
     let (high_score, best_train) = reference_scores(members, &train, on_episode);
-    let evaluate = |cands: &[Vec<f64>], _it: usize| -> Result<Vec<f64>, SearchError> {
+    let evaluate = |cands: &[Vec<f64>], _stage: u64, _it: usize| {
         let ws = cands
             .iter()
             .map(|c| ScorerWeights::from_flat(shape, c))
@@ -191,37 +159,13 @@ pub fn learn_family(
         Ok(rows.iter().map(|r| family_score(r, &best_train)).collect())
     };
     let start = ScorerWeights::high_spirit(shape).to_flat();
-    let mut run = Run {
-        best: (f64::NEG_INFINITY, start.clone()),
-        history: Vec::new(),
-        on_step,
-        journal,
-    };
-    let cem_cfg = |seed: u64| CemConfig {
-        population: cfg.population,
-        elite: cfg.elite,
-        seed,
-        ..CemConfig::default()
-    };
-    let mut staged = |name, (lo, hi), from: &Vec<f64>, seed, iters| {
-        let mut cem = Cem::new(lo, hi, from.clone(), cem_cfg(seed));
-        let (_, best) = stage(&mut cem, name, iters, &evaluate, high_score, &mut run)?;
-        Ok::<_, SearchError>(if iters == 0 { from.clone() } else { best })
-    };
-    let warm = staged("warm", warm_box(shape), &start, cfg.seed, cfg.warm_iters)?;
-    let fine_box = fine_box(shape, &warm, cfg.fine_width, cfg.residual_width);
-    let fine = staged(
-        "fine",
-        fine_box,
-        &warm,
-        cfg.seed ^ 0x5eed_f1ae,
-        cfg.fine_iters,
-    )?;
-    let (kept, record) = select_and_report(members, cfg, [start, warm, fine], on_episode)?;
+    let boxed = (start, warm_box(shape));
+    let searched = Searched::run(cfg, shape, boxed, &evaluate, high_score, on_step, journal)?;
+    let (kept, record) = select_and_report(members, cfg, searched.results, on_episode)?;
     let names = members.iter().map(|m| m.plant.name.clone()).collect();
     Ok(Learned {
         model: ScorerModel::general(kept, names, cfg.clone(), record),
-        history: run.history,
+        history: searched.history,
         episodes: family_episodes(cfg, members.len()),
     })
 }
@@ -252,7 +196,7 @@ fn select_and_report(
     results: [Vec<f64>; 3],
     tick: &(dyn Fn() + Sync),
 ) -> Result<(ScorerWeights, ScorerRecord), SearchError> {
-    let shape = general_shape(cfg.hidden);
+    let shape = ScorerShape::general(cfg.hidden);
     let cands = results
         .iter()
         .map(|c| ScorerWeights::from_flat(shape, c))
@@ -288,32 +232,4 @@ fn select_and_report(
         .collect();
     let held_out = against(&test, &tp, &test_base);
     Ok((kept_w, record_of(kept, means, selection, held_out)))
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn a_generalist_broadcasts_its_bias_and_threshold() {
-        let plant = Plant::three_loop();
-        let shape = general_shape(2);
-        let flat: Vec<f64> = (0..shape.dim()).map(|i| i as f64 * 0.5 - 3.0).collect();
-        let g = ScorerWeights::from_flat(shape, &flat).unwrap();
-        let w = for_plant(&g, &plant).unwrap();
-        assert_eq!(w.shape, ScorerShape::for_plant(&plant, 2));
-        for ((name, _), (t, gt)) in shape
-            .tensors()
-            .into_iter()
-            .zip(w.tensors.iter().zip(&g.tensors))
-        {
-            if name == "incoming.bias" || name == "junction.theta" {
-                assert!(t.len() > 1 && t.iter().all(|&x| x == gt[0]), "{name}");
-            } else {
-                assert_eq!(t, gt, "{name}");
-            }
-        }
-        // A per-plant shape is not a generalist's.
-        assert!(for_plant(&w, &plant).is_err());
-    }
 }

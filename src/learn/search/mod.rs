@@ -279,24 +279,25 @@ pub(crate) fn fine_box(
 }
 
 /// The search's state across stages, and where it reports.
-pub(crate) struct Run<'a, 'j> {
-    pub(crate) best: (f64, Vec<f64>),
-    pub(crate) history: Vec<Step>,
-    pub(crate) on_step: &'a mut dyn FnMut(&Step),
-    pub(crate) journal: Journal<'j>,
+struct Run<'a, 'j> {
+    best: (f64, Vec<f64>),
+    history: Vec<Step>,
+    on_step: &'a mut dyn FnMut(&Step),
+    journal: Journal<'j>,
 }
 
 /// Scores one iteration's candidates (flat vectors), higher is better:
-/// `(candidates, iteration)`. Every candidate of an iteration is scored on
-/// the same seeds.
-pub(crate) type Evaluate<'e> = dyn Fn(&[Vec<f64>], usize) -> Result<Vec<f64>, SearchError> + 'e;
+/// `(candidates, stage number (0 warm, 1 fine), iteration)`. Every
+/// candidate of an iteration is scored on the same seeds.
+pub(crate) type Evaluate<'e> =
+    dyn Fn(&[Vec<f64>], u64, usize) -> Result<Vec<f64>, SearchError> + 'e;
 
 /// Runs one stage of the search and returns its best candidate and score.
 /// `evaluate` scores each iteration's candidates; `high` is tuned High's
 /// score in the same units (the learning curve's reference line).
-pub(crate) fn stage(
+fn stage(
     cem: &mut Cem,
-    name: &'static str,
+    (name, stage_no): (&'static str, u64),
     iters: usize,
     evaluate: &Evaluate<'_>,
     high: f64,
@@ -322,7 +323,7 @@ pub(crate) fn stage(
             return Err(SearchError::Stopped(run.history.len()));
         }
         let cands = cem.ask();
-        let score = evaluate(&cands, it)?;
+        let score = evaluate(&cands, stage_no, it)?;
         let best = &mut run.best;
         let mut ranked: Vec<usize> = (0..score.len()).collect();
         ranked.sort_by(|&a, &b| score[b].total_cmp(&score[a]).then(a.cmp(&b)));
@@ -363,17 +364,66 @@ pub(crate) fn stage(
     Ok(stage_best.unwrap_or_else(|| (f64::NAN, cem.state().mean.clone())))
 }
 
+/// What the two stages found: the start, the warm and the fine result (the
+/// selection's candidates) and one row per iteration.
+pub(crate) struct Searched {
+    pub(crate) results: [Vec<f64>; 3],
+    pub(crate) history: Vec<Step>,
+}
+
+impl Searched {
+    /// Both stages from `start`: warm in `warm_box`, then fine in the fine
+    /// box around the warm result, each a cross-entropy search scored by
+    /// `evaluate`; the journal replays and records the iterations. A stage
+    /// of no iterations keeps where it started.
+    pub(crate) fn run(
+        cfg: &SearchRecipe,
+        shape: ScorerShape,
+        (start, warm_box): (Vec<f64>, (Vec<f64>, Vec<f64>)),
+        evaluate: &Evaluate<'_>,
+        high: f64,
+        on_step: &mut dyn FnMut(&Step),
+        journal: Journal<'_>,
+    ) -> Result<Searched, SearchError> {
+        let mut run = Run {
+            best: (f64::NEG_INFINITY, start.clone()),
+            history: Vec::new(),
+            on_step,
+            journal,
+        };
+        let mut staged = |name, (lo, hi), from: &Vec<f64>, seed, iters| {
+            let cem_cfg = CemConfig {
+                population: cfg.population,
+                elite: cfg.elite,
+                seed,
+                ..CemConfig::default()
+            };
+            let mut cem = Cem::new(lo, hi, from.clone(), cem_cfg);
+            let (_, best) = stage(&mut cem, name, iters, evaluate, high, &mut run)?;
+            Ok::<_, SearchError>(if iters == 0 { from.clone() } else { best })
+        };
+        let warm = staged(("warm", 0), warm_box, &start, cfg.seed, cfg.warm_iters)?;
+        let fine_box = fine_box(shape, &warm, cfg.fine_width, cfg.residual_width);
+        let fine_seed = cfg.seed ^ 0x5eed_f1ae;
+        let fine = staged(("fine", 1), fine_box, &warm, fine_seed, cfg.fine_iters)?;
+        Ok(Searched {
+            results: [start, warm, fine],
+            history: run.history,
+        })
+    }
+}
+
 /// The per-plant evaluator: each candidate's mean throughput on the
-/// training seeds of `plant`. `unpaired` (the ablation) numbers the stage
-/// for seeds of its own.
+/// training seeds of `plant`. `unpaired` (the ablation) gives each stage
+/// seeds of its own.
 fn plant_evaluator<'e>(
     plant: &'e Arc<Plant>,
     shape: ScorerShape,
     train: &'e [u64],
-    unpaired: Option<u64>,
+    unpaired: bool,
     on_episode: &'e (dyn Fn() + Sync),
-) -> impl Fn(&[Vec<f64>], usize) -> Result<Vec<f64>, SearchError> + 'e {
-    move |cands, it| {
+) -> impl Fn(&[Vec<f64>], u64, usize) -> Result<Vec<f64>, SearchError> + 'e {
+    move |cands, stage_no, it| {
         let weights = cands
             .iter()
             .map(|c| ScorerWeights::from_flat(shape, c))
@@ -387,12 +437,11 @@ fn plant_evaluator<'e>(
         let tp = run_grid(&weights, &offsets, |(c, w), k| {
             // Unpaired (the ablation): fresh seeds past the common ones for
             // every candidate of every iteration of both stages.
-            let seed = match unpaired {
-                None => train[k as usize],
-                Some(stage_no) => {
-                    let slot = (stage_no * 1_000_000 + it as u64 * pop + *c as u64 + 1) * n;
-                    train[0] + slot + k
-                }
+            let seed = if unpaired {
+                let slot = (stage_no * 1_000_000 + it as u64 * pop + *c as u64 + 1) * n;
+                train[0] + slot + k
+            } else {
+                train[k as usize]
             };
             let t = scorer_episode(plant, w, seed);
             on_episode();
@@ -477,46 +526,31 @@ pub fn learn_with(
     let shape = ScorerShape::for_plant(plant, cfg.hidden);
     let train = seeds(cfg.train_seed_base, cfg.train_seeds);
     let high_train = mean(&heuristic_row(plant, base.high, &train, on_episode));
-    let cem_cfg = |seed: u64| CemConfig {
-        population: cfg.population,
-        elite: cfg.elite,
-        seed,
-        ..CemConfig::default()
-    };
     let init = init_weights(cfg, plant)?;
     let start = init
         .as_ref()
         .map_or_else(|| ScorerWeights::high_spirit(shape), Clone::clone)
         .to_flat();
-    let mut run = Run {
-        best: (f64::NEG_INFINITY, start.clone()),
-        history: Vec::new(),
-        on_step,
-        journal,
-    };
-    // One search stage from `from` in the box `(lo, hi)`; one of no
-    // iterations keeps `from`.
-    let mut staged = |name, (lo, hi), from: &Vec<f64>, seed, iters, unpaired| {
-        let mut cem = Cem::new(lo, hi, from.clone(), cem_cfg(seed));
-        let unpaired = cfg.unpaired.then_some(unpaired);
-        let evaluate = plant_evaluator(plant, shape, &train, unpaired, on_episode);
-        let (_, best) = stage(&mut cem, name, iters, &evaluate, high_train, &mut run)?;
-        Ok::<_, SearchError>(if iters == 0 { from.clone() } else { best })
-    };
     // From a checkpoint, the warm stage searches the fine box around it
     // (its residual kept and searched): it starts where the checkpoint is.
     let warm_box = match init {
         Some(_) => fine_box(shape, &start, cfg.fine_width, cfg.residual_width),
         None => warm_box(shape),
     };
-    let warm = staged("warm", warm_box, &start, cfg.seed, cfg.warm_iters, 0)?;
-    let fine_box = fine_box(shape, &warm, cfg.fine_width, cfg.residual_width);
-    let fine_seed = cfg.seed ^ 0x5eed_f1ae;
-    let fine = staged("fine", fine_box, &warm, fine_seed, cfg.fine_iters, 1)?;
-    let (kept_w, record) = select_and_report(plant, cfg, base, [start, warm, fine], on_episode)?;
+    let evaluate = plant_evaluator(plant, shape, &train, cfg.unpaired, on_episode);
+    let searched = Searched::run(
+        cfg,
+        shape,
+        (start, warm_box),
+        &evaluate,
+        high_train,
+        on_step,
+        journal,
+    )?;
+    let (kept_w, record) = select_and_report(plant, cfg, base, searched.results, on_episode)?;
     Ok(Learned {
         model: ScorerModel::new(plant, kept_w, cfg.clone(), record),
-        history: run.history,
+        history: searched.history,
         episodes: total_episodes(cfg),
     })
 }
@@ -543,7 +577,7 @@ fn init_weights(cfg: &SearchRecipe, plant: &Plant) -> Result<Option<ScorerWeight
     }
     m.check_plant(plant).map_err(|e| bad(e.to_string()))?;
     let w = if m.is_general() {
-        family::for_plant(&m.weights, plant)?
+        m.weights.broadcast(plant)?
     } else {
         m.weights
     };
@@ -631,11 +665,6 @@ pub struct ProgressLog {
 /// What a progress log was written for: a plant's name and layout hash,
 /// or a family's ([`family::subject`]).
 pub type Subject<'a> = (&'a str, u64);
-
-/// A plant as a progress log's [`Subject`].
-pub fn plant_subject(plant: &Plant) -> Subject<'_> {
-    (&plant.name, plant.layout_hash)
-}
 
 fn header((name, hash): Subject<'_>, cfg: &SearchRecipe) -> serde_json::Value {
     serde_json::json!({

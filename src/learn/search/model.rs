@@ -175,7 +175,7 @@ impl ScorerModel {
     }
 
     /// A generalist trained on the plants `family` (weights of
-    /// [`crate::learn::search::family::general_shape`]), not yet saved.
+    /// [`ScorerShape::general`]), not yet saved.
     pub fn general(
         weights: ScorerWeights,
         family: Vec<String>,
@@ -313,7 +313,8 @@ impl ScorerModel {
     pub fn policy(&self, plant: &Plant) -> Result<Scorer> {
         self.check_plant(plant)?;
         let w = if self.is_general() {
-            crate::learn::search::family::for_plant(&self.weights, plant)
+            self.weights
+                .broadcast(plant)
                 .map_err(|e| MarlError::Internal(e.to_string()))?
         } else {
             self.weights.clone()
