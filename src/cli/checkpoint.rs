@@ -65,7 +65,6 @@ pub fn checkpoint_cmd(c: &CheckpointCommand) -> Result<()> {
     }
 }
 
-/// One comparison with a tuned heuristic, as `checkpoint info` prints it.
 /// The plants a checkpoint serves, from its [`Skeleton`] (if it has one).
 fn serves_text(layout: &str, skeleton: Option<&Skeleton>) -> String {
     match skeleton {
@@ -81,6 +80,23 @@ fn serves_text(layout: &str, skeleton: Option<&Skeleton>) -> String {
     }
 }
 
+/// The `layout` and `serves` rows of a search or MAPPO checkpoint.
+fn plant_rows(
+    layout: &str,
+    hash: &str,
+    structure: &str,
+    skeleton: Option<&Skeleton>,
+) -> [(&'static str, String); 2] {
+    [
+        (
+            "layout",
+            format!("{layout} (hash {hash}, structure {structure})"),
+        ),
+        ("serves", serves_text(layout, skeleton)),
+    ]
+}
+
+/// One comparison with a tuned heuristic, as `checkpoint info` prints it.
 fn comparison_text(x: &crate::learn::search::model::Comparison) -> String {
     format!(
         "{:+.2} % [{:+.2}, {:+.2}] paired, {}/{} W/L, median ratio {:.4}, means {:.1} vs {:.1} ({} seeds from {})",
@@ -163,14 +179,15 @@ pub fn mappo_info_text(origin: &str, m: &MappoModel) -> String {
             meta.recipe
         ),
     );
-    row(
-        "layout",
-        format!(
-            "{} (hash {}, structure {})",
-            meta.layout, meta.layout_hash, meta.structure_hash
-        ),
+    let rows = plant_rows(
+        &meta.layout,
+        &meta.layout_hash,
+        &meta.structure_hash,
+        meta.skeleton.as_ref(),
     );
-    row("serves", serves_text(&meta.layout, meta.skeleton.as_ref()));
+    for (k, v) in rows {
+        row(k, v);
+    }
     row("version", meta.version.clone());
     for (k, v) in mappo_networks(meta) {
         row(k, v);
@@ -238,16 +255,13 @@ fn scorer_plant_rows(
             ("trained on", format!("{} plants: {}", plants.len(), plants.join(", "))),
             ("serves", "any plant: a generalist, nothing plant-sized in its weights (one storage bias, one junction threshold for all)".into()),
         ],
-        None => vec![
-            (
-                "layout",
-                format!(
-                    "{} (hash {}, structure {})",
-                    meta.layout, meta.layout_hash, meta.structure_hash
-                ),
-            ),
-            ("serves", serves_text(&meta.layout, meta.skeleton.as_ref())),
-        ],
+        None => plant_rows(
+            &meta.layout,
+            &meta.layout_hash,
+            &meta.structure_hash,
+            meta.skeleton.as_ref(),
+        )
+        .to_vec(),
     }
 }
 

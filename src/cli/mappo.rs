@@ -103,12 +103,6 @@ pub fn mappo_cmd(
     resume: bool,
     run: &common::RunnerArgs,
 ) -> anyhow::Result<MappoModel> {
-    // Candle's CPU kernels get the episodes' threads: the update is most
-    // of a run's time, and its bits do not depend on the thread count
-    // (tests/cli_mappo.rs). An explicit CANDLE_NUM_THREADS wins.
-    if let (None, Some(n)) = (std::env::var_os("CANDLE_NUM_THREADS"), run.threads) {
-        std::env::set_var("CANDLE_NUM_THREADS", n.to_string());
-    }
     for word in ["high", "medium"] {
         common::untuned_note(word, plant);
     }

@@ -41,29 +41,66 @@ pub fn train_cmd(a: &TrainArgs) -> anyhow::Result<Trained> {
             out.with_extension("svg").as_path(),
         ])?;
     }
+    match &a.recipe {
+        RecipeArgs::Paper(_) if a.resume => anyhow::bail!(
+            "--resume: --recipe paper does not resume (the search and mappo recipes do); run it again"
+        ),
+        RecipeArgs::Mappo(_) if a.init.is_some() => anyhow::bail!(
+            "--init: --recipe mappo starts from --warm (best, high, medium or a search checkpoint)"
+        ),
+        _ => {}
+    }
+    candle_threads(a);
+    // The plants, loaded once: the room check reads them, then the recipe.
+    let family = match &a.recipe {
+        RecipeArgs::Search(SearchArgs { family, .. }) => family.as_deref(),
+        _ => None,
+    };
+    let mut plants = match family {
+        Some(spec) => family_plants(spec)?,
+        None => vec![load_plant(a)?],
+    };
     if !a.run.quiet {
-        let plants = match &a.recipe {
-            RecipeArgs::Search(SearchArgs {
-                family: Some(spec), ..
-            }) => family_plants(spec)?,
-            _ => vec![load_plant(a)?],
-        };
         for note in plants.iter().filter_map(room_note) {
             eprintln!("{note}");
         }
     }
     match &a.recipe {
-        RecipeArgs::Search(s) => search_cmd(a, s).map(|l| Trained::Search(Box::new(l))),
-        RecipeArgs::Paper(p) => paper_cmd(a, p).map(|r| Trained::Paper(Box::new(r))),
+        RecipeArgs::Search(s) => {
+            let target = Target::of(plants, family.is_some())?;
+            search_cmd(a, s, target).map(|l| Trained::Search(Box::new(l)))
+        }
+        RecipeArgs::Paper(p) => {
+            paper_cmd(a, p, plants.remove(0)).map(|r| Trained::Paper(Box::new(r)))
+        }
         RecipeArgs::Mappo(m) => {
-            if a.init.is_some() {
-                anyhow::bail!("--init: --recipe mappo starts from --warm (best, high, medium or a search checkpoint)");
-            }
-            let plant = load_plant(a)?;
+            let plant = plants.remove(0);
             let out = a.out_path(&plant);
             super::mappo::mappo_cmd(&plant, &m.config(a), &out, a.resume, &a.run)
                 .map(|m| Trained::Mappo(Box::new(m)))
         }
+    }
+}
+
+/// Candle reads its thread count once, at its first op, and setting an
+/// environment variable is sound only while the process has one thread:
+/// so before anything else starts threads (the room check's episodes
+/// included). An explicit CANDLE_NUM_THREADS wins; results are the same
+/// bits either way.
+fn candle_threads(a: &TrainArgs) {
+    if std::env::var_os("CANDLE_NUM_THREADS").is_some() {
+        return;
+    }
+    match (&a.recipe, a.run.threads) {
+        // Candle's CPU backend spreads even tiny element-wise ops over a
+        // spinning barrier pool; on a small machine shared with other work
+        // that costs 4x (measured: 1.1 s against 4.3 s per hybrid update).
+        // The paper's networks are small, so one thread is faster.
+        (RecipeArgs::Paper(_), _) => std::env::set_var("CANDLE_NUM_THREADS", "1"),
+        // MAPPO's update is most of a run's time: it gets the episodes'
+        // threads (its bits do not depend on them, tests/mappo.rs).
+        (RecipeArgs::Mappo(_), Some(n)) => std::env::set_var("CANDLE_NUM_THREADS", n.to_string()),
+        _ => {}
     }
 }
 
@@ -129,28 +166,20 @@ enum Target {
 }
 
 impl Target {
-    fn of(a: &TrainArgs, s: &SearchArgs) -> anyhow::Result<Target> {
-        let plants = match &s.family {
-            Some(spec) => family_plants(spec)?,
-            None => vec![load_plant(a)?],
-        };
+    /// `plants` as one plant's search, or a family's (`--family`).
+    fn of(plants: Vec<Arc<Plant>>, family: bool) -> anyhow::Result<Target> {
         for p in &plants {
             for word in ["high", "medium"] {
                 super::common::untuned_note(word, p);
             }
         }
-        Ok(match &s.family {
-            Some(_) => Target::Family(
-                plants
-                    .into_iter()
-                    .map(Member::new)
-                    .collect::<Result<_, _>>()?,
-            ),
-            None => {
-                let base = Baselines::for_plant(&plants[0])?;
-                Target::Plant(plants.into_iter().next().context("a plant")?, base)
-            }
-        })
+        if family {
+            let members = plants.into_iter().map(Member::new);
+            return Ok(Target::Family(members.collect::<Result<_, _>>()?));
+        }
+        let plant = plants.into_iter().next().context("a plant to train on")?;
+        let base = Baselines::for_plant(&plant)?;
+        Ok(Target::Plant(plant, base))
     }
 
     /// The progress log's subject, which is also the curve's title.
@@ -175,12 +204,15 @@ impl Target {
         }
     }
 
-    fn default_out(&self) -> std::path::PathBuf {
+    /// `--out`, or the default: `out/<layout>_marl.safetensors`, a
+    /// family's `out/general.safetensors`.
+    fn out(&self, a: &TrainArgs) -> std::path::PathBuf {
         match self {
-            Target::Plant(p, _) => {
-                std::path::PathBuf::from("out").join(format!("{}_marl.safetensors", p.name))
-            }
-            Target::Family(_) => std::path::PathBuf::from("out/general.safetensors"),
+            Target::Plant(p, _) => a.out_path(p),
+            Target::Family(_) => a
+                .out
+                .clone()
+                .unwrap_or_else(|| std::path::PathBuf::from("out/general.safetensors")),
         }
     }
 
@@ -241,9 +273,8 @@ fn family_plants(spec: &str) -> anyhow::Result<Vec<Arc<Plant>>> {
 /// `train --recipe search`: the search, the checkpoint and its curve, and
 /// the held-out report with a warning when the actors lose to a tuned
 /// heuristic. With `--family`, one generalist over all its plants.
-fn search_cmd(a: &TrainArgs, s: &SearchArgs) -> anyhow::Result<Learned> {
-    let target = Target::of(a, s)?;
-    let out = a.out.clone().unwrap_or_else(|| target.default_out());
+fn search_cmd(a: &TrainArgs, s: &SearchArgs, target: Target) -> anyhow::Result<Learned> {
+    let out = target.out(a);
     let cfg = s.recipe(a);
     let show = a.run.progress();
     let pb = super::common::progress_bar(target.total_episodes(&cfg), show, "episodes");
@@ -322,21 +353,14 @@ fn search_summary(
     out: &std::path::Path,
 ) {
     let r = &learned.model.meta.record;
-    let this_run = if logged > 0 {
-        format!(
-            "{} episodes on {} in {:.1} s ({logged} more read from the log, run before)",
-            learned.episodes.saturating_sub(logged),
-            plant,
-            seconds
-        )
+    let from_log = if logged > 0 {
+        format!(" ({logged} more read from the log, run before)")
     } else {
-        format!(
-            "{} episodes on {} in {:.1} s",
-            learned.episodes, plant, seconds
-        )
+        String::new()
     };
     eprintln!(
-        "searched {this_run}; kept the {} actors (selection means: {}) -> {}",
+        "searched {} episodes on {plant} in {seconds:.1} s{from_log}; kept the {} actors (selection means: {}) -> {}",
+        learned.episodes.saturating_sub(logged),
         r.selected,
         r.selection_means
             .iter()
@@ -357,22 +381,7 @@ fn search_summary(
 }
 
 /// `train --recipe paper`: trains, writes the checkpoint and curve, prints a summary.
-fn paper_cmd(a: &TrainArgs, p: &PaperArgs) -> anyhow::Result<TrainReport> {
-    // Candle's CPU backend spreads even tiny element-wise ops over a
-    // spinning barrier pool; on a small machine shared with other work that
-    // costs 4x (measured: 1.1 s against 4.3 s per hybrid update). The
-    // networks are small, so one thread is faster. Set before candle's
-    // first op, while this process has no other threads; an explicit
-    // CANDLE_NUM_THREADS wins. Results are the same bits either way.
-    if std::env::var_os("CANDLE_NUM_THREADS").is_none() {
-        std::env::set_var("CANDLE_NUM_THREADS", "1");
-    }
-    if a.resume {
-        anyhow::bail!(
-            "--resume: --recipe paper does not resume (the search and mappo recipes do); run it again"
-        );
-    }
-    let plant = load_plant(a)?;
+fn paper_cmd(a: &TrainArgs, p: &PaperArgs, plant: Arc<Plant>) -> anyhow::Result<TrainReport> {
     let out = a.out_path(&plant);
     let cfg = p.config(a);
     if let Some(init) = a.init.as_deref().map(std::path::Path::new) {
