@@ -2,6 +2,7 @@
 //! deterministic for a seed whatever the thread count, learns on plants
 //! with room, resumes to the same bytes, and serves plants it never saw.
 
+use mhs_des::learn::episodes::Episodes;
 use mhs_des::learn::search::config::SearchRecipe;
 use mhs_des::learn::search::family::{learn_family, Member};
 use mhs_des::learn::search::model::ScorerModel;
@@ -43,8 +44,16 @@ fn run(members: &[Member], cfg: &SearchRecipe, threads: usize) -> Learned {
         .num_threads(threads)
         .build()
         .unwrap();
-    pool.install(|| learn_family(members, cfg, &|| {}, &mut |_| {}, Journal::default()))
-        .unwrap()
+    pool.install(|| {
+        learn_family(
+            members,
+            cfg,
+            Episodes::local(&|| {}),
+            &mut |_| {},
+            Journal::default(),
+        )
+    })
+    .unwrap()
 }
 
 #[test]

@@ -3,6 +3,7 @@
 //! checkpoints serve as policies.
 
 use mhs_des::cli::{main_with, Cli};
+use mhs_des::learn::episodes::Episodes;
 use mhs_des::learn::search::config::SearchRecipe;
 use mhs_des::learn::search::model::ScorerModel;
 use mhs_des::learn::search::{learn_with, Baselines, Journal, Learned};
@@ -31,7 +32,15 @@ fn small() -> SearchRecipe {
 
 fn run(plant: &Arc<Plant>, cfg: &SearchRecipe) -> Learned {
     let base = Baselines::for_plant(plant).unwrap();
-    learn_with(plant, cfg, base, &|| {}, &mut |_| {}, Journal::default()).unwrap()
+    learn_with(
+        plant,
+        cfg,
+        base,
+        Episodes::local(&|| {}),
+        &mut |_| {},
+        Journal::default(),
+    )
+    .unwrap()
 }
 
 #[test]

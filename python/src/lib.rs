@@ -4,7 +4,8 @@
 //! for the PettingZoo AEC and parallel environments written in Python
 //! (`python/mhs_des/_env.py`), [`vecenv::VecEnv`] steps many plants at once on Rust
 //! threads with the GIL released, [`policy::Policy`] exposes the heuristics,
-//! and [`eval::evaluate`] runs whole episodes for sweeps. Observations and
+//! [`eval::evaluate`] runs whole episodes for sweeps, and [`train::Training`]
+//! runs `mhs-des train` with its episodes handed to Python (Ray). Observations and
 //! action masks are written straight into numpy arrays.
 //!
 //! Everything here is a thin layer over the root crate: every environment
@@ -16,6 +17,7 @@ pub mod eval;
 mod gang;
 pub mod plantspec;
 pub mod policy;
+pub mod train;
 pub mod vecenv;
 
 use pyo3::prelude::*;
@@ -30,6 +32,8 @@ fn core_module(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<aec::AecCore>()?;
     m.add_class::<vecenv::VecEnv>()?;
     m.add_class::<policy::Policy>()?;
+    m.add_class::<train::Training>()?;
+    m.add_function(wrap_pyfunction!(train::run_task, m)?)?;
     m.add_function(wrap_pyfunction!(plantspec::load_plant, m)?)?;
     m.add_function(wrap_pyfunction!(eval::evaluate, m)?)?;
     m.add_function(wrap_pyfunction!(eval::run_episode, m)?)?;

@@ -266,6 +266,18 @@ pub fn parse() -> Cli {
     <Cli as clap::FromArgMatches>::from_arg_matches(&matches).unwrap_or_else(|e| e.exit())
 }
 
+/// Parses `args` (the program's name first) as [`parse`] would, with the
+/// error (or the `--help` text) returned instead of printed: for callers
+/// that build a command line, such as Python's `mhs_des.train`.
+pub fn try_parse_from<I, T>(args: I) -> std::result::Result<Cli, clap::Error>
+where
+    I: IntoIterator<Item = T>,
+    T: Into<std::ffi::OsString> + Clone,
+{
+    let matches = command().try_get_matches_from(args)?;
+    <Cli as clap::FromArgMatches>::from_arg_matches(&matches)
+}
+
 /// Runs the parsed command line.
 pub fn main_with(cli: Cli) -> Result<()> {
     match cli.command {

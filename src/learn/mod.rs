@@ -13,7 +13,7 @@
 //! - [`paper`] (`--recipe paper`): the paper's event-based multi-agent PPO
 //!   (Monte-Carlo version), top to bottom in one loop
 //!   (collect, returns and advantages, update, diagnostics, select, save).
-//! - [`mappo`] (new, not on the command line yet): multi-agent PPO
+//! - [`mappo`] (`--recipe mappo`): multi-agent PPO
 //!   warm-started as the plant's tuned heuristic, with its own networks,
 //!   rollouts, update and `mhs-des-mappo/1` checkpoints inside its folder
 //!   (its configuration, `MappoConfig`, is in its `mod.rs`).
@@ -27,6 +27,10 @@
 //!   critics), their deterministic initialisation and the
 //!   [`net::NetSpec`] that describes a set of them; [`features`]: the
 //!   per-storage actor's rows.
+//! - [`episodes`]: where the search's episodes run, behind one
+//!   [`episodes::Runner`]: this machine's threads, or a remote runner whose
+//!   tasks another process runs (Python's `mhs_des.train`, on Ray); an
+//!   episode is pure, so the results are the same bits either way.
 //! - [`fast`]: allocation-free single-sample inference of the same MLPs on
 //!   weights copied out of candle (rollouts and serving).
 //! - [`rollout`]: episodes with the assisted interleave, stored per agent,
@@ -60,6 +64,8 @@
 pub mod cem;
 #[cfg(feature = "marl")]
 pub mod checkpoint;
+#[cfg(feature = "marl")]
+pub mod episodes;
 #[cfg(feature = "marl")]
 pub mod fast;
 #[cfg(feature = "marl")]

@@ -5,7 +5,8 @@ material-handling simulator, which runs in Rust.
 - `VecEnv`: many plants stepped per call inside Rust,
 - `with_state`: the global state in every observation (for RLlib),
 - `policies`: the paper's heuristics, deciding exactly as ``mhs-des run``,
-- `evaluate` / `run_episode`: whole episodes in Rust (for sweeps).
+- `evaluate` / `run_episode`: whole episodes in Rust (for sweeps),
+- `train`: ``mhs-des train`` with its episodes on a Ray cluster.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from ._env import (
     load_plant,
     packaged_layouts,
 )
+from ._train import flag_words, train
 from .vector import VecEnv
 from .wrappers import StateInObservation, with_state
 
@@ -204,6 +206,8 @@ __all__ = [
     "policies",
     "run_episode",
     "evaluate",
+    "train",
+    "flag_words",
     "REWARD_SCALE",
     "OBSERVATIONS",
     "INCOMING_FEATURES",

@@ -5,6 +5,7 @@ pub mod flags;
 
 use super::common::{self, with_threads, write_file};
 use crate::learn::checkpoint::Checkpoint;
+use crate::learn::episodes::{Episodes, Local, Runner};
 use crate::learn::paper::{train, TrainReport};
 use crate::learn::search::config::SearchRecipe;
 use crate::learn::search::family::{self, Member};
@@ -33,6 +34,23 @@ pub enum Trained {
 /// `mhs-des train`: runs the chosen recipe (clap has refused the other
 /// recipes' flags), writes the checkpoint and curve, prints a summary.
 pub fn train_cmd(a: &TrainArgs) -> anyhow::Result<Trained> {
+    train_on(a, Where::Here)
+}
+
+/// Where `train`'s episodes run.
+#[derive(Clone, Copy)]
+pub enum Where<'a> {
+    /// On this machine's threads; Ctrl-C stops the run so that it resumes.
+    Here,
+    /// On `runner` (a [`crate::learn::episodes::Remote`] whose driver is
+    /// elsewhere: Python's `mhs_des.train` on Ray). Only the search recipe
+    /// runs so; Ctrl-C is the caller's.
+    On(&'a dyn Runner),
+}
+
+/// [`train_cmd`] with its episodes on `at`: the checkpoint is the same
+/// bytes wherever they ran.
+pub fn train_on(a: &TrainArgs, at: Where<'_>) -> anyhow::Result<Trained> {
     // The checkpoint and the learning curve beside it (x.csv, x.svg).
     if let Some(out) = &a.out {
         common::prepare_outputs([
@@ -47,6 +65,9 @@ pub fn train_cmd(a: &TrainArgs) -> anyhow::Result<Trained> {
         ),
         RecipeArgs::Mappo(_) if a.init.is_some() => anyhow::bail!(
             "--init: --recipe mappo starts from --warm (best, high, medium or a search checkpoint)"
+        ),
+        RecipeArgs::Paper(_) | RecipeArgs::Mappo(_) if matches!(at, Where::On(_)) => anyhow::bail!(
+            "only --recipe search (the default) runs its episodes on other machines; the MAPPO recipes update between episodes on this one (run them with mhs-des train)"
         ),
         _ => {}
     }
@@ -68,7 +89,7 @@ pub fn train_cmd(a: &TrainArgs) -> anyhow::Result<Trained> {
     match &a.recipe {
         RecipeArgs::Search(s) => {
             let target = Target::of(plants, family.is_some())?;
-            search_cmd(a, s, target).map(|l| Trained::Search(Box::new(l)))
+            search_cmd(a, s, target, at).map(|l| Trained::Search(Box::new(l)))
         }
         RecipeArgs::Paper(p) => {
             paper_cmd(a, p, plants.remove(0)).map(|r| Trained::Paper(Box::new(r)))
@@ -219,13 +240,13 @@ impl Target {
     fn learn(
         &self,
         cfg: &SearchRecipe,
-        on_episode: &(dyn Fn() + Sync),
+        ep: Episodes<'_>,
         on_step: &mut dyn FnMut(&Step),
         journal: Journal<'_>,
     ) -> Result<Learned, SearchError> {
         match self {
-            Target::Plant(p, base) => learn_with(p, cfg, *base, on_episode, on_step, journal),
-            Target::Family(m) => family::learn_family(m, cfg, on_episode, on_step, journal),
+            Target::Plant(p, base) => learn_with(p, cfg, *base, ep, on_step, journal),
+            Target::Family(m) => family::learn_family(m, cfg, ep, on_step, journal),
         }
     }
 }
@@ -273,7 +294,12 @@ fn family_plants(spec: &str) -> anyhow::Result<Vec<Arc<Plant>>> {
 /// `train --recipe search`: the search, the checkpoint and its curve, and
 /// the held-out report with a warning when the actors lose to a tuned
 /// heuristic. With `--family`, one generalist over all its plants.
-fn search_cmd(a: &TrainArgs, s: &SearchArgs, target: Target) -> anyhow::Result<Learned> {
+fn search_cmd(
+    a: &TrainArgs,
+    s: &SearchArgs,
+    target: Target,
+    at: Where<'_>,
+) -> anyhow::Result<Learned> {
     let out = target.out(a);
     let cfg = s.recipe(a);
     let show = a.run.progress();
@@ -321,10 +347,17 @@ fn search_cmd(a: &TrainArgs, s: &SearchArgs, target: Target) -> anyhow::Result<L
         pb.inc(logged);
     }
     let mut record = |r: &IterRecord| log.append(r);
-    super::resume::stop_on_ctrl_c();
+    let runner: &dyn Runner = match at {
+        Where::Here => {
+            super::resume::stop_on_ctrl_c();
+            &Local
+        }
+        Where::On(r) => r,
+    };
     let learned = with_threads(a.run.threads, || {
         let journal = Journal::new(done, &mut record);
-        target.learn(&cfg, &on_episode, &mut on_step, journal)
+        let ep = Episodes::new(runner, &on_episode);
+        target.learn(&cfg, ep, &mut on_step, journal)
     })?;
     let mut learned = learned.map_err(|e| match e {
         SearchError::Stopped(n) => anyhow::Error::new(crate::resume::ResumeError::Interrupted {

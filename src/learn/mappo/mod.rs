@@ -44,6 +44,9 @@ pub enum MappoError {
     /// Stopped by a stop request (Ctrl-C) after this many updates.
     #[error("stopped after {0} updates")]
     Stopped(usize),
+    /// The heuristics' episodes could not be run.
+    #[error(transparent)]
+    Runner(#[from] crate::learn::episodes::RunnerError),
 }
 
 /// What the actors start as, and whose choices they read (the pick and

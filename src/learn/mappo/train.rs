@@ -17,6 +17,7 @@ use super::nets::{is_critic, FastActors, Params, Sizes, Trainable};
 use super::ppo::{AdamState, Learner, UpdateStats, ValueNorm};
 use super::rollout::{collect_all, evaluate};
 use super::{MappoConfig, MappoError, Warm, SELECT_SEED_BASE, TRAIN_SEED_BASE};
+use crate::learn::episodes::Episodes;
 use crate::model::plant::Plant;
 use crate::policy::Heuristic;
 use crate::rng::Stream;
@@ -147,7 +148,7 @@ fn warm_start(
     let mut best: Option<(f64, Heuristic, &str)> = None;
     for w in ["high", "medium"] {
         let h = Heuristic::parse(w, &**plant)?;
-        let m = mean(&crate::learn::search::heuristic_row(plant, h, select, tick));
+        let m = mean(&Episodes::local(tick).heuristic(plant, h, select)?);
         if best.is_none_or(|b| m > b.0) {
             best = Some((m, h, w));
         }
@@ -353,7 +354,7 @@ pub fn held_out(
     let mut out = Vec::new();
     for w in ["high", "medium"] {
         let h = Heuristic::parse(w, &**plant)?;
-        let base = crate::learn::search::heuristic_row(plant, h, &s, on_episode);
+        let base = Episodes::local(on_episode).heuristic(plant, h, &s)?;
         out.push(crate::learn::search::compare(w, &s, &xs, &base));
     }
     Ok(out)

@@ -20,13 +20,14 @@
 use super::config::SearchRecipe;
 use super::model::{Comparison, ScorerModel, ScorerRecord};
 use super::{
-    check, compare, heuristic_row, kept_of, mean, record_of, scorer_episode, warm_box, Baselines,
-    Journal, Learned, SearchError, Searched, Step,
+    check, compare, kept_of, mean, record_of, warm_box, Baselines, Journal, Learned, SearchError,
+    Searched, Step,
 };
+use crate::learn::episodes::{Dispatcher, Episodes, Grid};
 use crate::model::plant::Plant;
 use crate::policy::scorer::{ScorerShape, ScorerWeights};
 use crate::policy::Heuristic;
-use crate::sim::episode::{run_grid, seeds};
+use crate::sim::episode::seeds;
 use std::sync::Arc;
 
 /// One plant of the family and its tuned heuristics.
@@ -75,18 +76,20 @@ pub fn family_episodes(cfg: &SearchRecipe, plants: usize) -> u64 {
 
 /// A member's best tuned heuristic on `s`: its name, the heuristic and its
 /// throughput per seed (High on a tie); and High's throughput per seed.
-fn best_heuristic(
-    m: &Member,
-    s: &[u64],
-    tick: &(dyn Fn() + Sync),
-) -> ((&'static str, Heuristic, Vec<u64>), Vec<u64>) {
-    let high = heuristic_row(&m.plant, m.base.high, s, tick);
-    let medium = heuristic_row(&m.plant, m.base.medium, s, tick);
-    if mean(&medium) > mean(&high) {
+type Best = ((&'static str, Heuristic, Vec<u64>), Vec<u64>);
+
+fn best_heuristic(m: &Member, s: &[u64], ep: Episodes<'_>) -> Result<Best, SearchError> {
+    let rows = vec![
+        Dispatcher::Heuristic(m.base.high),
+        Dispatcher::Heuristic(m.base.medium),
+    ];
+    let mut tp = ep.grid(&m.plant, rows, s)?;
+    let (medium, high) = (tp.remove(1), tp.remove(0));
+    Ok(if mean(&medium) > mean(&high) {
         (("medium", m.base.medium, medium), high)
     } else {
         (("high", m.base.high, high.clone()), high)
-    }
+    })
 }
 
 /// Each candidate's throughput on every (member, seed), as
@@ -95,26 +98,26 @@ fn family_rows(
     members: &[Member],
     cands: &[ScorerWeights],
     s: &[u64],
-    tick: &(dyn Fn() + Sync),
+    ep: Episodes<'_>,
 ) -> Result<Vec<Vec<Vec<u64>>>, SearchError> {
-    let per_plant: Vec<Vec<ScorerWeights>> = cands
+    let grids = members
         .iter()
-        .map(|c| members.iter().map(|m| c.broadcast(&m.plant)).collect())
-        .collect::<Result<_, _>>()?;
-    let cells: Vec<(usize, usize)> = (0..cands.len())
-        .flat_map(|c| (0..members.len()).map(move |p| (c, p)))
-        .collect();
-    let tp = run_grid(&cells, s, |&(c, p), seed| {
-        let t = scorer_episode(&members[p].plant, &per_plant[c][p], seed);
-        tick();
-        Ok::<u64, std::convert::Infallible>(t)
-    })
-    .unwrap_or_else(|e| match e {});
-    let mut out = vec![Vec::with_capacity(members.len()); cands.len()];
-    for ((c, _), row) in cells.into_iter().zip(tp) {
-        out[c].push(row);
-    }
-    Ok(out)
+        .map(|m| {
+            let rows = cands
+                .iter()
+                .map(|c| c.broadcast(&m.plant).map(Dispatcher::Scorer))
+                .collect::<Result<_, _>>()?;
+            Ok(Grid {
+                plant: &m.plant,
+                rows,
+                seeds: s.to_vec(),
+            })
+        })
+        .collect::<Result<Vec<_>, SearchError>>()?;
+    let tp = ep.grids(&grids)?;
+    Ok((0..cands.len())
+        .map(|c| tp.iter().map(|member| member[c].clone()).collect())
+        .collect())
 }
 
 /// The family score of one candidate's rows: the mean over members of its
@@ -134,7 +137,7 @@ fn family_score(rows: &[Vec<u64>], best: &[f64]) -> f64 {
 pub fn learn_family(
     members: &[Member],
     cfg: &SearchRecipe,
-    on_episode: &(dyn Fn() + Sync),
+    ep: Episodes<'_>,
     on_step: &mut dyn FnMut(&Step),
     journal: Journal<'_>,
 ) -> Result<Learned, SearchError> {
@@ -149,19 +152,19 @@ pub fn learn_family(
     }
     let shape = ScorerShape::general(cfg.hidden);
     let train = seeds(cfg.train_seed_base, cfg.train_seeds);
-    let (high_score, best_train) = reference_scores(members, &train, on_episode);
+    let (high_score, best_train) = reference_scores(members, &train, ep)?;
     let evaluate = |cands: &[Vec<f64>], _stage: u64, _it: usize| {
         let ws = cands
             .iter()
             .map(|c| ScorerWeights::from_flat(shape, c))
             .collect::<Result<Vec<_>, _>>()?;
-        let rows = family_rows(members, &ws, &train, on_episode)?;
+        let rows = family_rows(members, &ws, &train, ep)?;
         Ok(rows.iter().map(|r| family_score(r, &best_train)).collect())
     };
     let start = ScorerWeights::high_spirit(shape).to_flat();
     let boxed = (start, warm_box(shape));
     let searched = Searched::run(cfg, shape, boxed, &evaluate, high_score, on_step, journal)?;
-    let (kept, record) = select_and_report(members, cfg, searched.results, on_episode)?;
+    let (kept, record) = select_and_report(members, cfg, searched.results, ep)?;
     let names = members.iter().map(|m| m.plant.name.clone()).collect();
     Ok(Learned {
         model: ScorerModel::general(kept, names, cfg.clone(), record),
@@ -175,16 +178,16 @@ pub fn learn_family(
 fn reference_scores(
     members: &[Member],
     train: &[u64],
-    tick: &(dyn Fn() + Sync),
-) -> (f64, Vec<f64>) {
+    ep: Episodes<'_>,
+) -> Result<(f64, Vec<f64>), SearchError> {
     let mut highs = Vec::new();
     let mut best = Vec::new();
     for m in members {
-        let ((_, _, row), high) = best_heuristic(m, train, tick);
+        let ((_, _, row), high) = best_heuristic(m, train, ep)?;
         best.push(mean(&row));
         highs.push(high);
     }
-    (family_score(&highs, &best), best)
+    Ok((family_score(&highs, &best), best))
 }
 
 /// Keeps the best of the start, the warm and the fine result on the
@@ -194,7 +197,7 @@ fn select_and_report(
     members: &[Member],
     cfg: &SearchRecipe,
     results: [Vec<f64>; 3],
-    tick: &(dyn Fn() + Sync),
+    ep: Episodes<'_>,
 ) -> Result<(ScorerWeights, ScorerRecord), SearchError> {
     let shape = ScorerShape::general(cfg.hidden);
     let cands = results
@@ -202,12 +205,12 @@ fn select_and_report(
         .map(|c| ScorerWeights::from_flat(shape, c))
         .collect::<Result<Vec<_>, _>>()?;
     let select = seeds(cfg.select_seed_base, cfg.select_seeds);
-    let bests: Vec<_> = members
+    let bests = members
         .iter()
-        .map(|m| best_heuristic(m, &select, tick).0)
-        .collect();
+        .map(|m| Ok(best_heuristic(m, &select, ep)?.0))
+        .collect::<Result<Vec<_>, SearchError>>()?;
     let best_means: Vec<f64> = bests.iter().map(|(_, _, r)| mean(r)).collect();
-    let rows = family_rows(members, &cands, &select, tick)?;
+    let rows = family_rows(members, &cands, &select, ep)?;
     let means: Vec<f64> = rows.iter().map(|r| family_score(r, &best_means)).collect();
     let kept = kept_of(&means);
     let against = |s: &[u64], xs: &[Vec<u64>], base: &[Vec<u64>]| -> Vec<Comparison> {
@@ -224,12 +227,12 @@ fn select_and_report(
     let selection = against(&select, &rows[kept], &sel_base);
     let test = seeds(cfg.test_seed_base, cfg.test_seeds);
     let kept_w = cands[kept].clone();
-    let tp = family_rows(members, std::slice::from_ref(&kept_w), &test, tick)?.remove(0);
-    let test_base: Vec<Vec<u64>> = members
+    let tp = family_rows(members, std::slice::from_ref(&kept_w), &test, ep)?.remove(0);
+    let test_base = members
         .iter()
         .zip(&bests)
-        .map(|(m, (_, h, _))| heuristic_row(&m.plant, *h, &test, tick))
-        .collect();
+        .map(|(m, (_, h, _))| Ok(ep.heuristic(&m.plant, *h, &test)?))
+        .collect::<Result<Vec<_>, SearchError>>()?;
     let held_out = against(&test, &tp, &test_base);
     Ok((kept_w, record_of(kept, means, selection, held_out)))
 }

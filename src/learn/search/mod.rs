@@ -28,11 +28,11 @@ pub mod family;
 pub mod model;
 
 use crate::learn::cem::{Cem, CemConfig, CemState};
+use crate::learn::episodes::{Dispatcher, Episodes, Grid, RunnerError};
 use crate::model::plant::Plant;
-use crate::policy::scorer::{Scorer, ScorerShape, ScorerWeights, ShapeError};
+use crate::policy::scorer::{ScorerShape, ScorerWeights, ShapeError};
 use crate::policy::{Heuristic, PolicyError};
-use crate::sim::episode::run_episode;
-use crate::sim::episode::{run_grid, seeds};
+use crate::sim::episode::seeds;
 use crate::stats::{paired, quantile};
 use config::SearchRecipe;
 use model::{Comparison, ScorerModel, ScorerRecord};
@@ -56,6 +56,9 @@ pub enum SearchError {
     /// The progress log could not be written, or does not fit this run.
     #[error("progress log: {0}")]
     Log(String),
+    /// The episodes could not be run (a remote runner's workers stopped).
+    #[error(transparent)]
+    Runner(#[from] RunnerError),
     /// The `--init` checkpoint could not be read or does not fit.
     #[error("--init {0}")]
     Init(String),
@@ -202,22 +205,6 @@ pub(crate) fn check(cfg: &SearchRecipe) -> Result<(), SearchError> {
         }
     }
     Ok(())
-}
-
-/// One episode of the actors `w` deciding for every agent.
-pub(crate) fn scorer_episode(plant: &Arc<Plant>, w: &ScorerWeights, seed: u64) -> u64 {
-    // The weights fit: they were made for this plant's shape.
-    let Ok(mut i) = Scorer::new(plant, w.clone(), "search") else {
-        return 0;
-    };
-    let mut j = i.clone();
-    run_episode(plant, seed, &mut i, &mut j).throughput
-}
-
-/// One episode of heuristic `h` with the junction rule.
-fn heuristic_episode(plant: &Arc<Plant>, h: Heuristic, seed: u64) -> u64 {
-    let (mut i, mut j) = (h, Heuristic::JunctionRule);
-    run_episode(plant, seed, &mut i, &mut j).throughput
 }
 
 pub(crate) fn mean(xs: &[u64]) -> f64 {
@@ -421,33 +408,34 @@ fn plant_evaluator<'e>(
     shape: ScorerShape,
     train: &'e [u64],
     unpaired: bool,
-    on_episode: &'e (dyn Fn() + Sync),
+    ep: Episodes<'e>,
 ) -> impl Fn(&[Vec<f64>], u64, usize) -> Result<Vec<f64>, SearchError> + 'e {
     move |cands, stage_no, it| {
-        let weights = cands
+        let rows = cands
             .iter()
-            .map(|c| ScorerWeights::from_flat(shape, c))
-            .collect::<Result<Vec<_>, _>>()?
-            .into_iter()
-            .enumerate()
-            .collect::<Vec<_>>();
-        let pop = weights.len() as u64;
-        let n = train.len() as u64;
-        let offsets: Vec<u64> = (0..n).collect();
-        let tp = run_grid(&weights, &offsets, |(c, w), k| {
-            // Unpaired (the ablation): fresh seeds past the common ones for
-            // every candidate of every iteration of both stages.
-            let seed = if unpaired {
-                let slot = (stage_no * 1_000_000 + it as u64 * pop + *c as u64 + 1) * n;
-                train[0] + slot + k
-            } else {
-                train[k as usize]
-            };
-            let t = scorer_episode(plant, w, seed);
-            on_episode();
-            Ok::<u64, std::convert::Infallible>(t)
-        })
-        .unwrap_or_else(|e| match e {});
+            .map(|c| ScorerWeights::from_flat(shape, c).map(Dispatcher::Scorer))
+            .collect::<Result<Vec<_>, _>>()?;
+        let tp = if unpaired {
+            // The ablation: fresh seeds past the common ones for every
+            // candidate of every iteration of both stages.
+            let pop = rows.len() as u64;
+            let n = train.len() as u64;
+            let grids: Vec<Grid<'_>> = rows
+                .into_iter()
+                .enumerate()
+                .map(|(c, row)| {
+                    let slot = (stage_no * 1_000_000 + it as u64 * pop + c as u64 + 1) * n;
+                    Grid {
+                        plant,
+                        rows: vec![row],
+                        seeds: (0..n).map(|k| train[0] + slot + k).collect(),
+                    }
+                })
+                .collect();
+            ep.grids(&grids)?.into_iter().flatten().collect()
+        } else {
+            ep.grid(plant, rows, train)?
+        };
         Ok(tp.iter().map(|t| mean(t)).collect())
     }
 }
@@ -476,40 +464,21 @@ pub(crate) fn compare(against: &str, seeds: &[u64], xs: &[u64], base: &[u64]) ->
     }
 }
 
-/// Throughput of `h` on every seed, in parallel (in seed order).
-pub(crate) fn heuristic_row(
-    plant: &Arc<Plant>,
-    h: Heuristic,
-    s: &[u64],
-    tick: &(dyn Fn() + Sync),
-) -> Vec<u64> {
-    run_grid(&[h], s, |&h, seed| {
-        let t = heuristic_episode(plant, h, seed);
-        tick();
-        Ok::<u64, std::convert::Infallible>(t)
-    })
-    .unwrap_or_else(|e| match e {})
-    .remove(0)
-}
-
 /// Throughput of each of `ws` on every seed.
 fn scorer_rows(
     plant: &Arc<Plant>,
     ws: &[ScorerWeights],
     s: &[u64],
-    tick: &(dyn Fn() + Sync),
-) -> Vec<Vec<u64>> {
-    run_grid(ws, s, |w, seed| {
-        let t = scorer_episode(plant, w, seed);
-        tick();
-        Ok::<u64, std::convert::Infallible>(t)
-    })
-    .unwrap_or_else(|e| match e {})
+    ep: Episodes<'_>,
+) -> Result<Vec<Vec<u64>>, SearchError> {
+    let rows = ws.iter().cloned().map(Dispatcher::Scorer).collect();
+    Ok(ep.grid(plant, rows, s)?)
 }
 
 /// Runs the recipe on `plant` against `base` (normally
-/// [`Baselines::for_plant`]). `on_episode` is called once per simulated
-/// episode (from worker threads), `on_step` after every iteration. The run
+/// [`Baselines::for_plant`]), its episodes on `ep` (this machine's threads,
+/// or a remote runner's workers: the same bits), `on_step` called after
+/// every iteration. The run
 /// continues after the iterations `journal` holds (read back from a progress
 /// log of the same recipe and plant; [`Journal::default`]: from the start)
 /// and hands it every iteration it runs: the result is the same bits as an
@@ -518,14 +487,14 @@ pub fn learn_with(
     plant: &Arc<Plant>,
     cfg: &SearchRecipe,
     base: Baselines,
-    on_episode: &(dyn Fn() + Sync),
+    ep: Episodes<'_>,
     on_step: &mut dyn FnMut(&Step),
     journal: Journal<'_>,
 ) -> Result<Learned, SearchError> {
     check(cfg)?;
     let shape = ScorerShape::for_plant(plant, cfg.hidden);
     let train = seeds(cfg.train_seed_base, cfg.train_seeds);
-    let high_train = mean(&heuristic_row(plant, base.high, &train, on_episode));
+    let high_train = mean(&ep.heuristic(plant, base.high, &train)?);
     let init = init_weights(cfg, plant)?;
     let start = init
         .as_ref()
@@ -537,7 +506,7 @@ pub fn learn_with(
         Some(_) => fine_box(shape, &start, cfg.fine_width, cfg.residual_width),
         None => warm_box(shape),
     };
-    let evaluate = plant_evaluator(plant, shape, &train, cfg.unpaired, on_episode);
+    let evaluate = plant_evaluator(plant, shape, &train, cfg.unpaired, ep);
     let searched = Searched::run(
         cfg,
         shape,
@@ -547,7 +516,7 @@ pub fn learn_with(
         on_step,
         journal,
     )?;
-    let (kept_w, record) = select_and_report(plant, cfg, base, searched.results, on_episode)?;
+    let (kept_w, record) = select_and_report(plant, cfg, base, searched.results, ep)?;
     Ok(Learned {
         model: ScorerModel::new(plant, kept_w, cfg.clone(), record),
         history: searched.history,
@@ -592,7 +561,7 @@ fn select_and_report(
     cfg: &SearchRecipe,
     base: Baselines,
     results: [Vec<f64>; 3],
-    on_episode: &(dyn Fn() + Sync),
+    ep: Episodes<'_>,
 ) -> Result<(ScorerWeights, ScorerRecord), SearchError> {
     let shape = ScorerShape::for_plant(plant, cfg.hidden);
     // Selection on seeds the search never saw.
@@ -601,21 +570,21 @@ fn select_and_report(
         .map(|c| ScorerWeights::from_flat(shape, c))
         .collect::<Result<Vec<_>, _>>()?;
     let select = seeds(cfg.select_seed_base, cfg.select_seeds);
-    let sel = scorer_rows(plant, &cands, &select, on_episode);
+    let sel = scorer_rows(plant, &cands, &select, ep)?;
     let means: Vec<f64> = sel.iter().map(|r| mean(r)).collect();
     let kept = kept_of(&means);
-    let against = |s: &[u64], xs: &[u64]| -> Vec<Comparison> {
+    let against = |s: &[u64], xs: &[u64]| -> Result<Vec<Comparison>, SearchError> {
         [("high", base.high), ("medium", base.medium)]
             .into_iter()
-            .map(|(name, h)| compare(name, s, xs, &heuristic_row(plant, h, s, on_episode)))
+            .map(|(name, h)| Ok(compare(name, s, xs, &ep.heuristic(plant, h, s)?)))
             .collect()
     };
-    let selection = against(&select, &sel[kept]);
+    let selection = against(&select, &sel[kept])?;
     // The closing report on held-out seeds.
     let test = seeds(cfg.test_seed_base, cfg.test_seeds);
     let kept_w = cands[kept].clone();
-    let tp = scorer_rows(plant, std::slice::from_ref(&kept_w), &test, on_episode).remove(0);
-    let held_out = against(&test, &tp);
+    let tp = scorer_rows(plant, std::slice::from_ref(&kept_w), &test, ep)?.remove(0);
+    let held_out = against(&test, &tp)?;
     Ok((kept_w, record_of(kept, means, selection, held_out)))
 }
 
