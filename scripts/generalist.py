@@ -14,9 +14,8 @@ regenerates the table of docs/results.md, "One dispatcher for any plant".
 3. `mhs-des train --family OUT/train --out OUT/general.safetensors`.
 4. The per-plant search (`mhs-des train`, no flags) on each generated
    held-out plant (the shipped plants' per-plant numbers are the shipped
-   checkpoints'), and the fine-tune from the generalist with a third of its
-   iterations (`--init general --warm-iters 10 --fine-iters 7`); wall
-   times in OUT/times.json.
+   checkpoints'), and the fine-tune from the generalist (`--init general`,
+   whose default is a fine-tune's budget); wall times in OUT/times.json.
 5. On 150 held-out seeds 0..149, per plant: tuned High, tuned Medium, the
    generalist zero-shot and the per-plant search, each paired against the
    plant's best tuned heuristic (the better mean of the two); prints the
@@ -114,15 +113,14 @@ def main():
         name = os.path.basename(f).replace(".ron", "")
         if not os.path.exists(ck):
             sh(BIN, "train", "--layout", f, "--out", ck, "--quiet", timed=f"search {name}")
-        # The fine-tune from the generalist: a third of the default iterations.
+        # The fine-tune from the generalist, at --init's own budget.
         ft = ck.replace(os.sep + "search" + os.sep, os.sep + "finetune" + os.sep)
         os.makedirs(os.path.dirname(ft), exist_ok=True)
         if not os.path.exists(ft):
-            sh(BIN, "train", "--layout", f, "--out", ft, "--init", "general", "--warm-iters", "10",
-               "--fine-iters", "7", "--quiet", timed=f"finetune {name}")
+            sh(BIN, "train", "--layout", f, "--out", ft, "--init", "general", "--quiet", timed=f"finetune {name}")
     plants += [(f"layouts/{n}.ron", "marl", "held-out (shipped)") for n in SHIPPED_HELDOUT]
     plants += [(f"layouts/{n}.ron", "marl", "training (shipped)") for n in SHIPPED_TRAIN]
-    print("| plant | role | tuned High | tuned Medium | generalist vs best tuned | median ratio | per-plant search vs best tuned | share of the search's gain | fine-tune (a third) vs best tuned |")
+    print("| plant | role | tuned High | tuned Medium | generalist vs best tuned | median ratio | per-plant search vs best tuned | share of the search's gain | fine-tune (`--init general`) vs best tuned |")
     print("|---|---|---|---|---|---|---|---|---|")
     shares = []
     for f, ck, role in plants:

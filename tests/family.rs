@@ -79,6 +79,10 @@ fn a_generalist_learns_is_deterministic_and_serves_a_plant_it_never_saw() {
     // other sizes it never saw.
     let m = ScorerModel::from_bytes(&bytes, "general.safetensors").unwrap();
     assert!(m.is_general());
+    // It reads the plants' static facts, and they were searched.
+    assert!(m.meta.shape.facts);
+    assert_eq!(m.weights, a.model.weights);
+    assert!(m.weights.tensors[10..].iter().flatten().any(|&w| w != 0.0));
     let other = load("holdout_chain4a");
     assert_ne!(other.storages.len(), members[0].plant.storages.len());
     let t = tempfile::tempdir().unwrap();

@@ -245,6 +245,20 @@ pub fn mappo_info_text(origin: &str, m: &MappoModel) -> String {
     s
 }
 
+/// How a generalist's weights become a plant's biases and thresholds.
+fn generalist_biases(meta: &crate::learn::search::model::ScorerMeta) -> String {
+    use crate::env::features::{JUNCTION_FACTS, STORAGE_FACTS};
+    if meta.shape.facts {
+        format!(
+            "each storage's bias from its static facts {}, each junction's threshold from its {}",
+            STORAGE_FACTS.join(", "),
+            JUNCTION_FACTS.join(", ")
+        )
+    } else {
+        "one storage bias, one junction threshold for all".into()
+    }
+}
+
 /// What plants a scorer checkpoint is for: a generalist's training plants,
 /// or the layout and the plants it serves.
 fn scorer_plant_rows(
@@ -252,8 +266,17 @@ fn scorer_plant_rows(
 ) -> Vec<(&'static str, String)> {
     match &meta.family {
         Some(plants) => vec![
-            ("trained on", format!("{} plants: {}", plants.len(), plants.join(", "))),
-            ("serves", "any plant: a generalist, nothing plant-sized in its weights (one storage bias, one junction threshold for all)".into()),
+            (
+                "trained on",
+                format!("{} plants: {}", plants.len(), plants.join(", ")),
+            ),
+            (
+                "serves",
+                format!(
+                    "any plant: a generalist, nothing plant-sized in its weights ({})",
+                    generalist_biases(meta)
+                ),
+            ),
         ],
         None => plant_rows(
             &meta.layout,

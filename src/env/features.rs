@@ -105,6 +105,103 @@ pub fn junction_row(v: &View<'_>, local: usize) -> [f64; NJ] {
     ]
 }
 
+/// Static facts of a storage, the same at every decision: what a
+/// generalist (`train --family`) reads in place of the per-storage biases a
+/// per-plant search learns. Each is relative to the plant's mean over its
+/// storages (`x / mean - 1`), so it says how this storage differs from the
+/// others, whatever the plant's size: the mean travel time from it to the
+/// outgoing points, from the incoming points to it, and its loop's length.
+pub const STORAGE_FACTS: [&str; 3] = ["out_travel_rel", "in_travel_rel", "loop_length_rel"];
+
+/// Static facts of a junction, in tens of pallets, what a generalist reads
+/// in place of the per-junction thresholds: how many more pallets its own
+/// loop holds than the other at the same density along all loops, and
+/// how many more it would hold if each storage drew the same share.
+pub const JUNCTION_FACTS: [&str; 2] = ["fair_share_diff_10", "storage_share_diff_10"];
+
+/// Storage facts.
+pub const NS: usize = STORAGE_FACTS.len();
+/// Junction facts.
+pub const NQ: usize = JUNCTION_FACTS.len();
+
+/// `xs[i] / mean(xs) - 1` (all zero where the mean is not positive).
+fn relative(xs: Vec<f64>) -> Vec<f64> {
+    let mean = xs.iter().sum::<f64>() / xs.len().max(1) as f64;
+    xs.into_iter()
+        .map(|x| if mean > 0.0 { x / mean - 1.0 } else { 0.0 })
+        .collect()
+}
+
+/// The mean static travel ticks from each of `from` to `to` (pairs with no
+/// path left out).
+fn mean_travel(
+    p: &Plant,
+    from: crate::model::ids::PointId,
+    to: &[crate::model::ids::PointId],
+    reverse: bool,
+) -> f64 {
+    let node = |q: crate::model::ids::PointId| p.points[q].node;
+    let ds: Vec<f64> = to
+        .iter()
+        .map(|&q| {
+            if reverse {
+                p.distance(node(q), node(from))
+            } else {
+                p.distance(node(from), node(q))
+            }
+        })
+        .filter(|&d| d != Tick::MAX)
+        .map(|d| d as f64)
+        .collect();
+    ds.iter().sum::<f64>() / ds.len().max(1) as f64
+}
+
+/// [`STORAGE_FACTS`] of every storage of `p`, in action order.
+pub fn storage_facts(p: &Plant) -> Vec<Vec<f64>> {
+    let out = relative(
+        p.storages
+            .iter()
+            .map(|&s| mean_travel(p, s, &p.outgoing, false))
+            .collect(),
+    );
+    let inn = relative(
+        p.storages
+            .iter()
+            .map(|&s| mean_travel(p, s, &p.incoming, true))
+            .collect(),
+    );
+    let len = relative(
+        p.storage_loop
+            .iter()
+            .map(|l| p.loops[l.index()].length)
+            .collect(),
+    );
+    (0..p.storages.len())
+        .map(|k| vec![out[k], inn[k], len[k]])
+        .collect()
+}
+
+/// [`JUNCTION_FACTS`] of every junction of `p`, in agent order.
+pub fn junction_facts(p: &Plant) -> Vec<Vec<f64>> {
+    let total: f64 = p.loops.iter().map(|l| l.length).sum();
+    let storages = p.storages.len().max(1) as f64;
+    let pallets = f64::from(p.pallets);
+    p.junctions
+        .iter()
+        .map(|j| {
+            let (own, other) = (&p.loops[j.loop_id.index()], &p.loops[j.other_loop.index()]);
+            let fair = if total > 0.0 {
+                pallets * (own.length - other.length) / total
+            } else {
+                0.0
+            };
+            let share =
+                pallets * (own.storages.len() as f64 - other.storages.len() as f64) / storages;
+            vec![fair / 10.0, share / 10.0]
+        })
+        .collect()
+}
+
 /// `row * scale`, rounded to f32, into `out`.
 fn scaled<const N: usize>(row: [f64; N], scale: [f64; N], out: &mut [f32]) {
     for ((r, f), sc) in out.iter_mut().zip(row).zip(scale) {

@@ -29,7 +29,8 @@
 //! Deciding allocates nothing and needs no observation vector.
 
 use crate::decision::{AgentClass, Decision, DispatchPolicy};
-use crate::env::features::{junction_row, Features, INCOMING_SCALE, JUNCTION_SCALE, NI, NJ};
+use crate::env::features::{junction_facts, junction_row, storage_facts, Features};
+use crate::env::features::{INCOMING_SCALE, JUNCTION_SCALE, NI, NJ, NQ, NS};
 use crate::model::plant::Plant;
 use crate::rng::Stream;
 use serde::{Deserialize, Serialize};
@@ -44,6 +45,13 @@ pub struct ScorerShape {
     pub junctions: usize,
     /// Hidden width of both residual networks (0: linear actors).
     pub hidden: usize,
+    /// A generalist that reads the plant's static facts
+    /// ([`crate::env::features::STORAGE_FACTS`], [`crate::env::features::JUNCTION_FACTS`]):
+    /// two more tensors of weights, which [`ScorerWeights::broadcast`]
+    /// turns into each storage's bias and each junction's threshold.
+    /// Absent (false) in the files written before it.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub facts: bool,
 }
 
 impl ScorerShape {
@@ -55,6 +63,7 @@ impl ScorerShape {
             storages: 1,
             junctions: 1,
             hidden,
+            facts: true,
         }
     }
 
@@ -64,6 +73,7 @@ impl ScorerShape {
             storages: plant.storages.len(),
             junctions: plant.junctions.len(),
             hidden,
+            facts: false,
         }
     }
 
@@ -72,7 +82,7 @@ impl ScorerShape {
     /// `candle_nn::Linear`.
     pub fn tensors(&self) -> Vec<(&'static str, Vec<usize>)> {
         let h = self.hidden;
-        vec![
+        let mut t = vec![
             ("incoming.linear", vec![NI]),
             ("incoming.bias", vec![self.storages]),
             ("incoming.l0.weight", vec![h, NI]),
@@ -83,7 +93,12 @@ impl ScorerShape {
             ("junction.l0.weight", vec![h, NJ]),
             ("junction.l0.bias", vec![h]),
             ("junction.l1.weight", vec![1, h]),
-        ]
+        ];
+        if self.facts {
+            t.push(("incoming.facts", vec![NS]));
+            t.push(("junction.facts", vec![NQ]));
+        }
+        t
     }
 
     /// Number of parameters.
@@ -122,6 +137,8 @@ mod t {
     pub(crate) const JN_W0: usize = 7;
     pub(crate) const JN_B0: usize = 8;
     pub(crate) const JN_W1: usize = 9;
+    /// The first facts tensor of a generalist ([`super::ScorerShape::facts`]).
+    pub(crate) const FACTS: usize = 10;
 }
 
 /// A flat vector or tensor of the wrong length.
@@ -139,7 +156,10 @@ pub struct ShapeError {
 impl ScorerWeights {
     /// A generalist's weights (of [`ScorerShape::general`]) for `plant`:
     /// the one storage bias for every storage (a shift of every score alike,
-    /// so no effect on the argmin), the one threshold for every junction.
+    /// so no effect on the argmin), the one threshold for every junction;
+    /// with [`ScorerShape::facts`], each storage's bias moved by its
+    /// facts' weighted sum and each junction's threshold by its own, so
+    /// storages and junctions differ as the plant makes them differ.
     pub fn broadcast(&self, plant: &Plant) -> Result<ScorerWeights, ShapeError> {
         let g = self.shape;
         if (g.storages, g.junctions) != (1, 1) {
@@ -151,10 +171,26 @@ impl ScorerWeights {
         }
         let shape = ScorerShape::for_plant(plant, g.hidden);
         let mut tensors = self.tensors.clone();
-        for ((name, dims), t) in shape.tensors().into_iter().zip(tensors.iter_mut()) {
-            if name == "incoming.bias" || name == "junction.theta" {
-                *t = vec![t[0]; dims.iter().product()];
-            }
+        tensors.truncate(t::FACTS);
+        tensors[t::IN_BIAS] = vec![self.tensors[t::IN_BIAS][0]; shape.storages];
+        tensors[t::JN_THETA] = vec![self.tensors[t::JN_THETA][0]; shape.junctions];
+        if g.facts {
+            let moved = |base: &mut [f32], w: &[f32], rows: Vec<Vec<f64>>| {
+                for (b, row) in base.iter_mut().zip(rows) {
+                    let dot: f64 = row.iter().zip(w).map(|(x, &w)| x * f64::from(w)).sum();
+                    *b = (f64::from(*b) + dot) as f32;
+                }
+            };
+            moved(
+                &mut tensors[t::IN_BIAS],
+                &self.tensors[t::FACTS],
+                storage_facts(plant),
+            );
+            moved(
+                &mut tensors[t::JN_THETA],
+                &self.tensors[t::FACTS + 1],
+                junction_facts(plant),
+            );
         }
         Ok(ScorerWeights { shape, tensors })
     }
@@ -378,7 +414,11 @@ mod tests {
     #[test]
     fn a_generalist_broadcasts_its_bias_and_threshold() {
         let plant = Plant::three_loop();
-        let shape = ScorerShape::general(2);
+        // As the generalists written before the facts were.
+        let shape = ScorerShape {
+            facts: false,
+            ..ScorerShape::general(2)
+        };
         let flat: Vec<f64> = (0..shape.dim()).map(|i| i as f64 * 0.5 - 3.0).collect();
         let g = ScorerWeights::from_flat(shape, &flat).unwrap();
         let w = g.broadcast(&plant).unwrap();
@@ -396,6 +436,29 @@ mod tests {
         }
         // A per-plant shape is not a generalist's.
         assert!(w.broadcast(&plant).is_err());
+    }
+
+    #[test]
+    fn a_generalists_facts_move_each_bias_and_threshold() {
+        let plant = Plant::three_loop();
+        let shape = ScorerShape::general(0);
+        let mut g = ScorerWeights::zeros(shape);
+        g.tensors[t::IN_BIAS] = vec![0.5];
+        g.tensors[t::FACTS] = vec![1.0, 0.0, 0.0];
+        g.tensors[t::FACTS + 1] = vec![0.0, 10.0];
+        let w = g.broadcast(&plant).unwrap();
+        assert_eq!(w.shape, ScorerShape::for_plant(&plant, 0));
+        assert_eq!(w.tensors.len(), t::FACTS);
+        let (sf, jf) = (storage_facts(&plant), junction_facts(&plant));
+        for (k, b) in w.tensors[t::IN_BIAS].iter().enumerate() {
+            assert_eq!(*b, (0.5 + sf[k][0]) as f32, "storage {k}");
+        }
+        for (j, th) in w.tensors[t::JN_THETA].iter().enumerate() {
+            assert_eq!(*th, (10.0 * jf[j][1]) as f32, "junction {j}");
+        }
+        // The facts are relative: they differ between storages and average 0.
+        let mean: f64 = sf.iter().map(|r| r[0]).sum::<f64>() / sf.len() as f64;
+        assert!(mean.abs() < 1e-9 && sf.iter().any(|r| r[0].abs() > 0.01));
     }
 
     #[test]
@@ -418,6 +481,7 @@ mod tests {
             storages: 3,
             junctions: 1,
             hidden: 0,
+            facts: false,
         };
         assert!(Scorer::new(&plant, ScorerWeights::zeros(shape), "x").is_err());
     }

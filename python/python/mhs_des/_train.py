@@ -71,18 +71,22 @@ def _gather(ray, task_fn, plant_refs: dict, tasks: list, max_retries: int) -> li
         running[task_fn.remote(plant_refs[plant], task)] = i
     attempts = [0] * len(tasks)
     results: list = [None] * len(tasks)
-    while running:
-        ready, _ = ray.wait(list(running), num_returns=1)
-        for ref in ready:
-            i = running.pop(ref)
-            try:
-                results[i] = ray.get(ref)
-            except ray.exceptions.RayError as e:
-                attempts[i] += 1
-                if attempts[i] > max_retries:
-                    raise RuntimeError(f"an episode task failed {attempts[i]} times; the last error: {e}") from e
-                plant, task = tasks[i]
-                running[task_fn.remote(plant_refs[plant], task)] = i
+    try:
+        while running:
+            ready, _ = ray.wait(list(running), num_returns=1)
+            for ref in ready:
+                i = running.pop(ref)
+                try:
+                    results[i] = ray.get(ref)
+                except ray.exceptions.RayError as e:
+                    attempts[i] += 1
+                    if attempts[i] > max_retries:
+                        raise RuntimeError(f"an episode task failed {attempts[i]} times; the last error: {e}") from e
+                    plant, task = tasks[i]
+                    running[task_fn.remote(plant_refs[plant], task)] = i
+    finally:
+        for ref in running:  # a failed or interrupted batch: the rest is not needed
+            ray.cancel(ref)
     return results
 
 

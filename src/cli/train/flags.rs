@@ -59,8 +59,9 @@ pub struct TrainArgs {
     /// Start from a checkpoint: a fine-tune. Search: `general` (the shipped
     /// generalist, broadcast to the plant) or a scorer checkpoint of this
     /// plant's points; both stages search around it and the selection
-    /// keeps it if nothing beats it (a fine-tune: a third of the default
-    /// iterations of each stage). Paper: a paper-recipe checkpoint
+    /// keeps it if nothing beats it (a fine-tune: --warm-iters 7
+    /// --fine-iters 5 unless given, under a third of the default search's
+    /// time). Paper: a paper-recipe checkpoint
     /// (every variable with the same name and shape; the rest start
     /// fresh; another plant's also needs --other-layout). Mappo: use --warm.
     #[arg(long, value_name = "CKPT")]
@@ -221,12 +222,14 @@ fn refuse_others(chosen: Recipe, m: &ArgMatches) -> Result<(), clap::Error> {
 #[derive(Args, Debug, Clone)]
 #[command(next_help_heading = "Search recipe (--recipe search, the default)")]
 pub struct SearchArgs {
-    /// Iterations over the linear weights (the warm start).
-    #[arg(long, default_value_t = SearchRecipe::default().warm_iters, value_parser = common::count_arg)]
-    pub warm_iters: usize,
-    /// Iterations over the linear weights and the residual networks.
-    #[arg(long, default_value_t = SearchRecipe::default().fine_iters, value_parser = common::count_arg)]
-    pub fine_iters: usize,
+    /// Iterations over the linear weights (the warm start) [default: 30;
+    /// with --init, a fine-tune: 7].
+    #[arg(long, value_parser = common::count_arg)]
+    pub warm_iters: Option<usize>,
+    /// Iterations over the linear weights and the residual networks
+    /// [default: 20; with --init, a fine-tune: 5].
+    #[arg(long, value_parser = common::count_arg)]
+    pub fine_iters: Option<usize>,
     /// Candidates per iteration.
     #[arg(long, default_value_t = SearchRecipe::default().population, value_parser = common::positive_count_arg)]
     pub population: usize,
@@ -263,14 +266,27 @@ pub struct SearchArgs {
     pub family: Option<String>,
 }
 
+/// The search's iterations (warm, fine) from `--init` when none are given:
+/// a fine-tune of the default budget, 25 % of its episodes with the
+/// selection and report, and under a third of its time (its episodes are
+/// the slower ones of a good dispatcher from the start; `docs/results.md`,
+/// "One dispatcher for any plant").
+pub const FINE_TUNE_ITERS: (usize, usize) = (7, 5);
+
 impl SearchArgs {
     /// The search recipe of these flags and the shared ones of `a`.
     pub fn recipe(&self, a: &TrainArgs) -> SearchRecipe {
         let d = SearchRecipe::default();
+        // A fine-tune starts near its result: under a third of the full
+        // search's time, fixed costs (selection, report) included.
+        let (warm, fine) = match a.init {
+            Some(_) => FINE_TUNE_ITERS,
+            None => (d.warm_iters, d.fine_iters),
+        };
         SearchRecipe {
             hidden: self.scorer_hidden,
-            warm_iters: self.warm_iters,
-            fine_iters: self.fine_iters,
+            warm_iters: self.warm_iters.unwrap_or(warm),
+            fine_iters: self.fine_iters.unwrap_or(fine),
             population: self.population,
             elite: self.elite,
             train_seeds: self.train_seeds,
@@ -659,6 +675,33 @@ mod tests {
             .try_get_matches_from(line.split(' ').skip(1))
             .unwrap();
         TrainArgs::from_arg_matches(&m).unwrap()
+    }
+
+    #[test]
+    fn init_is_a_fine_tune_unless_the_iterations_are_given() {
+        let recipe = |line: &str| {
+            let a = parsed(line);
+            let RecipeArgs::Search(s) = &a.recipe else {
+                panic!("{line}")
+            };
+            let r = s.recipe(&a);
+            (r.warm_iters, r.fine_iters)
+        };
+        let d = SearchRecipe::default();
+        assert_eq!(recipe("mhs-des train"), (d.warm_iters, d.fine_iters));
+        assert_eq!(recipe("mhs-des train --init general"), FINE_TUNE_ITERS);
+        assert_eq!(
+            recipe("mhs-des train --init general --warm-iters 3"),
+            (3, FINE_TUNE_ITERS.1)
+        );
+        // A fine-tune's checkpoint says how to make it again, in the fewest flags.
+        let ft = SearchRecipe {
+            init: Some("general".into()),
+            warm_iters: FINE_TUNE_ITERS.0,
+            fine_iters: FINE_TUNE_ITERS.1,
+            ..d
+        };
+        assert_eq!(command_line(&ft), "mhs-des train --init general");
     }
 
     #[test]

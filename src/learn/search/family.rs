@@ -2,13 +2,18 @@
 //! set of plant-agnostic actors for every plant, a *generalist*.
 //!
 //! The actors are the search recipe's rule-shaped ones with nothing
-//! plant-sized in them: one incoming bias (a constant shift of every
-//! storage's score, so no effect on the argmin) and one junction threshold
-//! shared by all junctions, i.e. the weights of a plant with one storage
-//! and one junction ([`ScorerShape::general`]), broadcast to any plant
-//! ([`ScorerWeights::broadcast`]). What they read is plant-agnostic already (In, Out,
-//! travel, the loop's In, another loop, pallets per loop; the junction's
-//! two loops), so one checkpoint dispatches any plant.
+//! plant-sized in them: the weights of a plant with one storage and one
+//! junction ([`ScorerShape::general`]), plus weights on each storage's and
+//! each junction's static facts ([`crate::env::features::STORAGE_FACTS`],
+//! [`crate::env::features::JUNCTION_FACTS`]: how far a storage is from the
+//! outgoing and incoming points and how long its loop is, against the
+//! plant's mean; how many more pallets a junction's own loop would hold
+//! than the other's). [`ScorerWeights::broadcast`] fits them to any plant:
+//! the facts' weighted sums become the storage biases and junction
+//! thresholds a per-plant search would learn one by one. What the actors
+//! read at a decision is plant-agnostic already (In, Out, travel, the
+//! loop's In, another loop, pallets per loop; the junction's two loops),
+//! so one checkpoint dispatches any plant.
 //!
 //! A candidate's score is its mean paired gain, in %, over each plant's
 //! best tuned heuristic (the better of tuned High and tuned Medium on the

@@ -214,7 +214,9 @@ pub(crate) fn mean(xs: &[u64]) -> f64 {
 /// The warm stage's box (flat order): the linear part as `headroom`'s
 /// search box (shared incoming weights in [-3, 3], per-storage biases in
 /// [-1, 1], thresholds in [-20, 20] pallets, junction weights in [-2, 2]);
-/// the residual pinned at zero.
+/// a generalist's facts weights in [-2, 2] (storages: a bias of up to
+/// about one pallet of In per half of the mean) and [-20, 20] (junctions:
+/// pallets per ten of the facts); the residual pinned at zero.
 pub(crate) fn warm_box(shape: ScorerShape) -> (Vec<f64>, Vec<f64>) {
     let mut half = Vec::new();
     for (name, s) in shape.tensors() {
@@ -223,6 +225,8 @@ pub(crate) fn warm_box(shape: ScorerShape) -> (Vec<f64>, Vec<f64>) {
             "incoming.bias" => 1.0,
             "junction.linear" => 2.0,
             "junction.theta" => 20.0,
+            "incoming.facts" => 2.0,
+            "junction.facts" => 20.0,
             _ => 0.0,
         };
         half.extend(std::iter::repeat_n(h, s.iter().product()));
@@ -231,7 +235,8 @@ pub(crate) fn warm_box(shape: ScorerShape) -> (Vec<f64>, Vec<f64>) {
 }
 
 /// The fine stage's box around `warm`: the linear part `fine_width` of the
-/// warm box's width on either side (inside the warm box), the residual's
+/// warm box's width on either side (inside the warm box, or the warm box
+/// widened to `warm` where it lies outside), the residual's
 /// output weights in `[-residual_width, residual_width]` and its first layer
 /// twice as wide.
 pub(crate) fn fine_box(
@@ -254,8 +259,12 @@ pub(crate) fn fine_box(
                 };
                 (-r, r)
             } else {
+                // Inside the warm box, widened to hold the start: a
+                // checkpoint (a generalist's threshold moved by its facts)
+                // may start outside it.
                 let q = (whi[d] - wlo[d]) * fine_width;
-                ((warm[d] - q).max(wlo[d]), (warm[d] + q).min(whi[d]))
+                let (l, h) = (wlo[d].min(warm[d]), whi[d].max(warm[d]));
+                ((warm[d] - q).max(l), (warm[d] + q).min(h))
             };
             lo.push(l);
             hi.push(h);
@@ -716,6 +725,12 @@ mod tests {
                 assert!(lo[d] >= wlo[d] && hi[d] <= whi[d], "{d}");
             }
         }
+        // A start outside the warm box (a threshold moved by a
+        // generalist's facts) is inside its fine box.
+        let mut out = whi.clone();
+        out[0] += 7.0;
+        let (lo, hi) = fine_box(shape, &out, 0.125, 0.5);
+        assert!(lo[0] <= out[0] && out[0] <= hi[0] && lo[0] < hi[0]);
         // The residual is pinned in the warm box and free in the fine one.
         assert!(whi.iter().zip(&wlo).filter(|(h, l)| h > l).count() < warm.len());
         assert!(hi.iter().zip(&lo).all(|(h, l)| h >= l));

@@ -113,9 +113,11 @@ pub struct ScorerMeta {
     /// what-if variants of its layout, by name).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub skeleton: Option<Skeleton>,
-    /// A generalist's training plants (`train --family`): its weights have
-    /// one storage bias and one junction threshold for every plant
-    /// ([`crate::learn::search::family`]), and it serves any plant.
+    /// A generalist's training plants (`train --family`): nothing
+    /// plant-sized in its weights (each storage's bias and each junction's
+    /// threshold come from the plant's static facts, or, in files written
+    /// before them, one of each for all; [`crate::learn::search::family`]),
+    /// and it serves any plant.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub family: Option<Vec<String>>,
 }
