@@ -284,7 +284,11 @@ fn a_flag_of_the_other_recipe_is_a_usage_error_and_help_groups_them() {
     let (Some(search), Some(paper)) = (search, paper) else {
         panic!("{text}")
     };
-    let (warm, episodes) = (text.find("--warm-iters"), text.find("--episodes"));
+    // Where each flag is listed (other flags' help may name it earlier).
+    let (warm, episodes) = (
+        text.find("--warm-iters <WARM_ITERS>"),
+        text.find("--episodes <EPISODES>"),
+    );
     assert!(warm.is_some_and(|w| search < w && w < paper), "{text}");
     assert!(episodes.is_some_and(|e| paper < e), "{text}");
 }
