@@ -115,9 +115,11 @@ pub const STORAGE_FACTS: [&str; 3] = ["out_travel_rel", "in_travel_rel", "loop_l
 
 /// Static facts of a junction, in tens of pallets, what a generalist reads
 /// in place of the per-junction thresholds: how many more pallets its own
-/// loop holds than the other at the same density along all loops, and
-/// how many more it would hold if each storage drew the same share.
-pub const JUNCTION_FACTS: [&str; 2] = ["fair_share_diff_10", "storage_share_diff_10"];
+/// loop holds than the other at the same density along all loops, and how
+/// many more it would hold if the pallets went where empties are asked for
+/// (half by the incoming points, which load putaways, half by the
+/// storages, which load retrievals: each loop's share of both).
+pub const JUNCTION_FACTS: [&str; 2] = ["fair_share_diff_10", "demand_share_diff_10"];
 
 /// Storage facts.
 pub const NS: usize = STORAGE_FACTS.len();
@@ -185,18 +187,28 @@ pub fn storage_facts(p: &Plant) -> Vec<Vec<f64>> {
 pub fn junction_facts(p: &Plant) -> Vec<Vec<f64>> {
     let total: f64 = p.loops.iter().map(|l| l.length).sum();
     let storages = p.storages.len().max(1) as f64;
+    let incoming = p.incoming.len().max(1) as f64;
     let pallets = f64::from(p.pallets);
+    let points_on = |l: usize| {
+        let on = p
+            .incoming
+            .iter()
+            .filter(|&&q| p.points[q].loop_id.index() == l);
+        on.count() as f64
+    };
+    let demand = |l: usize| {
+        0.5 * points_on(l) / incoming + 0.5 * p.loops[l].storages.len() as f64 / storages
+    };
     p.junctions
         .iter()
         .map(|j| {
-            let (own, other) = (&p.loops[j.loop_id.index()], &p.loops[j.other_loop.index()]);
+            let (a, b) = (j.loop_id.index(), j.other_loop.index());
             let fair = if total > 0.0 {
-                pallets * (own.length - other.length) / total
+                pallets * (p.loops[a].length - p.loops[b].length) / total
             } else {
                 0.0
             };
-            let share =
-                pallets * (own.storages.len() as f64 - other.storages.len() as f64) / storages;
+            let share = pallets * (demand(a) - demand(b));
             vec![fair / 10.0, share / 10.0]
         })
         .collect()
