@@ -26,6 +26,7 @@
 //! plant-sized (a critic is used in training only).
 
 use crate::decision::{AgentClass, Pending, View};
+use crate::model::ids::PointId;
 use crate::model::plant::{Plant, Tick};
 use crate::sim::engine::Sim;
 
@@ -134,24 +135,12 @@ fn relative(xs: Vec<f64>) -> Vec<f64> {
         .collect()
 }
 
-/// The mean static travel ticks from each of `from` to `to` (pairs with no
-/// path left out).
-fn mean_travel(
-    p: &Plant,
-    from: crate::model::ids::PointId,
-    to: &[crate::model::ids::PointId],
-    reverse: bool,
-) -> f64 {
-    let node = |q: crate::model::ids::PointId| p.points[q].node;
-    let ds: Vec<f64> = to
-        .iter()
-        .map(|&q| {
-            if reverse {
-                p.distance(node(q), node(from))
-            } else {
-                p.distance(node(from), node(q))
-            }
-        })
+/// The mean static travel ticks over the `(from, to)` point pairs (pairs
+/// with no path left out).
+fn mean_travel(p: &Plant, pairs: impl Iterator<Item = (PointId, PointId)>) -> f64 {
+    let node = |q: PointId| p.points[q].node;
+    let ds: Vec<f64> = pairs
+        .map(|(a, b)| p.distance(node(a), node(b)))
         .filter(|&d| d != Tick::MAX)
         .map(|d| d as f64)
         .collect();
@@ -160,18 +149,10 @@ fn mean_travel(
 
 /// [`STORAGE_FACTS`] of every storage of `p`, in action order.
 pub fn storage_facts(p: &Plant) -> Vec<Vec<f64>> {
-    let out = relative(
-        p.storages
-            .iter()
-            .map(|&s| mean_travel(p, s, &p.outgoing, false))
-            .collect(),
-    );
-    let inn = relative(
-        p.storages
-            .iter()
-            .map(|&s| mean_travel(p, s, &p.incoming, true))
-            .collect(),
-    );
+    let to_out = |&s: &PointId| mean_travel(p, p.outgoing.iter().map(|&o| (s, o)));
+    let from_in = |&s: &PointId| mean_travel(p, p.incoming.iter().map(|&i| (i, s)));
+    let out = relative(p.storages.iter().map(to_out).collect());
+    let inn = relative(p.storages.iter().map(from_in).collect());
     let len = relative(
         p.storage_loop
             .iter()

@@ -29,10 +29,11 @@ def _run_task(layout_json: str, task_json: str) -> list[int]:
     return core.run_task(layout_json, task_json)
 
 
-def _flag_words(flags: dict[str, Any]) -> list[str]:
+def flag_words(flags: dict[str, Any]) -> list[str]:
     """``{"warm_iters": 2, "quiet": True, "family": ["a", "b"]}`` as the
-    CLI's words: ``--warm-iters 2 --quiet --family a,b``; ``False`` and
-    ``None`` leave a flag out."""
+    CLI's words: ``--warm-iters 2 --quiet --family a,b`` (what `train`
+    passes, for running the same training with ``mhs-des train``);
+    ``False`` and ``None`` leave a flag out."""
     words: list[str] = []
     for key, value in flags.items():
         flag = "--" + key.replace("_", "-")
@@ -129,7 +130,7 @@ def train(
     words = _target_words(layout_or_family)
     if out is not None:
         words += ["--out", os.fspath(out)]
-    words += _flag_words(flags)
+    words += flag_words(flags)
     training = _core.Training(words, seeds_per_task)
     started = not ray.is_initialized()
     if started:
@@ -153,12 +154,6 @@ def train(
         if started:
             ray.shutdown()
     return json.loads(training.finish())
-
-
-def flag_words(flags: dict[str, Any]) -> list[str]:
-    """The CLI words `train` passes for ``flags`` (for a script that runs
-    the same training with ``mhs-des train``)."""
-    return _flag_words(flags)
 
 
 __all__: Iterable[str] = ["train", "flag_words"]
