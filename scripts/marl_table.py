@@ -4,6 +4,8 @@ scripts/marl_experiments.sh writes (one per checkpoint and evaluation mode).
 
     scripts/marl_table.py [OUTDIR]     (default: out/marl; out/paper for the
                                         paper plant's run)
+    scripts/marl_table.py OUTDIR --mappo   (scripts/mappo_paper.sh's run: the
+                                            paper's rows on the MAPPO recipe)
 """
 import json
 import os
@@ -13,7 +15,8 @@ args = [a for a in sys.argv[1:] if not a.startswith("--")]
 out = args[0] if args else "out/marl"
 # --paper: add the paper's median of the same row (its Table "Numerical
 # statistics of box-plots"), for the paper plant's run.
-with_paper = "--paper" in sys.argv
+mappo = "--mappo" in sys.argv
+with_paper = "--paper" in sys.argv or mappo
 
 PAPER = {
     "Random": 4349, "Low": 4150, "Medium": 4180, "High": 4552,
@@ -53,6 +56,26 @@ ROWS = [
     ("MARL, per-storage shared actor, from scratch, 1200 episodes (ours)", "ps_scratch", "high"),
     ("Hybrid, per-storage shared actor + junction actors, High + imitation, 600 episodes (ours)", "ps_hybrid_imitation", "high"),
 ]
+# scripts/mappo_paper.sh's rows: the paper's configurations on the MAPPO
+# recipe (the paper's medians by the same row of its table).
+MAPPO_ROWS = [
+    ("MARL (from scratch)", "mappo_scratch", "random", "marl_scratch"),
+    ("MARL + Low", "mappo_low", "low", "marl_low"),
+    ("MARL + Medium", "mappo_medium", "medium", "marl_medium"),
+    ("MARL + High", "mappo_high", "high", "marl_high"),
+    ("Hybrid MARL + High, joint critic", "mappo_hybrid_joint", "high", "hybrid_high_joint"),
+    ("Hybrid MARL + High, separate critic", "mappo_hybrid_separate", "high", "hybrid_high_separate"),
+    ("Hybrid MARL + MARL*, separate critic", "mappo_hybrid_star", "high", "hybrid_star_separate"),
+    ("MARL + Low, started as Low (ours)", "mappo_low_warm", "low", None),
+    ("MARL + High, started as High (ours)", "mappo_high_warm", "high", None),
+    ("Hybrid MARL + High, separate critic, started as High (ours)", "mappo_hybrid_separate_warm", "high", None),
+]
+if mappo:
+    ROWS = [(label, name, base) for label, name, base, _ in MAPPO_ROWS]
+    for _, name, _, paper_name in MAPPO_ROWS:
+        for mode in ("na", "assisted"):
+            if (paper_name, mode) in PAPER:
+                PAPER[(name, mode)] = PAPER[(paper_name, mode)]
 MODES = [("assisted", "Assisted"), ("na", "NA"), ("na-sampled", "NA, sampled")]
 
 

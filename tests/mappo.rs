@@ -109,7 +109,7 @@ fn a_resumed_mappo_run_is_the_uninterrupted_one() {
 fn a_mappo_checkpoint_round_trips_and_refuses_damage() {
     let p = plant("ring4.ron");
     let o = run(&p, &tiny(), 2);
-    let m = MappoModel::from_outcome(&p, &tiny(), &o, Vec::new()).unwrap();
+    let m = o.checkpoint(&p, &tiny(), Vec::new()).unwrap();
     let bytes = m.to_bytes().unwrap();
     let back = MappoModel::from_bytes(&bytes, "x").unwrap();
     assert_eq!(back.actors, m.actors);
@@ -227,7 +227,7 @@ fn the_mappo_recipe_from_the_command_line() {
 fn the_untrained_actors_are_the_tuned_heuristic() {
     use mhs_des::decision::AgentClass;
     use mhs_des::learn::mappo::nets::FastActors;
-    use mhs_des::learn::mappo::rollout::evaluate;
+    use mhs_des::learn::mappo::rollout::{evaluate, Play};
     use mhs_des::policy::Heuristic;
     use mhs_des::registry::PolicySpec;
     for (layout, word) in [("ring4.ron", "medium"), ("family_ring3a.ron", "high")] {
@@ -239,7 +239,15 @@ fn the_untrained_actors_are_the_tuned_heuristic() {
         let h = Heuristic::parse(word, &*p).unwrap();
         let seeds: Vec<u64> = (0..4).collect();
         let warm = mhs_des::learn::mappo::Warm::Heuristic(h);
-        let got = evaluate(&p, &fast, &warm, false, &seeds, &|| {}).unwrap();
+        let got = evaluate(
+            &p,
+            &fast,
+            &Play::plain(warm.clone()),
+            (false, false),
+            &seeds,
+            &|| {},
+        )
+        .unwrap();
         let want: Vec<u64> = seeds
             .iter()
             .map(|&s| {
@@ -269,7 +277,15 @@ fn the_untrained_actors_are_the_tuned_heuristic() {
     let fast = Arc::new(FastActors::new(&actors).unwrap());
     let warm = mhs_des::learn::mappo::Warm::Scorer(m.weights.clone());
     let seeds: Vec<u64> = (0..4).collect();
-    let got = evaluate(&p, &fast, &warm, false, &seeds, &|| {}).unwrap();
+    let got = evaluate(
+        &p,
+        &fast,
+        &Play::plain(warm.clone()),
+        (false, false),
+        &seeds,
+        &|| {},
+    )
+    .unwrap();
     let want: Vec<u64> = seeds
         .iter()
         .map(|&s| {
@@ -314,7 +330,12 @@ fn the_env_features_and_state_are_what_the_mappo_actors_and_critic_read() {
                 }
             } else {
                 assert_eq!(env.obs_len(a), NJ);
-                feats.junction_row(&v, local, i % 2 == 0, &mut rows[..FJ]);
+                feats.junction_row(
+                    &v,
+                    local,
+                    if i % 2 == 0 { 1.0 } else { -1.0 },
+                    &mut rows[..FJ],
+                );
                 assert_eq!(rows[..NJ], obs[..NJ]);
             }
             env.sim().observe(a, &mut paper);
@@ -331,4 +352,76 @@ fn the_env_features_and_state_are_what_the_mappo_actors_and_critic_read() {
         env.state(&mut state);
         assert_eq!(global, state);
     }
+}
+
+/// With `--ppo-facts` every row carries the plant's static facts before
+/// its last column (the storage's for reachable storages, the junction's
+/// own), the rest of the row as without them; the run's checkpoint is
+/// wider, says so, round-trips and serves.
+#[test]
+fn the_facts_ride_in_the_rows_and_the_checkpoint_says_so() {
+    use mhs_des::env::features::{junction_facts, storage_facts, NI, NJ, NQ, NS};
+    use mhs_des::env::{Env, Observation};
+    use mhs_des::learn::mappo::features::{Features, FI, FJ};
+    let p = plant("ring4.ron");
+    let (sf, jf) = (storage_facts(&p), junction_facts(&p));
+    let mut with = Features::with_facts(&p, true);
+    let mut without = Features::new(&p);
+    assert_eq!((with.fi(), with.fj()), (FI + NS, FJ + NQ));
+    let ns = with.storages();
+    let mut env = Env::with_observation(p.clone(), 3, Observation::Features);
+    let (mut a, mut b) = (vec![0.0; ns * with.fi()], vec![0.0; ns * FI]);
+    let mut checked = [0, 0];
+    while let Some(pd) = env.pending() {
+        let local = pd.local as usize;
+        let v = env.view();
+        if (pd.agent as usize) < p.incoming.len() {
+            with.incoming_rows(&v, local, 1, &mut a);
+            without.incoming_rows(&v, local, 1, &mut b);
+            for k in 0..ns {
+                let (ra, rb) = (
+                    &a[k * with.fi()..(k + 1) * with.fi()],
+                    &b[k * FI..(k + 1) * FI],
+                );
+                assert_eq!(ra[..NI], rb[..NI]);
+                assert_eq!(ra[with.fi() - 1], rb[FI - 1]);
+                if with.mask(local)[k] {
+                    let want: Vec<f32> = sf[k].iter().map(|&x| x as f32).collect();
+                    assert_eq!(ra[NI..NI + NS], want[..]);
+                }
+            }
+            checked[0] += 1;
+        } else {
+            with.junction_row(&v, local, -1.0, &mut a[..with.fj()]);
+            without.junction_row(&v, local, -1.0, &mut b[..FJ]);
+            assert_eq!(a[..NJ], b[..NJ]);
+            let want: Vec<f32> = jf[local].iter().map(|&x| x as f32).collect();
+            assert_eq!(a[NJ..NJ + NQ], want[..]);
+            assert_eq!(a[with.fj() - 1], -1.0);
+            checked[1] += 1;
+        }
+        env.step(0).unwrap();
+    }
+    assert!(checked[0] > 50 && checked[1] > 50, "{checked:?}");
+    let cfg = MappoConfig {
+        facts: true,
+        ..tiny()
+    };
+    let o = run(&p, &cfg, 2);
+    let m = o.checkpoint(&p, &cfg, Vec::new()).unwrap();
+    assert!(m.meta.sizes.facts);
+    assert!(m
+        .meta
+        .incoming_features
+        .contains(&"out_travel_rel".to_string()));
+    let back = MappoModel::from_bytes(&m.to_bytes().unwrap(), "x").unwrap();
+    assert_eq!(back.actors, m.actors);
+    let mut inc = back
+        .policy(&p, mhs_des::decision::AgentClass::Incoming)
+        .unwrap();
+    let mut jun = back
+        .policy(&p, mhs_des::decision::AgentClass::Junction)
+        .unwrap();
+    let k = mhs_des::sim::episode::run_episode(&p, 0, &mut *inc, &mut *jun);
+    assert!(k.throughput > 0);
 }

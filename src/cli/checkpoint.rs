@@ -131,7 +131,12 @@ fn mappo_networks(
         (
             "critic",
             format!(
-                "centralised, {}-{h}-{h}-1 (tanh) on the global state (training only)",
+                "centralised, {}, {}-{h}-{h}-1 (tanh) on the global state (training only)",
+                if z.separate_critic {
+                    "one per class"
+                } else {
+                    "one for both classes"
+                },
                 z.global,
                 h = z.critic_hidden
             ),
@@ -175,7 +180,7 @@ pub fn mappo_info_text(origin: &str, m: &MappoModel) -> String {
     row(
         "recipe",
         format!(
-            "{} (multi-agent PPO warm-started as the tuned heuristic; docs/training.md)",
+            "{} (multi-agent PPO on the plant's events; docs/training.md)",
             meta.recipe
         ),
     );
@@ -195,7 +200,31 @@ pub fn mappo_info_text(origin: &str, m: &MappoModel) -> String {
     row("reads", meta.observation.clone());
     row(
         "warm start",
-        format!("tuned {} ({:?})", meta.warm_word, meta.warm),
+        match &meta.warm {
+            crate::learn::mappo::Warm::None => "none (from scratch: near-uniform actors)".into(),
+            w => format!("tuned {} ({w:?})", meta.warm_word),
+        },
+    );
+    let c = &meta.config;
+    row(
+        "learns",
+        match c.learn {
+            crate::learn::mappo::Learn::Both => "incoming agents and junctions".into(),
+            crate::learn::mappo::Learn::Incoming => {
+                "incoming agents (junctions follow the junction rule)".to_string()
+            }
+        },
+    );
+    row(
+        "assistant",
+        if c.assist == "none" {
+            "none".to_string()
+        } else {
+            format!(
+                "{} on each learning agent's odd decisions in training (`eval --assist` evaluates with it)",
+                c.assist
+            )
+        },
     );
     row("served", format!("{:?}", meta.serve).to_ascii_lowercase());
     let v = serde_json::to_string(&meta.config)

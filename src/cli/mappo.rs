@@ -138,7 +138,7 @@ pub fn mappo_cmd(
         e => e.into(),
     })?;
     pb.finish_and_clear();
-    let mut model = MappoModel::from_outcome(plant, cfg, &o, report)?;
+    let mut model = o.checkpoint(plant, cfg, report)?;
     let st = &o.state;
     model.origin = out.display().to_string();
     model.save(out)?;

@@ -148,19 +148,25 @@ impl Trained for ScorerModel {
 }
 
 /// The MAPPO recipe's actors act as their checkpoint says (greedy or
-/// sampled, with the warm heuristic they read), on their own plant (the
-/// options do not apply).
+/// sampled, with the warm heuristic they read), on their own plant;
+/// `--assist` interleaves their training assistant (the paper's assisted
+/// evaluation; nothing changes for a run that had none).
 impl Trained for MappoModel {
     fn name(&self) -> String {
         MappoModel::name(self)
     }
 
-    fn with(&self, _: Options) -> Arc<dyn Trained> {
-        Arc::new(self.clone())
+    fn with(&self, opts: Options) -> Arc<dyn Trained> {
+        let mut m = self.clone();
+        m.assisted = opts.assist;
+        Arc::new(m)
     }
 
     fn options(&self) -> Options {
-        Options::default()
+        Options {
+            assist: self.assisted,
+            ..Options::default()
+        }
     }
 
     fn transfer_note(&self, _: &Plant) -> Option<String> {
@@ -168,7 +174,7 @@ impl Trained for MappoModel {
     }
 
     fn has_junction_actors(&self) -> bool {
-        true
+        MappoModel::has_junction_actors(self)
     }
 
     fn check_plant(&self, plant: &Plant) -> Result<(), RegistryError> {

@@ -438,9 +438,9 @@ pub struct MappoArgs {
     #[arg(long, default_value_t = MappoConfig::default().episodes_per_update, value_parser = common::positive_count_arg)]
     pub episodes_per_update: usize,
     /// What the actors start as: best (the better of tuned High and tuned
-    /// Medium on the selection seeds), high, medium, or a search-recipe
-    /// checkpoint of the plant (FILE.safetensors: does PPO add to the
-    /// search?).
+    /// Medium on the selection seeds), high, medium, low, none (from scratch:
+    /// the paper's actors), or a search-recipe checkpoint of the plant
+    /// (FILE.safetensors: does PPO add to the search?).
     #[arg(long, default_value_t = MappoConfig::default().warm)]
     pub warm: String,
     /// Time constant of the discount, in seconds of plant time.
@@ -486,6 +486,26 @@ pub struct MappoArgs {
     /// Held-out seeds of the closing report (from 0).
     #[arg(long, default_value_t = MappoConfig::default().test_seeds, value_parser = common::seeds_arg)]
     pub held_out_seeds: usize,
+    /// The paper's assisted training: an assistant on each learning agent's
+    /// odd decisions (none, random, low, medium, high, a heuristic file, or
+    /// a MAPPO checkpoint of the plant: MARL*). Its decisions shape the
+    /// returns but are not trained on; `eval --assist` evaluates with it.
+    #[arg(long, default_value_t = MappoConfig::default().assist)]
+    pub ppo_assist: String,
+    /// Which agents learn: both (the paper's hybrid) or incoming (the
+    /// junctions follow the junction rule: the paper's MARL + X).
+    #[arg(long, value_enum, default_value_t = MappoConfig::default().learn)]
+    pub ppo_learn: crate::learn::mappo::Learn,
+    /// One centralised critic for both classes (joint) or one per class
+    /// (separate).
+    #[arg(long, value_enum, default_value_t = MappoConfig::default().critic)]
+    pub ppo_critic: crate::learn::net::CriticDesign,
+    /// The actors also read the plant's static facts (a storage's travel to
+    /// and from the points and its loop's length, a junction's pallet
+    /// shares), which let one shared actor treat each storage and junction
+    /// apart.
+    #[arg(long)]
+    pub ppo_facts: bool,
 }
 
 impl MappoArgs {
@@ -513,6 +533,10 @@ impl MappoArgs {
             select_seeds: a.eval_seeds.unwrap_or(d.select_seeds),
             test_seeds: self.held_out_seeds,
             seed: a.seed,
+            assist: self.ppo_assist.clone(),
+            learn: self.ppo_learn,
+            critic: self.ppo_critic,
+            facts: self.ppo_facts,
             ..d
         }
     }

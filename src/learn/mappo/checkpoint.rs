@@ -8,9 +8,9 @@
 use super::features::{incoming_names, junction_names};
 use super::nets::{FastActors, Params, Sizes};
 use super::ppo::ValueNorm;
-use super::rollout::Actor;
-use super::train::{Candidate, CurveRow, Outcome};
-use super::{MappoConfig, Warm};
+use super::record::{Candidate, CurveRow};
+use super::rollout::{Actor, Assistant, Play};
+use super::{Learn, MappoConfig, Warm};
 use crate::decision::{AgentClass, DispatchPolicy};
 use crate::learn::checkpoint::{
     check_checksum, check_layout, checksum_of, corrupt_in, display_name, f32_safetensors,
@@ -126,6 +126,9 @@ pub struct MappoModel {
     pub actors: Params,
     /// The critic's weights.
     pub critic: Params,
+    /// Served with its training assistant on each agent's odd decisions
+    /// (the paper's assisted evaluation; `eval --assist`).
+    pub assisted: bool,
     fast: Arc<FastActors>,
 }
 
@@ -167,8 +170,8 @@ impl MappoModel {
                 structure_hash: format!("{:016x}", structure_hash(plant)),
                 skeleton: Some(Skeleton::of(plant)),
                 sizes,
-                incoming_features: incoming_names(),
-                junction_features: junction_names(),
+                incoming_features: incoming_names(sizes.facts),
+                junction_features: junction_names(sizes.facts),
                 observation: OBSERVATION.into(),
                 warm,
                 warm_word,
@@ -180,43 +183,9 @@ impl MappoModel {
             },
             actors,
             critic,
+            assisted: false,
             fast,
         })
-    }
-
-    /// The checkpoint of a finished run `o` of `config` on `plant`: its
-    /// kept actors, served as they were selected, with `held_out`, the
-    /// closing report.
-    pub fn from_outcome(
-        plant: &Plant,
-        config: &MappoConfig,
-        o: &Outcome,
-        held_out: Vec<Comparison>,
-    ) -> Result<MappoModel> {
-        let st = &o.state;
-        let record = MappoRecord {
-            kept: st.kept.clone(),
-            candidates: st.candidates.clone(),
-            held_out,
-            episodes: st.episodes,
-            value_norm: st.value_norm,
-            curve: st.curve.clone(),
-        };
-        let serve = if st.kept.sampled {
-            Serve::Sampled
-        } else {
-            Serve::Greedy
-        };
-        MappoModel::new(
-            plant,
-            o.sizes,
-            st.kept_actors.clone(),
-            st.critic.clone(),
-            (o.warm.clone(), st.warm_word.clone()),
-            serve,
-            config.clone(),
-            record,
-        )
     }
 
     fn raw(&self) -> Vec<RawTensor> {
@@ -282,6 +251,7 @@ impl MappoModel {
             meta,
             actors,
             critic,
+            assisted: false,
             fast,
         })
     }
@@ -293,15 +263,52 @@ impl MappoModel {
         check_layout(&self.origin, m.made_for(), plant)
     }
 
+    /// How its actors play on `plant`: the warm start they read, the
+    /// classes that learned, and (only if [`MappoModel::assisted`]) the
+    /// training assistant.
+    pub fn play(&self, plant: &Plant) -> Result<Play> {
+        let c = &self.meta.config;
+        Ok(Play {
+            warm: self.meta.warm.clone(),
+            learn: c.learn,
+            assist: if self.assisted {
+                assistant_of(&c.assist, plant)?
+            } else {
+                None
+            },
+        })
+    }
+
+    /// Its actors as an assistant of another run (MARL*), unassisted.
+    pub fn as_assistant(&self) -> Assistant {
+        Assistant::Actors {
+            nets: self.fast.clone(),
+            play: Box::new(Play {
+                warm: self.meta.warm.clone(),
+                learn: self.meta.config.learn,
+                assist: None,
+            }),
+            sampled: self.meta.serve == Serve::Sampled,
+        }
+    }
+
+    /// Whether its junction actors learned (else they are the junction
+    /// rule).
+    pub fn has_junction_actors(&self) -> bool {
+        self.meta.config.learn == Learn::Both
+    }
+
     /// The actors of `class` as a policy for `plant` (checked first),
     /// served as the checkpoint says.
     pub fn policy(&self, plant: &Plant, _class: AgentClass) -> Result<Box<dyn DispatchPolicy>> {
         self.check_plant(plant)?;
+        let play = self.play(plant)?;
         let a = Actor::new(
             plant,
             self.fast.clone(),
-            &self.meta.warm,
+            &play,
             self.meta.serve == Serve::Sampled,
+            self.assisted,
             None,
         )
         .map_err(|e| MarlError::Internal(e.to_string()))?;
@@ -312,4 +319,29 @@ impl MappoModel {
     pub fn name(&self) -> String {
         display_name("mappo", &self.origin)
     }
+}
+
+/// The assistant `word` names for `plant`: `none` (None), an incoming
+/// heuristic (`random`, `low`, `medium`, `high` with the plant's tuned
+/// constants, or a heuristic file; the junction rule assists at
+/// junctions), or a MAPPO checkpoint of the plant (its actors as it serves
+/// them: the paper's MARL*).
+pub fn assistant_of(word: &str, plant: &Plant) -> Result<Option<Assistant>> {
+    if word.eq_ignore_ascii_case("none") {
+        return Ok(None);
+    }
+    let path = Path::new(word);
+    let lower = word.to_ascii_lowercase();
+    if lower.ends_with(".safetensors") || (path.is_file() && !lower.ends_with(".ron")) {
+        let m = MappoModel::load(path)?;
+        m.check_plant(plant)?;
+        return Ok(Some(m.as_assistant()));
+    }
+    let h = crate::policy::Heuristic::parse(word, plant)?;
+    if h.class() != AgentClass::Incoming {
+        return Err(MarlError::Assistant {
+            word: word.to_string(),
+        });
+    }
+    Ok(Some(Assistant::Heuristic(h)))
 }

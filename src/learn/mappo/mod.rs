@@ -13,16 +13,25 @@
 //! - [`train`]: the loop, top to bottom (collect, update, evaluate, select,
 //!   report);
 //! - [`checkpoint`]: `mhs-des-mappo/1` files and their serving;
-//! - [`state`]: a run's state on disk after every update, for `--resume`.
+//! - [`state`]: a run's state on disk after every update, for `--resume`;
+//! - [`record`]: what a run records (candidates, the learning curve).
+//!
+//! The paper's configurations run on the same machinery: `assist` (a
+//! heuristic, or a first run's checkpoint for MARL*, on each learning
+//! agent's odd decisions), `learn` (the incoming agents alone, or both
+//! classes: the paper's hybrid), `critic` (joint or one per class) and the
+//! warm start `none` (from scratch).
 
 pub mod checkpoint;
 pub mod features;
 pub mod nets;
 pub mod ppo;
+pub mod record;
 pub mod rollout;
 pub mod state;
 pub mod train;
 
+use crate::learn::net::CriticDesign;
 use serde::{Deserialize, Serialize};
 
 /// Why the MAPPO recipe failed.
@@ -53,6 +62,9 @@ pub enum MappoError {
 /// sign columns of [`features`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum Warm {
+    /// Nothing (`--warm none`, the paper's from-scratch actors): the pick
+    /// and sign columns are zero, so the untrained actors are near-uniform.
+    None,
     /// A tuned heuristic at the incoming points, the junction rule at the
     /// junctions.
     Heuristic(crate::policy::Heuristic),
@@ -70,9 +82,10 @@ pub struct MappoConfig {
     pub updates: usize,
     /// Episodes collected (in parallel) per update.
     pub episodes_per_update: usize,
-    /// The warm start: `high`, `medium` (the plant's tuned constants),
+    /// The warm start: `high`, `medium`, `low` (the plant's tuned constants),
     /// `best` (whichever of the two scores higher on the selection seeds),
-    /// or a search-recipe checkpoint's file (its rule-shaped actors).
+    /// `none` (from scratch), or a search-recipe checkpoint's file (its
+    /// rule-shaped actors).
     pub warm: String,
     /// Time constant of the discount, in seconds of plant time.
     pub horizon_s: f64,
@@ -110,6 +123,64 @@ pub struct MappoConfig {
     pub test_seeds: usize,
     /// Run seed (initial weights, shuffling; training seeds follow from it).
     pub seed: u64,
+    /// The assistant on each learning agent's odd decisions in training:
+    /// `none`, `random`, `low`, `medium`, `high` (the plant's tuned
+    /// constants; the junction rule at junctions), or a MAPPO checkpoint of
+    /// the plant (MARL*). Its decisions shape the returns but are not
+    /// trained on (the PPO loss takes the actors' own samples only).
+    #[serde(default = "no_assist", skip_serializing_if = "is_no_assist")]
+    pub assist: String,
+    /// Which classes learn (the other follows its rule).
+    #[serde(default, skip_serializing_if = "is_default")]
+    pub learn: Learn,
+    /// One critic for both classes or one per class.
+    #[serde(default = "joint", skip_serializing_if = "is_joint")]
+    pub critic: CriticDesign,
+    /// The actors' rows carry the plant's static facts (a storage's travel
+    /// to and from the points and its loop's length, a junction's pallet
+    /// shares; `env::features`), so one shared actor can treat storages and
+    /// junctions apart where the search recipe learns a constant for each.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub facts: bool,
+}
+
+fn no_assist() -> String {
+    "none".into()
+}
+
+fn is_no_assist(s: &String) -> bool {
+    s == "none"
+}
+
+fn joint() -> CriticDesign {
+    CriticDesign::Joint
+}
+
+fn is_joint(c: &CriticDesign) -> bool {
+    *c == CriticDesign::Joint
+}
+
+fn is_default<T: Default + PartialEq>(x: &T) -> bool {
+    *x == T::default()
+}
+
+/// Which agents' actors learn.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Learn {
+    /// Incoming agents and junctions (the paper's hybrid).
+    #[default]
+    Both,
+    /// Incoming agents only; junctions follow the junction rule (the
+    /// paper's MARL + X).
+    Incoming,
+}
+
+impl Learn {
+    /// Whether `class`'s actor decides (else its rule does).
+    pub fn learns(self, class: crate::decision::AgentClass) -> bool {
+        self == Learn::Both || class == crate::decision::AgentClass::Incoming
+    }
 }
 
 impl Default for MappoConfig {
@@ -136,6 +207,10 @@ impl Default for MappoConfig {
             select_seeds: 20,
             test_seeds: 150,
             seed: 0,
+            assist: no_assist(),
+            learn: Learn::Both,
+            critic: CriticDesign::Joint,
+            facts: false,
         }
     }
 }

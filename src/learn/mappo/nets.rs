@@ -16,7 +16,7 @@
 //! stores and rollouts read through [`FastActors`]) and, while training, in
 //! candle [`Var`]s built from them ([`Trainable`]).
 
-use super::features::{FI, FJ};
+use super::features::{widths, FI, FJ};
 use super::MappoError;
 use crate::decision::AgentClass;
 use crate::rng::Stream;
@@ -39,6 +39,14 @@ pub struct Sizes {
     /// Storages of the plant the `beta` start was set for (only the start
     /// depends on it).
     pub storages: usize,
+    /// One critic per class (`critic.incoming.*`, `critic.junction.*`)
+    /// instead of one for both (`critic.*`; absent in older files).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub separate_critic: bool,
+    /// The actors' rows carry the plant's static facts (`--ppo-facts`;
+    /// absent in older files).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub facts: bool,
 }
 
 /// Named tensors, sorted by name: `(shape, values)`.
@@ -59,8 +67,9 @@ impl Sizes {
             ("incoming.beta".to_string(), vec![1]),
             ("junction.beta".to_string(), vec![1]),
         ];
-        mlp_shapes("incoming", FI, self.actor_hidden, &mut v);
-        mlp_shapes("junction", FJ, self.actor_hidden, &mut v);
+        let (fi, fj) = widths(self.facts);
+        mlp_shapes("incoming", fi, self.actor_hidden, &mut v);
+        mlp_shapes("junction", fj, self.actor_hidden, &mut v);
         v.sort();
         v
     }
@@ -68,7 +77,9 @@ impl Sizes {
     /// Every critic tensor's name and shape.
     pub fn critic_shapes(&self) -> Vec<(String, Vec<usize>)> {
         let mut v = Vec::new();
-        mlp_shapes("critic", self.global, self.critic_hidden, &mut v);
+        for prefix in critic_prefixes(self.separate_critic) {
+            mlp_shapes(prefix, self.global, self.critic_hidden, &mut v);
+        }
         v.sort();
         v
     }
@@ -117,6 +128,8 @@ impl Sizes {
 #[derive(Debug, Clone, PartialEq)]
 struct FastMlp {
     hidden: usize,
+    /// Inputs.
+    input: usize,
     /// Per layer: transposed weights (`[in][out]`) and bias.
     layers: [(Vec<f32>, Vec<f32>); 3],
 }
@@ -124,12 +137,12 @@ struct FastMlp {
 impl FastMlp {
     fn from_params(p: &Params, prefix: &str) -> Result<FastMlp, MappoError> {
         let mut layers: [(Vec<f32>, Vec<f32>); 3] = Default::default();
-        let mut hidden = 0;
+        let (mut hidden, mut input) = (0, 0);
         for (l, slot) in layers.iter_mut().enumerate() {
             let (shape, w) = get(p, &format!("{prefix}.l{l}.weight"))?;
             let (o, i) = (shape[0], shape[1]);
             if l == 0 {
-                hidden = o;
+                (hidden, input) = (o, i);
             }
             let mut t = vec![0.0; i * o];
             for r in 0..o {
@@ -140,7 +153,11 @@ impl FastMlp {
             let (_, b) = get(p, &format!("{prefix}.l{l}.bias"))?;
             *slot = (t, b.clone());
         }
-        Ok(FastMlp { hidden, layers })
+        Ok(FastMlp {
+            hidden,
+            input,
+            layers,
+        })
     }
 
     /// The output for one input; `h` is scratch of `2 * hidden`.
@@ -200,26 +217,44 @@ impl FastActors {
         })
     }
 
+    /// Whether the rows carry the plant's static facts (wider than
+    /// [`FI`] and [`FJ`]).
+    pub fn facts(&self) -> bool {
+        self.incoming.input != FI || self.junction.input != FJ
+    }
+
     /// Scratch for [`FastActors::incoming_logits`] and
     /// [`FastActors::junction_logit`].
     pub fn scratch(&self) -> Vec<f32> {
         vec![0.0; 2 * self.incoming.hidden.max(self.junction.hidden)]
     }
 
-    /// The logit of every storage from its row in `rows` (`FI` each) into
+    /// The logit of every storage from its row in `rows` (`fi` each) into
     /// `out`, skipping those `mask` rules out.
     pub fn incoming_logits(&self, rows: &[f32], mask: &[bool], h: &mut [f32], out: &mut [f32]) {
         for (k, (o, &m)) in out.iter_mut().zip(mask).enumerate() {
             if m {
-                let row = &rows[k * FI..(k + 1) * FI];
-                *o = self.incoming_beta * row[FI - 1] + self.incoming.forward(row, h);
+                let fi = self.incoming.input;
+                let row = &rows[k * fi..(k + 1) * fi];
+                *o = self.incoming_beta * row[fi - 1] + self.incoming.forward(row, h);
             }
         }
     }
 
     /// The logit of crossing (against 0 for staying) from a junction row.
     pub fn junction_logit(&self, row: &[f32], h: &mut [f32]) -> f32 {
-        self.junction_beta * row[FJ - 1] + self.junction.forward(row, h)
+        let fj = self.junction.input;
+        self.junction_beta * row[fj - 1] + self.junction.forward(&row[..fj], h)
+    }
+}
+
+/// The critics' name prefixes: one for both classes, or incoming's and
+/// junctions' (in [`AgentClass`] order).
+fn critic_prefixes(separate: bool) -> &'static [&'static str] {
+    if separate {
+        &["critic.incoming", "critic.junction"]
+    } else {
+        &["critic"]
     }
 }
 
@@ -248,7 +283,8 @@ pub struct Trainable {
     pub vars: BTreeMap<String, Var>,
     incoming: CandleMlp,
     junction: CandleMlp,
-    critic: CandleMlp,
+    /// One, or one per class.
+    critics: Vec<CandleMlp>,
 }
 
 impl Trainable {
@@ -271,10 +307,15 @@ impl Trainable {
             }
             Ok(CandleMlp { layers })
         };
+        let separate = !critic.contains_key("critic.l0.weight");
+        let critics = critic_prefixes(separate)
+            .iter()
+            .map(|p| mlp(p))
+            .collect::<Result<Vec<_>, _>>()?;
         Ok(Trainable {
             incoming: mlp("incoming")?,
             junction: mlp("junction")?,
-            critic: mlp("critic")?,
+            critics,
             vars,
         })
     }
@@ -312,9 +353,11 @@ impl Trainable {
         }
     }
 
-    /// The critic's (normalised) values `[n]` of global states `[n, G]`.
-    pub fn values(&self, g: &Tensor) -> Result<Tensor, MappoError> {
-        Ok(self.critic.forward(g)?.squeeze(1)?)
+    /// `class`'s critic's (normalised) values `[n]` of global states
+    /// `[n, G]` (the one critic, when it is joint).
+    pub fn values(&self, class: AgentClass, g: &Tensor) -> Result<Tensor, MappoError> {
+        let k = usize::from(class == AgentClass::Junction).min(self.critics.len() - 1);
+        Ok(self.critics[k].forward(g)?.squeeze(1)?)
     }
 
     /// The variables whose names start with `prefix`, as plain params.

@@ -17,11 +17,15 @@
 //! normalised returns (a running mean and variance: MAPPO's value
 //! normalisation), an entropy bonus, Adam with eps 1e-5, the gradient
 //! clipped to a global norm, and the epochs cut short once the approximate
-//! KL of the actors' own samples passes the target. Each class's samples
-//! are its actor's own (nothing is interleaved), so the ratio's "old"
-//! probability is the behaviour policy's.
+//! KL of the actors' own samples passes the target. Only the actors' own
+//! decisions enter the policy loss, so the ratio's "old" probability is
+//! always the behaviour policy's: an assistant's decisions (`assist`) and a
+//! class that follows its rule (`learn`) are part of the plant the returns
+//! run through, and the critic learns their states' values, but no actor is
+//! trained on them (treating them as the actor's own would put the actor's
+//! probability of an action it did not sample into the ratio).
 
-use super::features::{Features, FI};
+use super::features::Features;
 use super::nets::Params;
 use super::nets::Trainable;
 use super::rollout::Recording;
@@ -111,6 +115,8 @@ struct ClassBatch {
     actions: Tensor,
     global: Tensor,
     adv: Vec<f32>,
+    /// Whether each sample is the actor's own (the policy loss's).
+    own: Vec<bool>,
     /// Returns, normalised.
     ret_n: Tensor,
     /// The critic's normalised values before the update.
@@ -140,7 +146,8 @@ pub struct UpdateStats {
     pub approx_kl: [f32; 2],
     /// Fraction of clipped ratios in the last epoch run, per class.
     pub clip_frac: [f32; 2],
-    /// Mean entropy of the actors over the batch before the update, per class.
+    /// Mean entropy of the actors over their own decisions of the batch
+    /// before the update, per class (0 where a class has none).
     pub entropy: [f32; 2],
     /// Explained variance of the critic before the update, per class.
     pub explained_variance: [f32; 2],
@@ -296,14 +303,19 @@ impl Learner {
         self.opt.state()
     }
 
-    /// The critic's raw values of `global` states (`g` numbers each).
-    fn values_raw(&self, global: &[f32], g: usize) -> Result<Vec<f32>, MappoError> {
+    /// `class`'s critic's raw values of `global` states (`g` numbers each).
+    fn values_raw(
+        &self,
+        class: AgentClass,
+        global: &[f32],
+        g: usize,
+    ) -> Result<Vec<f32>, MappoError> {
         let n = global.len() / g.max(1);
         if n == 0 {
             return Ok(Vec::new());
         }
         let t = Tensor::from_slice(global, (n, g), &Device::Cpu)?;
-        let v = self.nets.values(&t)?.to_vec1::<f32>()?;
+        let v = self.nets.values(class, &t)?.to_vec1::<f32>()?;
         Ok(v.into_iter().map(|x| self.value_norm.denorm(x)).collect())
     }
 
@@ -314,11 +326,16 @@ impl Learner {
         let (tau, tau_l) = (self.cfg.horizon_s, self.cfg.lambda_s);
         for ep in eps {
             let vals = [
-                self.values_raw(&ep.incoming.global, g)?,
-                self.values_raw(&ep.junction.global, g)?,
+                self.values_raw(AgentClass::Incoming, &ep.incoming.global, g)?,
+                self.values_raw(AgentClass::Junction, &ep.junction.global, g)?,
             ];
+            // The horizon's bootstrap is the last decider's critic's.
+            let last = match ep.steps.last() {
+                Some(s) if s.junction => AgentClass::Junction,
+                _ => AgentClass::Incoming,
+            };
             let v_end = self
-                .values_raw(&ep.end_global, g)?
+                .values_raw(last, &ep.end_global, g)?
                 .first()
                 .copied()
                 .unwrap_or(0.0);
@@ -380,8 +397,10 @@ impl Learner {
         let mut global = Vec::with_capacity(n * g);
         let mut actions = Vec::with_capacity(n);
         let mut locals = Vec::with_capacity(n);
+        let mut own = Vec::with_capacity(n);
         for e in eps {
             let s = pick(e);
+            own.extend_from_slice(&s.own);
             rows.extend_from_slice(&s.rows);
             global.extend_from_slice(&s.global);
             actions.extend_from_slice(&s.actions);
@@ -400,7 +419,7 @@ impl Learner {
                     );
                 }
                 (
-                    Tensor::from_vec(rows, (n, ns, FI), &dev)?,
+                    Tensor::from_vec(rows, (n, ns, feats.fi()), &dev)?,
                     Some(Tensor::from_vec(m, (n, ns), &dev)?),
                 )
             }
@@ -415,7 +434,7 @@ impl Learner {
             .log_probs(class, &rows, mask_add.as_ref(), &actions)?
             .0
             .detach();
-        let v_old = self.nets.values(&global)?.detach();
+        let v_old = self.nets.values(class, &global)?.detach();
         let ret_n = t1(ret.iter().map(|&r| self.value_norm.norm(r)).collect())?;
         Ok(Some(ClassBatch {
             class,
@@ -425,6 +444,7 @@ impl Learner {
             actions,
             global,
             adv,
+            own,
             ret_n,
             v_old,
             logp_old,
@@ -489,7 +509,17 @@ impl Learner {
             st.decisions[c] = b.n;
             st.explained_variance[c] = explained_variance(&b.ret, &b.val);
             let (_, ent) = self.log_probs(b.class, &b.rows, b.mask_add.as_ref(), &b.actions)?;
-            st.entropy[c] = ent.mean_all()?.to_scalar::<f32>()?;
+            // Over the actor's own decisions (0 for a class that follows
+            // its rule: NaN would not survive JSON or equality).
+            let mine: Vec<u32> = (0..b.n as u32).filter(|&i| b.own[i as usize]).collect();
+            st.entropy[c] = match mine.len() {
+                0 => 0.0,
+                m if m == b.n => ent.mean_all()?.to_scalar::<f32>()?,
+                m => ent
+                    .index_select(&Tensor::from_vec(mine, m, &Device::Cpu)?, 0)?
+                    .mean_all()?
+                    .to_scalar::<f32>()?,
+            };
         }
         let epochs = if policy {
             cfg.epochs
@@ -519,9 +549,16 @@ impl Learner {
                     let vl = self.value_loss(b, &idx_t)?;
                     sums.vl += vl.to_scalar::<f32>()? / cfg.minibatches as f32;
                     let mut part = vl.affine(cfg.value_coef as f64, 0.0)?;
-                    if policy {
+                    let mine: Vec<u32> =
+                        idx.iter().copied().filter(|&i| b.own[i as usize]).collect();
+                    if policy && !mine.is_empty() {
+                        let mine_t = if mine.len() == idx.len() {
+                            idx_t.clone()
+                        } else {
+                            Tensor::from_vec(mine.clone(), mine.len(), &Device::Cpu)?
+                        };
                         let (pl, bonus) =
-                            self.policy_loss(b, (&idx, &idx_t), ent_coef, &mut sums)?;
+                            self.policy_loss(b, (&mine, &mine_t), ent_coef, &mut sums)?;
                         part = ((part + pl)? - bonus)?;
                     }
                     loss = Some(match loss {
@@ -556,7 +593,7 @@ impl Learner {
     /// The clipped value loss of batch `b`'s samples `idx` (normalised
     /// units).
     fn value_loss(&self, b: &ClassBatch, idx: &Tensor) -> Result<Tensor, MappoError> {
-        let v = self.nets.values(&b.global.index_select(idx, 0)?)?;
+        let v = self.nets.values(b.class, &b.global.index_select(idx, 0)?)?;
         let v_old = b.v_old.index_select(idx, 0)?;
         let ret = b.ret_n.index_select(idx, 0)?;
         let eps = self.cfg.clip as f64;

@@ -7,7 +7,8 @@
 
 use super::nets::Params;
 use super::ppo::{AdamState, ValueNorm};
-use super::train::{Candidate, CurveRow, State};
+use super::record::{Candidate, CurveRow};
+use super::train::State;
 use super::MappoConfig;
 use crate::learn::checkpoint::{
     corrupt_in, f32_safetensors, read_bytes, read_meta, save_bytes, RawTensor,

@@ -12,10 +12,12 @@
 //! so a run continued from the state after update `k` gives the same bits
 //! as one that never stopped.
 
+use super::checkpoint::{assistant_of, MappoModel, MappoRecord, Serve};
 use super::features::Features;
 use super::nets::{is_critic, FastActors, Params, Sizes, Trainable};
-use super::ppo::{AdamState, Learner, UpdateStats, ValueNorm};
-use super::rollout::{collect_all, evaluate};
+use super::ppo::{AdamState, Learner, ValueNorm};
+pub use super::record::{Candidate, CurveRow};
+use super::rollout::{collect_all, evaluate, Play};
 use super::{MappoConfig, MappoError, Warm, SELECT_SEED_BASE, TRAIN_SEED_BASE};
 use crate::learn::episodes::Episodes;
 use crate::model::plant::Plant;
@@ -23,25 +25,8 @@ use crate::policy::Heuristic;
 use crate::rng::Stream;
 use crate::sim::episode::seeds;
 use rand::SeedableRng;
-use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 use std::time::Instant;
-
-/// One update's row of the learning curve (no wall-clock numbers: a run's
-/// record is the same bits on any machine; see [`Timing`]).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct CurveRow {
-    /// Update, from 1.
-    pub update: usize,
-    /// Episodes simulated so far (training and evaluation).
-    pub episodes: usize,
-    /// Mean throughput of this update's (sampled) training episodes.
-    pub train_throughput: f64,
-    /// The update's diagnostics.
-    pub stats: UpdateStats,
-    /// Greedy and sampled means on the selection seeds, where evaluated.
-    pub eval: Option<[f64; 2]>,
-}
 
 /// How long one update took.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -52,17 +37,6 @@ pub struct Timing {
     pub update_s: f64,
     /// Decisions per second over both.
     pub decisions_per_s: f64,
-}
-
-/// A candidate for the kept actors.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Candidate {
-    /// After this many updates (0: the warm start).
-    pub update: usize,
-    /// Served sampled (else greedy).
-    pub sampled: bool,
-    /// Mean throughput on the selection seeds.
-    pub mean: f64,
 }
 
 /// Everything a run carries from one update to the next.
@@ -97,8 +71,9 @@ pub struct State {
 pub struct Outcome {
     /// The state at the end.
     pub state: State,
-    /// The warm start (its choices are features: served with it).
-    pub warm: Warm,
+    /// How the actors play: the warm start (its choices are features:
+    /// served with it), the classes that learn, the assistant.
+    pub play: Play,
     /// The network sizes.
     pub sizes: Sizes,
     /// Wall seconds of this process's part of the run.
@@ -122,21 +97,25 @@ fn mean(xs: &[u64]) -> f64 {
     xs.iter().sum::<u64>() as f64 / xs.len().max(1) as f64
 }
 
-/// The warm start of `word`: `high` or `medium`, `best` (the better of
-/// tuned High and Medium on the selection seeds), or a search-recipe
-/// checkpoint's file. Returns it with the word it settled on.
+/// The warm start of `word`: `high`, `medium` or `low`, `best` (the better of
+/// tuned High and Medium on the selection seeds), `none` (from scratch),
+/// or a search-recipe checkpoint's file. Returns it with the word it
+/// settled on.
 fn warm_start(
     plant: &Arc<Plant>,
     word: &str,
     select: &[u64],
     tick: &(dyn Fn() + Sync),
 ) -> Result<(Warm, String), MappoError> {
-    if !["best", "high", "medium"].contains(&word) {
+    if word == "none" {
+        return Ok((Warm::None, word.to_string()));
+    }
+    if !["best", "high", "medium", "low"].contains(&word) {
         let m = crate::learn::search::model::ScorerModel::load(std::path::Path::new(word))
             .and_then(|m| m.check_plant(plant).map(|_| m))
             .map_err(|e| {
                 MappoError::Config(format!(
-                    "--warm {word}: not best, high, medium or a search-recipe checkpoint of this plant: {e}"
+                    "--warm {word}: not best, high, medium, low, none or a search-recipe checkpoint of this plant: {e}"
                 ))
             })?;
         return Ok((Warm::Scorer(m.weights), word.to_string()));
@@ -159,12 +138,14 @@ fn warm_start(
 
 /// The network sizes of `cfg` on `plant`.
 pub fn sizes_of(plant: &Plant, cfg: &MappoConfig) -> Sizes {
-    let feats = Features::new(plant);
+    let feats = Features::with_facts(plant, cfg.facts);
     Sizes {
         actor_hidden: cfg.actor_hidden,
         critic_hidden: cfg.critic_hidden,
         global: feats.global_len(),
         storages: feats.storages(),
+        separate_critic: cfg.critic == crate::learn::net::CriticDesign::Separate,
+        facts: cfg.facts,
     }
 }
 
@@ -185,7 +166,7 @@ fn check(cfg: &MappoConfig) -> Result<(), MappoError> {
 /// Greedy and sampled means of `fast` on the selection seeds.
 struct Judge<'a> {
     plant: &'a Arc<Plant>,
-    warm: Warm,
+    play: Play,
     select: Vec<u64>,
     tick: &'a (dyn Fn() + Sync),
 }
@@ -227,7 +208,14 @@ impl Judge<'_> {
         st.episodes += 2 * self.select.len();
         let mut e = [0.0; 2];
         for (k, s) in [false, true].into_iter().enumerate() {
-            let xs = evaluate(self.plant, fast, &self.warm, s, &self.select, self.tick)?;
+            let xs = evaluate(
+                self.plant,
+                fast,
+                &self.play,
+                (s, false),
+                &self.select,
+                self.tick,
+            )?;
             e[k] = mean(&xs);
         }
         for (s, &m) in [false, true].iter().zip(&e) {
@@ -259,16 +247,22 @@ pub fn train(
 ) -> Result<Outcome, MappoError> {
     check(cfg)?;
     let t0 = Instant::now();
-    let feats = Features::new(plant);
+    let feats = Features::with_facts(plant, cfg.facts);
     let select = seeds(SELECT_SEED_BASE, cfg.select_seeds);
     let sizes = sizes_of(plant, cfg);
     let word = resume
         .as_ref()
         .map_or(cfg.warm.as_str(), |s| s.warm_word.as_str());
     let (warm, warm_word) = warm_start(plant, word, &select, on_episode)?;
+    let assist = assistant_of(&cfg.assist, plant)
+        .map_err(|e| MappoError::Config(format!("--ppo-assist {}: {e}", cfg.assist)))?;
     let judge = Judge {
         plant,
-        warm,
+        play: Play {
+            warm,
+            learn: cfg.learn,
+            assist,
+        },
         select,
         tick: on_episode,
     };
@@ -291,7 +285,7 @@ pub fn train(
         let t = Instant::now();
         let base = TRAIN_SEED_BASE + cfg.seed * 1_000_003 + (u * cfg.episodes_per_update) as u64;
         let train_seeds = seeds(base, cfg.episodes_per_update);
-        let eps = collect_all(plant, &fast, &judge.warm, &train_seeds, on_episode)?;
+        let eps = collect_all(plant, &fast, &judge.play, &train_seeds, on_episode)?;
         let collect_s = t.elapsed().as_secs_f64();
         st.episodes += eps.len();
         let mut rng =
@@ -334,7 +328,7 @@ pub fn train(
     }
     Ok(Outcome {
         state: st,
-        warm: judge.warm,
+        play: judge.play,
         sizes,
         seconds: t0.elapsed().as_secs_f64(),
     })
@@ -350,7 +344,14 @@ pub fn held_out(
 ) -> Result<Vec<crate::learn::search::model::Comparison>, MappoError> {
     let s = seeds(0, test);
     let fast = Arc::new(FastActors::new(&o.state.kept_actors)?);
-    let xs = evaluate(plant, &fast, &o.warm, o.state.kept.sampled, &s, on_episode)?;
+    let xs = evaluate(
+        plant,
+        &fast,
+        &o.play,
+        (o.state.kept.sampled, false),
+        &s,
+        on_episode,
+    )?;
     let mut out = Vec::new();
     for w in ["high", "medium"] {
         let h = Heuristic::parse(w, &**plant)?;
@@ -358,4 +359,41 @@ pub fn held_out(
         out.push(crate::learn::search::compare(w, &s, &xs, &base));
     }
     Ok(out)
+}
+
+impl Outcome {
+    /// The checkpoint of this finished run of `config` on `plant`: its
+    /// kept actors, served as they were selected, with `held_out`, the
+    /// closing report.
+    pub fn checkpoint(
+        &self,
+        plant: &Plant,
+        config: &MappoConfig,
+        held_out: Vec<crate::learn::search::model::Comparison>,
+    ) -> crate::learn::Result<MappoModel> {
+        let st = &self.state;
+        let record = MappoRecord {
+            kept: st.kept.clone(),
+            candidates: st.candidates.clone(),
+            held_out,
+            episodes: st.episodes,
+            value_norm: st.value_norm,
+            curve: st.curve.clone(),
+        };
+        let serve = if st.kept.sampled {
+            Serve::Sampled
+        } else {
+            Serve::Greedy
+        };
+        MappoModel::new(
+            plant,
+            self.sizes,
+            st.kept_actors.clone(),
+            st.critic.clone(),
+            (self.play.warm.clone(), st.warm_word.clone()),
+            serve,
+            config.clone(),
+            record,
+        )
+    }
 }
