@@ -7,14 +7,16 @@
 # updates of 8 episodes, time-discounted GAE, a centralised critic on the
 # global state, CleanRL's stabilisers), from scratch (`--warm none`) as the
 # paper's actors start, then evaluated on the 150 held-out seeds 0..149,
-# non-assisted (NA) and assisted, paired against the heuristic of the row.
-# Rows marked "ours" start as the assistant instead (`--warm X`).
+# non-assisted (NA) and assisted, paired against the heuristic of the row;
+# the two hybrids once more with run seed 1.
 #
 #   scripts/mappo_paper.sh [OUTDIR]        (default: out/mappo_paper)
 #   scripts/marl_table.py OUTDIR --mappo   (prints the table)
+#   scripts/mappo_claims.py OUTDIR         (the paper's claims, paired)
 #
-# About 5 minutes per configuration on 2 cores (paper.ron, hour-long
-# episodes). With SKIP_DONE=1, finished trainings and evaluations are kept.
+# 7 to 13 minutes per configuration on 2 cores (paper.ron, hour-long
+# episodes; about 2 hours in all). With SKIP_DONE=1, finished trainings and
+# evaluations are kept.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out="${1:-out/mappo_paper}"
@@ -36,25 +38,13 @@ train() { # name, flags...
     cat "$out/$name.train.log" "$out/$name.train.txt" >&2
 }
 
+# shellcheck source=scripts/evaluate.sh
+source scripts/evaluate.sh
 evaluate() { # name, baseline heuristic
-    local name=$1 base=$2
-    for mode in na assisted; do
-        if [ -n "${SKIP_DONE:-}" ] && [ -f "$out/$name.$mode.json" ]; then
-            continue
-        fi
-        local extra=()
-        [ "$mode" = assisted ] && extra=(--assist)
-        "$bin" eval "${lay[@]}" --seeds 150 --quiet --policies "$base,$out/$name.safetensors" --baseline "$base" \
-            --json "$out/$name.$mode.json" "${extra[@]}" >"$out/$name.$mode.txt"
-        echo "-- $name ($mode) vs $base" >&2
-        cat "$out/$name.$mode.txt" >&2
-    done
+    evaluate_modes "$1" "$2" na assisted
 }
 
-if [ -z "${SKIP_DONE:-}" ] || [ ! -f "$out/heuristics.json" ]; then
-    "$bin" eval "${lay[@]}" --seeds 150 --quiet --policies random,low,medium,high --baseline high \
-        --json "$out/heuristics.json" | tee "$out/heuristics.txt" >&2
-fi
+evaluate_heuristics
 
 # The paper's rows: actors from scratch; MARL + X learns at the incoming
 # points (the junctions follow the junction rule), hybrid at both.
@@ -74,12 +64,9 @@ evaluate mappo_hybrid_joint high
 evaluate mappo_hybrid_separate high
 evaluate mappo_hybrid_star high
 
-# Ours: the same configurations started as their assistant.
-if [ "${EXTRAS:-1}" = 1 ]; then
-    train mappo_low_warm --warm low --ppo-learn incoming --ppo-assist low
-    train mappo_high_warm --warm high --ppo-learn incoming --ppo-assist high
-    train mappo_hybrid_separate_warm --warm high --ppo-assist high --ppo-critic separate
-    evaluate mappo_low_warm low
-    evaluate mappo_high_warm high
-    evaluate mappo_hybrid_separate_warm high
-fi
+# The two hybrids again with run seed 1: the critics' difference is of the
+# size of the spread between runs.
+train mappo_hybrid_joint_s1 "${scratch[@]}" --seed 1 --ppo-assist high --ppo-critic joint
+train mappo_hybrid_separate_s1 "${scratch[@]}" --seed 1 --ppo-assist high --ppo-critic separate
+evaluate mappo_hybrid_joint_s1 high
+evaluate mappo_hybrid_separate_s1 high

@@ -43,26 +43,13 @@ train() { # name, flags...
     "$bin" train --recipe paper "${lay[@]}" "${eps[@]}" --quiet --out "$out/$name.safetensors" "$@" $flags 2>&1 | tee "$out/$name.train.log" >&2
 }
 
+# shellcheck source=scripts/evaluate.sh
+source scripts/evaluate.sh
 evaluate() { # name, baseline heuristic
-    local name=$1 base=$2
-    for mode in na na-sampled assisted; do
-        if [ -n "${SKIP_DONE:-}" ] && [ -f "$out/$name.$mode.json" ]; then
-            continue
-        fi
-        local extra=()
-        [ "$mode" = assisted ] && extra=(--assist)
-        [ "$mode" = na-sampled ] && extra=(--sample)
-        "$bin" eval "${lay[@]}" --seeds 150 --quiet --policies "$base,$out/$name.safetensors" --baseline "$base" \
-            --json "$out/$name.$mode.json" "${extra[@]}" >"$out/$name.$mode.txt"
-        echo "-- $name ($mode) vs $base" >&2
-        cat "$out/$name.$mode.txt" >&2
-    done
+    evaluate_modes "$1" "$2" na na-sampled assisted
 }
 
-if [ -z "${SKIP_DONE:-}" ] || [ ! -f "$out/heuristics.json" ]; then
-    "$bin" eval "${lay[@]}" --seeds 150 --quiet --policies random,low,medium,high --baseline high \
-        --json "$out/heuristics.json" | tee "$out/heuristics.txt" >&2
-fi
+evaluate_heuristics
 
 train marl_scratch --assist none
 train marl_low --assist low

@@ -66,9 +66,8 @@ MAPPO_ROWS = [
     ("Hybrid MARL + High, joint critic", "mappo_hybrid_joint", "high", "hybrid_high_joint"),
     ("Hybrid MARL + High, separate critic", "mappo_hybrid_separate", "high", "hybrid_high_separate"),
     ("Hybrid MARL + MARL*, separate critic", "mappo_hybrid_star", "high", "hybrid_star_separate"),
-    ("MARL + Low, started as Low (ours)", "mappo_low_warm", "low", None),
-    ("MARL + High, started as High (ours)", "mappo_high_warm", "high", None),
-    ("Hybrid MARL + High, separate critic, started as High (ours)", "mappo_hybrid_separate_warm", "high", None),
+    ("Hybrid MARL + High, joint critic, run seed 1", "mappo_hybrid_joint_s1", "high", None),
+    ("Hybrid MARL + High, separate critic, run seed 1", "mappo_hybrid_separate_s1", "high", None),
 ]
 if mappo:
     ROWS = [(label, name, base) for label, name, base, _ in MAPPO_ROWS]
