@@ -144,6 +144,40 @@ fn mappo_networks(
     ]
 }
 
+/// How a MAPPO checkpoint's actors play, in words: the warm start they
+/// read, the classes that learned, the training assistant.
+fn mappo_play(meta: &crate::learn::mappo::checkpoint::MappoMeta) -> [(&'static str, String); 3] {
+    use crate::learn::mappo::{Learn, Warm};
+    let c = &meta.config;
+    [
+        (
+            "warm start",
+            match &meta.warm {
+                Warm::None => "none (from scratch: near-uniform actors)".into(),
+                w => format!("tuned {} ({w:?})", meta.warm_word),
+            },
+        ),
+        (
+            "learns",
+            match c.learn {
+                Learn::Both => "incoming agents and junctions".into(),
+                Learn::Incoming => "incoming agents (junctions follow the junction rule)".into(),
+            },
+        ),
+        (
+            "assistant",
+            if c.assist == "none" {
+                "none".to_string()
+            } else {
+                format!(
+                    "{} on each learning agent's odd decisions in training (`eval --assist` evaluates with it)",
+                    c.assist
+                )
+            },
+        ),
+    ]
+}
+
 /// One update's diagnostics of a MAPPO curve in words.
 fn curve_row_text(c: &crate::learn::mappo::train::CurveRow) -> String {
     let st = &c.stats;
@@ -198,34 +232,9 @@ pub fn mappo_info_text(origin: &str, m: &MappoModel) -> String {
         row(k, v);
     }
     row("reads", meta.observation.clone());
-    row(
-        "warm start",
-        match &meta.warm {
-            crate::learn::mappo::Warm::None => "none (from scratch: near-uniform actors)".into(),
-            w => format!("tuned {} ({w:?})", meta.warm_word),
-        },
-    );
-    let c = &meta.config;
-    row(
-        "learns",
-        match c.learn {
-            crate::learn::mappo::Learn::Both => "incoming agents and junctions".into(),
-            crate::learn::mappo::Learn::Incoming => {
-                "incoming agents (junctions follow the junction rule)".to_string()
-            }
-        },
-    );
-    row(
-        "assistant",
-        if c.assist == "none" {
-            "none".to_string()
-        } else {
-            format!(
-                "{} on each learning agent's odd decisions in training (`eval --assist` evaluates with it)",
-                c.assist
-            )
-        },
-    );
+    for (k, v) in mappo_play(meta) {
+        row(k, v);
+    }
     row("served", format!("{:?}", meta.serve).to_ascii_lowercase());
     let v = serde_json::to_string(&meta.config)
         .ok()

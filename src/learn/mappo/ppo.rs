@@ -127,6 +127,13 @@ struct ClassBatch {
     val: Vec<f32>,
 }
 
+impl ClassBatch {
+    /// The samples of `idx` that are the actor's own (the policy loss's).
+    fn own_of(&self, idx: impl Iterator<Item = u32>) -> Vec<u32> {
+        idx.filter(|&i| self.own[i as usize]).collect()
+    }
+}
+
 /// One epoch's sums for the diagnostics: per class the approximate KL and
 /// the clipped ratios (with their counts), the policy and value losses.
 #[derive(Default)]
@@ -504,23 +511,7 @@ impl Learner {
             entropy_coef: ent_coef,
             ..UpdateStats::default()
         };
-        for b in &batches {
-            let c = usize::from(b.class == AgentClass::Junction);
-            st.decisions[c] = b.n;
-            st.explained_variance[c] = explained_variance(&b.ret, &b.val);
-            let (_, ent) = self.log_probs(b.class, &b.rows, b.mask_add.as_ref(), &b.actions)?;
-            // Over the actor's own decisions (0 for a class that follows
-            // its rule: NaN would not survive JSON or equality).
-            let mine: Vec<u32> = (0..b.n as u32).filter(|&i| b.own[i as usize]).collect();
-            st.entropy[c] = match mine.len() {
-                0 => 0.0,
-                m if m == b.n => ent.mean_all()?.to_scalar::<f32>()?,
-                m => ent
-                    .index_select(&Tensor::from_vec(mine, m, &Device::Cpu)?, 0)?
-                    .mean_all()?
-                    .to_scalar::<f32>()?,
-            };
-        }
+        self.batch_stats(&batches, &mut st)?;
         let epochs = if policy {
             cfg.epochs
         } else {
@@ -588,6 +579,29 @@ impl Learner {
         }
         st.grad_norm = (norm_sum / steps.max(1) as f64) as f32;
         Ok(st)
+    }
+
+    /// Each class's decisions, the critic's explained variance and the
+    /// actor's entropy over its own decisions (0 for a class that follows
+    /// its rule: NaN would not survive JSON or equality), before the
+    /// update.
+    fn batch_stats(&self, batches: &[ClassBatch], st: &mut UpdateStats) -> Result<(), MappoError> {
+        for b in batches {
+            let c = usize::from(b.class == AgentClass::Junction);
+            st.decisions[c] = b.n;
+            st.explained_variance[c] = explained_variance(&b.ret, &b.val);
+            let (_, ent) = self.log_probs(b.class, &b.rows, b.mask_add.as_ref(), &b.actions)?;
+            let mine = b.own_of(0..b.n as u32);
+            st.entropy[c] = match mine.len() {
+                0 => 0.0,
+                m if m == b.n => ent.mean_all()?.to_scalar::<f32>()?,
+                m => ent
+                    .index_select(&Tensor::from_vec(mine, m, &Device::Cpu)?, 0)?
+                    .mean_all()?
+                    .to_scalar::<f32>()?,
+            };
+        }
+        Ok(())
     }
 
     /// The clipped value loss of batch `b`'s samples `idx` (normalised
