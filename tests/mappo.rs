@@ -7,7 +7,9 @@ use mhs_des::learn::mappo::checkpoint::MappoModel;
 use mhs_des::learn::mappo::nets::FastActors;
 use mhs_des::learn::mappo::rollout::{collect, evaluate, Assistant, Play};
 use mhs_des::learn::mappo::state;
-use mhs_des::learn::mappo::train::{sizes_of, train, CurveRow, Outcome, State, Timing, Watch};
+use mhs_des::learn::mappo::train::{
+    sizes_of, train, CurveRow, Outcome, Serve, State, Timing, Watch,
+};
 use mhs_des::learn::mappo::{Learn, MappoConfig, MappoError, Warm};
 use mhs_des::learn::net::CriticDesign;
 use mhs_des::model::plant::Plant;
@@ -233,7 +235,15 @@ fn untrained_greedy(p: &Arc<Plant>, warm: mhs_des::learn::mappo::Warm, seeds: &[
     let cfg = MappoConfig::default();
     let (actors, _) = sizes_of(p, &cfg).init(cfg.seed);
     let fast = Arc::new(FastActors::new(&actors).unwrap());
-    evaluate(p, &fast, &Play::plain(warm), (false, false), seeds, &|| {}).unwrap()
+    evaluate(
+        p,
+        &fast,
+        &Play::plain(warm),
+        (Serve::Greedy, false),
+        seeds,
+        &|| {},
+    )
+    .unwrap()
 }
 
 /// The untrained actors, greedy, are their warm start exactly: on every
@@ -468,6 +478,92 @@ fn only_the_actors_own_decisions_are_trained_on() {
     assert!(moved("incoming."), "the incoming actor did not move");
 }
 
+/// `--ppo-junction-start`: training starts with the junction actor at
+/// that probability of the rule's action, while the warm-start candidate
+/// is still the rule itself (the same episodes, so the same means as the
+/// default's), and the start travels in the checkpoint's configuration.
+#[test]
+fn a_coin_junction_start_keeps_the_warm_candidate_and_trains_from_the_coin() {
+    let p = plant("ring4.ron");
+    let coin = MappoConfig {
+        junction_start: 0.5,
+        updates: 1,
+        ..tiny()
+    };
+    let rule = MappoConfig {
+        junction_start: mhs_des::learn::mappo::nets::WARM_PROBABILITY,
+        ..coin.clone()
+    };
+    let (a, b) = (run(&p, &coin, 2), run(&p, &rule, 2));
+    let first = |o: &Outcome| o.state.candidates[..2].to_vec();
+    assert_eq!(first(&a), first(&b), "the warm-start candidates differ");
+    let beta = |actors: &mhs_des::learn::mappo::nets::Params| actors["junction.beta"].1[0];
+    // The coin's beta starts at 0 and one update moves it a step of the
+    // learning rate's order; the rule's starts at ln 9.
+    let (coin_now, rule_now) = (beta(&a.state.actors), beta(&b.state.actors));
+    assert!(coin_now.abs() < 0.1, "{coin_now}");
+    assert!((rule_now - 9f32.ln()).abs() < 0.1, "{rule_now}");
+    if a.state.kept.update == 0 {
+        let (start, _) = sizes_of(&p, &coin).init(coin.seed);
+        assert_eq!(
+            a.state.kept_actors, start,
+            "the kept warm start is not the rule"
+        );
+    }
+    let m = a.checkpoint(&p, &coin, Vec::new()).unwrap();
+    let back = MappoModel::from_bytes(&m.to_bytes().unwrap(), "x").unwrap();
+    assert_eq!(back.meta.config.junction_start, 0.5);
+    let bad = MappoConfig {
+        junction_start: 1.0,
+        ..tiny()
+    };
+    let e = train(&p, &bad, None, &|| {}, &mut ()).err().unwrap();
+    assert!(e.to_string().contains("--ppo-junction-start"), "{e}");
+}
+
+/// Selection also tries the actors greedy at the incoming points with the
+/// junctions sampled (`serve_junctions`, on by default), and a candidate
+/// records how it was served in the form older files read.
+#[test]
+fn selection_tries_sampled_junctions_and_candidates_keep_their_old_form() {
+    let p = plant("ring4.ron");
+    let on = run(&p, &tiny(), 2);
+    let off = run(
+        &p,
+        &MappoConfig {
+            serve_junctions: false,
+            ..tiny()
+        },
+        2,
+    );
+    let evaluations = 1 + tiny().updates; // the warm start and every update
+    assert_eq!(on.state.candidates.len(), 3 * evaluations);
+    assert_eq!(off.state.candidates.len(), 2 * evaluations);
+    let serves: Vec<Serve> = on.state.candidates[..3].iter().map(|c| c.serve).collect();
+    assert_eq!(serves, [Serve::Greedy, Serve::Sampled, Serve::Junctions]);
+    // The same training either way: selection does not steer it.
+    assert_eq!(on.state.actors, off.state.actors);
+    let last = on.state.curve.last().unwrap();
+    assert_eq!(
+        last.eval_junctions,
+        on.state.candidates.last().map(|c| c.mean)
+    );
+    assert_eq!(off.state.curve.last().unwrap().eval_junctions, None);
+    assert_eq!(Serve::Junctions.sampled(), (false, true));
+    for (text, serve) in [
+        (r#"{"update":3,"sampled":false,"mean":1.5}"#, Serve::Greedy),
+        (r#"{"update":3,"sampled":true,"mean":1.5}"#, Serve::Sampled),
+        (
+            r#"{"update":3,"sampled":false,"junctions":true,"mean":1.5}"#,
+            Serve::Junctions,
+        ),
+    ] {
+        let c: mhs_des::learn::mappo::train::Candidate = serde_json::from_str(text).unwrap();
+        assert_eq!(c.serve, serve);
+        assert_eq!(serde_json::to_string(&c).unwrap(), text);
+    }
+}
+
 /// Separate critics are one network per class in the checkpoint, which
 /// round-trips; the run is deterministic whatever the thread count.
 #[test]
@@ -547,8 +643,8 @@ fn a_checkpoint_assists_marl_star_and_assisted_evaluation_uses_it() {
         .unwrap();
     let play = plain.play(&p).unwrap();
     let fast = Arc::new(FastActors::new(&plain.actors).unwrap());
-    let a = evaluate(&p, &fast, &play, (false, true), &seeds, &|| {}).unwrap();
-    let b = evaluate(&p, &fast, &play, (false, false), &seeds, &|| {}).unwrap();
+    let a = evaluate(&p, &fast, &play, (Serve::Greedy, true), &seeds, &|| {}).unwrap();
+    let b = evaluate(&p, &fast, &play, (Serve::Greedy, false), &seeds, &|| {}).unwrap();
     assert_eq!(a, b);
     // A word that is no assistant is a clear error before any episode.
     let bad = MappoConfig {

@@ -247,13 +247,12 @@ pub fn mappo_info_text(origin: &str, m: &MappoModel) -> String {
         }
     }
     let r = &meta.record;
-    let mode = |sampled: bool| if sampled { "sampled" } else { "greedy" };
     row(
         "kept",
         format!(
             "update {} {} (selection mean {:.1}; the warm start: greedy {:.1}, sampled {:.1})",
             r.kept.update,
-            mode(r.kept.sampled),
+            r.kept.serve.word(),
             r.kept.mean,
             r.candidates.first().map_or(f64::NAN, |c| c.mean),
             r.candidates.get(1).map_or(f64::NAN, |c| c.mean)

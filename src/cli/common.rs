@@ -473,6 +473,14 @@ pub fn unit_open_arg(s: &str) -> std::result::Result<f64, String> {
     real(s, 0.0, 1.0, true)
 }
 
+/// A probability strictly between 0 and 1 (a logit must exist).
+pub fn open_probability_arg(s: &str) -> std::result::Result<f64, String> {
+    match real(s, 0.0, 1.0, true) {
+        Ok(x) if x < 1.0 => Ok(x),
+        _ => Err("must be a number in (0, 1)".into()),
+    }
+}
+
 /// A discount factor: in [0, 1].
 pub fn unit_arg(s: &str) -> std::result::Result<f64, String> {
     real(s, 0.0, 1.0, false)

@@ -27,9 +27,13 @@ struct Bar<'a> {
 impl Watch for Bar<'_> {
     fn update(&mut self, r: &CurveRow, t: &Timing, st: &State) {
         let s = &r.stats;
+        let junctions = r
+            .eval_junctions
+            .map(|m| format!(" junctions sampled {m:.1}"))
+            .unwrap_or_default();
         let eval = r
             .eval
-            .map(|e| format!(", eval greedy {:.1} sampled {:.1}", e[0], e[1]))
+            .map(|e| format!(", eval greedy {:.1} sampled {:.1}{junctions}", e[0], e[1]))
             .unwrap_or_default();
         self.pb.set_message(format!(
             "update {}: train {:.1}, kl {:.4}/{:.4}, clip {:.3}/{:.3}, ev {:.2}/{:.2}, {:.0} dec/s{eval}",
@@ -61,7 +65,7 @@ impl Watch for Bar<'_> {
 fn total_episodes(cfg: &MappoConfig) -> u64 {
     let evals = cfg.updates.div_ceil(cfg.select_every.max(1)) + 1;
     (cfg.updates * cfg.episodes_per_update
-        + 2 * cfg.select_seeds * (evals + 1)
+        + (2 + usize::from(cfg.serve_junctions)) * cfg.select_seeds * (evals + 1)
         + 3 * cfg.test_seeds) as u64
 }
 
@@ -166,7 +170,7 @@ pub fn mappo_cmd(
         o.seconds,
         st.warm_word,
         st.kept.update,
-        if st.kept.sampled { "sampled" } else { "greedy" },
+        st.kept.serve.word(),
         st.kept.mean,
         st.candidates[0].mean,
         out.display()

@@ -13,7 +13,7 @@ use crate::render::svg::{data_range, extent, Svg};
 /// evaluated or not timed.
 pub fn curve_csv(curve: &[CurveRow], timings: &[Option<Timing>]) -> String {
     let mut s = String::from(
-        "update,episodes,train_throughput,eval_greedy,eval_sampled,approx_kl_incoming,approx_kl_junction,clip_frac_incoming,clip_frac_junction,entropy_incoming,entropy_junction,explained_variance_incoming,explained_variance_junction,value_loss,policy_loss,epochs,grad_norm,lr,decisions_incoming,decisions_junction,decisions_per_s\n",
+        "update,episodes,train_throughput,eval_greedy,eval_sampled,eval_junctions_sampled,approx_kl_incoming,approx_kl_junction,clip_frac_incoming,clip_frac_junction,entropy_incoming,entropy_junction,explained_variance_incoming,explained_variance_junction,value_loss,policy_loss,epochs,grad_norm,lr,decisions_incoming,decisions_junction,decisions_per_s\n",
     );
     for (r, t) in curve
         .iter()
@@ -27,8 +27,12 @@ pub fn curve_csv(curve: &[CurveRow], timings: &[Option<Timing>]) -> String {
             Some([g, sm]) => (format!("{g:.2}"), format!("{sm:.2}")),
             None => (String::new(), String::new()),
         };
+        let j = r
+            .eval_junctions
+            .map(|m| format!("{m:.2}"))
+            .unwrap_or_default();
         s.push_str(&format!(
-            "{},{},{:.2},{g},{sm},{:.6},{:.6},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.5},{:.5},{},{:.4},{:.6},{},{},{dps}\n",
+            "{},{},{:.2},{g},{sm},{j},{:.6},{:.6},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.5},{:.5},{},{:.4},{:.6},{},{},{dps}\n",
             r.update,
             r.episodes,
             r.train_throughput,
@@ -54,17 +58,43 @@ pub fn curve_csv(curve: &[CurveRow], timings: &[Option<Timing>]) -> String {
 
 type Pick = fn(&CurveRow) -> f64;
 
-/// The curve as SVG: throughput per update (training grey, greedy
-/// evaluation blue, sampled green) over six diagnostic panels.
-pub fn curve_svg(curve: &[CurveRow], timings: &[Option<Timing>], title: &str) -> String {
-    let xmax = curve.len().max(1) as f64;
-    let evals = |k: usize| -> Vec<(f64, f64)> {
+/// A labelled, coloured series of points.
+type Series = (&'static str, &'static str, Vec<(f64, f64)>);
+
+/// The selection evaluations: greedy, sampled, junctions sampled (empty
+/// where never evaluated so).
+fn evaluations(curve: &[CurveRow]) -> [Series; 3] {
+    let at = |f: fn(&CurveRow) -> Option<f64>| -> Vec<(f64, f64)> {
         curve
             .iter()
-            .filter_map(|r| r.eval.map(|e| (r.update as f64, e[k])))
+            .filter_map(|r| f(r).map(|y| (r.update as f64, y)))
             .collect()
     };
-    let (greedy, sampled) = (evals(0), evals(1));
+    [
+        (
+            "selection seeds, greedy",
+            "#1f5fbf",
+            at(|r| r.eval.map(|e| e[0])),
+        ),
+        (
+            "selection seeds, sampled",
+            "#2a9d3a",
+            at(|r| r.eval.map(|e| e[1])),
+        ),
+        (
+            "selection seeds, junctions sampled",
+            "#d9822b",
+            at(|r| r.eval_junctions),
+        ),
+    ]
+}
+
+/// The curve as SVG: throughput per update (training grey, greedy
+/// evaluation blue, sampled green, junctions sampled orange) over six
+/// diagnostic panels.
+pub fn curve_svg(curve: &[CurveRow], timings: &[Option<Timing>], title: &str) -> String {
+    let xmax = curve.len().max(1) as f64;
+    let evals = evaluations(curve);
     let train: Vec<(f64, f64)> = curve
         .iter()
         .map(|r| (r.update as f64, r.train_throughput))
@@ -72,8 +102,7 @@ pub fn curve_svg(curve: &[CurveRow], timings: &[Option<Timing>], title: &str) ->
     let (lo, hi) = extent(
         train
             .iter()
-            .chain(&greedy)
-            .chain(&sampled)
+            .chain(evals.iter().flat_map(|e| &e.2))
             .map(|p| p.1)
             .filter(|y| y.is_finite()),
     );
@@ -93,7 +122,7 @@ pub fn curve_svg(curve: &[CurveRow], timings: &[Option<Timing>], title: &str) ->
         pts.iter().map(|&(x, y)| (f.x.at(x), f.y.at(y))).collect()
     };
     s.polyline(&page(&train), "stroke=\"#aaaaaa\" stroke-width=\"1.5\"");
-    for (pts, col) in [(&greedy, "#1f5fbf"), (&sampled, "#2a9d3a")] {
+    for (_, col, pts) in &evals {
         s.polyline(
             &page(pts),
             &format!("stroke=\"{col}\" stroke-width=\"1.5\""),
@@ -102,15 +131,16 @@ pub fn curve_svg(curve: &[CurveRow], timings: &[Option<Timing>], title: &str) ->
             s.circle(x, y, 3.0, &format!("fill=\"{col}\""));
         }
     }
-    legend(
-        &mut s,
-        &[
-            ("training episodes (sampled)", "#aaaaaa"),
-            ("selection seeds, greedy", "#1f5fbf"),
-            ("selection seeds, sampled", "#2a9d3a"),
-        ],
-        200.0,
+    // Greedy and sampled are always keyed; junctions sampled where tried.
+    let mut keys = vec![("training episodes (sampled)", "#aaaaaa")];
+    keys.extend(
+        evals
+            .iter()
+            .enumerate()
+            .filter(|(k, e)| *k < 2 || !e.2.is_empty())
+            .map(|(_, e)| (e.0, e.1)),
     );
+    legend(&mut s, &keys, 200.0);
     let per_class: [(&str, Pick, Pick); 4] = [
         (
             "approx KL",

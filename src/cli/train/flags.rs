@@ -503,9 +503,19 @@ pub struct MappoArgs {
     /// The actors also read the plant's static facts (a storage's travel to
     /// and from the points and its loop's length, a junction's pallet
     /// shares), which let one shared actor treat each storage and junction
-    /// apart.
-    #[arg(long)]
+    /// apart (`--ppo-facts false`: the rows without them).
+    #[arg(long, default_value_t = MappoConfig::default().facts, num_args = 0..=1, default_missing_value = "true", action = clap::ArgAction::Set, value_parser = clap::builder::BoolishValueParser::new())]
     pub ppo_facts: bool,
+    /// Probability of the junction rule's action in the untrained junction
+    /// actor (0.5: a coin that still reads the rule). The warm-start
+    /// candidate is the rule itself whatever this is.
+    #[arg(long, default_value_t = MappoConfig::default().junction_start, value_parser = common::open_probability_arg)]
+    pub ppo_junction_start: f64,
+    /// Selection also tries the actors greedy at the incoming points and
+    /// sampled at the junctions, where one shared junction actor may play
+    /// a mixed strategy best (`false`: greedy and sampled only).
+    #[arg(long, default_value_t = MappoConfig::default().serve_junctions, num_args = 0..=1, default_missing_value = "true", action = clap::ArgAction::Set, value_parser = clap::builder::BoolishValueParser::new())]
+    pub ppo_serve_junctions: bool,
 }
 
 impl MappoArgs {
@@ -537,6 +547,8 @@ impl MappoArgs {
             learn: self.ppo_learn,
             critic: self.ppo_critic,
             facts: self.ppo_facts,
+            junction_start: self.ppo_junction_start,
+            serve_junctions: self.ppo_serve_junctions,
             ..d
         }
     }
@@ -679,6 +691,7 @@ impl<'de> serde::Deserialize<'de> for Fields {
 fn value_text(v: &Value) -> Option<String> {
     match v {
         Value::String(s) => Some(s.clone()),
+        Value::Bool(b) => Some(b.to_string()),
         Value::Number(n) => Some(match (n.as_u64(), n.as_f64()) {
             (Some(u), _) => u.to_string(),
             (None, Some(f)) => f.to_string(),

@@ -8,6 +8,7 @@
 use super::features::{incoming_names, junction_names};
 use super::nets::{FastActors, Params, Sizes};
 use super::ppo::ValueNorm;
+pub use super::record::Serve;
 use super::record::{Candidate, CurveRow};
 use super::rollout::{Actor, Assistant, Play};
 use super::{Learn, MappoConfig, Warm};
@@ -31,16 +32,6 @@ pub const FORMAT: &str = "mhs-des-mappo/1";
 pub const OBSERVATION: &str = "per storage: In, Out, travel from the incoming point, In of its loop, \
 another loop, pallets on its loop, and whether the warm heuristic picks it; per junction: the pallet \
 difference of its two loops, their demand difference, X of both, and the junction rule's choice";
-
-/// How the kept actors act.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Serve {
-    /// The most probable action.
-    Greedy,
-    /// A sample of the policy (from the episode's policy stream).
-    Sampled,
-}
 
 /// How the run ended.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -288,7 +279,7 @@ impl MappoModel {
                 learn: self.meta.config.learn,
                 assist: None,
             }),
-            sampled: self.meta.serve == Serve::Sampled,
+            serve: self.meta.serve,
         }
     }
 
@@ -300,14 +291,14 @@ impl MappoModel {
 
     /// The actors of `class` as a policy for `plant` (checked first),
     /// served as the checkpoint says.
-    pub fn policy(&self, plant: &Plant, _class: AgentClass) -> Result<Box<dyn DispatchPolicy>> {
+    pub fn policy(&self, plant: &Plant, class: AgentClass) -> Result<Box<dyn DispatchPolicy>> {
         self.check_plant(plant)?;
         let play = self.play(plant)?;
         let a = Actor::new(
             plant,
             self.fast.clone(),
             &play,
-            self.meta.serve == Serve::Sampled,
+            self.meta.serve.samples(class),
             self.assisted,
             None,
         )

@@ -140,8 +140,27 @@ pub struct MappoConfig {
     /// to and from the points and its loop's length, a junction's pallet
     /// shares; `env::features`), so one shared actor can treat storages and
     /// junctions apart where the search recipe learns a constant for each.
-    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    ///
+    /// Absent in older files, which had it off; written always, as the
+    /// next two, because the default is not what an absent field means.
+    #[serde(default)]
     pub facts: bool,
+    /// Probability of the junction rule's action in the untrained junction
+    /// actor, where training starts (0.5: a coin that still reads the
+    /// rule; absent in older files, which started at
+    /// `nets::WARM_PROBABILITY`). The warm-start candidate is evaluated at
+    /// `nets::WARM_PROBABILITY`, where its argmax is the rule.
+    #[serde(default = "warm_probability")]
+    pub junction_start: f64,
+    /// Selection also tries the actors greedy at the incoming points and
+    /// sampled at the junctions ([`checkpoint::Serve::Junctions`]; absent
+    /// in older files, which tried greedy and sampled only).
+    #[serde(default)]
+    pub serve_junctions: bool,
+}
+
+fn warm_probability() -> f64 {
+    nets::WARM_PROBABILITY
 }
 
 fn no_assist() -> String {
@@ -210,7 +229,9 @@ impl Default for MappoConfig {
             assist: no_assist(),
             learn: Learn::Both,
             critic: CriticDesign::Joint,
-            facts: false,
+            facts: true,
+            junction_start: 0.5,
+            serve_junctions: true,
         }
     }
 }

@@ -115,12 +115,18 @@ impl Sizes {
         let critic = fill(self.critic_shapes(), 1.0);
         let odds = WARM_PROBABILITY / (1.0 - WARM_PROBABILITY);
         let beta_in = (odds * (self.storages.max(2) - 1) as f64).ln() as f32;
-        // The rule's action has probability sigmoid(beta) whichever it is.
-        let beta_j = odds.ln() as f32;
         actors.insert("incoming.beta".into(), (vec![1], vec![beta_in]));
-        actors.insert("junction.beta".into(), (vec![1], vec![beta_j]));
+        set_junction_start(&mut actors, WARM_PROBABILITY);
         (actors, critic)
     }
+}
+
+/// Sets the junction actor's `beta` so that, before its MLP learns, the
+/// rule's action has probability `p` (whichever action it is: the logit of
+/// crossing is `beta * sign`).
+pub fn set_junction_start(actors: &mut Params, p: f64) {
+    let beta_j = (p / (1.0 - p)).ln() as f32;
+    actors.insert("junction.beta".into(), (vec![1], vec![beta_j]));
 }
 
 /// `FI|FJ -> H -> H -> 1` with tanh, weights stored input-major for

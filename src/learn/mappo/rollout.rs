@@ -96,8 +96,8 @@ pub enum Assistant {
         nets: Arc<FastActors>,
         /// How they play (never assisted themselves).
         play: Box<Play>,
-        /// Served sampled (else greedy).
-        sampled: bool,
+        /// How its checkpoint serves them.
+        serve: super::record::Serve,
     },
 }
 
@@ -111,18 +111,11 @@ impl Assistant {
         Ok(match (self, class) {
             (Assistant::Heuristic(h), AgentClass::Incoming) => Box::new(*h),
             (Assistant::Heuristic(_), AgentClass::Junction) => Box::new(Heuristic::JunctionRule),
-            (
-                Assistant::Actors {
-                    nets,
-                    play,
-                    sampled,
-                },
-                _,
-            ) => Box::new(Actor::new(
+            (Assistant::Actors { nets, play, serve }, class) => Box::new(Actor::new(
                 plant,
                 nets.clone(),
                 play,
-                *sampled,
+                serve.samples(class),
                 false,
                 None,
             )?),
@@ -477,21 +470,22 @@ pub fn collect_all(
         .collect()
 }
 
-/// Throughput of the actors (argmax, or sampled; with their assistant if
+/// Throughput of the actors (served as `serve`; with their assistant if
 /// `assisted`) on each of `seeds`, in seed order, episodes in parallel.
 pub fn evaluate(
     plant: &Arc<Plant>,
     nets: &Arc<FastActors>,
     play: &Play,
-    (sample, assisted): (bool, bool),
+    (serve, assisted): (super::record::Serve, bool),
     seeds: &[u64],
     tick: &(dyn Fn() + Sync),
 ) -> Result<Vec<u64>, MappoError> {
     seeds
         .par_iter()
         .map(|&s| {
-            let mut inc = Actor::new(plant, nets.clone(), play, sample, assisted, None)?;
-            let mut jun = Actor::new(plant, nets.clone(), play, sample, assisted, None)?;
+            let (si, sj) = serve.sampled();
+            let mut inc = Actor::new(plant, nets.clone(), play, si, assisted, None)?;
+            let mut jun = Actor::new(plant, nets.clone(), play, sj, assisted, None)?;
             let t = crate::sim::episode::run_episode(plant, s, &mut inc, &mut jun).throughput;
             tick();
             Ok(t)

@@ -12,11 +12,11 @@
 //! so a run continued from the state after update `k` gives the same bits
 //! as one that never stopped.
 
-use super::checkpoint::{assistant_of, MappoModel, MappoRecord, Serve};
+use super::checkpoint::{assistant_of, MappoModel, MappoRecord};
 use super::features::Features;
-use super::nets::{is_critic, FastActors, Params, Sizes, Trainable};
+use super::nets::{is_critic, set_junction_start, FastActors, Params, Sizes, Trainable};
 use super::ppo::{AdamState, Learner, ValueNorm};
-pub use super::record::{Candidate, CurveRow};
+pub use super::record::{Candidate, CurveRow, Serve};
 use super::rollout::{collect_all, evaluate, Play};
 use super::{MappoConfig, MappoError, Warm, SELECT_SEED_BASE, TRAIN_SEED_BASE};
 use crate::learn::episodes::Episodes;
@@ -160,6 +160,9 @@ fn check(cfg: &MappoConfig) -> Result<(), MappoError> {
     if !(cfg.horizon_s > 0.0 && cfg.lambda_s > 0.0) {
         return bad("--horizon-s and --lambda-s must be positive");
     }
+    if !(cfg.junction_start > 0.0 && cfg.junction_start < 1.0) {
+        return bad("--ppo-junction-start must be in (0, 1)");
+    }
     Ok(())
 }
 
@@ -168,15 +171,24 @@ struct Judge<'a> {
     plant: &'a Arc<Plant>,
     play: Play,
     select: Vec<u64>,
+    /// Whether serving greedy with the junctions sampled is a candidate
+    /// (`serve_junctions`, where junction actors learn).
+    junctions: bool,
     tick: &'a (dyn Fn() + Sync),
 }
 
 impl Judge<'_> {
-    /// A run's state before its first update: fresh weights from `seed`,
-    /// the warm start evaluated as the first candidates (greedy, it is the
-    /// heuristic).
-    fn fresh(&self, sizes: &Sizes, seed: u64, warm_word: String) -> Result<State, MappoError> {
-        let (actors, critic) = sizes.init(seed);
+    /// A run's state before its first update: fresh weights from `cfg`'s
+    /// seed, the warm start evaluated as the first candidates (greedy, it
+    /// is the heuristic), then a learning junction actor moved to where
+    /// training starts (`cfg.junction_start`).
+    fn fresh(
+        &self,
+        sizes: &Sizes,
+        cfg: &MappoConfig,
+        warm_word: String,
+    ) -> Result<State, MappoError> {
+        let (actors, critic) = sizes.init(cfg.seed);
         let mut st = State {
             update: 0,
             warm_word,
@@ -189,48 +201,59 @@ impl Judge<'_> {
             candidates: Vec::new(),
             kept: Candidate {
                 update: 0,
-                sampled: false,
+                serve: Serve::Greedy,
                 mean: f64::NEG_INFINITY,
             },
             curve: Vec::new(),
         };
         let (fast, params) = (Arc::new(FastActors::new(&st.actors)?), st.actors.clone());
-        self.both(&fast, &mut st, &params)?;
+        self.candidates(&fast, &mut st, &params)?;
+        // Only a learning junction actor with a rule to read starts apart
+        // (a frozen one keeps its start weights bit for bit).
+        if cfg.learn == super::Learn::Both && !matches!(self.play.warm, Warm::None) {
+            set_junction_start(&mut st.actors, cfg.junction_start);
+        }
         Ok(st)
     }
 
-    fn both(
+    /// Evaluates `params` (as `fast`) greedy, sampled and, where
+    /// `self.junctions`, greedy with the junctions sampled, on the
+    /// selection seeds; each is a candidate. Returns the means in that
+    /// order.
+    fn candidates(
         &self,
         fast: &Arc<FastActors>,
         st: &mut State,
         params: &Params,
-    ) -> Result<[f64; 2], MappoError> {
-        st.episodes += 2 * self.select.len();
-        let mut e = [0.0; 2];
-        for (k, s) in [false, true].into_iter().enumerate() {
+    ) -> Result<Vec<f64>, MappoError> {
+        let mut modes = vec![Serve::Greedy, Serve::Sampled];
+        if self.junctions {
+            modes.push(Serve::Junctions);
+        }
+        let mut out = Vec::with_capacity(modes.len());
+        for serve in modes {
             let xs = evaluate(
                 self.plant,
                 fast,
                 &self.play,
-                (s, false),
+                (serve, false),
                 &self.select,
                 self.tick,
             )?;
-            e[k] = mean(&xs);
-        }
-        for (s, &m) in [false, true].iter().zip(&e) {
+            st.episodes += xs.len();
             let c = Candidate {
                 update: st.update,
-                sampled: *s,
-                mean: m,
+                serve,
+                mean: mean(&xs),
             };
+            out.push(c.mean);
             if c.mean > st.kept.mean {
                 st.kept = c.clone();
                 st.kept_actors = params.clone();
             }
             st.candidates.push(c);
         }
-        Ok(e)
+        Ok(out)
     }
 }
 
@@ -264,11 +287,14 @@ pub fn train(
             assist,
         },
         select,
+        junctions: cfg.serve_junctions
+            && cfg.learn == super::Learn::Both
+            && !plant.junctions.is_empty(),
         tick: on_episode,
     };
     let mut st = match resume {
         Some(s) => s,
-        None => judge.fresh(&sizes, cfg.seed, warm_word)?,
+        None => judge.fresh(&sizes, cfg, warm_word)?,
     };
     let mut learner = Learner::new(
         Trainable::new(&st.actors, &st.critic)?,
@@ -311,7 +337,7 @@ pub fn train(
         let evaluate_now = st.update % cfg.select_every.max(1) == 0 || st.update == cfg.updates;
         let eval = if evaluate_now {
             let params = st.actors.clone();
-            Some(judge.both(&fast, &mut st, &params)?)
+            Some(judge.candidates(&fast, &mut st, &params)?)
         } else {
             None
         };
@@ -321,7 +347,8 @@ pub fn train(
             train_throughput: eps.iter().map(|e| e.throughput as f64).sum::<f64>()
                 / eps.len() as f64,
             stats,
-            eval,
+            eval: eval.as_ref().map(|e| [e[0], e[1]]),
+            eval_junctions: eval.as_ref().and_then(|e| e.get(2).copied()),
         };
         st.curve.push(row.clone());
         watch.update(&row, &timing, &st);
@@ -348,7 +375,7 @@ pub fn held_out(
         plant,
         &fast,
         &o.play,
-        (o.state.kept.sampled, false),
+        (o.state.kept.serve, false),
         &s,
         on_episode,
     )?;
@@ -380,18 +407,13 @@ impl Outcome {
             value_norm: st.value_norm,
             curve: st.curve.clone(),
         };
-        let serve = if st.kept.sampled {
-            Serve::Sampled
-        } else {
-            Serve::Greedy
-        };
         MappoModel::new(
             plant,
             self.sizes,
             st.kept_actors.clone(),
             st.critic.clone(),
             (self.play.warm.clone(), st.warm_word.clone()),
-            serve,
+            st.kept.serve,
             config.clone(),
             record,
         )
