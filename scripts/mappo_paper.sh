@@ -47,8 +47,11 @@ evaluate() { # name, baseline heuristic
 evaluate_heuristics
 
 # The paper's rows: actors from scratch; MARL + X learns at the incoming
-# points (the junctions follow the junction rule), hybrid at both.
-scratch=(--warm none)
+# points (the junctions follow the junction rule), hybrid at both. The
+# recipe's defaults as they were when the table was measured: the paper's
+# 45 numbers' counterpart without the plant's static facts, and selection
+# on greedy and sampled serving only.
+scratch=(--warm none --ppo-facts false --ppo-junction-start 0.9 --ppo-serve-junctions false)
 train mappo_scratch "${scratch[@]}" --ppo-learn incoming
 train mappo_low "${scratch[@]}" --ppo-learn incoming --ppo-assist low
 train mappo_medium "${scratch[@]}" --ppo-learn incoming --ppo-assist medium
