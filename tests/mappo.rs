@@ -503,11 +503,19 @@ fn a_coin_junction_start_keeps_the_warm_candidate_and_trains_from_the_coin() {
     let (coin_now, rule_now) = (beta(&a.state.actors), beta(&b.state.actors));
     assert!(coin_now.abs() < 0.1, "{coin_now}");
     assert!((rule_now - 9f32.ln()).abs() < 0.1, "{rule_now}");
+    // The start's junctions-sampled candidate is the coin, where training
+    // starts, not the rule at 0.9.
+    let junctions = |o: &Outcome| o.state.candidates[2].clone();
+    assert_eq!(junctions(&a).serve, Serve::Junctions);
+    assert_ne!(junctions(&a).mean, junctions(&b).mean);
     if a.state.kept.update == 0 {
-        let (start, _) = sizes_of(&p, &coin).init(coin.seed);
+        let (mut start, _) = sizes_of(&p, &coin).init(coin.seed);
+        if a.state.kept.serve == Serve::Junctions {
+            mhs_des::learn::mappo::nets::set_junction_start(&mut start, 0.5);
+        }
         assert_eq!(
             a.state.kept_actors, start,
-            "the kept warm start is not the rule"
+            "the kept start is not the start"
         );
     }
     let m = a.checkpoint(&p, &coin, Vec::new()).unwrap();

@@ -180,8 +180,9 @@ struct Judge<'a> {
 impl Judge<'_> {
     /// A run's state before its first update: fresh weights from `cfg`'s
     /// seed, the warm start evaluated as the first candidates (greedy, it
-    /// is the heuristic), then a learning junction actor moved to where
-    /// training starts (`cfg.junction_start`).
+    /// is the heuristic, and sampled), then a learning junction actor moved
+    /// to where training starts (`cfg.junction_start`) and evaluated there
+    /// with the junctions sampled.
     fn fresh(
         &self,
         sizes: &Sizes,
@@ -207,17 +208,33 @@ impl Judge<'_> {
             curve: Vec::new(),
         };
         let (fast, params) = (Arc::new(FastActors::new(&st.actors)?), st.actors.clone());
-        self.candidates(&fast, &mut st, &params)?;
+        self.candidates(&fast, &mut st, &params, &[Serve::Greedy, Serve::Sampled])?;
         // Only a learning junction actor with a rule to read starts apart
         // (a frozen one keeps its start weights bit for bit).
         if cfg.learn == super::Learn::Both && !matches!(self.play.warm, Warm::None) {
             set_junction_start(&mut st.actors, cfg.junction_start);
         }
+        // The junctions sampled are tried where training really starts, so
+        // the kept actors are never below that start on the selection
+        // seeds (at a coin, sampling is all the junction actor does yet).
+        if self.junctions {
+            let (fast, params) = (Arc::new(FastActors::new(&st.actors)?), st.actors.clone());
+            self.candidates(&fast, &mut st, &params, &[Serve::Junctions])?;
+        }
         Ok(st)
     }
 
-    /// Evaluates `params` (as `fast`) greedy, sampled and, where
-    /// `self.junctions`, greedy with the junctions sampled, on the
+    /// How every update's candidates are served: greedy, sampled and,
+    /// where `self.junctions`, greedy with the junctions sampled.
+    fn modes(&self) -> &'static [Serve] {
+        if self.junctions {
+            &[Serve::Greedy, Serve::Sampled, Serve::Junctions]
+        } else {
+            &[Serve::Greedy, Serve::Sampled]
+        }
+    }
+
+    /// Evaluates `params` (as `fast`) served in each of `modes` on the
     /// selection seeds; each is a candidate. Returns the means in that
     /// order.
     fn candidates(
@@ -225,13 +242,10 @@ impl Judge<'_> {
         fast: &Arc<FastActors>,
         st: &mut State,
         params: &Params,
+        modes: &[Serve],
     ) -> Result<Vec<f64>, MappoError> {
-        let mut modes = vec![Serve::Greedy, Serve::Sampled];
-        if self.junctions {
-            modes.push(Serve::Junctions);
-        }
         let mut out = Vec::with_capacity(modes.len());
-        for serve in modes {
+        for &serve in modes {
             let xs = evaluate(
                 self.plant,
                 fast,
@@ -337,7 +351,7 @@ pub fn train(
         let evaluate_now = st.update % cfg.select_every.max(1) == 0 || st.update == cfg.updates;
         let eval = if evaluate_now {
             let params = st.actors.clone();
-            Some(judge.candidates(&fast, &mut st, &params)?)
+            Some(judge.candidates(&fast, &mut st, &params, judge.modes())?)
         } else {
             None
         };
