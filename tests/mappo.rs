@@ -529,6 +529,48 @@ fn a_coin_junction_start_keeps_the_warm_candidate_and_trains_from_the_coin() {
     assert!(e.to_string().contains("--ppo-junction-start"), "{e}");
 }
 
+/// `--ppo-entropy-junction`: the junction actor's bonus apart from the
+/// incoming actor's. Absent, it is the shared bonus (older files' meaning,
+/// the same weights bit for bit as giving it equal); given apart, the
+/// junction actor trains differently, and each update records it.
+#[test]
+fn the_junction_entropy_bonus_is_its_own_and_absent_means_the_shared_one() {
+    let p = plant("ring4.ron");
+    let shared = MappoConfig {
+        entropy: 0.05,
+        updates: 1,
+        ..tiny()
+    };
+    let same = MappoConfig {
+        entropy_junction: Some(0.05),
+        ..shared.clone()
+    };
+    let apart = MappoConfig {
+        entropy_junction: Some(0.0),
+        ..shared.clone()
+    };
+    let (a, b, c) = (run(&p, &shared, 2), run(&p, &same, 2), run(&p, &apart, 2));
+    assert_eq!(a.state.actors, b.state.actors);
+    let junction = |o: &Outcome| {
+        o.state
+            .actors
+            .iter()
+            .filter(|(n, _)| n.starts_with("junction."))
+            .map(|(_, v)| v.clone())
+            .collect::<Vec<_>>()
+    };
+    assert_ne!(junction(&a), junction(&c), "the junction bonus did nothing");
+    let coef = |o: &Outcome| {
+        let s = &o.state.curve[0].stats;
+        (s.entropy_coef, s.entropy_coef_junction)
+    };
+    assert_eq!(coef(&a), (0.05, None));
+    assert_eq!(coef(&c), (0.05, Some(0.0)));
+    let m = c.checkpoint(&p, &apart, Vec::new()).unwrap();
+    let back = MappoModel::from_bytes(&m.to_bytes().unwrap(), "x").unwrap();
+    assert_eq!(back.meta.config.entropy_junction, Some(0.0));
+}
+
 /// Selection also tries the actors greedy at the incoming points with the
 /// junctions sampled (`serve_junctions`, on by default), and a candidate
 /// records how it was served in the form older files read.

@@ -461,9 +461,15 @@ pub struct MappoArgs {
     /// Clipping epsilon of the ratio (and of the value, in normalised units).
     #[arg(long, default_value_t = MappoConfig::default().clip, value_parser = |s: &str| common::unit_open_arg(s).map(|x| x as f32))]
     pub ppo_clip: f32,
-    /// Entropy bonus at the start (annealed linearly to 0; 0: off).
+    /// Entropy bonus at the start (annealed linearly to 0; 0: off), of
+    /// both actors unless --ppo-entropy-junction is given.
     #[arg(long, default_value_t = MappoConfig::default().entropy, value_parser = |s: &str| common::weight_arg(s).map(|x| x as f32))]
     pub ppo_entropy: f32,
+    /// The junction actor's entropy bonus at the start (default: as
+    /// --ppo-entropy); `--ppo-entropy 0.01 --ppo-entropy-junction 0` keeps
+    /// the incoming actor from settling early and leaves the junctions free.
+    #[arg(long, value_parser = |s: &str| common::weight_arg(s).map(|x| x as f32))]
+    pub ppo_entropy_junction: Option<f32>,
     /// Clip each step's gradient to this global L2 norm.
     #[arg(long, default_value_t = MappoConfig::default().max_grad_norm.unwrap_or(0.5), value_parser = common::grad_norm_arg)]
     pub ppo_max_grad_norm: f32,
@@ -549,6 +555,7 @@ impl MappoArgs {
             facts: self.ppo_facts,
             junction_start: self.ppo_junction_start,
             serve_junctions: self.ppo_serve_junctions,
+            entropy_junction: self.ppo_entropy_junction,
             ..d
         }
     }

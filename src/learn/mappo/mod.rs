@@ -99,7 +99,8 @@ pub struct MappoConfig {
     pub epochs: usize,
     /// Minibatches per pass.
     pub minibatches: usize,
-    /// Entropy bonus at the start (annealed linearly to 0).
+    /// Entropy bonus at the start (annealed linearly to 0): the incoming
+    /// actor's, and the junction actor's unless `entropy_junction` is given.
     pub entropy: f32,
     /// Normalise advantages per minibatch and class.
     pub adv_norm: bool,
@@ -157,6 +158,13 @@ pub struct MappoConfig {
     /// in older files, which tried greedy and sampled only).
     #[serde(default)]
     pub serve_junctions: bool,
+    /// The junction actor's entropy bonus at the start, where it differs
+    /// from `entropy` (`None`: `entropy`, as in older files, where one
+    /// bonus served both). A bonus that keeps the incoming actor from
+    /// settling early also holds every junction near its coin, where the
+    /// junctions' own learning is most of some plants' gain.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub entropy_junction: Option<f32>,
 }
 
 fn warm_probability() -> f64 {
@@ -232,6 +240,7 @@ impl Default for MappoConfig {
             facts: true,
             junction_start: 0.5,
             serve_junctions: true,
+            entropy_junction: None,
         }
     }
 }

@@ -168,8 +168,13 @@ pub struct UpdateStats {
     pub grad_norm: f32,
     /// The learning rate used.
     pub lr: f64,
-    /// The entropy coefficient used.
+    /// The entropy coefficient used (the incoming actor's, and the
+    /// junction actor's unless `entropy_coef_junction`).
     pub entropy_coef: f32,
+    /// The junction actor's, where the run gave it apart
+    /// (`MappoConfig::entropy_junction`; absent in older files).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub entropy_coef_junction: Option<f32>,
 }
 
 /// Adam's moments and step count (bias-corrected Adam, no weight decay),
@@ -504,11 +509,17 @@ impl Learner {
         .flatten()
         .collect();
         let lr = cfg.lr * (1.0 - frac).max(0.0);
-        let ent_coef = (cfg.entropy as f64 * (1.0 - frac).max(0.0)) as f32;
+        let anneal = |e: f32| (e as f64 * (1.0 - frac).max(0.0)) as f32;
+        let ent_junction = cfg.entropy_junction.map(anneal);
+        let ent_coef = [
+            anneal(cfg.entropy),
+            ent_junction.unwrap_or(anneal(cfg.entropy)),
+        ];
         self.opt.lr = lr;
         let mut st = UpdateStats {
             lr,
-            entropy_coef: ent_coef,
+            entropy_coef: ent_coef[0],
+            entropy_coef_junction: ent_junction,
             ..UpdateStats::default()
         };
         self.batch_stats(&batches, &mut st)?;
@@ -549,7 +560,7 @@ impl Learner {
                             Tensor::from_vec(mine.clone(), mine.len(), &Device::Cpu)?
                         };
                         let (pl, bonus) =
-                            self.policy_loss(b, (&mine, &mine_t), ent_coef, &mut sums)?;
+                            self.policy_loss(b, (&mine, &mine_t), &ent_coef, &mut sums)?;
                         part = ((part + pl)? - bonus)?;
                     }
                     loss = Some(match loss {
@@ -626,7 +637,7 @@ impl Learner {
         &self,
         b: &ClassBatch,
         (idx, idx_t): (&[u32], &Tensor),
-        ent_coef: f32,
+        ent_coef: &[f32; 2],
         sums: &mut EpochSums,
     ) -> Result<(Tensor, Tensor), MappoError> {
         let cfg = &self.cfg;
@@ -666,7 +677,7 @@ impl Learner {
             .to_scalar::<f32>()?;
         sums.clipped[c].0 += cf as f64;
         sums.clipped[c].1 += m;
-        Ok((pl, ent.mean_all()?.affine(ent_coef as f64, 0.0)?))
+        Ok((pl, ent.mean_all()?.affine(ent_coef[c] as f64, 0.0)?))
     }
 
     /// One Adam step on `loss`, its gradient clipped to the global norm.
