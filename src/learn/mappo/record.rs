@@ -2,7 +2,7 @@
 //! file: the candidates for the kept actors and the learning curve.
 
 use super::ppo::UpdateStats;
-use crate::decision::AgentClass;
+pub use super::rollout::Serve;
 use serde::{Deserialize, Serialize};
 
 /// One update's row of the learning curve (no wall-clock numbers: a run's
@@ -23,50 +23,6 @@ pub struct CurveRow {
     /// junctions, where evaluated so (absent in older files).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub eval_junctions: Option<f64>,
-}
-
-/// How the kept actors act.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Serve {
-    /// The most probable action.
-    Greedy,
-    /// A sample of the policy (from the episode's policy stream).
-    Sampled,
-    /// The most probable action at the incoming points, a sample at the
-    /// junctions: every junction shares one actor, and such agents can do
-    /// best with a mixed strategy (on paper.ron a coin at every junction is
-    /// 1.7 % above the junction rule) while a storage is best picked.
-    Junctions,
-}
-
-impl Serve {
-    /// Whether the incoming and the junction actions are sampled.
-    pub fn sampled(self) -> (bool, bool) {
-        match self {
-            Serve::Greedy => (false, false),
-            Serve::Sampled => (true, true),
-            Serve::Junctions => (false, true),
-        }
-    }
-
-    /// Whether `class`'s actions are sampled.
-    pub fn samples(self, class: AgentClass) -> bool {
-        let (incoming, junction) = self.sampled();
-        match class {
-            AgentClass::Incoming => incoming,
-            AgentClass::Junction => junction,
-        }
-    }
-
-    /// Its name in reports.
-    pub fn word(self) -> &'static str {
-        match self {
-            Serve::Greedy => "greedy",
-            Serve::Sampled => "sampled",
-            Serve::Junctions => "greedy, junctions sampled",
-        }
-    }
 }
 
 /// A candidate for the kept actors.

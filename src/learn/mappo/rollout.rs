@@ -22,7 +22,52 @@ use crate::sim::engine::Sim;
 use crate::sim::{drive, Hooks};
 use rand::Rng;
 use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
 use std::sync::{Arc, Mutex};
+
+/// How the kept actors act.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Serve {
+    /// The most probable action.
+    Greedy,
+    /// A sample of the policy (from the episode's policy stream).
+    Sampled,
+    /// The most probable action at the incoming points, a sample at the
+    /// junctions: every junction shares one actor, and such agents can do
+    /// best with a mixed strategy (on paper.ron a coin at every junction is
+    /// 1.7 % above the junction rule) while a storage is best picked.
+    Junctions,
+}
+
+impl Serve {
+    /// Whether the incoming and the junction actions are sampled.
+    pub fn sampled(self) -> (bool, bool) {
+        match self {
+            Serve::Greedy => (false, false),
+            Serve::Sampled => (true, true),
+            Serve::Junctions => (false, true),
+        }
+    }
+
+    /// Whether `class`'s actions are sampled.
+    pub fn samples(self, class: AgentClass) -> bool {
+        let (incoming, junction) = self.sampled();
+        match class {
+            AgentClass::Incoming => incoming,
+            AgentClass::Junction => junction,
+        }
+    }
+
+    /// Its name in reports.
+    pub fn word(self) -> &'static str {
+        match self {
+            Serve::Greedy => "greedy",
+            Serve::Sampled => "sampled",
+            Serve::Junctions => "greedy, junctions sampled",
+        }
+    }
+}
 
 /// One decision of an episode, in time order.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -97,7 +142,7 @@ pub enum Assistant {
         /// How they play (never assisted themselves).
         play: Box<Play>,
         /// How its checkpoint serves them.
-        serve: super::record::Serve,
+        serve: Serve,
     },
 }
 
@@ -476,7 +521,7 @@ pub fn evaluate(
     plant: &Arc<Plant>,
     nets: &Arc<FastActors>,
     play: &Play,
-    (serve, assisted): (super::record::Serve, bool),
+    (serve, assisted): (Serve, bool),
     seeds: &[u64],
     tick: &(dyn Fn() + Sync),
 ) -> Result<Vec<u64>, MappoError> {
