@@ -510,16 +510,15 @@ impl Learner {
         .collect();
         let lr = cfg.lr * (1.0 - frac).max(0.0);
         let anneal = |e: f32| (e as f64 * (1.0 - frac).max(0.0)) as f32;
-        let ent_junction = cfg.entropy_junction.map(anneal);
         let ent_coef = [
             anneal(cfg.entropy),
-            ent_junction.unwrap_or(anneal(cfg.entropy)),
+            anneal(cfg.entropy_junction.unwrap_or(cfg.entropy)),
         ];
         self.opt.lr = lr;
         let mut st = UpdateStats {
             lr,
             entropy_coef: ent_coef[0],
-            entropy_coef_junction: ent_junction,
+            entropy_coef_junction: cfg.entropy_junction.map(|_| ent_coef[1]),
             ..UpdateStats::default()
         };
         self.batch_stats(&batches, &mut st)?;
@@ -540,35 +539,8 @@ impl Learner {
                 .collect();
             let mut sums = EpochSums::default();
             for k in 0..cfg.minibatches {
-                let mut loss: Option<Tensor> = None;
-                for (b, perm) in batches.iter().zip(&perms) {
-                    let (lo, hi) = (k * b.n / cfg.minibatches, (k + 1) * b.n / cfg.minibatches);
-                    if hi <= lo {
-                        continue;
-                    }
-                    let idx: Vec<u32> = perm[lo..hi].to_vec();
-                    let idx_t = Tensor::from_vec(idx.clone(), idx.len(), &Device::Cpu)?;
-                    let vl = self.value_loss(b, &idx_t)?;
-                    sums.vl += vl.to_scalar::<f32>()? / cfg.minibatches as f32;
-                    let mut part = vl.affine(cfg.value_coef as f64, 0.0)?;
-                    let mine: Vec<u32> =
-                        idx.iter().copied().filter(|&i| b.own[i as usize]).collect();
-                    if policy && !mine.is_empty() {
-                        let mine_t = if mine.len() == idx.len() {
-                            idx_t.clone()
-                        } else {
-                            Tensor::from_vec(mine.clone(), mine.len(), &Device::Cpu)?
-                        };
-                        let (pl, bonus) =
-                            self.policy_loss(b, (&mine, &mine_t), &ent_coef, &mut sums)?;
-                        part = ((part + pl)? - bonus)?;
-                    }
-                    loss = Some(match loss {
-                        Some(l) => (l + part)?,
-                        None => part,
-                    });
-                }
-                if let Some(l) = loss {
+                let parts = (&batches[..], &perms[..], k);
+                if let Some(l) = self.minibatch_loss(parts, policy, &ent_coef, &mut sums)? {
                     norm_sum += self.step(&l)? as f64;
                     steps += 1;
                 }
@@ -590,6 +562,47 @@ impl Learner {
         }
         st.grad_norm = (norm_sum / steps.max(1) as f64) as f32;
         Ok(st)
+    }
+
+    /// The loss of minibatch `k` of every class's batch (shuffled by
+    /// `perms`): the value loss on all its samples, the policy loss and
+    /// entropy bonus (`ent_coef` per class) on the actor's own, where
+    /// `policy`; `None` where no class has a sample in it.
+    fn minibatch_loss(
+        &self,
+        (batches, perms, k): (&[ClassBatch], &[Vec<u32>], usize),
+        policy: bool,
+        ent_coef: &[f32; 2],
+        sums: &mut EpochSums,
+    ) -> Result<Option<Tensor>, MappoError> {
+        let cfg = &self.cfg;
+        let mut loss: Option<Tensor> = None;
+        for (b, perm) in batches.iter().zip(perms) {
+            let (lo, hi) = (k * b.n / cfg.minibatches, (k + 1) * b.n / cfg.minibatches);
+            if hi <= lo {
+                continue;
+            }
+            let idx: Vec<u32> = perm[lo..hi].to_vec();
+            let idx_t = Tensor::from_vec(idx.clone(), idx.len(), &Device::Cpu)?;
+            let vl = self.value_loss(b, &idx_t)?;
+            sums.vl += vl.to_scalar::<f32>()? / cfg.minibatches as f32;
+            let mut part = vl.affine(cfg.value_coef as f64, 0.0)?;
+            let mine: Vec<u32> = idx.iter().copied().filter(|&i| b.own[i as usize]).collect();
+            if policy && !mine.is_empty() {
+                let mine_t = if mine.len() == idx.len() {
+                    idx_t.clone()
+                } else {
+                    Tensor::from_vec(mine.clone(), mine.len(), &Device::Cpu)?
+                };
+                let (pl, bonus) = self.policy_loss(b, (&mine, &mine_t), ent_coef, sums)?;
+                part = ((part + pl)? - bonus)?;
+            }
+            loss = Some(match loss {
+                Some(l) => (l + part)?,
+                None => part,
+            });
+        }
+        Ok(loss)
     }
 
     /// Each class's decisions, the critic's explained variance and the
