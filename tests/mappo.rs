@@ -3,6 +3,7 @@
 //! paper's configurations on its machinery.
 
 use mhs_des::decision::AgentClass;
+use mhs_des::learn::mappo::arms::{arm_configs, train_arms};
 use mhs_des::learn::mappo::checkpoint::MappoModel;
 use mhs_des::learn::mappo::nets::FastActors;
 use mhs_des::learn::mappo::rollout::{collect, evaluate, Assistant, Play};
@@ -25,13 +26,16 @@ fn plant(name: &str) -> Arc<Plant> {
     Arc::new(Plant::load(&p).unwrap())
 }
 
-fn run(plant: &Arc<Plant>, cfg: &MappoConfig, threads: usize) -> Outcome {
+fn in_pool<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
         .unwrap();
-    pool.install(|| train(plant, cfg, None, &|| {}, &mut ()))
-        .unwrap()
+    pool.install(f)
+}
+
+fn run(plant: &Arc<Plant>, cfg: &MappoConfig, threads: usize) -> Outcome {
+    in_pool(threads, || train(plant, cfg, None, &|| {}, &mut ())).unwrap()
 }
 
 fn tiny() -> MappoConfig {
@@ -569,6 +573,53 @@ fn the_junction_entropy_bonus_is_its_own_and_absent_means_the_shared_one() {
     let m = c.checkpoint(&p, &apart, Vec::new()).unwrap();
     let back = MappoModel::from_bytes(&m.to_bytes().unwrap(), "x").unwrap();
     assert_eq!(back.meta.config.entropy_junction, Some(0.0));
+}
+
+/// `entropy_arms`: one run per bonus, side by side on the same seeds, the
+/// best kept on the selection seeds. Each arm is its single run bit for
+/// bit whatever the threads (arm 0 the run at `entropy`), no arms is the
+/// single run, and the checkpoint records every arm's best.
+#[test]
+fn entropy_arms_run_side_by_side_and_the_best_is_kept() {
+    let p = plant("ring4.ron");
+    let cfg = MappoConfig {
+        entropy: 0.0,
+        entropy_arms: vec![0.05],
+        ..tiny()
+    };
+    let arms = |threads| {
+        in_pool(threads, || {
+            train_arms(&p, &cfg, vec![None, None], &|| {}, &mut [(), ()])
+        })
+        .unwrap()
+    };
+    let (a, b) = (arms(1), arms(2));
+    assert_eq!(a.state, b.state);
+    let singles: Vec<Outcome> = arm_configs(&cfg).iter().map(|c| run(&p, c, 2)).collect();
+    assert_ne!(singles[0].state.actors, singles[1].state.actors);
+    let rec = a.arms.clone().unwrap();
+    assert_eq!(rec.runs.len(), 2);
+    for ((e, kept), (want, s)) in rec.runs.iter().zip([0.0, 0.05].iter().zip(&singles)) {
+        assert_eq!((e, kept), (want, &s.state.kept));
+    }
+    let best = usize::from(singles[1].state.kept.mean > singles[0].state.kept.mean);
+    assert_eq!(rec.kept, best);
+    assert_eq!(a.state.kept_actors, singles[best].state.kept_actors);
+    assert_eq!(
+        a.state.episodes,
+        singles[0].state.episodes + singles[1].state.episodes
+    );
+    let one = MappoConfig {
+        entropy_arms: Vec::new(),
+        ..cfg.clone()
+    };
+    let o = train_arms(&p, &one, vec![None], &|| {}, &mut [()]).unwrap();
+    assert!(o.arms.is_none());
+    assert_eq!(o.state, singles[0].state);
+    let m = a.checkpoint(&p, &cfg, Vec::new()).unwrap();
+    let back = MappoModel::from_bytes(&m.to_bytes().unwrap(), "x").unwrap();
+    assert_eq!(back.meta.record.arms, Some(rec));
+    assert_eq!(back.meta.config.entropy_arms, vec![0.05]);
 }
 
 /// Selection also tries the actors greedy at the incoming points with the

@@ -258,6 +258,23 @@ pub fn mappo_info_text(origin: &str, m: &MappoModel) -> String {
             r.candidates.get(1).map_or(f64::NAN, |c| c.mean)
         ),
     );
+    if let Some(a) = &r.arms {
+        let each: Vec<String> = a
+            .runs
+            .iter()
+            .enumerate()
+            .map(|(i, (e, c))| {
+                let mark = if i == a.kept { ", kept" } else { "" };
+                format!(
+                    "entropy {e}: update {} {} {:.1}{mark}",
+                    c.update,
+                    c.serve.word(),
+                    c.mean
+                )
+            })
+            .collect();
+        row("arms", each.join("; "));
+    }
     row("episodes", r.episodes.to_string());
     for x in &r.held_out {
         row(&format!("held-out vs {}", x.against), comparison_text(x));

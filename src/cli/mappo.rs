@@ -1,13 +1,14 @@
 //! `mhs-des train --recipe mappo`: the glue around
-//! [`crate::learn::mappo::train::train`] (its flags are
+//! [`crate::learn::mappo::arms::train_arms`] (its flags are
 //! [`super::train::flags::MappoArgs`]): progress bar with CleanRL's
 //! diagnostics, the state file for `--resume`, checkpoint, learning curve,
 //! held-out report.
 
 use super::common::{self, write_file};
+use crate::learn::mappo::arms::{arm_configs, train_arms};
 use crate::learn::mappo::checkpoint::MappoModel;
 use crate::learn::mappo::state;
-use crate::learn::mappo::train::{held_out, train, CurveRow, State, Timing, Watch};
+use crate::learn::mappo::train::{held_out, CurveRow, State, Timing, Watch};
 use crate::learn::mappo::{MappoConfig, MappoError};
 use crate::model::plant::Plant;
 use std::path::Path;
@@ -17,6 +18,8 @@ use std::sync::Arc;
 /// update's timing, and the state file rewritten after every update.
 struct Bar<'a> {
     pb: &'a indicatif::ProgressBar,
+    /// Which arm, where there are several (`entropy 0.01: `).
+    label: String,
     timings: Vec<Option<Timing>>,
     state_file: &'a Path,
     plant: &'a Plant,
@@ -36,7 +39,8 @@ impl Watch for Bar<'_> {
             .map(|e| format!(", eval greedy {:.1} sampled {:.1}{junctions}", e[0], e[1]))
             .unwrap_or_default();
         self.pb.set_message(format!(
-            "update {}: train {:.1}, kl {:.4}/{:.4}, clip {:.3}/{:.3}, ev {:.2}/{:.2}, {:.0} dec/s{eval}",
+            "{}update {}: train {:.1}, kl {:.4}/{:.4}, clip {:.3}/{:.3}, ev {:.2}/{:.2}, {:.0} dec/s{eval}",
+            self.label,
             r.update,
             r.train_throughput,
             s.approx_kl[0],
@@ -61,12 +65,20 @@ impl Watch for Bar<'_> {
     }
 }
 
-/// Episodes a run of `cfg` simulates (for the progress bar).
+/// Episodes a run of `cfg` simulates, every arm's (for the progress bar).
 fn total_episodes(cfg: &MappoConfig) -> u64 {
     let evals = cfg.updates.div_ceil(cfg.select_every.max(1)) + 1;
-    (cfg.updates * cfg.episodes_per_update
-        + (2 + usize::from(cfg.serve_junctions)) * cfg.select_seeds * (evals + 1)
-        + 3 * cfg.test_seeds) as u64
+    let arm = cfg.updates * cfg.episodes_per_update
+        + (2 + usize::from(cfg.serve_junctions)) * cfg.select_seeds * (evals + 1);
+    (arm * (1 + cfg.entropy_arms.len()) + 3 * cfg.test_seeds) as u64
+}
+
+/// Arm `k`'s state file beside `out` (arm 0's is a single run's).
+fn state_file(out: &Path, k: usize) -> std::path::PathBuf {
+    match k {
+        0 => out.with_extension("progress.safetensors"),
+        k => out.with_extension(format!("progress.arm{k}.safetensors")),
+    }
 }
 
 /// The state to continue from with `--resume` (None: start afresh, saying
@@ -110,34 +122,50 @@ pub fn mappo_cmd(
     for word in ["high", "medium"] {
         common::untuned_note(word, plant);
     }
-    let state_file = out.with_extension("progress.safetensors");
-    let start = resume_from(&state_file, resume, plant, cfg)?;
+    let arms = arm_configs(cfg);
+    let files: Vec<_> = (0..arms.len()).map(|k| state_file(out, k)).collect();
+    let starts = arms
+        .iter()
+        .zip(&files)
+        .map(|(c, f)| resume_from(f, resume, plant, c))
+        .collect::<anyhow::Result<Vec<_>>>()?;
     let pb = common::progress_bar(total_episodes(cfg), run.progress(), "episodes");
-    if let Some(s) = &start {
+    for s in starts.iter().flatten() {
         pb.inc(s.episodes as u64);
     }
     let on_episode = || pb.inc(1);
     crate::cli::resume::stop_on_ctrl_c();
-    let mut bar = Bar {
-        pb: &pb,
-        timings: Vec::new(),
-        state_file: &state_file,
-        plant,
-        cfg,
-        error: None,
-    };
+    let mut bars: Vec<Bar> = arms
+        .iter()
+        .zip(&files)
+        .map(|(c, f)| Bar {
+            pb: &pb,
+            label: match arms.len() {
+                1 => String::new(),
+                _ => format!("entropy {}: ", c.entropy),
+            },
+            timings: Vec::new(),
+            state_file: f,
+            plant,
+            cfg: c,
+            error: None,
+        })
+        .collect();
     let result = common::with_threads(run.threads, || -> Result<_, MappoError> {
-        let o = train(plant, cfg, start, &on_episode, &mut bar)?;
+        let o = train_arms(plant, cfg, starts, &on_episode, &mut bars)?;
         let report = held_out(plant, &o, cfg.test_seeds, &on_episode)?;
         Ok((o, report))
     })?;
-    if let Some(e) = bar.error.take() {
-        return Err(e.context(format!("writing the state file {}", state_file.display())));
+    for b in &mut bars {
+        if let Some(e) = b.error.take() {
+            let file = b.state_file.display();
+            return Err(e.context(format!("writing the state file {file}")));
+        }
     }
     let (o, report) = result.map_err(|e| match e {
         MappoError::Stopped(n) => anyhow::Error::new(crate::resume::ResumeError::Interrupted {
             done: n as u64,
-            log: state_file.display().to_string(),
+            log: files[0].display().to_string(),
         }),
         e => e.into(),
     })?;
@@ -146,23 +174,33 @@ pub fn mappo_cmd(
     let st = &o.state;
     model.origin = out.display().to_string();
     model.save(out)?;
+    let timings = &mut bars[o.arms.as_ref().map_or(0, |a| a.kept)].timings;
     let (csv, svg) = (out.with_extension("csv"), out.with_extension("svg"));
-    bar.timings.resize(st.curve.len(), None);
-    write_file(
-        &csv,
-        &crate::render::mappo::curve_csv(&st.curve, &bar.timings),
-    )?;
+    timings.resize(st.curve.len(), None);
+    write_file(&csv, &crate::render::mappo::curve_csv(&st.curve, timings))?;
     write_file(
         &svg,
-        &crate::render::mappo::curve_svg(&st.curve, &bar.timings, &plant.name),
+        &crate::render::mappo::curve_svg(&st.curve, timings, &plant.name),
     )?;
     let decisions: usize = st
         .curve
         .iter()
         .map(|r| r.stats.decisions.iter().sum::<usize>())
         .sum();
+    let arms_text = o.arms.as_ref().map_or(String::new(), |a| {
+        let each: Vec<String> = a
+            .runs
+            .iter()
+            .map(|(e, c)| format!("{e}: {:.1}", c.mean))
+            .collect();
+        format!(
+            " the arm at entropy {} (of {}),",
+            a.runs[a.kept].0,
+            each.join(", ")
+        )
+    });
     eprintln!(
-        "trained {} updates ({} episodes, {} training decisions) on {} in {:.1} s; warm start tuned {}; kept update {} served {} (selection mean {:.1}, warm start {:.1}) -> {}",
+        "trained {} updates ({} episodes, {} training decisions) on {} in {:.1} s; warm start tuned {}; kept{arms_text} update {} served {} (selection mean {:.1}, warm start {:.1}) -> {}",
         cfg.updates,
         st.episodes,
         decisions,

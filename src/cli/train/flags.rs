@@ -470,6 +470,12 @@ pub struct MappoArgs {
     /// the incoming actor from settling early and leaves the junctions free.
     #[arg(long, value_parser = |s: &str| common::weight_arg(s).map(|x| x as f32))]
     pub ppo_entropy_junction: Option<f32>,
+    /// Other entropy bonuses to train with, each a run of its own on the
+    /// same seeds, side by side (comma-separated; `none`: --ppo-entropy
+    /// alone); the kept actors are the best of every run on the selection
+    /// seeds. Which bonus suits a plant depends on the plant.
+    #[arg(long, default_value_t = EntropyArms(MappoConfig::default().entropy_arms), value_parser = entropy_arms_arg)]
+    pub ppo_entropy_arms: EntropyArms,
     /// Clip each step's gradient to this global L2 norm.
     #[arg(long, default_value_t = MappoConfig::default().max_grad_norm.unwrap_or(0.5), value_parser = common::grad_norm_arg)]
     pub ppo_max_grad_norm: f32,
@@ -556,9 +562,42 @@ impl MappoArgs {
             junction_start: self.ppo_junction_start,
             serve_junctions: self.ppo_serve_junctions,
             entropy_junction: self.ppo_entropy_junction,
+            entropy_arms: self.ppo_entropy_arms.0.clone(),
             ..d
         }
     }
+}
+
+/// `--ppo-entropy-arms`: bonuses, or `none`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EntropyArms(pub Vec<f32>);
+
+impl std::fmt::Display for EntropyArms {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&list_text(self.0.iter().map(|x| x.to_string())))
+    }
+}
+
+/// The word for an empty list.
+const NONE: &str = "none";
+
+fn list_text(items: impl Iterator<Item = String>) -> String {
+    let items: Vec<String> = items.collect();
+    match items.is_empty() {
+        true => NONE.to_string(),
+        false => items.join(","),
+    }
+}
+
+fn entropy_arms_arg(s: &str) -> std::result::Result<EntropyArms, String> {
+    if s.trim() == NONE {
+        return Ok(EntropyArms(Vec::new()));
+    }
+    s.split(',')
+        .map(|x| common::weight_arg(x.trim()).map(|x| x as f32))
+        .collect::<std::result::Result<Vec<_>, _>>()
+        .map(EntropyArms)
+        .map_err(|e| format!("{e} (a comma-separated list of bonuses, or `{NONE}`)"))
 }
 
 /// A recipe's configuration as its checkpoints store it.
@@ -704,6 +743,11 @@ fn value_text(v: &Value) -> Option<String> {
             (None, Some(f)) => f.to_string(),
             (None, None) => n.to_string(),
         }),
+        Value::Array(xs) => xs
+            .iter()
+            .map(value_text)
+            .collect::<Option<Vec<_>>>()
+            .map(|t| list_text(t.into_iter())),
         _ => None,
     }
 }

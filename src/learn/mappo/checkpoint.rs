@@ -9,7 +9,7 @@ use super::features::{incoming_names, junction_names};
 use super::nets::{FastActors, Params, Sizes};
 use super::ppo::ValueNorm;
 pub use super::record::Serve;
-use super::record::{Candidate, CurveRow};
+use super::record::{Arms, Candidate, CurveRow};
 use super::rollout::{Actor, Assistant, Play};
 use super::{Learn, MappoConfig, Warm};
 use crate::decision::{AgentClass, DispatchPolicy};
@@ -46,8 +46,12 @@ pub struct MappoRecord {
     pub episodes: usize,
     /// The returns' normalisation at the end.
     pub value_norm: ValueNorm,
-    /// One row per update.
+    /// One row per update (the kept arm's, where there were arms).
     pub curve: Vec<CurveRow>,
+    /// The arms, where the run trained several entropy bonuses (absent
+    /// otherwise, and in older files).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub arms: Option<Arms>,
 }
 
 /// A checkpoint's metadata.

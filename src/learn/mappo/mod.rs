@@ -12,6 +12,8 @@
 //! - [`ppo`]: returns discounted by elapsed time, GAE, the clipped update;
 //! - [`train`]: the loop, top to bottom (collect, update, evaluate, select,
 //!   report);
+//! - [`arms`]: runs that differ in their entropy bonus, side by side, the
+//!   best of them kept;
 //! - [`checkpoint`]: `mhs-des-mappo/1` files and their serving;
 //! - [`state`]: a run's state on disk after every update, for `--resume`;
 //! - [`record`]: what a run records (candidates, the learning curve).
@@ -22,6 +24,7 @@
 //! classes: the paper's hybrid), `critic` (joint or one per class) and the
 //! warm start `none` (from scratch).
 
+pub mod arms;
 pub mod checkpoint;
 pub mod features;
 pub mod nets;
@@ -165,6 +168,18 @@ pub struct MappoConfig {
     /// junctions' own learning is most of some plants' gain.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub entropy_junction: Option<f32>,
+    /// Other entropy bonuses (in place of `entropy`) to train with, each a
+    /// run of its own on the same seeds, side by side ([`arms`]); the kept
+    /// actors are the best candidate of every run on the selection seeds.
+    /// Which bonus suits a plant depends on the plant: one that holds the
+    /// junctions near their coin is worth points on some plants and costs
+    /// those whose gain is the junctions' own learning
+    /// (`docs/results.md`).
+    ///
+    /// Absent in older files, which trained `entropy` alone; written
+    /// always, because the default is not what an absent field means.
+    #[serde(default)]
+    pub entropy_arms: Vec<f32>,
 }
 
 fn warm_probability() -> f64 {
@@ -241,6 +256,7 @@ impl Default for MappoConfig {
             junction_start: 0.5,
             serve_junctions: true,
             entropy_junction: None,
+            entropy_arms: Vec::new(),
         }
     }
 }

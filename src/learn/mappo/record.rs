@@ -73,3 +73,14 @@ impl From<Candidate> for CandidateFile {
         }
     }
 }
+
+/// A run of several entropy bonuses ([`super::MappoConfig::entropy_arms`]):
+/// each one's best candidate, and which was kept.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Arms {
+    /// Each arm's bonus (the configuration's `entropy` first) and its best
+    /// candidate on the selection seeds.
+    pub runs: Vec<(f32, Candidate)>,
+    /// The arm whose candidate was kept (the first of the best).
+    pub kept: usize,
+}

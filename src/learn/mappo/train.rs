@@ -16,7 +16,7 @@ use super::checkpoint::{assistant_of, MappoModel, MappoRecord};
 use super::features::Features;
 use super::nets::{is_critic, set_junction_start, FastActors, Params, Sizes, Trainable};
 use super::ppo::{AdamState, Learner, ValueNorm};
-pub use super::record::{Candidate, CurveRow, Serve};
+pub use super::record::{Arms, Candidate, CurveRow, Serve};
 use super::rollout::{collect_all, evaluate, Play};
 use super::{MappoConfig, MappoError, Warm, SELECT_SEED_BASE, TRAIN_SEED_BASE};
 use crate::learn::episodes::Episodes;
@@ -78,6 +78,9 @@ pub struct Outcome {
     pub sizes: Sizes,
     /// Wall seconds of this process's part of the run.
     pub seconds: f64,
+    /// The arms, where this is the kept one of several
+    /// ([`super::arms::train_arms`]).
+    pub arms: Option<Arms>,
 }
 
 /// What the loop reports as it goes.
@@ -272,7 +275,8 @@ impl Judge<'_> {
 }
 
 /// Runs the recipe on `plant`, from the start or (`resume`) from a saved
-/// [`State`] of the same plant and configuration. `on_episode` is called
+/// [`State`] of the same plant and configuration: one run, at `cfg.entropy`
+/// (its `entropy_arms` are [`super::arms::train_arms`]'s). `on_episode` is called
 /// once per simulated episode (from worker threads), `watch` after every
 /// update.
 pub fn train(
@@ -372,6 +376,7 @@ pub fn train(
         play: judge.play,
         sizes,
         seconds: t0.elapsed().as_secs_f64(),
+        arms: None,
     })
 }
 
@@ -420,6 +425,7 @@ impl Outcome {
             episodes: st.episodes,
             value_norm: st.value_norm,
             curve: st.curve.clone(),
+            arms: self.arms.clone(),
         };
         MappoModel::new(
             plant,
