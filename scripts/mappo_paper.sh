@@ -51,7 +51,7 @@ evaluate_heuristics
 # recipe's defaults as they were when the table was measured: the paper's
 # 45 numbers' counterpart without the plant's static facts, and selection
 # on greedy and sampled serving only.
-scratch=(--warm none --ppo-facts false --ppo-junction-start 0.9 --ppo-serve-junctions false)
+scratch=(--warm none --ppo-facts false --ppo-junction-start 0.9 --ppo-serve-junctions false --ppo-entropy-arms none)
 train mappo_scratch "${scratch[@]}" --ppo-learn incoming
 train mappo_low "${scratch[@]}" --ppo-learn incoming --ppo-assist low
 train mappo_medium "${scratch[@]}" --ppo-learn incoming --ppo-assist medium

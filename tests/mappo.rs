@@ -622,6 +622,27 @@ fn entropy_arms_run_side_by_side_and_the_best_is_kept() {
     assert_eq!(back.meta.config.entropy_arms, vec![0.05]);
 }
 
+/// Files made before the arms were the default (no `entropy_arms`: one
+/// run at `entropy`) reproduce with `--ppo-entropy-arms none`; other
+/// lists as written, the default with no flag.
+#[test]
+fn entropy_arms_reproduce_in_checkpoint_info() {
+    use mhs_des::cli::train::flags::command_line;
+    let line = |entropy_arms: Vec<f32>| {
+        command_line(&MappoConfig {
+            entropy_arms,
+            ..MappoConfig::default()
+        })
+    };
+    let base = "mhs-des train --recipe mappo";
+    assert_eq!(line(MappoConfig::default().entropy_arms), base);
+    assert_eq!(line(Vec::new()), format!("{base} --ppo-entropy-arms none"));
+    assert_eq!(
+        line(vec![0.005, 0.02]),
+        format!("{base} --ppo-entropy-arms 0.005,0.02")
+    );
+}
+
 /// Selection also tries the actors greedy at the incoming points with the
 /// junctions sampled (`serve_junctions`, on by default), and a candidate
 /// records how it was served in the form older files read.

@@ -256,7 +256,7 @@ impl Default for MappoConfig {
             junction_start: 0.5,
             serve_junctions: true,
             entropy_junction: None,
-            entropy_arms: Vec::new(),
+            entropy_arms: vec![0.01],
         }
     }
 }
