@@ -182,6 +182,20 @@ pub fn mappo_cmd(
         &svg,
         &crate::render::mappo::curve_svg(&st.curve, timings, &plant.name),
     )?;
+    summary(plant, cfg, &o, &model, out);
+    Ok(model)
+}
+
+/// The closing lines: what was trained and kept, the held-out report, a
+/// warning where the actors lose.
+fn summary(
+    plant: &Plant,
+    cfg: &MappoConfig,
+    o: &crate::learn::mappo::train::Outcome,
+    model: &MappoModel,
+    out: &Path,
+) {
+    let st = &o.state;
     let decisions: usize = st
         .curve
         .iter()
@@ -228,5 +242,4 @@ pub fn mappo_cmd(
             c.against, c.paired_pct, c.against
         );
     }
-    Ok(model)
 }
