@@ -1,5 +1,7 @@
 //! Development runner for the MAPPO recipe: `cargo run --release --example
-//! mappo_dev -- LAYOUT [updates] [episodes_per_update] [key=value ...]`.
+//! mappo_dev -- LAYOUT [updates] [episodes_per_update] [key=value ...]`:
+//! one run at `entropy`, with every update's diagnostics (the
+//! configuration's `entropy_arms` are `train --recipe mappo`'s to run).
 use mhs_des::learn::mappo::train::{train, CurveRow, State, Timing, Watch};
 use mhs_des::learn::mappo::MappoConfig;
 use mhs_des::model::plant::Plant;

@@ -119,8 +119,18 @@ fn candle_threads(a: &TrainArgs) {
         // The paper's networks are small, so one thread is faster.
         (RecipeArgs::Paper(_), _) => std::env::set_var("CANDLE_NUM_THREADS", "1"),
         // MAPPO's update is most of a run's time: it gets the episodes'
-        // threads (its bits do not depend on them, tests/mappo.rs).
-        (RecipeArgs::Mappo(_), Some(n)) => std::env::set_var("CANDLE_NUM_THREADS", n.to_string()),
+        // threads (its bits do not depend on them, tests/mappo.rs), shared
+        // among the arms, which update side by side: two arms' pools
+        // spinning on two cores spent half the machine in the kernel
+        // (measured on paper.ron: 50 % system time, over 19 min against
+        // a run's 13).
+        (RecipeArgs::Mappo(m), n) => {
+            let n = n.unwrap_or_else(|| {
+                std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get)
+            });
+            let arms = 1 + m.ppo_entropy_arms.0.len();
+            std::env::set_var("CANDLE_NUM_THREADS", (n / arms).max(1).to_string());
+        }
         _ => {}
     }
 }
