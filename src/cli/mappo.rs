@@ -201,6 +201,12 @@ fn summary(
         .iter()
         .map(|r| r.stats.decisions.iter().sum::<usize>())
         .sum();
+    // The episodes are every arm's, the curve the kept arm's alone.
+    let whose = if o.arms.is_some() {
+        " in the kept arm"
+    } else {
+        ""
+    };
     let arms_text = o.arms.as_ref().map_or(String::new(), |a| {
         let each: Vec<String> = a
             .runs
@@ -214,7 +220,7 @@ fn summary(
         )
     });
     eprintln!(
-        "trained {} updates ({} episodes, {} training decisions) on {} in {:.1} s; warm start tuned {}; kept{arms_text} update {} served {} (selection mean {:.1}, warm start {:.1}) -> {}",
+        "trained {} updates ({} episodes, {} training decisions{whose}) on {} in {:.1} s; warm start tuned {}; kept{arms_text} update {} served {} (selection mean {:.1}, warm start {:.1}) -> {}",
         cfg.updates,
         st.episodes,
         decisions,
