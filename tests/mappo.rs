@@ -45,6 +45,7 @@ fn tiny() -> MappoConfig {
         select_every: 1,
         select_seeds: 2,
         critic_warmup_epochs: 2,
+        min_decisions: 0,
         ..MappoConfig::default()
     }
 }
@@ -61,6 +62,7 @@ fn mappo_beats_its_warm_start_on_a_plant_with_room() {
         updates: 25,
         select_every: 25,
         select_seeds: 10,
+        min_decisions: 0,
         ..MappoConfig::default()
     };
     let o = run(&p, &cfg, 2);
@@ -84,19 +86,22 @@ fn mappo_is_deterministic_for_a_seed_whatever_the_threads() {
     assert_ne!(a.state.actors, c.state.actors);
 }
 
+/// Stops a run after `.0` updates, keeping its last state.
+struct StopAfter(usize, Option<State>);
+
+impl Watch for StopAfter {
+    fn update(&mut self, _: &CurveRow, _: &Timing, st: &State) {
+        self.1 = Some(st.clone());
+    }
+    fn stop(&self) -> bool {
+        self.1.as_ref().is_some_and(|s| s.update >= self.0)
+    }
+}
+
 /// A run stopped after its first update and continued from the saved
 /// state (through the file) ends where an uninterrupted run does.
 #[test]
 fn a_resumed_mappo_run_is_the_uninterrupted_one() {
-    struct StopAfter(usize, Option<State>);
-    impl Watch for StopAfter {
-        fn update(&mut self, _: &CurveRow, _: &Timing, st: &State) {
-            self.1 = Some(st.clone());
-        }
-        fn stop(&self) -> bool {
-            self.1.as_ref().is_some_and(|s| s.update >= self.0)
-        }
-    }
     let p = plant("ring4.ron");
     let cfg = MappoConfig {
         updates: 3,
@@ -116,6 +121,42 @@ fn a_resumed_mappo_run_is_the_uninterrupted_one() {
     let other = MappoConfig { updates: 4, ..cfg };
     let e = state::load(&file, &p, &other).unwrap_err().to_string();
     assert!(e.contains("updates 3 (now 4)"), "{e}");
+}
+
+/// `min_decisions`: a run whose first update's decisions leave `updates`
+/// updates short of it trains as many as it needs, bit for bit the run
+/// told that many, and a run resumed after its first update still knows
+/// how many.
+#[test]
+fn min_decisions_stretches_the_updates_to_the_experience_asked_for() {
+    let p = plant("ring4.ron");
+    let two = run(&p, &tiny(), 2);
+    let first: usize = two.state.curve[0].stats.decisions.iter().sum();
+    let stretched = MappoConfig {
+        min_decisions: 3 * first as u64 - 1,
+        ..tiny()
+    };
+    assert_eq!(stretched.updates_for(first), 3);
+    let enough = MappoConfig {
+        min_decisions: 2 * first as u64,
+        ..tiny()
+    };
+    assert_eq!(enough.updates_for(first), 2);
+    let three = MappoConfig {
+        updates: 3,
+        ..tiny()
+    };
+    let (a, b) = (run(&p, &stretched, 2), run(&p, &three, 2));
+    assert_eq!(a.state.update, 3);
+    assert_eq!(
+        (&a.state.actors, &a.state.curve),
+        (&b.state.actors, &b.state.curve)
+    );
+    let mut w = StopAfter(1, None);
+    let e = train(&p, &stretched, None, &|| {}, &mut w).err().unwrap();
+    assert!(matches!(e, MappoError::Stopped(1)), "{e}");
+    let rest = train(&p, &stretched, w.1, &|| {}, &mut ()).unwrap();
+    assert_eq!(rest.state, a.state);
 }
 
 #[test]
@@ -641,6 +682,56 @@ fn entropy_arms_reproduce_in_checkpoint_info() {
         line(vec![0.005, 0.02]),
         format!("{base} --ppo-entropy-arms 0.005,0.02")
     );
+}
+
+/// `agent_bias`: each storage and each junction has a bias of its own on
+/// the shared actor's logit. It starts at 0, so the first update's
+/// rollouts are the run without it; it learns agent by agent; it rides in
+/// the checkpoint, which serves it and reproduces it; without it no file
+/// has one.
+#[test]
+fn agent_biases_start_at_zero_learn_per_agent_and_round_trip() {
+    use mhs_des::cli::train::flags::command_line;
+    let p = plant("ring4.ron");
+    let plain = MappoConfig {
+        updates: 1,
+        ..tiny()
+    };
+    let biased = MappoConfig {
+        agent_bias: true,
+        ..plain.clone()
+    };
+    let (a, b) = (run(&p, &plain, 2), run(&p, &biased, 2));
+    assert_eq!(
+        a.state.curve[0].train_throughput,
+        b.state.curve[0].train_throughput
+    );
+    assert!(a.state.actors.keys().all(|k| !k.contains("agent_bias")));
+    let bias = |c: &str| b.state.actors[&format!("{c}.agent_bias")].1.clone();
+    let (inc, jun) = (bias("incoming"), bias("junction"));
+    assert_eq!(inc.len(), p.storages.len());
+    assert_eq!(jun.len(), p.junctions.len());
+    for v in [&inc, &jun] {
+        assert!(
+            v.windows(2).any(|w| w[0] != w[1]),
+            "one bias per agent: {v:?}"
+        );
+    }
+    let m = b.checkpoint(&p, &biased, Vec::new()).unwrap();
+    assert!(m.meta.sizes.agent_bias && m.meta.config.agent_bias);
+    let back = MappoModel::from_bytes(&m.to_bytes().unwrap(), "x").unwrap();
+    assert_eq!(back.actors, m.actors);
+    let mut inc = back.policy(&p, AgentClass::Incoming).unwrap();
+    let mut jun = back.policy(&p, AgentClass::Junction).unwrap();
+    assert!(mhs_des::sim::episode::run_episode(&p, 0, &mut *inc, &mut *jun).throughput > 0);
+    let plain_file = a
+        .checkpoint(&p, &plain, Vec::new())
+        .unwrap()
+        .to_bytes()
+        .unwrap();
+    assert!(!String::from_utf8_lossy(&plain_file).contains("agent_bias"));
+    assert!(command_line(&biased).contains("--ppo-agent-bias true"));
+    assert!(!command_line(&plain).contains("agent-bias"));
 }
 
 /// Selection also tries the actors greedy at the incoming points with the

@@ -109,12 +109,17 @@ fn mappo_networks(
     meta: &crate::learn::mappo::checkpoint::MappoMeta,
 ) -> [(&'static str, String); 3] {
     let z = &meta.sizes;
+    let own = |who: &str| match z.agent_bias {
+        true => format!(" + a bias of its own per {who}"),
+        false => String::new(),
+    };
     [
         (
             "incoming actor",
             format!(
-                "one shared: per reachable storage, logit beta * warm_pick + MLP {}-{h}-{h}-1 (tanh) of its row; row = {}",
+                "one shared: per reachable storage, logit beta * warm_pick + MLP {}-{h}-{h}-1 (tanh) of its row{}; row = {}",
                 meta.incoming_features.len(),
+                own("storage"),
                 meta.incoming_features.join(", "),
                 h = z.actor_hidden
             ),
@@ -122,8 +127,9 @@ fn mappo_networks(
         (
             "junction actor",
             format!(
-                "one shared: logit of crossing beta * rule_sign + MLP {}-{h}-{h}-1 (tanh); row = {}",
+                "one shared: logit of crossing beta * rule_sign + MLP {}-{h}-{h}-1 (tanh){}; row = {}",
                 meta.junction_features.len(),
+                own("junction"),
                 meta.junction_features.join(", "),
                 h = z.actor_hidden
             ),

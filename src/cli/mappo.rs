@@ -51,6 +51,10 @@ impl Watch for Bar<'_> {
             s.explained_variance[1],
             t.decisions_per_s
         ));
+        if r.update == 1 {
+            self.pb
+                .inc_length(extra_episodes(self.cfg, s.decisions.iter().sum()));
+        }
         self.timings.resize(r.update - 1, None);
         self.timings.push(Some(*t));
         if self.error.is_none() {
@@ -65,12 +69,33 @@ impl Watch for Bar<'_> {
     }
 }
 
-/// Episodes a run of `cfg` simulates, every arm's (for the progress bar).
+/// Episodes a run of `cfg` simulates, every arm's, at `cfg.updates` (for
+/// the progress bar; an arm that trains more, [`MappoConfig::updates_for`],
+/// adds its own once it knows).
 fn total_episodes(cfg: &MappoConfig) -> u64 {
-    let evals = cfg.updates.div_ceil(cfg.select_every.max(1)) + 1;
-    let arm = cfg.updates * cfg.episodes_per_update
+    let arms = 1 + cfg.entropy_arms.len() as u64;
+    arm_episodes(cfg, cfg.updates) * arms + 3 * cfg.test_seeds as u64
+}
+
+/// One arm's episodes, training and selection, over `updates` updates.
+fn arm_episodes(cfg: &MappoConfig, updates: usize) -> u64 {
+    let evals = updates.div_ceil(cfg.select_every.max(1)) + 1;
+    let n = updates * cfg.episodes_per_update
         + (2 + usize::from(cfg.serve_junctions)) * cfg.select_seeds * (evals + 1);
-    (arm * (1 + cfg.entropy_arms.len()) + 3 * cfg.test_seeds) as u64
+    n as u64
+}
+
+/// The episodes an arm whose first update trained on `first` decisions
+/// adds to [`total_episodes`].
+fn extra_episodes(cfg: &MappoConfig, first: usize) -> u64 {
+    arm_episodes(cfg, cfg.updates_for(first)) - arm_episodes(cfg, cfg.updates)
+}
+
+/// Decisions of a run's first update (0 before it).
+fn first_decisions(st: &State) -> usize {
+    st.curve
+        .first()
+        .map_or(0, |r| r.stats.decisions.iter().sum())
 }
 
 /// Arm `k`'s state file beside `out` (arm 0's is a single run's).
@@ -103,7 +128,7 @@ fn resume_from(
     eprintln!(
         "resuming: {} of {} updates done, from {}",
         s.update,
-        cfg.updates,
+        cfg.updates_for(first_decisions(&s)),
         state_file.display()
     );
     Ok(Some(s))
@@ -130,8 +155,11 @@ pub fn mappo_cmd(
         .map(|(c, f)| resume_from(f, resume, plant, c))
         .collect::<anyhow::Result<Vec<_>>>()?;
     let pb = common::progress_bar(total_episodes(cfg), run.progress(), "episodes");
-    for s in starts.iter().flatten() {
-        pb.inc(s.episodes as u64);
+    for (s, c) in starts.iter().zip(&arms) {
+        if let Some(s) = s {
+            pb.inc_length(extra_episodes(c, first_decisions(s)));
+            pb.inc(s.episodes as u64);
+        }
     }
     let on_episode = || pb.inc(1);
     crate::cli::resume::stop_on_ctrl_c();
@@ -182,19 +210,13 @@ pub fn mappo_cmd(
         &svg,
         &crate::render::mappo::curve_svg(&st.curve, timings, &plant.name),
     )?;
-    summary(plant, cfg, &o, &model, out);
+    summary(plant, &o, &model, out);
     Ok(model)
 }
 
 /// The closing lines: what was trained and kept, the held-out report, a
 /// warning where the actors lose.
-fn summary(
-    plant: &Plant,
-    cfg: &MappoConfig,
-    o: &crate::learn::mappo::train::Outcome,
-    model: &MappoModel,
-    out: &Path,
-) {
+fn summary(plant: &Plant, o: &crate::learn::mappo::train::Outcome, model: &MappoModel, out: &Path) {
     let st = &o.state;
     let decisions: usize = st
         .curve
@@ -221,7 +243,7 @@ fn summary(
     });
     eprintln!(
         "trained {} updates ({} episodes, {} training decisions{whose}) on {} in {:.1} s; warm start tuned {}; kept{arms_text} update {} served {} (selection mean {:.1}, warm start {:.1}) -> {}",
-        cfg.updates,
+        st.update,
         st.episodes,
         decisions,
         plant.name,

@@ -431,12 +431,19 @@ impl PaperArgs {
 #[derive(Args, Debug, Clone)]
 #[command(next_help_heading = "MAPPO recipe (--recipe mappo)")]
 pub struct MappoArgs {
-    /// PPO updates.
+    /// PPO updates (at least: see --min-decisions).
     #[arg(long, default_value_t = MappoConfig::default().updates, value_parser = common::positive_count_arg)]
     pub updates: usize,
     /// Episodes collected in parallel per update.
     #[arg(long, default_value_t = MappoConfig::default().episodes_per_update, value_parser = common::positive_count_arg)]
     pub episodes_per_update: usize,
+    /// Training decisions a run sees at least: where --updates updates at
+    /// the first update's decisions would see fewer, it trains as many more
+    /// updates as this needs, so a plant whose episodes hold few decisions
+    /// gets the experience of one whose episodes hold many (0: --updates
+    /// exactly).
+    #[arg(long, default_value_t = MappoConfig::default().min_decisions)]
+    pub min_decisions: u64,
     /// What the actors start as: best (the better of tuned High and tuned
     /// Medium on the selection seeds), high, medium, low, none (from scratch:
     /// the paper's actors), or a search-recipe checkpoint of the plant
@@ -528,6 +535,10 @@ pub struct MappoArgs {
     /// a mixed strategy best (`false`: greedy and sampled only).
     #[arg(long, default_value_t = MappoConfig::default().serve_junctions, num_args = 0..=1, default_missing_value = "true", action = clap::ArgAction::Set, value_parser = clap::builder::BoolishValueParser::new())]
     pub ppo_serve_junctions: bool,
+    /// Each storage and each junction has a bias of its own on top of the
+    /// shared actor's logit (MAPPO's agent identity; it starts at 0).
+    #[arg(long, default_value_t = MappoConfig::default().agent_bias, num_args = 0..=1, default_missing_value = "true", action = clap::ArgAction::Set, value_parser = clap::builder::BoolishValueParser::new())]
+    pub ppo_agent_bias: bool,
 }
 
 impl MappoArgs {
@@ -538,6 +549,7 @@ impl MappoArgs {
         MappoConfig {
             updates: self.updates,
             episodes_per_update: self.episodes_per_update,
+            min_decisions: self.min_decisions,
             warm: self.warm.clone(),
             horizon_s: self.horizon_s,
             lambda_s: self.lambda_s,
@@ -563,6 +575,7 @@ impl MappoArgs {
             serve_junctions: self.ppo_serve_junctions,
             entropy_junction: self.ppo_entropy_junction,
             entropy_arms: self.ppo_entropy_arms.0.clone(),
+            agent_bias: self.ppo_agent_bias,
             ..d
         }
     }

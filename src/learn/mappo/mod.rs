@@ -180,6 +180,34 @@ pub struct MappoConfig {
     /// always, because the default is not what an absent field means.
     #[serde(default)]
     pub entropy_arms: Vec<f32>,
+    /// Each agent has a bias of its own added to the shared actor's logit
+    /// (per storage, per junction: MAPPO's agent identity, as the search
+    /// recipe's per-storage bias and per-junction threshold), starting at
+    /// 0, so the start is the same with it or without. Absent in older
+    /// files, which had none.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub agent_bias: bool,
+    /// Training decisions a run sees at least: where `updates` updates at
+    /// the first update's decisions would see fewer, it trains as many
+    /// more as this needs ([`MappoConfig::updates_for`]; CleanRL's
+    /// `total_timesteps`, the batch measured on the first update), so a
+    /// plant whose episodes hold few decisions gets the experience of one
+    /// whose episodes hold many. 0 (the default): `updates` exactly, as
+    /// in older files.
+    #[serde(default, skip_serializing_if = "is_default")]
+    pub min_decisions: u64,
+}
+
+impl MappoConfig {
+    /// The updates of a run whose first update trained on `first`
+    /// decisions: `updates`, or as many as `min_decisions` needs at that
+    /// rate where that is more.
+    pub fn updates_for(&self, first: usize) -> usize {
+        match (self.min_decisions, first) {
+            (0, _) | (_, 0) => self.updates,
+            (d, f) => self.updates.max(d.div_ceil(f as u64) as usize),
+        }
+    }
 }
 
 fn warm_probability() -> f64 {
@@ -257,6 +285,8 @@ impl Default for MappoConfig {
             serve_junctions: true,
             entropy_junction: None,
             entropy_arms: vec![0.01],
+            agent_bias: false,
+            min_decisions: 0,
         }
     }
 }

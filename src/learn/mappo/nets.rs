@@ -47,7 +47,23 @@ pub struct Sizes {
     /// absent in older files).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub facts: bool,
+    /// Junctions of the plant (the length of `junction.agent_bias`; absent
+    /// where there is none).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub junctions: usize,
+    /// Each agent has a bias of its own on top of the shared actor
+    /// (`--ppo-agent-bias`: `incoming.agent_bias` per storage,
+    /// `junction.agent_bias` per junction; absent in older files).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub agent_bias: bool,
 }
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
+}
+
+/// The name suffix of the per-agent biases.
+const AGENT_BIAS: &str = ".agent_bias";
 
 /// Named tensors, sorted by name: `(shape, values)`.
 pub type Params = BTreeMap<String, (Vec<usize>, Vec<f32>)>;
@@ -70,6 +86,10 @@ impl Sizes {
         let (fi, fj) = widths(self.facts);
         mlp_shapes("incoming", fi, self.actor_hidden, &mut v);
         mlp_shapes("junction", fj, self.actor_hidden, &mut v);
+        if self.agent_bias {
+            v.push(("incoming.agent_bias".into(), vec![self.storages.max(1)]));
+            v.push(("junction.agent_bias".into(), vec![self.junctions.max(1)]));
+        }
         v.sort();
         v
     }
@@ -86,7 +106,8 @@ impl Sizes {
 
     /// Fresh weights for the actors and the critic from `seed`: uniform in
     /// +-1/sqrt(fan_in) (PyTorch's Linear), the actors' last layers at
-    /// 0.01 of it, `beta` at the warm start.
+    /// 0.01 of it, `beta` at the warm start, the agents' biases at 0 (and
+    /// drawing nothing, so the rest is the same with them or without).
     pub fn init(&self, seed: u64) -> (Params, Params) {
         let mut rng = Stream::seed_from_u64(seed ^ 0x6d61_7070_6f5f_696e);
         let mut fill = |shapes: Vec<(String, Vec<usize>)>, last_gain: f32| -> Params {
@@ -100,7 +121,7 @@ impl Sizes {
                 } else {
                     1.0
                 };
-                let vals = if name.ends_with("beta") {
+                let vals = if name.ends_with("beta") || name.ends_with(AGENT_BIAS) {
                     vec![0.0; n]
                 } else {
                     (0..n)
@@ -210,6 +231,8 @@ pub struct FastActors {
     incoming_beta: f32,
     junction: FastMlp,
     junction_beta: f32,
+    /// Per storage and per junction (empty without `agent_bias`).
+    biases: [Vec<f32>; 2],
 }
 
 impl FastActors {
@@ -220,6 +243,11 @@ impl FastActors {
             incoming_beta: get(p, "incoming.beta")?.1[0],
             junction: FastMlp::from_params(p, "junction")?,
             junction_beta: get(p, "junction.beta")?.1[0],
+            biases: ["incoming", "junction"].map(|c| {
+                p.get(&format!("{c}{AGENT_BIAS}"))
+                    .map(|t| t.1.clone())
+                    .unwrap_or_default()
+            }),
         })
     }
 
@@ -242,15 +270,20 @@ impl FastActors {
             if m {
                 let fi = self.incoming.input;
                 let row = &rows[k * fi..(k + 1) * fi];
-                *o = self.incoming_beta * row[fi - 1] + self.incoming.forward(row, h);
+                *o = self.incoming_beta * row[fi - 1]
+                    + self.incoming.forward(row, h)
+                    + self.biases[0].get(k).copied().unwrap_or(0.0);
             }
         }
     }
 
-    /// The logit of crossing (against 0 for staying) from a junction row.
-    pub fn junction_logit(&self, row: &[f32], h: &mut [f32]) -> f32 {
+    /// The logit of crossing (against 0 for staying) from junction
+    /// `local`'s row.
+    pub fn junction_logit(&self, row: &[f32], local: usize, h: &mut [f32]) -> f32 {
         let fj = self.junction.input;
-        self.junction_beta * row[fj - 1] + self.junction.forward(&row[..fj], h)
+        self.junction_beta * row[fj - 1]
+            + self.junction.forward(&row[..fj], h)
+            + self.biases[1].get(local).copied().unwrap_or(0.0)
     }
 }
 
@@ -332,22 +365,34 @@ impl Trainable {
             .ok_or_else(|| MappoError::Corrupt(format!("no tensor {name}")))
     }
 
-    /// Logits `[n, actions]` of class `class` for rows `x`: incoming
-    /// `[n, storages, FI]` (masked entries should be added `-inf`-like by
-    /// the caller), junction `[n, FJ]` (giving `[n, 2]`: stay 0, cross z).
-    pub fn logits(&self, class: AgentClass, x: &Tensor) -> Result<Tensor, MappoError> {
+    /// Logits `[n, actions]` of class `class` for rows `x` of the agents
+    /// `locals` (`[n]`, u32): incoming `[n, storages, FI]` (masked entries
+    /// should be added `-inf`-like by the caller), junction `[n, FJ]`
+    /// (giving `[n, 2]`: stay 0, cross z).
+    pub fn logits(
+        &self,
+        class: AgentClass,
+        x: &Tensor,
+        locals: &Tensor,
+    ) -> Result<Tensor, MappoError> {
         match class {
             AgentClass::Incoming => {
                 let (n, s, f) = x.dims3()?;
                 let flat = x.reshape((n * s, f))?;
-                let y = self.incoming.forward(&flat)?.reshape((n, s))?;
+                let mut y = self.incoming.forward(&flat)?.reshape((n, s))?;
+                if let Some(b) = self.vars.get("incoming.agent_bias") {
+                    y = y.broadcast_add(&b.as_tensor().narrow(0, 0, s)?.unsqueeze(0)?)?;
+                }
                 let pick = x.narrow(2, f - 1, 1)?.squeeze(2)?;
                 let beta = self.var("incoming.beta")?;
                 Ok((y + pick.broadcast_mul(beta.as_tensor())?)?)
             }
             AgentClass::Junction => {
                 let (n, f) = x.dims2()?;
-                let y = self.junction.forward(x)?;
+                let mut y = self.junction.forward(x)?;
+                if let Some(b) = self.vars.get("junction.agent_bias") {
+                    y = (y + b.as_tensor().index_select(locals, 0)?.unsqueeze(1)?)?;
+                }
                 let sign = x.narrow(1, f - 1, 1)?;
                 let beta = self.var("junction.beta")?;
                 let z = (y + sign.broadcast_mul(beta.as_tensor())?)?;
@@ -385,4 +430,74 @@ impl Trainable {
 /// Whether a parameter name belongs to the critic.
 pub fn is_critic(name: &str) -> bool {
     name.starts_with("critic.")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Rollouts score with [`FastActors`] and the update with candle:
+    /// both must give the same logits, per-agent biases included, or the
+    /// PPO ratio's "old" probability is not the behaviour policy's.
+    #[test]
+    fn fast_and_candle_logits_agree_with_agent_biases() {
+        let sizes = Sizes {
+            actor_hidden: 5,
+            critic_hidden: 4,
+            global: 3,
+            storages: 4,
+            separate_critic: false,
+            facts: false,
+            junctions: 3,
+            agent_bias: true,
+        };
+        let (mut actors, critic) = sizes.init(7);
+        for (name, (_, v)) in actors.iter_mut() {
+            if name.ends_with(AGENT_BIAS) {
+                assert!(v.iter().all(|&b| b == 0.0), "{name} starts at 0");
+                for (k, b) in v.iter_mut().enumerate() {
+                    *b = 0.3 * k as f32 - 0.4;
+                }
+            }
+        }
+        let (plain, _) = Sizes {
+            agent_bias: false,
+            junctions: 0,
+            ..sizes
+        }
+        .init(7);
+        for (name, t) in &plain {
+            assert_eq!(actors.get(name), Some(t), "{name}: the biases drew nothing");
+        }
+        let fast = FastActors::new(&actors).unwrap();
+        let nets = Trainable::new(&actors, &critic).unwrap();
+        let (fi, fj) = widths(false);
+        let rows: Vec<f32> = (0..4 * fi)
+            .map(|i| ((i * 7 % 11) as f32 - 5.0) / 5.0)
+            .collect();
+        let mut h = fast.scratch();
+        let mut want = vec![0.0; 4];
+        fast.incoming_logits(&rows, &[true; 4], &mut h, &mut want);
+        let x = Tensor::from_vec(rows.clone(), (1, 4, fi), &Device::Cpu).unwrap();
+        let no = Tensor::from_vec(vec![0u32], 1, &Device::Cpu).unwrap();
+        let got = nets.logits(AgentClass::Incoming, &x, &no).unwrap();
+        let got: Vec<f32> = got.flatten_all().unwrap().to_vec1().unwrap();
+        for (g, w) in got.iter().zip(&want) {
+            assert!((g - w).abs() < 1e-5, "incoming {got:?} vs {want:?}");
+        }
+        let jrow = &rows[..fj];
+        let x = Tensor::from_vec([jrow, jrow, jrow].concat(), (3, fj), &Device::Cpu).unwrap();
+        let locals = Tensor::from_vec(vec![0u32, 1, 2], 3, &Device::Cpu).unwrap();
+        let got = nets.logits(AgentClass::Junction, &x, &locals).unwrap();
+        let got: Vec<Vec<f32>> = got.to_vec2().unwrap();
+        for (j, g) in got.iter().enumerate() {
+            let w = fast.junction_logit(jrow, j, &mut h);
+            assert_eq!(g[0], 0.0);
+            assert!((g[1] - w).abs() < 1e-5, "junction {j}: {} vs {w}", g[1]);
+        }
+        assert!(
+            (got[2][1] - got[0][1] - 0.6).abs() < 1e-5,
+            "each junction its bias"
+        );
+    }
 }

@@ -112,6 +112,8 @@ struct ClassBatch {
     rows: Tensor,
     /// Incoming: 0 where allowed, -1e9 where not (`[n, storages]`).
     mask_add: Option<Tensor>,
+    /// The deciding agent of each sample (u32, `[n]`).
+    locals: Tensor,
     actions: Tensor,
     global: Tensor,
     adv: Vec<f32>,
@@ -442,8 +444,9 @@ impl Learner {
         };
         let actions = Tensor::from_vec(actions, n, &dev)?;
         let global = Tensor::from_vec(global, (n, g), &dev)?;
+        let locals = Tensor::from_vec(locals, n, &dev)?;
         let logp_old = self
-            .log_probs(class, &rows, mask_add.as_ref(), &actions)?
+            .log_probs(class, (&rows, &locals), mask_add.as_ref(), &actions)?
             .0
             .detach();
         let v_old = self.nets.values(class, &global)?.detach();
@@ -453,6 +456,7 @@ impl Learner {
             n,
             rows,
             mask_add,
+            locals,
             actions,
             global,
             adv,
@@ -465,15 +469,16 @@ impl Learner {
         }))
     }
 
-    /// Log-probabilities of `actions` and the entropies, per sample.
+    /// Log-probabilities of `actions` and the entropies, per sample of
+    /// `rows` and their agents.
     fn log_probs(
         &self,
         class: AgentClass,
-        rows: &Tensor,
+        (rows, locals): (&Tensor, &Tensor),
         mask_add: Option<&Tensor>,
         actions: &Tensor,
     ) -> Result<(Tensor, Tensor), MappoError> {
-        let mut logits = self.nets.logits(class, rows)?;
+        let mut logits = self.nets.logits(class, rows, locals)?;
         if let Some(m) = mask_add {
             logits = (logits + m)?;
         }
@@ -614,7 +619,12 @@ impl Learner {
             let c = usize::from(b.class == AgentClass::Junction);
             st.decisions[c] = b.n;
             st.explained_variance[c] = explained_variance(&b.ret, &b.val);
-            let (_, ent) = self.log_probs(b.class, &b.rows, b.mask_add.as_ref(), &b.actions)?;
+            let (_, ent) = self.log_probs(
+                b.class,
+                (&b.rows, &b.locals),
+                b.mask_add.as_ref(),
+                &b.actions,
+            )?;
             let mine = b.own_of(0..b.n as u32);
             st.entropy[c] = match mine.len() {
                 0 => 0.0,
@@ -661,7 +671,8 @@ impl Learner {
             None => None,
         };
         let acts = b.actions.index_select(idx_t, 0)?;
-        let (lp, ent) = self.log_probs(b.class, &rows, mask.as_ref(), &acts)?;
+        let locals = b.locals.index_select(idx_t, 0)?;
+        let (lp, ent) = self.log_probs(b.class, (&rows, &locals), mask.as_ref(), &acts)?;
         let lp_old = b.logp_old.index_select(idx_t, 0)?;
         let mut a: Vec<f32> = idx.iter().map(|&i| b.adv[i as usize]).collect();
         if cfg.adv_norm && m > 1 {

@@ -339,10 +339,10 @@ impl<'a> Actor<'a> {
         }
     }
 
-    fn junction(&mut self, rng: &mut Stream) -> u32 {
+    fn junction(&mut self, local: usize, rng: &mut Stream) -> u32 {
         let z = self
             .nets
-            .junction_logit(&self.rows[..self.feats.fj()], &mut self.h);
+            .junction_logit(&self.rows[..self.feats.fj()], local, &mut self.h);
         if self.sample {
             let p = 1.0 / (1.0 + (-z).exp());
             u32::from(rng.gen::<f32>() < p)
@@ -390,7 +390,7 @@ impl<'a> Actor<'a> {
         }
         let a = match class {
             AgentClass::Incoming => self.incoming(d, pick, rng),
-            AgentClass::Junction => self.junction(rng),
+            AgentClass::Junction => self.junction(local, rng),
         };
         (a, true)
     }

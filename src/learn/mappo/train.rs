@@ -149,6 +149,12 @@ pub fn sizes_of(plant: &Plant, cfg: &MappoConfig) -> Sizes {
         storages: feats.storages(),
         separate_critic: cfg.critic == crate::learn::net::CriticDesign::Separate,
         facts: cfg.facts,
+        junctions: if cfg.agent_bias {
+            plant.junctions.len()
+        } else {
+            0
+        },
+        agent_bias: cfg.agent_bias,
     }
 }
 
@@ -321,7 +327,12 @@ pub fn train(
         cfg,
     )?;
     let mut fast = Arc::new(FastActors::new(&st.actors)?);
-    while st.update < cfg.updates {
+    // Known once the first update's episodes are in (`min_decisions`).
+    let mut total = st
+        .curve
+        .first()
+        .map(|r| cfg.updates_for(r.stats.decisions.iter().sum()));
+    while total.is_none_or(|n| st.update < n) {
         if watch.stop() {
             return Err(MappoError::Stopped(st.update));
         }
@@ -331,13 +342,20 @@ pub fn train(
         let train_seeds = seeds(base, cfg.episodes_per_update);
         let eps = collect_all(plant, &fast, &judge.play, &train_seeds, on_episode)?;
         let collect_s = t.elapsed().as_secs_f64();
+        let updates = *total.get_or_insert_with(|| {
+            let n = eps
+                .iter()
+                .map(|e| e.incoming.len() + e.junction.len())
+                .sum();
+            cfg.updates_for(n)
+        });
         st.episodes += eps.len();
         let mut rng =
             Stream::seed_from_u64(cfg.seed ^ (u as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15));
         if u == 0 && cfg.critic_warmup_epochs > 0 {
             learner.update(&eps, &feats, 0.0, false, &mut rng)?;
         }
-        let frac = u as f64 / cfg.updates as f64;
+        let frac = u as f64 / updates as f64;
         let stats = learner.update(&eps, &feats, frac, true, &mut rng)?;
         st.actors = learner.nets.params(|n| !is_critic(n))?;
         st.critic = learner.nets.params(is_critic)?;
@@ -352,7 +370,7 @@ pub fn train(
             update_s: secs - collect_s,
             decisions_per_s: decisions as f64 / secs.max(1e-9),
         };
-        let evaluate_now = st.update % cfg.select_every.max(1) == 0 || st.update == cfg.updates;
+        let evaluate_now = st.update % cfg.select_every.max(1) == 0 || st.update == updates;
         let eval = if evaluate_now {
             let params = st.actors.clone();
             Some(judge.candidates(&fast, &mut st, &params, judge.modes())?)
