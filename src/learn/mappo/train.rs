@@ -186,7 +186,35 @@ struct Judge<'a> {
     tick: &'a (dyn Fn() + Sync),
 }
 
-impl Judge<'_> {
+impl<'a> Judge<'a> {
+    /// The judge of `cfg`'s run on `plant`, its warm start `word`'s (and
+    /// the word it resolved to).
+    fn new(
+        plant: &'a Arc<Plant>,
+        cfg: &MappoConfig,
+        word: &str,
+        tick: &'a (dyn Fn() + Sync),
+    ) -> Result<(Judge<'a>, String), MappoError> {
+        let select = seeds(SELECT_SEED_BASE, cfg.select_seeds);
+        let (warm, warm_word) = warm_start(plant, word, &select, tick)?;
+        let assist = assistant_of(&cfg.assist, plant)
+            .map_err(|e| MappoError::Config(format!("--ppo-assist {}: {e}", cfg.assist)))?;
+        let judge = Judge {
+            plant,
+            play: Play {
+                warm,
+                learn: cfg.learn,
+                assist,
+            },
+            select,
+            junctions: cfg.serve_junctions
+                && cfg.learn == super::Learn::Both
+                && !plant.junctions.is_empty(),
+            tick,
+        };
+        Ok((judge, warm_word))
+    }
+
     /// A run's state before its first update: fresh weights from `cfg`'s
     /// seed, the warm start evaluated as the first candidates (greedy, it
     /// is the heuristic, and sampled), then a learning junction actor moved
@@ -295,27 +323,11 @@ pub fn train(
     check(cfg)?;
     let t0 = Instant::now();
     let feats = Features::with_facts(plant, cfg.facts);
-    let select = seeds(SELECT_SEED_BASE, cfg.select_seeds);
     let sizes = sizes_of(plant, cfg);
     let word = resume
         .as_ref()
         .map_or(cfg.warm.as_str(), |s| s.warm_word.as_str());
-    let (warm, warm_word) = warm_start(plant, word, &select, on_episode)?;
-    let assist = assistant_of(&cfg.assist, plant)
-        .map_err(|e| MappoError::Config(format!("--ppo-assist {}: {e}", cfg.assist)))?;
-    let judge = Judge {
-        plant,
-        play: Play {
-            warm,
-            learn: cfg.learn,
-            assist,
-        },
-        select,
-        junctions: cfg.serve_junctions
-            && cfg.learn == super::Learn::Both
-            && !plant.junctions.is_empty(),
-        tick: on_episode,
-    };
+    let (judge, warm_word) = Judge::new(plant, cfg, word, on_episode)?;
     let mut st = match resume {
         Some(s) => s,
         None => judge.fresh(&sizes, cfg, warm_word)?,
