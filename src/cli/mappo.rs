@@ -51,9 +51,8 @@ impl Watch for Bar<'_> {
             s.explained_variance[1],
             t.decisions_per_s
         ));
-        if r.update == 1 {
-            self.pb
-                .inc_length(extra_episodes(self.cfg, s.decisions.iter().sum()));
+        if let (1, Some(n)) = (r.update, st.updates(self.cfg)) {
+            self.pb.inc_length(extra_episodes(self.cfg, n));
         }
         self.timings.resize(r.update - 1, None);
         self.timings.push(Some(*t));
@@ -85,17 +84,10 @@ fn arm_episodes(cfg: &MappoConfig, updates: usize) -> u64 {
     n as u64
 }
 
-/// The episodes an arm whose first update trained on `first` decisions
-/// adds to [`total_episodes`].
-fn extra_episodes(cfg: &MappoConfig, first: usize) -> u64 {
-    arm_episodes(cfg, cfg.updates_for(first)) - arm_episodes(cfg, cfg.updates)
-}
-
-/// Decisions of a run's first update (0 before it).
-fn first_decisions(st: &State) -> usize {
-    st.curve
-        .first()
-        .map_or(0, |r| r.stats.decisions.iter().sum())
+/// The episodes an arm that trains `updates` updates adds to
+/// [`total_episodes`].
+fn extra_episodes(cfg: &MappoConfig, updates: usize) -> u64 {
+    arm_episodes(cfg, updates) - arm_episodes(cfg, cfg.updates)
 }
 
 /// Arm `k`'s state file beside `out` (arm 0's is a single run's).
@@ -128,7 +120,7 @@ fn resume_from(
     eprintln!(
         "resuming: {} of {} updates done, from {}",
         s.update,
-        cfg.updates_for(first_decisions(&s)),
+        s.updates(cfg).unwrap_or(cfg.updates),
         state_file.display()
     );
     Ok(Some(s))
@@ -157,7 +149,7 @@ pub fn mappo_cmd(
     let pb = common::progress_bar(total_episodes(cfg), run.progress(), "episodes");
     for (s, c) in starts.iter().zip(&arms) {
         if let Some(s) = s {
-            pb.inc_length(extra_episodes(c, first_decisions(s)));
+            pb.inc_length(extra_episodes(c, s.updates(c).unwrap_or(c.updates)));
             pb.inc(s.episodes as u64);
         }
     }

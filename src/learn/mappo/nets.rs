@@ -49,17 +49,13 @@ pub struct Sizes {
     pub facts: bool,
     /// Junctions of the plant (the length of `junction.agent_bias`; absent
     /// where there is none).
-    #[serde(default, skip_serializing_if = "is_zero")]
+    #[serde(default, skip_serializing_if = "super::is_default")]
     pub junctions: usize,
     /// Each agent has a bias of its own on top of the shared actor
     /// (`--ppo-agent-bias`: `incoming.agent_bias` per storage,
     /// `junction.agent_bias` per junction; absent in older files).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub agent_bias: bool,
-}
-
-fn is_zero(n: &usize) -> bool {
-    *n == 0
 }
 
 /// The name suffix of the per-agent biases.

@@ -67,6 +67,15 @@ pub struct State {
     pub curve: Vec<CurveRow>,
 }
 
+impl State {
+    /// The updates the run trains, known once its first update is in
+    /// ([`MappoConfig::updates_for`] of that update's decisions).
+    pub fn updates(&self, cfg: &MappoConfig) -> Option<usize> {
+        let first = self.curve.first()?;
+        Some(cfg.updates_for(first.stats.decisions.iter().sum()))
+    }
+}
+
 /// What a run made.
 pub struct Outcome {
     /// The state at the end.
@@ -340,10 +349,7 @@ pub fn train(
     )?;
     let mut fast = Arc::new(FastActors::new(&st.actors)?);
     // Known once the first update's episodes are in (`min_decisions`).
-    let mut total = st
-        .curve
-        .first()
-        .map(|r| cfg.updates_for(r.stats.decisions.iter().sum()));
+    let mut total = st.updates(cfg);
     while total.is_none_or(|n| st.update < n) {
         if watch.stop() {
             return Err(MappoError::Stopped(st.update));
